@@ -1,0 +1,494 @@
+//! AR (eq. 2.5 / A.11), ARS (eq. 2.8 / A.12) and ARSM (eq. 2.9 / A.13) for a `K × C`
+//! matrix of categorical variables (K = 1 is the univariate case).
+//!
+//! The estimators never call the reward function: a *sample* holds the true action
+//! vector and the **unique** pseudo action vectors that differ from it (with the swaps
+//! that map to each); the caller evaluates them in one batch, in parallel or with a
+//! critic, and [`ArsmSample::gradient`] / [`ArsSample::gradient`] assemble the gradient
+//! with respect to the logits. Back-propagate it with the surrogate Σ g_kc φ_kc.
+
+use std::collections::HashMap;
+
+use crate::error::{EstimatorError, check_finite, check_logits};
+use crate::rng::Rng;
+use crate::swap::{DirichletNoise, SwapContext, SwapScratch, for_each_changing_swap};
+
+/// A swap of categories `c < j` (in every dimension at once) whose pseudo action vector
+/// differs from the true one; `pseudo` indexes the sample's unique pseudo actions.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub struct Swap {
+    /// The smaller swapped category.
+    pub c: u32,
+    /// The larger swapped category.
+    pub j: u32,
+    /// Index of the pseudo action vector z^{c⇌j}.
+    pub pseudo: u32,
+}
+
+fn check_noise(noise: &DirichletNoise, dims: usize, categories: usize) -> Result<(), EstimatorError> {
+    if noise.dims() != dims || noise.categories() != categories {
+        return Err(EstimatorError::Shape(format!(
+            "noise is {}×{} but logits are {dims}×{categories}",
+            noise.dims(),
+            noise.categories()
+        )));
+    }
+    Ok(())
+}
+
+fn check_rewards(true_reward: f64, pseudo_rewards: &[f64], expected: usize) -> Result<(), EstimatorError> {
+    if pseudo_rewards.len() != expected {
+        return Err(EstimatorError::Shape(format!(
+            "{} pseudo-action rewards for {expected} unique pseudo actions",
+            pseudo_rewards.len()
+        )));
+    }
+    check_finite("true reward", &[true_reward])?;
+    check_finite("pseudo-action rewards", pseudo_rewards)
+}
+
+/// Flattened list of action vectors with deduplication.
+#[derive(Debug, Default, Clone)]
+struct UniqueActions {
+    flat: Vec<usize>,
+    index: HashMap<Vec<usize>, u32>,
+}
+
+impl UniqueActions {
+    fn insert(&mut self, action: Vec<usize>) -> u32 {
+        let next = self.index.len() as u32;
+        *self.index.entry(action).or_insert_with_key(|a| {
+            self.flat.extend_from_slice(a);
+            next
+        })
+    }
+}
+
+/// One ARSM draw: Dirichlet noise, the true action vector and its unique pseudo actions.
+#[derive(Clone, Debug)]
+pub struct ArsmSample {
+    categories: usize,
+    dims: usize,
+    true_action: Vec<usize>,
+    pseudo: Vec<usize>,
+    swaps: Vec<Swap>,
+    /// w_kj = 1/C − π_kj.
+    weights: Vec<f64>,
+    distinct_per_dim: Vec<u32>,
+}
+
+impl ArsmSample {
+    /// Draws Π ~ Π_k Dir(1_C) and builds the sample for a `K × C` logit matrix.
+    pub fn draw(logits: &[f64], categories: usize, rng: &mut Rng) -> Result<Self, EstimatorError> {
+        let dims = check_logits(logits, categories)?;
+        let noise = DirichletNoise::draw(dims, categories, rng);
+        Self::from_noise(logits, categories, &noise)
+    }
+
+    /// Builds the sample from given noise (e.g. the noise that drew an RL action).
+    pub fn from_noise(
+        logits: &[f64],
+        categories: usize,
+        noise: &DirichletNoise,
+    ) -> Result<Self, EstimatorError> {
+        let dims = check_logits(logits, categories)?;
+        check_noise(noise, dims, categories)?;
+        let mut scratch = SwapScratch::default();
+        let mut true_action = Vec::with_capacity(dims);
+        let mut distinct_per_dim = Vec::with_capacity(dims);
+        let mut seen = vec![u32::MAX; categories];
+        let mut swaps = Vec::new();
+        let mut pseudo = Vec::new();
+        if dims == 1 {
+            // Univariate: pseudo actions are categories; deduplicate with a dense map.
+            let ctx = SwapContext::new(noise.log_noise(0), logits);
+            true_action.push(ctx.true_action());
+            for_each_changing_swap(&ctx, &mut scratch, |c, j, p| {
+                if seen[p] == u32::MAX {
+                    seen[p] = pseudo.len() as u32;
+                    pseudo.push(p);
+                }
+                swaps.push(Swap {
+                    c: c as u32,
+                    j: j as u32,
+                    pseudo: seen[p],
+                });
+            });
+            distinct_per_dim.push(pseudo.len() as u32);
+        } else {
+            // Multivariate (Prop 7): the swap (c, j) acts on all K dimensions at once.
+            let mut changes: Vec<(u32, u32, u32, u32)> = Vec::new();
+            for k in 0..dims {
+                let row = &logits[k * categories..(k + 1) * categories];
+                let ctx = SwapContext::new(noise.log_noise(k), row);
+                true_action.push(ctx.true_action());
+                let mut distinct = 0;
+                for_each_changing_swap(&ctx, &mut scratch, |c, j, p| {
+                    if seen[p] != k as u32 {
+                        seen[p] = k as u32;
+                        distinct += 1;
+                    }
+                    changes.push((c as u32, j as u32, k as u32, p as u32));
+                });
+                distinct_per_dim.push(distinct);
+            }
+            changes.sort_unstable();
+            let mut unique = UniqueActions::default();
+            for group in changes.chunk_by(|a, b| (a.0, a.1) == (b.0, b.1)) {
+                let mut action = true_action.clone();
+                for &(_, _, k, p) in group {
+                    action[k as usize] = p as usize;
+                }
+                let index = unique.insert(action);
+                swaps.push(Swap {
+                    c: group[0].0,
+                    j: group[0].1,
+                    pseudo: index,
+                });
+            }
+            pseudo = unique.flat;
+        }
+        let inv_c = 1.0 / categories as f64;
+        let weights = (0..dims)
+            .flat_map(|k| noise.probs(k).iter().map(move |p| inv_c - p))
+            .collect();
+        Ok(Self {
+            categories,
+            dims,
+            true_action,
+            pseudo,
+            swaps,
+            weights,
+            distinct_per_dim,
+        })
+    }
+
+    /// Number of categories C.
+    pub fn categories(&self) -> usize {
+        self.categories
+    }
+
+    /// Number of categorical variables K.
+    pub fn dims(&self) -> usize {
+        self.dims
+    }
+
+    /// The true action vector z (length K).
+    pub fn true_action(&self) -> &[usize] {
+        &self.true_action
+    }
+
+    /// How many unique pseudo action vectors differ from z (0 ..= C(C−1)/2).
+    pub fn num_pseudo_actions(&self) -> usize {
+        self.pseudo.len() / self.dims
+    }
+
+    /// The `i`-th unique pseudo action vector.
+    pub fn pseudo_action(&self, i: usize) -> &[usize] {
+        &self.pseudo[i * self.dims..(i + 1) * self.dims]
+    }
+
+    /// All unique pseudo action vectors, flattened (`num_pseudo_actions × K`).
+    pub fn pseudo_actions_flat(&self) -> &[usize] {
+        &self.pseudo
+    }
+
+    /// Iterator over the unique pseudo action vectors.
+    pub fn pseudo_actions(&self) -> impl ExactSizeIterator<Item = &[usize]> {
+        self.pseudo.chunks_exact(self.dims)
+    }
+
+    /// The swaps that change the action, and which pseudo action each produces.
+    pub fn swaps(&self) -> &[Swap] {
+        &self.swaps
+    }
+
+    /// Fig A.4's pseudo-action proportion: per dimension the number of distinct values
+    /// z_k^{c⇌j} ≠ z_k over C − 1, averaged over dimensions.
+    pub fn pseudo_action_proportion(&self) -> f64 {
+        let total: u32 = self.distinct_per_dim.iter().sum();
+        total as f64 / (self.dims * (self.categories - 1)) as f64
+    }
+
+    /// The ARSM gradient (eq. 2.9 / A.13) with respect to the `K × C` logits, given
+    /// f(z) and f of each unique pseudo action:
+    /// g_kc = Σ_j (F_cj − F̄_·j)(1/C − π_kj), with F_cj = f(z^{c⇌j}).
+    ///
+    /// Only swaps that change the action contribute (F_cj − f(z) = 0 otherwise), so this
+    /// costs O(K·(C + #swaps)), not O(K·C²).
+    pub fn gradient(&self, true_reward: f64, pseudo_rewards: &[f64]) -> Result<Vec<f64>, EstimatorError> {
+        check_rewards(true_reward, pseudo_rewards, self.num_pseudo_actions())?;
+        let c_count = self.categories;
+        let mut grad = vec![0.0; self.dims * c_count];
+        let mut column = vec![0.0; c_count];
+        for s in &self.swaps {
+            let (c, j) = (s.c as usize, s.j as usize);
+            let delta = pseudo_rewards[s.pseudo as usize] - true_reward;
+            column[c] += delta;
+            column[j] += delta;
+            for k in 0..self.dims {
+                let w = &self.weights[k * c_count..(k + 1) * c_count];
+                let g = &mut grad[k * c_count..(k + 1) * c_count];
+                g[c] += delta * w[j];
+                g[j] += delta * w[c];
+            }
+        }
+        let inv_c = 1.0 / c_count as f64;
+        for k in 0..self.dims {
+            let w = &self.weights[k * c_count..(k + 1) * c_count];
+            let baseline: f64 = inv_c * column.iter().zip(w).map(|(s, w)| s * w).sum::<f64>();
+            grad[k * c_count..(k + 1) * c_count]
+                .iter_mut()
+                .for_each(|g| *g -= baseline);
+        }
+        Ok(grad)
+    }
+}
+
+/// One ARS draw (eq. 2.8 / A.12): one random reference category j_k per dimension.
+#[derive(Clone, Debug)]
+pub struct ArsSample {
+    categories: usize,
+    dims: usize,
+    true_action: Vec<usize>,
+    reference: Vec<usize>,
+    pseudo: Vec<usize>,
+    /// For each c: index of z^{c⇐j} among the unique pseudo actions, or `u32::MAX` if
+    /// it equals z.
+    pseudo_of_category: Vec<u32>,
+    /// 1 − C π_{k j_k}.
+    reference_weights: Vec<f64>,
+}
+
+impl ArsSample {
+    /// Draws Π and the reference vector j, and builds the sample.
+    pub fn draw(logits: &[f64], categories: usize, rng: &mut Rng) -> Result<Self, EstimatorError> {
+        let dims = check_logits(logits, categories)?;
+        let noise = DirichletNoise::draw(dims, categories, rng);
+        let reference: Vec<usize> = (0..dims).map(|_| rng.below(categories)).collect();
+        Self::from_noise(logits, categories, &noise, reference)
+    }
+
+    /// Builds the sample from given noise and reference categories.
+    pub fn from_noise(
+        logits: &[f64],
+        categories: usize,
+        noise: &DirichletNoise,
+        reference: Vec<usize>,
+    ) -> Result<Self, EstimatorError> {
+        let dims = check_logits(logits, categories)?;
+        check_noise(noise, dims, categories)?;
+        if reference.len() != dims || reference.iter().any(|&j| j >= categories) {
+            return Err(EstimatorError::Shape(format!(
+                "reference categories must be {dims} values below {categories}"
+            )));
+        }
+        let contexts: Vec<SwapContext<'_>> = (0..dims)
+            .map(|k| SwapContext::new(noise.log_noise(k), &logits[k * categories..(k + 1) * categories]))
+            .collect();
+        let true_action: Vec<usize> = contexts.iter().map(|c| c.true_action()).collect();
+        let mut unique = UniqueActions::default();
+        let mut pseudo_of_category = Vec::with_capacity(categories);
+        for c in 0..categories {
+            let action: Vec<usize> = contexts
+                .iter()
+                .zip(&reference)
+                .map(|(ctx, &j)| ctx.pseudo_action(c, j))
+                .collect();
+            if action == true_action {
+                pseudo_of_category.push(u32::MAX);
+            } else {
+                pseudo_of_category.push(unique.insert(action));
+            }
+        }
+        let reference_weights = reference
+            .iter()
+            .enumerate()
+            .map(|(k, &j)| 1.0 - categories as f64 * noise.probs(k)[j])
+            .collect();
+        Ok(Self {
+            categories,
+            dims,
+            true_action,
+            reference,
+            pseudo: unique.flat,
+            pseudo_of_category,
+            reference_weights,
+        })
+    }
+
+    /// The true action vector z.
+    pub fn true_action(&self) -> &[usize] {
+        &self.true_action
+    }
+
+    /// The reference categories j_k.
+    pub fn reference(&self) -> &[usize] {
+        &self.reference
+    }
+
+    /// How many unique pseudo action vectors differ from z (0 ..= C − 1).
+    pub fn num_pseudo_actions(&self) -> usize {
+        self.pseudo.len() / self.dims
+    }
+
+    /// The `i`-th unique pseudo action vector.
+    pub fn pseudo_action(&self, i: usize) -> &[usize] {
+        &self.pseudo[i * self.dims..(i + 1) * self.dims]
+    }
+
+    /// Iterator over the unique pseudo action vectors.
+    pub fn pseudo_actions(&self) -> impl ExactSizeIterator<Item = &[usize]> {
+        self.pseudo.chunks_exact(self.dims)
+    }
+
+    /// The ARS gradient g_kc = (f(z^{c⇐j}) − (1/C) Σ_m f(z^{m⇐j}))(1 − C π_{k j_k}).
+    pub fn gradient(&self, true_reward: f64, pseudo_rewards: &[f64]) -> Result<Vec<f64>, EstimatorError> {
+        check_rewards(true_reward, pseudo_rewards, self.num_pseudo_actions())?;
+        let reward_of = |c: usize| match self.pseudo_of_category[c] {
+            u32::MAX => true_reward,
+            i => pseudo_rewards[i as usize],
+        };
+        let mean = (0..self.categories).map(reward_of).sum::<f64>() / self.categories as f64;
+        let mut grad = Vec::with_capacity(self.dims * self.categories);
+        for k in 0..self.dims {
+            let w = self.reference_weights[k];
+            grad.extend((0..self.categories).map(|c| (reward_of(c) - mean) * w));
+        }
+        Ok(grad)
+    }
+}
+
+/// One AR draw (eq. 2.5 / A.11): g_kc = f(z)(1 − C π_kc).
+#[derive(Clone, Debug)]
+pub struct ArSample {
+    categories: usize,
+    true_action: Vec<usize>,
+    probs: Vec<f64>,
+}
+
+impl ArSample {
+    /// Draws Π and the true action vector.
+    pub fn draw(logits: &[f64], categories: usize, rng: &mut Rng) -> Result<Self, EstimatorError> {
+        let dims = check_logits(logits, categories)?;
+        let noise = DirichletNoise::draw(dims, categories, rng);
+        let true_action = noise.actions(logits);
+        let probs = (0..dims).flat_map(|k| noise.probs(k).to_vec()).collect();
+        Ok(Self {
+            categories,
+            true_action,
+            probs,
+        })
+    }
+
+    /// The true action vector z.
+    pub fn true_action(&self) -> &[usize] {
+        &self.true_action
+    }
+
+    /// The AR gradient for reward f(z).
+    pub fn gradient(&self, reward: f64) -> Result<Vec<f64>, EstimatorError> {
+        check_finite("reward", &[reward])?;
+        let c = self.categories as f64;
+        Ok(self.probs.iter().map(|p| reward * (1.0 - c * p)).collect())
+    }
+}
+
+/// Evaluates `f` on the true action and every unique pseudo action of an ARSM draw in
+/// one batch call and returns the gradient. `f` receives the actions flattened
+/// (`n × K`, the true action first) and returns `n` rewards.
+pub fn arsm_estimate(
+    logits: &[f64],
+    categories: usize,
+    rng: &mut Rng,
+    f: impl FnOnce(&[usize]) -> Vec<f64>,
+) -> Result<Vec<f64>, EstimatorError> {
+    let sample = ArsmSample::draw(logits, categories, rng)?;
+    let mut batch = sample.true_action().to_vec();
+    batch.extend_from_slice(sample.pseudo_actions_flat());
+    let rewards = f(&batch);
+    if rewards.is_empty() {
+        return Err(EstimatorError::Shape("reward batch is empty".into()));
+    }
+    sample.gradient(rewards[0], &rewards[1..])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    use crate::reference::arsm_gradient_dense;
+
+    #[test]
+    fn sparse_gradient_equals_dense_definition() {
+        let mut rng = Rng::new(9);
+        for trial in 0..200 {
+            let c = 2 + trial % 20;
+            let logits: Vec<f64> = (0..c).map(|_| 2.0 * rng.normal()).collect();
+            let rewards: Vec<f64> = (0..c).map(|_| rng.normal()).collect();
+            let noise = DirichletNoise::draw(1, c, &mut rng);
+            let s = ArsmSample::from_noise(&logits, c, &noise).unwrap();
+            let fz = rewards[s.true_action()[0]];
+            let fp: Vec<f64> = s.pseudo_actions().map(|a| rewards[a[0]]).collect();
+            let g = s.gradient(fz, &fp).unwrap();
+            let d = arsm_gradient_dense(&logits, &noise, |a| rewards[a]);
+            for (a, b) in g.iter().zip(&d) {
+                assert!((a - b).abs() < 1e-12, "trial {trial}: {a} vs {b}");
+            }
+        }
+    }
+
+    #[test]
+    fn multivariate_with_one_dim_equals_univariate_path() {
+        let mut rng = Rng::new(4);
+        let logits = [0.5, -0.2, 1.5, 0.0, -1.0];
+        let rewards = [1.0, 2.0, -1.0, 0.5, 3.0];
+        let noise = DirichletNoise::draw(2, 5, &mut rng);
+        // Two identical rows with rewards depending on the first only: the first row's
+        // gradient must equal the univariate one on the same noise row.
+        let uni_noise = DirichletNoise::from_probs(noise.probs(0).to_vec(), 5);
+        let uni = ArsmSample::from_noise(&logits, 5, &uni_noise).unwrap();
+        let gu = uni
+            .gradient(
+                rewards[uni.true_action()[0]],
+                &uni.pseudo_actions().map(|a| rewards[a[0]]).collect::<Vec<_>>(),
+            )
+            .unwrap();
+        let mut two = logits.to_vec();
+        two.extend_from_slice(&logits);
+        let noise2 = DirichletNoise::from_probs(
+            [noise.probs(0), noise.probs(0)].concat(),
+            5,
+        );
+        let multi = ArsmSample::from_noise(&two, 5, &noise2).unwrap();
+        let gm = multi
+            .gradient(
+                rewards[multi.true_action()[0]],
+                &multi.pseudo_actions().map(|a| rewards[a[0]]).collect::<Vec<_>>(),
+            )
+            .unwrap();
+        for c in 0..5 {
+            assert!((gu[c] - gm[c]).abs() < 1e-12);
+        }
+    }
+
+    #[test]
+    fn zero_gradient_when_no_swap_changes_the_action() {
+        // One overwhelmingly likely category: every swap keeps it.
+        let logits = [50.0, 0.0, 0.0];
+        let mut rng = Rng::new(2);
+        let s = ArsmSample::draw(&logits, 3, &mut rng).unwrap();
+        assert_eq!(s.num_pseudo_actions(), 0);
+        assert_eq!(s.gradient(1.0, &[]).unwrap(), vec![0.0; 3]);
+    }
+
+    #[test]
+    fn wrong_reward_count_is_an_error() {
+        let mut rng = Rng::new(2);
+        let s = ArsmSample::draw(&[0.0, 0.0, 0.0], 3, &mut rng).unwrap();
+        assert!(matches!(
+            s.gradient(1.0, &vec![0.0; s.num_pseudo_actions() + 1]),
+            Err(EstimatorError::Shape(_))
+        ));
+    }
+}

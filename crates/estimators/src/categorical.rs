@@ -1,0 +1,206 @@
+//! Categorical distributions over logits, and the analytic gradients used as ground truth.
+//!
+//! Logit matrices are row-major `dims × categories` slices: `logits[k * C + c]` is φ_kc.
+
+use crate::error::{EstimatorError, check_finite, check_logits};
+
+/// Numerically stable softmax σ(φ) of one row.
+pub fn softmax(logits: &[f64]) -> Vec<f64> {
+    let mut out = vec![0.0; logits.len()];
+    softmax_into(logits, &mut out);
+    out
+}
+
+/// Softmax of `logits` written into `out` (same length).
+pub fn softmax_into(logits: &[f64], out: &mut [f64]) {
+    let max = logits.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    let mut sum = 0.0;
+    for (o, &l) in out.iter_mut().zip(logits) {
+        *o = (l - max).exp();
+        sum += *o;
+    }
+    let inv = 1.0 / sum;
+    out.iter_mut().for_each(|o| *o *= inv);
+}
+
+/// Row-wise softmax of a `dims × categories` matrix.
+pub fn softmax_rows(logits: &[f64], categories: usize) -> Vec<f64> {
+    let mut out = vec![0.0; logits.len()];
+    for (row, out_row) in logits
+        .chunks_exact(categories)
+        .zip(out.chunks_exact_mut(categories))
+    {
+        softmax_into(row, out_row);
+    }
+    out
+}
+
+/// Entropy (nats) of Cat(σ(φ)).
+pub fn entropy(logits: &[f64]) -> f64 {
+    softmax(logits)
+        .iter()
+        .filter(|&&p| p > 0.0)
+        .map(|&p| -p * p.ln())
+        .sum()
+}
+
+/// Expected reward Σ_c σ(φ)_c f(c) of a univariate categorical.
+pub fn expected_reward(logits: &[f64], rewards: &[f64]) -> f64 {
+    softmax(logits).iter().zip(rewards).map(|(p, f)| p * f).sum()
+}
+
+/// Score function ∇_φ ln q(z) = onehot(z) − σ(φ) for each row, given the action per row.
+pub fn score_function(probs: &[f64], categories: usize, actions: &[usize]) -> Vec<f64> {
+    let mut g: Vec<f64> = probs.iter().map(|p| -p).collect();
+    for (k, &a) in actions.iter().enumerate() {
+        g[k * categories + a] += 1.0;
+    }
+    g
+}
+
+/// The exact gradient of E[f(z)], z ~ Cat(σ(φ)), by eq. (2.3):
+/// ∇_{φ_c} = σ(φ)_c (f(c) − E[f]).
+pub fn true_gradient(logits: &[f64], rewards: &[f64]) -> Result<Vec<f64>, EstimatorError> {
+    check_logits(logits, logits.len())?;
+    if rewards.len() != logits.len() {
+        return Err(EstimatorError::Shape(format!(
+            "{} rewards for {} categories",
+            rewards.len(),
+            logits.len()
+        )));
+    }
+    check_finite("rewards", rewards)?;
+    let p = softmax(logits);
+    let mean: f64 = p.iter().zip(rewards).map(|(p, f)| p * f).sum();
+    Ok(p.iter().zip(rewards).map(|(p, f)| p * (f - mean)).collect())
+}
+
+/// Largest number of configurations [`true_gradient_multivariate`] will enumerate.
+pub const MAX_ENUMERATION: usize = 1 << 22;
+
+/// The exact gradient of E[f(z)] for z ~ Π_k Cat(σ(φ_k)) by enumerating all C^K vectors:
+/// ∇_{φ_kc} = Σ_z q(z) f(z) (1[z_k = c] − σ(φ_k)_c). Only for small C^K.
+pub fn true_gradient_multivariate(
+    logits: &[f64],
+    categories: usize,
+    mut f: impl FnMut(&[usize]) -> f64,
+) -> Result<Vec<f64>, EstimatorError> {
+    let dims = check_logits(logits, categories)?;
+    let total = (categories as f64).powi(dims as i32);
+    if total > MAX_ENUMERATION as f64 {
+        return Err(EstimatorError::Invalid(format!(
+            "enumerating {categories}^{dims} configurations is too many"
+        )));
+    }
+    let probs = softmax_rows(logits, categories);
+    let mut grad = vec![0.0; logits.len()];
+    let mut z = vec![0usize; dims];
+    loop {
+        let q: f64 = z
+            .iter()
+            .enumerate()
+            .map(|(k, &c)| probs[k * categories + c])
+            .product();
+        let fz = f(&z);
+        if !fz.is_finite() {
+            return Err(EstimatorError::NonFinite {
+                what: "reward",
+                index: 0,
+                value: fz,
+            });
+        }
+        let w = q * fz;
+        for k in 0..dims {
+            for c in 0..categories {
+                let indicator = if z[k] == c { 1.0 } else { 0.0 };
+                grad[k * categories + c] += w * (indicator - probs[k * categories + c]);
+            }
+        }
+        // Odometer increment over {0..C}^K.
+        let mut k = 0;
+        loop {
+            if k == dims {
+                return Ok(grad);
+            }
+            z[k] += 1;
+            if z[k] < categories {
+                break;
+            }
+            z[k] = 0;
+            k += 1;
+        }
+    }
+}
+
+/// Index of the smallest value, the lowest index among ties.
+#[inline]
+pub fn argmin(values: &[f64]) -> usize {
+    let mut best = 0;
+    for (i, &v) in values.iter().enumerate().skip(1) {
+        if v < values[best] {
+            best = i;
+        }
+    }
+    best
+}
+
+/// Index of the largest value, the lowest index among ties.
+#[inline]
+pub fn argmax(values: &[f64]) -> usize {
+    let mut best = 0;
+    for (i, &v) in values.iter().enumerate().skip(1) {
+        if v > values[best] {
+            best = i;
+        }
+    }
+    best
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn true_gradient_matches_finite_differences() {
+        let logits = [0.3, -1.2, 2.0, 0.0];
+        let rewards = [1.0, -0.5, 0.25, 3.0];
+        let g = true_gradient(&logits, &rewards).unwrap();
+        let h = 1e-6;
+        for c in 0..4 {
+            let mut up = logits;
+            up[c] += h;
+            let mut down = logits;
+            down[c] -= h;
+            let fd = (expected_reward(&up, &rewards) - expected_reward(&down, &rewards)) / (2.0 * h);
+            assert!((fd - g[c]).abs() < 1e-8, "c={c}: fd {fd} vs {}", g[c]);
+        }
+        assert!(g.iter().sum::<f64>().abs() < 1e-12); // Property V
+    }
+
+    #[test]
+    fn multivariate_enumeration_agrees_with_univariate_for_one_dim() {
+        let logits = [0.1, 0.7, -0.4];
+        let rewards = [2.0, -1.0, 0.5];
+        let a = true_gradient(&logits, &rewards).unwrap();
+        let b = true_gradient_multivariate(&logits, 3, |z| rewards[z[0]]).unwrap();
+        for (x, y) in a.iter().zip(&b) {
+            assert!((x - y).abs() < 1e-12);
+        }
+    }
+
+    #[test]
+    fn bad_input_is_an_error() {
+        assert_eq!(
+            true_gradient(&[1.0], &[1.0]),
+            Err(EstimatorError::TooFewCategories(1))
+        );
+        assert!(matches!(
+            true_gradient(&[1.0, f64::NAN], &[1.0, 2.0]),
+            Err(EstimatorError::NonFinite { .. })
+        ));
+        assert!(matches!(
+            true_gradient(&[1.0, 2.0], &[1.0]),
+            Err(EstimatorError::Shape(_))
+        ));
+    }
+}
