@@ -1,1 +1,53 @@
-//! placeholder
+//! # probrl-experiments
+//!
+//! The dissertation's experiments, each a function that writes its CSV files and plots:
+//! the toy problem of Fig 2.1 / A.1 / A.2 ([`toy`]), the Monte Carlo study of a single
+//! gradient ([`grad`]) and the swap-step benchmark ([`bench`]). [`plot`] is the shared
+//! figure code.
+
+pub mod bench;
+pub mod estimator;
+pub mod grad;
+pub mod plot;
+pub mod toy;
+
+/// Errors of the experiments.
+#[derive(Debug, thiserror::Error)]
+pub enum ExperimentError {
+    /// Bad estimator input.
+    #[error(transparent)]
+    Estimator(#[from] probrl_estimators::EstimatorError),
+    /// A failure in the nn layer.
+    #[error(transparent)]
+    Nn(#[from] probrl_nn::NnError),
+    /// Bad experiment settings.
+    #[error("{0}")]
+    Config(String),
+    /// Writing results failed.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file involved.
+        path: String,
+        /// The I/O error.
+        source: std::io::Error,
+    },
+    /// Drawing a plot failed.
+    #[error("plot {path}: {message}")]
+    Plot {
+        /// The file involved.
+        path: String,
+        /// What failed.
+        message: String,
+    },
+}
+
+/// Writes `contents` to `path` atomically (temporary file, then rename).
+pub fn write_atomic(path: &std::path::Path, contents: &[u8]) -> Result<(), ExperimentError> {
+    let io = |source| ExperimentError::Io {
+        path: path.display().to_string(),
+        source,
+    };
+    let temp = path.with_extension(format!("{}.tmp", std::process::id()));
+    std::fs::write(&temp, contents).map_err(io)?;
+    std::fs::rename(&temp, path).map_err(io)
+}

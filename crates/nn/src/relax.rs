@@ -47,6 +47,7 @@ pub struct Relax {
     control: Option<Mlp>,
     optimizer: Optimizer,
     device: Device,
+    learning: bool,
 }
 
 /// One RELAX draw: the hard sample and the gradient estimate.
@@ -72,12 +73,19 @@ impl Relax {
             control: Some(control),
             optimizer: config.optimizer.init(),
             device: device.clone(),
+            learning: true,
         }
     }
 
     /// The control-variate network.
     pub fn control_variate(&self) -> &Mlp {
         self.control.as_ref().expect("control variate present between calls")
+    }
+
+    /// Whether [`Relax::estimate`] trains the control variate (on by default); turn it
+    /// off for diagnostics that must not change the estimator.
+    pub fn set_learning(&mut self, learning: bool) {
+        self.learning = learning;
     }
 
     /// Draws b, evaluates `f(b)` once, returns ĝ, and takes one variance-reducing step
@@ -170,6 +178,14 @@ impl Relax {
             }
         }
 
+        if !self.learning {
+            self.control = Some(control);
+            return Ok(RelaxEstimate {
+                action,
+                reward,
+                gradient,
+            });
+        }
         // Variance step: directions J_z v and J_z̃ v with v = ĝ (held fixed).
         let mut dir_z = vec![0.0; n];
         let mut dir_zt = vec![0.0; n];

@@ -1,0 +1,184 @@
+//! Shared figure code: grids of line-chart panels written as PNG and SVG.
+//!
+//! Text is drawn with the bundled DejaVu Sans font (see `assets/`), so plots need no
+//! system fonts.
+
+use std::path::Path;
+use std::sync::Once;
+
+use plotters::coord::Shift;
+use plotters::prelude::*;
+
+use crate::ExperimentError;
+
+static FONT: &[u8] = include_bytes!("../assets/DejaVuSans.ttf");
+static REGISTER: Once = Once::new();
+
+fn register_font() {
+    REGISTER.call_once(|| {
+        // The bundled font is valid; a failure here would show as missing text only.
+        let _ = plotters::style::register_font("sans-serif", FontStyle::Normal, FONT);
+    });
+}
+
+/// One line of a panel.
+#[derive(Clone, Debug)]
+pub struct Series {
+    /// Legend label.
+    pub label: String,
+    /// (x, y) points in order of x.
+    pub points: Vec<(f64, f64)>,
+}
+
+/// One chart of a grid.
+#[derive(Clone, Debug, Default)]
+pub struct Panel {
+    /// Caption above the chart.
+    pub title: String,
+    /// Label of the y axis.
+    pub y_label: String,
+    /// Label of the x axis.
+    pub x_label: String,
+    /// Plot log10(y) instead of y (non-positive values are dropped).
+    pub log_y: bool,
+    /// A dashed horizontal reference line (e.g. the optimum).
+    pub reference: Option<f64>,
+    /// The lines.
+    pub series: Vec<Series>,
+}
+
+const PALETTE: [RGBColor; 6] = [
+    RGBColor(31, 119, 180),
+    RGBColor(214, 39, 40),
+    RGBColor(44, 160, 44),
+    RGBColor(148, 103, 189),
+    RGBColor(255, 127, 14),
+    RGBColor(23, 190, 207),
+];
+
+/// Draws `panels` row-major in a `rows × cols` grid to `path` (PNG or SVG by extension).
+pub fn draw_grid(path: &Path, rows: usize, cols: usize, panels: &[Panel]) -> Result<(), ExperimentError> {
+    register_font();
+    let size = ((cols as u32) * 360, (rows as u32) * 260);
+    let err = |e: String| ExperimentError::Plot {
+        path: path.display().to_string(),
+        message: e,
+    };
+    match path.extension().and_then(|e| e.to_str()) {
+        Some("png") => {
+            let root = BitMapBackend::new(path, size).into_drawing_area();
+            draw_on(&root, rows, cols, panels).map_err(err)?;
+            root.present().map_err(|e| err(e.to_string()))
+        }
+        Some("svg") => {
+            let root = SVGBackend::new(path, size).into_drawing_area();
+            draw_on(&root, rows, cols, panels).map_err(err)?;
+            root.present().map_err(|e| err(e.to_string()))
+        }
+        _ => Err(err("plot files must end in .png or .svg".into())),
+    }
+}
+
+fn draw_on<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    rows: usize,
+    cols: usize,
+    panels: &[Panel],
+) -> Result<(), String> {
+    root.fill(&WHITE).map_err(|e| e.to_string())?;
+    let areas = root.split_evenly((rows, cols));
+    for (area, panel) in areas.iter().zip(panels) {
+        draw_panel(area, panel).map_err(|e| e.to_string())?;
+    }
+    Ok(())
+}
+
+/// Short tick labels: integers without decimals, small/large values in e-notation.
+fn format_tick(v: f64) -> String {
+    let a = v.abs();
+    if v == 0.0 {
+        "0".into()
+    } else if v.fract() == 0.0 && a < 1e6 {
+        format!("{v:.0}")
+    } else if !(1e-3..1e5).contains(&a) {
+        format!("{v:.1e}")
+    } else {
+        let s = format!("{v:.4}");
+        s.trim_end_matches('0').trim_end_matches('.').to_string()
+    }
+}
+
+fn draw_panel<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    panel: &Panel,
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+    let transform = |y: f64| if panel.log_y { if y > 0.0 { Some(y.log10()) } else { None } } else { Some(y) };
+    let lines: Vec<(String, Vec<(f64, f64)>)> = panel
+        .series
+        .iter()
+        .map(|s| {
+            let pts = s
+                .points
+                .iter()
+                .filter_map(|&(x, y)| transform(y).filter(|v| v.is_finite()).map(|v| (x, v)))
+                .collect();
+            (s.label.clone(), pts)
+        })
+        .collect();
+    let all = lines.iter().flat_map(|(_, p)| p.iter());
+    let (mut x0, mut x1, mut y0, mut y1) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
+    for &(x, y) in all {
+        x0 = x0.min(x);
+        x1 = x1.max(x);
+        y0 = y0.min(y);
+        y1 = y1.max(y);
+    }
+    if let Some(r) = panel.reference.and_then(transform) {
+        y0 = y0.min(r);
+        y1 = y1.max(r);
+    }
+    if !x0.is_finite() {
+        (x0, x1, y0, y1) = (0.0, 1.0, 0.0, 1.0);
+    }
+    if x1 <= x0 {
+        x1 = x0 + 1.0;
+    }
+    let pad = if y1 > y0 { 0.05 * (y1 - y0) } else { 0.5 * y0.abs().max(1e-3) };
+    let (y0, y1) = (y0 - pad, y1 + pad);
+    let y_label = if panel.log_y { format!("log10 {}", panel.y_label) } else { panel.y_label.clone() };
+    let mut chart = ChartBuilder::on(area)
+        .caption(&panel.title, ("sans-serif", 15))
+        .margin(8)
+        .x_label_area_size(30)
+        .y_label_area_size(52)
+        .build_cartesian_2d(x0..x1, y0..y1)?;
+    chart
+        .configure_mesh()
+        .x_desc(&panel.x_label)
+        .y_desc(&y_label)
+        .x_labels(5)
+        .y_labels(5)
+        .x_label_formatter(&|x| format_tick(*x))
+        .y_label_formatter(&|y| format_tick(*y))
+        .label_style(("sans-serif", 11))
+        .draw()?;
+    if let Some(r) = panel.reference.and_then(transform) {
+        chart.draw_series(DashedLineSeries::new(vec![(x0, r), (x1, r)], 6, 4, BLACK.stroke_width(1)))?;
+    }
+    for (i, (label, pts)) in lines.into_iter().enumerate() {
+        let color = PALETTE[i % PALETTE.len()];
+        chart
+            .draw_series(LineSeries::new(pts, color.stroke_width(1)))?
+            .label(label)
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 14, y)], color.stroke_width(2)));
+    }
+    if panel.series.len() > 1 {
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK.mix(0.3))
+            .label_font(("sans-serif", 11))
+            .draw()?;
+    }
+    Ok(())
+}
