@@ -12,7 +12,11 @@ use probrl_experiments::{bench, grad, toy};
 use serde_json::json;
 
 #[derive(Parser)]
-#[command(name = "probrl", version, about = "Deep probabilistic models for deep RL: ARSM gradients and the dissertation's experiments")]
+#[command(
+    name = "probrl",
+    version,
+    about = "Deep probabilistic models for deep RL: ARSM gradients and the dissertation's experiments"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -42,7 +46,10 @@ struct EstimatorSettings {
 impl EstimatorSettings {
     fn options(&self) -> Result<EstimatorOptions> {
         if !(self.temperature.is_finite() && self.temperature > 0.0) {
-            bail!("--temperature must be a positive number, got {}", self.temperature);
+            bail!(
+                "--temperature must be a positive number, got {}",
+                self.temperature
+            );
         }
         if self.rloo_samples < 2 {
             bail!("--rloo-samples must be at least 2");
@@ -141,14 +148,21 @@ where
         .map(|s| s.trim())
         .filter(|s| !s.is_empty())
         .enumerate()
-        .map(|(i, s)| s.parse::<T>().map_err(|e| anyhow::anyhow!("{what}: item {} `{s}`: {e}", i + 1)))
+        .map(|(i, s)| {
+            s.parse::<T>()
+                .map_err(|e| anyhow::anyhow!("{what}: item {} `{s}`: {e}", i + 1))
+        })
         .collect()
 }
 
 fn parse_finite(what: &str, text: &str) -> Result<Vec<f64>> {
     let values: Vec<f64> = parse_list(what, text)?;
     if let Some(i) = values.iter().position(|v| !v.is_finite()) {
-        bail!("{what}: item {} is {}, values must be finite", i + 1, values[i]);
+        bail!(
+            "{what}: item {} is {}, values must be finite",
+            i + 1,
+            values[i]
+        );
     }
     Ok(values)
 }
@@ -172,17 +186,34 @@ fn grad_command(args: GradArgs) -> Result<()> {
         bail!("--logits needs at least 2 categories, got {}", logits.len());
     }
     if logits.len() != rewards.len() {
-        bail!("--logits has {} values but --rewards has {}", logits.len(), rewards.len());
+        bail!(
+            "--logits has {} values but --rewards has {}",
+            logits.len(),
+            rewards.len()
+        );
     }
     if args.samples == 0 {
         bail!("--samples must be at least 1");
     }
-    let report = grad::monte_carlo(kind, &logits, &rewards, args.samples, args.seed, args.settings.options()?)?;
+    let report = grad::monte_carlo(
+        kind,
+        &logits,
+        &rewards,
+        args.samples,
+        args.seed,
+        args.settings.options()?,
+    )?;
     if args.json {
         println!("{}", serde_json::to_string(&report)?);
     } else {
-        println!("estimator {} with {} samples (seed {})", report.estimator, report.samples, report.seed);
-        println!("{:>4} {:>14} {:>14} {:>14} {:>12}", "c", "mean", "true", "variance", "std.err");
+        println!(
+            "estimator {} with {} samples (seed {})",
+            report.estimator, report.samples, report.seed
+        );
+        println!(
+            "{:>4} {:>14} {:>14} {:>14} {:>12}",
+            "c", "mean", "true", "variance", "std.err"
+        );
         for c in 0..logits.len() {
             println!(
                 "{:>4} {:>14.6e} {:>14.6e} {:>14.6e} {:>12.3e}",
@@ -193,7 +224,10 @@ fn grad_command(args: GradArgs) -> Result<()> {
                 report.standard_error[c]
             );
         }
-        println!("largest |mean - true| = {:.2} standard errors", report.max_abs_z);
+        println!(
+            "largest |mean - true| = {:.2} standard errors",
+            report.max_abs_z
+        );
     }
     Ok(())
 }
@@ -212,10 +246,14 @@ fn toy_command(args: ToyArgs) -> Result<()> {
     };
     config.validate()?;
     let runs = toy::run(&config)?;
-    let outputs = toy::write_outputs(&config, &runs, &args.out).with_context(|| format!("writing {}", args.out.display()))?;
+    let outputs = toy::write_outputs(&config, &runs, &args.out)
+        .with_context(|| format!("writing {}", args.out.display()))?;
     let optimum = 0.5 + 1.0 / config.r;
     if !args.json {
-        println!("toy C={} R={} iters={} seed={} (optimum {optimum:.4})", config.categories, config.r, config.iters, config.seed);
+        println!(
+            "toy C={} R={} iters={} seed={} (optimum {optimum:.4})",
+            config.categories, config.r, config.iters, config.seed
+        );
         for run in &runs {
             println!(
                 "  {:<18} final E[f] {:.5}  {:.3e} s/iter  {:.1} reward calls/iter",
@@ -225,7 +263,12 @@ fn toy_command(args: ToyArgs) -> Result<()> {
                 run.mean_evaluations
             );
         }
-        println!("wrote {}, {}, {}", outputs.trace_csv.display(), outputs.variance_csv.display(), outputs.plot_png.display());
+        println!(
+            "wrote {}, {}, {}",
+            outputs.trace_csv.display(),
+            outputs.variance_csv.display(),
+            outputs.plot_png.display()
+        );
     } else {
         let per: Vec<_> = runs
             .iter()

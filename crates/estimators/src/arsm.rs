@@ -25,7 +25,11 @@ pub struct Swap {
     pub pseudo: u32,
 }
 
-fn check_noise(noise: &DirichletNoise, dims: usize, categories: usize) -> Result<(), EstimatorError> {
+fn check_noise(
+    noise: &DirichletNoise,
+    dims: usize,
+    categories: usize,
+) -> Result<(), EstimatorError> {
     if noise.dims() != dims || noise.categories() != categories {
         return Err(EstimatorError::Shape(format!(
             "noise is {}×{} but logits are {dims}×{categories}",
@@ -36,7 +40,11 @@ fn check_noise(noise: &DirichletNoise, dims: usize, categories: usize) -> Result
     Ok(())
 }
 
-fn check_rewards(true_reward: f64, pseudo_rewards: &[f64], expected: usize) -> Result<(), EstimatorError> {
+fn check_rewards(
+    true_reward: f64,
+    pseudo_rewards: &[f64],
+    expected: usize,
+) -> Result<(), EstimatorError> {
     if pseudo_rewards.len() != expected {
         return Err(EstimatorError::Shape(format!(
             "{} pseudo-action rewards for {expected} unique pseudo actions",
@@ -216,7 +224,11 @@ impl ArsmSample {
     ///
     /// Only swaps that change the action contribute (F_cj − f(z) = 0 otherwise), so this
     /// costs O(K·(C + #swaps)), not O(K·C²).
-    pub fn gradient(&self, true_reward: f64, pseudo_rewards: &[f64]) -> Result<Vec<f64>, EstimatorError> {
+    pub fn gradient(
+        &self,
+        true_reward: f64,
+        pseudo_rewards: &[f64],
+    ) -> Result<Vec<f64>, EstimatorError> {
         check_rewards(true_reward, pseudo_rewards, self.num_pseudo_actions())?;
         let c_count = self.categories;
         let mut grad = vec![0.0; self.dims * c_count];
@@ -284,7 +296,12 @@ impl ArsSample {
             )));
         }
         let contexts: Vec<SwapContext<'_>> = (0..dims)
-            .map(|k| SwapContext::new(noise.log_noise(k), &logits[k * categories..(k + 1) * categories]))
+            .map(|k| {
+                SwapContext::new(
+                    noise.log_noise(k),
+                    &logits[k * categories..(k + 1) * categories],
+                )
+            })
             .collect();
         let true_action: Vec<usize> = contexts.iter().map(|c| c.true_action()).collect();
         let mut unique = UniqueActions::default();
@@ -343,7 +360,11 @@ impl ArsSample {
     }
 
     /// The ARS gradient g_kc = (f(z^{c⇐j}) − (1/C) Σ_m f(z^{m⇐j}))(1 − C π_{k j_k}).
-    pub fn gradient(&self, true_reward: f64, pseudo_rewards: &[f64]) -> Result<Vec<f64>, EstimatorError> {
+    pub fn gradient(
+        &self,
+        true_reward: f64,
+        pseudo_rewards: &[f64],
+    ) -> Result<Vec<f64>, EstimatorError> {
         check_rewards(true_reward, pseudo_rewards, self.num_pseudo_actions())?;
         let reward_of = |c: usize| match self.pseudo_of_category[c] {
             u32::MAX => true_reward,
@@ -451,20 +472,22 @@ mod tests {
         let gu = uni
             .gradient(
                 rewards[uni.true_action()[0]],
-                &uni.pseudo_actions().map(|a| rewards[a[0]]).collect::<Vec<_>>(),
+                &uni.pseudo_actions()
+                    .map(|a| rewards[a[0]])
+                    .collect::<Vec<_>>(),
             )
             .unwrap();
         let mut two = logits.to_vec();
         two.extend_from_slice(&logits);
-        let noise2 = DirichletNoise::from_probs(
-            [noise.probs(0), noise.probs(0)].concat(),
-            5,
-        );
+        let noise2 = DirichletNoise::from_probs([noise.probs(0), noise.probs(0)].concat(), 5);
         let multi = ArsmSample::from_noise(&two, 5, &noise2).unwrap();
         let gm = multi
             .gradient(
                 rewards[multi.true_action()[0]],
-                &multi.pseudo_actions().map(|a| rewards[a[0]]).collect::<Vec<_>>(),
+                &multi
+                    .pseudo_actions()
+                    .map(|a| rewards[a[0]])
+                    .collect::<Vec<_>>(),
             )
             .unwrap();
         for c in 0..5 {

@@ -46,7 +46,11 @@ pub fn entropy(logits: &[f64]) -> f64 {
 
 /// Expected reward Σ_c σ(φ)_c f(c) of a univariate categorical.
 pub fn expected_reward(logits: &[f64], rewards: &[f64]) -> f64 {
-    softmax(logits).iter().zip(rewards).map(|(p, f)| p * f).sum()
+    softmax(logits)
+        .iter()
+        .zip(rewards)
+        .map(|(p, f)| p * f)
+        .sum()
 }
 
 /// Score function ∇_φ ln q(z) = onehot(z) − σ(φ) for each row, given the action per row.
@@ -171,7 +175,8 @@ mod tests {
             up[c] += h;
             let mut down = logits;
             down[c] -= h;
-            let fd = (expected_reward(&up, &rewards) - expected_reward(&down, &rewards)) / (2.0 * h);
+            let fd =
+                (expected_reward(&up, &rewards) - expected_reward(&down, &rewards)) / (2.0 * h);
             assert!((fd - g[c]).abs() < 1e-8, "c={c}: fd {fd} vs {}", g[c]);
         }
         assert!(g.iter().sum::<f64>().abs() < 1e-12); // Property V

@@ -30,12 +30,17 @@ pub fn relaxed_sample(
 ) -> Result<RelaxedSample, EstimatorError> {
     check_logits(logits, categories)?;
     if !(temperature > 0.0 && temperature.is_finite()) {
-        return Err(EstimatorError::Invalid(format!("temperature must be positive, got {temperature}")));
+        return Err(EstimatorError::Invalid(format!(
+            "temperature must be positive, got {temperature}"
+        )));
     }
     let mut perturbed = vec![0.0; categories];
     let mut soft = vec![0.0; logits.len()];
     let mut hard = Vec::with_capacity(logits.len() / categories);
-    for (row, out) in logits.chunks_exact(categories).zip(soft.chunks_exact_mut(categories)) {
+    for (row, out) in logits
+        .chunks_exact(categories)
+        .zip(soft.chunks_exact_mut(categories))
+    {
         for (p, &l) in perturbed.iter_mut().zip(row) {
             *p = (l + rng.gumbel()) / temperature;
         }
@@ -50,7 +55,11 @@ pub fn relaxed_sample(
 }
 
 /// Chains ∂f̃/∂y to the logits: ∂f̃/∂φ_kc = (1/τ) y_kc (∂f̃/∂y_kc − Σ_i y_ki ∂f̃/∂y_ki).
-pub fn relaxed_backward(sample: &RelaxedSample, categories: usize, grad_soft: &[f64]) -> Result<Vec<f64>, EstimatorError> {
+pub fn relaxed_backward(
+    sample: &RelaxedSample,
+    categories: usize,
+    grad_soft: &[f64],
+) -> Result<Vec<f64>, EstimatorError> {
     if grad_soft.len() != sample.soft.len() {
         return Err(EstimatorError::Shape(format!(
             "{} soft gradients for {} soft values",

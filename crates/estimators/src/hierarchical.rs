@@ -69,7 +69,8 @@ pub fn hierarchical_arsm(
                 1 + sample.num_pseudo_actions()
             )));
         }
-        out.gradients.push(sample.gradient(rewards[0], &rewards[1..])?);
+        out.gradients
+            .push(sample.gradient(rewards[0], &rewards[1..])?);
         out.pseudo_action_counts.push(sample.num_pseudo_actions());
         out.actions.push(sample.true_action().to_vec());
         out.logits.push(logits);

@@ -39,4 +39,6 @@ pub use error::EstimatorError;
 pub use hierarchical::{HierarchicalGradient, StochasticNetwork, hierarchical_arsm};
 pub use rng::Rng;
 pub use swap::{DirichletNoise, SwapContext};
-pub use univariate::{Estimate, EstimatorKind, EstimatorOptions, UnknownEstimator, estimate_univariate};
+pub use univariate::{
+    Estimate, EstimatorKind, EstimatorOptions, UnknownEstimator, estimate_univariate,
+};

@@ -6,7 +6,11 @@ use crate::swap::{DirichletNoise, SwapContext};
 /// The univariate ARSM gradient (eq. 2.9) as App. A.2 computes it: the swap rule over
 /// all C(C−1)/2 pairs, F_cj = f(z^{c⇌j}) for every pair, then
 /// g_c = Σ_j (F_cj − F̄_·j)(1/C − π_j). O(C²) time and reward calls, O(C) memory.
-pub fn arsm_gradient_dense(logits: &[f64], noise: &DirichletNoise, mut f: impl FnMut(usize) -> f64) -> Vec<f64> {
+pub fn arsm_gradient_dense(
+    logits: &[f64],
+    noise: &DirichletNoise,
+    mut f: impl FnMut(usize) -> f64,
+) -> Vec<f64> {
     let categories = logits.len();
     let ctx = SwapContext::new(noise.log_noise(0), logits);
     let inv = 1.0 / categories as f64;

@@ -28,7 +28,10 @@ pub fn reinforce_gradient(
 ) -> Result<Vec<f64>, EstimatorError> {
     let dims = check_logits(logits, categories)?;
     if action.len() != dims {
-        return Err(EstimatorError::Shape(format!("action of length {} for {dims} dims", action.len())));
+        return Err(EstimatorError::Shape(format!(
+            "action of length {} for {dims} dims",
+            action.len()
+        )));
     }
     check_finite("reward", &[reward])?;
     let probs = softmax_rows(logits, categories);
@@ -48,7 +51,9 @@ pub fn rloo_gradient(
     let dims = check_logits(logits, categories)?;
     let n = rewards.len();
     if n < 2 {
-        return Err(EstimatorError::Invalid("RLOO needs at least 2 samples".into()));
+        return Err(EstimatorError::Invalid(
+            "RLOO needs at least 2 samples".into(),
+        ));
     }
     if actions.len() != n * dims {
         return Err(EstimatorError::Shape(format!(
@@ -68,7 +73,10 @@ pub fn rloo_gradient(
         for (k, &a) in action.iter().enumerate() {
             let row = &mut g[k * categories..(k + 1) * categories];
             row[a] += centred;
-            for (x, p) in row.iter_mut().zip(&probs[k * categories..(k + 1) * categories]) {
+            for (x, p) in row
+                .iter_mut()
+                .zip(&probs[k * categories..(k + 1) * categories])
+            {
                 *x -= centred * p;
             }
         }

@@ -195,7 +195,11 @@ impl<'a> SwapContext<'a> {
         };
         let swapped = [(self.cross(other, z), z), (self.cross(z, other), other)];
         match rest {
-            Some(r) => best_of(&[swapped[0], swapped[1], (self.log_noise[r] - self.logits[r], r)]),
+            Some(r) => best_of(&[
+                swapped[0],
+                swapped[1],
+                (self.log_noise[r] - self.logits[r], r),
+            ]),
             None => best_of(&swapped),
         }
     }

@@ -66,7 +66,10 @@ impl EstimatorKind {
 
     /// Whether E[estimate] equals the true gradient.
     pub fn is_unbiased(self) -> bool {
-        !matches!(self, EstimatorKind::GumbelSoftmax | EstimatorKind::StGumbelSoftmax)
+        !matches!(
+            self,
+            EstimatorKind::GumbelSoftmax | EstimatorKind::StGumbelSoftmax
+        )
     }
 }
 
@@ -78,7 +81,9 @@ impl fmt::Display for EstimatorKind {
 
 /// An estimator name that probrl does not know.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
-#[error("unknown estimator `{0}`; known: true, reinforce, rloo, ar, ars, arsm, gumbel-softmax, st-gumbel-softmax, relax")]
+#[error(
+    "unknown estimator `{0}`; known: true, reinforce, rloo, ar, ars, arsm, gumbel-softmax, st-gumbel-softmax, relax"
+)]
 pub struct UnknownEstimator(pub String);
 
 impl FromStr for EstimatorKind {
@@ -135,7 +140,10 @@ pub fn estimate_univariate(
     let c = logits.len();
     check_logits(logits, c)?;
     if rewards.len() != c {
-        return Err(EstimatorError::Shape(format!("{} rewards for {c} logits", rewards.len())));
+        return Err(EstimatorError::Shape(format!(
+            "{} rewards for {c} logits",
+            rewards.len()
+        )));
     }
     check_finite("rewards", rewards)?;
     let reward_of = |a: &[usize]| rewards[a[0]];
@@ -154,9 +162,13 @@ pub fn estimate_univariate(
         EstimatorKind::Rloo => {
             let n = options.rloo_samples;
             if n < 2 {
-                return Err(EstimatorError::Invalid("RLOO needs at least 2 samples".into()));
+                return Err(EstimatorError::Invalid(
+                    "RLOO needs at least 2 samples".into(),
+                ));
             }
-            let actions: Vec<usize> = (0..n).flat_map(|_| sample_actions(logits, c, rng)).collect();
+            let actions: Vec<usize> = (0..n)
+                .flat_map(|_| sample_actions(logits, c, rng))
+                .collect();
             let f: Vec<f64> = actions.iter().map(|&a| rewards[a]).collect();
             Estimate {
                 gradient: rloo_gradient(logits, c, &actions, &f)?,

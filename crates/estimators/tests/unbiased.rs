@@ -9,7 +9,9 @@ use probrl_estimators::arsm::{ArSample, ArsSample, ArsmSample};
 use probrl_estimators::categorical::{softmax_rows, true_gradient_multivariate};
 use probrl_estimators::hierarchical::{StochasticNetwork, hierarchical_arsm};
 use probrl_estimators::reinforce::{reinforce_gradient, rloo_gradient, sample_actions};
-use probrl_estimators::{DirichletNoise, EstimatorKind, EstimatorOptions, Rng, estimate_univariate, true_gradient};
+use probrl_estimators::{
+    DirichletNoise, EstimatorKind, EstimatorOptions, Rng, estimate_univariate, true_gradient,
+};
 
 const Z: f64 = 5.0;
 
@@ -22,7 +24,11 @@ struct Moments {
 
 impl Moments {
     fn new(len: usize) -> Self {
-        Self { n: 0.0, mean: vec![0.0; len], m2: vec![0.0; len] }
+        Self {
+            n: 0.0,
+            mean: vec![0.0; len],
+            m2: vec![0.0; len],
+        }
     }
     fn push(&mut self, x: &[f64]) {
         self.n += 1.0;
@@ -43,7 +49,13 @@ impl Moments {
             .map(|(i, &t)| {
                 let err = (self.mean[i] - t).abs();
                 let se = self.standard_error(i);
-                if err <= 1e-12 * (1.0 + t.abs()) { 0.0 } else if se == 0.0 { f64::INFINITY } else { err / se }
+                if err <= 1e-12 * (1.0 + t.abs()) {
+                    0.0
+                } else if se == 0.0 {
+                    f64::INFINITY
+                } else {
+                    err / se
+                }
             })
             .fold(0.0, f64::max)
     }
@@ -55,8 +67,17 @@ fn random_problem(c: usize, rng: &mut Rng) -> (Vec<f64>, Vec<f64>) {
     (logits, rewards)
 }
 
-fn univariate_z(kind: EstimatorKind, logits: &[f64], rewards: &[f64], samples: usize, rng: &mut Rng) -> f64 {
-    let options = EstimatorOptions { rloo_samples: 3, ..EstimatorOptions::default() };
+fn univariate_z(
+    kind: EstimatorKind,
+    logits: &[f64],
+    rewards: &[f64],
+    samples: usize,
+    rng: &mut Rng,
+) -> f64 {
+    let options = EstimatorOptions {
+        rloo_samples: 3,
+        ..EstimatorOptions::default()
+    };
     let mut moments = Moments::new(logits.len());
     for _ in 0..samples {
         let e = estimate_univariate(kind, logits, rewards, &options, rng).unwrap();
@@ -70,10 +91,19 @@ fn univariate_estimators_are_unbiased() {
     let mut rng = Rng::new(2026);
     for c in [2, 3, 5, 10, 100] {
         let (logits, rewards) = random_problem(c, &mut rng);
-        for kind in [EstimatorKind::Reinforce, EstimatorKind::Rloo, EstimatorKind::Ar, EstimatorKind::Ars, EstimatorKind::Arsm] {
+        for kind in [
+            EstimatorKind::Reinforce,
+            EstimatorKind::Rloo,
+            EstimatorKind::Ar,
+            EstimatorKind::Ars,
+            EstimatorKind::Arsm,
+        ] {
             let samples = if c == 100 { 40_000 } else { 60_000 };
             let z = univariate_z(kind, &logits, &rewards, samples, &mut rng);
-            assert!(z < Z, "{kind} C={c}: mean is {z:.2} standard errors from the true gradient");
+            assert!(
+                z < Z,
+                "{kind} C={c}: mean is {z:.2} standard errors from the true gradient"
+            );
         }
     }
 }
@@ -84,13 +114,27 @@ fn gumbel_softmax_is_visibly_biased_at_high_temperature() {
     let (logits, rewards) = random_problem(5, &mut rng);
     let truth = true_gradient(&logits, &rewards).unwrap();
     let mut moments = Moments::new(5);
-    let options = EstimatorOptions { temperature: 5.0, ..EstimatorOptions::default() };
+    let options = EstimatorOptions {
+        temperature: 5.0,
+        ..EstimatorOptions::default()
+    };
     for _ in 0..50_000 {
-        let e = estimate_univariate(EstimatorKind::GumbelSoftmax, &logits, &rewards, &options, &mut rng).unwrap();
+        let e = estimate_univariate(
+            EstimatorKind::GumbelSoftmax,
+            &logits,
+            &rewards,
+            &options,
+            &mut rng,
+        )
+        .unwrap();
         moments.push(&e.gradient);
     }
     // The relaxation shrinks gradients by roughly 1/τ: far more than 5 standard errors.
-    assert!(moments.max_z(&truth) > 20.0, "bias only {:.1} standard errors", moments.max_z(&truth));
+    assert!(
+        moments.max_z(&truth) > 20.0,
+        "bias only {:.1} standard errors",
+        moments.max_z(&truth)
+    );
 }
 
 #[test]
@@ -102,7 +146,12 @@ fn the_test_has_power_against_a_wrong_estimator() {
     for _ in 0..60_000 {
         let s = ArsmSample::draw(&logits, 5, &mut rng).unwrap();
         let f: Vec<f64> = s.pseudo_actions().map(|a| rewards[a[0]]).collect();
-        let g: Vec<f64> = s.gradient(rewards[s.true_action()[0]], &f).unwrap().iter().map(|x| 2.0 * x).collect();
+        let g: Vec<f64> = s
+            .gradient(rewards[s.true_action()[0]], &f)
+            .unwrap()
+            .iter()
+            .map(|x| 2.0 * x)
+            .collect();
         moments.push(&g);
     }
     assert!(moments.max_z(&true_gradient(&logits, &rewards).unwrap()) > 10.0);
@@ -119,25 +168,42 @@ fn multivariate_estimators_are_unbiased_against_enumeration() {
     let (dims, c) = (3usize, 4usize);
     let mut rng = Rng::new(31);
     let logits: Vec<f64> = (0..dims * c).map(|_| rng.normal()).collect();
-    let table: Vec<f64> = (0..c.pow(dims as u32)).map(|_| rng.normal() * 2.0).collect();
+    let table: Vec<f64> = (0..c.pow(dims as u32))
+        .map(|_| rng.normal() * 2.0)
+        .collect();
     let f = |z: &[usize]| table_reward(z, c, &table);
     let truth = true_gradient_multivariate(&logits, c, f).unwrap();
     let n = 60_000;
-    let mut by_name: Vec<(&str, Moments)> = ["reinforce", "rloo", "ar", "ars", "arsm"].iter().map(|&s| (s, Moments::new(dims * c))).collect();
+    let mut by_name: Vec<(&str, Moments)> = ["reinforce", "rloo", "ar", "ars", "arsm"]
+        .iter()
+        .map(|&s| (s, Moments::new(dims * c)))
+        .collect();
     for _ in 0..n {
         let a = sample_actions(&logits, c, &mut rng);
-        by_name[0].1.push(&reinforce_gradient(&logits, c, &a, f(&a)).unwrap());
-        let actions: Vec<usize> = (0..4).flat_map(|_| sample_actions(&logits, c, &mut rng)).collect();
+        by_name[0]
+            .1
+            .push(&reinforce_gradient(&logits, c, &a, f(&a)).unwrap());
+        let actions: Vec<usize> = (0..4)
+            .flat_map(|_| sample_actions(&logits, c, &mut rng))
+            .collect();
         let rewards: Vec<f64> = actions.chunks(dims).map(f).collect();
-        by_name[1].1.push(&rloo_gradient(&logits, c, &actions, &rewards).unwrap());
+        by_name[1]
+            .1
+            .push(&rloo_gradient(&logits, c, &actions, &rewards).unwrap());
         let ar = ArSample::draw(&logits, c, &mut rng).unwrap();
-        by_name[2].1.push(&ar.gradient(f(ar.true_action())).unwrap());
+        by_name[2]
+            .1
+            .push(&ar.gradient(f(ar.true_action())).unwrap());
         let ars = ArsSample::draw(&logits, c, &mut rng).unwrap();
         let fp: Vec<f64> = ars.pseudo_actions().map(f).collect();
-        by_name[3].1.push(&ars.gradient(f(ars.true_action()), &fp).unwrap());
+        by_name[3]
+            .1
+            .push(&ars.gradient(f(ars.true_action()), &fp).unwrap());
         let arsm = ArsmSample::draw(&logits, c, &mut rng).unwrap();
         let fp: Vec<f64> = arsm.pseudo_actions().map(f).collect();
-        by_name[4].1.push(&arsm.gradient(f(arsm.true_action()), &fp).unwrap());
+        by_name[4]
+            .1
+            .push(&arsm.gradient(f(arsm.true_action()), &fp).unwrap());
     }
     for (name, m) in &by_name {
         let z = m.max_z(&truth);
@@ -160,7 +226,13 @@ const K: usize = 2;
 impl TwoLayer {
     fn layer2_logits(&self, z1: &[usize]) -> Vec<f64> {
         (0..K * C)
-            .map(|row| self.b[row] + z1.iter().enumerate().map(|(k, &c)| self.w[row * K * C + k * C + c]).sum::<f64>())
+            .map(|row| {
+                self.b[row]
+                    + z1.iter()
+                        .enumerate()
+                        .map(|(k, &c)| self.w[row * K * C + k * C + c])
+                        .sum::<f64>()
+            })
             .collect()
     }
     fn reward(&self, z1: &[usize], z2: &[usize]) -> f64 {
@@ -177,9 +249,19 @@ impl StochasticNetwork for TwoLayer {
         C
     }
     fn logits(&mut self, layer: usize, upstream: &[Vec<usize>]) -> Vec<f64> {
-        if layer == 0 { self.theta1.clone() } else { self.layer2_logits(&upstream[0]) }
+        if layer == 0 {
+            self.theta1.clone()
+        } else {
+            self.layer2_logits(&upstream[0])
+        }
     }
-    fn rewards(&mut self, layer: usize, upstream: &[Vec<usize>], candidates: &[usize], rng: &mut Rng) -> Vec<f64> {
+    fn rewards(
+        &mut self,
+        layer: usize,
+        upstream: &[Vec<usize>],
+        candidates: &[usize],
+        rng: &mut Rng,
+    ) -> Vec<f64> {
         candidates
             .chunks(K)
             .map(|z| {
@@ -215,14 +297,17 @@ fn hierarchical_arsm_is_unbiased_for_two_layers() {
         }
         total
     };
-    let true_theta1 = true_gradient_multivariate(&net.theta1, C, |z1| layer2_mean(&net, z1)).unwrap();
+    let true_theta1 =
+        true_gradient_multivariate(&net.theta1, C, |z1| layer2_mean(&net, z1)).unwrap();
     let p1 = softmax_rows(&net.theta1, C);
     let mut true_w = vec![0.0; net.w.len()];
     for a in 0..C {
         for b in 0..C {
             let z1 = [a, b];
             let q1 = p1[a] * p1[C + b];
-            let g2 = true_gradient_multivariate(&net.layer2_logits(&z1), C, |z2| net.reward(&z1, z2)).unwrap();
+            let g2 =
+                true_gradient_multivariate(&net.layer2_logits(&z1), C, |z2| net.reward(&z1, z2))
+                    .unwrap();
             for row in 0..K * C {
                 for (k, &c) in z1.iter().enumerate() {
                     true_w[row * K * C + k * C + c] += q1 * g2[row];
@@ -243,8 +328,16 @@ fn hierarchical_arsm_is_unbiased_for_two_layers() {
         }
         m_w.push(&gw);
     }
-    assert!(m_theta.max_z(&true_theta1) < Z, "layer 1: {:.2} se", m_theta.max_z(&true_theta1));
-    assert!(m_w.max_z(&true_w) < Z, "layer 2 weights: {:.2} se", m_w.max_z(&true_w));
+    assert!(
+        m_theta.max_z(&true_theta1) < Z,
+        "layer 1: {:.2} se",
+        m_theta.max_z(&true_theta1)
+    );
+    assert!(
+        m_w.max_z(&true_w) < Z,
+        "layer 2 weights: {:.2} se",
+        m_w.max_z(&true_w)
+    );
 }
 
 #[test]
@@ -265,12 +358,18 @@ fn ars_and_arsm_reduce_to_arm_for_two_categories() {
         let arsm = ArsmSample::from_noise(&logits, 2, &noise).unwrap();
         let fp: Vec<f64> = arsm.pseudo_actions().map(|a| f[a[0]]).collect();
         let g = arsm.gradient(f[arsm.true_action()[0]], &fp).unwrap();
-        assert!((g[0] - arm).abs() < 1e-12 && (g[1] + arm).abs() < 1e-12, "ARSM {g:?} vs ARM {arm}");
+        assert!(
+            (g[0] - arm).abs() < 1e-12 && (g[1] + arm).abs() < 1e-12,
+            "ARSM {g:?} vs ARM {arm}"
+        );
         for j in 0..2 {
             let ars = ArsSample::from_noise(&logits, 2, &noise, vec![j]).unwrap();
             let fp: Vec<f64> = ars.pseudo_actions().map(|a| f[a[0]]).collect();
             let g = ars.gradient(f[ars.true_action()[0]], &fp).unwrap();
-            assert!((g[0] - arm).abs() < 1e-12 && (g[1] + arm).abs() < 1e-12, "ARS(j={j}) {g:?} vs ARM {arm}");
+            assert!(
+                (g[0] - arm).abs() < 1e-12 && (g[1] + arm).abs() < 1e-12,
+                "ARS(j={j}) {g:?} vs ARM {arm}"
+            );
         }
     }
 }

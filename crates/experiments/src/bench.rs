@@ -54,7 +54,12 @@ impl Default for BenchConfig {
 
 /// One toy step (R = C, learning rate 1): sample, gradient, update. Returns the
 /// number of unique pseudo actions.
-fn toy_step(logits: &mut [f64], rewards: &[f64], naive: bool, rng: &mut Rng) -> Result<usize, ExperimentError> {
+fn toy_step(
+    logits: &mut [f64],
+    rewards: &[f64],
+    naive: bool,
+    rng: &mut Rng,
+) -> Result<usize, ExperimentError> {
     let c = logits.len();
     let (gradient, pseudo) = if naive {
         let noise = DirichletNoise::draw(1, c, rng);
@@ -70,7 +75,12 @@ fn toy_step(logits: &mut [f64], rewards: &[f64], naive: bool, rng: &mut Rng) -> 
     Ok(pseudo)
 }
 
-fn time_toy(c: usize, naive: bool, secs: f64, seed: u64) -> Result<(usize, f64, f64), ExperimentError> {
+fn time_toy(
+    c: usize,
+    naive: bool,
+    secs: f64,
+    seed: u64,
+) -> Result<(usize, f64, f64), ExperimentError> {
     let rewards: Vec<f64> = (1..=c).map(|z| 0.5 + z as f64 / (c * c) as f64).collect();
     let mut logits = vec![0.0; c];
     let mut rng = Rng::new(seed);
@@ -80,7 +90,11 @@ fn time_toy(c: usize, naive: bool, secs: f64, seed: u64) -> Result<(usize, f64, 
         pseudo += toy_step(&mut logits, &rewards, naive, &mut rng)?;
         iters += 1;
     }
-    Ok((iters, start.elapsed().as_secs_f64() / iters as f64, pseudo as f64 / iters as f64))
+    Ok((
+        iters,
+        start.elapsed().as_secs_f64() / iters as f64,
+        pseudo as f64 / iters as f64,
+    ))
 }
 
 /// Runs the benchmark.
@@ -123,8 +137,10 @@ pub fn markdown(rows: &[BenchRow]) -> String {
             r.categories,
             r.arsm_secs_per_iter,
             r.iters,
-            r.naive_secs_per_iter
-                .map_or("skipped".into(), |v| format!("{v:.3e} ({} iters)", r.naive_iters)),
+            r.naive_secs_per_iter.map_or("skipped".into(), |v| format!(
+                "{v:.3e} ({} iters)",
+                r.naive_iters
+            )),
             r.speedup.map_or("–".into(), |v| format!("{v:.0}×")),
             r.mean_pseudo_actions
         ));

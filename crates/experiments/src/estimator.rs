@@ -16,11 +16,20 @@ pub enum UnivariateEstimator {
 
 impl UnivariateEstimator {
     /// Builds estimator `kind` for `categories` categories; `rng` seeds RELAX's network.
-    pub fn new(kind: EstimatorKind, categories: usize, options: EstimatorOptions, rng: &mut Rng) -> Self {
+    pub fn new(
+        kind: EstimatorKind,
+        categories: usize,
+        options: EstimatorOptions,
+        rng: &mut Rng,
+    ) -> Self {
         match kind {
-            EstimatorKind::Relax => {
-                Self::Relax(Box::new(Relax::new(1, categories, &RelaxConfig::default(), rng, &default_device())))
-            }
+            EstimatorKind::Relax => Self::Relax(Box::new(Relax::new(
+                1,
+                categories,
+                &RelaxConfig::default(),
+                rng,
+                &default_device(),
+            ))),
             other => Self::Stateless(other, options),
         }
     }
@@ -34,9 +43,17 @@ impl UnivariateEstimator {
     }
 
     /// One estimate. RELAX also trains its control variate unless `learn` is false.
-    pub fn estimate(&mut self, logits: &[f64], rewards: &[f64], learn: bool, rng: &mut Rng) -> Result<Estimate, ExperimentError> {
+    pub fn estimate(
+        &mut self,
+        logits: &[f64],
+        rewards: &[f64],
+        learn: bool,
+        rng: &mut Rng,
+    ) -> Result<Estimate, ExperimentError> {
         match self {
-            Self::Stateless(kind, options) => Ok(estimate_univariate(*kind, logits, rewards, options, rng)?),
+            Self::Stateless(kind, options) => {
+                Ok(estimate_univariate(*kind, logits, rewards, options, rng)?)
+            }
             Self::Relax(relax) => {
                 if logits.len() != rewards.len() {
                     return Err(probrl_estimators::EstimatorError::Shape(format!(

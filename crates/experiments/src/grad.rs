@@ -42,7 +42,9 @@ pub fn monte_carlo(
     check_logits(logits, logits.len())?;
     check_finite("rewards", rewards)?;
     if samples == 0 {
-        return Err(ExperimentError::Config("--samples must be at least 1".into()));
+        return Err(ExperimentError::Config(
+            "--samples must be at least 1".into(),
+        ));
     }
     let truth = true_gradient(logits, rewards)?;
     let c = logits.len();
@@ -59,8 +61,20 @@ pub fn monte_carlo(
             m2[i] += d * (e.gradient[i] - mean[i]);
         }
     }
-    let variance: Vec<f64> = m2.iter().map(|s| if samples > 1 { s / (samples - 1) as f64 } else { 0.0 }).collect();
-    let standard_error: Vec<f64> = variance.iter().map(|v| (v / samples as f64).sqrt()).collect();
+    let variance: Vec<f64> = m2
+        .iter()
+        .map(|s| {
+            if samples > 1 {
+                s / (samples - 1) as f64
+            } else {
+                0.0
+            }
+        })
+        .collect();
+    let standard_error: Vec<f64> = variance
+        .iter()
+        .map(|v| (v / samples as f64).sqrt())
+        .collect();
     let max_abs_z = (0..c)
         .map(|i| {
             let err = (mean[i] - truth[i]).abs();

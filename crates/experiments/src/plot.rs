@@ -57,7 +57,12 @@ const PALETTE: [RGBColor; 6] = [
 ];
 
 /// Draws `panels` row-major in a `rows × cols` grid to `path` (PNG or SVG by extension).
-pub fn draw_grid(path: &Path, rows: usize, cols: usize, panels: &[Panel]) -> Result<(), ExperimentError> {
+pub fn draw_grid(
+    path: &Path,
+    rows: usize,
+    cols: usize,
+    panels: &[Panel],
+) -> Result<(), ExperimentError> {
     register_font();
     let size = ((cols as u32) * 360, (rows as u32) * 260);
     let err = |e: String| ExperimentError::Plot {
@@ -112,7 +117,13 @@ fn draw_panel<DB: DrawingBackend>(
     area: &DrawingArea<DB, Shift>,
     panel: &Panel,
 ) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
-    let transform = |y: f64| if panel.log_y { if y > 0.0 { Some(y.log10()) } else { None } } else { Some(y) };
+    let transform = |y: f64| {
+        if panel.log_y {
+            if y > 0.0 { Some(y.log10()) } else { None }
+        } else {
+            Some(y)
+        }
+    };
     let lines: Vec<(String, Vec<(f64, f64)>)> = panel
         .series
         .iter()
@@ -126,7 +137,12 @@ fn draw_panel<DB: DrawingBackend>(
         })
         .collect();
     let all = lines.iter().flat_map(|(_, p)| p.iter());
-    let (mut x0, mut x1, mut y0, mut y1) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
+    let (mut x0, mut x1, mut y0, mut y1) = (
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+    );
     for &(x, y) in all {
         x0 = x0.min(x);
         x1 = x1.max(x);
@@ -143,9 +159,17 @@ fn draw_panel<DB: DrawingBackend>(
     if x1 <= x0 {
         x1 = x0 + 1.0;
     }
-    let pad = if y1 > y0 { 0.05 * (y1 - y0) } else { 0.5 * y0.abs().max(1e-3) };
+    let pad = if y1 > y0 {
+        0.05 * (y1 - y0)
+    } else {
+        0.5 * y0.abs().max(1e-3)
+    };
     let (y0, y1) = (y0 - pad, y1 + pad);
-    let y_label = if panel.log_y { format!("log10 {}", panel.y_label) } else { panel.y_label.clone() };
+    let y_label = if panel.log_y {
+        format!("log10 {}", panel.y_label)
+    } else {
+        panel.y_label.clone()
+    };
     let mut chart = ChartBuilder::on(area)
         .caption(&panel.title, ("sans-serif", 15))
         .margin(8)
@@ -163,14 +187,21 @@ fn draw_panel<DB: DrawingBackend>(
         .label_style(("sans-serif", 11))
         .draw()?;
     if let Some(r) = panel.reference.and_then(transform) {
-        chart.draw_series(DashedLineSeries::new(vec![(x0, r), (x1, r)], 6, 4, BLACK.stroke_width(1)))?;
+        chart.draw_series(DashedLineSeries::new(
+            vec![(x0, r), (x1, r)],
+            6,
+            4,
+            BLACK.stroke_width(1),
+        ))?;
     }
     for (i, (label, pts)) in lines.into_iter().enumerate() {
         let color = PALETTE[i % PALETTE.len()];
         chart
             .draw_series(LineSeries::new(pts, color.stroke_width(1)))?
             .label(label)
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 14, y)], color.stroke_width(2)));
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 14, y)], color.stroke_width(2))
+            });
     }
     if panel.series.len() > 1 {
         chart

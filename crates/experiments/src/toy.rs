@@ -80,7 +80,9 @@ impl ToyConfig {
     /// f(c) for the 0-based category c (z = c + 1).
     pub fn rewards(&self) -> Vec<f64> {
         let scale = self.categories as f64 * self.r;
-        (1..=self.categories).map(|z| 0.5 + z as f64 / scale).collect()
+        (1..=self.categories)
+            .map(|z| 0.5 + z as f64 / scale)
+            .collect()
     }
 }
 
@@ -115,7 +117,10 @@ impl ToyRun {
 }
 
 fn stream_of(kind: EstimatorKind) -> u64 {
-    EstimatorKind::ALL.iter().position(|&k| k == kind).unwrap_or(0) as u64
+    EstimatorKind::ALL
+        .iter()
+        .position(|&k| k == kind)
+        .unwrap_or(0) as u64
 }
 
 /// Mean over categories of the per-category sample variance of `n` fresh estimates.
@@ -176,13 +181,20 @@ pub fn run_one(config: &ToyConfig, kind: EstimatorKind) -> Result<ToyRun, Experi
             )));
         }
         let p = softmax(&logits);
-        run.expected_reward.push(p.iter().zip(&rewards).map(|(p, f)| p * f).sum());
+        run.expected_reward
+            .push(p.iter().zip(&rewards).map(|(p, f)| p * f).sum());
         run.grad_first.push(estimate.gradient[0]);
         run.grad_last.push(estimate.gradient[c - 1]);
         run.prob_first.push(p[0]);
         run.prob_last.push(p[c - 1]);
         if config.variance_every > 0 && iter % config.variance_every == 0 {
-            let v = gradient_variance(&mut estimator, &logits, &rewards, config.variance_samples, &mut diagnostics_rng)?;
+            let v = gradient_variance(
+                &mut estimator,
+                &logits,
+                &rewards,
+                config.variance_samples,
+                &mut diagnostics_rng,
+            )?;
             run.variance.push((iter, v));
         }
     }
@@ -193,7 +205,11 @@ pub fn run_one(config: &ToyConfig, kind: EstimatorKind) -> Result<ToyRun, Experi
 
 /// Runs every configured estimator, one after another (so timings do not compete).
 pub fn run(config: &ToyConfig) -> Result<Vec<ToyRun>, ExperimentError> {
-    config.estimators.iter().map(|&k| run_one(config, k)).collect()
+    config
+        .estimators
+        .iter()
+        .map(|&k| run_one(config, k))
+        .collect()
 }
 
 /// Files written by [`write_outputs`].
@@ -210,12 +226,17 @@ pub struct ToyOutputs {
 }
 
 /// Writes `toy.csv`, `variance.csv`, `toy.png` and `toy.svg` into `dir`.
-pub fn write_outputs(config: &ToyConfig, runs: &[ToyRun], dir: &Path) -> Result<ToyOutputs, ExperimentError> {
+pub fn write_outputs(
+    config: &ToyConfig,
+    runs: &[ToyRun],
+    dir: &Path,
+) -> Result<ToyOutputs, ExperimentError> {
     std::fs::create_dir_all(dir).map_err(|source| ExperimentError::Io {
         path: dir.display().to_string(),
         source,
     })?;
-    let mut trace = String::from("estimator,iter,expected_reward,grad_first,grad_last,prob_first,prob_last\n");
+    let mut trace =
+        String::from("estimator,iter,expected_reward,grad_first,grad_last,prob_first,prob_last\n");
     let mut variance = String::from("estimator,iter,gradient_variance\n");
     for run in runs {
         for i in 0..run.expected_reward.len() {

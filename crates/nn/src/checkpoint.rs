@@ -22,7 +22,9 @@ pub fn save_atomic<M: Module>(module: M, path: &Path) -> Result<(), NnError> {
         .to_string_lossy()
         .to_string();
     let temp = path.with_file_name(format!(".{file_name}.{}.tmp", std::process::id()));
-    module.save_file(&temp).map_err(|e| checkpoint_error(&temp, format!("{e:?}")))?;
+    module
+        .save_file(&temp)
+        .map_err(|e| checkpoint_error(&temp, format!("{e:?}")))?;
     std::fs::rename(&temp, path).map_err(|e| {
         let _ = std::fs::remove_file(&temp);
         checkpoint_error(path, e)
@@ -34,5 +36,7 @@ pub fn load<M: Module>(module: M, path: &Path) -> Result<M, NnError> {
     if !path.exists() {
         return Err(checkpoint_error(path, "no such file"));
     }
-    module.try_load_file(path).map_err(|e| checkpoint_error(path, format!("{e:?}")))
+    module
+        .try_load_file(path)
+        .map_err(|e| checkpoint_error(path, format!("{e:?}")))
 }

@@ -24,6 +24,9 @@ pub fn device_from_name(name: &str) -> Result<Device, NnError> {
             name.to_string(),
             format!("rebuild with `--features {name}`"),
         )),
-        other => Err(NnError::Device(other.to_string(), "known devices: cpu, cuda, wgpu".into())),
+        other => Err(NnError::Device(
+            other.to_string(),
+            "known devices: cpu, cuda, wgpu".into(),
+        )),
     }
 }

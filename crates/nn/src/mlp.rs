@@ -36,7 +36,11 @@ impl Activation {
 
     /// Applies the activation to pre-activation `x` and pushes the tangent `dx` through
     /// it: returns (act(x), act'(x) ⊙ dx).
-    pub fn forward_with_tangent<const D: usize>(self, x: Tensor<D>, dx: Tensor<D>) -> (Tensor<D>, Tensor<D>) {
+    pub fn forward_with_tangent<const D: usize>(
+        self,
+        x: Tensor<D>,
+        dx: Tensor<D>,
+    ) -> (Tensor<D>, Tensor<D>) {
         match self {
             Activation::Relu => {
                 let mask = x.clone().greater_elem(0.0).float();
@@ -101,10 +105,16 @@ impl MlpConfig {
                 let (fan_in, fan_out) = (w[0], w[1]);
                 let bound = 1.0 / (fan_in as f64).sqrt();
                 let mut draw = |n: usize| -> Vec<f32> {
-                    (0..n).map(|_| ((2.0 * rng.uniform() - 1.0) * bound) as f32).collect()
+                    (0..n)
+                        .map(|_| ((2.0 * rng.uniform() - 1.0) * bound) as f32)
+                        .collect()
                 };
-                let weight = Tensor::<2>::from_data(TensorData::new(draw(fan_in * fan_out), [fan_in, fan_out]), device);
-                let bias = Tensor::<1>::from_data(TensorData::new(draw(fan_out), [fan_out]), device);
+                let weight = Tensor::<2>::from_data(
+                    TensorData::new(draw(fan_in * fan_out), [fan_in, fan_out]),
+                    device,
+                );
+                let bias =
+                    Tensor::<1>::from_data(TensorData::new(draw(fan_out), [fan_out]), device);
                 Linear {
                     weight: Param::from_tensor(weight),
                     bias: Some(Param::from_tensor(bias)),
@@ -144,7 +154,11 @@ impl Mlp {
 
     /// Forward pass with a tangent: returns (f(x), J_f(x)·dx) for `x`, `dx` of shape
     /// `[batch, input]`. Both outputs are differentiable in the weights.
-    pub fn forward_with_tangent(&self, input: Tensor<2>, tangent: Tensor<2>) -> (Tensor<2>, Tensor<2>) {
+    pub fn forward_with_tangent(
+        &self,
+        input: Tensor<2>,
+        tangent: Tensor<2>,
+    ) -> (Tensor<2>, Tensor<2>) {
         let last = self.layers.len() - 1;
         let (mut x, mut dx) = (input, tangent);
         for (i, layer) in self.layers.iter().enumerate() {

@@ -13,9 +13,9 @@
 //! ∂/∂ρ (vᵀĝ) = ∂/∂ρ [−c_ρ(z̃)(vᵀs) + ⟨∇c_ρ(z), J_z v⟩ − ⟨∇c_ρ(z̃), J_z̃ v⟩] at v = ĝ.
 
 use burn::tensor::{Device, Tensor};
+use probrl_estimators::Rng;
 use probrl_estimators::categorical::{argmax, softmax_rows};
 use probrl_estimators::error::{check_finite, check_logits};
-use probrl_estimators::Rng;
 
 use crate::error::NnError;
 use crate::mlp::{Activation, Mlp, MlpConfig};
@@ -63,7 +63,13 @@ pub struct RelaxEstimate {
 
 impl Relax {
     /// A RELAX estimator for `dims × categories` logits.
-    pub fn new(dims: usize, categories: usize, config: &RelaxConfig, rng: &mut Rng, device: &Device) -> Self {
+    pub fn new(
+        dims: usize,
+        categories: usize,
+        config: &RelaxConfig,
+        rng: &mut Rng,
+        device: &Device,
+    ) -> Self {
         let control = MlpConfig::new(dims * categories, &config.hidden, 1)
             .with_activation(Activation::Tanh)
             .init(rng, device);
@@ -79,7 +85,9 @@ impl Relax {
 
     /// The control-variate network.
     pub fn control_variate(&self) -> &Mlp {
-        self.control.as_ref().expect("control variate present between calls")
+        self.control
+            .as_ref()
+            .expect("control variate present between calls")
     }
 
     /// Whether [`Relax::estimate`] trains the control variate (on by default); turn it
@@ -135,7 +143,10 @@ impl Relax {
         check_finite("reward", &[reward])?;
 
         // c(z), c(z̃) and their input gradients in one backward pass.
-        let control = self.control.take().expect("control variate present between calls");
+        let control = self
+            .control
+            .take()
+            .expect("control variate present between calls");
         let z_leaf = matrix(&z, 1, n, &self.device).require_grad();
         let zt_leaf = matrix(&z_tilde, 1, n, &self.device).require_grad();
         let c_z = control.forward(z_leaf.clone());
@@ -152,7 +163,9 @@ impl Relax {
             }
             _ => {
                 self.control = Some(control);
-                return Err(NnError::NonFinite("no input gradient of the control variate".into()));
+                return Err(NnError::NonFinite(
+                    "no input gradient of the control variate".into(),
+                ));
             }
         };
 
@@ -197,9 +210,14 @@ impl Relax {
                 dir_zt[i] = kappa[i] * (gradient[i] - pv);
             }
         }
-        let (_, jvp_z) = control.forward_with_tangent(matrix(&z, 1, n, &self.device), matrix(&dir_z, 1, n, &self.device));
-        let (c_zt, jvp_zt) =
-            control.forward_with_tangent(matrix(&z_tilde, 1, n, &self.device), matrix(&dir_zt, 1, n, &self.device));
+        let (_, jvp_z) = control.forward_with_tangent(
+            matrix(&z, 1, n, &self.device),
+            matrix(&dir_z, 1, n, &self.device),
+        );
+        let (c_zt, jvp_zt) = control.forward_with_tangent(
+            matrix(&z_tilde, 1, n, &self.device),
+            matrix(&dir_zt, 1, n, &self.device),
+        );
         let loss: Tensor<1> = c_zt.mul_scalar(-score_dot).add(jvp_z).sub(jvp_zt).sum();
         self.control = Some(self.optimizer.minimize(control, loss));
         Ok(RelaxEstimate {

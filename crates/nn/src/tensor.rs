@@ -6,7 +6,12 @@ use crate::error::NnError;
 
 /// A `[rows, cols]` tensor from row-major `f64` values.
 pub fn matrix(values: &[f64], rows: usize, cols: usize, device: &Device) -> Tensor<2> {
-    assert_eq!(values.len(), rows * cols, "matrix: {} values for {rows}x{cols}", values.len());
+    assert_eq!(
+        values.len(),
+        rows * cols,
+        "matrix: {} values for {rows}x{cols}",
+        values.len()
+    );
     let data: Vec<f32> = values.iter().map(|&v| v as f32).collect();
     Tensor::from_data(TensorData::new(data, [rows, cols]), device)
 }

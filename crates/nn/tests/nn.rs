@@ -10,12 +10,20 @@ use probrl_nn::{Relax, RelaxConfig, checkpoint, surrogate_loss};
 #[test]
 fn tangent_matches_finite_differences() {
     let device = default_device();
-    for activation in [Activation::Tanh, Activation::Relu, Activation::LeakyRelu(0.2), Activation::Identity] {
+    for activation in [
+        Activation::Tanh,
+        Activation::Relu,
+        Activation::LeakyRelu(0.2),
+        Activation::Identity,
+    ] {
         let mut rng = Rng::new(1);
-        let net = MlpConfig::new(5, &[8, 6], 2).with_activation(activation).init(&mut rng, &device);
+        let net = MlpConfig::new(5, &[8, 6], 2)
+            .with_activation(activation)
+            .init(&mut rng, &device);
         let x: Vec<f64> = (0..5).map(|_| rng.normal()).collect();
         let d: Vec<f64> = (0..5).map(|_| rng.normal()).collect();
-        let (_, jvp) = net.forward_with_tangent(matrix(&x, 1, 5, &device), matrix(&d, 1, 5, &device));
+        let (_, jvp) =
+            net.forward_with_tangent(matrix(&x, 1, 5, &device), matrix(&d, 1, 5, &device));
         let jvp = to_f64(jvp, "jvp").unwrap();
         let eps = 1e-2;
         let shifted = |s: f64| {
@@ -26,7 +34,11 @@ fn tangent_matches_finite_differences() {
         for i in 0..2 {
             let fd = (up[i] - down[i]) / (2.0 * eps);
             // f32 arithmetic and O(eps²) truncation (ReLU kinks are a.s. not crossed).
-            assert!((fd - jvp[i]).abs() < 2e-3 * (1.0 + fd.abs()), "{activation:?}: fd {fd} vs jvp {}", jvp[i]);
+            assert!(
+                (fd - jvp[i]).abs() < 2e-3 * (1.0 + fd.abs()),
+                "{activation:?}: fd {fd} vs jvp {}",
+                jvp[i]
+            );
         }
     }
 }
@@ -77,7 +89,9 @@ fn relax_is_unbiased_while_its_control_variate_learns() {
     let mut sum = [0.0; 4];
     let mut sum_sq = [0.0; 4];
     for _ in 0..n {
-        let e = relax.estimate(&logits, |b| rewards[b[0]], &mut rng).unwrap();
+        let e = relax
+            .estimate(&logits, |b| rewards[b[0]], &mut rng)
+            .unwrap();
         for c in 0..4 {
             sum[c] += e.gradient[c];
             sum_sq[c] += e.gradient[c] * e.gradient[c];
@@ -88,6 +102,10 @@ fn relax_is_unbiased_while_its_control_variate_learns() {
         let mean = sum[c] / n as f64;
         let var = sum_sq[c] / n as f64 - mean * mean;
         let se = (var / n as f64).sqrt();
-        assert!((mean - truth[c]).abs() < 5.0 * se, "c={c}: mean {mean} truth {} se {se}", truth[c]);
+        assert!(
+            (mean - truth[c]).abs() < 5.0 * se,
+            "c={c}: mean {mean} truth {} se {se}",
+            truth[c]
+        );
     }
 }
