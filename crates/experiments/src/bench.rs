@@ -14,7 +14,7 @@ use crate::ExperimentError;
 pub struct BenchRow {
     /// Categories C.
     pub categories: usize,
-    /// Toy iterations timed with the fast path.
+    /// Toy iterations from φ = 0 timed with both paths.
     pub iters: usize,
     /// Seconds per iteration, fast path.
     pub arsm_secs_per_iter: f64,
@@ -75,9 +75,13 @@ fn toy_step(
     Ok(pseudo)
 }
 
+/// Runs toy iterations from φ = 0: a fixed count when `iters` is given, else as many as
+/// fit in `secs` (at least 3). Returns (iterations, seconds per iteration, mean unique
+/// pseudo actions per iteration).
 fn time_toy(
     c: usize,
     naive: bool,
+    iters: Option<usize>,
     secs: f64,
     seed: u64,
 ) -> Result<(usize, f64, f64), ExperimentError> {
@@ -85,19 +89,41 @@ fn time_toy(
     let mut logits = vec![0.0; c];
     let mut rng = Rng::new(seed);
     let start = Instant::now();
-    let (mut iters, mut pseudo) = (0usize, 0usize);
-    while iters < 3 || (start.elapsed().as_secs_f64() < secs && iters < 1_000_000) {
+    let (mut done, mut pseudo) = (0usize, 0usize);
+    loop {
+        let more = match iters {
+            Some(n) => done < n,
+            None => done < 3 || (start.elapsed().as_secs_f64() < secs && done < 1_000_000),
+        };
+        if !more {
+            break;
+        }
         pseudo += toy_step(&mut logits, &rewards, naive, &mut rng)?;
-        iters += 1;
+        done += 1;
     }
     Ok((
-        iters,
-        start.elapsed().as_secs_f64() / iters as f64,
-        pseudo as f64 / iters as f64,
+        done,
+        start.elapsed().as_secs_f64() / done as f64,
+        pseudo as f64 / done as f64,
     ))
 }
 
-/// Runs the benchmark.
+/// Times the fast path over exactly `iters` iterations from φ = 0 (the same trajectory
+/// prefix as the naive path), repeated until `secs` have passed; the best repeat counts.
+fn time_fast(c: usize, iters: usize, secs: f64, seed: u64) -> Result<(f64, f64), ExperimentError> {
+    let start = Instant::now();
+    let mut best = f64::INFINITY;
+    let mut pseudo = 0.0;
+    while best.is_infinite() || start.elapsed().as_secs_f64() < secs {
+        let (_, per_iter, p) = time_toy(c, false, Some(iters), secs, seed)?;
+        best = best.min(per_iter);
+        pseudo = p;
+    }
+    Ok((best, pseudo))
+}
+
+/// Runs the benchmark: for each C the naive path runs as many toy iterations as fit in
+/// the budget, then the fast path is timed over the same iterations.
 pub fn run(config: &BenchConfig) -> Result<Vec<BenchRow>, ExperimentError> {
     if config.categories.iter().any(|&c| c < 2) {
         return Err(ExperimentError::Config("every C must be at least 2".into()));
@@ -106,13 +132,16 @@ pub fn run(config: &BenchConfig) -> Result<Vec<BenchRow>, ExperimentError> {
         .categories
         .iter()
         .map(|&c| {
-            let (iters, fast, pseudo) = time_toy(c, false, config.secs, config.seed)?;
             let naive = if c <= config.naive_max_categories {
-                // The naive path at C = 100,000 takes seconds per iteration: 3 iterations.
-                Some(time_toy(c, true, config.secs, config.seed)?)
+                Some(time_toy(c, true, None, config.secs, config.seed)?)
             } else {
                 None
             };
+            let iters = match naive {
+                Some((n, _, _)) => n,
+                None => time_toy(c, false, None, config.secs, config.seed)?.0,
+            };
+            let (fast, pseudo) = time_fast(c, iters, config.secs, config.seed)?;
             Ok(BenchRow {
                 categories: c,
                 iters,
@@ -129,19 +158,17 @@ pub fn run(config: &BenchConfig) -> Result<Vec<BenchRow>, ExperimentError> {
 /// The rows as a Markdown table.
 pub fn markdown(rows: &[BenchRow]) -> String {
     let mut s = String::from(
-        "| C | ARSM (fast) s/iter | naive O(C²) s/iter | speedup | unique pseudo actions/iter |\n|---:|---:|---:|---:|---:|\n",
+        "| C | toy iterations timed | ARSM (fast) s/iter | naive O(C²) s/iter | speedup | unique pseudo actions/iter |\n|---:|---:|---:|---:|---:|---:|\n",
     );
     for r in rows {
         s.push_str(&format!(
-            "| {} | {:.3e} ({} iters) | {} | {} | {:.1} |\n",
+            "| {} | {} | {:.3e} | {} | {} | {:.1} |\n",
             r.categories,
-            r.arsm_secs_per_iter,
             r.iters,
-            r.naive_secs_per_iter.map_or("skipped".into(), |v| format!(
-                "{v:.3e} ({} iters)",
-                r.naive_iters
-            )),
-            r.speedup.map_or("–".into(), |v| format!("{v:.0}×")),
+            r.arsm_secs_per_iter,
+            r.naive_secs_per_iter
+                .map_or("skipped".into(), |v| format!("{v:.3e}")),
+            r.speedup.map_or("–".into(), |v| format!("{v:.1}×")),
             r.mean_pseudo_actions
         ));
     }

@@ -101,6 +101,8 @@ pub struct ToyRun {
     pub prob_first: Vec<f64>,
     /// σ(φ)_C after each step.
     pub prob_last: Vec<f64>,
+    /// Reward evaluations of each step (1 + unique pseudo actions for AR/ARS/ARSM).
+    pub reward_calls: Vec<usize>,
     /// (iteration, gradient variance averaged over categories).
     pub variance: Vec<(usize, f64)>,
     /// Mean wall time of one gradient step (sample, estimate, update), seconds.
@@ -160,6 +162,7 @@ pub fn run_one(config: &ToyConfig, kind: EstimatorKind) -> Result<ToyRun, Experi
         grad_last: Vec::with_capacity(config.iters),
         prob_first: Vec::with_capacity(config.iters),
         prob_last: Vec::with_capacity(config.iters),
+        reward_calls: Vec::with_capacity(config.iters),
         variance: Vec::new(),
         secs_per_iter: 0.0,
         mean_evaluations: 0.0,
@@ -187,6 +190,7 @@ pub fn run_one(config: &ToyConfig, kind: EstimatorKind) -> Result<ToyRun, Experi
         run.grad_last.push(estimate.gradient[c - 1]);
         run.prob_first.push(p[0]);
         run.prob_last.push(p[c - 1]);
+        run.reward_calls.push(estimate.evaluations);
         if config.variance_every > 0 && iter % config.variance_every == 0 {
             let v = gradient_variance(
                 &mut estimator,
@@ -235,20 +239,22 @@ pub fn write_outputs(
         path: dir.display().to_string(),
         source,
     })?;
-    let mut trace =
-        String::from("estimator,iter,expected_reward,grad_first,grad_last,prob_first,prob_last\n");
+    let mut trace = String::from(
+        "estimator,iter,expected_reward,grad_first,grad_last,prob_first,prob_last,reward_calls\n",
+    );
     let mut variance = String::from("estimator,iter,gradient_variance\n");
     for run in runs {
         for i in 0..run.expected_reward.len() {
             trace.push_str(&format!(
-                "{},{},{},{},{},{},{}\n",
+                "{},{},{},{},{},{},{},{}\n",
                 run.estimator,
                 i + 1,
                 run.expected_reward[i],
                 run.grad_first[i],
                 run.grad_last[i],
                 run.prob_first[i],
-                run.prob_last[i]
+                run.prob_last[i],
+                run.reward_calls[i]
             ));
         }
         for (iter, v) in &run.variance {
