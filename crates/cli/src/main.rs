@@ -36,7 +36,7 @@ enum Command {
 #[derive(Args)]
 struct EstimatorSettings {
     /// Gumbel-Softmax temperature (the authors used 0.2 on the toy).
-    #[arg(long, default_value_t = 0.2)]
+    #[arg(long, default_value_t = 0.2, allow_hyphen_values = true)]
     temperature: f64,
     /// Samples per RLOO estimate (at least 2).
     #[arg(long, default_value_t = 2)]
@@ -94,7 +94,7 @@ struct ToyArgs {
     #[arg(long, default_value_t = 30)]
     categories: usize,
     /// Difficulty R in f(z) = 0.5 + z/(C·R).
-    #[arg(long, default_value_t = 30.0)]
+    #[arg(long, default_value_t = 30.0, allow_hyphen_values = true)]
     r: f64,
     /// Gradient steps.
     #[arg(long, default_value_t = 5000)]

@@ -41,7 +41,7 @@ pub fn check_logits(logits: &[f64], categories: usize) -> Result<usize, Estimato
     if categories < 2 {
         return Err(EstimatorError::TooFewCategories(categories));
     }
-    if logits.is_empty() || logits.len() % categories != 0 {
+    if logits.is_empty() || !logits.len().is_multiple_of(categories) {
         return Err(EstimatorError::Shape(format!(
             "{} logits is not a positive multiple of {categories} categories",
             logits.len()

@@ -172,23 +172,21 @@ impl Relax {
         // ĝ row by row: ∂z/∂φ_c = e_c − p_c·1 and ∂z̃_i/∂φ_c = κ_i (δ_ic − p_c).
         let mut gradient = vec![0.0; n];
         let mut score_dot = 0.0; // vᵀs, needed below with v = ĝ
-        for k in 0..k_dims {
+        for (k, &b) in action.iter().enumerate() {
             let row = k * c..(k + 1) * c;
             let sum_gz: f64 = grad_z[row.clone()].iter().sum();
             let sum_kgzt: f64 = row.clone().map(|i| kappa[i] * grad_zt[i]).sum();
-            for i in row.clone() {
-                let score = if i - k * c == action[k] { 1.0 } else { 0.0 } - p[i];
+            for i in row {
+                let score = if i - k * c == b { 1.0 } else { 0.0 } - p[i];
                 let dcz = grad_z[i] - p[i] * sum_gz;
                 let dczt = kappa[i] * grad_zt[i] - p[i] * sum_kgzt;
                 gradient[i] = (reward - c_zt_value) * score + dcz - dczt;
-            }
-        }
-        check_finite("RELAX gradient", &gradient).map_err(NnError::from)?;
-        for k in 0..k_dims {
-            for i in k * c..(k + 1) * c {
-                let score = if i - k * c == action[k] { 1.0 } else { 0.0 } - p[i];
                 score_dot += gradient[i] * score;
             }
+        }
+        if let Err(e) = check_finite("RELAX gradient", &gradient) {
+            self.control = Some(control);
+            return Err(e.into());
         }
 
         if !self.learning {
