@@ -160,106 +160,41 @@ fn every_estimator_name_runs() {
 
 #[test]
 fn bad_input_is_a_clear_error_not_a_panic() {
-    let cases: &[(&[&str], &str)] = &[
+    let cases = [
         (
-            &[
-                "grad",
-                "--estimator",
-                "nope",
-                "--logits",
-                "1,2",
-                "--rewards",
-                "1,2",
-            ],
+            "grad --estimator nope --logits 1,2 --rewards 1,2",
             "unknown estimator",
         ),
+        ("grad --estimator arsm --logits 1 --rewards 1", "at least 2"),
         (
-            &[
-                "grad",
-                "--estimator",
-                "arsm",
-                "--logits",
-                "1",
-                "--rewards",
-                "1",
-            ],
-            "at least 2",
-        ),
-        (
-            &[
-                "grad",
-                "--estimator",
-                "arsm",
-                "--logits",
-                "1,2,3",
-                "--rewards",
-                "1,2",
-            ],
+            "grad --estimator arsm --logits 1,2,3 --rewards 1,2",
             "--rewards has 2",
         ),
         (
-            &[
-                "grad",
-                "--estimator",
-                "arsm",
-                "--logits",
-                "1,NaN",
-                "--rewards",
-                "1,2",
-            ],
+            "grad --estimator arsm --logits 1,NaN --rewards 1,2",
             "finite",
         ),
         (
-            &[
-                "grad",
-                "--estimator",
-                "arsm",
-                "--logits",
-                "1,2",
-                "--rewards",
-                "1,inf",
-            ],
+            "grad --estimator arsm --logits 1,2 --rewards 1,inf",
             "finite",
         ),
         (
-            &[
-                "grad",
-                "--estimator",
-                "arsm",
-                "--logits",
-                "1,2",
-                "--rewards",
-                "1,2",
-                "--samples",
-                "0",
-            ],
+            "grad --estimator arsm --logits 1,2 --rewards 1,2 --samples 0",
             "at least 1",
         ),
         (
-            &[
-                "grad",
-                "--estimator",
-                "gumbel-softmax",
-                "--logits",
-                "1,2",
-                "--rewards",
-                "1,2",
-                "--temperature",
-                "0",
-            ],
+            "grad --estimator gumbel-softmax --logits 1,2 --rewards 1,2 --temperature 0",
             "temperature",
         ),
-        (&["toy", "--categories", "1"], "at least 2"),
-        (
-            &["toy", "--estimator", "arsm,bogus", "--iters", "10"],
-            "unknown estimator",
-        ),
-        (&["toy", "--iters", "0"], "at least 1"),
-        (&["toy", "--r", "-3"], "positive"),
-        (&["bench", "--categories", "1"], "at least 2"),
+        ("toy --categories 1", "at least 2"),
+        ("toy --estimator arsm,bogus --iters 10", "unknown estimator"),
+        ("toy --iters 0", "at least 1"),
+        ("toy --r -3", "positive"),
+        ("bench --categories 1", "at least 2"),
     ];
-    for (args, message) in cases {
-        let out = probrl(args);
+    for (command, message) in cases {
+        let args: Vec<&str> = command.split_whitespace().collect();
+        let out = probrl(&args);
         let stderr = String::from_utf8_lossy(&out.stderr);
         assert_eq!(out.status.code(), Some(1), "{args:?}: {stderr}");
         assert!(

@@ -55,18 +55,85 @@ fn check_rewards(
     check_finite("pseudo-action rewards", pseudo_rewards)
 }
 
-/// Flattened list of action vectors with deduplication.
-#[derive(Debug, Default, Clone)]
-struct UniqueActions {
-    flat: Vec<usize>,
+/// The actions an estimator needs rewards for: the true action vector z and the
+/// unique pseudo action vectors that differ from it, in a fixed order.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct ActionSet {
+    dims: usize,
+    true_action: Vec<usize>,
+    pseudo: Vec<usize>,
+}
+
+impl ActionSet {
+    /// The number of categorical variables K.
+    pub fn dims(&self) -> usize {
+        self.dims
+    }
+
+    /// The true action vector z (length K).
+    pub fn true_action(&self) -> &[usize] {
+        &self.true_action
+    }
+
+    /// How many unique pseudo action vectors differ from z.
+    pub fn len(&self) -> usize {
+        self.pseudo.len() / self.dims
+    }
+
+    /// Whether every swap leaves z unchanged (then the gradient is zero).
+    pub fn is_empty(&self) -> bool {
+        self.pseudo.is_empty()
+    }
+
+    /// The `i`-th unique pseudo action vector.
+    pub fn pseudo_action(&self, i: usize) -> &[usize] {
+        &self.pseudo[i * self.dims..(i + 1) * self.dims]
+    }
+
+    /// Iterator over the unique pseudo action vectors.
+    pub fn pseudo_actions(&self) -> impl ExactSizeIterator<Item = &[usize]> {
+        self.pseudo.chunks_exact(self.dims)
+    }
+
+    /// All unique pseudo action vectors, flattened (`len × K`).
+    pub fn pseudo_actions_flat(&self) -> &[usize] {
+        &self.pseudo
+    }
+
+    /// z followed by every pseudo action, flattened (`(1 + len) × K`): one batch to
+    /// evaluate, whose first reward is f(z).
+    pub fn batch(&self) -> Vec<usize> {
+        let mut batch = self.true_action.clone();
+        batch.extend_from_slice(&self.pseudo);
+        batch
+    }
+}
+
+/// Builds an [`ActionSet`], deduplicating pseudo action vectors.
+#[derive(Debug)]
+struct ActionSetBuilder {
+    set: ActionSet,
     index: HashMap<Vec<usize>, u32>,
 }
 
-impl UniqueActions {
+impl ActionSetBuilder {
+    fn new(true_action: Vec<usize>) -> Self {
+        Self {
+            set: ActionSet {
+                dims: true_action.len(),
+                true_action,
+                pseudo: Vec::new(),
+            },
+            index: HashMap::new(),
+        }
+    }
+
+    /// The index of `action` among the unique pseudo actions (added if new).
     fn insert(&mut self, action: Vec<usize>) -> u32 {
         let next = self.index.len() as u32;
+        let pseudo = &mut self.set.pseudo;
         *self.index.entry(action).or_insert_with_key(|a| {
-            self.flat.extend_from_slice(a);
+            pseudo.extend_from_slice(a);
             next
         })
     }
@@ -76,9 +143,7 @@ impl UniqueActions {
 #[derive(Clone, Debug)]
 pub struct ArsmSample {
     categories: usize,
-    dims: usize,
-    true_action: Vec<usize>,
-    pseudo: Vec<usize>,
+    actions: ActionSet,
     swaps: Vec<Swap>,
     /// w_kj = 1/C − π_kj.
     weights: Vec<f64>,
@@ -102,15 +167,13 @@ impl ArsmSample {
         let dims = check_logits(logits, categories)?;
         check_noise(noise, dims, categories)?;
         let mut scratch = SwapScratch::default();
-        let mut true_action = Vec::with_capacity(dims);
         let mut distinct_per_dim = Vec::with_capacity(dims);
         let mut seen = vec![u32::MAX; categories];
         let mut swaps = Vec::new();
-        let mut pseudo = Vec::new();
-        if dims == 1 {
+        let actions = if dims == 1 {
             // Univariate: pseudo actions are categories; deduplicate with a dense map.
+            let mut pseudo = Vec::new();
             let ctx = SwapContext::new(noise.log_noise(0), logits);
-            true_action.push(ctx.true_action());
             for_each_changing_swap(&ctx, &mut scratch, |c, j, p| {
                 if seen[p] == u32::MAX {
                     seen[p] = pseudo.len() as u32;
@@ -123,7 +186,13 @@ impl ArsmSample {
                 });
             });
             distinct_per_dim.push(pseudo.len() as u32);
+            ActionSet {
+                dims,
+                true_action: vec![ctx.true_action()],
+                pseudo,
+            }
         } else {
+            let mut true_action = Vec::with_capacity(dims);
             // Multivariate (Prop 7): the swap (c, j) acts on all K dimensions at once.
             let mut changes: Vec<(u32, u32, u32, u32)> = Vec::new();
             for k in 0..dims {
@@ -141,9 +210,9 @@ impl ArsmSample {
                 distinct_per_dim.push(distinct);
             }
             changes.sort_unstable();
-            let mut unique = UniqueActions::default();
+            let mut unique = ActionSetBuilder::new(true_action);
             for group in changes.chunk_by(|a, b| (a.0, a.1) == (b.0, b.1)) {
-                let mut action = true_action.clone();
+                let mut action = unique.set.true_action.clone();
                 for &(_, _, k, p) in group {
                     action[k as usize] = p as usize;
                 }
@@ -154,17 +223,15 @@ impl ArsmSample {
                     pseudo: index,
                 });
             }
-            pseudo = unique.flat;
-        }
+            unique.set
+        };
         let inv_c = 1.0 / categories as f64;
         let weights = (0..dims)
             .flat_map(|k| noise.probs(k).iter().map(move |p| inv_c - p))
             .collect();
         Ok(Self {
             categories,
-            dims,
-            true_action,
-            pseudo,
+            actions,
             swaps,
             weights,
             distinct_per_dim,
@@ -178,32 +245,13 @@ impl ArsmSample {
 
     /// Number of categorical variables K.
     pub fn dims(&self) -> usize {
-        self.dims
+        self.actions.dims
     }
 
-    /// The true action vector z (length K).
-    pub fn true_action(&self) -> &[usize] {
-        &self.true_action
-    }
-
-    /// How many unique pseudo action vectors differ from z (0 ..= C(C−1)/2).
-    pub fn num_pseudo_actions(&self) -> usize {
-        self.pseudo.len() / self.dims
-    }
-
-    /// The `i`-th unique pseudo action vector.
-    pub fn pseudo_action(&self, i: usize) -> &[usize] {
-        &self.pseudo[i * self.dims..(i + 1) * self.dims]
-    }
-
-    /// All unique pseudo action vectors, flattened (`num_pseudo_actions × K`).
-    pub fn pseudo_actions_flat(&self) -> &[usize] {
-        &self.pseudo
-    }
-
-    /// Iterator over the unique pseudo action vectors.
-    pub fn pseudo_actions(&self) -> impl ExactSizeIterator<Item = &[usize]> {
-        self.pseudo.chunks_exact(self.dims)
+    /// The true action and the unique pseudo actions (0 ..= C(C−1)/2 of them) to
+    /// evaluate.
+    pub fn actions(&self) -> &ActionSet {
+        &self.actions
     }
 
     /// The swaps that change the action, and which pseudo action each produces.
@@ -215,7 +263,7 @@ impl ArsmSample {
     /// z_k^{c⇌j} ≠ z_k over C − 1, averaged over dimensions.
     pub fn pseudo_action_proportion(&self) -> f64 {
         let total: u32 = self.distinct_per_dim.iter().sum();
-        total as f64 / (self.dims * (self.categories - 1)) as f64
+        total as f64 / (self.dims() * (self.categories - 1)) as f64
     }
 
     /// The ARSM gradient (eq. 2.9 / A.13) with respect to the `K × C` logits, given
@@ -229,16 +277,17 @@ impl ArsmSample {
         true_reward: f64,
         pseudo_rewards: &[f64],
     ) -> Result<Vec<f64>, EstimatorError> {
-        check_rewards(true_reward, pseudo_rewards, self.num_pseudo_actions())?;
+        check_rewards(true_reward, pseudo_rewards, self.actions.len())?;
         let c_count = self.categories;
-        let mut grad = vec![0.0; self.dims * c_count];
+        let dims = self.dims();
+        let mut grad = vec![0.0; dims * c_count];
         let mut column = vec![0.0; c_count];
         for s in &self.swaps {
             let (c, j) = (s.c as usize, s.j as usize);
             let delta = pseudo_rewards[s.pseudo as usize] - true_reward;
             column[c] += delta;
             column[j] += delta;
-            for k in 0..self.dims {
+            for k in 0..dims {
                 let w = &self.weights[k * c_count..(k + 1) * c_count];
                 let g = &mut grad[k * c_count..(k + 1) * c_count];
                 g[c] += delta * w[j];
@@ -246,7 +295,7 @@ impl ArsmSample {
             }
         }
         let inv_c = 1.0 / c_count as f64;
-        for k in 0..self.dims {
+        for k in 0..dims {
             let w = &self.weights[k * c_count..(k + 1) * c_count];
             let baseline: f64 = inv_c * column.iter().zip(w).map(|(s, w)| s * w).sum::<f64>();
             grad[k * c_count..(k + 1) * c_count]
@@ -261,10 +310,8 @@ impl ArsmSample {
 #[derive(Clone, Debug)]
 pub struct ArsSample {
     categories: usize,
-    dims: usize,
-    true_action: Vec<usize>,
+    actions: ActionSet,
     reference: Vec<usize>,
-    pseudo: Vec<usize>,
     /// For each c: index of z^{c⇐j} among the unique pseudo actions, or `u32::MAX` if
     /// it equals z.
     pseudo_of_category: Vec<u32>,
@@ -304,7 +351,7 @@ impl ArsSample {
             })
             .collect();
         let true_action: Vec<usize> = contexts.iter().map(|c| c.true_action()).collect();
-        let mut unique = UniqueActions::default();
+        let mut unique = ActionSetBuilder::new(true_action);
         let mut pseudo_of_category = Vec::with_capacity(categories);
         for c in 0..categories {
             let action: Vec<usize> = contexts
@@ -312,7 +359,7 @@ impl ArsSample {
                 .zip(&reference)
                 .map(|(ctx, &j)| ctx.pseudo_action(c, j))
                 .collect();
-            if action == true_action {
+            if action == unique.set.true_action {
                 pseudo_of_category.push(u32::MAX);
             } else {
                 pseudo_of_category.push(unique.insert(action));
@@ -325,38 +372,21 @@ impl ArsSample {
             .collect();
         Ok(Self {
             categories,
-            dims,
-            true_action,
+            actions: unique.set,
             reference,
-            pseudo: unique.flat,
             pseudo_of_category,
             reference_weights,
         })
     }
 
-    /// The true action vector z.
-    pub fn true_action(&self) -> &[usize] {
-        &self.true_action
+    /// The true action and the unique pseudo actions (0 ..= C − 1 of them) to evaluate.
+    pub fn actions(&self) -> &ActionSet {
+        &self.actions
     }
 
     /// The reference categories j_k.
     pub fn reference(&self) -> &[usize] {
         &self.reference
-    }
-
-    /// How many unique pseudo action vectors differ from z (0 ..= C − 1).
-    pub fn num_pseudo_actions(&self) -> usize {
-        self.pseudo.len() / self.dims
-    }
-
-    /// The `i`-th unique pseudo action vector.
-    pub fn pseudo_action(&self, i: usize) -> &[usize] {
-        &self.pseudo[i * self.dims..(i + 1) * self.dims]
-    }
-
-    /// Iterator over the unique pseudo action vectors.
-    pub fn pseudo_actions(&self) -> impl ExactSizeIterator<Item = &[usize]> {
-        self.pseudo.chunks_exact(self.dims)
     }
 
     /// The ARS gradient g_kc = (f(z^{c⇐j}) − (1/C) Σ_m f(z^{m⇐j}))(1 − C π_{k j_k}).
@@ -365,14 +395,15 @@ impl ArsSample {
         true_reward: f64,
         pseudo_rewards: &[f64],
     ) -> Result<Vec<f64>, EstimatorError> {
-        check_rewards(true_reward, pseudo_rewards, self.num_pseudo_actions())?;
+        check_rewards(true_reward, pseudo_rewards, self.actions.len())?;
         let reward_of = |c: usize| match self.pseudo_of_category[c] {
             u32::MAX => true_reward,
             i => pseudo_rewards[i as usize],
         };
         let mean = (0..self.categories).map(reward_of).sum::<f64>() / self.categories as f64;
-        let mut grad = Vec::with_capacity(self.dims * self.categories);
-        for k in 0..self.dims {
+        let dims = self.actions.dims;
+        let mut grad = Vec::with_capacity(dims * self.categories);
+        for k in 0..dims {
             let w = self.reference_weights[k];
             grad.extend((0..self.categories).map(|c| (reward_of(c) - mean) * w));
         }
@@ -425,9 +456,7 @@ pub fn arsm_estimate(
     f: impl FnOnce(&[usize]) -> Vec<f64>,
 ) -> Result<Vec<f64>, EstimatorError> {
     let sample = ArsmSample::draw(logits, categories, rng)?;
-    let mut batch = sample.true_action().to_vec();
-    batch.extend_from_slice(sample.pseudo_actions_flat());
-    let rewards = f(&batch);
+    let rewards = f(&sample.actions().batch());
     if rewards.is_empty() {
         return Err(EstimatorError::Shape("reward batch is empty".into()));
     }
@@ -449,8 +478,12 @@ mod tests {
             let rewards: Vec<f64> = (0..c).map(|_| rng.normal()).collect();
             let noise = DirichletNoise::draw(1, c, &mut rng);
             let s = ArsmSample::from_noise(&logits, c, &noise).unwrap();
-            let fz = rewards[s.true_action()[0]];
-            let fp: Vec<f64> = s.pseudo_actions().map(|a| rewards[a[0]]).collect();
+            let fz = rewards[s.actions().true_action()[0]];
+            let fp: Vec<f64> = s
+                .actions()
+                .pseudo_actions()
+                .map(|a| rewards[a[0]])
+                .collect();
             let g = s.gradient(fz, &fp).unwrap();
             let d = arsm_gradient_dense(&logits, &noise, |a| rewards[a]);
             for (a, b) in g.iter().zip(&d) {
@@ -471,8 +504,9 @@ mod tests {
         let uni = ArsmSample::from_noise(&logits, 5, &uni_noise).unwrap();
         let gu = uni
             .gradient(
-                rewards[uni.true_action()[0]],
-                &uni.pseudo_actions()
+                rewards[uni.actions().true_action()[0]],
+                &uni.actions()
+                    .pseudo_actions()
                     .map(|a| rewards[a[0]])
                     .collect::<Vec<_>>(),
             )
@@ -483,8 +517,9 @@ mod tests {
         let multi = ArsmSample::from_noise(&two, 5, &noise2).unwrap();
         let gm = multi
             .gradient(
-                rewards[multi.true_action()[0]],
+                rewards[multi.actions().true_action()[0]],
                 &multi
+                    .actions()
                     .pseudo_actions()
                     .map(|a| rewards[a[0]])
                     .collect::<Vec<_>>(),
@@ -501,7 +536,7 @@ mod tests {
         let logits = [50.0, 0.0, 0.0];
         let mut rng = Rng::new(2);
         let s = ArsmSample::draw(&logits, 3, &mut rng).unwrap();
-        assert_eq!(s.num_pseudo_actions(), 0);
+        assert_eq!(s.actions().len(), 0);
         assert_eq!(s.gradient(1.0, &[]).unwrap(), vec![0.0; 3]);
     }
 
@@ -510,7 +545,7 @@ mod tests {
         let mut rng = Rng::new(2);
         let s = ArsmSample::draw(&[0.0, 0.0, 0.0], 3, &mut rng).unwrap();
         assert!(matches!(
-            s.gradient(1.0, &vec![0.0; s.num_pseudo_actions() + 1]),
+            s.gradient(1.0, &vec![0.0; s.actions().len() + 1]),
             Err(EstimatorError::Shape(_))
         ));
     }

@@ -59,20 +59,19 @@ pub fn hierarchical_arsm(
         let categories = net.categories(t);
         let logits = net.logits(t, &out.actions);
         let sample = ArsmSample::draw(&logits, categories, rng)?;
-        let mut batch = sample.true_action().to_vec();
-        batch.extend_from_slice(sample.pseudo_actions_flat());
-        let rewards = net.rewards(t, &out.actions, &batch, rng);
-        if rewards.len() != 1 + sample.num_pseudo_actions() {
+        let candidates = sample.actions();
+        let rewards = net.rewards(t, &out.actions, &candidates.batch(), rng);
+        if rewards.len() != 1 + candidates.len() {
             return Err(EstimatorError::Shape(format!(
                 "layer {t}: {} rewards for {} candidates",
                 rewards.len(),
-                1 + sample.num_pseudo_actions()
+                1 + candidates.len()
             )));
         }
         out.gradients
             .push(sample.gradient(rewards[0], &rewards[1..])?);
-        out.pseudo_action_counts.push(sample.num_pseudo_actions());
-        out.actions.push(sample.true_action().to_vec());
+        out.pseudo_action_counts.push(candidates.len());
+        out.actions.push(candidates.true_action().to_vec());
         out.logits.push(logits);
     }
     Ok(out)

@@ -15,8 +15,8 @@
 //! let mut rng = Rng::new(0);
 //! let sample = ArsmSample::draw(&logits, 3, &mut rng).unwrap();
 //! // Evaluate the true action and the unique pseudo actions (here: a table lookup).
-//! let f_true = f[sample.true_action()[0]];
-//! let f_pseudo: Vec<f64> = sample.pseudo_actions().map(|a| f[a[0]]).collect();
+//! let f_true = f[sample.actions().true_action()[0]];
+//! let f_pseudo: Vec<f64> = sample.actions().pseudo_actions().map(|a| f[a[0]]).collect();
 //! let g = sample.gradient(f_true, &f_pseudo).unwrap();
 //! assert_eq!(g.len(), 3);
 //! assert_eq!(true_gradient(&logits, &f).unwrap().len(), 3);
@@ -33,7 +33,7 @@ pub mod rng;
 pub mod swap;
 pub mod univariate;
 
-pub use arsm::{ArSample, ArsSample, ArsmSample, Swap, arsm_estimate};
+pub use arsm::{ActionSet, ArSample, ArsSample, ArsmSample, Swap, arsm_estimate};
 pub use categorical::{expected_reward, softmax, true_gradient, true_gradient_multivariate};
 pub use error::EstimatorError;
 pub use hierarchical::{HierarchicalGradient, StochasticNetwork, hierarchical_arsm};

@@ -184,17 +184,17 @@ pub fn estimate_univariate(
         }
         EstimatorKind::Ars => {
             let s = ArsSample::draw(logits, c, rng)?;
-            let f: Vec<f64> = s.pseudo_actions().map(reward_of).collect();
+            let f: Vec<f64> = s.actions().pseudo_actions().map(reward_of).collect();
             Estimate {
-                gradient: s.gradient(reward_of(s.true_action()), &f)?,
+                gradient: s.gradient(reward_of(s.actions().true_action()), &f)?,
                 evaluations: 1 + f.len(),
             }
         }
         EstimatorKind::Arsm => {
             let s = ArsmSample::draw(logits, c, rng)?;
-            let f: Vec<f64> = s.pseudo_actions().map(reward_of).collect();
+            let f: Vec<f64> = s.actions().pseudo_actions().map(reward_of).collect();
             Estimate {
-                gradient: s.gradient(reward_of(s.true_action()), &f)?,
+                gradient: s.gradient(reward_of(s.actions().true_action()), &f)?,
                 evaluations: 1 + f.len(),
             }
         }

@@ -46,7 +46,7 @@ proptest! {
 
         let rewards: Vec<f64> = (0..c).map(|_| rng.normal()).collect();
         let sample = ArsmSample::from_noise(&logits, c, &noise).unwrap();
-        let fp: Vec<f64> = sample.pseudo_actions().map(|a| rewards[a[0]]).collect();
+        let fp: Vec<f64> = sample.actions().pseudo_actions().map(|a| rewards[a[0]]).collect();
         let fast = sample.gradient(rewards[z], &fp).unwrap();
         let naive = arsm_gradient_dense(&logits, &noise, |a| rewards[a]);
         for (a, b) in fast.iter().zip(&naive) {

@@ -145,9 +145,13 @@ fn the_test_has_power_against_a_wrong_estimator() {
     let mut moments = Moments::new(5);
     for _ in 0..60_000 {
         let s = ArsmSample::draw(&logits, 5, &mut rng).unwrap();
-        let f: Vec<f64> = s.pseudo_actions().map(|a| rewards[a[0]]).collect();
+        let f: Vec<f64> = s
+            .actions()
+            .pseudo_actions()
+            .map(|a| rewards[a[0]])
+            .collect();
         let g: Vec<f64> = s
-            .gradient(rewards[s.true_action()[0]], &f)
+            .gradient(rewards[s.actions().true_action()[0]], &f)
             .unwrap()
             .iter()
             .map(|x| 2.0 * x)
@@ -195,15 +199,15 @@ fn multivariate_estimators_are_unbiased_against_enumeration() {
             .1
             .push(&ar.gradient(f(ar.true_action())).unwrap());
         let ars = ArsSample::draw(&logits, c, &mut rng).unwrap();
-        let fp: Vec<f64> = ars.pseudo_actions().map(f).collect();
+        let fp: Vec<f64> = ars.actions().pseudo_actions().map(f).collect();
         by_name[3]
             .1
-            .push(&ars.gradient(f(ars.true_action()), &fp).unwrap());
+            .push(&ars.gradient(f(ars.actions().true_action()), &fp).unwrap());
         let arsm = ArsmSample::draw(&logits, c, &mut rng).unwrap();
-        let fp: Vec<f64> = arsm.pseudo_actions().map(f).collect();
+        let fp: Vec<f64> = arsm.actions().pseudo_actions().map(f).collect();
         by_name[4]
             .1
-            .push(&arsm.gradient(f(arsm.true_action()), &fp).unwrap());
+            .push(&arsm.gradient(f(arsm.actions().true_action()), &fp).unwrap());
     }
     for (name, m) in &by_name {
         let z = m.max_z(&truth);
@@ -356,16 +360,20 @@ fn ars_and_arsm_reduce_to_arm_for_two_categories() {
         let arm = (reward(u > sigmoid(-phi)) - reward(u < sigmoid(phi))) * (u - 0.5);
         let noise = DirichletNoise::from_probs(vec![u, 1.0 - u], 2);
         let arsm = ArsmSample::from_noise(&logits, 2, &noise).unwrap();
-        let fp: Vec<f64> = arsm.pseudo_actions().map(|a| f[a[0]]).collect();
-        let g = arsm.gradient(f[arsm.true_action()[0]], &fp).unwrap();
+        let fp: Vec<f64> = arsm.actions().pseudo_actions().map(|a| f[a[0]]).collect();
+        let g = arsm
+            .gradient(f[arsm.actions().true_action()[0]], &fp)
+            .unwrap();
         assert!(
             (g[0] - arm).abs() < 1e-12 && (g[1] + arm).abs() < 1e-12,
             "ARSM {g:?} vs ARM {arm}"
         );
         for j in 0..2 {
             let ars = ArsSample::from_noise(&logits, 2, &noise, vec![j]).unwrap();
-            let fp: Vec<f64> = ars.pseudo_actions().map(|a| f[a[0]]).collect();
-            let g = ars.gradient(f[ars.true_action()[0]], &fp).unwrap();
+            let fp: Vec<f64> = ars.actions().pseudo_actions().map(|a| f[a[0]]).collect();
+            let g = ars
+                .gradient(f[ars.actions().true_action()[0]], &fp)
+                .unwrap();
             assert!(
                 (g[0] - arm).abs() < 1e-12 && (g[1] + arm).abs() < 1e-12,
                 "ARS(j={j}) {g:?} vs ARM {arm}"

@@ -66,8 +66,15 @@ fn toy_step(
         (arsm_gradient_dense(logits, &noise, |a| rewards[a]), 0)
     } else {
         let s = ArsmSample::draw(logits, c, rng)?;
-        let f: Vec<f64> = s.pseudo_actions().map(|a| rewards[a[0]]).collect();
-        (s.gradient(rewards[s.true_action()[0]], &f)?, f.len())
+        let f: Vec<f64> = s
+            .actions()
+            .pseudo_actions()
+            .map(|a| rewards[a[0]])
+            .collect();
+        (
+            s.gradient(rewards[s.actions().true_action()[0]], &f)?,
+            f.len(),
+        )
     };
     for (l, g) in logits.iter_mut().zip(&gradient) {
         *l += g;
