@@ -336,8 +336,13 @@ fn figure_panels(config: &ToyConfig, runs: &[ToyRun]) -> Vec<Panel> {
             ],
             ..Panel::default()
         });
+        let exact = run.variance.iter().all(|&(_, v)| v == 0.0);
         rows[3].push(Panel {
-            title: "gradient variance".into(),
+            title: if exact {
+                "gradient variance (zero: exact)".into()
+            } else {
+                "gradient variance".into()
+            },
             y_label: "variance".into(),
             x_label: "iteration".into(),
             log_y: true,
