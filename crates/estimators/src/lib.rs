@@ -29,8 +29,12 @@ pub mod gumbel;
 pub mod hierarchical;
 pub mod reference;
 pub mod reinforce;
-pub mod rng;
 pub mod swap;
+
+/// The shared seedable generator (re-exported from `probrl-rng`).
+pub mod rng {
+    pub use probrl_rng::*;
+}
 pub mod univariate;
 
 pub use arsm::{ActionSet, ArSample, ArsSample, ArsmSample, Swap, arsm_estimate};

@@ -1,6 +1,8 @@
-//! A small, seedable, portable random number generator.
+//! # probrl-rng
 //!
-//! The estimators own their randomness so that a seed reproduces a run bit for bit on
+//! A small, seedable, portable random number generator shared by every probrl crate.
+//!
+//! probrl owns its randomness so that a seed reproduces a run bit for bit on
 //! every platform and thread count. The generator is xoshiro256++ (Blackman & Vigna),
 //! seeded through SplitMix64; [`Rng::stream`] derives independent streams from one
 //! seed, e.g. one per parallel rollout.
@@ -175,4 +177,18 @@ mod tests {
         let sd = std::f64::consts::PI / 6f64.sqrt();
         assert!((g - euler).abs() < 5.0 * sd / (n as f64).sqrt());
     }
+}
+
+/// A seed from the operating system's entropy, for callers that were given none
+/// (as Gymnasium seeds an environment that is reset without a seed).
+pub fn entropy_seed() -> u64 {
+    use std::hash::{BuildHasher, Hasher};
+    let mut hasher = std::collections::hash_map::RandomState::new().build_hasher();
+    hasher.write_u128(
+        std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map(|d| d.as_nanos())
+            .unwrap_or(0),
+    );
+    hasher.finish()
 }

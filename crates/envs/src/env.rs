@@ -1,0 +1,132 @@
+//! The `Env` trait, mirroring Gymnasium 1.x's `reset` / `step`.
+
+use std::any::Any;
+use std::sync::Arc;
+
+use crate::space::{Action, Space};
+
+/// What went wrong with an environment call.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum EnvError {
+    /// An environment ID that is not registered.
+    #[error("unknown environment `{id}`{}", suggestion(.close))]
+    UnknownId {
+        /// The ID asked for.
+        id: String,
+        /// Registered IDs that are close to it.
+        close: Vec<String>,
+    },
+    /// An action outside the action space (wrong type, length, range, or not finite).
+    #[error("invalid action: {0}")]
+    InvalidAction(String),
+    /// `step` before `reset`.
+    #[error("call reset() before step()")]
+    NotReset,
+    /// A state vector of the wrong length or with non-finite values.
+    #[error("invalid state: {0}")]
+    InvalidState(String),
+    /// A snapshot taken from a different kind of environment.
+    #[error("snapshot does not belong to this environment ({0})")]
+    WrongSnapshot(String),
+    /// The environment produced a NaN or infinite value.
+    #[error("environment produced a non-finite value: {0}")]
+    NonFinite(String),
+}
+
+fn suggestion(close: &[String]) -> String {
+    if close.is_empty() {
+        "; run `probrl env list` for the registered IDs".into()
+    } else {
+        format!("; did you mean {}?", close.join(", "))
+    }
+}
+
+/// Gymnasium's `info` dict: named numbers (reward terms and the like). Empty for the
+/// classic control tasks.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Info {
+    /// (key, value) pairs in insertion order.
+    pub entries: Vec<(&'static str, f64)>,
+}
+
+impl Info {
+    /// The value under `key`.
+    pub fn get(&self, key: &str) -> Option<f64> {
+        self.entries.iter().find(|(k, _)| *k == key).map(|&(_, v)| v)
+    }
+}
+
+/// The result of one `step`: observation, reward, termination and truncation flags.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Transition<'a> {
+    /// The new observation.
+    pub obs: &'a [f64],
+    /// The reward of the step.
+    pub reward: f64,
+    /// The episode reached a terminal state of the MDP.
+    pub terminated: bool,
+    /// The episode was cut short (time limit).
+    pub truncated: bool,
+    /// Extra information.
+    pub info: &'a Info,
+}
+
+/// An opaque, cheap-to-clone copy of an environment's complete state, including its RNG.
+#[derive(Clone)]
+pub struct Snapshot(Arc<dyn Any + Send + Sync>);
+
+impl Snapshot {
+    /// Wraps a state.
+    pub fn new<T: Any + Send + Sync>(state: T) -> Self {
+        Snapshot(Arc::new(state))
+    }
+
+    /// The state, if it has type `T`.
+    pub fn downcast<T: Any>(&self) -> Result<&T, EnvError> {
+        self.0
+            .downcast_ref::<T>()
+            .ok_or_else(|| EnvError::WrongSnapshot(std::any::type_name::<T>().to_string()))
+    }
+}
+
+impl std::fmt::Debug for Snapshot {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("Snapshot(..)")
+    }
+}
+
+/// A Gymnasium-style environment.
+pub trait Env: Send {
+    /// The observation space.
+    fn observation_space(&self) -> &Space;
+    /// The action space.
+    fn action_space(&self) -> &Space;
+    /// Starts an episode. `Some(seed)` reseeds the environment's RNG (Gymnasium's
+    /// `reset(seed=...)`); `None` continues its stream (a never-seeded environment
+    /// seeds itself from OS entropy, as Gymnasium does).
+    fn reset(&mut self, seed: Option<u64>) -> Result<(&[f64], &Info), EnvError>;
+    /// Advances one step.
+    fn step(&mut self, action: Action<'_>) -> Result<Transition<'_>, EnvError>;
+    /// The current observation.
+    fn observation(&self) -> &[f64];
+    /// An exact copy of the full state (dynamics, RNG, wrapper counters).
+    fn snapshot(&self) -> Snapshot;
+    /// Restores a state taken by [`Env::snapshot`] on an environment of the same kind.
+    fn restore(&mut self, snapshot: &Snapshot) -> Result<(), EnvError>;
+    /// The physical state vector Gymnasium keeps in `env.unwrapped.state`.
+    fn state(&self) -> Vec<f64>;
+    /// Sets the physical state (and the observation derived from it), marking the
+    /// environment as reset.
+    fn set_state(&mut self, state: &[f64]) -> Result<(), EnvError>;
+}
+
+/// Checks a state vector's length and finiteness.
+pub fn check_state(state: &[f64], len: usize) -> Result<(), EnvError> {
+    if state.len() != len {
+        return Err(EnvError::InvalidState(format!("expected {len} values, got {}", state.len())));
+    }
+    if let Some(i) = state.iter().position(|v| !v.is_finite()) {
+        return Err(EnvError::InvalidState(format!("state[{i}] is {}", state[i])));
+    }
+    Ok(())
+}

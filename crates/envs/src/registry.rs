@@ -1,0 +1,133 @@
+//! Environments by Gymnasium ID, with their time limits.
+
+use crate::classic::{Acrobot, CartPole, Classic, MountainCar, MountainCarContinuous, Pendulum};
+use crate::env::{Env, EnvError};
+use crate::wrappers::TimeLimit;
+
+/// A registered environment.
+#[derive(Clone, Copy)]
+pub struct EnvSpec {
+    /// Gymnasium ID.
+    pub id: &'static str,
+    /// The `TimeLimit` that [`make`] applies.
+    pub max_episode_steps: Option<usize>,
+    /// Gymnasium's `reward_threshold` ("solved"), if it has one.
+    pub reward_threshold: Option<f64>,
+    /// One-line description.
+    pub description: &'static str,
+    /// Builds the unwrapped environment.
+    pub build: fn() -> Box<dyn Env>,
+}
+
+impl std::fmt::Debug for EnvSpec {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("EnvSpec").field("id", &self.id).field("max_episode_steps", &self.max_episode_steps).finish()
+    }
+}
+
+static REGISTRY: &[EnvSpec] = &[
+    EnvSpec {
+        id: "CartPole-v0",
+        max_episode_steps: Some(200),
+        reward_threshold: Some(195.0),
+        description: "cart-pole balancing, 200-step limit",
+        build: || Box::new(Classic::new(CartPole::discrete())),
+    },
+    EnvSpec {
+        id: "CartPole-v1",
+        max_episode_steps: Some(500),
+        reward_threshold: Some(475.0),
+        description: "cart-pole balancing, 500-step limit",
+        build: || Box::new(Classic::new(CartPole::discrete())),
+    },
+    EnvSpec {
+        id: "CartPoleContinuous-v0",
+        max_episode_steps: Some(500),
+        reward_threshold: Some(475.0),
+        description: "CartPole-v1 with force 10·clip(a, −1, 1), a ∈ [−1, 1] (dissertation §3.4.3)",
+        build: || Box::new(Classic::new(CartPole::continuous())),
+    },
+    EnvSpec {
+        id: "Acrobot-v1",
+        max_episode_steps: Some(500),
+        reward_threshold: Some(-100.0),
+        description: "two-link swing-up",
+        build: || Box::new(Classic::new(Acrobot::default())),
+    },
+    EnvSpec {
+        id: "MountainCar-v0",
+        max_episode_steps: Some(200),
+        reward_threshold: Some(-110.0),
+        description: "under-powered car, discrete push",
+        build: || Box::new(Classic::new(MountainCar::default())),
+    },
+    EnvSpec {
+        id: "MountainCarContinuous-v0",
+        max_episode_steps: Some(999),
+        reward_threshold: Some(90.0),
+        description: "under-powered car, continuous force",
+        build: || Box::new(Classic::new(MountainCarContinuous::default())),
+    },
+    EnvSpec {
+        id: "Pendulum-v1",
+        max_episode_steps: Some(200),
+        reward_threshold: None,
+        description: "inverted pendulum swing-up",
+        build: || Box::new(Classic::new(Pendulum::default())),
+    },
+];
+
+/// Every registered environment.
+pub fn registry() -> &'static [EnvSpec] {
+    REGISTRY
+}
+
+/// Levenshtein distance, case-insensitive.
+fn edit_distance(a: &str, b: &str) -> usize {
+    let a: Vec<char> = a.to_lowercase().chars().collect();
+    let b: Vec<char> = b.to_lowercase().chars().collect();
+    let mut row: Vec<usize> = (0..=b.len()).collect();
+    for (i, ca) in a.iter().enumerate() {
+        let mut prev = row[0];
+        row[0] = i + 1;
+        for (j, cb) in b.iter().enumerate() {
+            let cur = row[j + 1];
+            row[j + 1] = (prev + usize::from(ca != cb)).min(row[j] + 1).min(cur + 1);
+            prev = cur;
+        }
+    }
+    row[b.len()]
+}
+
+/// The spec of `id`, or an error naming the close matches.
+pub fn spec(id: &str) -> Result<&'static EnvSpec, EnvError> {
+    REGISTRY.iter().find(|s| s.id == id).ok_or_else(|| {
+        let lower = id.to_lowercase();
+        let stem = lower.split('-').next().unwrap_or("").to_string();
+        let mut close: Vec<(usize, &str)> = REGISTRY
+            .iter()
+            .map(|s| (edit_distance(id, s.id), s.id))
+            .filter(|&(d, s)| d <= 3 || (!stem.is_empty() && s.to_lowercase().starts_with(&stem)))
+            .collect();
+        close.sort();
+        EnvError::UnknownId {
+            id: id.to_string(),
+            close: close.into_iter().map(|(_, s)| s.to_string()).collect(),
+        }
+    })
+}
+
+/// The environment `id` with its time limit, as `gymnasium.make(id)`.
+pub fn make(id: &str) -> Result<Box<dyn Env>, EnvError> {
+    let spec = spec(id)?;
+    let env = (spec.build)();
+    Ok(match spec.max_episode_steps {
+        Some(limit) => Box::new(TimeLimit::new(env, limit)),
+        None => env,
+    })
+}
+
+/// The environment `id` without its time limit (`env.unwrapped`).
+pub fn make_unwrapped(id: &str) -> Result<Box<dyn Env>, EnvError> {
+    Ok((spec(id)?.build)())
+}
