@@ -52,7 +52,10 @@ pub struct Info {
 impl Info {
     /// The value under `key`.
     pub fn get(&self, key: &str) -> Option<f64> {
-        self.entries.iter().find(|(k, _)| *k == key).map(|&(_, v)| v)
+        self.entries
+            .iter()
+            .find(|(k, _)| *k == key)
+            .map(|&(_, v)| v)
     }
 }
 
@@ -123,10 +126,16 @@ pub trait Env: Send {
 /// Checks a state vector's length and finiteness.
 pub fn check_state(state: &[f64], len: usize) -> Result<(), EnvError> {
     if state.len() != len {
-        return Err(EnvError::InvalidState(format!("expected {len} values, got {}", state.len())));
+        return Err(EnvError::InvalidState(format!(
+            "expected {len} values, got {}",
+            state.len()
+        )));
     }
     if let Some(i) = state.iter().position(|v| !v.is_finite()) {
-        return Err(EnvError::InvalidState(format!("state[{i}] is {}", state[i])));
+        return Err(EnvError::InvalidState(format!(
+            "state[{i}] is {}",
+            state[i]
+        )));
     }
     Ok(())
 }

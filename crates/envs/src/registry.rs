@@ -21,7 +21,10 @@ pub struct EnvSpec {
 
 impl std::fmt::Debug for EnvSpec {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("EnvSpec").field("id", &self.id).field("max_episode_steps", &self.max_episode_steps).finish()
+        f.debug_struct("EnvSpec")
+            .field("id", &self.id)
+            .field("max_episode_steps", &self.max_episode_steps)
+            .finish()
     }
 }
 

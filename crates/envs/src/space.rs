@@ -63,7 +63,9 @@ impl Space {
         match (self, action) {
             (Space::Discrete { n }, Action::Discrete(a)) => {
                 if a >= n {
-                    return Err(EnvError::InvalidAction(format!("discrete action {a} is not in 0..{n}")));
+                    return Err(EnvError::InvalidAction(format!(
+                        "discrete action {a} is not in 0..{n}"
+                    )));
                 }
             }
             (Space::Box { low, .. }, Action::Continuous(values)) => {
@@ -97,7 +99,9 @@ impl Space {
                 }
             }
             (space, action) => {
-                return Err(EnvError::InvalidAction(format!("{action:?} does not fit the action space {space}")));
+                return Err(EnvError::InvalidAction(format!(
+                    "{action:?} does not fit the action space {space}"
+                )));
             }
         }
         Ok(())
@@ -123,13 +127,26 @@ impl fmt::Display for Space {
                     Dtype::F32 => "float32",
                     Dtype::F64 => "float64",
                 };
-                let same = low.windows(2).all(|w| w[0] == w[1]) && high.windows(2).all(|w| w[0] == w[1]);
+                let same =
+                    low.windows(2).all(|w| w[0] == w[1]) && high.windows(2).all(|w| w[0] == w[1]);
                 if same && !low.is_empty() {
-                    write!(f, "Box({}, {}, ({},), {dtype})", fmt_bound(low[0]), fmt_bound(high[0]), low.len())
+                    write!(
+                        f,
+                        "Box({}, {}, ({},), {dtype})",
+                        fmt_bound(low[0]),
+                        fmt_bound(high[0]),
+                        low.len()
+                    )
                 } else {
                     let l: Vec<String> = low.iter().map(|&v| fmt_bound(v)).collect();
                     let h: Vec<String> = high.iter().map(|&v| fmt_bound(v)).collect();
-                    write!(f, "Box([{}], [{}], ({},), {dtype})", l.join(", "), h.join(", "), low.len())
+                    write!(
+                        f,
+                        "Box([{}], [{}], ({},), {dtype})",
+                        l.join(", "),
+                        h.join(", "),
+                        low.len()
+                    )
                 }
             }
             Space::MultiDiscrete { nvec } => write!(f, "MultiDiscrete({nvec:?})"),

@@ -27,7 +27,9 @@ impl VecEnv {
     /// `n ≥ 1` copies of the registered environment `id`, with its time limit.
     pub fn new(id: &str, n: usize) -> Result<Self, EnvError> {
         if n == 0 {
-            return Err(EnvError::InvalidState("a vector environment needs at least one copy".into()));
+            return Err(EnvError::InvalidState(
+                "a vector environment needs at least one copy".into(),
+            ));
         }
         let envs = (0..n).map(|_| make(id)).collect::<Result<Vec<_>, _>>()?;
         Ok(Self::from_envs(envs))

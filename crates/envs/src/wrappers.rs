@@ -92,14 +92,20 @@ impl DiscretizeActions {
         let (low, high) = match inner.action_space() {
             Space::Box { low, high, .. } => (low.clone(), high.clone()),
             other => {
-                return Err(EnvError::InvalidAction(format!("DiscretizeActions needs a Box action space, not {other}")));
+                return Err(EnvError::InvalidAction(format!(
+                    "DiscretizeActions needs a Box action space, not {other}"
+                )));
             }
         };
         if categories < 2 {
-            return Err(EnvError::InvalidAction(format!("need at least 2 bins per dimension, got {categories}")));
+            return Err(EnvError::InvalidAction(format!(
+                "need at least 2 bins per dimension, got {categories}"
+            )));
         }
         if low.iter().chain(&high).any(|v| !v.is_finite()) {
-            return Err(EnvError::InvalidAction("DiscretizeActions needs finite action bounds".into()));
+            return Err(EnvError::InvalidAction(
+                "DiscretizeActions needs finite action bounds".into(),
+            ));
         }
         let grid: Vec<Vec<f64>> = low
             .iter()
@@ -108,7 +114,8 @@ impl DiscretizeActions {
                 (0..categories)
                     .map(|i| {
                         // Written as ((2i − C + 1)/(C − 1)) on [−1, 1], then mapped.
-                        let unit = (2.0 * i as f64 - categories as f64 + 1.0) / (categories as f64 - 1.0);
+                        let unit =
+                            (2.0 * i as f64 - categories as f64 + 1.0) / (categories as f64 - 1.0);
                         l + (h - l) * (unit + 1.0) / 2.0
                     })
                     .collect()
@@ -159,10 +166,14 @@ impl Env for DiscretizeActions {
             }
             Action::MultiDiscrete(bins) => bins,
             other => {
-                return Err(EnvError::InvalidAction(format!("{other:?} does not fit {}", self.action_space)));
+                return Err(EnvError::InvalidAction(format!(
+                    "{other:?} does not fit {}",
+                    self.action_space
+                )));
             }
         };
-        self.action_space.check_action(&Action::MultiDiscrete(bins))?;
+        self.action_space
+            .check_action(&Action::MultiDiscrete(bins))?;
         for (k, &i) in bins.iter().enumerate() {
             self.buffer[k] = self.grid[k][i];
         }

@@ -28,10 +28,19 @@ pub struct Acrobot {
 
 /// The time derivative of [theta1, theta2, dtheta1, dtheta2, torque].
 fn dsdt(s: [f64; 5]) -> [f64; 5] {
-    let (m1, m2, l1, lc1, lc2, i1, i2, g) =
-        (LINK_MASS_1, LINK_MASS_2, LINK_LENGTH_1, LINK_COM_POS_1, LINK_COM_POS_2, LINK_MOI, LINK_MOI, 9.8);
+    let (m1, m2, l1, lc1, lc2, i1, i2, g) = (
+        LINK_MASS_1,
+        LINK_MASS_2,
+        LINK_LENGTH_1,
+        LINK_COM_POS_1,
+        LINK_COM_POS_2,
+        LINK_MOI,
+        LINK_MOI,
+        9.8,
+    );
     let [theta1, theta2, dtheta1, dtheta2, a] = s;
-    let d1 = m1 * (lc1 * lc1) + m2 * (l1 * l1 + lc2 * lc2 + 2.0 * l1 * lc2 * theta2.cos()) + i1 + i2;
+    let d1 =
+        m1 * (lc1 * lc1) + m2 * (l1 * l1 + lc2 * lc2 + 2.0 * l1 * lc2 * theta2.cos()) + i1 + i2;
     let d2 = m2 * (lc2 * lc2 + l1 * lc2 * theta2.cos()) + i2;
     let phi2 = m2 * lc2 * g * (theta1 + theta2 - PI / 2.0).cos();
     let phi1 = -m2 * l1 * lc2 * (dtheta2 * dtheta2) * theta2.sin()
@@ -47,7 +56,8 @@ fn dsdt(s: [f64; 5]) -> [f64; 5] {
 /// One classical Runge–Kutta step of size `dt`, element by element as numpy does.
 fn rk4(y0: [f64; 5], dt: f64) -> [f64; 5] {
     let dt2 = dt / 2.0;
-    let add = |y: [f64; 5], h: f64, k: [f64; 5]| std::array::from_fn::<f64, 5, _>(|i| y[i] + h * k[i]);
+    let add =
+        |y: [f64; 5], h: f64, k: [f64; 5]| std::array::from_fn::<f64, 5, _>(|i| y[i] + h * k[i]);
     let k1 = dsdt(y0);
     let k2 = dsdt(add(y0, dt2, k1));
     let k3 = dsdt(add(y0, dt2, k2));
@@ -91,7 +101,9 @@ impl Dynamics for Acrobot {
     }
 
     fn step(&mut self, action: Action<'_>, _rng: &mut Rng) -> (f64, bool) {
-        let Action::Discrete(a) = action else { unreachable!("checked against Discrete(3)") };
+        let Action::Discrete(a) = action else {
+            unreachable!("checked against Discrete(3)")
+        };
         let [t1, t2, d1, d2] = self.state;
         let ns = rk4([t1, t2, d1, d2, AVAIL_TORQUE[a]], DT);
         self.state = [

@@ -124,4 +124,3 @@ impl Dynamics for CartPole {
         self.steps_beyond_terminated = None;
     }
 }
-

@@ -129,7 +129,12 @@ impl<D: Dynamics> Env for Classic<D> {
     }
 
     fn snapshot(&self) -> Snapshot {
-        Snapshot::new((self.dynamics.clone(), self.rng.clone(), self.seeded, self.ready))
+        Snapshot::new((
+            self.dynamics.clone(),
+            self.rng.clone(),
+            self.seeded,
+            self.ready,
+        ))
     }
 
     fn restore(&mut self, snapshot: &Snapshot) -> Result<(), EnvError> {

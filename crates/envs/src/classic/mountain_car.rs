@@ -45,7 +45,9 @@ impl Dynamics for MountainCar {
     }
 
     fn step(&mut self, action: Action<'_>, _rng: &mut Rng) -> (f64, bool) {
-        let Action::Discrete(a) = action else { unreachable!("checked against Discrete(3)") };
+        let Action::Discrete(a) = action else {
+            unreachable!("checked against Discrete(3)")
+        };
         let [mut position, mut velocity] = self.state;
         velocity += (a as f64 - 1.0) * 0.001 + (3.0 * position).cos() * -0.0025;
         velocity = velocity.clamp(-MAX_SPEED, MAX_SPEED);
@@ -152,9 +154,17 @@ impl Dynamics for MountainCarContinuous {
     }
 
     fn step(&mut self, action: Action<'_>, _rng: &mut Rng) -> (f64, bool) {
-        let Action::Continuous(values) = action else { unreachable!("checked against a Box") };
+        let Action::Continuous(values) = action else {
+            unreachable!("checked against a Box")
+        };
         let a = values[0] as f32; // Gymnasium actions are float32 arrays
-        let scalar = |v: f64| if self.float32_state { Num::F32(v as f32) } else { Num::F64(v) };
+        let scalar = |v: f64| {
+            if self.float32_state {
+                Num::F32(v as f32)
+            } else {
+                Num::F64(v)
+            }
+        };
         let mut position = scalar(self.state[0]);
         let mut velocity = scalar(self.state[1]);
         // force = min(max(action[0], -1.0), 1.0): Python's min/max keep the winner's type.

@@ -47,12 +47,16 @@ impl Dynamics for Pendulum {
     }
 
     fn step(&mut self, action: Action<'_>, _rng: &mut Rng) -> (f64, bool) {
-        let Action::Continuous(values) = action else { unreachable!("checked against a Box") };
+        let Action::Continuous(values) = action else {
+            unreachable!("checked against a Box")
+        };
         let [th, thdot] = self.state;
         // np.clip on the float32 action array keeps float32; NumPy 2 keeps float32 for
         // float32 × Python float.
         let u = (values[0] as f32).clamp(-MAX_TORQUE as f32, MAX_TORQUE as f32);
-        let u_cost = 0.001f32 * (u * u);
+        // NumPy evaluates float32 `u ** 2` with powf, which is not always u·u.
+        // (black_box keeps LLVM from folding powf(u, 2) into u·u.)
+        let u_cost = 0.001f32 * u.powf(std::hint::black_box(2.0));
         let costs = angle_normalize(th).powi(2) + 0.1 * (thdot * thdot) + u_cost as f64;
         // 3.0 / (m * l ** 2) * u: a Python float times a float32 stays float32.
         let torque = (3.0 / (M * L * L)) as f32 * u;

@@ -1,0 +1,192 @@
+//! Conformance with Gymnasium 1.4.0, from the fixtures that
+//! `scripts/gen_gym_fixtures.py` writes (regenerate with
+//! `.venv/bin/python scripts/gen_gym_fixtures.py`).
+//!
+//! Tolerance: |ours − Gymnasium's| ≤ 1e-5 · max(1, |Gymnasium's|) for observations,
+//! states and rewards of single transitions (the bound), and ≤ 1e-10 along
+//! whole trajectories stepped from our own states; termination flags must agree
+//! exactly. Measured on the machine that made the fixtures: at most 4.7e-15 per
+//! transition (9.9e-8 for MountainCarContinuous, whose Gymnasium state is float32 after
+//! a step while a state set from outside is float64) and 3.8e-15 along trajectories.
+//! The tests print the largest error they met.
+
+use probrl_envs::{Action, Env, make, make_unwrapped};
+use probrl_rng::Rng;
+use serde_json::Value;
+
+const IDS: [&str; 5] = [
+    "CartPole-v1",
+    "Acrobot-v1",
+    "MountainCar-v0",
+    "MountainCarContinuous-v0",
+    "Pendulum-v1",
+];
+const TRANSITION_TOLERANCE: f64 = 1e-5;
+const TRAJECTORY_TOLERANCE: f64 = 1e-10;
+
+fn fixture(id: &str) -> Value {
+    let path = format!("{}/tests/fixtures/{id}.json", env!("CARGO_MANIFEST_DIR"));
+    let text = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{path}: {e}"));
+    serde_json::from_str(&text).unwrap()
+}
+
+fn floats(v: &Value) -> Vec<f64> {
+    v.as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect()
+}
+
+/// Largest scaled error between two vectors.
+fn error(ours: &[f64], theirs: &[f64]) -> f64 {
+    assert_eq!(ours.len(), theirs.len());
+    ours.iter()
+        .zip(theirs)
+        .map(|(a, b)| (a - b).abs() / b.abs().max(1.0))
+        .fold(0.0, f64::max)
+}
+
+fn step_with(env: &mut dyn Env, action: &Value) -> (Vec<f64>, f64, bool) {
+    let t = if let Some(a) = action.as_u64() {
+        env.step(Action::Discrete(a as usize)).unwrap()
+    } else {
+        let values = floats(action);
+        env.step(Action::Continuous(&values)).unwrap()
+    };
+    (t.obs.to_vec(), t.reward, t.terminated)
+}
+
+/// Compares one step; returns the largest error.
+fn compare(id: &str, where_: &str, env: &mut dyn Env, step: &Value, tolerance: f64) -> f64 {
+    let (obs, reward, terminated) = step_with(env, &step["action"]);
+    let e_obs = error(&obs, &floats(&step["obs"]));
+    let e_state = error(&env.state(), &floats(&step["next_state"]));
+    let e_reward = error(&[reward], &[step["reward"].as_f64().unwrap()]);
+    let worst = e_obs.max(e_state).max(e_reward);
+    assert!(
+        worst <= tolerance,
+        "{id} {where_}: error {worst:.3e} (obs {e_obs:.1e}, state {e_state:.1e}, reward {e_reward:.1e})"
+    );
+    assert_eq!(
+        terminated,
+        step["terminated"].as_bool().unwrap(),
+        "{id} {where_}: terminated differs"
+    );
+    worst
+}
+
+#[test]
+fn every_transition_matches_gymnasium() {
+    for id in IDS {
+        let fx = fixture(id);
+        let mut env = make_unwrapped(id).unwrap();
+        let mut worst = 0.0f64;
+        let mut count = 0;
+        for (e, episode) in fx["episodes"].as_array().unwrap().iter().enumerate() {
+            for (t, step) in episode["steps"].as_array().unwrap().iter().enumerate() {
+                env.set_state(&floats(&step["state"])).unwrap();
+                worst = worst.max(compare(
+                    id,
+                    &format!("episode {e} step {t}"),
+                    env.as_mut(),
+                    step,
+                    TRANSITION_TOLERANCE,
+                ));
+                count += 1;
+            }
+        }
+        println!("{id}: {count} transitions, largest scaled error {worst:.2e}");
+    }
+}
+
+#[test]
+fn whole_trajectories_match_gymnasium() {
+    // Stepping on from our own states (not Gymnasium's) checks that errors do not grow.
+    for id in IDS {
+        let fx = fixture(id);
+        let mut env = make_unwrapped(id).unwrap();
+        let mut worst = 0.0f64;
+        for (e, episode) in fx["episodes"].as_array().unwrap().iter().enumerate() {
+            env.set_state(&floats(&episode["start"])).unwrap();
+            for (t, step) in episode["steps"].as_array().unwrap().iter().enumerate() {
+                worst = worst.max(compare(
+                    id,
+                    &format!("trajectory {e} step {t}"),
+                    env.as_mut(),
+                    step,
+                    TRAJECTORY_TOLERANCE,
+                ));
+            }
+        }
+        println!("{id}: trajectories, largest scaled error {worst:.2e}");
+    }
+}
+
+fn random_action(env: &dyn Env, rng: &mut Rng, buffer: &mut Vec<f64>) -> Option<usize> {
+    match env.action_space() {
+        probrl_envs::Space::Discrete { n } => Some(rng.below(*n)),
+        probrl_envs::Space::Box { low, high, .. } => {
+            buffer.clear();
+            buffer.extend(
+                low.iter()
+                    .zip(high)
+                    .map(|(l, h)| l + (h - l) * rng.uniform()),
+            );
+            None
+        }
+        other => panic!("no random policy for {other}"),
+    }
+}
+
+#[test]
+fn random_policy_statistics_match_gymnasium_reset_distribution() {
+    for id in IDS {
+        let stats = &fixture(id)["random_policy"];
+        let n = stats["episodes"].as_f64().unwrap();
+        let mut env = make(id).unwrap();
+        let mut rng = Rng::new(99);
+        let (mut lengths, mut returns) = (Vec::new(), Vec::new());
+        let mut buffer = Vec::new();
+        for e in 0..n as u64 {
+            env.reset(Some(e)).unwrap();
+            let (mut length, mut total) = (0.0, 0.0);
+            loop {
+                let t = match random_action(env.as_ref(), &mut rng, &mut buffer) {
+                    Some(a) => env.step(Action::Discrete(a)).unwrap(),
+                    None => env.step(Action::Continuous(&buffer)).unwrap(),
+                };
+                length += 1.0;
+                total += t.reward;
+                if t.terminated || t.truncated {
+                    break;
+                }
+            }
+            lengths.push(length);
+            returns.push(total);
+        }
+        for (what, ours) in [("length", &lengths), ("return", &returns)] {
+            let mean = ours.iter().sum::<f64>() / n;
+            let sd = (ours.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt();
+            let their_mean = stats[format!("mean_{what}")].as_f64().unwrap();
+            let their_sd = stats[format!("std_{what}")].as_f64().unwrap();
+            let se = ((sd * sd + their_sd * their_sd) / n).sqrt();
+            let z = if se == 0.0 {
+                if mean == their_mean {
+                    0.0
+                } else {
+                    f64::INFINITY
+                }
+            } else {
+                (mean - their_mean).abs() / se
+            };
+            println!(
+                "{id} {what}: ours {mean:.3} ± {sd:.3}, Gymnasium {their_mean:.3} ± {their_sd:.3}, z = {z:.2}"
+            );
+            assert!(
+                z < 4.0,
+                "{id}: mean episode {what} {mean} vs Gymnasium's {their_mean} ({z:.1} standard errors)"
+            );
+        }
+    }
+}
