@@ -109,8 +109,8 @@ impl Dynamics for Acrobot {
         self.state = [
             wrap(ns[0], -PI, PI),
             wrap(ns[1], -PI, PI),
-            ns[2].max(-MAX_VEL_1).min(MAX_VEL_1),
-            ns[3].max(-MAX_VEL_2).min(MAX_VEL_2),
+            ns[2].clamp(-MAX_VEL_1, MAX_VEL_1),
+            ns[3].clamp(-MAX_VEL_2, MAX_VEL_2),
         ];
         let [s0, s1, ..] = self.state;
         let terminated = -s0.cos() - (s1 + s0).cos() > 1.0;

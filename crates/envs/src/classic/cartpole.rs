@@ -95,7 +95,7 @@ impl Dynamics for CartPole {
         let theta_dot = theta_dot + TAU * thetaacc;
         self.state = [x, x_dot, theta, theta_dot];
         let t = theta_threshold();
-        let terminated = x < -X_THRESHOLD || x > X_THRESHOLD || theta < -t || theta > t;
+        let terminated = !(-X_THRESHOLD..=X_THRESHOLD).contains(&x) || !(-t..=t).contains(&theta);
         let reward = if !terminated {
             1.0
         } else if self.steps_beyond_terminated.is_none() {
