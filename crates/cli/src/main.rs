@@ -11,6 +11,8 @@ use probrl_estimators::{EstimatorKind, EstimatorOptions};
 use probrl_experiments::{bench, grad, toy};
 use serde_json::json;
 
+mod env_cmd;
+
 #[derive(Parser)]
 #[command(
     name = "probrl",
@@ -30,6 +32,9 @@ enum Command {
     Toy(ToyArgs),
     /// Seconds per ARSM toy iteration, fast swap step against the naive O(C²) one.
     Bench(BenchArgs),
+    /// Environments: list, replay, rollout, bench.
+    #[command(subcommand)]
+    Env(env_cmd::EnvCommand),
 }
 
 /// Estimator settings shared by `grad` and `toy`.
@@ -327,6 +332,7 @@ fn main() -> ExitCode {
         Command::Grad(args) => grad_command(args),
         Command::Toy(args) => toy_command(args),
         Command::Bench(args) => bench_command(args),
+        Command::Env(command) => env_cmd::run(command),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

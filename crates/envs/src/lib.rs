@@ -27,6 +27,7 @@
 pub mod classic;
 pub mod env;
 pub mod registry;
+pub mod rollout;
 pub mod space;
 pub mod vector;
 pub mod wrappers;

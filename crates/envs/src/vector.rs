@@ -12,15 +12,25 @@ use crate::env::{Env, EnvError};
 use crate::registry::make;
 use crate::space::{Action, Space};
 
+/// One copy and the results of its last step.
+struct Slot {
+    env: Box<dyn Env>,
+    reward: f64,
+    terminated: bool,
+    truncated: bool,
+    /// Last observation of the episode that ended in the last step (reused buffer).
+    final_obs: Vec<f64>,
+    finished: bool,
+}
+
 /// Parallel copies of one environment.
 pub struct VecEnv {
-    envs: Vec<Box<dyn Env>>,
+    slots: Vec<Slot>,
     obs_dim: usize,
     obs: Vec<f64>,
     rewards: Vec<f64>,
     terminated: Vec<bool>,
     truncated: Vec<bool>,
-    final_obs: Vec<Option<Vec<f64>>>,
 }
 
 impl VecEnv {
@@ -35,51 +45,72 @@ impl VecEnv {
         Ok(Self::from_envs(envs))
     }
 
-    /// Wraps existing environments (all with the same spaces).
+    /// Wraps existing environments (all with the same spaces; at least one).
     pub fn from_envs(envs: Vec<Box<dyn Env>>) -> Self {
         let n = envs.len();
         let obs_dim = envs[0].observation_space().flat_dim();
         Self {
-            envs,
+            slots: envs
+                .into_iter()
+                .map(|env| Slot {
+                    env,
+                    reward: 0.0,
+                    terminated: false,
+                    truncated: false,
+                    final_obs: vec![0.0; obs_dim],
+                    finished: false,
+                })
+                .collect(),
             obs_dim,
             obs: vec![0.0; n * obs_dim],
             rewards: vec![0.0; n],
             terminated: vec![false; n],
             truncated: vec![false; n],
-            final_obs: vec![None; n],
         }
     }
 
     /// Number of copies.
     pub fn len(&self) -> usize {
-        self.envs.len()
+        self.slots.len()
     }
 
     /// Always false: a vector environment has at least one copy.
     pub fn is_empty(&self) -> bool {
-        self.envs.is_empty()
+        self.slots.is_empty()
     }
 
     /// The action space of one copy.
     pub fn action_space(&self) -> &Space {
-        self.envs[0].action_space()
+        self.slots[0].env.action_space()
     }
 
     /// The observation space of one copy.
     pub fn observation_space(&self) -> &Space {
-        self.envs[0].observation_space()
+        self.slots[0].env.observation_space()
+    }
+
+    /// Copies per parallel task: one contiguous block per thread, so the fork-join
+    /// cost is paid once per step, not once per copy.
+    fn block(&self) -> usize {
+        self.slots
+            .len()
+            .div_ceil(rayon::current_num_threads())
+            .max(1)
     }
 
     /// Resets every copy (copy i with `seed + i`); returns the observations, `n × d`.
     pub fn reset(&mut self, seed: Option<u64>) -> Result<&[f64], EnvError> {
-        let d = self.obs_dim;
-        self.envs
-            .par_iter_mut()
-            .zip(self.obs.par_chunks_mut(d))
+        let (d, block) = (self.obs_dim, self.block());
+        self.slots
+            .par_chunks_mut(block)
+            .zip(self.obs.par_chunks_mut(block * d))
             .enumerate()
-            .try_for_each(|(i, (env, out))| {
-                let (obs, _) = env.reset(seed.map(|s| s.wrapping_add(i as u64)))?;
-                out.copy_from_slice(obs);
+            .try_for_each(|(b, (slots, out))| {
+                for (j, (slot, out)) in slots.iter_mut().zip(out.chunks_mut(d)).enumerate() {
+                    let i = (b * block + j) as u64;
+                    let (obs, _) = slot.env.reset(seed.map(|s| s.wrapping_add(i)))?;
+                    out.copy_from_slice(obs);
+                }
                 Ok(())
             })?;
         Ok(&self.obs)
@@ -87,37 +118,41 @@ impl VecEnv {
 
     /// Steps copy i with `actions[i]`, in parallel, resetting finished episodes.
     pub fn step(&mut self, actions: &[Action<'_>]) -> Result<(), EnvError> {
-        if actions.len() != self.envs.len() {
+        if actions.len() != self.slots.len() {
             return Err(EnvError::InvalidAction(format!(
                 "{} actions for {} environments",
                 actions.len(),
-                self.envs.len()
+                self.slots.len()
             )));
         }
-        let d = self.obs_dim;
-        self.envs
-            .par_iter_mut()
-            .zip(self.obs.par_chunks_mut(d))
-            .zip(self.rewards.par_iter_mut())
-            .zip(self.terminated.par_iter_mut())
-            .zip(self.truncated.par_iter_mut())
-            .zip(self.final_obs.par_iter_mut())
-            .zip(actions.par_iter())
-            .try_for_each(|((((((env, out), reward), term), trunc), last), action)| {
-                let t = env.step(*action)?;
-                *reward = t.reward;
-                *term = t.terminated;
-                *trunc = t.truncated;
-                if t.terminated || t.truncated {
-                    *last = Some(t.obs.to_vec());
-                    let (obs, _) = env.reset(None)?;
-                    out.copy_from_slice(obs);
-                } else {
-                    *last = None;
-                    out.copy_from_slice(t.obs);
+        let (d, block) = (self.obs_dim, self.block());
+        self.slots
+            .par_chunks_mut(block)
+            .zip(self.obs.par_chunks_mut(block * d))
+            .zip(actions.par_chunks(block))
+            .try_for_each(|((slots, out), actions)| {
+                for ((slot, out), action) in slots.iter_mut().zip(out.chunks_mut(d)).zip(actions) {
+                    let t = slot.env.step(*action)?;
+                    slot.reward = t.reward;
+                    slot.terminated = t.terminated;
+                    slot.truncated = t.truncated;
+                    slot.finished = t.terminated || t.truncated;
+                    if slot.finished {
+                        slot.final_obs.copy_from_slice(t.obs);
+                        let (obs, _) = slot.env.reset(None)?;
+                        out.copy_from_slice(obs);
+                    } else {
+                        out.copy_from_slice(t.obs);
+                    }
                 }
-                Ok(())
-            })
+                Ok::<(), EnvError>(())
+            })?;
+        for (i, slot) in self.slots.iter().enumerate() {
+            self.rewards[i] = slot.reward;
+            self.terminated[i] = slot.terminated;
+            self.truncated[i] = slot.truncated;
+        }
+        Ok(())
     }
 
     /// Current observations, `n × d`.
@@ -142,11 +177,12 @@ impl VecEnv {
 
     /// The last observation of an episode that finished in the last step.
     pub fn final_observation(&self, i: usize) -> Option<&[f64]> {
-        self.final_obs[i].as_deref()
+        let slot = &self.slots[i];
+        slot.finished.then_some(slot.final_obs.as_slice())
     }
 
     /// Copy `i`.
     pub fn env_mut(&mut self, i: usize) -> &mut dyn Env {
-        self.envs[i].as_mut()
+        self.slots[i].env.as_mut()
     }
 }

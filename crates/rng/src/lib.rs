@@ -132,6 +132,20 @@ impl Rng {
     }
 }
 
+/// A seed from the operating system's entropy, for callers that were given none
+/// (as Gymnasium seeds an environment that is reset without a seed).
+pub fn entropy_seed() -> u64 {
+    use std::hash::{BuildHasher, Hasher};
+    let mut hasher = std::collections::hash_map::RandomState::new().build_hasher();
+    hasher.write_u128(
+        std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map(|d| d.as_nanos())
+            .unwrap_or(0),
+    );
+    hasher.finish()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -177,18 +191,4 @@ mod tests {
         let sd = std::f64::consts::PI / 6f64.sqrt();
         assert!((g - euler).abs() < 5.0 * sd / (n as f64).sqrt());
     }
-}
-
-/// A seed from the operating system's entropy, for callers that were given none
-/// (as Gymnasium seeds an environment that is reset without a seed).
-pub fn entropy_seed() -> u64 {
-    use std::hash::{BuildHasher, Hasher};
-    let mut hasher = std::collections::hash_map::RandomState::new().build_hasher();
-    hasher.write_u128(
-        std::time::SystemTime::now()
-            .duration_since(std::time::UNIX_EPOCH)
-            .map(|d| d.as_nanos())
-            .unwrap_or(0),
-    );
-    hasher.finish()
 }
