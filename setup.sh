@@ -11,8 +11,33 @@ if ! command -v cargo >/dev/null 2>&1; then
     exit 1
 fi
 
-# System packages: none are needed yet. Burn's `flex` backend is pure Rust and the
-# plots use a bundled font. (Later parts — Box2D, MuJoCo, Gymnasium — add theirs here.)
+# System packages for the Python side (the Rust build itself needs none: Burn's
+# `flex` backend is pure Rust and plots use a bundled font). Only missing ones are
+# installed.
+packages="cmake g++ pkg-config python3-venv python3-dev swig"
+missing=""
+for p in $packages; do
+    dpkg -s "$p" >/dev/null 2>&1 || missing="$missing $p"
+done
+if [ -n "$missing" ]; then
+    echo "setup.sh: installing apt packages:$missing"
+    sudo_cmd=""
+    [ "$(id -u)" -ne 0 ] && sudo_cmd="sudo"
+    $sudo_cmd apt-get update -qq
+    # shellcheck disable=SC2086
+    $sudo_cmd apt-get install -y -qq $missing
+fi
+
+# The pinned Python environment: Gymnasium 1.4.0 for fixtures and benchmark baselines.
+python="${PYTHON:-python3}"
+if [ ! -x .venv/bin/python ]; then
+    "$python" -m venv .venv
+fi
+if ! .venv/bin/pip freeze 2>/dev/null | grep -qx "gymnasium==1.4.0"; then
+    echo "setup.sh: installing requirements-gym.txt into .venv"
+    .venv/bin/pip install -q --upgrade pip
+    .venv/bin/pip install -q -r requirements-gym.txt
+fi
 
 echo "setup.sh: building probrl (release; a clean build takes about 15 minutes on 2 cores)"
 cargo build --release --locked -p probrl-cli
