@@ -13,6 +13,9 @@ crates/envs/tests/fixtures/, with:
   from 1.5x the action box, so out-of-bound actions are exercised -- recording for
   every step the state before it, the action, and Gymnasium's observation, reward,
   terminated flag and state after it;
+* "resets": the observation and state of `reset(seed=s)` for s = 0..49, and one
+  seeded episode from `reset(seed=123)` with its random actions -- probrl seeds
+  NumPy's PCG64 exactly as Gymnasium does, so these must match bit for bit;
 * "random_policy": mean and standard deviation of episode length and return of a
   uniformly random policy from Gymnasium's own reset distribution, with its time
   limit, over many seeded episodes.
@@ -90,6 +93,24 @@ def episodes_for(env_id, rng):
     return episodes
 
 
+def resets_for(env_id, rng):
+    env = gym.make(env_id)
+    resets = []
+    for seed in range(50):
+        obs, _ = env.reset(seed=seed)
+        resets.append({"seed": seed, "obs": [float(o) for o in obs], "state": [float(s) for s in env.unwrapped.state]})
+    obs, _ = env.reset(seed=123)
+    steps = []
+    for _ in range(MAX_STEPS):
+        action = sample_action(env.action_space, rng)
+        obs, reward, terminated, truncated, _ = env.step(action)
+        steps.append({"action": encode_action(action), "obs": [float(o) for o in obs], "reward": float(reward),
+                      "terminated": bool(terminated), "truncated": bool(truncated)})
+        if terminated or truncated:
+            break
+    return {"resets": resets, "seeded_episode": {"seed": 123, "steps": steps}}
+
+
 def random_policy_stats(env_id):
     env = gym.make(env_id)
     env.action_space.seed(0)
@@ -127,6 +148,7 @@ def main():
             "gymnasium": gym.__version__,
             "numpy": np.__version__,
             "episodes": episodes_for(env_id, rng),
+            **resets_for(env_id, rng),
             "random_policy": random_policy_stats(env_id),
         }
         path = OUT / f"{env_id}.json"

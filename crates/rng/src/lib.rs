@@ -7,6 +7,10 @@
 //! seeded through SplitMix64; [`Rng::stream`] derives independent streams from one
 //! seed, e.g. one per parallel rollout.
 
+pub mod numpy;
+
+pub use numpy::NumpyRng;
+
 /// Seedable xoshiro256++ generator with the draws the estimators need.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct Rng {

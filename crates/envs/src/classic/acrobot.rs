@@ -3,9 +3,9 @@
 
 use std::f64::consts::PI;
 
-use probrl_rng::Rng;
+use probrl_rng::NumpyRng;
 
-use super::{Dynamics, f32r, uniform};
+use super::{Dynamics, f32r};
 use crate::space::{Action, Dtype, Space};
 
 const DT: f64 = 0.2;
@@ -93,14 +93,14 @@ impl Dynamics for Acrobot {
         Space::Discrete { n: 3 }
     }
 
-    fn reset(&mut self, rng: &mut Rng) {
+    fn reset(&mut self, rng: &mut NumpyRng) {
         // Gymnasium draws float64 and stores `.astype(np.float32)`.
         for s in &mut self.state {
-            *s = f32r(uniform(rng, -0.1, 0.1));
+            *s = f32r(rng.uniform(-0.1, 0.1));
         }
     }
 
-    fn step(&mut self, action: Action<'_>, _rng: &mut Rng) -> (f64, bool) {
+    fn step(&mut self, action: Action<'_>, _rng: &mut NumpyRng) -> (f64, bool) {
         let Action::Discrete(a) = action else {
             unreachable!("checked against Discrete(3)")
         };

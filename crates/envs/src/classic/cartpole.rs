@@ -1,9 +1,9 @@
 //! CartPole-v0/v1 (Barto, Sutton & Anderson 1983) as in Gymnasium's `cartpole.py`, and
 //! the continuous variant of dissertation §3.4.3.
 
-use probrl_rng::Rng;
+use probrl_rng::NumpyRng;
 
-use super::{Dynamics, f32r, uniform};
+use super::{Dynamics, f32r};
 use crate::space::{Action, Dtype, Space};
 
 const GRAVITY: f64 = 9.8;
@@ -68,14 +68,14 @@ impl Dynamics for CartPole {
         }
     }
 
-    fn reset(&mut self, rng: &mut Rng) {
+    fn reset(&mut self, rng: &mut NumpyRng) {
         for s in &mut self.state {
-            *s = uniform(rng, -0.05, 0.05);
+            *s = rng.uniform(-0.05, 0.05);
         }
         self.steps_beyond_terminated = None;
     }
 
-    fn step(&mut self, action: Action<'_>, _rng: &mut Rng) -> (f64, bool) {
+    fn step(&mut self, action: Action<'_>, _rng: &mut NumpyRng) -> (f64, bool) {
         let [x, x_dot, theta, theta_dot] = self.state;
         let force = match action {
             Action::Continuous(a) => FORCE_MAG * f32r(a[0]).clamp(-1.0, 1.0),

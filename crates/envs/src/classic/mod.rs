@@ -1,6 +1,7 @@
 //! Gymnasium's classic control tasks, ported line by line (same `f64` expression order,
-//! the same `float32` roundings), behind one generic [`Classic`] environment that owns
-//! seeding, action checks, observations and snapshots.
+//! the same `float32` roundings, NumPy's own random generator so that `reset(seed)`
+//! draws Gymnasium's start state), behind one generic [`Classic`] environment that
+//! owns seeding, action checks, observations and snapshots.
 
 mod acrobot;
 mod cartpole;
@@ -12,7 +13,7 @@ pub use cartpole::CartPole;
 pub use mountain_car::{MountainCar, MountainCarContinuous};
 pub use pendulum::Pendulum;
 
-use probrl_rng::{Rng, entropy_seed};
+use probrl_rng::{NumpyRng, entropy_seed};
 
 use crate::env::{Env, EnvError, Info, Snapshot, Transition, check_state};
 use crate::space::{Action, Space};
@@ -21,12 +22,6 @@ use crate::space::{Action, Space};
 #[inline]
 pub(crate) fn f32r(x: f64) -> f64 {
     x as f32 as f64
-}
-
-/// numpy's `uniform(low, high)` on our generator: low + (high − low)·U[0, 1).
-#[inline]
-pub(crate) fn uniform(rng: &mut Rng, low: f64, high: f64) -> f64 {
-    low + (high - low) * rng.uniform()
 }
 
 /// The physics of one classic control task.
@@ -38,10 +33,10 @@ pub trait Dynamics: Clone + Send + Sync + 'static {
     /// The action space.
     fn action_space(&self) -> Space;
     /// Draws the start state.
-    fn reset(&mut self, rng: &mut Rng);
+    fn reset(&mut self, rng: &mut NumpyRng);
     /// One step with an action already checked against the action space; returns
     /// (reward, terminated).
-    fn step(&mut self, action: Action<'_>, rng: &mut Rng) -> (f64, bool);
+    fn step(&mut self, action: Action<'_>, rng: &mut NumpyRng) -> (f64, bool);
     /// Writes the observation of the current state.
     fn observe(&self, obs: &mut [f64]);
     /// Gymnasium's `env.unwrapped.state`.
@@ -54,7 +49,8 @@ pub trait Dynamics: Clone + Send + Sync + 'static {
 #[derive(Clone, Debug)]
 pub struct Classic<D: Dynamics> {
     dynamics: D,
-    rng: Rng,
+    /// NumPy's PCG64, seeded as Gymnasium seeds it: same seed, same start states.
+    rng: NumpyRng,
     seeded: bool,
     ready: bool,
     obs: Vec<f64>,
@@ -71,7 +67,7 @@ impl<D: Dynamics> Classic<D> {
         Self {
             obs: vec![0.0; observation_space.flat_dim()],
             dynamics,
-            rng: Rng::new(0),
+            rng: NumpyRng::new(0),
             seeded: false,
             ready: false,
             info: Info::default(),
@@ -97,8 +93,8 @@ impl<D: Dynamics> Env for Classic<D> {
 
     fn reset(&mut self, seed: Option<u64>) -> Result<(&[f64], &Info), EnvError> {
         match seed {
-            Some(s) => self.rng = Rng::new(s),
-            None if !self.seeded => self.rng = Rng::new(entropy_seed()),
+            Some(s) => self.rng = NumpyRng::new(s as u128),
+            None if !self.seeded => self.rng = NumpyRng::new(entropy_seed() as u128),
             None => {}
         }
         self.seeded = true;
@@ -138,7 +134,7 @@ impl<D: Dynamics> Env for Classic<D> {
     }
 
     fn restore(&mut self, snapshot: &Snapshot) -> Result<(), EnvError> {
-        let (dynamics, rng, seeded, ready) = snapshot.downcast::<(D, Rng, bool, bool)>()?;
+        let (dynamics, rng, seeded, ready) = snapshot.downcast::<(D, NumpyRng, bool, bool)>()?;
         self.dynamics = dynamics.clone();
         self.rng = rng.clone();
         self.seeded = *seeded;

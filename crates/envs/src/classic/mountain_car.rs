@@ -5,9 +5,9 @@
 //! `float32` and `float64` arithmetic exactly as NumPy 2 (NEP 50) does for its code;
 //! [`MountainCarContinuous`] reproduces those roundings.
 
-use probrl_rng::Rng;
+use probrl_rng::NumpyRng;
 
-use super::{Dynamics, f32r, uniform};
+use super::{Dynamics, f32r};
 use crate::space::{Action, Dtype, Space};
 
 const MIN_POSITION: f64 = -1.2;
@@ -40,11 +40,11 @@ impl Dynamics for MountainCar {
         Space::Discrete { n: 3 }
     }
 
-    fn reset(&mut self, rng: &mut Rng) {
-        self.state = [uniform(rng, -0.6, -0.4), 0.0];
+    fn reset(&mut self, rng: &mut NumpyRng) {
+        self.state = [rng.uniform(-0.6, -0.4), 0.0];
     }
 
-    fn step(&mut self, action: Action<'_>, _rng: &mut Rng) -> (f64, bool) {
+    fn step(&mut self, action: Action<'_>, _rng: &mut NumpyRng) -> (f64, bool) {
         let Action::Discrete(a) = action else {
             unreachable!("checked against Discrete(3)")
         };
@@ -148,12 +148,12 @@ impl Dynamics for MountainCarContinuous {
         Space::uniform_box(-1.0, 1.0, 1)
     }
 
-    fn reset(&mut self, rng: &mut Rng) {
-        self.state = [uniform(rng, -0.6, -0.4), 0.0];
+    fn reset(&mut self, rng: &mut NumpyRng) {
+        self.state = [rng.uniform(-0.6, -0.4), 0.0];
         self.float32_state = false;
     }
 
-    fn step(&mut self, action: Action<'_>, _rng: &mut Rng) -> (f64, bool) {
+    fn step(&mut self, action: Action<'_>, _rng: &mut NumpyRng) -> (f64, bool) {
         let Action::Continuous(values) = action else {
             unreachable!("checked against a Box")
         };

@@ -2,9 +2,9 @@
 
 use std::f64::consts::PI;
 
-use probrl_rng::Rng;
+use probrl_rng::NumpyRng;
 
-use super::{Dynamics, f32r, uniform};
+use super::{Dynamics, f32r};
 use crate::space::{Action, Dtype, Space};
 
 const MAX_SPEED: f64 = 8.0;
@@ -42,11 +42,11 @@ impl Dynamics for Pendulum {
         Space::uniform_box(-MAX_TORQUE, MAX_TORQUE, 1)
     }
 
-    fn reset(&mut self, rng: &mut Rng) {
-        self.state = [uniform(rng, -PI, PI), uniform(rng, -1.0, 1.0)];
+    fn reset(&mut self, rng: &mut NumpyRng) {
+        self.state = [rng.uniform(-PI, PI), rng.uniform(-1.0, 1.0)];
     }
 
-    fn step(&mut self, action: Action<'_>, _rng: &mut Rng) -> (f64, bool) {
+    fn step(&mut self, action: Action<'_>, _rng: &mut NumpyRng) -> (f64, bool) {
         let Action::Continuous(values) = action else {
             unreachable!("checked against a Box")
         };

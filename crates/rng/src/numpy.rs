@@ -1,0 +1,190 @@
+//! NumPy's default generator — `np.random.Generator(np.random.PCG64(SeedSequence(seed)))`,
+//! which Gymnasium's `seeding.np_random(seed)` returns — reimplemented so that an
+//! environment reset with a seed draws exactly the numbers Gymnasium draws.
+//!
+//! SeedSequence hashes the seed's 32-bit words into a 4-word pool (O'Neill's
+//! `seed_seq` design) and expands it to PCG64's 128-bit state and increment; PCG64 is
+//! a 128-bit LCG with the XSL-RR output function; doubles are `(u64 >> 11) · 2⁻⁵³`.
+
+const INIT_A: u32 = 0x43b0_d7e5;
+const MULT_A: u32 = 0x931e_8875;
+const INIT_B: u32 = 0x8b51_f9dd;
+const MULT_B: u32 = 0x58f3_8ded;
+const MIX_MULT_L: u32 = 0xca01_f9dd;
+const MIX_MULT_R: u32 = 0x4973_f715;
+const XSHIFT: u32 = 16;
+const POOL_SIZE: usize = 4;
+
+/// `hashmix` of numpy's SeedSequence; advances the running hash constant.
+fn hashmix(value: u32, hash_const: &mut u32) -> u32 {
+    let mut value = value ^ *hash_const;
+    *hash_const = hash_const.wrapping_mul(MULT_A);
+    value = value.wrapping_mul(*hash_const);
+    value ^ (value >> XSHIFT)
+}
+
+fn mix(x: u32, y: u32) -> u32 {
+    let result = MIX_MULT_L
+        .wrapping_mul(x)
+        .wrapping_sub(MIX_MULT_R.wrapping_mul(y));
+    result ^ (result >> XSHIFT)
+}
+
+/// The entropy pool of `np.random.SeedSequence(seed)`.
+pub fn seed_sequence_pool(seed: u128) -> [u32; POOL_SIZE] {
+    // The seed as little-endian 32-bit words ([0] for zero).
+    let mut entropy = Vec::new();
+    let mut n = seed;
+    if n == 0 {
+        entropy.push(0);
+    }
+    while n > 0 {
+        entropy.push(n as u32);
+        n >>= 32;
+    }
+    let mut pool = [0u32; POOL_SIZE];
+    let mut hash_const = INIT_A;
+    for (i, slot) in pool.iter_mut().enumerate() {
+        *slot = hashmix(entropy.get(i).copied().unwrap_or(0), &mut hash_const);
+    }
+    for i_src in 0..POOL_SIZE {
+        for i_dst in 0..POOL_SIZE {
+            if i_src != i_dst {
+                pool[i_dst] = mix(pool[i_dst], hashmix(pool[i_src], &mut hash_const));
+            }
+        }
+    }
+    for &word in entropy.iter().skip(POOL_SIZE) {
+        for slot in pool.iter_mut() {
+            *slot = mix(*slot, hashmix(word, &mut hash_const));
+        }
+    }
+    pool
+}
+
+/// `SeedSequence.generate_state(n, np.uint64)`.
+pub fn generate_state_u64(pool: &[u32; POOL_SIZE], n: usize) -> Vec<u64> {
+    let mut hash_const = INIT_B;
+    let words: Vec<u32> = (0..2 * n)
+        .map(|i| {
+            let mut value = pool[i % POOL_SIZE] ^ hash_const;
+            hash_const = hash_const.wrapping_mul(MULT_B);
+            value = value.wrapping_mul(hash_const);
+            value ^ (value >> XSHIFT)
+        })
+        .collect();
+    words
+        .chunks(2)
+        .map(|w| w[0] as u64 | ((w[1] as u64) << 32))
+        .collect()
+}
+
+const PCG_MULTIPLIER: u128 = (2_549_297_995_355_413_924u128 << 64) | 4_865_540_595_714_422_341u128;
+
+/// NumPy's PCG64 bit generator with the Generator methods the environments use.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct NumpyRng {
+    state: u128,
+    inc: u128,
+}
+
+impl NumpyRng {
+    /// `np.random.default_rng(seed)`, i.e. Gymnasium's `seeding.np_random(seed)`.
+    pub fn new(seed: u128) -> Self {
+        let words = generate_state_u64(&seed_sequence_pool(seed), 4);
+        let initstate = ((words[0] as u128) << 64) | words[1] as u128;
+        let initseq = ((words[2] as u128) << 64) | words[3] as u128;
+        let mut rng = Self {
+            state: 0,
+            inc: (initseq << 1) | 1,
+        };
+        rng.step();
+        rng.state = rng.state.wrapping_add(initstate);
+        rng.step();
+        rng
+    }
+
+    /// The 128-bit state and increment (`bit_generator.state["state"]`).
+    pub fn state(&self) -> (u128, u128) {
+        (self.state, self.inc)
+    }
+
+    #[inline]
+    fn step(&mut self) {
+        self.state = self
+            .state
+            .wrapping_mul(PCG_MULTIPLIER)
+            .wrapping_add(self.inc);
+    }
+
+    /// The next 64 random bits.
+    #[inline]
+    pub fn next_u64(&mut self) -> u64 {
+        self.step();
+        let rot = (self.state >> 122) as u32;
+        (((self.state >> 64) as u64) ^ (self.state as u64)).rotate_right(rot)
+    }
+
+    /// `Generator.random()`: uniform on [0, 1).
+    #[inline]
+    pub fn random(&mut self) -> f64 {
+        (self.next_u64() >> 11) as f64 * (1.0 / 9_007_199_254_740_992.0)
+    }
+
+    /// `Generator.uniform(low, high)`: low + (high − low)·random().
+    #[inline]
+    pub fn uniform(&mut self, low: f64, high: f64) -> f64 {
+        low + (high - low) * self.random()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Values printed by NumPy 2.4.6 for `SeedSequence(s).pool`, the PCG64 state and
+    /// `Generator.random(3)`, then `uniform(-0.05, 0.05)`.
+    #[test]
+    fn matches_numpy() {
+        let cases: [(u128, [u32; 4], u128, u128, [f64; 3], f64); 3] = [
+            (
+                0,
+                [0xfe40eb07, 0x4f363a36, 0x4eb2009d, 0xc89a7aa7],
+                0x1aa1b5345996452d09585eb7a69561e3,
+                0x418ddadb3af71a82588133bc447873a9,
+                [0.6369616873214543, 0.2697867137638703, 0.04097352393619469],
+                -0.04834723644714709,
+            ),
+            (
+                42,
+                [0x631d3606, 0x7ae90ae, 0x6fc4be28, 0x2ced5c75],
+                0xcea44f6798798f2aacbc7c9d68860ac8,
+                0xfa505436c9a8416e66caf2e28d25abff,
+                [0.7739560485559633, 0.4388784397520523, 0.8585979199113825],
+                0.019736802905936393,
+            ),
+            (
+                9_223_372_036_854_788_153,
+                [0x77f57711, 0x336d4b64, 0x3fe2a8c7, 0xae3d5001],
+                0x495253518ddacc02d82bb01ef0440f7f,
+                0xdb8e76ed550857315cb70b97ba27fd83,
+                [0.4941863433683745, 0.5760172653236889, 0.04269575705039841],
+                0.03639690438686173,
+            ),
+        ];
+        for (seed, pool, state, inc, randoms, uniform) in cases {
+            assert_eq!(seed_sequence_pool(seed), pool, "pool of {seed}");
+            let mut rng = NumpyRng::new(seed);
+            assert_eq!(rng.state(), (state, inc), "state of {seed}");
+            for r in randoms {
+                assert_eq!(rng.random(), r);
+            }
+            assert_eq!(rng.uniform(-0.05, 0.05), uniform);
+        }
+        // More than four entropy words.
+        assert_eq!(
+            seed_sequence_pool(4_294_967_301),
+            [0x73d34ef0, 0xda919992, 0x5c469880, 0x2789f14b]
+        );
+    }
+}
