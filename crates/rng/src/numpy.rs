@@ -144,9 +144,12 @@ mod tests {
 
     /// Values printed by NumPy 2.4.6 for `SeedSequence(s).pool`, the PCG64 state and
     /// `Generator.random(3)`, then `uniform(-0.05, 0.05)`.
+    /// (seed, pool, state, increment, three `random()` draws, one `uniform(-0.05, 0.05)`).
+    type Case = (u128, [u32; 4], u128, u128, [f64; 3], f64);
+
     #[test]
     fn matches_numpy() {
-        let cases: [(u128, [u32; 4], u128, u128, [f64; 3], f64); 3] = [
+        let cases: [Case; 3] = [
             (
                 0,
                 [0xfe40eb07, 0x4f363a36, 0x4eb2009d, 0xc89a7aa7],
