@@ -16,6 +16,8 @@ crates/envs/tests/fixtures/, with:
 * "resets": the observation and state of `reset(seed=s)` for s = 0..49, and one
   seeded episode from `reset(seed=123)` with its random actions -- probrl seeds
   NumPy's PCG64 exactly as Gymnasium does, so these must match bit for bit;
+* for the Box2D tasks, "seeded_episodes": episodes from reset(seed) under random
+  actions (a Box2D world has no state vector to set);
 * "random_policy": mean and standard deviation of episode length and return of a
   uniformly random policy from Gymnasium's own reset distribution, with its time
   limit, over many seeded episodes.
@@ -111,11 +113,11 @@ def resets_for(env_id, rng):
     return {"resets": resets, "seeded_episode": {"seed": 123, "steps": steps}}
 
 
-def random_policy_stats(env_id):
+def random_policy_stats(env_id, episodes=RANDOM_POLICY_EPISODES):
     env = gym.make(env_id)
     env.action_space.seed(0)
     lengths, returns = [], []
-    for e in range(RANDOM_POLICY_EPISODES):
+    for e in range(episodes):
         env.reset(seed=e)
         length, total = 0, 0.0
         while True:
@@ -127,12 +129,39 @@ def random_policy_stats(env_id):
         lengths.append(length)
         returns.append(total)
     return {
-        "episodes": RANDOM_POLICY_EPISODES,
+        "episodes": episodes,
         "mean_length": float(np.mean(lengths)),
         "std_length": float(np.std(lengths, ddof=1)),
         "mean_return": float(np.mean(returns)),
         "std_return": float(np.std(returns, ddof=1)),
     }
+
+
+BOX2D_ENVS = ["LunarLander-v3", "LunarLanderContinuous-v3"]
+BOX2D_EPISODES = 12
+BOX2D_MAX_STEPS = 400
+
+
+def box2d_episodes(env_id, rng):
+    """Seeded episodes: a Box2D world has no settable state vector, so probrl must
+    reproduce them from the same seed (it uses NumPy's generator, as Gymnasium does)."""
+    env = gym.make(env_id).unwrapped
+    episodes = []
+    for e in range(BOX2D_EPISODES):
+        seed = 1000 + e
+        obs, _ = env.reset(seed=seed)
+        steps = []
+        for _ in range(BOX2D_MAX_STEPS):
+            action = sample_action(env.action_space, rng)
+            if e % 3 == 0 and not isinstance(action, int):
+                action = np.clip(action, -1, 1)  # some episodes inside the box only
+            obs, reward, terminated, truncated, _ = env.step(action)
+            steps.append({"action": encode_action(action), "obs": [float(o) for o in obs],
+                          "reward": float(reward), "terminated": bool(terminated)})
+            if terminated:
+                break
+        episodes.append({"seed": seed, "reset_obs": [float(o) for o in env.reset(seed=seed)[0]], "steps": steps})
+    return episodes
 
 
 def main():
@@ -154,6 +183,19 @@ def main():
         path = OUT / f"{env_id}.json"
         path.write_text(json.dumps(fixture, separators=(",", ":")) + "\n")
         steps = sum(len(e["steps"]) for e in fixture["episodes"])
+        print(f"{path.name}: {steps} transitions, random policy {fixture['random_policy']}")
+    for env_id in BOX2D_ENVS:
+        fixture = {
+            "env": env_id,
+            "gymnasium": gym.__version__,
+            "numpy": np.__version__,
+            "box2d": __import__("Box2D").__version__,
+            "seeded_episodes": box2d_episodes(env_id, rng),
+            "random_policy": random_policy_stats(env_id, episodes=300),
+        }
+        path = OUT / f"{env_id}.json"
+        path.write_text(json.dumps(fixture, separators=(",", ":")) + "\n")
+        steps = sum(len(e["steps"]) for e in fixture["seeded_episodes"])
         print(f"{path.name}: {steps} transitions, random policy {fixture['random_policy']}")
 
 

@@ -24,6 +24,8 @@
 //! Gymnasium returns `float32` arrays (all classic control tasks) the values are
 //! rounded to `f32`. The physics runs in `f64` as Gymnasium's does.
 
+#[cfg(feature = "box2d")]
+pub mod box2d;
 pub mod classic;
 pub mod env;
 pub mod registry;

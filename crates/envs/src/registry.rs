@@ -78,6 +78,22 @@ static REGISTRY: &[EnvSpec] = &[
         description: "inverted pendulum swing-up",
         build: || Box::new(Classic::new(Pendulum::default())),
     },
+    #[cfg(feature = "box2d")]
+    EnvSpec {
+        id: "LunarLander-v3",
+        max_episode_steps: Some(1000),
+        reward_threshold: Some(200.0),
+        description: "Box2D lander, discrete engines",
+        build: || Box::new(crate::box2d::LunarLander::new(false)),
+    },
+    #[cfg(feature = "box2d")]
+    EnvSpec {
+        id: "LunarLanderContinuous-v3",
+        max_episode_steps: Some(1000),
+        reward_threshold: Some(200.0),
+        description: "Box2D lander, continuous throttle",
+        build: || Box::new(crate::box2d::LunarLander::new(true)),
+    },
 ];
 
 /// Every registered environment.
