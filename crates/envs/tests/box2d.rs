@@ -11,7 +11,7 @@
 #![cfg(feature = "box2d")]
 
 use probrl_envs::rollout::random_rollouts;
-use probrl_envs::{Action, Env, make_unwrapped};
+use probrl_envs::{Action, make_unwrapped};
 use serde_json::Value;
 
 fn fixture(id: &str) -> Value {
