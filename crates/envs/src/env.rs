@@ -123,6 +123,18 @@ pub trait Env: Send {
     fn set_state(&mut self, state: &[f64]) -> Result<(), EnvError>;
 }
 
+/// Gymnasium's seeding rule for `reset(seed)`: `Some(seed)` restarts NumPy's generator
+/// from `seed`; `None` continues it, except that a never-seeded environment first
+/// seeds itself from OS entropy.
+pub(crate) fn reseed(rng: &mut probrl_rng::NumpyRng, seeded: &mut bool, seed: Option<u64>) {
+    match seed {
+        Some(s) => *rng = probrl_rng::NumpyRng::new(s as u128),
+        None if !*seeded => *rng = probrl_rng::NumpyRng::new(probrl_rng::entropy_seed() as u128),
+        None => {}
+    }
+    *seeded = true;
+}
+
 /// Checks a state vector's length and finiteness.
 pub fn check_state(state: &[f64], len: usize) -> Result<(), EnvError> {
     if state.len() != len {

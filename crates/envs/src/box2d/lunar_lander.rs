@@ -4,12 +4,12 @@
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
-use probrl_rng::{NumpyRng, entropy_seed};
+use probrl_rng::NumpyRng;
 use wrapped2d::b2;
 use wrapped2d::dynamics::world::callbacks::{ContactAccess, ContactListener};
 use wrapped2d::user_data::{UserData, UserDataTypes};
 
-use crate::env::{Env, EnvError, Info, Snapshot, Transition};
+use crate::env::{Env, EnvError, Info, Snapshot, Transition, reseed};
 use crate::space::{Action, Dtype, Space};
 
 const FPS: f64 = 50.0;
@@ -452,12 +452,7 @@ impl Env for LunarLander {
     }
 
     fn reset(&mut self, seed: Option<u64>) -> Result<(&[f64], &Info), EnvError> {
-        match seed {
-            Some(s) => self.rng = NumpyRng::new(s as u128),
-            None if !self.seeded => self.rng = NumpyRng::new(entropy_seed() as u128),
-            None => {}
-        }
-        self.seeded = true;
+        reseed(&mut self.rng, &mut self.seeded, seed);
         self.start_episode();
         Ok((&self.obs, &self.info))
     }

@@ -13,9 +13,9 @@ pub use cartpole::CartPole;
 pub use mountain_car::{MountainCar, MountainCarContinuous};
 pub use pendulum::Pendulum;
 
-use probrl_rng::{NumpyRng, entropy_seed};
+use probrl_rng::NumpyRng;
 
-use crate::env::{Env, EnvError, Info, Snapshot, Transition, check_state};
+use crate::env::{Env, EnvError, Info, Snapshot, Transition, check_state, reseed};
 use crate::space::{Action, Space};
 
 /// Rounds to `float32`, as `np.array(..., dtype=np.float32)` does.
@@ -92,12 +92,7 @@ impl<D: Dynamics> Env for Classic<D> {
     }
 
     fn reset(&mut self, seed: Option<u64>) -> Result<(&[f64], &Info), EnvError> {
-        match seed {
-            Some(s) => self.rng = NumpyRng::new(s as u128),
-            None if !self.seeded => self.rng = NumpyRng::new(entropy_seed() as u128),
-            None => {}
-        }
-        self.seeded = true;
+        reseed(&mut self.rng, &mut self.seeded, seed);
         self.dynamics.reset(&mut self.rng);
         self.dynamics.observe(&mut self.obs);
         self.ready = true;
