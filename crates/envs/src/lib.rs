@@ -28,6 +28,8 @@
 pub mod box2d;
 pub mod classic;
 pub mod env;
+#[cfg(feature = "gymnasium")]
+pub mod gym_bridge;
 pub mod registry;
 pub mod rollout;
 pub mod space;

@@ -136,8 +136,12 @@ pub fn spec(id: &str) -> Result<&'static EnvSpec, EnvError> {
     })
 }
 
-/// The environment `id` with its time limit, as `gymnasium.make(id)`.
+/// The environment `id` with its time limit, as `gymnasium.make(id)`. IDs of the form
+/// `gym:ID` run Gymnasium's own environment through the `gymnasium` feature's bridge.
 pub fn make(id: &str) -> Result<Box<dyn Env>, EnvError> {
+    if let Some(gym_id) = id.strip_prefix("gym:") {
+        return make_gymnasium(gym_id);
+    }
     let spec = spec(id)?;
     let env = (spec.build)();
     Ok(match spec.max_episode_steps {
@@ -146,7 +150,23 @@ pub fn make(id: &str) -> Result<Box<dyn Env>, EnvError> {
     })
 }
 
-/// The environment `id` without its time limit (`env.unwrapped`).
+/// The environment `id` without its time limit (`env.unwrapped`). A `gym:ID` keeps
+/// Gymnasium's wrappers.
 pub fn make_unwrapped(id: &str) -> Result<Box<dyn Env>, EnvError> {
+    if let Some(gym_id) = id.strip_prefix("gym:") {
+        return make_gymnasium(gym_id);
+    }
     Ok((spec(id)?.build)())
+}
+
+#[cfg(feature = "gymnasium")]
+fn make_gymnasium(id: &str) -> Result<Box<dyn Env>, EnvError> {
+    Ok(Box::new(crate::gym_bridge::GymEnv::new(id)?))
+}
+
+#[cfg(not(feature = "gymnasium"))]
+fn make_gymnasium(id: &str) -> Result<Box<dyn Env>, EnvError> {
+    Err(EnvError::Bridge(format!(
+        "`gym:{id}` needs the Gymnasium bridge: rebuild with `--features gymnasium` (and run ./setup.sh for .venv)"
+    )))
 }
