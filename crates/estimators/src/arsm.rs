@@ -128,14 +128,16 @@ impl ActionSetBuilder {
         }
     }
 
-    /// The index of `action` among the unique pseudo actions (added if new).
-    fn insert(&mut self, action: Vec<usize>) -> u32 {
+    /// The index of `action` among the unique pseudo actions (added if new; only a new
+    /// action is copied).
+    fn insert(&mut self, action: &[usize]) -> u32 {
+        if let Some(&i) = self.index.get(action) {
+            return i;
+        }
         let next = self.index.len() as u32;
-        let pseudo = &mut self.set.pseudo;
-        *self.index.entry(action).or_insert_with_key(|a| {
-            pseudo.extend_from_slice(a);
-            next
-        })
+        self.set.pseudo.extend_from_slice(action);
+        self.index.insert(action.to_vec(), next);
+        next
     }
 }
 
@@ -211,12 +213,13 @@ impl ArsmSample {
             }
             changes.sort_unstable();
             let mut unique = ActionSetBuilder::new(true_action);
+            let mut action = unique.set.true_action.clone();
             for group in changes.chunk_by(|a, b| (a.0, a.1) == (b.0, b.1)) {
-                let mut action = unique.set.true_action.clone();
+                action.copy_from_slice(&unique.set.true_action);
                 for &(_, _, k, p) in group {
                     action[k as usize] = p as usize;
                 }
-                let index = unique.insert(action);
+                let index = unique.insert(&action);
                 swaps.push(Swap {
                     c: group[0].0,
                     j: group[0].1,
@@ -353,16 +356,15 @@ impl ArsSample {
         let true_action: Vec<usize> = contexts.iter().map(|c| c.true_action()).collect();
         let mut unique = ActionSetBuilder::new(true_action);
         let mut pseudo_of_category = Vec::with_capacity(categories);
+        let mut action = vec![0usize; dims];
         for c in 0..categories {
-            let action: Vec<usize> = contexts
-                .iter()
-                .zip(&reference)
-                .map(|(ctx, &j)| ctx.pseudo_action(c, j))
-                .collect();
+            for ((a, ctx), &j) in action.iter_mut().zip(&contexts).zip(&reference) {
+                *a = ctx.pseudo_action(c, j);
+            }
             if action == unique.set.true_action {
                 pseudo_of_category.push(u32::MAX);
             } else {
-                pseudo_of_category.push(unique.insert(action));
+                pseudo_of_category.push(unique.insert(&action));
             }
         }
         let reference_weights = reference
