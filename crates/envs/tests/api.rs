@@ -1,6 +1,7 @@
 //! Behaviour of the API: snapshots, time limits, discretisation, vectorised stepping and
 //! bad input.
 
+use probrl_envs::rollout::RandomPolicy;
 use probrl_envs::{
     Action, DiscretizeActions, Env, EnvError, Space, VecEnv, make, make_unwrapped, registry,
 };
@@ -8,24 +9,10 @@ use probrl_rng::Rng;
 
 /// Runs `steps` random actions and records every observation and reward.
 fn random_rollout(env: &mut dyn Env, rng: &mut Rng, steps: usize) -> Vec<f64> {
+    let mut policy = RandomPolicy::new(env.action_space());
     let mut trace = Vec::new();
-    let mut buffer: Vec<f64>;
     for _ in 0..steps {
-        let t = match env.action_space().clone() {
-            Space::Discrete { n } => env.step(Action::Discrete(rng.below(n))).unwrap(),
-            Space::Box { low, high, .. } => {
-                buffer = low
-                    .iter()
-                    .zip(&high)
-                    .map(|(l, h)| l + (h - l) * rng.uniform())
-                    .collect();
-                env.step(Action::Continuous(&buffer)).unwrap()
-            }
-            Space::MultiDiscrete { nvec } => {
-                let a: Vec<usize> = nvec.iter().map(|&n| rng.below(n)).collect();
-                env.step(Action::MultiDiscrete(&a)).unwrap()
-            }
-        };
+        let t = policy.step(env, rng).unwrap();
         trace.extend_from_slice(t.obs);
         trace.push(t.reward);
         trace.push(f64::from(u8::from(t.terminated)) + 2.0 * f64::from(u8::from(t.truncated)));

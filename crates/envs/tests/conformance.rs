@@ -11,6 +11,7 @@
 //! after a step, while a state set from outside is float64). The bounds leave room for
 //! another platform's libm. The tests print the largest error they met.
 
+use probrl_envs::rollout::{RandomPolicy, RolloutStats};
 use probrl_envs::{Action, Env, make, make_unwrapped};
 use probrl_rng::Rng;
 use serde_json::Value;
@@ -124,51 +125,38 @@ fn whole_trajectories_match_gymnasium() {
     }
 }
 
-fn random_action(env: &dyn Env, rng: &mut Rng, buffer: &mut Vec<f64>) -> Option<usize> {
-    match env.action_space() {
-        probrl_envs::Space::Discrete { n } => Some(rng.below(*n)),
-        probrl_envs::Space::Box { low, high, .. } => {
-            buffer.clear();
-            buffer.extend(
-                low.iter()
-                    .zip(high)
-                    .map(|(l, h)| l + (h - l) * rng.uniform()),
-            );
-            None
-        }
-        other => panic!("no random policy for {other}"),
-    }
-}
-
 #[test]
 fn random_policy_statistics_match_gymnasium_reset_distribution() {
     for id in IDS {
         let stats = &fixture(id)["random_policy"];
         let n = stats["episodes"].as_f64().unwrap();
         let mut env = make(id).unwrap();
+        let mut policy = RandomPolicy::new(env.action_space());
         let mut rng = Rng::new(99);
-        let (mut lengths, mut returns) = (Vec::new(), Vec::new());
-        let mut buffer = Vec::new();
+        let mut stats_ours = RolloutStats {
+            returns: Vec::new(),
+            lengths: Vec::new(),
+            wall_secs: 0.0,
+        };
+        // Gymnasium's statistics reset every episode with its own seed; so do we.
         for e in 0..n as u64 {
             env.reset(Some(e)).unwrap();
-            let (mut length, mut total) = (0.0, 0.0);
+            let (mut length, mut total) = (0usize, 0.0);
             loop {
-                let t = match random_action(env.as_ref(), &mut rng, &mut buffer) {
-                    Some(a) => env.step(Action::Discrete(a)).unwrap(),
-                    None => env.step(Action::Continuous(&buffer)).unwrap(),
-                };
-                length += 1.0;
+                let t = policy.step(env.as_mut(), &mut rng).unwrap();
+                length += 1;
                 total += t.reward;
                 if t.terminated || t.truncated {
                     break;
                 }
             }
-            lengths.push(length);
-            returns.push(total);
+            stats_ours.lengths.push(length);
+            stats_ours.returns.push(total);
         }
-        for (what, ours) in [("length", &lengths), ("return", &returns)] {
-            let mean = ours.iter().sum::<f64>() / n;
-            let sd = (ours.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt();
+        for (what, (mean, sd)) in [
+            ("length", stats_ours.length_mean_std()),
+            ("return", stats_ours.return_mean_std()),
+        ] {
             let their_mean = stats[format!("mean_{what}")].as_f64().unwrap();
             let their_sd = stats[format!("std_{what}")].as_f64().unwrap();
             let se = ((sd * sd + their_sd * their_sd) / n).sqrt();

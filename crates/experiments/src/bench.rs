@@ -92,7 +92,12 @@ fn time_toy(
     secs: f64,
     seed: u64,
 ) -> Result<(usize, f64, f64), ExperimentError> {
-    let rewards: Vec<f64> = (1..=c).map(|z| 0.5 + z as f64 / (c * c) as f64).collect();
+    let rewards = crate::toy::ToyConfig {
+        categories: c,
+        r: c as f64,
+        ..crate::toy::ToyConfig::default()
+    }
+    .rewards();
     let mut logits = vec![0.0; c];
     let mut rng = Rng::new(seed);
     let start = Instant::now();
