@@ -137,19 +137,22 @@ def random_policy_stats(env_id, episodes=RANDOM_POLICY_EPISODES):
     }
 
 
-BOX2D_ENVS = ["LunarLander-v3", "LunarLanderContinuous-v3"]
+BOX2D_ENVS = ["LunarLander-v3", "LunarLanderContinuous-v3", "BipedalWalker-v3", "BipedalWalkerHardcore-v3"]
 BOX2D_EPISODES = 12
 BOX2D_MAX_STEPS = 400
 
 
 def box2d_episodes(env_id, rng):
     """Seeded episodes: a Box2D world has no settable state vector, so probrl must
-    reproduce them from the same seed (it uses NumPy's generator, as Gymnasium does)."""
-    env = gym.make(env_id).unwrapped
+    reproduce them from the same seed (it uses NumPy's generator, as Gymnasium does).
+    Each episode runs in a fresh env: BipedalWalker keeps one b2World across resets,
+    so its later episodes would depend on the earlier ones (probrl starts every
+    episode from a fresh world)."""
     episodes = []
     for e in range(BOX2D_EPISODES):
+        env = gym.make(env_id).unwrapped
         seed = 1000 + e
-        obs, _ = env.reset(seed=seed)
+        reset_obs, _ = env.reset(seed=seed)
         steps = []
         for _ in range(BOX2D_MAX_STEPS):
             action = sample_action(env.action_space, rng)
@@ -160,7 +163,7 @@ def box2d_episodes(env_id, rng):
                           "reward": float(reward), "terminated": bool(terminated)})
             if terminated:
                 break
-        episodes.append({"seed": seed, "reset_obs": [float(o) for o in env.reset(seed=seed)[0]], "steps": steps})
+        episodes.append({"seed": seed, "reset_obs": [float(o) for o in reset_obs], "steps": steps})
     return episodes
 
 

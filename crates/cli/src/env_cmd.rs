@@ -237,16 +237,17 @@ fn bench(args: BenchArgs) -> Result<()> {
             venv.exists().then(|| venv.display().to_string())
         }
     };
+    let threads = rayon_threads();
     println!(
-        "| env | probrl 1 env (steps/s) | probrl {} envs, {} threads (steps/s) | Gymnasium (steps/s) | ratio |",
-        args.copies,
-        rayon_threads()
+        "| env | probrl 1 env (steps/s) | VecEnv {c} envs, 1 thread | VecEnv {c} envs, {threads} threads | scaling | Gymnasium (steps/s) | probrl / Gymnasium |",
+        c = args.copies
     );
-    println!("|---|---:|---:|---:|---:|");
+    println!("|---|---:|---:|---:|---:|---:|---:|");
     let mut rows = Vec::new();
     for id in &ids {
         let single = single_env_rate(id, args.secs)?;
-        let vector = vector_env_rate(id, args.copies, args.secs)?;
+        let vector_1 = vector_env_rate(id, args.copies, 1, args.secs)?;
+        let vector = vector_env_rate(id, args.copies, threads, args.secs)?;
         let gym = match &python {
             Some(p) => match gymnasium_rate(p, id, args.secs) {
                 Ok(rate) => Some(rate),
@@ -258,12 +259,15 @@ fn bench(args: BenchArgs) -> Result<()> {
             None => None,
         };
         println!(
-            "| {id} | {single:.3e} | {vector:.3e} | {} | {} |",
+            "| {id} | {single:.3e} | {vector_1:.3e} | {vector:.3e} | {:.2}× | {} | {} |",
+            vector / vector_1,
             gym.map_or("–".into(), |g| format!("{g:.3e}")),
-            gym.map_or("–".into(), |g| format!("{:.0}×", single / g))
+            gym.map_or("–".into(), |g| format!("{:.1}×", single / g))
         );
-        rows.push(json!({ "env": id, "single_steps_per_sec": single, "vector_steps_per_sec": vector,
-            "copies": args.copies, "gymnasium_steps_per_sec": gym, "ratio": gym.map(|g| single / g) }));
+        rows.push(json!({ "env": id, "single_steps_per_sec": single,
+            "vector_1_thread_steps_per_sec": vector_1, "vector_steps_per_sec": vector,
+            "threads": threads, "copies": args.copies, "gymnasium_steps_per_sec": gym,
+            "ratio": gym.map(|g| single / g) }));
     }
     if args.json {
         println!("{}", json!({ "rows": rows }));

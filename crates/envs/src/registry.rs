@@ -94,6 +94,22 @@ static REGISTRY: &[EnvSpec] = &[
         description: "Box2D lander, continuous throttle",
         build: || Box::new(crate::box2d::LunarLander::new(true)),
     },
+    #[cfg(feature = "box2d")]
+    EnvSpec {
+        id: "BipedalWalker-v3",
+        max_episode_steps: Some(1600),
+        reward_threshold: Some(300.0),
+        description: "Box2D biped on gently uneven grass, 4 motor torques",
+        build: || Box::new(crate::box2d::BipedalWalker::new(false)),
+    },
+    #[cfg(feature = "box2d")]
+    EnvSpec {
+        id: "BipedalWalkerHardcore-v3",
+        max_episode_steps: Some(2000),
+        reward_threshold: Some(300.0),
+        description: "Box2D biped over stumps, stairs and pits",
+        build: || Box::new(crate::box2d::BipedalWalker::new(true)),
+    },
 ];
 
 /// Every registered environment.

@@ -146,50 +146,56 @@ pub fn single_env_rate(id: &str, secs: f64) -> Result<f64, EnvError> {
 }
 
 /// Steps per second (environment steps, all copies) of a [`VecEnv`] with `copies`
-/// environments stepped in parallel, for about `secs`.
-pub fn vector_env_rate(id: &str, copies: usize, secs: f64) -> Result<f64, EnvError> {
-    let mut envs = VecEnv::new(id, copies)?;
-    envs.reset(Some(0))?;
-    let mut rng = Rng::new(0);
-    // Pre-drawn actions: the measurement is of stepping, not of the policy.
-    let space = envs.action_space().clone();
-    let policy_buffers: Vec<Vec<f64>>;
-    let discrete: Vec<usize>;
-    let actions: Vec<Action<'_>> = match &space {
-        Space::Discrete { n } => {
-            discrete = (0..copies).map(|_| rng.below(*n)).collect();
-            discrete.iter().map(|&a| Action::Discrete(a)).collect()
+/// environments stepped by `threads` threads under fresh random actions every step
+/// (as [`single_env_rate`]), for about `secs`.
+pub fn vector_env_rate(
+    id: &str,
+    copies: usize,
+    threads: usize,
+    secs: f64,
+) -> Result<f64, EnvError> {
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .map_err(|e| EnvError::InvalidState(format!("thread pool of {threads}: {e}")))?;
+    pool.install(|| {
+        let mut envs = VecEnv::new(id, copies)?;
+        envs.reset(Some(0))?;
+        let mut rng = Rng::new(0);
+        let space = envs.action_space().clone();
+        let dim = space.flat_dim();
+        let mut discrete = vec![0usize; copies];
+        let mut continuous = vec![0.0f64; copies * dim];
+        let start = Instant::now();
+        let mut steps = 0u64;
+        loop {
+            for _ in 0..16 {
+                let actions: Vec<Action<'_>> = match &space {
+                    Space::Discrete { n } => {
+                        discrete.iter_mut().for_each(|a| *a = rng.below(*n));
+                        discrete.iter().map(|&a| Action::Discrete(a)).collect()
+                    }
+                    Space::Box { low, high, .. } => {
+                        for chunk in continuous.chunks_mut(dim) {
+                            for ((v, l), h) in chunk.iter_mut().zip(low).zip(high) {
+                                *v = l + (h - l) * rng.uniform();
+                            }
+                        }
+                        continuous.chunks(dim).map(Action::Continuous).collect()
+                    }
+                    Space::MultiDiscrete { nvec } => {
+                        return Err(EnvError::InvalidAction(format!(
+                            "no vector benchmark for MultiDiscrete({nvec:?})"
+                        )));
+                    }
+                };
+                envs.step(&actions)?;
+            }
+            steps += 16 * copies as u64;
+            let elapsed = start.elapsed().as_secs_f64();
+            if elapsed >= secs {
+                return Ok(steps as f64 / elapsed);
+            }
         }
-        Space::Box { low, high, .. } => {
-            policy_buffers = (0..copies)
-                .map(|_| {
-                    low.iter()
-                        .zip(high)
-                        .map(|(l, h)| l + (h - l) * rng.uniform())
-                        .collect()
-                })
-                .collect();
-            policy_buffers
-                .iter()
-                .map(|b| Action::Continuous(b))
-                .collect()
-        }
-        Space::MultiDiscrete { nvec } => {
-            return Err(EnvError::InvalidAction(format!(
-                "no vector benchmark for MultiDiscrete({nvec:?})"
-            )));
-        }
-    };
-    let start = Instant::now();
-    let mut steps = 0u64;
-    loop {
-        for _ in 0..64 {
-            envs.step(&actions)?;
-        }
-        steps += 64 * copies as u64;
-        let elapsed = start.elapsed().as_secs_f64();
-        if elapsed >= secs {
-            return Ok(steps as f64 / elapsed);
-        }
-    }
+    })
 }

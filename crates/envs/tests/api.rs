@@ -88,6 +88,10 @@ fn time_limits_truncate_at_the_registered_step() {
     assert!(limits.contains(&("CartPole-v0", Some(200))));
     assert!(limits.contains(&("CartPole-v1", Some(500))));
     assert!(limits.contains(&("MountainCarContinuous-v0", Some(999))));
+    #[cfg(feature = "box2d")]
+    assert!(limits.contains(&("BipedalWalker-v3", Some(1600))));
+    #[cfg(feature = "box2d")]
+    assert!(limits.contains(&("BipedalWalkerHardcore-v3", Some(2000))));
 }
 
 #[test]

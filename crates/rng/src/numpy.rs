@@ -86,6 +86,9 @@ const PCG_MULTIPLIER: u128 = (2_549_297_995_355_413_924u128 << 64) | 4_865_540_5
 pub struct NumpyRng {
     state: u128,
     inc: u128,
+    /// The upper half of the last 64-bit output, kept for the next 32-bit draw
+    /// (NumPy's `has_uint32` / `uinteger`).
+    buffered_u32: Option<u32>,
 }
 
 impl NumpyRng {
@@ -97,6 +100,7 @@ impl NumpyRng {
         let mut rng = Self {
             state: 0,
             inc: (initseq << 1) | 1,
+            buffered_u32: None,
         };
         rng.step();
         rng.state = rng.state.wrapping_add(initstate);
@@ -135,6 +139,62 @@ impl NumpyRng {
     #[inline]
     pub fn uniform(&mut self, low: f64, high: f64) -> f64 {
         low + (high - low) * self.random()
+    }
+
+    /// The next 32 random bits: the low half of a fresh 64-bit output, whose high half
+    /// is kept for the following call (PCG64's `next_uint32`).
+    #[inline]
+    pub fn next_u32(&mut self) -> u32 {
+        if let Some(high) = self.buffered_u32.take() {
+            return high;
+        }
+        let bits = self.next_u64();
+        self.buffered_u32 = Some((bits >> 32) as u32);
+        bits as u32
+    }
+
+    /// `Generator.integers(low, high)` for int64: uniform on `low..high` by Lemire's
+    /// method (32-bit draws when the range fits, as NumPy does; an empty draw when
+    /// the range has one value).
+    ///
+    /// # Panics
+    /// If `high <= low` (NumPy raises `ValueError`).
+    pub fn integers(&mut self, low: i64, high: i64) -> i64 {
+        assert!(high > low, "integers: low >= high");
+        // Inclusive range width, as NumPy's `rng`.
+        let range = (high as i128 - 1 - low as i128) as u64;
+        let offset = if range == 0 {
+            0
+        } else if range < u32::MAX as u64 {
+            let excl = range + 1;
+            let mut m = self.next_u32() as u64 * excl;
+            let mut leftover = m as u32 as u64;
+            if leftover < excl {
+                let threshold = (u32::MAX as u64 - range) % excl;
+                while leftover < threshold {
+                    m = self.next_u32() as u64 * excl;
+                    leftover = m as u32 as u64;
+                }
+            }
+            m >> 32
+        } else if range == u32::MAX as u64 {
+            self.next_u32() as u64
+        } else if range == u64::MAX {
+            self.next_u64()
+        } else {
+            let excl = range + 1;
+            let mut m = self.next_u64() as u128 * excl as u128;
+            let mut leftover = m as u64;
+            if leftover < excl {
+                let threshold = (u64::MAX - range) % excl;
+                while leftover < threshold {
+                    m = self.next_u64() as u128 * excl as u128;
+                    leftover = m as u64;
+                }
+            }
+            (m >> 64) as u64
+        };
+        (low as i128 + offset as i128) as i64
     }
 }
 
@@ -183,6 +243,21 @@ mod tests {
                 assert_eq!(rng.random(), r);
             }
             assert_eq!(rng.uniform(-0.05, 0.05), uniform);
+        }
+        // Integers interleaved with doubles (the 32-bit buffer survives `random()`), as
+        // `r = default_rng(7)`: integers(5,10), random(), integers(1,5), integers(4,5),
+        // integers(3,5) twice, uniform(-1,1), integers(1,3), integers(0, 2**31) thrice.
+        let mut rng = NumpyRng::new(7);
+        assert_eq!(rng.integers(5, 10), 9);
+        assert_eq!(rng.random(), 0.8972138009695755);
+        assert_eq!(rng.integers(1, 5), 3);
+        assert_eq!(rng.integers(4, 5), 4);
+        assert_eq!(rng.integers(3, 5), 4);
+        assert_eq!(rng.integers(3, 5), 4);
+        assert_eq!(rng.uniform(-1.0, 1.0), -0.5495856200188163);
+        assert_eq!(rng.integers(1, 3), 1);
+        for expected in [644602188, 612176794, 1875941739] {
+            assert_eq!(rng.integers(0, 1 << 31), expected);
         }
         // More than four entropy words.
         assert_eq!(

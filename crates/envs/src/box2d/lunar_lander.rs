@@ -4,12 +4,12 @@
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
-use probrl_rng::NumpyRng;
 use wrapped2d::b2;
 use wrapped2d::dynamics::world::callbacks::{ContactAccess, ContactListener};
 use wrapped2d::user_data::{UserData, UserDataTypes};
 
-use crate::env::{Env, EnvError, Info, Snapshot, Transition, reseed};
+use super::{EpisodeRecord, vec2 as v};
+use crate::env::{Env, EnvError, Info, Snapshot, Transition};
 use crate::space::{Action, Dtype, Space};
 
 const FPS: f64 = 50.0;
@@ -99,13 +99,6 @@ struct World {
 #[allow(unsafe_code)]
 unsafe impl Send for World {}
 
-fn v(x: f64, y: f64) -> b2::Vec2 {
-    b2::Vec2 {
-        x: x as f32,
-        y: y as f32,
-    }
-}
-
 /// A recorded action, for replay.
 #[derive(Clone, Debug, PartialEq)]
 enum Recorded {
@@ -117,12 +110,9 @@ enum Recorded {
 /// continuous, Box([−1, 1]²) (main throttle, lateral).
 pub struct LunarLander {
     continuous: bool,
-    rng: NumpyRng,
-    seeded: bool,
+    /// The RNG, and the RNG at the start of the episode with the actions since.
+    record: EpisodeRecord<Recorded>,
     world: Option<World>,
-    /// The RNG at the start of the last reset and the actions since, for snapshots.
-    rng_at_reset: NumpyRng,
-    actions: Vec<Recorded>,
     state: [f64; 8],
     obs: Vec<f64>,
     info: Info,
@@ -155,11 +145,8 @@ impl LunarLander {
         ];
         Self {
             continuous,
-            rng: NumpyRng::new(0),
-            seeded: false,
+            record: EpisodeRecord::new(),
             world: None,
-            rng_at_reset: NumpyRng::new(0),
-            actions: Vec::new(),
             state: [0.0; 8],
             obs: vec![0.0; 8],
             info: Info::default(),
@@ -179,7 +166,7 @@ impl LunarLander {
     /// Builds the terrain, the lander and its legs (Gymnasium's `reset` before its
     /// final no-op step).
     fn build_world(&mut self) {
-        let rng = &mut self.rng;
+        let rng = &mut self.record.rng;
         let mut world = b2::World::<Tags>::new(&v(0.0, GRAVITY));
         let contacts = Arc::new(Contacts::default());
         world.set_contact_listener(Box::new(Detector(contacts.clone())));
@@ -268,6 +255,8 @@ impl LunarLander {
             let mut joint = b2::RevoluteJointDef::new(lander, leg);
             joint.local_anchor_a = v(0.0, 0.0);
             joint.local_anchor_b = v(i * LEG_AWAY / SCALE, LEG_DOWN / SCALE);
+            // pybox2d's joint definition sets the reference angle from the bodies.
+            joint.reference_angle = (i * 0.05) as f32;
             joint.enable_motor = true;
             joint.enable_limit = true;
             joint.max_motor_torque = LEG_SPRING_TORQUE as f32;
@@ -292,7 +281,7 @@ impl LunarLander {
 
     /// One physics step with a checked action; returns (reward, terminated).
     fn advance(&mut self, action: &Recorded) -> (f64, bool) {
-        let rng = &mut self.rng;
+        let rng = &mut self.record.rng;
         let w = self.world.as_mut().expect("advance after build_world");
         let (angle, position) = {
             let body = w.world.body(w.lander);
@@ -418,8 +407,7 @@ impl LunarLander {
 
     /// Starts an episode from the current RNG: terrain, lander, then one no-op step.
     fn start_episode(&mut self) {
-        self.rng_at_reset = self.rng.clone();
-        self.actions.clear();
+        self.record.begin_episode();
         self.build_world();
         let noop = if self.continuous {
             Recorded::Continuous([0.0, 0.0])
@@ -452,7 +440,7 @@ impl Env for LunarLander {
     }
 
     fn reset(&mut self, seed: Option<u64>) -> Result<(&[f64], &Info), EnvError> {
-        reseed(&mut self.rng, &mut self.seeded, seed);
+        self.record.reseed(seed);
         self.start_episode();
         Ok((&self.obs, &self.info))
     }
@@ -464,7 +452,7 @@ impl Env for LunarLander {
         self.action_space.check_action(&action)?;
         let recorded = self.record(action);
         let (reward, terminated) = self.advance(&recorded);
-        self.actions.push(recorded);
+        self.record.actions.push(recorded);
         if let Some(i) = self.obs.iter().position(|x| !x.is_finite()) {
             return Err(EnvError::NonFinite(format!(
                 "observation[{i}] = {}",
@@ -485,37 +473,24 @@ impl Env for LunarLander {
     }
 
     fn snapshot(&self) -> Snapshot {
-        Snapshot::new(LanderSnapshot {
-            continuous: self.continuous,
-            started: self.world.is_some(),
-            seeded: self.seeded,
-            rng_at_reset: self.rng_at_reset.clone(),
-            actions: self.actions.clone(),
-            rng_now: self.rng.clone(),
-        })
+        self.record
+            .snapshot(u8::from(self.continuous), self.world.is_some())
     }
 
     fn restore(&mut self, snapshot: &Snapshot) -> Result<(), EnvError> {
-        let s = snapshot.downcast::<LanderSnapshot>()?;
-        if s.continuous != self.continuous {
-            return Err(EnvError::WrongSnapshot(
-                "LunarLander with other engines".into(),
-            ));
+        match self
+            .record
+            .restore(snapshot, u8::from(self.continuous), "LunarLander")?
+        {
+            None => self.world = None,
+            Some(actions) => {
+                self.start_episode();
+                for action in &actions {
+                    self.advance(action);
+                }
+                self.record.actions = actions;
+            }
         }
-        self.seeded = s.seeded;
-        if !s.started {
-            self.world = None;
-            self.rng = s.rng_now.clone();
-            return Ok(());
-        }
-        // Replay: rebuild the episode from its reset RNG and apply the same actions.
-        self.rng = s.rng_at_reset.clone();
-        self.start_episode();
-        for action in &s.actions {
-            self.advance(action);
-        }
-        self.actions = s.actions.clone();
-        debug_assert_eq!(self.rng, s.rng_now);
         Ok(())
     }
 
@@ -528,15 +503,4 @@ impl Env for LunarLander {
             "a Box2D world has no settable state vector; use snapshot/restore".into(),
         ))
     }
-}
-
-/// What a LunarLander snapshot holds: enough to replay the episode.
-#[derive(Clone)]
-struct LanderSnapshot {
-    continuous: bool,
-    started: bool,
-    seeded: bool,
-    rng_at_reset: NumpyRng,
-    actions: Vec<Recorded>,
-    rng_now: NumpyRng,
 }
