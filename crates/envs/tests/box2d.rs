@@ -6,7 +6,8 @@
 //!   bit-identical until its last 1–20 steps, when the lander touches down or crashes;
 //!   the first difference there is ≤ 5e-6 in the observation.
 //! * BipedalWalker (both): reset observations within 4e-7, the first 10 steps within
-//!   2.5e-5 in 21 of 24 episodes (≤ 5e-3 in all), terminations equal.
+//!   3e-5 in 22 of 24 episodes (2e-4 and 4e-3 in the other two), terminations equal
+//!   for at least the first 50 steps.
 //!
 //! wrapped2d bundles Box2D 2.3.1; pybox2d its own copy of the 2.3 sources. They differ
 //! in `b2Sweep::Advance` (rounding, used by continuous collision), the polygon–polygon
