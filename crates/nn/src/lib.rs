@@ -9,6 +9,7 @@
 //! and `wgpu` cargo features add GPU devices (see [`device`]).
 
 pub mod checkpoint;
+pub mod dense;
 pub mod device;
 pub mod error;
 pub mod mlp;
@@ -18,6 +19,7 @@ pub mod surrogate;
 pub mod tensor;
 
 pub use burn::tensor::{Device, Tensor};
+pub use dense::{DenseActivation, DenseCache, DenseMlp, FlatOptimizer, FlatOptimizerKind};
 pub use error::NnError;
 pub use mlp::{Activation, Mlp, MlpConfig};
 pub use optim::{Optimizer, OptimizerConfig, OptimizerKind};

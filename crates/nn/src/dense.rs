@@ -1,0 +1,543 @@
+//! Small dense networks in plain `f32` with hand-written back-propagation, and Adam /
+//! RMSProp over flat parameter vectors.
+//!
+//! The policies and critics of §2.4.4 have two hidden layers of 10 units: a forward
+//! pass is ~200 multiply-adds, far less than the per-call overhead of any tensor
+//! framework, and ARSM-MC runs hundreds of thousands of them in its pseudo-action
+//! rollouts. These networks are exact (checked against finite differences and against
+//! Burn's [`Mlp`](crate::Mlp)), allocation-free in the hot path, deterministic for any
+//! thread count, and their whole training state is a few flat vectors, which makes
+//! checkpoints trivial. Larger models (VAEs, IDAC) use Burn.
+
+use probrl_estimators::Rng;
+
+/// Hidden-layer non-linearity of a [`DenseMlp`] (the output layer is linear).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum DenseActivation {
+    /// max(0, x).
+    #[default]
+    Relu,
+    /// tanh(x).
+    Tanh,
+}
+
+impl DenseActivation {
+    #[inline]
+    fn apply(self, x: f32) -> f32 {
+        match self {
+            Self::Relu => x.max(0.0),
+            Self::Tanh => x.tanh(),
+        }
+    }
+
+    /// The derivative expressed through the activation's output y.
+    #[inline]
+    fn slope_from_output(self, y: f32) -> f32 {
+        match self {
+            Self::Relu => f32::from(y > 0.0),
+            Self::Tanh => 1.0 - y * y,
+        }
+    }
+}
+
+impl std::str::FromStr for DenseActivation {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "relu" => Ok(Self::Relu),
+            "tanh" => Ok(Self::Tanh),
+            other => Err(format!("unknown activation `{other}`; known: relu, tanh")),
+        }
+    }
+}
+
+/// A fully connected network: `sizes[0]` inputs, hidden layers `sizes[1..n-1]` with
+/// `activation`, linear output `sizes[n-1]`. Parameters are one flat vector, layer by
+/// layer: the weight matrix `W[i, o]` (row-major, inputs × outputs), then the bias.
+#[derive(Clone, Debug, PartialEq)]
+pub struct DenseMlp {
+    sizes: Vec<usize>,
+    activation: DenseActivation,
+    params: Vec<f32>,
+}
+
+/// The activations of a batch forward pass, kept for [`DenseMlp::backward`].
+#[derive(Clone, Debug, Default)]
+pub struct DenseCache {
+    batch: usize,
+    /// Per layer, its input activations (`batch × sizes[l]`); the last entry is the output.
+    layers: Vec<Vec<f32>>,
+    scratch: Vec<f32>,
+}
+
+impl DenseCache {
+    /// The network's output of the last forward pass, `batch × outputs`.
+    pub fn output(&self) -> &[f32] {
+        self.layers.last().map_or(&[], Vec::as_slice)
+    }
+}
+
+impl DenseMlp {
+    /// A network with PyTorch's default `nn.Linear` initialisation (weights and biases
+    /// uniform on ±1/√fan_in), drawn from `rng`.
+    ///
+    /// # Panics
+    /// If there are fewer than two sizes or a size is zero.
+    pub fn new(sizes: &[usize], activation: DenseActivation, rng: &mut Rng) -> Self {
+        assert!(
+            sizes.len() >= 2 && sizes.iter().all(|&s| s > 0),
+            "a network needs an input and an output size, all positive: {sizes:?}"
+        );
+        let mut params = Vec::with_capacity(Self::count(sizes));
+        for w in sizes.windows(2) {
+            let bound = 1.0 / (w[0] as f64).sqrt();
+            for _ in 0..w[0] * w[1] + w[1] {
+                params.push(((2.0 * rng.uniform() - 1.0) * bound) as f32);
+            }
+        }
+        Self {
+            sizes: sizes.to_vec(),
+            activation,
+            params,
+        }
+    }
+
+    /// Number of parameters of a network with these sizes.
+    pub fn count(sizes: &[usize]) -> usize {
+        sizes.windows(2).map(|w| w[0] * w[1] + w[1]).sum()
+    }
+
+    /// Layer sizes, input first.
+    pub fn sizes(&self) -> &[usize] {
+        &self.sizes
+    }
+
+    /// Input width.
+    pub fn inputs(&self) -> usize {
+        self.sizes[0]
+    }
+
+    /// Output width.
+    pub fn outputs(&self) -> usize {
+        *self.sizes.last().expect("at least two sizes")
+    }
+
+    /// The hidden activation.
+    pub fn activation(&self) -> DenseActivation {
+        self.activation
+    }
+
+    /// The flat parameter vector.
+    pub fn params(&self) -> &[f32] {
+        &self.params
+    }
+
+    /// The flat parameter vector, mutably (what an optimiser updates).
+    pub fn params_mut(&mut self) -> &mut [f32] {
+        &mut self.params
+    }
+
+    /// Replaces the parameters; `Err` if the length does not match the architecture.
+    pub fn set_params(&mut self, params: &[f32]) -> Result<(), String> {
+        if params.len() != self.params.len() {
+            return Err(format!(
+                "{} parameters for a network of {:?} that has {}",
+                params.len(),
+                self.sizes,
+                self.params.len()
+            ));
+        }
+        self.params.copy_from_slice(params);
+        Ok(())
+    }
+
+    /// Forward pass of one input into `out` (length `outputs()`), with no allocation
+    /// beyond the two scratch buffers the caller keeps.
+    pub fn forward_one(&self, x: &[f32], out: &mut [f32], scratch: &mut [Vec<f32>; 2]) {
+        debug_assert_eq!(x.len(), self.inputs());
+        let last = self.sizes.len() - 2;
+        let [a, b] = scratch;
+        a.clear();
+        a.extend_from_slice(x);
+        let mut offset = 0;
+        for (l, w) in self.sizes.windows(2).enumerate() {
+            let (n_in, n_out) = (w[0], w[1]);
+            let weights = &self.params[offset..offset + n_in * n_out];
+            let bias = &self.params[offset + n_in * n_out..offset + n_in * n_out + n_out];
+            offset += n_in * n_out + n_out;
+            b.clear();
+            b.extend_from_slice(bias);
+            for (i, &xi) in a.iter().enumerate() {
+                let row = &weights[i * n_out..(i + 1) * n_out];
+                for (y, &wij) in b.iter_mut().zip(row) {
+                    *y += xi * wij;
+                }
+            }
+            if l < last {
+                for y in b.iter_mut() {
+                    *y = self.activation.apply(*y);
+                }
+            }
+            std::mem::swap(a, b);
+        }
+        out.copy_from_slice(a);
+    }
+
+    /// Forward pass of a batch (`x` is `batch × inputs`, row-major); the output is
+    /// `cache.output()`, and the cache feeds [`DenseMlp::backward`].
+    pub fn forward(&self, x: &[f32], batch: usize, cache: &mut DenseCache) {
+        assert_eq!(
+            x.len(),
+            batch * self.inputs(),
+            "input is not batch × {}",
+            self.inputs()
+        );
+        let depth = self.sizes.len();
+        cache.batch = batch;
+        cache.layers.resize_with(depth, Vec::new);
+        cache.layers[0].clear();
+        cache.layers[0].extend_from_slice(x);
+        let mut offset = 0;
+        for l in 0..depth - 1 {
+            let (n_in, n_out) = (self.sizes[l], self.sizes[l + 1]);
+            let weights = &self.params[offset..offset + n_in * n_out];
+            let bias = &self.params[offset + n_in * n_out..offset + n_in * n_out + n_out];
+            offset += n_in * n_out + n_out;
+            let (inputs, rest) = cache.layers.split_at_mut(l + 1);
+            let input = &inputs[l];
+            let output = &mut rest[0];
+            output.clear();
+            output.reserve(batch * n_out);
+            for r in 0..batch {
+                output.extend_from_slice(bias);
+                let y = &mut output[r * n_out..(r + 1) * n_out];
+                for (i, &xi) in input[r * n_in..(r + 1) * n_in].iter().enumerate() {
+                    for (yo, &wij) in y.iter_mut().zip(&weights[i * n_out..(i + 1) * n_out]) {
+                        *yo += xi * wij;
+                    }
+                }
+                if l + 1 < depth - 1 {
+                    for yo in y.iter_mut() {
+                        *yo = self.activation.apply(*yo);
+                    }
+                }
+            }
+        }
+    }
+
+    /// Back-propagates `d_output` (∂loss/∂output, `batch × outputs`) through the pass
+    /// cached in `cache` and **adds** ∂loss/∂params to `grad`.
+    pub fn backward(&self, cache: &mut DenseCache, d_output: &[f32], grad: &mut [f32]) {
+        let batch = cache.batch;
+        let depth = self.sizes.len();
+        assert_eq!(d_output.len(), batch * self.outputs(), "d_output shape");
+        assert_eq!(grad.len(), self.params.len(), "gradient length");
+        let mut delta = d_output.to_vec();
+        let mut offsets = Vec::with_capacity(depth - 1);
+        let mut offset = 0;
+        for w in self.sizes.windows(2) {
+            offsets.push(offset);
+            offset += w[0] * w[1] + w[1];
+        }
+        for l in (0..depth - 1).rev() {
+            let (n_in, n_out) = (self.sizes[l], self.sizes[l + 1]);
+            let off = offsets[l];
+            let input = &cache.layers[l];
+            {
+                let (gw, gb) = grad[off..off + n_in * n_out + n_out].split_at_mut(n_in * n_out);
+                for r in 0..batch {
+                    let d = &delta[r * n_out..(r + 1) * n_out];
+                    for (g, &dv) in gb.iter_mut().zip(d) {
+                        *g += dv;
+                    }
+                    for (i, &xi) in input[r * n_in..(r + 1) * n_in].iter().enumerate() {
+                        if xi != 0.0 {
+                            for (g, &dv) in gw[i * n_out..(i + 1) * n_out].iter_mut().zip(d) {
+                                *g += xi * dv;
+                            }
+                        }
+                    }
+                }
+            }
+            if l == 0 {
+                break;
+            }
+            // δ_{l−1} = (δ_l Wᵀ) ⊙ act'(input of layer l).
+            let weights = &self.params[off..off + n_in * n_out];
+            let scratch = &mut cache.scratch;
+            scratch.clear();
+            scratch.resize(batch * n_in, 0.0);
+            for r in 0..batch {
+                let d = &delta[r * n_out..(r + 1) * n_out];
+                for i in 0..n_in {
+                    let y = input[r * n_in + i];
+                    let slope = self.activation.slope_from_output(y);
+                    if slope != 0.0 {
+                        let row = &weights[i * n_out..(i + 1) * n_out];
+                        let s: f32 = row.iter().zip(d).map(|(w, dv)| w * dv).sum();
+                        scratch[r * n_in + i] = s * slope;
+                    }
+                }
+            }
+            std::mem::swap(&mut delta, scratch);
+        }
+    }
+}
+
+/// Which flat optimiser, with its hyperparameters.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum FlatOptimizerKind {
+    /// Adam with PyTorch's semantics (bias-corrected moments, ε outside the root).
+    Adam {
+        /// First-moment decay.
+        beta1: f32,
+        /// Second-moment decay.
+        beta2: f32,
+        /// Denominator guard.
+        eps: f32,
+    },
+    /// RMSProp with PyTorch's semantics: v ← αv + (1−α)g², θ ← θ − lr·g/(√v + ε).
+    RmsProp {
+        /// Squared-gradient decay.
+        alpha: f32,
+        /// Denominator guard.
+        eps: f32,
+    },
+}
+
+impl FlatOptimizerKind {
+    /// Adam with β = (0.9, 0.999), ε = 1e-8.
+    pub const ADAM: Self = Self::Adam {
+        beta1: 0.9,
+        beta2: 0.999,
+        eps: 1e-8,
+    };
+    /// RMSProp with α = 0.99, ε = 1e-8 (PyTorch's defaults).
+    pub const RMSPROP: Self = Self::RmsProp {
+        alpha: 0.99,
+        eps: 1e-8,
+    };
+
+    /// `adam` or `rmsprop` with the defaults above.
+    pub fn from_name(name: &str) -> Result<Self, String> {
+        match name.to_ascii_lowercase().as_str() {
+            "adam" => Ok(Self::ADAM),
+            "rmsprop" => Ok(Self::RMSPROP),
+            other => Err(format!("unknown optimizer `{other}`; known: adam, rmsprop")),
+        }
+    }
+}
+
+/// A gradient-descent optimiser over one flat parameter vector; its whole state is
+/// the step count and one or two moment vectors.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FlatOptimizer {
+    kind: FlatOptimizerKind,
+    learning_rate: f32,
+    /// Global-norm gradient clipping threshold, if any.
+    max_grad_norm: Option<f32>,
+    step: u64,
+    first: Vec<f32>,
+    second: Vec<f32>,
+}
+
+impl FlatOptimizer {
+    /// An optimiser for `len` parameters.
+    pub fn new(
+        kind: FlatOptimizerKind,
+        learning_rate: f32,
+        max_grad_norm: Option<f32>,
+        len: usize,
+    ) -> Self {
+        Self {
+            kind,
+            learning_rate,
+            max_grad_norm,
+            step: 0,
+            first: vec![0.0; len],
+            second: vec![0.0; len],
+        }
+    }
+
+    /// Steps taken so far.
+    pub fn steps(&self) -> u64 {
+        self.step
+    }
+
+    /// The learning rate.
+    pub fn learning_rate(&self) -> f32 {
+        self.learning_rate
+    }
+
+    /// One descent step on `params` along `grad` (∂loss/∂params). `grad` is clipped in
+    /// place when a maximum norm is set; returns the gradient's norm before clipping.
+    pub fn step(&mut self, params: &mut [f32], grad: &mut [f32]) -> f32 {
+        assert_eq!(params.len(), self.first.len(), "parameter count");
+        assert_eq!(grad.len(), params.len(), "gradient length");
+        let norm = grad.iter().map(|g| g * g).sum::<f32>().sqrt();
+        if let Some(max) = self.max_grad_norm
+            && norm > max
+        {
+            let scale = max / (norm + 1e-6);
+            grad.iter_mut().for_each(|g| *g *= scale);
+        }
+        self.step += 1;
+        let lr = self.learning_rate;
+        match self.kind {
+            FlatOptimizerKind::Adam { beta1, beta2, eps } => {
+                let t = self.step as i32;
+                let correction1 = 1.0 - beta1.powi(t);
+                let correction2 = 1.0 - beta2.powi(t);
+                let step_size = lr / correction1;
+                let root2 = correction2.sqrt();
+                for (((p, &g), m), v) in params
+                    .iter_mut()
+                    .zip(grad.iter())
+                    .zip(&mut self.first)
+                    .zip(&mut self.second)
+                {
+                    *m = beta1 * *m + (1.0 - beta1) * g;
+                    *v = beta2 * *v + (1.0 - beta2) * g * g;
+                    *p -= step_size * *m / (v.sqrt() / root2 + eps);
+                }
+            }
+            FlatOptimizerKind::RmsProp { alpha, eps } => {
+                for ((p, &g), v) in params.iter_mut().zip(grad.iter()).zip(&mut self.second) {
+                    *v = alpha * *v + (1.0 - alpha) * g * g;
+                    *p -= lr * g / (v.sqrt() + eps);
+                }
+            }
+        }
+        norm
+    }
+
+    /// The state to checkpoint: (step count, first moments, second moments).
+    pub fn state(&self) -> (u64, &[f32], &[f32]) {
+        (self.step, &self.first, &self.second)
+    }
+
+    /// Restores a state saved with [`FlatOptimizer::state`].
+    pub fn set_state(&mut self, step: u64, first: &[f32], second: &[f32]) -> Result<(), String> {
+        if first.len() != self.first.len() || second.len() != self.second.len() {
+            return Err(format!(
+                "optimizer state for {} parameters, expected {}",
+                first.len(),
+                self.first.len()
+            ));
+        }
+        self.step = step;
+        self.first.copy_from_slice(first);
+        self.second.copy_from_slice(second);
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn loss(net: &DenseMlp, x: &[f32], batch: usize, weights: &[f32]) -> f64 {
+        let mut cache = DenseCache::default();
+        net.forward(x, batch, &mut cache);
+        cache
+            .output()
+            .iter()
+            .zip(weights)
+            .map(|(&y, &w)| (y as f64).powi(2) * w as f64 + y as f64)
+            .sum()
+    }
+
+    #[test]
+    fn backward_matches_finite_differences() {
+        for activation in [DenseActivation::Relu, DenseActivation::Tanh] {
+            let mut rng = Rng::new(3);
+            let net = DenseMlp::new(&[3, 5, 4, 2], activation, &mut rng);
+            let batch = 4;
+            let x: Vec<f32> = (0..batch * 3).map(|_| rng.normal() as f32).collect();
+            let w: Vec<f32> = (0..batch * 2).map(|_| rng.normal() as f32).collect();
+            let mut cache = DenseCache::default();
+            net.forward(&x, batch, &mut cache);
+            let d_out: Vec<f32> = cache
+                .output()
+                .iter()
+                .zip(&w)
+                .map(|(&y, &wi)| 2.0 * y * wi + 1.0)
+                .collect();
+            let mut grad = vec![0.0; net.params().len()];
+            net.backward(&mut cache, &d_out, &mut grad);
+            let h = 1e-2f32;
+            for k in 0..net.params().len() {
+                let mut plus = net.clone();
+                plus.params_mut()[k] += h;
+                let mut minus = net.clone();
+                minus.params_mut()[k] -= h;
+                let fd = (loss(&plus, &x, batch, &w) - loss(&minus, &x, batch, &w)) / (2.0 * h as f64);
+                let g = grad[k] as f64;
+                assert!(
+                    (fd - g).abs() <= 2e-2 * (1.0 + g.abs()),
+                    "{activation:?} param {k}: backward {g}, finite difference {fd}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn single_and_batch_forward_agree() {
+        let mut rng = Rng::new(5);
+        let net = DenseMlp::new(&[4, 10, 10, 2], DenseActivation::Relu, &mut rng);
+        let x: Vec<f32> = (0..3 * 4).map(|_| rng.normal() as f32).collect();
+        let mut cache = DenseCache::default();
+        net.forward(&x, 3, &mut cache);
+        let mut scratch = [Vec::new(), Vec::new()];
+        let mut out = [0.0; 2];
+        for r in 0..3 {
+            net.forward_one(&x[r * 4..(r + 1) * 4], &mut out, &mut scratch);
+            assert_eq!(&out, &cache.output()[r * 2..(r + 1) * 2]);
+        }
+    }
+
+    #[test]
+    fn matches_burns_mlp_with_the_same_seed() {
+        let device = crate::device::default_device();
+        let config = crate::MlpConfig::new(4, &[10, 10], 3);
+        let burn_net = config.init(&mut Rng::new(11), &device);
+        let net = DenseMlp::new(&[4, 10, 10, 3], DenseActivation::Relu, &mut Rng::new(11));
+        let mut rng = Rng::new(12);
+        let x: Vec<f64> = (0..5 * 4).map(|_| rng.normal()).collect();
+        let theirs = crate::tensor::to_f64(
+            burn_net.forward(crate::tensor::matrix(&x, 5, 4, &device)),
+            "output",
+        )
+        .unwrap();
+        let x32: Vec<f32> = x.iter().map(|&v| v as f32).collect();
+        let mut cache = DenseCache::default();
+        net.forward(&x32, 5, &mut cache);
+        for (a, b) in cache.output().iter().zip(&theirs) {
+            assert!((*a as f64 - b).abs() < 1e-5, "{a} vs {b}");
+        }
+    }
+
+    #[test]
+    fn adam_minimises_a_quadratic_and_restores_exactly() {
+        let target = [1.0f32, -2.0, 0.5];
+        let mut params = vec![0.0f32; 3];
+        let mut opt = FlatOptimizer::new(FlatOptimizerKind::ADAM, 0.05, None, 3);
+        for step in 0..2000 {
+            let mut grad: Vec<f32> = params.iter().zip(&target).map(|(p, t)| 2.0 * (p - t)).collect();
+            if step == 1000 {
+                // A copy restored from the saved state takes the identical next steps.
+                let (s, m, v) = opt.state();
+                let mut restored = FlatOptimizer::new(FlatOptimizerKind::ADAM, 0.05, None, 3);
+                restored.set_state(s, &m.to_vec(), &v.to_vec()).unwrap();
+                let (mut p1, mut p2) = (params.clone(), params.clone());
+                opt.clone().step(&mut p1, &mut grad.clone());
+                restored.step(&mut p2, &mut grad.clone());
+                assert_eq!(p1, p2);
+            }
+            opt.step(&mut params, &mut grad);
+        }
+        for (p, t) in params.iter().zip(&target) {
+            assert!((p - t).abs() < 1e-3, "{p} vs {t}");
+        }
+    }
+}
