@@ -12,6 +12,7 @@ use probrl_experiments::{bench, grad, toy};
 use serde_json::json;
 
 mod env_cmd;
+mod train_cmd;
 
 #[derive(Parser)]
 #[command(
@@ -35,6 +36,8 @@ enum Command {
     /// Environments: list, replay, rollout, bench.
     #[command(subcommand)]
     Env(env_cmd::EnvCommand),
+    /// Train an agent (arsm-mc, ars-mc, a2c, reinforce) on an environment.
+    Train(train_cmd::TrainArgs),
 }
 
 /// Estimator settings shared by `grad` and `toy`.
@@ -333,6 +336,7 @@ fn main() -> ExitCode {
         Command::Toy(args) => toy_command(args),
         Command::Bench(args) => bench_command(args),
         Command::Env(command) => env_cmd::run(command),
+        Command::Train(args) => train_cmd::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

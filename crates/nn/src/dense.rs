@@ -102,6 +102,30 @@ impl DenseMlp {
         }
     }
 
+    /// A network with weights N(0, `std`²) and constant biases (the ARSM authors'
+    /// TensorFlow initialisation uses std 0.3 and bias 0.1).
+    ///
+    /// # Panics
+    /// As [`DenseMlp::new`].
+    pub fn new_normal(
+        sizes: &[usize],
+        activation: DenseActivation,
+        std: f64,
+        bias: f32,
+        rng: &mut Rng,
+    ) -> Self {
+        let mut net = Self::new(sizes, activation, rng);
+        let mut offset = 0;
+        for w in sizes.windows(2) {
+            for p in &mut net.params[offset..offset + w[0] * w[1]] {
+                *p = (rng.normal() * std) as f32;
+            }
+            net.params[offset + w[0] * w[1]..offset + w[0] * w[1] + w[1]].fill(bias);
+            offset += w[0] * w[1] + w[1];
+        }
+        net
+    }
+
     /// Number of parameters of a network with these sizes.
     pub fn count(sizes: &[usize]) -> usize {
         sizes.windows(2).map(|w| w[0] * w[1] + w[1]).sum()
@@ -471,7 +495,8 @@ mod tests {
                 plus.params_mut()[k] += h;
                 let mut minus = net.clone();
                 minus.params_mut()[k] -= h;
-                let fd = (loss(&plus, &x, batch, &w) - loss(&minus, &x, batch, &w)) / (2.0 * h as f64);
+                let fd =
+                    (loss(&plus, &x, batch, &w) - loss(&minus, &x, batch, &w)) / (2.0 * h as f64);
                 let g = grad[k] as f64;
                 assert!(
                     (fd - g).abs() <= 2e-2 * (1.0 + g.abs()),
@@ -523,7 +548,11 @@ mod tests {
         let mut params = vec![0.0f32; 3];
         let mut opt = FlatOptimizer::new(FlatOptimizerKind::ADAM, 0.05, None, 3);
         for step in 0..2000 {
-            let mut grad: Vec<f32> = params.iter().zip(&target).map(|(p, t)| 2.0 * (p - t)).collect();
+            let mut grad: Vec<f32> = params
+                .iter()
+                .zip(&target)
+                .map(|(p, t)| 2.0 * (p - t))
+                .collect();
             if step == 1000 {
                 // A copy restored from the saved state takes the identical next steps.
                 let (s, m, v) = opt.state();

@@ -1,0 +1,49 @@
+//! What can stop a training run.
+
+use probrl_envs::EnvError;
+
+/// A training failure, with enough context to act on it.
+#[derive(Debug, thiserror::Error)]
+pub enum TrainError {
+    /// An algorithm name that is not implemented.
+    #[error("unknown algorithm `{name}`{hint}; known: {known}")]
+    UnknownAlgorithm {
+        /// The name asked for.
+        name: String,
+        /// "; did you mean …?" or empty.
+        hint: String,
+        /// The implemented names.
+        known: String,
+    },
+    /// A malformed or out-of-range configuration.
+    #[error("config: {0}")]
+    Config(String),
+    /// An environment the algorithm cannot drive (e.g. a Box action space for a
+    /// discrete-only algorithm).
+    #[error("{0}")]
+    Unsupported(String),
+    /// An environment error.
+    #[error("environment: {0}")]
+    Env(#[from] EnvError),
+    /// NaN or infinity in logits, returns or gradients.
+    #[error("non-finite value: {0} (the last good checkpoint is kept)")]
+    NonFinite(String),
+    /// A run directory or checkpoint problem.
+    #[error("{path}: {message}")]
+    Io {
+        /// The file or directory.
+        path: String,
+        /// What went wrong.
+        message: String,
+    },
+}
+
+impl TrainError {
+    /// An I/O error on `path`.
+    pub fn io(path: &std::path::Path, message: impl ToString) -> Self {
+        Self::Io {
+            path: path.display().to_string(),
+            message: message.to_string(),
+        }
+    }
+}

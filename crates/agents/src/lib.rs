@@ -1,0 +1,26 @@
+//! Reinforcement-learning agents for discrete actions and the training infrastructure
+//! every agent shares.
+//!
+//! * Agents, one file each, reading like their pseudo-code: [`arsm_mc`] (ARSM-MC and
+//!   ARS-MC, Algorithm 4), [`a2c`] (App. B.2.2), [`reinforce`].
+//! * Shared: [`config`] (TOML + `--set` overrides), [`episode`] (seeded episodes,
+//!   snapshot rollouts, evaluation), [`networks`] (policy/critic learners),
+//!   [`metrics`] (moving averages, gradient variance), [`run_dir`] (metrics.csv,
+//!   TensorBoard, checkpoints), [`trainer`] (the loop, resume, stopping rules).
+
+pub mod a2c;
+pub mod arsm_mc;
+pub mod checkpoint;
+pub mod collect;
+pub mod config;
+pub mod episode;
+pub mod error;
+pub mod metrics;
+pub mod networks;
+pub mod reinforce;
+pub mod run_dir;
+pub mod trainer;
+
+pub use config::Config;
+pub use error::TrainError;
+pub use trainer::{ALGORITHMS, Agent, Progress, Summary, TrainOptions, make_agent, train};

@@ -1,0 +1,225 @@
+//! The policy and critic networks, their optimisers, and the categorical-policy
+//! arithmetic (softmax, entropy and their gradients with respect to the logits).
+
+use probrl_estimators::Rng;
+use probrl_nn::{DenseActivation, DenseCache, DenseMlp, FlatOptimizer, FlatOptimizerKind};
+
+use crate::checkpoint::Checkpoint;
+use crate::config::Config;
+use crate::error::TrainError;
+
+/// A network and its optimiser.
+#[derive(Clone, Debug)]
+pub struct Learner {
+    /// The network.
+    pub net: DenseMlp,
+    optimizer: FlatOptimizer,
+    cache: DenseCache,
+    inputs: Vec<f32>,
+}
+
+impl Learner {
+    /// A `inputs → hidden → outputs` network initialised from `rng` as `config.init`
+    /// says, with `config.optimizer` at `learning_rate`.
+    pub fn new(
+        inputs: usize,
+        outputs: usize,
+        learning_rate: f64,
+        config: &Config,
+        rng: &mut Rng,
+    ) -> Result<Self, TrainError> {
+        let activation: DenseActivation = config.activation.parse().map_err(TrainError::Config)?;
+        let mut sizes = vec![inputs];
+        sizes.extend(&config.hidden);
+        sizes.push(outputs);
+        let net = match config.init.as_str() {
+            "authors" => DenseMlp::new_normal(&sizes, activation, 0.3, 0.1, rng),
+            _ => DenseMlp::new(&sizes, activation, rng),
+        };
+        let kind = FlatOptimizerKind::from_name(&config.optimizer).map_err(TrainError::Config)?;
+        let clip = (config.max_grad_norm > 0.0).then_some(config.max_grad_norm as f32);
+        let optimizer = FlatOptimizer::new(kind, learning_rate as f32, clip, net.params().len());
+        Ok(Self {
+            net,
+            optimizer,
+            cache: DenseCache::default(),
+            inputs: Vec::new(),
+        })
+    }
+
+    /// Forward pass over `batch` inputs given in `f64` (`batch × inputs`); returns the
+    /// outputs and keeps the activations for [`Learner::step`].
+    pub fn forward(&mut self, x: &[f64], batch: usize) -> &[f32] {
+        self.inputs.clear();
+        self.inputs.extend(x.iter().map(|&v| v as f32));
+        self.net.forward(&self.inputs, batch, &mut self.cache);
+        self.cache.output()
+    }
+
+    /// The gradient of a loss whose derivative with respect to the last forward pass's
+    /// outputs is `d_output`.
+    pub fn gradient(&mut self, d_output: &[f32]) -> Result<Vec<f32>, TrainError> {
+        if let Some(i) = d_output.iter().position(|v| !v.is_finite()) {
+            return Err(TrainError::NonFinite(format!(
+                "loss derivative [{i}] = {}",
+                d_output[i]
+            )));
+        }
+        let mut grad = vec![0.0; self.net.params().len()];
+        self.net.backward(&mut self.cache, d_output, &mut grad);
+        if let Some(i) = grad.iter().position(|v| !v.is_finite()) {
+            return Err(TrainError::NonFinite(format!(
+                "gradient [{i}] = {}",
+                grad[i]
+            )));
+        }
+        Ok(grad)
+    }
+
+    /// One optimiser step along `grad` (∂loss/∂params).
+    pub fn apply(&mut self, mut grad: Vec<f32>) {
+        self.optimizer.step(self.net.params_mut(), &mut grad);
+    }
+
+    /// Adds the parameters and optimiser state under `prefix` to a checkpoint.
+    pub fn save(&self, prefix: &str, ckpt: &mut Checkpoint) {
+        let (step, first, second) = self.optimizer.state();
+        ckpt.put_tensor(&format!("{prefix}.params"), self.net.params());
+        ckpt.put_tensor(&format!("{prefix}.optimizer.first"), first);
+        ckpt.put_tensor(&format!("{prefix}.optimizer.second"), second);
+        ckpt.put_u64(&format!("{prefix}.optimizer.step"), step);
+    }
+
+    /// Restores what [`Learner::save`] wrote.
+    pub fn load(&mut self, prefix: &str, ckpt: &Checkpoint) -> Result<(), TrainError> {
+        let bad = |m: String| TrainError::Config(format!("checkpoint {prefix}: {m}"));
+        self.net
+            .set_params(ckpt.tensor(&format!("{prefix}.params"))?)
+            .map_err(bad)?;
+        self.optimizer
+            .set_state(
+                ckpt.u64(&format!("{prefix}.optimizer.step"))?,
+                ckpt.tensor(&format!("{prefix}.optimizer.first"))?,
+                ckpt.tensor(&format!("{prefix}.optimizer.second"))?,
+            )
+            .map_err(bad)?;
+        Ok(())
+    }
+}
+
+/// Per-thread buffers for evaluating a policy one observation at a time.
+#[derive(Clone, Debug, Default)]
+pub struct Actor {
+    obs: Vec<f32>,
+    out: Vec<f32>,
+    scratch: [Vec<f32>; 2],
+    /// The logits of the last call, in `f64`.
+    pub logits: Vec<f64>,
+}
+
+impl Actor {
+    /// The logits of `net` at `obs` (also kept in `self.logits`); an error if any is
+    /// not finite.
+    pub fn logits(&mut self, net: &DenseMlp, obs: &[f64]) -> Result<&[f64], TrainError> {
+        self.obs.clear();
+        self.obs.extend(obs.iter().map(|&v| v as f32));
+        self.out.resize(net.outputs(), 0.0);
+        net.forward_one(&self.obs, &mut self.out, &mut self.scratch);
+        self.logits.clear();
+        self.logits.extend(self.out.iter().map(|&v| v as f64));
+        if let Some(i) = self.logits.iter().position(|v| !v.is_finite()) {
+            return Err(TrainError::NonFinite(format!(
+                "policy logit [{i}] = {} at observation {obs:?}",
+                self.logits[i]
+            )));
+        }
+        Ok(&self.logits)
+    }
+}
+
+/// softmax(φ) into `probs`, and log-softmax into `log_probs`.
+pub fn softmax(logits: &[f64], probs: &mut Vec<f64>, log_probs: &mut Vec<f64>) {
+    let max = logits.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    let log_z = max + logits.iter().map(|&l| (l - max).exp()).sum::<f64>().ln();
+    log_probs.clear();
+    log_probs.extend(logits.iter().map(|&l| l - log_z));
+    probs.clear();
+    probs.extend(log_probs.iter().map(|&l| l.exp()));
+}
+
+/// Entropy H = −Σ p log p and its gradient ∂H/∂φ_c = −p_c (log p_c + H), added
+/// `scale`-weighted to `grad`.
+pub fn entropy_and_gradient(probs: &[f64], log_probs: &[f64], scale: f64, grad: &mut [f64]) -> f64 {
+    let entropy: f64 = -probs.iter().zip(log_probs).map(|(p, l)| p * l).sum::<f64>();
+    for ((g, p), l) in grad.iter_mut().zip(probs).zip(log_probs) {
+        *g += scale * (-p * (l + entropy));
+    }
+    entropy
+}
+
+/// Samples a ~ Cat(softmax(φ)) the ARSM way: ϖ ~ Dir(1_C), a = argmin ln ϖ − φ.
+/// Returns the action and the noise (for the ARSM swaps).
+pub fn dirichlet_action(
+    logits: &[f64],
+    rng: &mut Rng,
+) -> (usize, probrl_estimators::swap::DirichletNoise) {
+    let noise = probrl_estimators::swap::DirichletNoise::draw(1, logits.len(), rng);
+    let action = noise.actions(logits)[0];
+    (action, noise)
+}
+
+/// The score-function policy loss L = −mean_t(log π(a_t|s_t)·A_t) − α·mean_t H(π(·|s_t))
+/// over `T × C` logits: returns (∂L/∂φ as `f32`, L, mean entropy).
+pub fn policy_gradient_loss(
+    logits: &[f64],
+    actions: &[usize],
+    advantages: &[f64],
+    entropy_coef: f64,
+    categories: usize,
+) -> (Vec<f32>, f64, f64) {
+    let n = actions.len();
+    let inv_n = 1.0 / n as f64;
+    let mut d = vec![0.0f64; n * categories];
+    let (mut probs, mut log_probs) = (Vec::new(), Vec::new());
+    let (mut loss, mut entropy_sum) = (0.0, 0.0);
+    for t in 0..n {
+        let row = &logits[t * categories..(t + 1) * categories];
+        softmax(row, &mut probs, &mut log_probs);
+        let a = actions[t];
+        let adv = advantages[t];
+        loss -= inv_n * log_probs[a] * adv;
+        let g = &mut d[t * categories..(t + 1) * categories];
+        // ∂ log π(a)/∂φ_c = 1[c = a] − p_c.
+        for (c, gc) in g.iter_mut().enumerate() {
+            *gc -= inv_n * adv * (f64::from(c == a) - probs[c]);
+        }
+        let h = entropy_and_gradient(&probs, &log_probs, -entropy_coef * inv_n, g);
+        entropy_sum += h;
+        loss -= entropy_coef * inv_n * h;
+    }
+    (
+        d.iter().map(|&v| v as f32).collect(),
+        loss,
+        entropy_sum * inv_n,
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn policy_gradient_loss_matches_finite_differences() {
+        let logits = [0.3, -0.2, 1.0, 0.5, 0.1, -1.0];
+        let actions = [2, 0];
+        let adv = [1.5, -0.7];
+        let (d, loss, _) = policy_gradient_loss(&logits, &actions, &adv, 0.05, 3);
+        let h = 1e-6;
+        for k in 0..logits.len() {
+            let mut plus = logits;
+            plus[k] += h;
+            let fd = (policy_gradient_loss(&plus, &actions, &adv, 0.05, 3).1 - loss) / h;
+            assert!((fd - d[k] as f64).abs() < 1e-4, "{k}: {fd} vs {}", d[k]);
+        }
+    }
+}

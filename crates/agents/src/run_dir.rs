@@ -1,0 +1,155 @@
+//! A run directory: the resolved config, `metrics.csv` (deterministic: the same seed
+//! and config give the same file on any thread count), `timing.csv` (wall-clock),
+//! TensorBoard event files, and the latest checkpoint.
+
+use std::fs::{File, OpenOptions};
+use std::io::{BufRead, BufReader, BufWriter, Write};
+use std::path::{Path, PathBuf};
+
+use syntaxdot_summary::SummaryWriter;
+
+use crate::error::TrainError;
+
+/// File names inside a run directory.
+pub const CONFIG: &str = "config.toml";
+/// Algorithm, environment and seed of the run.
+pub const RUN: &str = "run.json";
+/// One row per update.
+pub const METRICS: &str = "metrics.csv";
+/// Wall-clock time per update (not deterministic, so kept apart from the metrics).
+pub const TIMING: &str = "timing.csv";
+/// The latest checkpoint.
+pub const CHECKPOINT: &str = "checkpoint.safetensors";
+
+/// An open run directory.
+pub struct RunDir {
+    path: PathBuf,
+    metrics: BufWriter<File>,
+    timing: BufWriter<File>,
+    events: SummaryWriter<BufWriter<File>>,
+}
+
+/// Keeps the header and the first `rows` data rows of a CSV file (a resumed run
+/// rewrites the rows after its checkpoint).
+fn truncate_rows(path: &Path, rows: u64) -> Result<(), TrainError> {
+    let file = File::open(path).map_err(|e| TrainError::io(path, e))?;
+    let mut kept = String::new();
+    for (i, line) in BufReader::new(file).lines().enumerate() {
+        let line = line.map_err(|e| TrainError::io(path, e))?;
+        if i as u64 > rows {
+            break;
+        }
+        kept.push_str(&line);
+        kept.push('\n');
+    }
+    std::fs::write(path, kept).map_err(|e| TrainError::io(path, e))
+}
+
+impl RunDir {
+    /// Creates `path` for a new run (an error if it already holds one) with the
+    /// metrics header `columns`.
+    pub fn create(
+        path: &Path,
+        run_json: &str,
+        config_toml: &str,
+        columns: &[String],
+    ) -> Result<Self, TrainError> {
+        if path.join(RUN).exists() {
+            return Err(TrainError::io(
+                path,
+                "already holds a run; pass --resume to continue it or choose another --out",
+            ));
+        }
+        std::fs::create_dir_all(path).map_err(|e| TrainError::io(path, e))?;
+        std::fs::write(path.join(CONFIG), config_toml).map_err(|e| TrainError::io(path, e))?;
+        std::fs::write(path.join(RUN), run_json).map_err(|e| TrainError::io(path, e))?;
+        std::fs::write(path.join(METRICS), format!("{}\n", columns.join(",")))
+            .map_err(|e| TrainError::io(path, e))?;
+        std::fs::write(path.join(TIMING), "update,wall_secs,steps_per_sec\n")
+            .map_err(|e| TrainError::io(path, e))?;
+        Self::open(path, 0)
+    }
+
+    /// Reopens an existing run at the checkpoint after `updates` updates; rows written
+    /// after it are dropped.
+    pub fn resume(path: &Path, updates: u64) -> Result<Self, TrainError> {
+        truncate_rows(&path.join(METRICS), updates)?;
+        truncate_rows(&path.join(TIMING), updates)?;
+        Self::open(path, updates)
+    }
+
+    fn open(path: &Path, updates: u64) -> Result<Self, TrainError> {
+        let append = |name: &str| -> Result<BufWriter<File>, TrainError> {
+            let p = path.join(name);
+            let file = OpenOptions::new()
+                .append(true)
+                .open(&p)
+                .map_err(|e| TrainError::io(&p, e))?;
+            Ok(BufWriter::new(file))
+        };
+        // One event file per session; TensorBoard merges a directory's files.
+        let events_path = path.join(format!("events.out.tfevents.{updates:09}.probrl"));
+        let events_file =
+            File::create(&events_path).map_err(|e| TrainError::io(&events_path, e))?;
+        let events = SummaryWriter::new(BufWriter::new(events_file))
+            .map_err(|e| TrainError::io(&events_path, e))?;
+        Ok(Self {
+            path: path.to_path_buf(),
+            metrics: append(METRICS)?,
+            timing: append(TIMING)?,
+            events,
+        })
+    }
+
+    /// The directory.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Appends one metrics row, one timing row and the TensorBoard scalars.
+    pub fn log(
+        &mut self,
+        update: u64,
+        values: &[f64],
+        tags: &[String],
+        wall_secs: f64,
+        steps_per_sec: f64,
+    ) -> Result<(), TrainError> {
+        let row: Vec<String> = values.iter().map(|v| format_value(*v)).collect();
+        let io = |e: std::io::Error| TrainError::io(&self.path, e);
+        writeln!(self.metrics, "{}", row.join(",")).map_err(io)?;
+        writeln!(self.timing, "{update},{wall_secs:.3},{steps_per_sec:.1}").map_err(io)?;
+        for (tag, &v) in tags.iter().zip(values) {
+            if v.is_finite() {
+                self.events
+                    .write_scalar(tag.as_str(), update as i64, v as f32)
+                    .map_err(io)?;
+            }
+        }
+        self.events
+            .write_scalar("charts/SPS", update as i64, steps_per_sec as f32)
+            .map_err(io)?;
+        Ok(())
+    }
+
+    /// Flushes every file (before a checkpoint, so the rows it covers are on disk).
+    pub fn flush(&mut self) -> Result<(), TrainError> {
+        let path = self.path.clone();
+        let io = |e: std::io::Error| TrainError::io(&path, e);
+        self.metrics.flush().map_err(io)?;
+        self.timing.flush().map_err(io)?;
+        Ok(())
+    }
+}
+
+/// A CSV cell: integers without a decimal point, floats in shortest round-trip form,
+/// NaN as an empty cell.
+fn format_value(v: f64) -> String {
+    if v.is_nan() {
+        String::new()
+    } else if v.fract() == 0.0 && v.abs() < 1e15 {
+        format!("{}", v as i64)
+    } else {
+        format!("{v}")
+    }
+}

@@ -1,0 +1,374 @@
+//! The training loop every agent shares: updates, the evaluation protocol, metrics,
+//! checkpoints, resuming, stopping rules and progress output.
+
+use std::io::IsTerminal;
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use probrl_envs::registry::spec;
+use probrl_nn::DenseMlp;
+
+use crate::a2c::A2c;
+use crate::arsm_mc::{ArsmMc, Variant};
+use crate::checkpoint::Checkpoint;
+use crate::config::Config;
+use crate::episode::{EnvMaker, Stream, env_seed, evaluate, registry_maker, rng_for};
+use crate::error::TrainError;
+use crate::metrics::Trackers;
+use crate::reinforce::Reinforce;
+use crate::run_dir::{self, RunDir};
+
+/// What an agent needs to know for one update.
+pub struct UpdateContext<'a> {
+    /// Makes copies of the environment.
+    pub envs: &'a EnvMaker,
+    /// The run's seed.
+    pub seed: u64,
+    /// Index of this update (0-based).
+    pub update: u64,
+    /// Training episodes run before this update (the index of its first episode).
+    pub episodes_so_far: u64,
+}
+
+/// What one update did.
+pub struct UpdateReport {
+    /// Training episodes it ran.
+    pub episodes: u64,
+    /// Environment steps it took (true trajectories and rollouts).
+    pub env_steps: u64,
+    /// Mean undiscounted return of its training episodes.
+    pub train_return: f64,
+    /// The policy-gradient estimate it applied (∂loss/∂θ), for the variance tracker.
+    pub policy_gradient: Vec<f32>,
+    /// Mean policy entropy over its training states.
+    pub entropy: f64,
+    /// The agent's own scalars, in the order of [`Agent::scalar_names`].
+    pub scalars: Vec<f64>,
+}
+
+/// A learning algorithm, driven by [`train`].
+pub trait Agent: Send {
+    /// Runs fresh episodes and updates the networks once.
+    fn update(&mut self, ctx: &UpdateContext<'_>) -> Result<UpdateReport, TrainError>;
+    /// The current policy network (for evaluation).
+    fn policy(&self) -> &DenseMlp;
+    /// Names of the agent's scalars (metrics columns and TensorBoard tags).
+    fn scalar_names(&self) -> &'static [&'static str];
+    /// Adds the agent's networks and optimiser states to a checkpoint.
+    fn save(&self, ckpt: &mut Checkpoint);
+    /// Restores them.
+    fn load(&mut self, ckpt: &Checkpoint) -> Result<(), TrainError>;
+}
+
+/// The implemented algorithms.
+pub const ALGORITHMS: &[&str] = &["arsm-mc", "ars-mc", "a2c", "reinforce"];
+
+/// The agent `algo` for `env_id`, initialised from `seed`.
+pub fn make_agent(
+    algo: &str,
+    envs: &EnvMaker,
+    config: &Config,
+    seed: u64,
+) -> Result<Box<dyn Agent>, TrainError> {
+    Ok(match algo {
+        "arsm-mc" => Box::new(ArsmMc::new(Variant::Arsm, envs, config, seed)?),
+        "ars-mc" => Box::new(ArsmMc::new(Variant::Ars, envs, config, seed)?),
+        "a2c" => Box::new(A2c::new(envs, config, seed)?),
+        "reinforce" => Box::new(Reinforce::new(envs, config, seed)?),
+        other => return Err(unknown_algorithm(other)),
+    })
+}
+
+/// The error for an unknown algorithm name, with the closest known names.
+pub fn unknown_algorithm(name: &str) -> TrainError {
+    let mut close: Vec<(f64, &str)> = ALGORITHMS
+        .iter()
+        .map(|a| (strsim::jaro_winkler(name, a), *a))
+        .filter(|(s, _)| *s > 0.75)
+        .collect();
+    close.sort_by(|a, b| b.0.total_cmp(&a.0));
+    TrainError::UnknownAlgorithm {
+        name: name.to_string(),
+        hint: close
+            .first()
+            .map_or(String::new(), |(_, a)| format!("; did you mean `{a}`?")),
+        known: ALGORITHMS.join(", "),
+    }
+}
+
+/// How much a run reports while it trains.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Progress {
+    /// A progress bar on a terminal, plain periodic lines otherwise.
+    Auto,
+    /// Nothing.
+    Quiet,
+}
+
+/// Everything [`train`] needs.
+#[derive(Clone, Debug)]
+pub struct TrainOptions {
+    /// Algorithm name (see [`ALGORITHMS`]).
+    pub algo: String,
+    /// Environment ID.
+    pub env_id: String,
+    /// Resolved hyperparameters.
+    pub config: Config,
+    /// The seed: networks, episodes, rollouts and evaluations all derive from it.
+    pub seed: u64,
+    /// Run directory.
+    pub out: PathBuf,
+    /// Stop after this much wall time (this session's and earlier ones').
+    pub max_wall_secs: Option<f64>,
+    /// Stop after this many environment steps.
+    pub total_steps: Option<u64>,
+    /// Stop after this many training episodes (default: `config.episodes`).
+    pub episodes: Option<u64>,
+    /// Continue the run in `out` from its last checkpoint.
+    pub resume: bool,
+    /// Output while training.
+    pub progress: Progress,
+}
+
+/// The outcome of a run (also the last line `probrl train` prints, as JSON).
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct Summary {
+    /// Algorithm.
+    pub algo: String,
+    /// Environment ID.
+    pub env: String,
+    /// Seed.
+    pub seed: u64,
+    /// Training episodes.
+    pub episodes: u64,
+    /// Updates.
+    pub updates: u64,
+    /// Environment steps (true trajectories and rollouts).
+    pub env_steps: u64,
+    /// Wall time over all sessions of the run.
+    pub wall_secs: f64,
+    /// Whether the environment's criterion was met (mean of the last 100 evaluation
+    /// returns ≥ Gymnasium's reward threshold).
+    pub solved: bool,
+    /// Wall time when it was first met.
+    pub solved_wall_secs: Option<f64>,
+    /// Updates when it was first met.
+    pub solved_updates: Option<u64>,
+    /// Mean of the last 100 evaluation returns.
+    pub final_mean_return_100: f64,
+    /// The run directory.
+    pub out: String,
+}
+
+/// Counters of a run, saved in every checkpoint.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+struct Progression {
+    updates: u64,
+    episodes: u64,
+    env_steps: u64,
+    wall_secs_before: f64,
+    solved_at: Option<(u64, f64)>,
+}
+
+fn metric_columns(agent: &dyn Agent) -> Vec<String> {
+    let mut columns: Vec<String> = [
+        "update",
+        "episodes",
+        "env_steps",
+        "charts/train_return",
+        "charts/eval_return",
+        "charts/eval_return_mean_100",
+        "charts/entropy",
+        "charts/grad_variance",
+        "charts/grad_log_variance",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect();
+    columns.extend(agent.scalar_names().iter().map(|s| s.to_string()));
+    columns
+}
+
+fn save_checkpoint(
+    dir: &mut RunDir,
+    agent: &dyn Agent,
+    trackers: &Trackers,
+    p: &Progression,
+    wall_secs: f64,
+) -> Result<(), TrainError> {
+    dir.flush()?;
+    let mut ckpt = Checkpoint::default();
+    agent.save(&mut ckpt);
+    trackers.save(&mut ckpt);
+    ckpt.put_u64("run.updates", p.updates);
+    ckpt.put_u64("run.episodes", p.episodes);
+    ckpt.put_u64("run.env_steps", p.env_steps);
+    ckpt.put_f64s("run.wall_secs", &[wall_secs]);
+    if let Some((u, w)) = p.solved_at {
+        ckpt.put_u64("run.solved_updates", u);
+        ckpt.put_f64s("run.solved_wall_secs", &[w]);
+    }
+    ckpt.save_atomic(&dir.path().join(run_dir::CHECKPOINT))
+}
+
+fn run_json(opts: &TrainOptions) -> String {
+    serde_json::json!({ "algo": opts.algo, "env": opts.env_id, "seed": opts.seed }).to_string()
+}
+
+/// Trains `opts.algo` on `opts.env_id`, writing the run directory, and returns the
+/// summary. Resuming continues bit for bit where the last checkpoint left off.
+pub fn train(opts: &TrainOptions) -> Result<Summary, TrainError> {
+    let env_spec = spec(&opts.env_id)?;
+    let threshold = env_spec.reward_threshold;
+    let envs = registry_maker(&opts.env_id)?;
+    let mut agent = make_agent(&opts.algo, &envs, &opts.config, opts.seed)?;
+    let columns = metric_columns(agent.as_ref());
+    let mut trackers = Trackers::default();
+    let mut p = Progression::default();
+    let mut dir = if opts.resume {
+        let saved_run = std::fs::read_to_string(opts.out.join(run_dir::RUN))
+            .map_err(|e| TrainError::io(&opts.out.join(run_dir::RUN), e))?;
+        if saved_run != run_json(opts) {
+            return Err(TrainError::Config(format!(
+                "--resume: {} was started as {saved_run}, not {}",
+                opts.out.display(),
+                run_json(opts)
+            )));
+        }
+        let saved_config = std::fs::read_to_string(opts.out.join(run_dir::CONFIG))
+            .map_err(|e| TrainError::io(&opts.out.join(run_dir::CONFIG), e))?;
+        if Config::from_toml(&saved_config, &[])? != opts.config {
+            return Err(TrainError::Config(format!(
+                "--resume: the config differs from the one saved in {}",
+                opts.out.join(run_dir::CONFIG).display()
+            )));
+        }
+        let ckpt_path = opts.out.join(run_dir::CHECKPOINT);
+        if ckpt_path.exists() {
+            let ckpt = Checkpoint::load(&ckpt_path)?;
+            agent.load(&ckpt)?;
+            trackers.load(&ckpt)?;
+            p.updates = ckpt.u64("run.updates")?;
+            p.episodes = ckpt.u64("run.episodes")?;
+            p.env_steps = ckpt.u64("run.env_steps")?;
+            p.wall_secs_before = ckpt.f64s("run.wall_secs")?[0];
+            if let Ok(u) = ckpt.u64("run.solved_updates") {
+                p.solved_at = Some((u, ckpt.f64s("run.solved_wall_secs")?[0]));
+            }
+        }
+        RunDir::resume(&opts.out, p.updates)?
+    } else {
+        RunDir::create(&opts.out, &run_json(opts), &opts.config.to_toml(), &columns)?
+    };
+
+    let max_episodes = opts.episodes.unwrap_or(opts.config.episodes);
+    let start = Instant::now();
+    let wall = |p: &Progression| p.wall_secs_before + start.elapsed().as_secs_f64();
+    let bar = (opts.progress == Progress::Auto && std::io::stderr().is_terminal()).then(|| {
+        let bar = indicatif::ProgressBar::new(max_episodes);
+        bar.set_style(
+            indicatif::ProgressStyle::with_template(
+                "{elapsed_precise} [{bar:30}] {pos}/{len} episodes {msg}",
+            )
+            .expect("valid template")
+            .progress_chars("=> "),
+        );
+        bar.set_position(p.episodes);
+        bar
+    });
+    let mut last_line = Instant::now();
+    let mut last_steps = (p.env_steps, Instant::now());
+    let done = |p: &Progression| {
+        p.episodes >= max_episodes
+            || opts.total_steps.is_some_and(|n| p.env_steps >= n)
+            || opts.max_wall_secs.is_some_and(|t| wall(p) >= t)
+            || (opts.config.stop_when_solved && p.solved_at.is_some())
+    };
+    while !done(&p) {
+        let ctx = UpdateContext {
+            envs: &envs,
+            seed: opts.seed,
+            update: p.updates,
+            episodes_so_far: p.episodes,
+        };
+        let report = agent.update(&ctx)?;
+        p.updates += 1;
+        p.episodes += report.episodes;
+        p.env_steps += report.env_steps;
+        let update = p.updates - 1;
+        let mut eval_rng = rng_for(opts.seed, Stream::Eval, update, 0, 0);
+        let eval_return = evaluate(
+            &envs,
+            agent.policy(),
+            env_seed(opts.seed, Stream::Eval, update),
+            &mut eval_rng,
+        )?;
+        trackers.eval_returns.push(eval_return);
+        let mean_100 = trackers.eval_returns.mean();
+        let (variance, log_variance) = trackers.variance.update(&report.policy_gradient);
+        if p.solved_at.is_none()
+            && threshold.is_some_and(|t| trackers.eval_returns.is_full() && mean_100 >= t)
+        {
+            p.solved_at = Some((p.updates, wall(&p)));
+        }
+        let mut values = vec![
+            p.updates as f64,
+            p.episodes as f64,
+            p.env_steps as f64,
+            report.train_return,
+            eval_return,
+            mean_100,
+            report.entropy,
+            variance,
+            log_variance,
+        ];
+        values.extend(&report.scalars);
+        let now = Instant::now();
+        let sps = (p.env_steps - last_steps.0) as f64
+            / now.duration_since(last_steps.1).as_secs_f64().max(1e-9);
+        last_steps = (p.env_steps, now);
+        dir.log(p.updates, &values, &columns, wall(&p), sps)?;
+        if p.updates % opts.config.checkpoint_every == 0 {
+            save_checkpoint(&mut dir, agent.as_ref(), &trackers, &p, wall(&p))?;
+        }
+        match &bar {
+            Some(bar) => {
+                bar.set_position(p.episodes.min(max_episodes));
+                bar.set_message(format!("return(100) {mean_100:.1}  steps {}", p.env_steps));
+            }
+            None if opts.progress == Progress::Auto
+                && last_line.elapsed() >= Duration::from_secs(10) =>
+            {
+                eprintln!(
+                    "{} {} seed {}: episode {}/{max_episodes}, steps {}, mean return (100) {mean_100:.1}, {:.0} s",
+                    opts.algo,
+                    opts.env_id,
+                    opts.seed,
+                    p.episodes,
+                    p.env_steps,
+                    wall(&p)
+                );
+                last_line = Instant::now();
+            }
+            None => {}
+        }
+    }
+    save_checkpoint(&mut dir, agent.as_ref(), &trackers, &p, wall(&p))?;
+    if let Some(bar) = bar {
+        bar.finish_and_clear();
+    }
+    Ok(Summary {
+        algo: opts.algo.clone(),
+        env: opts.env_id.clone(),
+        seed: opts.seed,
+        episodes: p.episodes,
+        updates: p.updates,
+        env_steps: p.env_steps,
+        wall_secs: wall(&p),
+        solved: p.solved_at.is_some(),
+        solved_wall_secs: p.solved_at.map(|s| s.1),
+        solved_updates: p.solved_at.map(|s| s.0),
+        final_mean_return_100: trackers.eval_returns.mean(),
+        out: opts.out.display().to_string(),
+    })
+}
