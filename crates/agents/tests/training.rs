@@ -1,0 +1,216 @@
+//! The agents against closed-form answers, and the training infrastructure's promises:
+//! identical results for any thread count, and kill-and-resume equal to an
+//! uninterrupted run.
+
+use std::sync::Arc;
+
+use probrl_agents::arsm_mc::{ArsmMc, Variant};
+use probrl_agents::episode::EnvMaker;
+use probrl_agents::networks::Actor;
+use probrl_agents::trainer::{Agent, UpdateContext};
+use probrl_agents::{Config, Progress, TrainOptions, train};
+use probrl_envs::{Action, Env, EnvError, Info, Snapshot, Space, Transition};
+use probrl_estimators::true_gradient;
+
+/// A one-state MDP: every episode lasts `HORIZON` steps, the observation never
+/// changes, action a pays `REWARDS[a]`. With the policy π = softmax(φ) at that state,
+/// Q(s_t, a) = r(a) + (terms that do not depend on a), so the policy gradient of the
+/// undiscounted-visitation objective ARSM-MC estimates (Algorithm 4 sums over t
+/// without γ^t) is, with respect to the logits, HORIZON · ∇_φ E_π[r].
+#[derive(Clone)]
+struct OneStateMdp {
+    t: usize,
+    obs: Vec<f64>,
+    info: Info,
+    obs_space: Space,
+    action_space: Space,
+}
+
+const HORIZON: usize = 3;
+const REWARDS: [f64; 4] = [1.0, 0.0, 2.5, -1.0];
+
+impl OneStateMdp {
+    fn new() -> Self {
+        Self {
+            t: 0,
+            obs: vec![0.5, -1.0],
+            info: Info::default(),
+            obs_space: Space::uniform_box(-2.0, 2.0, 2),
+            action_space: Space::Discrete { n: REWARDS.len() },
+        }
+    }
+}
+
+impl Env for OneStateMdp {
+    fn observation_space(&self) -> &Space {
+        &self.obs_space
+    }
+    fn action_space(&self) -> &Space {
+        &self.action_space
+    }
+    fn reset(&mut self, _seed: Option<u64>) -> Result<(&[f64], &Info), EnvError> {
+        self.t = 0;
+        Ok((&self.obs, &self.info))
+    }
+    fn step(&mut self, action: Action<'_>) -> Result<Transition<'_>, EnvError> {
+        let Action::Discrete(a) = action else {
+            return Err(EnvError::InvalidAction("discrete only".into()));
+        };
+        self.t += 1;
+        Ok(Transition {
+            obs: &self.obs,
+            reward: REWARDS[a],
+            terminated: self.t >= HORIZON,
+            truncated: false,
+            info: &self.info,
+        })
+    }
+    fn observation(&self) -> &[f64] {
+        &self.obs
+    }
+    fn snapshot(&self) -> Snapshot {
+        Snapshot::new(self.t)
+    }
+    fn restore(&mut self, snapshot: &Snapshot) -> Result<(), EnvError> {
+        self.t = *snapshot.downcast::<usize>()?;
+        Ok(())
+    }
+    fn state(&self) -> Vec<f64> {
+        vec![self.t as f64]
+    }
+    fn set_state(&mut self, state: &[f64]) -> Result<(), EnvError> {
+        self.t = state[0] as usize;
+        Ok(())
+    }
+}
+
+#[test]
+fn arsm_and_ars_mc_policy_gradients_are_unbiased_on_a_one_state_mdp() {
+    let envs: EnvMaker = Arc::new(|| Ok(Box::new(OneStateMdp::new()) as Box<dyn Env>));
+    // A learning rate far below f32 resolution: the policy stays put across trials.
+    let config = Config {
+        learning_rate: 1e-30,
+        max_rollouts: 1000,
+        gamma: 0.9,
+        ..Config::default()
+    };
+    for variant in [Variant::Arsm, Variant::Ars] {
+        let mut agent = ArsmMc::new(variant, &envs, &config, 7).unwrap();
+        let logits = Actor::default()
+            .logits(agent.policy(), &[0.5, -1.0])
+            .unwrap()
+            .to_vec();
+        let c = logits.len();
+        let expected: Vec<f64> = true_gradient(&logits, &REWARDS)
+            .unwrap()
+            .iter()
+            .map(|g| HORIZON as f64 * g)
+            .collect();
+        let trials = 4000;
+        let (mut sum, mut sum_sq) = (vec![0.0; c], vec![0.0; c]);
+        for trial in 0..trials {
+            let ctx = UpdateContext {
+                envs: &envs,
+                seed: 1000 + trial,
+                update: 0,
+                episodes_so_far: 0,
+            };
+            let report = agent.update(&ctx).unwrap();
+            // The output layer's bias comes last; ∂loss/∂bias = −Σ_t g_t.
+            let bias = &report.policy_gradient[report.policy_gradient.len() - c..];
+            for k in 0..c {
+                let g = -(bias[k] as f64);
+                sum[k] += g;
+                sum_sq[k] += g * g;
+            }
+        }
+        for k in 0..c {
+            let mean = sum[k] / trials as f64;
+            let se = ((sum_sq[k] / trials as f64 - mean * mean) / trials as f64).sqrt();
+            assert!(
+                (mean - expected[k]).abs() <= 5.0 * se + 1e-9,
+                "{variant:?} logit {k}: mean {mean:.5} vs analytic {:.5} (se {se:.5})",
+                expected[k]
+            );
+        }
+        // And the estimate is not trivially zero.
+        assert!(expected.iter().any(|g| g.abs() > 0.05), "{expected:?}");
+    }
+}
+
+fn options(algo: &str, out: &std::path::Path, episodes: u64) -> TrainOptions {
+    TrainOptions {
+        algo: algo.into(),
+        env_id: "CartPole-v1".into(),
+        config: Config {
+            checkpoint_every: 7,
+            ..Config::built_in(algo, "CartPole-v1").unwrap()
+        },
+        seed: 3,
+        out: out.to_path_buf(),
+        max_wall_secs: None,
+        total_steps: None,
+        episodes: Some(episodes),
+        resume: false,
+        progress: Progress::Quiet,
+    }
+}
+
+fn metrics(dir: &std::path::Path) -> String {
+    std::fs::read_to_string(dir.join("metrics.csv")).unwrap()
+}
+
+#[test]
+fn metrics_are_identical_with_one_and_two_threads() {
+    for algo in ["arsm-mc", "a2c"] {
+        let dir = tempfile::tempdir().unwrap();
+        let mut outputs = Vec::new();
+        for threads in [1, 2] {
+            let out = dir.path().join(format!("t{threads}"));
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
+            pool.install(|| train(&options(algo, &out, 40)).unwrap());
+            outputs.push(metrics(&out));
+        }
+        assert_eq!(outputs[0].lines().count(), 41, "{algo}: header + 40 updates");
+        assert_eq!(outputs[0], outputs[1], "{algo}: metrics differ between 1 and 2 threads");
+    }
+}
+
+#[test]
+fn a_resumed_run_equals_an_uninterrupted_one() {
+    for algo in ["arsm-mc", "reinforce"] {
+        let dir = tempfile::tempdir().unwrap();
+        let whole = dir.path().join("whole");
+        train(&options(algo, &whole, 30)).unwrap();
+        // Interrupted: 14 episodes (checkpoints at 7 and at the end, 14), then
+        // rows written after the checkpoint at 14 as if killed before the next one.
+        let part = dir.path().join("part");
+        train(&options(algo, &part, 14)).unwrap();
+        let mut stale = metrics(&part);
+        stale.push_str("15,15,999,1,1,1,1,1,1\n");
+        std::fs::write(part.join("metrics.csv"), stale).unwrap();
+        let mut resumed = options(algo, &part, 30);
+        resumed.resume = true;
+        let summary = train(&resumed).unwrap();
+        assert_eq!(summary.episodes, 30);
+        assert_eq!(metrics(&part), metrics(&whole), "{algo}: resumed run differs");
+        // Resuming with another config, or starting over an existing run, is refused.
+        let mut other = options(algo, &part, 30);
+        other.resume = true;
+        other.config.learning_rate *= 2.0;
+        assert!(train(&other).unwrap_err().to_string().contains("config differs"));
+        assert!(train(&options(algo, &part, 30)).unwrap_err().to_string().contains("--resume"));
+    }
+}
+
+#[test]
+fn discrete_only_algorithms_refuse_box_action_spaces() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut opts = options("arsm-mc", &dir.path().join("x"), 5);
+    opts.env_id = "Pendulum-v1".into();
+    let e = train(&opts).unwrap_err().to_string();
+    assert!(e.contains("Discrete action space"), "{e}");
+}
