@@ -68,6 +68,8 @@ pub struct ArsmMc {
     entropy_coef: f64,
     max_rollouts: usize,
     actions: usize,
+    inputs: usize,
+    config: Config,
 }
 
 impl ArsmMc {
@@ -93,6 +95,8 @@ impl ArsmMc {
             entropy_coef: config.entropy_coef,
             max_rollouts: config.max_rollouts,
             actions,
+            inputs,
+            config: config.clone(),
         })
     }
 }
@@ -212,7 +216,29 @@ impl Agent for ArsmMc {
         self.policy.forward(&episode.obs, horizon);
         let d32: Vec<f32> = d_logits.iter().map(|&d| d as f32).collect();
         let gradient = self.policy.gradient(&d32)?;
-        self.policy.apply(gradient.clone());
+        // The ARSM part of the logit gradient, before the entropy term: zero up to the
+        // rounding of Q̂ sums when no pseudo action changes the return.
+        let mut arsm_signal = 0.0f64;
+        for ((t, _, _), q) in rollout_set.iter().zip(&pseudo_q) {
+            for v in q {
+                arsm_signal = arsm_signal.max((v - returns[*t]).abs());
+            }
+        }
+        if episode_index < self.config.reinit_zero_gradient_episodes
+            && arsm_signal <= 1e-9 * (1.0 + returns[0].abs())
+        {
+            // The authors' remedy for an initialisation that learns nothing: a new one.
+            let mut rng = rng_for(ctx.seed, Stream::Init, episode_index + 1, 0, 0);
+            self.policy = Learner::new(
+                self.inputs,
+                c,
+                self.config.learning_rate,
+                &self.config,
+                &mut rng,
+            )?;
+        } else {
+            self.policy.apply(gradient.clone());
+        }
 
         let unique = jobs.len();
         Ok(UpdateReport {

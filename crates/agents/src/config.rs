@@ -41,6 +41,10 @@ pub struct Config {
     pub max_grad_norm: f64,
     /// Maximum number of state–pseudo-action rollouts per update, S_max (ARSM-MC).
     pub max_rollouts: usize,
+    /// Re-draw the policy network when an update's gradient is exactly zero during the
+    /// first this many episodes (ARSM-MC; the authors' code uses 25: with a bad
+    /// initialisation no pseudo action changes the return and nothing is learned).
+    pub reinit_zero_gradient_episodes: u64,
     /// Learned state-value baseline (REINFORCE).
     pub baseline: bool,
     /// Training episodes (the run's length unless the command line says otherwise).
@@ -68,6 +72,7 @@ impl Default for Config {
             batch_steps: 0,
             max_grad_norm: 0.0,
             max_rollouts: 16,
+            reinit_zero_gradient_episodes: 0,
             baseline: true,
             episodes: 1000,
             checkpoint_every: 100,

@@ -81,9 +81,13 @@ pub fn make_agent(
 
 /// The error for an unknown algorithm name, with the closest known names.
 pub fn unknown_algorithm(name: &str) -> TrainError {
+    // A name that starts a known one (`arsm` → `arsm-mc`) first, then by similarity.
     let mut close: Vec<(f64, &str)> = ALGORITHMS
         .iter()
-        .map(|a| (strsim::jaro_winkler(name, a), *a))
+        .map(|a| {
+            let prefix = if a.starts_with(name) { 1.0 } else { 0.0 };
+            (prefix + strsim::jaro_winkler(name, a), *a)
+        })
         .filter(|(s, _)| *s > 0.75)
         .collect();
     close.sort_by(|a, b| b.0.total_cmp(&a.0));

@@ -174,8 +174,15 @@ fn metrics_are_identical_with_one_and_two_threads() {
             pool.install(|| train(&options(algo, &out, 40)).unwrap());
             outputs.push(metrics(&out));
         }
-        assert_eq!(outputs[0].lines().count(), 41, "{algo}: header + 40 updates");
-        assert_eq!(outputs[0], outputs[1], "{algo}: metrics differ between 1 and 2 threads");
+        assert_eq!(
+            outputs[0].lines().count(),
+            41,
+            "{algo}: header + 40 updates"
+        );
+        assert_eq!(
+            outputs[0], outputs[1],
+            "{algo}: metrics differ between 1 and 2 threads"
+        );
     }
 }
 
@@ -196,13 +203,27 @@ fn a_resumed_run_equals_an_uninterrupted_one() {
         resumed.resume = true;
         let summary = train(&resumed).unwrap();
         assert_eq!(summary.episodes, 30);
-        assert_eq!(metrics(&part), metrics(&whole), "{algo}: resumed run differs");
+        assert_eq!(
+            metrics(&part),
+            metrics(&whole),
+            "{algo}: resumed run differs"
+        );
         // Resuming with another config, or starting over an existing run, is refused.
         let mut other = options(algo, &part, 30);
         other.resume = true;
         other.config.learning_rate *= 2.0;
-        assert!(train(&other).unwrap_err().to_string().contains("config differs"));
-        assert!(train(&options(algo, &part, 30)).unwrap_err().to_string().contains("--resume"));
+        assert!(
+            train(&other)
+                .unwrap_err()
+                .to_string()
+                .contains("config differs")
+        );
+        assert!(
+            train(&options(algo, &part, 30))
+                .unwrap_err()
+                .to_string()
+                .contains("--resume")
+        );
     }
 }
 

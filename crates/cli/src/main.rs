@@ -38,6 +38,10 @@ enum Command {
     Env(env_cmd::EnvCommand),
     /// Train an agent (arsm-mc, ars-mc, a2c, reinforce) on an environment.
     Train(train_cmd::TrainArgs),
+    /// Learning and variance curves (Fig 2.3 style) from run directories.
+    Plot(train_cmd::PlotArgs),
+    /// Run a dissertation result end to end: fig2.3.
+    Reproduce(train_cmd::ReproduceArgs),
 }
 
 /// Estimator settings shared by `grad` and `toy`.
@@ -337,6 +341,8 @@ fn main() -> ExitCode {
         Command::Bench(args) => bench_command(args),
         Command::Env(command) => env_cmd::run(command),
         Command::Train(args) => train_cmd::run(args),
+        Command::Plot(args) => train_cmd::plot(args),
+        Command::Reproduce(args) => train_cmd::reproduce(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

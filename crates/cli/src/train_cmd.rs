@@ -92,3 +92,60 @@ pub fn run(args: TrainArgs) -> Result<()> {
     println!("{}", serde_json::to_string(&summary)?);
     Ok(())
 }
+
+/// Arguments of `probrl plot`.
+#[derive(Args)]
+pub struct PlotArgs {
+    /// Run directories written by `probrl train`.
+    #[arg(required = true)]
+    runs: Vec<PathBuf>,
+    /// Where to write fig2.3.png and fig2.3.svg.
+    #[arg(long, default_value = "runs/plots")]
+    out: PathBuf,
+}
+
+/// Runs `probrl plot`.
+pub fn plot(args: PlotArgs) -> Result<()> {
+    for path in probrl_experiments::fig23::plot_runs(&args.runs, &args.out)? {
+        println!("{}", path.display());
+    }
+    Ok(())
+}
+
+/// Arguments of `probrl reproduce`.
+#[derive(Args)]
+pub struct ReproduceArgs {
+    /// Which result: fig2.3.
+    what: String,
+    /// quick (minutes) or paper (the dissertation's episode counts, 10 seeds).
+    #[arg(long, default_value = "quick")]
+    budget: String,
+    /// Seeds per algorithm and environment (default: 3 quick, 10 paper).
+    #[arg(long)]
+    seeds: Option<u64>,
+    /// Output directory (runs, plots, report.md).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// No per-run lines.
+    #[arg(long)]
+    quiet: bool,
+}
+
+/// Runs `probrl reproduce`.
+pub fn reproduce(args: ReproduceArgs) -> Result<()> {
+    let budget: probrl_experiments::fig23::Budget =
+        args.budget.parse().map_err(anyhow::Error::msg)?;
+    match args.what.as_str() {
+        "fig2.3" => {
+            let out = args.out.unwrap_or_else(|| PathBuf::from("runs/fig2.3"));
+            let report =
+                probrl_experiments::fig23::reproduce(budget, args.seeds, &out, args.quiet)?;
+            println!(
+                "{}",
+                serde_json::json!({ "report": report.display().to_string() })
+            );
+            Ok(())
+        }
+        other => anyhow::bail!("unknown result `{other}`; known: fig2.3"),
+    }
+}

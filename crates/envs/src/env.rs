@@ -77,6 +77,34 @@ pub struct Transition<'a> {
     pub info: &'a Info,
 }
 
+impl<'a> Transition<'a> {
+    /// A non-truncated transition, or [`EnvError::NonFinite`] if the observation or the
+    /// reward holds a NaN or an infinity (a physics engine that blew up).
+    pub fn checked(
+        obs: &'a [f64],
+        reward: f64,
+        terminated: bool,
+        info: &'a Info,
+    ) -> Result<Self, EnvError> {
+        if let Some(i) = obs.iter().position(|x| !x.is_finite()) {
+            return Err(EnvError::NonFinite(format!(
+                "observation[{i}] = {}",
+                obs[i]
+            )));
+        }
+        if !reward.is_finite() {
+            return Err(EnvError::NonFinite(format!("reward = {reward}")));
+        }
+        Ok(Self {
+            obs,
+            reward,
+            terminated,
+            truncated: false,
+            info,
+        })
+    }
+}
+
 /// An opaque, cheap-to-clone copy of an environment's complete state, including its RNG.
 #[derive(Clone)]
 pub struct Snapshot(Arc<dyn Any + Send + Sync>);

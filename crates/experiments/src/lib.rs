@@ -7,6 +7,7 @@
 
 pub mod bench;
 pub mod estimator;
+pub mod fig23;
 pub mod grad;
 pub mod plot;
 pub mod toy;

@@ -21,13 +21,15 @@ fn register_font() {
     });
 }
 
-/// One line of a panel.
-#[derive(Clone, Debug)]
+/// One line of a panel, with an optional shaded band (e.g. 10th–90th percentiles).
+#[derive(Clone, Debug, Default)]
 pub struct Series {
     /// Legend label.
     pub label: String,
     /// (x, y) points in order of x.
     pub points: Vec<(f64, f64)>,
+    /// (x, low, high) in order of x, drawn as a translucent band under the line.
+    pub band: Vec<(f64, f64, f64)>,
 }
 
 /// One chart of a grid.
@@ -136,7 +138,28 @@ fn draw_panel<DB: DrawingBackend>(
             (s.label.clone(), pts)
         })
         .collect();
-    let all = lines.iter().flat_map(|(_, p)| p.iter());
+    let bands: Vec<Vec<(f64, f64, f64)>> = panel
+        .series
+        .iter()
+        .map(|s| {
+            s.band
+                .iter()
+                .filter_map(|&(x, lo, hi)| {
+                    let (lo, hi) = (transform(lo)?, transform(hi)?);
+                    (lo.is_finite() && hi.is_finite()).then_some((x, lo, hi))
+                })
+                .collect()
+        })
+        .collect();
+    let band_points: Vec<(f64, f64)> = bands
+        .iter()
+        .flatten()
+        .flat_map(|&(x, lo, hi)| [(x, lo), (x, hi)])
+        .collect();
+    let all = lines
+        .iter()
+        .flat_map(|(_, p)| p.iter())
+        .chain(band_points.iter());
     let (mut x0, mut x1, mut y0, mut y1) = (
         f64::INFINITY,
         f64::NEG_INFINITY,
@@ -193,6 +216,20 @@ fn draw_panel<DB: DrawingBackend>(
             4,
             BLACK.stroke_width(1),
         ))?;
+    }
+    for (i, band) in bands.iter().enumerate() {
+        if band.len() > 1 {
+            let color = PALETTE[i % PALETTE.len()];
+            let outline: Vec<(f64, f64)> = band
+                .iter()
+                .map(|&(x, lo, _)| (x, lo))
+                .chain(band.iter().rev().map(|&(x, _, hi)| (x, hi)))
+                .collect();
+            chart.draw_series(std::iter::once(Polygon::new(
+                outline,
+                color.mix(0.2).filled(),
+            )))?;
+        }
     }
     for (i, (label, pts)) in lines.into_iter().enumerate() {
         let color = PALETTE[i % PALETTE.len()];

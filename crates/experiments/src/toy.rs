@@ -301,6 +301,7 @@ fn figure_panels(config: &ToyConfig, runs: &[ToyRun]) -> Vec<Panel> {
             series: vec![Series {
                 label: "reward".into(),
                 points: thinned(&run.expected_reward),
+                ..Default::default()
             }],
             ..Panel::default()
         });
@@ -312,10 +313,12 @@ fn figure_panels(config: &ToyConfig, runs: &[ToyRun]) -> Vec<Panel> {
                 Series {
                     label: "phi_1".into(),
                     points: thinned(&run.grad_first),
+                    ..Default::default()
                 },
                 Series {
                     label: format!("phi_{c}"),
                     points: thinned(&run.grad_last),
+                    ..Default::default()
                 },
             ],
             ..Panel::default()
@@ -328,10 +331,12 @@ fn figure_panels(config: &ToyConfig, runs: &[ToyRun]) -> Vec<Panel> {
                 Series {
                     label: "sigma_1".into(),
                     points: thinned(&run.prob_first),
+                    ..Default::default()
                 },
                 Series {
                     label: format!("sigma_{c}"),
                     points: thinned(&run.prob_last),
+                    ..Default::default()
                 },
             ],
             ..Panel::default()
@@ -349,6 +354,7 @@ fn figure_panels(config: &ToyConfig, runs: &[ToyRun]) -> Vec<Panel> {
             series: vec![Series {
                 label: "variance".into(),
                 points: run.variance.iter().map(|&(i, v)| (i as f64, v)).collect(),
+                ..Default::default()
             }],
             ..Panel::default()
         });

@@ -490,14 +490,14 @@ mod tests {
             let mut grad = vec![0.0; net.params().len()];
             net.backward(&mut cache, &d_out, &mut grad);
             let h = 1e-2f32;
-            for k in 0..net.params().len() {
+            for (k, &g) in grad.iter().enumerate() {
                 let mut plus = net.clone();
                 plus.params_mut()[k] += h;
                 let mut minus = net.clone();
                 minus.params_mut()[k] -= h;
                 let fd =
                     (loss(&plus, &x, batch, &w) - loss(&minus, &x, batch, &w)) / (2.0 * h as f64);
-                let g = grad[k] as f64;
+                let g = g as f64;
                 assert!(
                     (fd - g).abs() <= 2e-2 * (1.0 + g.abs()),
                     "{activation:?} param {k}: backward {g}, finite difference {fd}"
@@ -557,7 +557,7 @@ mod tests {
                 // A copy restored from the saved state takes the identical next steps.
                 let (s, m, v) = opt.state();
                 let mut restored = FlatOptimizer::new(FlatOptimizerKind::ADAM, 0.05, None, 3);
-                restored.set_state(s, &m.to_vec(), &v.to_vec()).unwrap();
+                restored.set_state(s, m, v).unwrap();
                 let (mut p1, mut p2) = (params.clone(), params.clone());
                 opt.clone().step(&mut p1, &mut grad.clone());
                 restored.step(&mut p2, &mut grad.clone());

@@ -508,19 +508,7 @@ impl Env for BipedalWalker {
         ];
         let (reward, terminated) = self.advance(action);
         self.record.actions.push(action);
-        if let Some(i) = self.obs.iter().position(|x| !x.is_finite()) {
-            return Err(EnvError::NonFinite(format!(
-                "observation[{i}] = {}",
-                self.obs[i]
-            )));
-        }
-        Ok(Transition {
-            obs: &self.obs,
-            reward,
-            terminated,
-            truncated: false,
-            info: &self.info,
-        })
+        Transition::checked(&self.obs, reward, terminated, &self.info)
     }
 
     fn observation(&self) -> &[f64] {

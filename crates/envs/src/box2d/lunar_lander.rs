@@ -453,19 +453,7 @@ impl Env for LunarLander {
         let recorded = self.record(action);
         let (reward, terminated) = self.advance(&recorded);
         self.record.actions.push(recorded);
-        if let Some(i) = self.obs.iter().position(|x| !x.is_finite()) {
-            return Err(EnvError::NonFinite(format!(
-                "observation[{i}] = {}",
-                self.obs[i]
-            )));
-        }
-        Ok(Transition {
-            obs: &self.obs,
-            reward,
-            terminated,
-            truncated: false,
-            info: &self.info,
-        })
+        Transition::checked(&self.obs, reward, terminated, &self.info)
     }
 
     fn observation(&self) -> &[f64] {

@@ -1,0 +1,227 @@
+//! End-to-end tests of `probrl train` and `probrl plot`: the summary line, the run
+//! directory, bad input, and a run killed mid-way then resumed.
+
+use std::process::{Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+use serde_json::Value;
+
+fn probrl(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_probrl"))
+        .args(args)
+        .output()
+        .expect("run probrl")
+}
+
+fn last_json(out: &Output) -> Value {
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    serde_json::from_str(stdout.lines().last().expect("output")).expect("last line is JSON")
+}
+
+fn stderr(out: &Output) -> String {
+    String::from_utf8_lossy(&out.stderr).to_string()
+}
+
+#[test]
+fn train_writes_a_run_directory_and_a_summary_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let out_dir = dir.path().join("run");
+    let out = probrl(&[
+        "train",
+        "arsm-mc",
+        "--env",
+        "CartPole-v1",
+        "--seed",
+        "1",
+        "--episodes",
+        "12",
+        "--out",
+        out_dir.to_str().unwrap(),
+        "--set",
+        "checkpoint_every=5",
+        "--quiet",
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let summary = last_json(&out);
+    for key in [
+        "algo",
+        "env",
+        "seed",
+        "episodes",
+        "env_steps",
+        "wall_secs",
+        "solved",
+        "solved_wall_secs",
+        "final_mean_return_100",
+    ] {
+        assert!(summary.get(key).is_some(), "summary lacks {key}: {summary}");
+    }
+    assert_eq!(summary["episodes"], 12);
+    assert_eq!(summary["solved"], false);
+    assert!(summary["solved_wall_secs"].is_null());
+    for file in [
+        "config.toml",
+        "run.json",
+        "metrics.csv",
+        "timing.csv",
+        "checkpoint.safetensors",
+    ] {
+        assert!(out_dir.join(file).exists(), "{file} missing");
+    }
+    let config = std::fs::read_to_string(out_dir.join("config.toml")).unwrap();
+    assert!(config.contains("checkpoint_every = 5") && config.contains("max_rollouts = 16"));
+    let events = std::fs::read_dir(&out_dir)
+        .unwrap()
+        .filter(|e| {
+            e.as_ref()
+                .unwrap()
+                .file_name()
+                .to_string_lossy()
+                .starts_with("events.out.tfevents")
+        })
+        .count();
+    assert_eq!(events, 1);
+    assert_eq!(
+        std::fs::read_to_string(out_dir.join("metrics.csv"))
+            .unwrap()
+            .lines()
+            .count(),
+        13
+    );
+    // Quiet means only the summary on stdout and nothing on stderr.
+    assert_eq!(String::from_utf8_lossy(&out.stdout).lines().count(), 1);
+    assert!(out.stderr.is_empty(), "{}", stderr(&out));
+
+    let plots = dir.path().join("plots");
+    let out = probrl(&[
+        "plot",
+        out_dir.to_str().unwrap(),
+        "--out",
+        plots.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert!(plots.join("fig2.3.png").exists() && plots.join("fig2.3.svg").exists());
+}
+
+#[test]
+fn bad_input_is_a_clear_error() {
+    let dir = tempfile::tempdir().unwrap();
+    let out_dir = dir.path().join("x");
+    let out_dir = out_dir.to_str().unwrap();
+    let cases: [(&[&str], &str); 5] = [
+        (
+            &["train", "arsm", "--env", "CartPole-v1", "--out", out_dir],
+            "did you mean `arsm-mc`",
+        ),
+        (
+            &["train", "a2c", "--env", "CartPole-v9", "--out", out_dir],
+            "CartPole-v1",
+        ),
+        (
+            &[
+                "train",
+                "a2c",
+                "--env",
+                "CartPole-v1",
+                "--set",
+                "learnig_rate=1",
+                "--out",
+                out_dir,
+            ],
+            "did you mean `learning_rate`",
+        ),
+        (
+            &[
+                "train",
+                "a2c",
+                "--env",
+                "CartPole-v1",
+                "--set",
+                "gamma=1.5",
+                "--out",
+                out_dir,
+            ],
+            "gamma",
+        ),
+        (
+            &["train", "arsm-mc", "--env", "Pendulum-v1", "--out", out_dir],
+            "Discrete action space",
+        ),
+    ];
+    for (args, expected) in cases {
+        let out = probrl(args);
+        assert!(!out.status.success(), "{args:?} succeeded");
+        assert!(
+            stderr(&out).contains(expected),
+            "{args:?}: {}",
+            stderr(&out)
+        );
+        assert!(
+            !stderr(&out).contains("panicked"),
+            "{args:?}: {}",
+            stderr(&out)
+        );
+    }
+}
+
+#[test]
+fn a_killed_run_resumes_to_the_uninterrupted_result() {
+    let dir = tempfile::tempdir().unwrap();
+    let args = |out: &str| -> Vec<String> {
+        [
+            "train",
+            "arsm-mc",
+            "--env",
+            "LunarLander-v3",
+            "--seed",
+            "4",
+            "--episodes",
+            "40",
+            "--set",
+            "max_rollouts=64",
+            "--set",
+            "checkpoint_every=3",
+            "--quiet",
+            "--out",
+            out,
+        ]
+        .iter()
+        .map(|s| s.to_string())
+        .collect()
+    };
+    let whole = dir.path().join("whole");
+    let out = Command::new(env!("CARGO_BIN_EXE_probrl"))
+        .args(args(whole.to_str().unwrap()))
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", stderr(&out));
+
+    let killed = dir.path().join("killed");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_probrl"))
+        .args(args(killed.to_str().unwrap()))
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    // Kill it once a checkpoint exists and before it finishes.
+    let start = Instant::now();
+    while !killed.join("checkpoint.safetensors").exists()
+        && start.elapsed() < Duration::from_secs(60)
+    {
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    let mut resume = args(killed.to_str().unwrap());
+    resume.push("--resume".into());
+    let out = Command::new(env!("CARGO_BIN_EXE_probrl"))
+        .args(&resume)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert_eq!(last_json(&out)["episodes"], 40);
+    assert_eq!(
+        std::fs::read_to_string(killed.join("metrics.csv")).unwrap(),
+        std::fs::read_to_string(whole.join("metrics.csv")).unwrap()
+    );
+}

@@ -1,0 +1,404 @@
+//! Fig 2.3 (and Fig A.4c): discrete-action policy optimisation on CartPole, Acrobot
+//! and LunarLander — learning curves (median and 10th–90th percentiles over seeds of
+//! the moving-average evaluation return) and log gradient variance, from run
+//! directories written by `probrl train`, and the whole grid as one command.
+
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use rayon::prelude::*;
+
+use probrl_agents::{Config, Progress, Summary, TrainOptions, train};
+
+use crate::plot::{Panel, Series, draw_grid};
+use crate::{ExperimentError, write_atomic};
+
+/// One run directory's metrics.
+#[derive(Clone, Debug)]
+pub struct RunMetrics {
+    /// Algorithm.
+    pub algo: String,
+    /// Environment.
+    pub env: String,
+    /// Seed.
+    pub seed: u64,
+    /// Column names of metrics.csv.
+    pub columns: Vec<String>,
+    /// Rows (NaN for empty cells).
+    pub rows: Vec<Vec<f64>>,
+}
+
+impl RunMetrics {
+    /// Reads `dir/run.json` and `dir/metrics.csv`.
+    pub fn load(dir: &Path) -> Result<Self, ExperimentError> {
+        let read = |name: &str| {
+            std::fs::read_to_string(dir.join(name)).map_err(|source| ExperimentError::Io {
+                path: dir.join(name).display().to_string(),
+                source,
+            })
+        };
+        let bad = |m: String| ExperimentError::Config(format!("{}: {m}", dir.display()));
+        let run: serde_json::Value =
+            serde_json::from_str(&read("run.json")?).map_err(|e| bad(format!("run.json: {e}")))?;
+        let text = read("metrics.csv")?;
+        let mut lines = text.lines();
+        let columns: Vec<String> = lines
+            .next()
+            .ok_or_else(|| bad("metrics.csv is empty".into()))?
+            .split(',')
+            .map(str::to_string)
+            .collect();
+        let mut rows = Vec::new();
+        for (i, line) in lines.enumerate() {
+            let row: Vec<f64> = line
+                .split(',')
+                .map(|c| {
+                    if c.is_empty() {
+                        Ok(f64::NAN)
+                    } else {
+                        c.parse::<f64>()
+                    }
+                })
+                .collect::<Result<_, _>>()
+                .map_err(|e| bad(format!("metrics.csv row {}: {e}", i + 1)))?;
+            if row.len() != columns.len() {
+                return Err(bad(format!(
+                    "metrics.csv row {} has {} cells",
+                    i + 1,
+                    row.len()
+                )));
+            }
+            rows.push(row);
+        }
+        let field = |k: &str| {
+            run[k]
+                .as_str()
+                .map(str::to_string)
+                .ok_or_else(|| bad(format!("run.json has no `{k}`")))
+        };
+        Ok(Self {
+            algo: field("algo")?,
+            env: field("env")?,
+            seed: run["seed"]
+                .as_u64()
+                .ok_or_else(|| bad("run.json has no seed".into()))?,
+            columns,
+            rows,
+        })
+    }
+
+    /// The values of one column.
+    pub fn column(&self, name: &str) -> Option<Vec<f64>> {
+        let i = self.columns.iter().position(|c| c == name)?;
+        Some(self.rows.iter().map(|r| r[i]).collect())
+    }
+}
+
+/// The q-quantile of sorted finite values (linear interpolation).
+fn quantile(sorted: &[f64], q: f64) -> f64 {
+    let pos = q * (sorted.len() - 1) as f64;
+    let (lo, hi) = (pos.floor() as usize, pos.ceil() as usize);
+    sorted[lo] + (sorted[hi] - sorted[lo]) * (pos - lo as f64)
+}
+
+/// Median and 10th/90th percentile across runs of `column`, per update index (as far
+/// as every run goes), thinned to at most `points` points.
+fn band(runs: &[&RunMetrics], column: &str, points: usize) -> Series {
+    let values: Vec<Vec<f64>> = runs.iter().filter_map(|r| r.column(column)).collect();
+    let len = values.iter().map(Vec::len).min().unwrap_or(0);
+    let step = len.div_ceil(points.max(1)).max(1);
+    let mut series = Series::default();
+    for u in (0..len).step_by(step) {
+        let mut at: Vec<f64> = values
+            .iter()
+            .map(|v| v[u])
+            .filter(|x| x.is_finite())
+            .collect();
+        if at.is_empty() {
+            continue;
+        }
+        at.sort_by(f64::total_cmp);
+        let x = (u + 1) as f64;
+        series.points.push((x, quantile(&at, 0.5)));
+        series
+            .band
+            .push((x, quantile(&at, 0.1), quantile(&at, 0.9)));
+    }
+    series
+}
+
+/// Draws Fig 2.3 from run directories: one column per environment, rows for the
+/// moving-average evaluation return and the gradient variance (log scale); one line
+/// per algorithm (median over seeds, 10th–90th percentile band). Writes
+/// `<out>/fig2.3.png` and `.svg`; returns their paths.
+pub fn plot_runs(dirs: &[PathBuf], out: &Path) -> Result<Vec<PathBuf>, ExperimentError> {
+    if dirs.is_empty() {
+        return Err(ExperimentError::Config("no run directories given".into()));
+    }
+    let runs: Vec<RunMetrics> = dirs
+        .iter()
+        .map(|d| RunMetrics::load(d))
+        .collect::<Result<_, _>>()?;
+    let mut by_env: BTreeMap<&str, BTreeMap<&str, Vec<&RunMetrics>>> = BTreeMap::new();
+    for r in &runs {
+        by_env
+            .entry(&r.env)
+            .or_default()
+            .entry(&r.algo)
+            .or_default()
+            .push(r);
+    }
+    let envs: Vec<&str> = by_env.keys().copied().collect();
+    let mut returns = Vec::new();
+    let mut variances = Vec::new();
+    for env in &envs {
+        let algos = &by_env[env];
+        let threshold = probrl_envs::registry::spec(env)
+            .ok()
+            .and_then(|s| s.reward_threshold);
+        let label = |algo: &str, n: usize| format!("{} ({n} seeds)", algo.to_uppercase());
+        returns.push(Panel {
+            title: env.to_string(),
+            y_label: "return, mean of last 100".into(),
+            x_label: "episode".into(),
+            reference: threshold,
+            series: algos
+                .iter()
+                .map(|(a, rs)| Series {
+                    label: label(a, rs.len()),
+                    ..band(rs, "charts/eval_return_mean_100", 300)
+                })
+                .collect(),
+            ..Default::default()
+        });
+        variances.push(Panel {
+            title: format!("{env}: gradient variance"),
+            y_label: "variance".into(),
+            x_label: "episode".into(),
+            log_y: true,
+            series: algos
+                .iter()
+                .map(|(a, rs)| Series {
+                    label: label(a, rs.len()),
+                    ..band(rs, "charts/grad_variance", 300)
+                })
+                .collect(),
+            ..Default::default()
+        });
+    }
+    returns.extend(variances);
+    std::fs::create_dir_all(out).map_err(|source| ExperimentError::Io {
+        path: out.display().to_string(),
+        source,
+    })?;
+    let mut written = Vec::new();
+    for ext in ["png", "svg"] {
+        let path = out.join(format!("fig2.3.{ext}"));
+        draw_grid(&path, 2, envs.len(), &returns)?;
+        written.push(path);
+    }
+    Ok(written)
+}
+
+/// How much of Fig 2.3 to run.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Budget {
+    /// Minutes: fewer episodes and seeds (README says how many).
+    Quick,
+    /// The dissertation's episode counts and 10 seeds.
+    Paper,
+}
+
+impl std::str::FromStr for Budget {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "quick" => Ok(Self::Quick),
+            "paper" => Ok(Self::Paper),
+            other => Err(format!("unknown budget `{other}`; known: quick, paper")),
+        }
+    }
+}
+
+/// The dissertation's wall times (§2.4.4) in seconds: (algo, env, seconds).
+const REPORTED_SECONDS: &[(&str, &str, f64)] = &[
+    ("arsm-mc", "CartPole", 677.0),
+    ("arsm-mc", "Acrobot", 425.0),
+    ("arsm-mc", "LunarLander", 19050.0),
+    ("relax", "CartPole", 139.0),
+    ("relax", "Acrobot", 172.0),
+    ("relax", "LunarLander", 3493.0),
+    ("a2c", "CartPole", 92.0),
+    ("a2c", "Acrobot", 120.0),
+    ("a2c", "LunarLander", 2708.0),
+];
+
+/// The grid of Fig 2.3 for a budget: (env, episodes, seeds).
+pub fn grid(budget: Budget, seeds: Option<u64>) -> Vec<(&'static str, u64, u64)> {
+    let (episodes, default_seeds): (&[(&str, u64)], u64) = match budget {
+        Budget::Quick => (
+            &[
+                ("CartPole-v1", 500),
+                ("Acrobot-v1", 500),
+                ("LunarLander-v3", 150),
+            ],
+            3,
+        ),
+        Budget::Paper => (
+            &[
+                ("CartPole-v1", 2000),
+                ("Acrobot-v1", 2000),
+                ("LunarLander-v3", 5000),
+            ],
+            10,
+        ),
+    };
+    episodes
+        .iter()
+        .map(|&(env, n)| (env, n, seeds.unwrap_or(default_seeds)))
+        .collect()
+}
+
+/// The algorithms of Fig 2.3 that probrl implements (RELAX's policy gradient is not
+/// built yet).
+pub const ALGORITHMS: &[&str] = &["arsm-mc", "a2c"];
+
+/// Runs Fig 2.3's grid (algorithms × environments × seeds, runs in parallel), then
+/// writes the plots and `report.md` into `out`; returns the report's path.
+pub fn reproduce(
+    budget: Budget,
+    seeds: Option<u64>,
+    out: &Path,
+    quiet: bool,
+) -> Result<PathBuf, ExperimentError> {
+    let mut jobs = Vec::new();
+    for (env, episodes, n_seeds) in grid(budget, seeds) {
+        for algo in ALGORITHMS {
+            for seed in 0..n_seeds {
+                jobs.push((algo.to_string(), env.to_string(), episodes, seed));
+            }
+        }
+    }
+    let started = std::time::Instant::now();
+    let summaries: Vec<Result<Summary, ExperimentError>> = jobs
+        .par_iter()
+        .map(|(algo, env, episodes, seed)| {
+            let dir = out.join("runs").join(format!("{algo}-{env}-seed{seed}"));
+            if dir.exists() {
+                std::fs::remove_dir_all(&dir).map_err(|source| ExperimentError::Io {
+                    path: dir.display().to_string(),
+                    source,
+                })?;
+            }
+            let config =
+                Config::built_in(algo, env).map_err(|e| ExperimentError::Config(e.to_string()))?;
+            let summary = train(&TrainOptions {
+                algo: algo.clone(),
+                env_id: env.clone(),
+                config,
+                seed: *seed,
+                out: dir,
+                max_wall_secs: None,
+                total_steps: None,
+                episodes: Some(*episodes),
+                resume: false,
+                progress: Progress::Quiet,
+            })
+            .map_err(|e| ExperimentError::Config(format!("{algo} {env} seed {seed}: {e}")))?;
+            if !quiet {
+                eprintln!(
+                    "{algo} {env} seed {seed}: {:.1} s, mean return (100) {:.1}",
+                    summary.wall_secs, summary.final_mean_return_100
+                );
+            }
+            Ok(summary)
+        })
+        .collect();
+    let summaries: Vec<Summary> = summaries.into_iter().collect::<Result<_, _>>()?;
+    let total = started.elapsed().as_secs_f64();
+    let dirs: Vec<PathBuf> = summaries.iter().map(|s| PathBuf::from(&s.out)).collect();
+    plot_runs(&dirs, out)?;
+    let report = report(&summaries, budget, total);
+    let path = out.join("report.md");
+    write_atomic(&path, report.as_bytes())?;
+    Ok(path)
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    if v.is_empty() {
+        f64::NAN
+    } else {
+        quantile(&v, 0.5)
+    }
+}
+
+fn report(summaries: &[Summary], budget: Budget, total_secs: f64) -> String {
+    let mut groups: BTreeMap<(&str, &str), Vec<&Summary>> = BTreeMap::new();
+    for s in summaries {
+        groups.entry((&s.env, &s.algo)).or_default().push(s);
+    }
+    let mut md = String::new();
+    let _ = writeln!(
+        md,
+        "# Fig 2.3 — discrete-action policy optimisation ({} budget)\n",
+        match budget {
+            Budget::Quick => "quick",
+            Budget::Paper => "paper",
+        }
+    );
+    let _ = writeln!(
+        md,
+        "Produced by `probrl reproduce fig2.3`; {} runs in {:.0} s of wall time on {} threads. \
+         Every update is followed by one evaluation episode of the updated policy on a fresh \
+         environment; curves are the median and 10th–90th percentiles over seeds of the mean \
+         of the last 100 evaluation returns. Gradient variance: EMA (decay 0.99) of each \
+         policy parameter's gradient moments, variance averaged over parameters.\n",
+        summaries.len(),
+        total_secs,
+        rayon::current_num_threads()
+    );
+    let _ = writeln!(md, "![Fig 2.3](fig2.3.png)\n");
+    let _ = writeln!(
+        md,
+        "| env | algorithm | seeds | episodes | final mean return (100), median [min, max] | solved | median time to solve (s) | median wall time (s) | dissertation's wall time (s) |"
+    );
+    let _ = writeln!(md, "|---|---|---:|---:|---|---:|---:|---:|---:|");
+    for ((env, algo), runs) in &groups {
+        let finals: Vec<f64> = runs.iter().map(|s| s.final_mean_return_100).collect();
+        let (lo, hi) = finals
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| {
+                (a.min(x), b.max(x))
+            });
+        let solved: Vec<f64> = runs.iter().filter_map(|s| s.solved_wall_secs).collect();
+        let reported = REPORTED_SECONDS
+            .iter()
+            .find(|(a, e, _)| a == algo && env.starts_with(e))
+            .map_or("–".to_string(), |r| format!("{:.0}", r.2));
+        let _ = writeln!(
+            md,
+            "| {env} | {algo} | {} | {} | {:.1} [{lo:.1}, {hi:.1}] | {}/{} | {} | {:.2} | {reported} |",
+            runs.len(),
+            runs[0].episodes,
+            median(finals.clone()),
+            solved.len(),
+            runs.len(),
+            if solved.is_empty() {
+                "–".into()
+            } else {
+                format!("{:.2}", median(solved.clone()))
+            },
+            median(runs.iter().map(|s| s.wall_secs).collect()),
+        );
+    }
+    let _ = writeln!(
+        md,
+        "\nThe dissertation's times are for finishing its runs (Fig 2.3's episode counts) with \
+         the authors' TensorFlow code, rollouts one after another; ours are for this budget's \
+         episode counts. RELAX's policy gradient is not built yet, so the figure has ARSM-MC \
+         and A2C only."
+    );
+    md
+}
