@@ -47,6 +47,9 @@ pub struct Config {
     pub reinit_zero_gradient_episodes: u64,
     /// Learned state-value baseline (REINFORCE).
     pub baseline: bool,
+    /// Standardise the returns-to-go of each episode before use (RELAX, App. B.2.2's
+    /// "normalised advantage"; off makes the estimator exactly unbiased).
+    pub normalise_advantage: bool,
     /// Training episodes (the run's length unless the command line says otherwise).
     pub episodes: u64,
     /// Write a checkpoint every this many updates (and at the end).
@@ -74,6 +77,7 @@ impl Default for Config {
             max_rollouts: 16,
             reinit_zero_gradient_episodes: 0,
             baseline: true,
+            normalise_advantage: true,
             episodes: 1000,
             checkpoint_every: 100,
             stop_when_solved: false,
@@ -127,11 +131,11 @@ const BUILT_IN: &[(&str, &str, &str)] = &[
 
 impl Config {
     /// The built-in defaults for `algo` on `env` (ARS-MC shares ARSM-MC's; REINFORCE
-    /// A2C's learning rates), or the generic defaults.
+    /// and RELAX A2C's), or the generic defaults.
     pub fn built_in(algo: &str, env: &str) -> Result<Self, TrainError> {
         let family = match algo {
             "ars-mc" => "arsm-mc",
-            "reinforce" => "a2c",
+            "reinforce" | "relax" => "a2c",
             other => other,
         };
         match BUILT_IN.iter().find(|(a, e, _)| *a == family && *e == env) {

@@ -90,8 +90,11 @@ pub struct Episode {
     pub logits: Vec<f64>,
     /// Actions a_t.
     pub actions: Vec<usize>,
-    /// The Dirichlet noise that drew each action.
+    /// The Dirichlet noise that drew each action ([`Sampler::Dirichlet`]).
     pub noise: Vec<DirichletNoise>,
+    /// The relaxed samples z_t = ln π_t + Gumbel noise whose argmax is a_t, `T × C`
+    /// ([`Sampler::Gumbel`]).
+    pub relaxed: Vec<f64>,
     /// Rewards r_t.
     pub rewards: Vec<f64>,
     /// The environment's snapshot before each step (only when asked for).
@@ -130,6 +133,16 @@ impl Episode {
     }
 }
 
+/// How an episode draws its actions from Cat(softmax(φ)) — the same distribution,
+/// different noise kept for the estimator.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Sampler {
+    /// a = argmin ln ϖ − φ, ϖ ~ Dir(1) (ARSM's augmentation).
+    Dirichlet,
+    /// a = argmax z, z = ln softmax(φ) + Gumbel (RELAX's relaxation).
+    Gumbel,
+}
+
 /// Runs one episode of `env` (reset with `reset_seed`) under the policy `net`, drawing
 /// each action as argmin ln ϖ − φ with ϖ ~ Dir(1) from `rng`; keeps a snapshot before
 /// every step when `snapshots` is set. Returns an error on non-finite logits or
@@ -141,6 +154,18 @@ pub fn run_episode(
     rng: &mut Rng,
     snapshots: bool,
 ) -> Result<Episode, TrainError> {
+    run_episode_with(env, net, reset_seed, rng, snapshots, Sampler::Dirichlet)
+}
+
+/// [`run_episode`] with a choice of [`Sampler`].
+pub fn run_episode_with(
+    env: &mut dyn Env,
+    net: &DenseMlp,
+    reset_seed: u64,
+    rng: &mut Rng,
+    snapshots: bool,
+    sampler: Sampler,
+) -> Result<Episode, TrainError> {
     let mut actor = Actor::default();
     let (obs, _) = env.reset(Some(reset_seed))?;
     let mut obs = obs.to_vec();
@@ -150,11 +175,25 @@ pub fn run_episode(
     };
     loop {
         let logits = actor.logits(net, &obs)?;
-        let (action, noise) = dirichlet_action(logits, rng);
+        let action = match sampler {
+            Sampler::Dirichlet => {
+                let (action, noise) = dirichlet_action(logits, rng);
+                episode.noise.push(noise);
+                action
+            }
+            Sampler::Gumbel => {
+                let max = logits.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+                let log_z = max + logits.iter().map(|l| (l - max).exp()).sum::<f64>().ln();
+                let start = episode.relaxed.len();
+                episode
+                    .relaxed
+                    .extend(logits.iter().map(|l| l - log_z + rng.gumbel()));
+                probrl_estimators::categorical::argmax(&episode.relaxed[start..])
+            }
+        };
         episode.obs.extend_from_slice(&obs);
         episode.logits.extend_from_slice(logits);
         episode.actions.push(action);
-        episode.noise.push(noise);
         if snapshots {
             episode.snapshots.push(env.snapshot());
         }

@@ -2,7 +2,7 @@
 //! every agent shares.
 //!
 //! * Agents, one file each, reading like their pseudo-code: [`arsm_mc`] (ARSM-MC and
-//!   ARS-MC, Algorithm 4), [`a2c`] (App. B.2.2), [`reinforce`].
+//!   ARS-MC, Algorithm 4), [`a2c`] (App. B.2.2), [`reinforce`], [`relax_pg`] (RELAX).
 //! * Shared: [`config`] (TOML + `--set` overrides), [`episode`] (seeded episodes,
 //!   snapshot rollouts, evaluation), [`networks`] (policy/critic learners),
 //!   [`metrics`] (moving averages, gradient variance), [`run_dir`] (metrics.csv,
@@ -18,6 +18,7 @@ pub mod error;
 pub mod metrics;
 pub mod networks;
 pub mod reinforce;
+pub mod relax_pg;
 pub mod run_dir;
 pub mod trainer;
 

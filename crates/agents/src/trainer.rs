@@ -16,6 +16,7 @@ use crate::episode::{EnvMaker, Stream, env_seed, evaluate, registry_maker, rng_f
 use crate::error::TrainError;
 use crate::metrics::Trackers;
 use crate::reinforce::Reinforce;
+use crate::relax_pg::RelaxPg;
 use crate::run_dir::{self, RunDir};
 
 /// What an agent needs to know for one update.
@@ -61,7 +62,7 @@ pub trait Agent: Send {
 }
 
 /// The implemented algorithms.
-pub const ALGORITHMS: &[&str] = &["arsm-mc", "ars-mc", "a2c", "reinforce"];
+pub const ALGORITHMS: &[&str] = &["arsm-mc", "ars-mc", "a2c", "reinforce", "relax"];
 
 /// The agent `algo` for `env_id`, initialised from `seed`.
 pub fn make_agent(
@@ -75,6 +76,7 @@ pub fn make_agent(
         "ars-mc" => Box::new(ArsmMc::new(Variant::Ars, envs, config, seed)?),
         "a2c" => Box::new(A2c::new(envs, config, seed)?),
         "reinforce" => Box::new(Reinforce::new(envs, config, seed)?),
+        "relax" => Box::new(RelaxPg::new(envs, config, seed)?),
         other => return Err(unknown_algorithm(other)),
     })
 }

@@ -7,6 +7,7 @@ use std::sync::Arc;
 use probrl_agents::arsm_mc::{ArsmMc, Variant};
 use probrl_agents::episode::EnvMaker;
 use probrl_agents::networks::Actor;
+use probrl_agents::relax_pg::RelaxPg;
 use probrl_agents::trainer::{Agent, UpdateContext};
 use probrl_agents::{Config, Progress, TrainOptions, train};
 use probrl_envs::{Action, Env, EnvError, Info, Snapshot, Space, Transition};
@@ -81,6 +82,69 @@ impl Env for OneStateMdp {
     fn set_state(&mut self, state: &[f64]) -> Result<(), EnvError> {
         self.t = state[0] as usize;
         Ok(())
+    }
+}
+
+/// The mean and standard error of the negated output-bias gradient over `trials`
+/// updates of an agent whose policy does not move (learning rate 1e-30).
+fn bias_gradient_stats(
+    agent: &mut dyn Agent,
+    envs: &EnvMaker,
+    c: usize,
+    trials: u64,
+) -> (Vec<f64>, Vec<f64>) {
+    let (mut sum, mut sum_sq) = (vec![0.0; c], vec![0.0; c]);
+    for trial in 0..trials {
+        let ctx = UpdateContext {
+            envs,
+            seed: 1000 + trial,
+            update: 0,
+            episodes_so_far: 0,
+        };
+        let report = agent.update(&ctx).unwrap();
+        // The output layer's bias comes last; ∂loss/∂bias = −(the logit gradient summed over t).
+        let bias = &report.policy_gradient[report.policy_gradient.len() - c..];
+        for k in 0..c {
+            let g = -(bias[k] as f64);
+            sum[k] += g;
+            sum_sq[k] += g * g;
+        }
+    }
+    let n = trials as f64;
+    let mean: Vec<f64> = sum.iter().map(|s| s / n).collect();
+    let se = (0..c)
+        .map(|k| ((sum_sq[k] / n - mean[k] * mean[k]) / n).sqrt())
+        .collect();
+    (mean, se)
+}
+
+#[test]
+fn relax_policy_gradient_is_unbiased_on_a_one_state_mdp() {
+    let envs: EnvMaker = Arc::new(|| Ok(Box::new(OneStateMdp::new()) as Box<dyn Env>));
+    let config = Config {
+        learning_rate: 1e-30,
+        critic_learning_rate: 0.01,
+        normalise_advantage: false,
+        gamma: 0.9,
+        ..Config::default()
+    };
+    let mut agent = RelaxPg::new(&envs, &config, 7).unwrap();
+    let logits = Actor::default()
+        .logits(agent.policy(), &[0.5, -1.0])
+        .unwrap()
+        .to_vec();
+    // RELAX averages over the steps: E = (1/T) Σ_t ∇_φ E[Q_t] = ∇_φ E_π[r].
+    let expected = true_gradient(&logits, &REWARDS).unwrap();
+    // The control variate keeps learning between trials: unbiased for every ψ.
+    let (mean, se) = bias_gradient_stats(&mut agent, &envs, REWARDS.len(), 4000);
+    for k in 0..REWARDS.len() {
+        assert!(
+            (mean[k] - expected[k]).abs() <= 5.0 * se[k] + 1e-9,
+            "RELAX logit {k}: mean {:.5} vs analytic {:.5} (se {:.5})",
+            mean[k],
+            expected[k],
+            se[k]
+        );
     }
 }
 

@@ -10,7 +10,7 @@ use probrl_agents::{ALGORITHMS, Config, Progress, TrainOptions, train};
 /// Arguments of `probrl train`.
 #[derive(Args)]
 pub struct TrainArgs {
-    /// Algorithm: arsm-mc, ars-mc, a2c, reinforce.
+    /// Algorithm: arsm-mc, ars-mc, a2c, reinforce, relax.
     algo: String,
     /// Environment ID (`probrl env list`).
     #[arg(long)]

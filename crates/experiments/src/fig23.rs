@@ -260,9 +260,8 @@ pub fn grid(budget: Budget, seeds: Option<u64>) -> Vec<(&'static str, u64, u64)>
         .collect()
 }
 
-/// The algorithms of Fig 2.3 that probrl implements (RELAX's policy gradient is not
-/// built yet).
-pub const ALGORITHMS: &[&str] = &["arsm-mc", "a2c"];
+/// The algorithms of Fig 2.3.
+pub const ALGORITHMS: &[&str] = &["arsm-mc", "a2c", "relax"];
 
 /// Runs Fig 2.3's grid (algorithms × environments × seeds, runs in parallel), then
 /// writes the plots and `report.md` into `out`; returns the report's path.
@@ -397,8 +396,10 @@ fn report(summaries: &[Summary], budget: Budget, total_secs: f64) -> String {
         md,
         "\nThe dissertation's times are for finishing its runs (Fig 2.3's episode counts) with \
          the authors' TensorFlow code, rollouts one after another; ours are for this budget's \
-         episode counts. RELAX's policy gradient is not built yet, so the figure has ARSM-MC \
-         and A2C only."
+         episode counts. The variance curves are of each method's own update direction and \
+         differ in scale (ARSM-MC sums Q-valued terms over the rollout set; A2C and RELAX \
+         average normalised advantages over the episode), so compare their trends rather \
+         than their levels."
     );
     md
 }

@@ -30,6 +30,30 @@ impl DenseActivation {
         }
     }
 
+    /// The derivative at pre-activation x.
+    #[inline]
+    fn slope(self, x: f32) -> f32 {
+        match self {
+            Self::Relu => f32::from(x > 0.0),
+            Self::Tanh => {
+                let y = x.tanh();
+                1.0 - y * y
+            }
+        }
+    }
+
+    /// The second derivative at pre-activation x (0 for ReLU almost everywhere).
+    #[inline]
+    fn curvature(self, x: f32) -> f32 {
+        match self {
+            Self::Relu => 0.0,
+            Self::Tanh => {
+                let y = x.tanh();
+                -2.0 * y * (1.0 - y * y)
+            }
+        }
+    }
+
     /// The derivative expressed through the activation's output y.
     #[inline]
     fn slope_from_output(self, y: f32) -> f32 {
@@ -308,6 +332,166 @@ impl DenseMlp {
     }
 }
 
+impl DenseMlp {
+    /// ∂(Σ_o d_output[r, o]·y[r, o])/∂x[r] for every row r of the last forward pass:
+    /// the gradient with respect to the inputs (`batch × inputs`).
+    pub fn input_gradient(&self, cache: &DenseCache, d_output: &[f32]) -> Vec<f32> {
+        let batch = cache.batch;
+        let depth = self.sizes.len();
+        assert_eq!(d_output.len(), batch * self.outputs(), "d_output shape");
+        let mut offsets = Vec::with_capacity(depth - 1);
+        let mut offset = 0;
+        for w in self.sizes.windows(2) {
+            offsets.push(offset);
+            offset += w[0] * w[1] + w[1];
+        }
+        let mut delta = d_output.to_vec();
+        for l in (0..depth - 1).rev() {
+            let (n_in, n_out) = (self.sizes[l], self.sizes[l + 1]);
+            let weights = &self.params[offsets[l]..offsets[l] + n_in * n_out];
+            let input = &cache.layers[l];
+            let mut next = vec![0.0f32; batch * n_in];
+            for r in 0..batch {
+                let d = &delta[r * n_out..(r + 1) * n_out];
+                for i in 0..n_in {
+                    let row = &weights[i * n_out..(i + 1) * n_out];
+                    let s: f32 = row.iter().zip(d).map(|(w, dv)| w * dv).sum();
+                    // Hidden inputs pass back through their activation; raw inputs do not.
+                    let slope = if l > 0 {
+                        self.activation.slope_from_output(input[r * n_in + i])
+                    } else {
+                        1.0
+                    };
+                    next[r * n_in + i] = s * slope;
+                }
+            }
+            delta = next;
+        }
+        delta
+    }
+
+    /// Forward pass with a tangent: for inputs `x` and input directions `dx` (both
+    /// `batch × inputs`) returns y and ẏ = (∂y/∂x)·dx (`batch × outputs` each), and adds
+    /// to `grad` the parameter gradient of Σ (alpha ⊙ y + beta ⊙ ẏ) — what training a
+    /// control variate on its own input derivatives needs (forward over reverse; exact
+    /// for ReLU and tanh).
+    #[allow(clippy::too_many_arguments)]
+    pub fn tangent_gradient(
+        &self,
+        x: &[f32],
+        dx: &[f32],
+        batch: usize,
+        alpha: &[f32],
+        beta: &[f32],
+        grad: &mut [f32],
+    ) -> (Vec<f32>, Vec<f32>) {
+        let depth = self.sizes.len();
+        assert_eq!(x.len(), batch * self.inputs(), "x shape");
+        assert_eq!(dx.len(), x.len(), "dx shape");
+        assert_eq!(grad.len(), self.params.len(), "gradient length");
+        let mut offsets = Vec::with_capacity(depth - 1);
+        let mut offset = 0;
+        for w in self.sizes.windows(2) {
+            offsets.push(offset);
+            offset += w[0] * w[1] + w[1];
+        }
+        // Forward: per layer its inputs (h, ḣ) and pre-activations (p, ṗ).
+        let (mut hs, mut dhs) = (vec![x.to_vec()], vec![dx.to_vec()]);
+        let (mut pres, mut dpres) = (Vec::new(), Vec::new());
+        for l in 0..depth - 1 {
+            let (n_in, n_out) = (self.sizes[l], self.sizes[l + 1]);
+            let weights = &self.params[offsets[l]..offsets[l] + n_in * n_out];
+            let bias = &self.params[offsets[l] + n_in * n_out..offsets[l] + n_in * n_out + n_out];
+            let (h, dh) = (&hs[l], &dhs[l]);
+            let mut pre = vec![0.0f32; batch * n_out];
+            let mut dpre = vec![0.0f32; batch * n_out];
+            for r in 0..batch {
+                let y = &mut pre[r * n_out..(r + 1) * n_out];
+                let dy = &mut dpre[r * n_out..(r + 1) * n_out];
+                y.copy_from_slice(bias);
+                for i in 0..n_in {
+                    let (xi, dxi) = (h[r * n_in + i], dh[r * n_in + i]);
+                    for ((yo, dyo), &w) in y
+                        .iter_mut()
+                        .zip(dy.iter_mut())
+                        .zip(&weights[i * n_out..(i + 1) * n_out])
+                    {
+                        *yo += xi * w;
+                        *dyo += dxi * w;
+                    }
+                }
+            }
+            if l + 1 < depth - 1 {
+                let act = self.activation;
+                hs.push(pre.iter().map(|&p| act.apply(p)).collect());
+                dhs.push(
+                    pre.iter()
+                        .zip(&dpre)
+                        .map(|(&p, &dp)| act.slope(p) * dp)
+                        .collect(),
+                );
+            }
+            pres.push(pre);
+            dpres.push(dpre);
+        }
+        let y = pres.last().expect("one layer").clone();
+        let dy = dpres.last().expect("one layer").clone();
+        // Reverse: adjoints of the pre-activation (a) and of its tangent (t).
+        let mut a = alpha.to_vec();
+        let mut t = beta.to_vec();
+        for l in (0..depth - 1).rev() {
+            let (n_in, n_out) = (self.sizes[l], self.sizes[l + 1]);
+            let off = offsets[l];
+            let (h, dh) = (&hs[l], &dhs[l]);
+            {
+                let (gw, gb) = grad[off..off + n_in * n_out + n_out].split_at_mut(n_in * n_out);
+                for r in 0..batch {
+                    let (ar, tr) = (
+                        &a[r * n_out..(r + 1) * n_out],
+                        &t[r * n_out..(r + 1) * n_out],
+                    );
+                    for (g, &av) in gb.iter_mut().zip(ar) {
+                        *g += av;
+                    }
+                    for i in 0..n_in {
+                        let (xi, dxi) = (h[r * n_in + i], dh[r * n_in + i]);
+                        for ((g, &av), &tv) in
+                            gw[i * n_out..(i + 1) * n_out].iter_mut().zip(ar).zip(tr)
+                        {
+                            *g += av * xi + tv * dxi;
+                        }
+                    }
+                }
+            }
+            if l == 0 {
+                break;
+            }
+            let weights = &self.params[off..off + n_in * n_out];
+            let (pre, dpre) = (&pres[l - 1], &dpres[l - 1]);
+            let mut na = vec![0.0f32; batch * n_in];
+            let mut nt = vec![0.0f32; batch * n_in];
+            for r in 0..batch {
+                let (ar, tr) = (
+                    &a[r * n_out..(r + 1) * n_out],
+                    &t[r * n_out..(r + 1) * n_out],
+                );
+                for i in 0..n_in {
+                    let row = &weights[i * n_out..(i + 1) * n_out];
+                    let h_bar: f32 = row.iter().zip(ar).map(|(w, v)| w * v).sum();
+                    let dh_bar: f32 = row.iter().zip(tr).map(|(w, v)| w * v).sum();
+                    let (p, dp) = (pre[r * n_in + i], dpre[r * n_in + i]);
+                    let act = self.activation;
+                    na[r * n_in + i] = h_bar * act.slope(p) + dh_bar * act.curvature(p) * dp;
+                    nt[r * n_in + i] = dh_bar * act.slope(p);
+                }
+            }
+            a = na;
+            t = nt;
+        }
+        (y, dy)
+    }
+}
+
 /// Which flat optimiser, with its hyperparameters.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum FlatOptimizerKind {
@@ -501,6 +685,67 @@ mod tests {
                 assert!(
                     (fd - g).abs() <= 2e-2 * (1.0 + g.abs()),
                     "{activation:?} param {k}: backward {g}, finite difference {fd}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn input_and_tangent_gradients_match_finite_differences() {
+        for activation in [DenseActivation::Relu, DenseActivation::Tanh] {
+            let mut rng = Rng::new(9);
+            let net = DenseMlp::new(&[3, 6, 5, 1], activation, &mut rng);
+            let batch = 2;
+            let x: Vec<f32> = (0..batch * 3).map(|_| rng.normal() as f32).collect();
+            let dx: Vec<f32> = (0..batch * 3).map(|_| rng.normal() as f32).collect();
+            let (alpha, beta) = ([0.7f32, -1.2], [1.5f32, 0.4]);
+            let out = |net: &DenseMlp, x: &[f32]| -> Vec<f64> {
+                let mut cache = DenseCache::default();
+                net.forward(x, batch, &mut cache);
+                cache.output().iter().map(|&v| v as f64).collect()
+            };
+            // ∂y/∂x against central differences in x.
+            let mut cache = DenseCache::default();
+            net.forward(&x, batch, &mut cache);
+            let gx = net.input_gradient(&cache, &[1.0, 1.0]);
+            let h = 1e-2f32;
+            for k in 0..x.len() {
+                let (mut xp, mut xm) = (x.clone(), x.clone());
+                xp[k] += h;
+                xm[k] -= h;
+                let fd = (out(&net, &xp)[k / 3] - out(&net, &xm)[k / 3]) / (2.0 * h as f64);
+                assert!(
+                    (fd - gx[k] as f64).abs() < 2e-2 * (1.0 + fd.abs()),
+                    "{activation:?} dy/dx[{k}]"
+                );
+            }
+            // The objective Σ α y + β ẏ and its parameter gradient.
+            let objective = |net: &DenseMlp| -> f64 {
+                let mut g = vec![0.0; net.params().len()];
+                let (y, dy) = net.tangent_gradient(&x, &dx, batch, &alpha, &beta, &mut g);
+                (0..batch)
+                    .map(|r| alpha[r] as f64 * y[r] as f64 + beta[r] as f64 * dy[r] as f64)
+                    .sum()
+            };
+            let mut grad = vec![0.0; net.params().len()];
+            let (_, dy) = net.tangent_gradient(&x, &dx, batch, &alpha, &beta, &mut grad);
+            // ẏ is the input gradient dotted with dx.
+            for r in 0..batch {
+                let jd: f32 = (0..3).map(|i| gx[r * 3 + i] * dx[r * 3 + i]).sum();
+                assert!(
+                    (jd - dy[r]).abs() < 1e-4,
+                    "{activation:?} ẏ[{r}] {} vs {jd}",
+                    dy[r]
+                );
+            }
+            for (k, &g) in grad.iter().enumerate() {
+                let (mut plus, mut minus) = (net.clone(), net.clone());
+                plus.params_mut()[k] += h;
+                minus.params_mut()[k] -= h;
+                let fd = (objective(&plus) - objective(&minus)) / (2.0 * h as f64);
+                assert!(
+                    (fd - g as f64).abs() < 3e-2 * (1.0 + fd.abs()),
+                    "{activation:?} param {k}: {g} vs finite difference {fd}"
                 );
             }
         }

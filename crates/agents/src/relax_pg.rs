@@ -1,0 +1,249 @@
+//! The RELAX policy gradient for discrete actions (Grathwohl et al. 2018, §3.3), the
+//! third method of Fig 2.3.
+//!
+//! Per step, with p_t = π(·|s_t): z_t = ln p_t + Gumbel noise, a_t = argmax z_t, and
+//! z̃_t ~ p(z | a_t) by the conditional Gumbel construction (z̃_b = −ln(−ln v_b),
+//! z̃_i = −ln(−ln v_i / p_i − ln v_b)). With Â_t the (normalised) return-to-go and a
+//! learned control variate c_ψ(s, z),
+//!
+//! ĝ_t = [Â_t − c_ψ(s_t, z̃_t)] ∇ ln π(a_t|s_t) + ∇ c_ψ(s_t, z_t) − ∇ c_ψ(s_t, z̃_t)
+//!
+//! (gradients through φ_t = T_θ(s_t)) is unbiased for any ψ. The policy ascends the
+//! mean over t; ψ descends Σ_t ‖ĝ_t‖², the per-step variance in logit space (the
+//! parameter-space variance would need one more level of differentiation through the
+//! policy network), using the exact forward-over-reverse derivatives of
+//! [`DenseMlp::tangent_gradient`](probrl_nn::DenseMlp::tangent_gradient).
+
+use probrl_nn::{DenseCache, DenseMlp};
+
+use crate::checkpoint::Checkpoint;
+use crate::collect::normalise;
+use crate::config::Config;
+use crate::episode::{
+    EnvMaker, Sampler, Stream, discrete_actions, env_seed, rng_for, run_episode_with,
+};
+use crate::error::TrainError;
+use crate::networks::{Learner, entropy_and_gradient, softmax};
+use crate::trainer::{Agent, UpdateContext, UpdateReport};
+
+/// The RELAX agent: a policy and a control variate c_ψ(s, z).
+pub struct RelaxPg {
+    policy: Learner,
+    control: Learner,
+    config: Config,
+    actions: usize,
+    obs_dim: usize,
+}
+
+impl RelaxPg {
+    /// The agent for the environment `envs` makes, networks initialised from the seed.
+    pub fn new(envs: &EnvMaker, config: &Config, seed: u64) -> Result<Self, TrainError> {
+        let env = envs()?;
+        let actions = discrete_actions(env.action_space(), "relax")?;
+        let obs_dim = env.observation_space().flat_dim();
+        let mut rng = rng_for(seed, Stream::Init, 0, 0, 0);
+        Ok(Self {
+            policy: Learner::new(obs_dim, actions, config.learning_rate, config, &mut rng)?,
+            control: Learner::new(
+                obs_dim + actions,
+                1,
+                config.critic_learning_rate,
+                config,
+                &mut rng,
+            )?,
+            config: config.clone(),
+            actions,
+            obs_dim,
+        })
+    }
+
+    /// Rows [s_t, z_t] for the control variate.
+    fn inputs(&self, obs: &[f64], z: &[f64], horizon: usize) -> Vec<f32> {
+        let (d, c) = (self.obs_dim, self.actions);
+        let mut x = Vec::with_capacity(horizon * (d + c));
+        for t in 0..horizon {
+            x.extend(obs[t * d..(t + 1) * d].iter().map(|&v| v as f32));
+            x.extend(z[t * c..(t + 1) * c].iter().map(|&v| v as f32));
+        }
+        x
+    }
+
+    /// c(x) per row and ∂c/∂z per row (`horizon × C`).
+    fn control_and_gradient(&self, x: &[f32], horizon: usize) -> (Vec<f64>, Vec<f64>) {
+        let net: &DenseMlp = &self.control.net;
+        let mut cache = DenseCache::default();
+        net.forward(x, horizon, &mut cache);
+        let values = cache.output().iter().map(|&v| v as f64).collect();
+        let gx = net.input_gradient(&cache, &vec![1.0; horizon]);
+        let (d, c) = (self.obs_dim, self.actions);
+        let gz = (0..horizon)
+            .flat_map(|t| {
+                gx[t * (d + c) + d..(t + 1) * (d + c)]
+                    .iter()
+                    .map(|&g| g as f64)
+            })
+            .collect();
+        (values, gz)
+    }
+}
+
+const SCALARS: &[&str] = &["relax/control_variate", "relax/logit_gradient_sq"];
+
+impl Agent for RelaxPg {
+    fn update(&mut self, ctx: &UpdateContext<'_>) -> Result<UpdateReport, TrainError> {
+        let index = ctx.episodes_so_far;
+        let mut env = (ctx.envs)()?;
+        let mut rng = rng_for(ctx.seed, Stream::Train, index, 0, 0);
+        let episode = run_episode_with(
+            env.as_mut(),
+            &self.policy.net,
+            env_seed(ctx.seed, Stream::Train, index),
+            &mut rng,
+            false,
+            Sampler::Gumbel,
+        )?;
+        let (horizon, c, d) = (episode.len(), self.actions, self.obs_dim);
+        let mut advantages = episode.returns_to_go(self.config.gamma);
+        if self.config.normalise_advantage && horizon > 1 {
+            normalise(&mut advantages);
+        }
+
+        // p_t, the conditional sample z̃_t and κ_t = ∂z̃_ti/∂ln p_ti (0 at the action).
+        let mut update_rng = rng_for(ctx.seed, Stream::Update, index, 0, 0);
+        let mut probs = vec![0.0; horizon * c];
+        let mut z_tilde = vec![0.0; horizon * c];
+        let mut kappa = vec![0.0; horizon * c];
+        let (mut p, mut log_p) = (Vec::new(), Vec::new());
+        for t in 0..horizon {
+            softmax(&episode.logits[t * c..(t + 1) * c], &mut p, &mut log_p);
+            probs[t * c..(t + 1) * c].copy_from_slice(&p);
+            let b = episode.actions[t];
+            let log_v: Vec<f64> = (0..c).map(|_| update_rng.uniform_open().ln()).collect();
+            for i in 0..c {
+                let k = t * c + i;
+                if i == b {
+                    z_tilde[k] = -(-log_v[b]).ln();
+                } else {
+                    let a = -log_v[i] / p[i] - log_v[b];
+                    z_tilde[k] = -a.ln();
+                    kappa[k] = -log_v[i] / (p[i] * a);
+                }
+            }
+        }
+        let x = self.inputs(&episode.obs, &episode.relaxed, horizon);
+        let x_tilde = self.inputs(&episode.obs, &z_tilde, horizon);
+        let (_, grad_z) = self.control_and_gradient(&x, horizon);
+        let (c_tilde, grad_zt) = self.control_and_gradient(&x_tilde, horizon);
+
+        // ĝ_t with ∂z/∂φ_c = e_c − p_c·1 and ∂z̃_i/∂φ_c = κ_i (δ_ic − p_c).
+        let mut g = vec![0.0; horizon * c];
+        let mut score_dot = vec![0.0; horizon];
+        for t in 0..horizon {
+            let row = t * c..(t + 1) * c;
+            let sum_gz: f64 = grad_z[row.clone()].iter().sum();
+            let sum_kgzt: f64 = row.clone().map(|k| kappa[k] * grad_zt[k]).sum();
+            for k in row {
+                let i = k - t * c;
+                let score = f64::from(i == episode.actions[t]) - probs[k];
+                let dcz = grad_z[k] - probs[k] * sum_gz;
+                let dczt = kappa[k] * grad_zt[k] - probs[k] * sum_kgzt;
+                g[k] = (advantages[t] - c_tilde[t]) * score + dcz - dczt;
+                score_dot[t] += g[k] * score;
+            }
+        }
+        if let Some(k) = g.iter().position(|v| !v.is_finite()) {
+            return Err(TrainError::NonFinite(format!(
+                "RELAX gradient [{k}] = {}",
+                g[k]
+            )));
+        }
+
+        // Policy: ascend mean_t ĝ_t (loss derivative −ĝ_t / T), plus the entropy bonus.
+        let inv_t = 1.0 / horizon as f64;
+        let mut d_logits: Vec<f64> = g.iter().map(|v| -v * inv_t).collect();
+        let (mut p, mut log_p) = (Vec::new(), Vec::new());
+        let mut entropy = 0.0;
+        for t in 0..horizon {
+            softmax(&episode.logits[t * c..(t + 1) * c], &mut p, &mut log_p);
+            entropy += entropy_and_gradient(
+                &p,
+                &log_p,
+                -self.config.entropy_coef * inv_t,
+                &mut d_logits[t * c..(t + 1) * c],
+            );
+        }
+        self.policy.forward(&episode.obs, horizon);
+        let d32: Vec<f32> = d_logits.iter().map(|&v| v as f32).collect();
+        let gradient = self.policy.gradient(&d32)?;
+        self.policy.apply(gradient.clone());
+
+        // Control variate: descend Σ_t ‖ĝ_t‖²/2, i.e. the ψ-gradient of
+        // Σ_t [−(ĝ_tᵀs_t) c(s_t, z̃_t) + ⟨∇_z c(s_t, z_t), J_z ĝ_t⟩ − ⟨∇_z c(s_t, z̃_t), J_z̃ ĝ_t⟩].
+        let mut dir_z = vec![0.0f32; horizon * (d + c)];
+        let mut dir_zt = vec![0.0f32; horizon * (d + c)];
+        for t in 0..horizon {
+            let row = t * c..(t + 1) * c;
+            let pv: f64 = row.clone().map(|k| probs[k] * g[k]).sum();
+            for k in row {
+                let i = k - t * c;
+                dir_z[t * (d + c) + d + i] = (g[k] - pv) as f32;
+                dir_zt[t * (d + c) + d + i] = (kappa[k] * (g[k] - pv)) as f32;
+            }
+        }
+        let net = &self.control.net;
+        let mut control_grad = vec![0.0f32; net.params().len()];
+        net.tangent_gradient(
+            &x,
+            &dir_z,
+            horizon,
+            &vec![0.0; horizon],
+            &vec![1.0; horizon],
+            &mut control_grad,
+        );
+        let alpha: Vec<f32> = score_dot.iter().map(|&s| -s as f32).collect();
+        net.tangent_gradient(
+            &x_tilde,
+            &dir_zt,
+            horizon,
+            &alpha,
+            &vec![-1.0; horizon],
+            &mut control_grad,
+        );
+        if let Some(k) = control_grad.iter().position(|v| !v.is_finite()) {
+            return Err(TrainError::NonFinite(format!(
+                "control-variate gradient [{k}]"
+            )));
+        }
+        self.control.apply(control_grad);
+
+        Ok(UpdateReport {
+            episodes: 1,
+            env_steps: horizon as u64,
+            train_return: episode.total_reward(),
+            policy_gradient: gradient,
+            entropy: entropy * inv_t,
+            scalars: vec![
+                c_tilde.iter().sum::<f64>() * inv_t,
+                g.iter().map(|v| v * v).sum::<f64>() * inv_t,
+            ],
+        })
+    }
+
+    fn policy(&self) -> &DenseMlp {
+        &self.policy.net
+    }
+
+    fn scalar_names(&self) -> &'static [&'static str] {
+        SCALARS
+    }
+
+    fn save(&self, ckpt: &mut Checkpoint) {
+        self.policy.save("policy", ckpt);
+        self.control.save("control_variate", ckpt);
+    }
+
+    fn load(&mut self, ckpt: &Checkpoint) -> Result<(), TrainError> {
+        self.policy.load("policy", ckpt)?;
+        self.control.load("control_variate", ckpt)
+    }
+}
