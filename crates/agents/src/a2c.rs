@@ -1,4 +1,5 @@
-//! A2C for discrete actions (Mnih et al. 2016) as the dissertation's baseline
+//! A2C for discrete actions (Mnih et al. 2016) as the dissertation's baseline (Box
+//! action spaces get [`crate::a2c_gaussian`])
 //! (App. B.2.2): a policy and a state-value critic, normalised GAE advantages, the
 //! joint loss L = L_policy + c·L_value − α·H, and `update_iterations` (v_iter = 10)
 //! gradient steps on each batch.
@@ -8,7 +9,7 @@ use probrl_nn::DenseMlp;
 use crate::checkpoint::Checkpoint;
 use crate::collect::{Batch, normalise};
 use crate::config::Config;
-use crate::episode::{EnvMaker, Stream, discrete_actions, rng_for};
+use crate::episode::{EnvMaker, Episode, Stream, discrete_actions, rng_for};
 use crate::error::TrainError;
 use crate::networks::{Learner, policy_gradient_loss};
 use crate::trainer::{Agent, UpdateContext, UpdateReport};
@@ -40,15 +41,15 @@ impl A2c {
 /// GAE(γ, λ) advantages and the value targets A_t + V(s_t) of one batch, from the
 /// critic's values (`values[t]`) and bootstrap values for truncated episodes.
 pub fn gae(
-    batch: &Batch,
+    episodes: &[Episode],
     values: &[f64],
     bootstrap: &[f64],
     gamma: f64,
     lambda: f64,
 ) -> (Vec<f64>, Vec<f64>) {
-    let mut advantages = vec![0.0; batch.steps()];
+    let mut advantages = vec![0.0; episodes.iter().map(Episode::len).sum()];
     let mut start = 0;
-    for (e, episode) in batch.episodes.iter().enumerate() {
+    for (e, episode) in episodes.iter().enumerate() {
         let len = episode.len();
         let mut next_value = if episode.terminated {
             0.0
@@ -94,7 +95,7 @@ impl Agent for A2c {
             .map(|&v| v as f64)
             .collect();
         let (mut advantages, targets) = gae(
-            &batch,
+            &batch.episodes,
             &values,
             &bootstrap,
             self.config.gamma,

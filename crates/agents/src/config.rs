@@ -71,7 +71,7 @@ impl Default for Config {
             entropy_coef: 0.0,
             value_coef: 0.5,
             gae_lambda: 0.95,
-            update_iterations: 10,
+            update_iterations: 1,
             batch_steps: 0,
             max_grad_norm: 0.0,
             max_rollouts: 16,

@@ -95,6 +95,8 @@ pub struct Episode {
     /// The relaxed samples z_t = ln π_t + Gumbel noise whose argmax is a_t, `T × C`
     /// ([`Sampler::Gumbel`]).
     pub relaxed: Vec<f64>,
+    /// Continuous actions, `T × K` (Gaussian policies; empty for categorical ones).
+    pub continuous_actions: Vec<f64>,
     /// Rewards r_t.
     pub rewards: Vec<f64>,
     /// The environment's snapshot before each step (only when asked for).
@@ -108,12 +110,12 @@ pub struct Episode {
 impl Episode {
     /// Number of steps T.
     pub fn len(&self) -> usize {
-        self.actions.len()
+        self.rewards.len()
     }
 
     /// Whether the episode has no step.
     pub fn is_empty(&self) -> bool {
-        self.actions.is_empty()
+        self.rewards.is_empty()
     }
 
     /// The undiscounted return.

@@ -2,13 +2,14 @@
 //! every agent shares.
 //!
 //! * Agents, one file each, reading like their pseudo-code: [`arsm_mc`] (ARSM-MC and
-//!   ARS-MC, Algorithm 4), [`a2c`] (App. B.2.2), [`reinforce`], [`relax_pg`] (RELAX).
+//!   ARS-MC, Algorithm 4), [`a2c`] (App. B.2.2) and [`a2c_gaussian`] for Box actions, [`reinforce`], [`relax_pg`] (RELAX).
 //! * Shared: [`config`] (TOML + `--set` overrides), [`episode`] (seeded episodes,
 //!   snapshot rollouts, evaluation), [`networks`] (policy/critic learners),
 //!   [`metrics`] (moving averages, gradient variance), [`run_dir`] (metrics.csv,
 //!   TensorBoard, checkpoints), [`trainer`] (the loop, resume, stopping rules).
 
 pub mod a2c;
+pub mod a2c_gaussian;
 pub mod arsm_mc;
 pub mod checkpoint;
 pub mod collect;

@@ -9,6 +9,8 @@ use probrl_envs::registry::spec;
 use probrl_nn::DenseMlp;
 
 use crate::a2c::A2c;
+use crate::a2c_gaussian::A2cGaussian;
+use probrl_estimators::Rng;
 use crate::arsm_mc::{ArsmMc, Variant};
 use crate::checkpoint::Checkpoint;
 use crate::config::Config;
@@ -53,6 +55,11 @@ pub trait Agent: Send {
     fn update(&mut self, ctx: &UpdateContext<'_>) -> Result<UpdateReport, TrainError>;
     /// The current policy network (for evaluation).
     fn policy(&self) -> &DenseMlp;
+    /// The undiscounted return of one evaluation episode of the current policy on a
+    /// fresh environment reset with `reset_seed` (categorical by default).
+    fn evaluate(&self, envs: &EnvMaker, reset_seed: u64, rng: &mut Rng) -> Result<f64, TrainError> {
+        evaluate(envs, self.policy(), reset_seed, rng)
+    }
     /// Names of the agent's scalars (metrics columns and TensorBoard tags).
     fn scalar_names(&self) -> &'static [&'static str];
     /// Adds the agent's networks and optimiser states to a checkpoint.
@@ -74,7 +81,10 @@ pub fn make_agent(
     Ok(match algo {
         "arsm-mc" => Box::new(ArsmMc::new(Variant::Arsm, envs, config, seed)?),
         "ars-mc" => Box::new(ArsmMc::new(Variant::Ars, envs, config, seed)?),
-        "a2c" => Box::new(A2c::new(envs, config, seed)?),
+        "a2c" => match envs()?.action_space() {
+            probrl_envs::Space::Box { .. } => Box::new(A2cGaussian::new(envs, config, seed)?),
+            _ => Box::new(A2c::new(envs, config, seed)?),
+        },
         "reinforce" => Box::new(Reinforce::new(envs, config, seed)?),
         "relax" => Box::new(RelaxPg::new(envs, config, seed)?),
         other => return Err(unknown_algorithm(other)),
@@ -303,9 +313,8 @@ pub fn train(opts: &TrainOptions) -> Result<Summary, TrainError> {
         p.env_steps += report.env_steps;
         let update = p.updates - 1;
         let mut eval_rng = rng_for(opts.seed, Stream::Eval, update, 0, 0);
-        let eval_return = evaluate(
+        let eval_return = agent.evaluate(
             &envs,
-            agent.policy(),
             env_seed(opts.seed, Stream::Eval, update),
             &mut eval_rng,
         )?;

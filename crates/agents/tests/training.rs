@@ -299,3 +299,86 @@ fn discrete_only_algorithms_refuse_box_action_spaces() {
     let e = train(&opts).unwrap_err().to_string();
     assert!(e.contains("Discrete action space"), "{e}");
 }
+
+/// A one-step continuous bandit: reward −(a − 0.5)², a ∈ [−1, 1].
+#[derive(Clone)]
+struct ContinuousBandit {
+    obs: Vec<f64>,
+    info: Info,
+    obs_space: Space,
+    action_space: Space,
+}
+
+impl Env for ContinuousBandit {
+    fn observation_space(&self) -> &Space {
+        &self.obs_space
+    }
+    fn action_space(&self) -> &Space {
+        &self.action_space
+    }
+    fn reset(&mut self, _seed: Option<u64>) -> Result<(&[f64], &Info), EnvError> {
+        Ok((&self.obs, &self.info))
+    }
+    fn step(&mut self, action: Action<'_>) -> Result<Transition<'_>, EnvError> {
+        let Action::Continuous(a) = action else {
+            return Err(EnvError::InvalidAction("continuous only".into()));
+        };
+        Ok(Transition {
+            obs: &self.obs,
+            reward: -(a[0] - 0.5).powi(2),
+            terminated: true,
+            truncated: false,
+            info: &self.info,
+        })
+    }
+    fn observation(&self) -> &[f64] {
+        &self.obs
+    }
+    fn snapshot(&self) -> Snapshot {
+        Snapshot::new(())
+    }
+    fn restore(&mut self, _snapshot: &Snapshot) -> Result<(), EnvError> {
+        Ok(())
+    }
+    fn state(&self) -> Vec<f64> {
+        Vec::new()
+    }
+    fn set_state(&mut self, _state: &[f64]) -> Result<(), EnvError> {
+        Ok(())
+    }
+}
+
+#[test]
+fn gaussian_a2c_moves_its_mean_to_the_best_action() {
+    let envs: EnvMaker = Arc::new(|| {
+        Ok(Box::new(ContinuousBandit {
+            obs: vec![1.0],
+            info: Info::default(),
+            obs_space: Space::uniform_box(0.0, 2.0, 1),
+            action_space: Space::uniform_box(-1.0, 1.0, 1),
+        }) as Box<dyn Env>)
+    });
+    let config = Config {
+        learning_rate: 0.01,
+        critic_learning_rate: 0.01,
+        update_iterations: 1,
+        batch_steps: 32,
+        entropy_coef: 0.0,
+        ..Config::default()
+    };
+    let mut agent = probrl_agents::make_agent("a2c", &envs, &config, 3).unwrap();
+    let mean = |agent: &dyn Agent| Actor::default().logits(agent.policy(), &[1.0]).unwrap()[0];
+    let before = mean(agent.as_ref());
+    for update in 0..400 {
+        let ctx = UpdateContext {
+            envs: &envs,
+            seed: 5,
+            update,
+            episodes_so_far: update * 32,
+        };
+        agent.update(&ctx).unwrap();
+    }
+    let after = mean(agent.as_ref());
+    assert!((after - 0.5).abs() < 0.1, "mean moved from {before:.3} to {after:.3}, not to 0.5");
+    assert!((before - 0.5).abs() > 0.2, "the test needs a start away from 0.5: {before}");
+}
