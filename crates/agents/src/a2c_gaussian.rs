@@ -60,7 +60,12 @@ impl A2cGaussian {
 
     /// One episode: a = μ(s) + σ·ε, the clipped a sent to the environment; the episode's
     /// `logits` hold μ and `continuous_actions` the unclipped a.
-    fn run_episode(&self, env: &mut dyn Env, reset_seed: u64, rng: &mut Rng) -> Result<Episode, TrainError> {
+    fn run_episode(
+        &self,
+        env: &mut dyn Env,
+        reset_seed: u64,
+        rng: &mut Rng,
+    ) -> Result<Episode, TrainError> {
         let dims = self.low.len();
         let mut actor = Actor::default();
         let (obs, _) = env.reset(Some(reset_seed))?;
@@ -95,7 +100,11 @@ impl A2cGaussian {
     }
 }
 
-const SCALARS: &[&str] = &["losses/policy_loss", "losses/value_loss", "charts/action_std"];
+const SCALARS: &[&str] = &[
+    "losses/policy_loss",
+    "losses/value_loss",
+    "charts/action_std",
+];
 
 impl Agent for A2cGaussian {
     fn update(&mut self, ctx: &UpdateContext<'_>) -> Result<UpdateReport, TrainError> {
@@ -105,29 +114,58 @@ impl Agent for A2cGaussian {
         while episodes.is_empty() || steps < self.config.batch_steps {
             let index = ctx.episodes_so_far + episodes.len() as u64;
             let mut rng = rng_for(ctx.seed, Stream::Train, index, 0, 0);
-            let episode = self.run_episode(env.as_mut(), env_seed(ctx.seed, Stream::Train, index), &mut rng)?;
+            let episode = self.run_episode(
+                env.as_mut(),
+                env_seed(ctx.seed, Stream::Train, index),
+                &mut rng,
+            )?;
             steps += episode.len();
             episodes.push(episode);
         }
         let n = steps;
         let dims = self.low.len();
-        let obs: Vec<f64> = episodes.iter().flat_map(|e| e.obs.iter().copied()).collect();
-        let actions: Vec<f64> = episodes.iter().flat_map(|e| e.continuous_actions.iter().copied()).collect();
+        let obs: Vec<f64> = episodes
+            .iter()
+            .flat_map(|e| e.obs.iter().copied())
+            .collect();
+        let actions: Vec<f64> = episodes
+            .iter()
+            .flat_map(|e| e.continuous_actions.iter().copied())
+            .collect();
         let obs_dim = obs.len() / n;
-        let values: Vec<f64> = self.critic.forward(&obs, n).iter().map(|&v| v as f64).collect();
-        let finals: Vec<f64> = episodes.iter().flat_map(|e| e.final_obs.iter().copied()).collect();
+        let values: Vec<f64> = self
+            .critic
+            .forward(&obs, n)
+            .iter()
+            .map(|&v| v as f64)
+            .collect();
+        let finals: Vec<f64> = episodes
+            .iter()
+            .flat_map(|e| e.final_obs.iter().copied())
+            .collect();
         let bootstrap: Vec<f64> = self
             .critic
             .forward(&finals, finals.len() / obs_dim)
             .iter()
             .map(|&v| v as f64)
             .collect();
-        let (mut advantages, targets) = gae(&episodes, &values, &bootstrap, self.config.gamma, self.config.gae_lambda);
+        let (mut advantages, targets) = gae(
+            &episodes,
+            &values,
+            &bootstrap,
+            self.config.gamma,
+            self.config.gae_lambda,
+        );
         normalise(&mut advantages);
         let inv_n = 1.0 / n as f64;
         let (mut first_gradient, mut policy_loss, mut value_loss) = (None, 0.0, 0.0);
         for iteration in 0..self.config.update_iterations {
-            let means: Vec<f64> = self.policy.forward(&obs, n).iter().map(|&v| v as f64).collect();
+            let means: Vec<f64> = self
+                .policy
+                .forward(&obs, n)
+                .iter()
+                .map(|&v| v as f64)
+                .collect();
             // L = −mean(log N(a; μ, σ²)·Â) − α·H, H = Σ_k (log σ_k + ½ log 2πe).
             let mut d_means = vec![0.0f32; n * dims];
             let mut d_log_std = vec![0.0f64; dims];
@@ -154,7 +192,8 @@ impl Agent for A2cGaussian {
                 first_gradient = Some(full);
             }
             self.policy.apply(gradient);
-            self.log_std_optimizer.step(&mut self.log_std, &mut std_gradient);
+            self.log_std_optimizer
+                .step(&mut self.log_std, &mut std_gradient);
             let v = self.critic.forward(&obs, n);
             let c = self.config.value_coef;
             let d_values: Vec<f32> = v
@@ -162,19 +201,29 @@ impl Agent for A2cGaussian {
                 .zip(&targets)
                 .map(|(&v, &r)| (c * 2.0 * (v as f64 - r) * inv_n) as f32)
                 .collect();
-            let mse = v.iter().zip(&targets).map(|(&v, &r)| (v as f64 - r).powi(2)).sum::<f64>() * inv_n;
+            let mse = v
+                .iter()
+                .zip(&targets)
+                .map(|(&v, &r)| (v as f64 - r).powi(2))
+                .sum::<f64>()
+                * inv_n;
             let gradient = self.critic.gradient(&d_values)?;
             self.critic.apply(gradient);
             if iteration == 0 {
                 (policy_loss, value_loss) = (loss, c * mse);
             }
         }
-        let entropy = self.log_std.iter().map(|&l| l as f64 + HALF_LOG_2PI + 0.5).sum();
+        let entropy = self
+            .log_std
+            .iter()
+            .map(|&l| l as f64 + HALF_LOG_2PI + 0.5)
+            .sum();
         let mean_std = self.log_std.iter().map(|&l| (l as f64).exp()).sum::<f64>() / dims as f64;
         Ok(UpdateReport {
             episodes: episodes.len() as u64,
             env_steps: n as u64,
-            train_return: episodes.iter().map(Episode::total_reward).sum::<f64>() / episodes.len() as f64,
+            train_return: episodes.iter().map(Episode::total_reward).sum::<f64>()
+                / episodes.len() as f64,
             policy_gradient: first_gradient.expect("at least one iteration"),
             entropy,
             scalars: vec![policy_loss, value_loss, mean_std],
@@ -191,7 +240,9 @@ impl Agent for A2cGaussian {
 
     fn evaluate(&self, envs: &EnvMaker, reset_seed: u64, rng: &mut Rng) -> Result<f64, TrainError> {
         let mut env = envs()?;
-        Ok(self.run_episode(env.as_mut(), reset_seed, rng)?.total_reward())
+        Ok(self
+            .run_episode(env.as_mut(), reset_seed, rng)?
+            .total_reward())
     }
 
     fn save(&self, ckpt: &mut Checkpoint) {
@@ -209,7 +260,9 @@ impl Agent for A2cGaussian {
         self.critic.load("critic", ckpt)?;
         let log_std = ckpt.tensor("log_std")?;
         if log_std.len() != self.log_std.len() {
-            return Err(TrainError::Config("checkpoint log_std has the wrong length".into()));
+            return Err(TrainError::Config(
+                "checkpoint log_std has the wrong length".into(),
+            ));
         }
         self.log_std.copy_from_slice(log_std);
         self.log_std_optimizer

@@ -10,7 +10,6 @@ use probrl_nn::DenseMlp;
 
 use crate::a2c::A2c;
 use crate::a2c_gaussian::A2cGaussian;
-use probrl_estimators::Rng;
 use crate::arsm_mc::{ArsmMc, Variant};
 use crate::checkpoint::Checkpoint;
 use crate::config::Config;
@@ -20,6 +19,7 @@ use crate::metrics::Trackers;
 use crate::reinforce::Reinforce;
 use crate::relax_pg::RelaxPg;
 use crate::run_dir::{self, RunDir};
+use probrl_estimators::Rng;
 
 /// What an agent needs to know for one update.
 pub struct UpdateContext<'a> {

@@ -379,6 +379,12 @@ fn gaussian_a2c_moves_its_mean_to_the_best_action() {
         agent.update(&ctx).unwrap();
     }
     let after = mean(agent.as_ref());
-    assert!((after - 0.5).abs() < 0.1, "mean moved from {before:.3} to {after:.3}, not to 0.5");
-    assert!((before - 0.5).abs() > 0.2, "the test needs a start away from 0.5: {before}");
+    assert!(
+        (after - 0.5).abs() < 0.1,
+        "mean moved from {before:.3} to {after:.3}, not to 0.5"
+    );
+    assert!(
+        (before - 0.5).abs() > 0.2,
+        "the test needs a start away from 0.5: {before}"
+    );
 }
