@@ -225,3 +225,42 @@ fn a_killed_run_resumes_to_the_uninterrupted_result() {
         std::fs::read_to_string(whole.join("metrics.csv")).unwrap()
     );
 }
+
+#[test]
+fn a_diverging_run_stops_with_a_clear_error_and_keeps_its_last_checkpoint() {
+    let dir = tempfile::tempdir().unwrap();
+    let out_dir = dir.path().join("nan");
+    // A learning rate of 1e12 blows the policy up within a few updates.
+    let out = probrl(&[
+        "train",
+        "reinforce",
+        "--env",
+        "CartPole-v1",
+        "--episodes",
+        "50",
+        "--quiet",
+        "--set",
+        "learning_rate=1e12",
+        "--set",
+        "checkpoint_every=1",
+        "--out",
+        out_dir.to_str().unwrap(),
+    ]);
+    assert!(!out.status.success());
+    let err = stderr(&out);
+    assert!(
+        err.contains("non-finite") && err.contains("last good checkpoint"),
+        "{err}"
+    );
+    assert!(!err.contains("panicked"), "{err}");
+    let rows = std::fs::read_to_string(out_dir.join("metrics.csv"))
+        .unwrap()
+        .lines()
+        .count()
+        - 1;
+    assert!(
+        rows >= 1,
+        "the run failed before its first update; pick a smaller rate"
+    );
+    assert!(out_dir.join("checkpoint.safetensors").exists());
+}
