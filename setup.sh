@@ -33,11 +33,19 @@ python="${PYTHON:-python3}"
 if [ ! -x .venv/bin/python ]; then
     "$python" -m venv .venv
 fi
-if ! .venv/bin/pip freeze 2>/dev/null | grep -qx "gymnasium==1.4.0"; then
+if ! .venv/bin/pip freeze 2>/dev/null | grep -qx "gymnasium==1.4.0" \
+    || ! .venv/bin/pip freeze 2>/dev/null | grep -qx "mujoco==3.17.0"; then
     echo "setup.sh: installing requirements-gym.txt into .venv"
     .venv/bin/pip install -q --upgrade pip
     .venv/bin/pip install -q -r requirements-gym.txt
 fi
+
+# libmujoco.so for the `mujoco` feature: the wheel's library under the name the linker
+# looks for (.cargo/config.toml points MUJOCO_DYNAMIC_LINK_DIR here).
+mujoco_lib=$(.venv/bin/python -c 'import mujoco, os; print(os.path.dirname(mujoco.__file__))')
+mkdir -p .venv/mujoco-lib
+ln -sf "$mujoco_lib/libmujoco.so.3.17.0" .venv/mujoco-lib/libmujoco.so
+ln -sf "$mujoco_lib/libmujoco.so.3.17.0" .venv/mujoco-lib/libmujoco.so.3.17.0
 
 echo "setup.sh: building probrl (release; a clean build takes about 15 minutes on 2 cores)"
 cargo build --release --locked -p probrl-cli

@@ -79,7 +79,7 @@ pub fn run(command: EnvCommand) -> Result<()> {
 fn list(as_json: bool) -> Result<()> {
     let mut rows = Vec::new();
     for spec in registry() {
-        let env = (spec.build)();
+        let env = (spec.build)()?;
         let limit = spec
             .max_episode_steps
             .map_or("none".to_string(), |l| l.to_string());

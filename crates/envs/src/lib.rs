@@ -30,6 +30,8 @@ pub mod classic;
 pub mod env;
 #[cfg(feature = "gymnasium")]
 pub mod gym_bridge;
+#[cfg(feature = "mujoco")]
+pub mod mujoco;
 pub mod registry;
 pub mod rollout;
 pub mod space;

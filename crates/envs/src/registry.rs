@@ -15,8 +15,8 @@ pub struct EnvSpec {
     pub reward_threshold: Option<f64>,
     /// One-line description.
     pub description: &'static str,
-    /// Builds the unwrapped environment.
-    pub build: fn() -> Box<dyn Env>,
+    /// Builds the unwrapped environment (MuJoCo tasks can fail: model files missing).
+    pub build: fn() -> Result<Box<dyn Env>, EnvError>,
 }
 
 impl std::fmt::Debug for EnvSpec {
@@ -34,49 +34,49 @@ static REGISTRY: &[EnvSpec] = &[
         max_episode_steps: Some(200),
         reward_threshold: Some(195.0),
         description: "cart-pole balancing, 200-step limit",
-        build: || Box::new(Classic::new(CartPole::discrete())),
+        build: || Ok(Box::new(Classic::new(CartPole::discrete()))),
     },
     EnvSpec {
         id: "CartPole-v1",
         max_episode_steps: Some(500),
         reward_threshold: Some(475.0),
         description: "cart-pole balancing, 500-step limit",
-        build: || Box::new(Classic::new(CartPole::discrete())),
+        build: || Ok(Box::new(Classic::new(CartPole::discrete()))),
     },
     EnvSpec {
         id: "CartPoleContinuous-v0",
         max_episode_steps: Some(500),
         reward_threshold: Some(475.0),
         description: "CartPole-v1 with force 10·clip(a, −1, 1), a ∈ [−1, 1] (dissertation §3.4.3)",
-        build: || Box::new(Classic::new(CartPole::continuous())),
+        build: || Ok(Box::new(Classic::new(CartPole::continuous()))),
     },
     EnvSpec {
         id: "Acrobot-v1",
         max_episode_steps: Some(500),
         reward_threshold: Some(-100.0),
         description: "two-link swing-up",
-        build: || Box::new(Classic::new(Acrobot::default())),
+        build: || Ok(Box::new(Classic::new(Acrobot::default()))),
     },
     EnvSpec {
         id: "MountainCar-v0",
         max_episode_steps: Some(200),
         reward_threshold: Some(-110.0),
         description: "under-powered car, discrete push",
-        build: || Box::new(Classic::new(MountainCar::default())),
+        build: || Ok(Box::new(Classic::new(MountainCar::default()))),
     },
     EnvSpec {
         id: "MountainCarContinuous-v0",
         max_episode_steps: Some(999),
         reward_threshold: Some(90.0),
         description: "under-powered car, continuous force",
-        build: || Box::new(Classic::new(MountainCarContinuous::default())),
+        build: || Ok(Box::new(Classic::new(MountainCarContinuous::default()))),
     },
     EnvSpec {
         id: "Pendulum-v1",
         max_episode_steps: Some(200),
         reward_threshold: None,
         description: "inverted pendulum swing-up",
-        build: || Box::new(Classic::new(Pendulum::default())),
+        build: || Ok(Box::new(Classic::new(Pendulum::default()))),
     },
     #[cfg(feature = "box2d")]
     EnvSpec {
@@ -84,7 +84,7 @@ static REGISTRY: &[EnvSpec] = &[
         max_episode_steps: Some(1000),
         reward_threshold: Some(200.0),
         description: "Box2D lander, discrete engines",
-        build: || Box::new(crate::box2d::LunarLander::new(false)),
+        build: || Ok(Box::new(crate::box2d::LunarLander::new(false))),
     },
     #[cfg(feature = "box2d")]
     EnvSpec {
@@ -92,7 +92,7 @@ static REGISTRY: &[EnvSpec] = &[
         max_episode_steps: Some(1000),
         reward_threshold: Some(200.0),
         description: "Box2D lander, continuous throttle",
-        build: || Box::new(crate::box2d::LunarLander::new(true)),
+        build: || Ok(Box::new(crate::box2d::LunarLander::new(true))),
     },
     #[cfg(feature = "box2d")]
     EnvSpec {
@@ -100,7 +100,7 @@ static REGISTRY: &[EnvSpec] = &[
         max_episode_steps: Some(1600),
         reward_threshold: Some(300.0),
         description: "Box2D biped on gently uneven grass, 4 motor torques",
-        build: || Box::new(crate::box2d::BipedalWalker::new(false)),
+        build: || Ok(Box::new(crate::box2d::BipedalWalker::new(false))),
     },
     #[cfg(feature = "box2d")]
     EnvSpec {
@@ -108,9 +108,83 @@ static REGISTRY: &[EnvSpec] = &[
         max_episode_steps: Some(2000),
         reward_threshold: Some(300.0),
         description: "Box2D biped over stumps, stairs and pits",
-        build: || Box::new(crate::box2d::BipedalWalker::new(true)),
+        build: || Ok(Box::new(crate::box2d::BipedalWalker::new(true))),
+    },
+    #[cfg(feature = "mujoco")]
+    EnvSpec {
+        id: "HalfCheetah-v4",
+        max_episode_steps: Some(1000),
+        reward_threshold: Some(4800.0),
+        description: "MuJoCo HalfCheetah, Gymnasium v4 semantics",
+        build: || mujoco_env(crate::mujoco::Task::HalfCheetah, crate::mujoco::Version::V4),
+    },
+    #[cfg(feature = "mujoco")]
+    EnvSpec {
+        id: "HalfCheetah-v5",
+        max_episode_steps: Some(1000),
+        reward_threshold: Some(4800.0),
+        description: "MuJoCo HalfCheetah, Gymnasium v5 semantics",
+        build: || mujoco_env(crate::mujoco::Task::HalfCheetah, crate::mujoco::Version::V5),
+    },
+    #[cfg(feature = "mujoco")]
+    EnvSpec {
+        id: "Hopper-v4",
+        max_episode_steps: Some(1000),
+        reward_threshold: Some(3800.0),
+        description: "MuJoCo Hopper, Gymnasium v4 semantics",
+        build: || mujoco_env(crate::mujoco::Task::Hopper, crate::mujoco::Version::V4),
+    },
+    #[cfg(feature = "mujoco")]
+    EnvSpec {
+        id: "Hopper-v5",
+        max_episode_steps: Some(1000),
+        reward_threshold: Some(3800.0),
+        description: "MuJoCo Hopper, Gymnasium v5 semantics",
+        build: || mujoco_env(crate::mujoco::Task::Hopper, crate::mujoco::Version::V5),
+    },
+    #[cfg(feature = "mujoco")]
+    EnvSpec {
+        id: "Walker2d-v4",
+        max_episode_steps: Some(1000),
+        reward_threshold: None,
+        description: "MuJoCo Walker2d, Gymnasium v4 semantics",
+        build: || mujoco_env(crate::mujoco::Task::Walker2d, crate::mujoco::Version::V4),
+    },
+    #[cfg(feature = "mujoco")]
+    EnvSpec {
+        id: "Walker2d-v5",
+        max_episode_steps: Some(1000),
+        reward_threshold: None,
+        description: "MuJoCo Walker2d, Gymnasium v5 semantics",
+        build: || mujoco_env(crate::mujoco::Task::Walker2d, crate::mujoco::Version::V5),
+    },
+    #[cfg(feature = "mujoco")]
+    EnvSpec {
+        id: "Swimmer-v4",
+        max_episode_steps: Some(1000),
+        reward_threshold: Some(360.0),
+        description: "MuJoCo Swimmer, Gymnasium v4 semantics",
+        build: || mujoco_env(crate::mujoco::Task::Swimmer, crate::mujoco::Version::V4),
+    },
+    #[cfg(feature = "mujoco")]
+    EnvSpec {
+        id: "Swimmer-v5",
+        max_episode_steps: Some(1000),
+        reward_threshold: Some(360.0),
+        description: "MuJoCo Swimmer, Gymnasium v5 semantics",
+        build: || mujoco_env(crate::mujoco::Task::Swimmer, crate::mujoco::Version::V5),
     },
 ];
+
+/// A MuJoCo task; the model file comes from the installed Gymnasium, so loading can
+/// fail on a machine without it (with a message that says how to install it).
+#[cfg(feature = "mujoco")]
+fn mujoco_env(
+    task: crate::mujoco::Task,
+    version: crate::mujoco::Version,
+) -> Result<Box<dyn Env>, EnvError> {
+    Ok(Box::new(crate::mujoco::Locomotion::new(task, version)?))
+}
 
 /// Every registered environment.
 pub fn registry() -> &'static [EnvSpec] {
@@ -159,7 +233,7 @@ pub fn make(id: &str) -> Result<Box<dyn Env>, EnvError> {
         return make_gymnasium(gym_id);
     }
     let spec = spec(id)?;
-    let env = (spec.build)();
+    let env = (spec.build)()?;
     Ok(match spec.max_episode_steps {
         Some(limit) => Box::new(TimeLimit::new(env, limit)),
         None => env,
@@ -172,7 +246,7 @@ pub fn make_unwrapped(id: &str) -> Result<Box<dyn Env>, EnvError> {
     if let Some(gym_id) = id.strip_prefix("gym:") {
         return make_gymnasium(gym_id);
     }
-    Ok((spec(id)?.build)())
+    (spec(id)?.build)()
 }
 
 #[cfg(feature = "gymnasium")]

@@ -1,0 +1,491 @@
+//! MuJoCo locomotion tasks (Gymnasium's `mujoco` family, v4 and v5) on MuJoCo 3.17.0
+//! through `mujoco-rs`. So far: HalfCheetah, Hopper, Walker2d and Swimmer.
+//!
+//! Models are read from the installed Gymnasium package's `envs/mujoco/assets`
+//! (`PROBRL_MUJOCO_ASSETS`, else the project's `.venv`), never copied. A step is
+//! Gymnasium's `do_simulation`: ctrl = action, `frame_skip` calls of `mj_step`, then
+//! `mj_rnePostConstraint`. Snapshots copy the whole `mjData` (`mj_copyData`), so
+//! restoring is exact and costs one copy. The torque cost is computed in `float32`
+//! as NumPy 2 does for a `float32` action.
+//!
+//! Reset noise: uniform noise comes from NumPy's PCG64 exactly as Gymnasium draws it;
+//! HalfCheetah's normal velocity noise uses probrl's own normal sampler on that
+//! generator (NumPy's ziggurat tables are not reproduced), so its seeded resets match
+//! Gymnasium's in distribution, not bit for bit.
+
+use std::path::PathBuf;
+use std::sync::Arc;
+
+use mujoco_rs::prelude::*;
+use probrl_rng::NumpyRng;
+
+use crate::env::{Env, EnvError, Info, Snapshot, Transition, check_state, reseed};
+use crate::space::{Action, Dtype, Space};
+
+/// Gymnasium's version of a task.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Version {
+    /// v4.
+    V4,
+    /// v5.
+    V5,
+}
+
+/// The implemented tasks.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Task {
+    /// HalfCheetah: run forward; never terminates.
+    HalfCheetah,
+    /// Hopper: hop forward while healthy.
+    Hopper,
+    /// Walker2d: walk forward while healthy.
+    Walker2d,
+    /// Swimmer: swim forward; never terminates.
+    Swimmer,
+}
+
+/// Gymnasium's `is_healthy`: open intervals for the torso height qpos[1], its angle
+/// qpos[2] and (Hopper) every state entry from the third on.
+#[derive(Clone, Copy)]
+struct Healthy {
+    z: (f64, f64),
+    angle: (f64, f64),
+    state: Option<(f64, f64)>,
+}
+
+/// A task's constants (Gymnasium's constructor defaults).
+struct Params {
+    xml: &'static str,
+    frame_skip: usize,
+    ctrl_cost_weight: f32,
+    reset_noise_scale: f64,
+    /// Leading qpos entries left out of the observation.
+    skipped_qpos: usize,
+    /// Velocities in the observation are clipped to ±10.
+    clip_velocity: bool,
+    /// The healthy check, if the task has one.
+    healthy: Option<Healthy>,
+    /// Normal (not uniform) velocity noise at reset.
+    normal_velocity_noise: bool,
+}
+
+fn params(task: Task, version: Version) -> Params {
+    match task {
+        Task::HalfCheetah => Params {
+            xml: "half_cheetah.xml",
+            frame_skip: 5,
+            ctrl_cost_weight: 0.1,
+            reset_noise_scale: 0.1,
+            skipped_qpos: 1,
+            clip_velocity: false,
+            healthy: None,
+            normal_velocity_noise: true,
+        },
+        Task::Hopper => Params {
+            xml: "hopper.xml",
+            frame_skip: 4,
+            ctrl_cost_weight: 1e-3,
+            reset_noise_scale: 5e-3,
+            skipped_qpos: 1,
+            clip_velocity: true,
+            healthy: Some(Healthy {
+                z: (0.7, f64::INFINITY),
+                angle: (-0.2, 0.2),
+                state: Some((-100.0, 100.0)),
+            }),
+            normal_velocity_noise: false,
+        },
+        Task::Walker2d => Params {
+            xml: match version {
+                Version::V4 => "walker2d.xml",
+                Version::V5 => "walker2d_v5.xml",
+            },
+            frame_skip: 4,
+            ctrl_cost_weight: 1e-3,
+            reset_noise_scale: 5e-3,
+            skipped_qpos: 1,
+            clip_velocity: true,
+            healthy: Some(Healthy {
+                z: (0.8, 2.0),
+                angle: (-1.0, 1.0),
+                state: None,
+            }),
+            normal_velocity_noise: false,
+        },
+        Task::Swimmer => Params {
+            xml: "swimmer.xml",
+            frame_skip: 4,
+            ctrl_cost_weight: 1e-4,
+            reset_noise_scale: 0.1,
+            skipped_qpos: 2,
+            clip_velocity: false,
+            healthy: None,
+            normal_velocity_noise: false,
+        },
+    }
+}
+
+/// The directory holding Gymnasium's MuJoCo model files.
+pub fn assets_dir() -> Result<PathBuf, EnvError> {
+    if let Some(dir) = std::env::var_os("PROBRL_MUJOCO_ASSETS") {
+        return Ok(PathBuf::from(dir));
+    }
+    let lib = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../.venv/lib");
+    let found = std::fs::read_dir(&lib).ok().and_then(|entries| {
+        entries
+            .filter_map(Result::ok)
+            .map(|e| e.path().join("site-packages/gymnasium/envs/mujoco/assets"))
+            .find(|p| p.is_dir())
+    });
+    found.ok_or_else(|| {
+        EnvError::Bridge(format!(
+            "Gymnasium's MuJoCo assets not found under {}: run ./setup.sh, or set \
+             PROBRL_MUJOCO_ASSETS to gymnasium/envs/mujoco/assets",
+            lib.display()
+        ))
+    })
+}
+
+/// A MuJoCo locomotion task.
+pub struct Locomotion {
+    task: Task,
+    version: Version,
+    params: Params,
+    model: Arc<MjModel>,
+    data: MjData<Arc<MjModel>>,
+    init_qpos: Vec<f64>,
+    init_qvel: Vec<f64>,
+    rng: NumpyRng,
+    seeded: bool,
+    ready: bool,
+    obs: Vec<f64>,
+    info: Info,
+    observation_space: Space,
+    action_space: Space,
+}
+
+impl Locomotion {
+    /// The task in Gymnasium's `version`, its model loaded from [`assets_dir`].
+    pub fn new(task: Task, version: Version) -> Result<Self, EnvError> {
+        let params = params(task, version);
+        let path = assets_dir()?.join(params.xml);
+        let model = Arc::new(
+            MjModel::from_xml(&path)
+                .map_err(|e| EnvError::Bridge(format!("loading {}: {e:?}", path.display())))?,
+        );
+        let data = MjData::new(model.clone());
+        let (nq, nv, nu) = (
+            model.ffi().nq as usize,
+            model.ffi().nv as usize,
+            model.ffi().nu as usize,
+        );
+        let ctrl_range = model.actuator_ctrlrange();
+        let low: Vec<f64> = (0..nu).map(|i| ctrl_range[i][0] as f32 as f64).collect();
+        let high: Vec<f64> = (0..nu).map(|i| ctrl_range[i][1] as f32 as f64).collect();
+        let obs_dim = nq + nv - params.skipped_qpos;
+        Ok(Self {
+            task,
+            version,
+            init_qpos: data.qpos().to_vec(),
+            init_qvel: data.qvel().to_vec(),
+            params,
+            model,
+            data,
+            rng: NumpyRng::new(0),
+            seeded: false,
+            ready: false,
+            obs: vec![0.0; obs_dim],
+            info: Info::default(),
+            observation_space: Space::Box {
+                low: vec![f64::NEG_INFINITY; obs_dim],
+                high: vec![f64::INFINITY; obs_dim],
+                dtype: Dtype::F64,
+            },
+            action_space: Space::Box {
+                low,
+                high,
+                dtype: Dtype::F32,
+            },
+        })
+    }
+
+    fn dt(&self) -> f64 {
+        self.model.opt().timestep * self.params.frame_skip as f64
+    }
+
+    fn observe(&mut self) {
+        let skip = self.params.skipped_qpos;
+        let qpos = self.data.qpos();
+        let qvel = self.data.qvel();
+        let n = qpos.len() - skip;
+        self.obs[..n].copy_from_slice(&qpos[skip..]);
+        for (o, &v) in self.obs[n..].iter_mut().zip(qvel) {
+            *o = if self.params.clip_velocity {
+                v.clamp(-10.0, 10.0)
+            } else {
+                v
+            };
+        }
+    }
+
+    /// Gymnasium's `set_state`: qpos, qvel, then `mj_forward`.
+    fn write_state(&mut self, qpos: &[f64], qvel: &[f64]) {
+        self.data.qpos_mut().copy_from_slice(qpos);
+        self.data.qvel_mut().copy_from_slice(qvel);
+        self.data.forward();
+    }
+
+    fn is_healthy(&self) -> bool {
+        let Some(Healthy {
+            z: (z_lo, z_hi),
+            angle: (a_lo, a_hi),
+            state: state_range,
+        }) = self.params.healthy
+        else {
+            return true;
+        };
+        let qpos = self.data.qpos();
+        let (z, angle) = (qpos[1], qpos[2]);
+        let state_ok = state_range.is_none_or(|(lo, hi)| {
+            qpos.iter()
+                .chain(self.data.qvel())
+                .skip(2)
+                .all(|&s| lo < s && s < hi)
+        });
+        state_ok && z_lo < z && z < z_hi && a_lo < angle && angle < a_hi
+    }
+}
+
+/// NumPy's `np.sum` of float32 values (pairwise with 8 accumulators from 8 values on).
+fn numpy_sum_f32(values: &[f32]) -> f32 {
+    if values.len() < 8 {
+        let mut s = 0.0f32;
+        for &v in values {
+            s += v;
+        }
+        return s;
+    }
+    assert!(
+        values.len() <= 128,
+        "pairwise blocks beyond 128 values are not needed here"
+    );
+    let mut r = [0.0f32; 8];
+    r.copy_from_slice(&values[..8]);
+    let mut i = 8;
+    while i + 8 <= values.len() {
+        for (k, rk) in r.iter_mut().enumerate() {
+            *rk += values[i + k];
+        }
+        i += 8;
+    }
+    let mut s = ((r[0] + r[1]) + (r[2] + r[3])) + ((r[4] + r[5]) + (r[6] + r[7]));
+    for &v in &values[i..] {
+        s += v;
+    }
+    s
+}
+
+impl Env for Locomotion {
+    fn observation_space(&self) -> &Space {
+        &self.observation_space
+    }
+
+    fn action_space(&self) -> &Space {
+        &self.action_space
+    }
+
+    fn reset(&mut self, seed: Option<u64>) -> Result<(&[f64], &Info), EnvError> {
+        reseed(&mut self.rng, &mut self.seeded, seed);
+        self.data.reset();
+        let noise = self.params.reset_noise_scale;
+        let qpos: Vec<f64> = self
+            .init_qpos
+            .iter()
+            .map(|q| q + self.rng.uniform(-noise, noise))
+            .collect();
+        let qvel: Vec<f64> = if self.params.normal_velocity_noise {
+            self.init_qvel
+                .iter()
+                .map(|v| v + noise * normal(&mut self.rng))
+                .collect()
+        } else {
+            self.init_qvel
+                .iter()
+                .map(|v| v + self.rng.uniform(-noise, noise))
+                .collect()
+        };
+        self.write_state(&qpos, &qvel);
+        self.observe();
+        self.ready = true;
+        self.info.entries = vec![("x_position", self.data.qpos()[0])];
+        Ok((&self.obs, &self.info))
+    }
+
+    fn step(&mut self, action: Action<'_>) -> Result<Transition<'_>, EnvError> {
+        if !self.ready {
+            return Err(EnvError::NotReset);
+        }
+        self.action_space.check_action(&action)?;
+        let Action::Continuous(values) = action else {
+            unreachable!("checked against the action space")
+        };
+        let action32: Vec<f32> = values.iter().map(|&a| a as f32).collect();
+        let xy_before = [self.data.qpos()[0], self.data.qpos()[1]];
+        for (c, &a) in self.data.ctrl_mut().iter_mut().zip(&action32) {
+            *c = a as f64;
+        }
+        for _ in 0..self.params.frame_skip {
+            self.data.step();
+        }
+        self.data.rne_post_constraint();
+        let (x_after, y_after) = (self.data.qpos()[0], self.data.qpos()[1]);
+        let dt = self.dt();
+        let x_velocity = (x_after - xy_before[0]) / dt;
+        self.observe();
+        let squares: Vec<f32> = action32.iter().map(|a| a * a).collect();
+        let ctrl_cost = (self.params.ctrl_cost_weight * numpy_sum_f32(&squares)) as f64;
+        let forward = x_velocity;
+        let healthy = self.is_healthy();
+        let (reward, terminated, survive) = match self.params.healthy {
+            None => (forward - ctrl_cost, false, None),
+            Some(_) => {
+                let survive = match self.version {
+                    // v4 pays the healthy reward on every step when unhealthy ends the
+                    // episode (terminate_when_unhealthy is on by default).
+                    Version::V4 => 1.0,
+                    Version::V5 => f64::from(healthy),
+                };
+                ((forward + survive) - ctrl_cost, !healthy, Some(survive))
+            }
+        };
+        let mut info = vec![("x_position", x_after)];
+        match (self.task, self.version) {
+            (Task::Swimmer, _) => {
+                let y_velocity = (y_after - xy_before[1]) / dt;
+                info.extend([
+                    ("y_position", y_after),
+                    ("distance_from_origin", x_after.hypot(y_after)),
+                    ("x_velocity", x_velocity),
+                    ("y_velocity", y_velocity),
+                ]);
+                if self.version == Version::V4 {
+                    info.extend([
+                        ("reward_fwd", forward),
+                        ("reward_ctrl", -ctrl_cost),
+                        ("forward_reward", forward),
+                    ]);
+                } else {
+                    info.extend([("reward_forward", forward), ("reward_ctrl", -ctrl_cost)]);
+                }
+            }
+            (Task::HalfCheetah, v) => {
+                let fwd = if v == Version::V4 {
+                    "reward_run"
+                } else {
+                    "reward_forward"
+                };
+                info.extend([
+                    ("x_velocity", x_velocity),
+                    (fwd, forward),
+                    ("reward_ctrl", -ctrl_cost),
+                ]);
+            }
+            (_, Version::V4) => info.push(("x_velocity", x_velocity)),
+            (_, Version::V5) => {
+                info.extend([
+                    (
+                        "z_distance_from_origin",
+                        self.data.qpos()[1] - self.init_qpos[1],
+                    ),
+                    ("x_velocity", x_velocity),
+                    ("reward_forward", forward),
+                    ("reward_ctrl", -ctrl_cost),
+                    ("reward_survive", survive.unwrap_or(0.0)),
+                ]);
+            }
+        }
+        self.info.entries = info;
+        Transition::checked(&self.obs, reward, terminated, &self.info)
+    }
+
+    fn observation(&self) -> &[f64] {
+        &self.obs
+    }
+
+    fn snapshot(&self) -> Snapshot {
+        Snapshot::new(MujocoSnapshot {
+            task: self.task,
+            version: self.version,
+            data: self.data.clone(),
+            rng: self.rng.clone(),
+            seeded: self.seeded,
+            ready: self.ready,
+            obs: self.obs.clone(),
+        })
+    }
+
+    fn restore(&mut self, snapshot: &Snapshot) -> Result<(), EnvError> {
+        let s = snapshot.downcast::<MujocoSnapshot>()?;
+        if (s.task, s.version) != (self.task, self.version) {
+            return Err(EnvError::WrongSnapshot(format!(
+                "{:?} {:?}",
+                s.task, s.version
+            )));
+        }
+        self.data = s.data.clone();
+        self.rng = s.rng.clone();
+        (self.seeded, self.ready) = (s.seeded, s.ready);
+        self.obs.copy_from_slice(&s.obs);
+        Ok(())
+    }
+
+    /// `qpos` followed by `qvel`.
+    fn state(&self) -> Vec<f64> {
+        self.data
+            .qpos()
+            .iter()
+            .chain(self.data.qvel())
+            .copied()
+            .collect()
+    }
+
+    fn set_state(&mut self, state: &[f64]) -> Result<(), EnvError> {
+        let nq = self.init_qpos.len();
+        check_state(state, nq + self.init_qvel.len())?;
+        if !self.ready {
+            self.reset(Some(0))?;
+        }
+        self.write_state(&state[..nq], &state[nq..]);
+        self.observe();
+        Ok(())
+    }
+}
+
+/// A standard normal from NumPy's generator by the polar method (not NumPy's ziggurat:
+/// same distribution, different draws).
+fn normal(rng: &mut NumpyRng) -> f64 {
+    loop {
+        let u = 2.0 * rng.random() - 1.0;
+        let v = 2.0 * rng.random() - 1.0;
+        let s = u * u + v * v;
+        if s > 0.0 && s < 1.0 {
+            return u * (-2.0 * s.ln() / s).sqrt();
+        }
+    }
+}
+
+/// What a MuJoCo snapshot holds: a copy of the whole `mjData` and the RNG.
+struct MujocoSnapshot {
+    task: Task,
+    version: Version,
+    data: MjData<Arc<MjModel>>,
+    rng: NumpyRng,
+    seeded: bool,
+    ready: bool,
+    obs: Vec<f64>,
+}
+
+// SAFETY note: a snapshot is shared read-only (Arc) and cloned into environments; the
+// copy it holds is never mutated after creation.
+#[allow(unsafe_code)]
+unsafe impl Sync for MujocoSnapshot {}
