@@ -31,6 +31,9 @@ pub enum EnvError {
     /// The environment produced a NaN or infinite value.
     #[error("environment produced a non-finite value: {0}")]
     NonFinite(String),
+    /// A known environment this build does not include (a cargo feature is off).
+    #[error("{0}")]
+    Unavailable(String),
     /// The Gymnasium bridge failed (Python error, missing package or feature).
     #[error("gymnasium bridge: {0}")]
     Bridge(String),

@@ -208,8 +208,27 @@ fn edit_distance(a: &str, b: &str) -> usize {
     row[b.len()]
 }
 
+/// Gymnasium's MuJoCo tasks (registered when the `mujoco` feature is on).
+const MUJOCO_IDS: &[&str] = &[
+    "HalfCheetah",
+    "Hopper",
+    "Walker2d",
+    "Swimmer",
+    "Ant",
+    "Humanoid",
+    "Reacher",
+];
+
 /// The spec of `id`, or an error naming the close matches.
 pub fn spec(id: &str) -> Result<&'static EnvSpec, EnvError> {
+    let stem = id.split('-').next().unwrap_or("");
+    if cfg!(not(feature = "mujoco")) && MUJOCO_IDS.contains(&stem) {
+        return Err(EnvError::Unavailable(format!(
+            "{id} is a MuJoCo task and this build has no MuJoCo: run ./setup.sh (it installs \
+             mujoco==3.17.0 into .venv) and build with `--features mujoco`, e.g. \
+             `cargo build --release -p probrl-cli --features mujoco`"
+        )));
+    }
     REGISTRY.iter().find(|s| s.id == id).ok_or_else(|| {
         let lower = id.to_lowercase();
         let stem = lower.split('-').next().unwrap_or("").to_string();
