@@ -21,7 +21,7 @@ import mujoco
 import numpy as np
 
 OUT = pathlib.Path(__file__).resolve().parent.parent / "crates" / "envs" / "tests" / "fixtures" / "mujoco"
-IDS = [f"{task}-v{v}" for task in ["HalfCheetah", "Hopper", "Walker2d", "Swimmer"] for v in (4, 5)]
+IDS = [f"{task}-v{v}" for task in ["HalfCheetah", "Hopper", "Walker2d", "Swimmer", "Reacher"] for v in (4, 5)]
 EPISODES = 5
 MAX_STEPS = 100
 
@@ -38,6 +38,7 @@ def main():
             seed = 500 + e
             env.reset(seed=seed)
             state = [float(x) for x in np.concatenate([env.data.qpos, env.data.qvel])]
+            reset_obs = [float(o) for o in env._get_obs()]
             steps = []
             for _ in range(MAX_STEPS):
                 low, high = env.action_space.low.astype(np.float64), env.action_space.high.astype(np.float64)
@@ -52,7 +53,7 @@ def main():
                 })
                 if terminated:
                     break
-            episodes.append({"seed": seed, "state": state, "steps": steps})
+            episodes.append({"seed": seed, "state": state, "reset_obs": reset_obs, "steps": steps})
         fixture = {"env": env_id, "gymnasium": gym.__version__, "mujoco": mujoco.__version__, "episodes": episodes}
         (OUT / f"{env_id}.json").write_text(json.dumps(fixture, separators=(",", ":")) + "\n")
         print(f"{env_id}: {sum(len(e['steps']) for e in episodes)} transitions")

@@ -112,6 +112,22 @@ static REGISTRY: &[EnvSpec] = &[
     },
     #[cfg(feature = "mujoco")]
     EnvSpec {
+        id: "Reacher-v4",
+        max_episode_steps: Some(50),
+        reward_threshold: Some(-3.75),
+        description: "MuJoCo Reacher, Gymnasium v4 semantics",
+        build: || mujoco_env(crate::mujoco::Task::Reacher, crate::mujoco::Version::V4),
+    },
+    #[cfg(feature = "mujoco")]
+    EnvSpec {
+        id: "Reacher-v5",
+        max_episode_steps: Some(50),
+        reward_threshold: Some(-3.75),
+        description: "MuJoCo Reacher, Gymnasium v5 semantics",
+        build: || mujoco_env(crate::mujoco::Task::Reacher, crate::mujoco::Version::V5),
+    },
+    #[cfg(feature = "mujoco")]
+    EnvSpec {
         id: "HalfCheetah-v4",
         max_episode_steps: Some(1000),
         reward_threshold: Some(4800.0),

@@ -230,5 +230,8 @@ fn bad_input_is_an_error_not_a_clip_or_a_panic() {
 #[test]
 fn mujoco_ids_without_the_feature_say_how_to_install_it() {
     let e = make("HalfCheetah-v5").err().unwrap().to_string();
-    assert!(e.contains("setup.sh") && e.contains("--features mujoco"), "{e}");
+    assert!(
+        e.contains("setup.sh") && e.contains("--features mujoco"),
+        "{e}"
+    );
 }

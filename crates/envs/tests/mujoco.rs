@@ -16,7 +16,7 @@ fn floats(v: &Value) -> Vec<f64> {
         .collect()
 }
 
-const IDS: [&str; 8] = [
+const IDS: [&str; 10] = [
     "HalfCheetah-v4",
     "HalfCheetah-v5",
     "Hopper-v4",
@@ -25,6 +25,8 @@ const IDS: [&str; 8] = [
     "Walker2d-v5",
     "Swimmer-v4",
     "Swimmer-v5",
+    "Reacher-v4",
+    "Reacher-v5",
 ];
 
 #[test]
@@ -38,7 +40,22 @@ fn transitions_match_gymnasium_on_the_same_engine() {
         let mut env = make_unwrapped(id).unwrap();
         let (mut worst_100, mut transitions) = (0.0f64, 0);
         for episode in fx["episodes"].as_array().unwrap() {
-            env.reset(Some(episode["seed"].as_u64().unwrap())).unwrap();
+            let seed = episode["seed"].as_u64().unwrap();
+            env.reset(Some(seed)).unwrap();
+            // Uniform reset noise is drawn as Gymnasium draws it: the same state for the
+            // same seed. (HalfCheetah's normal velocity noise is not NumPy's ziggurat.)
+            if !id.starts_with("HalfCheetah") {
+                assert_eq!(
+                    env.state(),
+                    floats(&episode["state"]),
+                    "{id}: reset(seed={seed})"
+                );
+                assert_eq!(
+                    env.observation(),
+                    floats(&episode["reset_obs"]).as_slice(),
+                    "{id}: reset obs"
+                );
+            }
             env.set_state(&floats(&episode["state"])).unwrap();
             for s in episode["steps"].as_array().unwrap() {
                 let t = env.step(Action::Continuous(&floats(&s["action"]))).unwrap();

@@ -42,6 +42,8 @@ pub enum Task {
     Walker2d,
     /// Swimmer: swim forward; never terminates.
     Swimmer,
+    /// Reacher: bring the fingertip to a random target; never terminates.
+    Reacher,
 }
 
 /// Gymnasium's `is_healthy`: open intervals for the torso height qpos[1], its angle
@@ -112,6 +114,16 @@ fn params(task: Task, version: Version) -> Params {
             }),
             normal_velocity_noise: false,
         },
+        Task::Reacher => Params {
+            xml: "reacher.xml",
+            frame_skip: 2,
+            ctrl_cost_weight: 1.0,
+            reset_noise_scale: 0.1,
+            skipped_qpos: 0,
+            clip_velocity: false,
+            healthy: None,
+            normal_velocity_noise: false,
+        },
         Task::Swimmer => Params {
             xml: "swimmer.xml",
             frame_skip: 4,
@@ -155,6 +167,8 @@ pub struct Locomotion {
     data: MjData<Arc<MjModel>>,
     init_qpos: Vec<f64>,
     init_qvel: Vec<f64>,
+    /// Reacher's fingertip and target bodies.
+    reacher_bodies: Option<(usize, usize)>,
     rng: NumpyRng,
     seeded: bool,
     ready: bool,
@@ -182,8 +196,26 @@ impl Locomotion {
         let ctrl_range = model.actuator_ctrlrange();
         let low: Vec<f64> = (0..nu).map(|i| ctrl_range[i][0] as f32 as f64).collect();
         let high: Vec<f64> = (0..nu).map(|i| ctrl_range[i][1] as f32 as f64).collect();
-        let obs_dim = nq + nv - params.skipped_qpos;
+        let obs_dim = match (task, version) {
+            // v4 keeps the third (always 0) coordinate of fingertip − target.
+            (Task::Reacher, Version::V4) => 11,
+            (Task::Reacher, Version::V5) => 10,
+            (_, _) => nq + nv - params.skipped_qpos,
+        };
+        let reacher_bodies = if task == Task::Reacher {
+            let body = |name: &str| {
+                model
+                    .name_to_id(MjtObjBase::mjOBJ_BODY, name)
+                    .ok_or_else(|| {
+                        EnvError::Bridge(format!("{}: no body `{name}`", path.display()))
+                    })
+            };
+            Some((body("fingertip")?, body("target")?))
+        } else {
+            None
+        };
         Ok(Self {
+            reacher_bodies,
             task,
             version,
             init_qpos: data.qpos().to_vec(),
@@ -213,7 +245,35 @@ impl Locomotion {
         self.model.opt().timestep * self.params.frame_skip as f64
     }
 
+    /// Reacher: fingertip − target (body frame positions).
+    fn fingertip_to_target(&self) -> [f64; 3] {
+        let (f, t) = self.reacher_bodies.expect("Reacher's bodies");
+        let x = self.data.xpos();
+        [x[f][0] - x[t][0], x[f][1] - x[t][1], x[f][2] - x[t][2]]
+    }
+
     fn observe(&mut self) {
+        if self.task == Task::Reacher {
+            let qpos = self.data.qpos();
+            let qvel = self.data.qvel();
+            let d = self.fingertip_to_target();
+            let obs = [
+                qpos[0].cos(),
+                qpos[1].cos(),
+                qpos[0].sin(),
+                qpos[1].sin(),
+                qpos[2],
+                qpos[3],
+                qvel[0],
+                qvel[1],
+                d[0],
+                d[1],
+                d[2],
+            ];
+            let n = self.obs.len();
+            self.obs.copy_from_slice(&obs[..n]);
+            return;
+        }
         let skip = self.params.skipped_qpos;
         let qpos = self.data.qpos();
         let qvel = self.data.qvel();
@@ -298,11 +358,34 @@ impl Env for Locomotion {
         reseed(&mut self.rng, &mut self.seeded, seed);
         self.data.reset();
         let noise = self.params.reset_noise_scale;
-        let qpos: Vec<f64> = self
+        let mut qpos: Vec<f64> = self
             .init_qpos
             .iter()
-            .map(|q| q + self.rng.uniform(-noise, noise))
+            .map(|q| self.rng.uniform(-noise, noise) + q)
             .collect();
+        if self.task == Task::Reacher {
+            // The goal: uniform in the square until inside the disc of radius 0.2.
+            let goal = loop {
+                let g = [self.rng.uniform(-0.2, 0.2), self.rng.uniform(-0.2, 0.2)];
+                if (g[0] * g[0] + g[1] * g[1]).sqrt() < 0.2 {
+                    break g;
+                }
+            };
+            let n = qpos.len();
+            qpos[n - 2..].copy_from_slice(&goal);
+            let mut qvel: Vec<f64> = self
+                .init_qvel
+                .iter()
+                .map(|v| v + self.rng.uniform(-0.005, 0.005))
+                .collect();
+            let n = qvel.len();
+            qvel[n - 2..].fill(0.0);
+            self.write_state(&qpos, &qvel);
+            self.observe();
+            self.ready = true;
+            self.info.entries.clear();
+            return Ok((&self.obs, &self.info));
+        }
         let qvel: Vec<f64> = if self.params.normal_velocity_noise {
             self.init_qvel
                 .iter()
@@ -331,6 +414,9 @@ impl Env for Locomotion {
         };
         let action32: Vec<f32> = values.iter().map(|&a| a as f32).collect();
         let xy_before = [self.data.qpos()[0], self.data.qpos()[1]];
+        // Reacher-v4 scores the distance before the step, v5 after it.
+        let reacher_before = (self.task == Task::Reacher && self.version == Version::V4)
+            .then(|| self.fingertip_to_target());
         for (c, &a) in self.data.ctrl_mut().iter_mut().zip(&action32) {
             *c = a as f64;
         }
@@ -343,6 +429,14 @@ impl Env for Locomotion {
         let x_velocity = (x_after - xy_before[0]) / dt;
         self.observe();
         let squares: Vec<f32> = action32.iter().map(|a| a * a).collect();
+        if self.task == Task::Reacher {
+            let d = reacher_before.unwrap_or_else(|| self.fingertip_to_target());
+            let reward_dist = -((d[0] * d[0] + d[1] * d[1]) + d[2] * d[2]).sqrt();
+            // −np.square(a).sum() · 1 stays float32.
+            let reward_ctrl = (-numpy_sum_f32(&squares)) as f64;
+            self.info.entries = vec![("reward_dist", reward_dist), ("reward_ctrl", reward_ctrl)];
+            return Transition::checked(&self.obs, reward_dist + reward_ctrl, false, &self.info);
+        }
         let ctrl_cost = (self.params.ctrl_cost_weight * numpy_sum_f32(&squares)) as f64;
         let forward = x_velocity;
         let healthy = self.is_healthy();
