@@ -21,7 +21,7 @@ import mujoco
 import numpy as np
 
 OUT = pathlib.Path(__file__).resolve().parent.parent / "crates" / "envs" / "tests" / "fixtures" / "mujoco"
-IDS = [f"{task}-v{v}" for task in ["HalfCheetah", "Hopper", "Walker2d", "Swimmer", "Reacher"] for v in (4, 5)]
+IDS = [f"{task}-v{v}" for task in ["HalfCheetah", "Hopper", "Walker2d", "Swimmer", "Reacher", "Ant"] for v in (4, 5)]
 EPISODES = 5
 MAX_STEPS = 100
 

@@ -112,6 +112,22 @@ static REGISTRY: &[EnvSpec] = &[
     },
     #[cfg(feature = "mujoco")]
     EnvSpec {
+        id: "Ant-v4",
+        max_episode_steps: Some(1000),
+        reward_threshold: Some(6000.0),
+        description: "MuJoCo Ant, Gymnasium v4 semantics",
+        build: || mujoco_env(crate::mujoco::Task::Ant, crate::mujoco::Version::V4),
+    },
+    #[cfg(feature = "mujoco")]
+    EnvSpec {
+        id: "Ant-v5",
+        max_episode_steps: Some(1000),
+        reward_threshold: Some(6000.0),
+        description: "MuJoCo Ant, Gymnasium v5 semantics (contact forces observed)",
+        build: || mujoco_env(crate::mujoco::Task::Ant, crate::mujoco::Version::V5),
+    },
+    #[cfg(feature = "mujoco")]
+    EnvSpec {
         id: "Reacher-v4",
         max_episode_steps: Some(50),
         reward_threshold: Some(-3.75),

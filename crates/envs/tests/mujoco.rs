@@ -16,7 +16,7 @@ fn floats(v: &Value) -> Vec<f64> {
         .collect()
 }
 
-const IDS: [&str; 10] = [
+const IDS: [&str; 12] = [
     "HalfCheetah-v4",
     "HalfCheetah-v5",
     "Hopper-v4",
@@ -27,6 +27,8 @@ const IDS: [&str; 10] = [
     "Swimmer-v5",
     "Reacher-v4",
     "Reacher-v5",
+    "Ant-v4",
+    "Ant-v5",
 ];
 
 #[test]
@@ -43,8 +45,8 @@ fn transitions_match_gymnasium_on_the_same_engine() {
             let seed = episode["seed"].as_u64().unwrap();
             env.reset(Some(seed)).unwrap();
             // Uniform reset noise is drawn as Gymnasium draws it: the same state for the
-            // same seed. (HalfCheetah's normal velocity noise is not NumPy's ziggurat.)
-            if !id.starts_with("HalfCheetah") {
+            // same seed. (HalfCheetah's and Ant's normal velocity noise is not NumPy's ziggurat.)
+            if !id.starts_with("HalfCheetah") && !id.starts_with("Ant") {
                 assert_eq!(
                     env.state(),
                     floats(&episode["state"]),

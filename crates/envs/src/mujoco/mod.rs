@@ -44,6 +44,8 @@ pub enum Task {
     Swimmer,
     /// Reacher: bring the fingertip to a random target; never terminates.
     Reacher,
+    /// Ant: a quadruped walking forward while healthy (v5 observes contact forces).
+    Ant,
 }
 
 /// Gymnasium's `is_healthy`: open intervals for the torso height qpos[1], its angle
@@ -114,6 +116,16 @@ fn params(task: Task, version: Version) -> Params {
             }),
             normal_velocity_noise: false,
         },
+        Task::Ant => Params {
+            xml: "ant.xml",
+            frame_skip: 5,
+            ctrl_cost_weight: 0.5,
+            reset_noise_scale: 0.1,
+            skipped_qpos: 2,
+            clip_velocity: false,
+            healthy: None,
+            normal_velocity_noise: true,
+        },
         Task::Reacher => Params {
             xml: "reacher.xml",
             frame_skip: 2,
@@ -169,6 +181,8 @@ pub struct Locomotion {
     init_qvel: Vec<f64>,
     /// Reacher's fingertip and target bodies.
     reacher_bodies: Option<(usize, usize)>,
+    /// Ant's torso body.
+    torso: Option<usize>,
     rng: NumpyRng,
     seeded: bool,
     ready: bool,
@@ -200,7 +214,14 @@ impl Locomotion {
             // v4 keeps the third (always 0) coordinate of fingertip − target.
             (Task::Reacher, Version::V4) => 11,
             (Task::Reacher, Version::V5) => 10,
+            // v5 adds the clipped external forces on every body but the world.
+            (Task::Ant, Version::V5) => nq + nv - 2 + (model.ffi().nbody as usize - 1) * 6,
             (_, _) => nq + nv - params.skipped_qpos,
+        };
+        let torso = if task == Task::Ant {
+            model.name_to_id(MjtObjBase::mjOBJ_BODY, "torso")
+        } else {
+            None
         };
         let reacher_bodies = if task == Task::Reacher {
             let body = |name: &str| {
@@ -216,6 +237,7 @@ impl Locomotion {
         };
         Ok(Self {
             reacher_bodies,
+            torso,
             task,
             version,
             init_qpos: data.qpos().to_vec(),
@@ -286,6 +308,16 @@ impl Locomotion {
                 v
             };
         }
+        if self.task == Task::Ant && self.version == Version::V5 {
+            let start = n + qvel.len();
+            let forces = self.data.cfrc_ext();
+            for (o, f) in self.obs[start..]
+                .iter_mut()
+                .zip(forces[1..].iter().flatten())
+            {
+                *o = f.clamp(-1.0, 1.0);
+            }
+        }
     }
 
     /// Gymnasium's `set_state`: qpos, qvel, then `mj_forward`.
@@ -293,6 +325,71 @@ impl Locomotion {
         self.data.qpos_mut().copy_from_slice(qpos);
         self.data.qvel_mut().copy_from_slice(qvel);
         self.data.forward();
+    }
+
+    /// Ant's reward, termination and info after the step (Gymnasium's ant_v4/ant_v5).
+    fn ant_transition(
+        &mut self,
+        torso: usize,
+        before: Option<[f64; 2]>,
+        ctrl_cost: f64,
+    ) -> Result<Transition<'_>, EnvError> {
+        let before = before.expect("Ant has a torso");
+        let after = [self.data.xpos()[torso][0], self.data.xpos()[torso][1]];
+        let dt = self.dt();
+        let (x_velocity, y_velocity) = ((after[0] - before[0]) / dt, (after[1] - before[1]) / dt);
+        let state: Vec<f64> = self
+            .data
+            .qpos()
+            .iter()
+            .chain(self.data.qvel())
+            .copied()
+            .collect();
+        let healthy = state.iter().all(|v| v.is_finite()) && (0.2..=1.0).contains(&state[2]);
+        let forward = x_velocity;
+        let (qx, qy) = (self.data.qpos()[0], self.data.qpos()[1]);
+        match self.version {
+            Version::V4 => {
+                let survive = 1.0;
+                let reward = (forward + survive) - ctrl_cost;
+                self.info.entries = vec![
+                    ("reward_forward", forward),
+                    ("reward_ctrl", -ctrl_cost),
+                    ("reward_survive", survive),
+                    ("x_position", after[0]),
+                    ("y_position", after[1]),
+                    ("distance_from_origin", after[0].hypot(after[1])),
+                    ("x_velocity", x_velocity),
+                    ("y_velocity", y_velocity),
+                    ("forward_reward", forward),
+                ];
+                Transition::checked(&self.obs, reward, !healthy, &self.info)
+            }
+            Version::V5 => {
+                let survive = f64::from(healthy);
+                let squares: Vec<f64> = self
+                    .data
+                    .cfrc_ext()
+                    .iter()
+                    .flatten()
+                    .map(|f| f.clamp(-1.0, 1.0).powi(2))
+                    .collect();
+                let contact_cost = 5e-4 * numpy_sum_f64(&squares);
+                let reward = (forward + survive) - (ctrl_cost + contact_cost);
+                self.info.entries = vec![
+                    ("x_position", qx),
+                    ("y_position", qy),
+                    ("distance_from_origin", qx.hypot(qy)),
+                    ("x_velocity", x_velocity),
+                    ("y_velocity", y_velocity),
+                    ("reward_forward", forward),
+                    ("reward_ctrl", -ctrl_cost),
+                    ("reward_contact", -contact_cost),
+                    ("reward_survive", survive),
+                ];
+                Transition::checked(&self.obs, reward, !healthy, &self.info)
+            }
+        }
     }
 
     fn is_healthy(&self) -> bool {
@@ -314,6 +411,38 @@ impl Locomotion {
         });
         state_ok && z_lo < z && z < z_hi && a_lo < angle && angle < a_hi
     }
+}
+
+/// NumPy's pairwise `np.sum` of float64 values (8 accumulators, blocks of 128).
+fn numpy_sum_f64(values: &[f64]) -> f64 {
+    fn pairwise(v: &[f64]) -> f64 {
+        if v.len() < 8 {
+            let mut s = 0.0;
+            for &x in v {
+                s += x;
+            }
+            s
+        } else if v.len() <= 128 {
+            let mut r = [0.0f64; 8];
+            r.copy_from_slice(&v[..8]);
+            let mut i = 8;
+            while i + 8 <= v.len() {
+                for (k, rk) in r.iter_mut().enumerate() {
+                    *rk += v[i + k];
+                }
+                i += 8;
+            }
+            let mut s = ((r[0] + r[1]) + (r[2] + r[3])) + ((r[4] + r[5]) + (r[6] + r[7]));
+            for &x in &v[i..] {
+                s += x;
+            }
+            s
+        } else {
+            let half = (v.len() / 2) / 8 * 8;
+            pairwise(&v[..half]) + pairwise(&v[half..])
+        }
+    }
+    pairwise(values)
 }
 
 /// NumPy's `np.sum` of float32 values (pairwise with 8 accumulators from 8 values on).
@@ -415,6 +544,9 @@ impl Env for Locomotion {
         let action32: Vec<f32> = values.iter().map(|&a| a as f32).collect();
         let xy_before = [self.data.qpos()[0], self.data.qpos()[1]];
         // Reacher-v4 scores the distance before the step, v5 after it.
+        let ant_before = self
+            .torso
+            .map(|b| [self.data.xpos()[b][0], self.data.xpos()[b][1]]);
         let reacher_before = (self.task == Task::Reacher && self.version == Version::V4)
             .then(|| self.fingertip_to_target());
         for (c, &a) in self.data.ctrl_mut().iter_mut().zip(&action32) {
@@ -438,6 +570,9 @@ impl Env for Locomotion {
             return Transition::checked(&self.obs, reward_dist + reward_ctrl, false, &self.info);
         }
         let ctrl_cost = (self.params.ctrl_cost_weight * numpy_sum_f32(&squares)) as f64;
+        if let (Task::Ant, Some(torso)) = (self.task, self.torso) {
+            return self.ant_transition(torso, ant_before, ctrl_cost);
+        }
         let forward = x_velocity;
         let healthy = self.is_healthy();
         let (reward, terminated, survive) = match self.params.healthy {
