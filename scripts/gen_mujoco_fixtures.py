@@ -21,7 +21,7 @@ import mujoco
 import numpy as np
 
 OUT = pathlib.Path(__file__).resolve().parent.parent / "crates" / "envs" / "tests" / "fixtures" / "mujoco"
-IDS = [f"{task}-v{v}" for task in ["HalfCheetah", "Hopper", "Walker2d", "Swimmer", "Reacher", "Ant"] for v in (4, 5)]
+IDS = [f"{task}-v{v}" for task in ["HalfCheetah", "Hopper", "Walker2d", "Swimmer", "Reacher", "Ant", "Humanoid"] for v in (4, 5)]
 EPISODES = 5
 MAX_STEPS = 100
 
@@ -49,7 +49,8 @@ def main():
                     "obs": [float(o) for o in obs],
                     "reward": float(reward),
                     "terminated": bool(terminated),
-                    "info": {k: float(v) for k, v in info.items()},
+                    # Scalars only (Humanoid-v5 also reports tendon arrays).
+                    "info": {k: float(v) for k, v in info.items() if np.ndim(v) == 0},
                 })
                 if terminated:
                     break

@@ -128,6 +128,22 @@ static REGISTRY: &[EnvSpec] = &[
     },
     #[cfg(feature = "mujoco")]
     EnvSpec {
+        id: "Humanoid-v4",
+        max_episode_steps: Some(1000),
+        reward_threshold: None,
+        description: "MuJoCo Humanoid, Gymnasium v4 semantics",
+        build: || mujoco_env(crate::mujoco::Task::Humanoid, crate::mujoco::Version::V4),
+    },
+    #[cfg(feature = "mujoco")]
+    EnvSpec {
+        id: "Humanoid-v5",
+        max_episode_steps: Some(1000),
+        reward_threshold: None,
+        description: "MuJoCo Humanoid, Gymnasium v5 semantics",
+        build: || mujoco_env(crate::mujoco::Task::Humanoid, crate::mujoco::Version::V5),
+    },
+    #[cfg(feature = "mujoco")]
+    EnvSpec {
         id: "Reacher-v4",
         max_episode_steps: Some(50),
         reward_threshold: Some(-3.75),

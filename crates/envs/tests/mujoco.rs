@@ -16,7 +16,7 @@ fn floats(v: &Value) -> Vec<f64> {
         .collect()
 }
 
-const IDS: [&str; 12] = [
+const IDS: [&str; 14] = [
     "HalfCheetah-v4",
     "HalfCheetah-v5",
     "Hopper-v4",
@@ -29,6 +29,8 @@ const IDS: [&str; 12] = [
     "Reacher-v5",
     "Ant-v4",
     "Ant-v5",
+    "Humanoid-v4",
+    "Humanoid-v5",
 ];
 
 #[test]

@@ -46,6 +46,8 @@ pub enum Task {
     Reacher,
     /// Ant: a quadruped walking forward while healthy (v5 observes contact forces).
     Ant,
+    /// Humanoid: a biped walking forward while its torso stays between 1 and 2 m.
+    Humanoid,
 }
 
 /// Gymnasium's `is_healthy`: open intervals for the torso height qpos[1], its angle
@@ -125,6 +127,16 @@ fn params(task: Task, version: Version) -> Params {
             clip_velocity: false,
             healthy: None,
             normal_velocity_noise: true,
+        },
+        Task::Humanoid => Params {
+            xml: "humanoid.xml",
+            frame_skip: 5,
+            ctrl_cost_weight: 0.1,
+            reset_noise_scale: 1e-2,
+            skipped_qpos: 2,
+            clip_velocity: false,
+            healthy: None,
+            normal_velocity_noise: false,
         },
         Task::Reacher => Params {
             xml: "reacher.xml",
@@ -216,6 +228,12 @@ impl Locomotion {
             (Task::Reacher, Version::V5) => 10,
             // v5 adds the clipped external forces on every body but the world.
             (Task::Ant, Version::V5) => nq + nv - 2 + (model.ffi().nbody as usize - 1) * 6,
+            // cinert (10), cvel (6) and cfrc_ext (6) per body, qfrc_actuator; v5 drops the
+            // world body and the free joint's six actuator forces.
+            (Task::Humanoid, Version::V4) => nq + nv - 2 + model.ffi().nbody as usize * 22 + nv,
+            (Task::Humanoid, Version::V5) => {
+                nq + nv - 2 + (model.ffi().nbody as usize - 1) * 22 + nv - 6
+            }
             (_, _) => nq + nv - params.skipped_qpos,
         };
         let torso = if task == Task::Ant {
@@ -308,6 +326,22 @@ impl Locomotion {
                 v
             };
         }
+        if self.task == Task::Humanoid {
+            let (body0, actuator0) = match self.version {
+                Version::V4 => (0, 0),
+                Version::V5 => (1, 6),
+            };
+            let extras: Vec<f64> = self.data.cinert()[body0..]
+                .iter()
+                .flatten()
+                .chain(self.data.cvel()[body0..].iter().flatten())
+                .chain(&self.data.qfrc_actuator()[actuator0..])
+                .chain(self.data.cfrc_ext()[body0..].iter().flatten())
+                .copied()
+                .collect();
+            let start = n + qvel.len();
+            self.obs[start..].copy_from_slice(&extras);
+        }
         if self.task == Task::Ant && self.version == Version::V5 {
             let start = n + qvel.len();
             let forces = self.data.cfrc_ext();
@@ -386,6 +420,76 @@ impl Locomotion {
                     ("reward_ctrl", -ctrl_cost),
                     ("reward_contact", -contact_cost),
                     ("reward_survive", survive),
+                ];
+                Transition::checked(&self.obs, reward, !healthy, &self.info)
+            }
+        }
+    }
+
+    /// The mass-weighted mean of the bodies' centres of mass, x and y.
+    fn mass_center(&self) -> [f64; 2] {
+        let mass = self.model.body_mass();
+        let xipos = self.data.xipos();
+        let mut num = [0.0f64; 2];
+        for (m, p) in mass.iter().zip(xipos) {
+            num[0] += m * p[0];
+            num[1] += m * p[1];
+        }
+        let total = numpy_sum_f64(mass);
+        [num[0] / total, num[1] / total]
+    }
+
+    /// Humanoid's reward, termination and info (Gymnasium's humanoid_v4/v5); the
+    /// control cost is on `data.ctrl` in float64, as Gymnasium computes it. v5's
+    /// tendon arrays are left out of `info` (it holds scalars).
+    fn humanoid_transition(&mut self, before: [f64; 2]) -> Result<Transition<'_>, EnvError> {
+        let after = self.mass_center();
+        let dt = self.dt();
+        let (x_velocity, y_velocity) = ((after[0] - before[0]) / dt, (after[1] - before[1]) / dt);
+        let squares: Vec<f64> = self.data.ctrl().iter().map(|c| c * c).collect();
+        let ctrl_cost = 0.1 * numpy_sum_f64(&squares);
+        let forward = 1.25 * x_velocity;
+        let z = self.data.qpos()[2];
+        let healthy = 1.0 < z && z < 2.0;
+        let (qx, qy) = (self.data.qpos()[0], self.data.qpos()[1]);
+        match self.version {
+            Version::V4 => {
+                let survive = 5.0;
+                let reward = (forward + survive) - ctrl_cost;
+                self.info.entries = vec![
+                    ("reward_linvel", forward),
+                    ("reward_quadctrl", -ctrl_cost),
+                    ("reward_alive", survive),
+                    ("x_position", after[0]),
+                    ("y_position", after[1]),
+                    ("distance_from_origin", after[0].hypot(after[1])),
+                    ("x_velocity", x_velocity),
+                    ("y_velocity", y_velocity),
+                    ("forward_reward", forward),
+                ];
+                Transition::checked(&self.obs, reward, !healthy, &self.info)
+            }
+            Version::V5 => {
+                let survive = 5.0 * f64::from(healthy);
+                let forces: Vec<f64> = self
+                    .data
+                    .cfrc_ext()
+                    .iter()
+                    .flatten()
+                    .map(|f| f * f)
+                    .collect();
+                let contact_cost = (5e-7 * numpy_sum_f64(&forces)).min(10.0);
+                let reward = (forward + survive) - (ctrl_cost + contact_cost);
+                self.info.entries = vec![
+                    ("x_position", qx),
+                    ("y_position", qy),
+                    ("distance_from_origin", qx.hypot(qy)),
+                    ("x_velocity", x_velocity),
+                    ("y_velocity", y_velocity),
+                    ("reward_survive", survive),
+                    ("reward_forward", forward),
+                    ("reward_ctrl", -ctrl_cost),
+                    ("reward_contact", -contact_cost),
                 ];
                 Transition::checked(&self.obs, reward, !healthy, &self.info)
             }
@@ -547,6 +651,7 @@ impl Env for Locomotion {
         let ant_before = self
             .torso
             .map(|b| [self.data.xpos()[b][0], self.data.xpos()[b][1]]);
+        let humanoid_before = (self.task == Task::Humanoid).then(|| self.mass_center());
         let reacher_before = (self.task == Task::Reacher && self.version == Version::V4)
             .then(|| self.fingertip_to_target());
         for (c, &a) in self.data.ctrl_mut().iter_mut().zip(&action32) {
@@ -572,6 +677,9 @@ impl Env for Locomotion {
         let ctrl_cost = (self.params.ctrl_cost_weight * numpy_sum_f32(&squares)) as f64;
         if let (Task::Ant, Some(torso)) = (self.task, self.torso) {
             return self.ant_transition(torso, ant_before, ctrl_cost);
+        }
+        if let Some(before) = humanoid_before {
+            return self.humanoid_transition(before);
         }
         let forward = x_velocity;
         let healthy = self.is_healthy();
