@@ -70,38 +70,71 @@ pub fn gae(
     (advantages, targets)
 }
 
+/// Normalised GAE advantages and the value targets of whole episodes (`obs` holds
+/// their observations in order), from the critic's current values, bootstrapping
+/// truncated episodes from their final observations.
+pub fn normalised_gae(
+    critic: &mut Learner,
+    episodes: &[Episode],
+    obs: &[f64],
+    gamma: f64,
+    lambda: f64,
+) -> (Vec<f64>, Vec<f64>) {
+    let n: usize = episodes.iter().map(Episode::len).sum();
+    let obs_dim = obs.len() / n;
+    let values: Vec<f64> = critic.forward(obs, n).iter().map(|&v| v as f64).collect();
+    let finals: Vec<f64> = episodes
+        .iter()
+        .flat_map(|e| e.final_obs.iter().copied())
+        .collect();
+    let bootstrap: Vec<f64> = critic
+        .forward(&finals, finals.len() / obs_dim)
+        .iter()
+        .map(|&v| v as f64)
+        .collect();
+    let (mut advantages, targets) = gae(episodes, &values, &bootstrap, gamma, lambda);
+    normalise(&mut advantages);
+    (advantages, targets)
+}
+
+/// One critic step on c·mean((V(s) − target)²); returns the mean squared error.
+pub fn critic_step(
+    critic: &mut Learner,
+    obs: &[f64],
+    targets: &[f64],
+    coef: f64,
+) -> Result<f64, TrainError> {
+    let n = targets.len();
+    let v = critic.forward(obs, n);
+    let d_values: Vec<f32> = v
+        .iter()
+        .zip(targets)
+        .map(|(&v, &r)| (coef * 2.0 * (v as f64 - r) / n as f64) as f32)
+        .collect();
+    let mse = v
+        .iter()
+        .zip(targets)
+        .map(|(&v, &r)| (v as f64 - r).powi(2))
+        .sum::<f64>()
+        / n as f64;
+    let gradient = critic.gradient(&d_values)?;
+    critic.apply(gradient);
+    Ok(mse)
+}
+
 const SCALARS: &[&str] = &["losses/policy_loss", "losses/value_loss"];
 
 impl Agent for A2c {
     fn update(&mut self, ctx: &UpdateContext<'_>) -> Result<UpdateReport, TrainError> {
         let batch = Batch::collect(ctx, &self.policy.net, self.config.batch_steps)?;
         let n = batch.steps();
-        let obs_dim = batch.obs.len() / n;
-        let values: Vec<f64> = self
-            .critic
-            .forward(&batch.obs, n)
-            .iter()
-            .map(|&v| v as f64)
-            .collect();
-        let finals: Vec<f64> = batch
-            .episodes
-            .iter()
-            .flat_map(|e| e.final_obs.iter().copied())
-            .collect();
-        let bootstrap: Vec<f64> = self
-            .critic
-            .forward(&finals, finals.len() / obs_dim)
-            .iter()
-            .map(|&v| v as f64)
-            .collect();
-        let (mut advantages, targets) = gae(
+        let (advantages, targets) = normalised_gae(
+            &mut self.critic,
             &batch.episodes,
-            &values,
-            &bootstrap,
+            &batch.obs,
             self.config.gamma,
             self.config.gae_lambda,
         );
-        normalise(&mut advantages);
         let (mut first_gradient, mut policy_loss, mut value_loss, mut entropy) =
             (None, 0.0, 0.0, 0.0);
         for iteration in 0..self.config.update_iterations {
@@ -123,21 +156,8 @@ impl Agent for A2c {
                 first_gradient = Some(gradient.clone());
             }
             self.policy.apply(gradient);
-            let v = self.critic.forward(&batch.obs, n);
             let c = self.config.value_coef;
-            let d_values: Vec<f32> = v
-                .iter()
-                .zip(&targets)
-                .map(|(&v, &r)| (c * 2.0 * (v as f64 - r) / n as f64) as f32)
-                .collect();
-            let mse = v
-                .iter()
-                .zip(&targets)
-                .map(|(&v, &r)| (v as f64 - r).powi(2))
-                .sum::<f64>()
-                / n as f64;
-            let gradient = self.critic.gradient(&d_values)?;
-            self.critic.apply(gradient);
+            let mse = critic_step(&mut self.critic, &batch.obs, &targets, c)?;
             if iteration == 0 {
                 (policy_loss, value_loss, entropy) = (loss, c * mse, h);
             }

@@ -11,9 +11,8 @@ use probrl_envs::{Action, Env, Space};
 use probrl_estimators::Rng;
 use probrl_nn::{DenseMlp, FlatOptimizer, FlatOptimizerKind};
 
-use crate::a2c::gae;
+use crate::a2c::{critic_step, normalised_gae};
 use crate::checkpoint::Checkpoint;
-use crate::collect::normalise;
 use crate::config::Config;
 use crate::episode::{EnvMaker, Episode, Stream, env_seed, rng_for};
 use crate::error::TrainError;
@@ -132,31 +131,13 @@ impl Agent for A2cGaussian {
             .iter()
             .flat_map(|e| e.continuous_actions.iter().copied())
             .collect();
-        let obs_dim = obs.len() / n;
-        let values: Vec<f64> = self
-            .critic
-            .forward(&obs, n)
-            .iter()
-            .map(|&v| v as f64)
-            .collect();
-        let finals: Vec<f64> = episodes
-            .iter()
-            .flat_map(|e| e.final_obs.iter().copied())
-            .collect();
-        let bootstrap: Vec<f64> = self
-            .critic
-            .forward(&finals, finals.len() / obs_dim)
-            .iter()
-            .map(|&v| v as f64)
-            .collect();
-        let (mut advantages, targets) = gae(
+        let (advantages, targets) = normalised_gae(
+            &mut self.critic,
             &episodes,
-            &values,
-            &bootstrap,
+            &obs,
             self.config.gamma,
             self.config.gae_lambda,
         );
-        normalise(&mut advantages);
         let inv_n = 1.0 / n as f64;
         let (mut first_gradient, mut policy_loss, mut value_loss) = (None, 0.0, 0.0);
         for iteration in 0..self.config.update_iterations {
@@ -194,21 +175,8 @@ impl Agent for A2cGaussian {
             self.policy.apply(gradient);
             self.log_std_optimizer
                 .step(&mut self.log_std, &mut std_gradient);
-            let v = self.critic.forward(&obs, n);
             let c = self.config.value_coef;
-            let d_values: Vec<f32> = v
-                .iter()
-                .zip(&targets)
-                .map(|(&v, &r)| (c * 2.0 * (v as f64 - r) * inv_n) as f32)
-                .collect();
-            let mse = v
-                .iter()
-                .zip(&targets)
-                .map(|(&v, &r)| (v as f64 - r).powi(2))
-                .sum::<f64>()
-                * inv_n;
-            let gradient = self.critic.gradient(&d_values)?;
-            self.critic.apply(gradient);
+            let mse = critic_step(&mut self.critic, &obs, &targets, c)?;
             if iteration == 0 {
                 (policy_loss, value_loss) = (loss, c * mse);
             }

@@ -3,6 +3,7 @@
 
 use probrl_nn::DenseMlp;
 
+use crate::a2c::critic_step;
 use crate::checkpoint::Checkpoint;
 use crate::collect::Batch;
 use crate::config::Config;
@@ -66,19 +67,7 @@ impl Agent for Reinforce {
                     .iter()
                     .map(|&x| x as f64)
                     .collect();
-                let mse = v
-                    .iter()
-                    .zip(&returns)
-                    .map(|(v, g)| (v - g).powi(2))
-                    .sum::<f64>()
-                    / n as f64;
-                let d: Vec<f32> = v
-                    .iter()
-                    .zip(&returns)
-                    .map(|(v, g)| (2.0 * (v - g) / n as f64) as f32)
-                    .collect();
-                let gradient = critic.gradient(&d)?;
-                critic.apply(gradient);
+                let mse = critic_step(critic, &batch.obs, &returns, 1.0)?;
                 (returns.iter().zip(&v).map(|(g, v)| g - v).collect(), mse)
             }
         };
