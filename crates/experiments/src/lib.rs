@@ -9,6 +9,7 @@ pub mod bench;
 pub mod estimator;
 pub mod fig23;
 pub mod grad;
+pub mod mnist;
 pub mod plot;
 pub mod toy;
 
