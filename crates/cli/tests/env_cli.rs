@@ -198,3 +198,30 @@ fn bad_env_input_is_a_clear_error() {
         );
     }
 }
+
+#[cfg(feature = "mujoco")]
+#[test]
+fn replay_of_a_mujoco_state_matches_gymnasium() {
+    let path = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../envs/tests/fixtures/mujoco/Hopper-v5.json"
+    );
+    let fx: Value = serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
+    let episode = &fx["episodes"][0];
+    let steps = episode["steps"].as_array().unwrap();
+    let actions: Vec<Value> = steps.iter().take(20).map(|s| s["action"].clone()).collect();
+    let request = json!({ "env": "Hopper-v5", "state": episode["state"], "actions": actions });
+    let out = probrl(&["env", "replay"], Some(&request.to_string()));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let ours = last_json(&out)["steps"].as_array().unwrap().clone();
+    assert_eq!(ours.len(), actions.len().min(steps.len()));
+    for (o, s) in ours.iter().zip(steps) {
+        assert_eq!(o["obs"], s["obs"]);
+        assert_eq!(o["reward"], s["reward"]);
+        assert_eq!(o["terminated"], s["terminated"]);
+    }
+}
