@@ -1,5 +1,5 @@
 //! MuJoCo locomotion tasks (Gymnasium's `mujoco` family, v4 and v5) on MuJoCo 3.17.0
-//! through `mujoco-rs`. So far: HalfCheetah, Hopper, Walker2d and Swimmer.
+//! through `mujoco-rs`: HalfCheetah, Hopper, Walker2d, Ant, Humanoid, Reacher, Swimmer.
 //!
 //! Models are read from the installed Gymnasium package's `envs/mujoco/assets`
 //! (`PROBRL_MUJOCO_ASSETS`, else the project's `.venv`), never copied. A step is
