@@ -166,14 +166,20 @@ pub fn load(dir: &Path) -> Result<Mnist, ExperimentError> {
 mod tests {
     use super::*;
 
+    /// `PROBRL_DATA_DIR`, else the workplace's `shared/data/mnist` beside the project.
     fn shared() -> PathBuf {
-        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/mnist")
+        std::env::var_os("PROBRL_DATA_DIR").map_or_else(
+            || PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/mnist"),
+            PathBuf::from,
+        )
     }
 
     #[test]
     fn loads_the_shared_files_in_the_authors_split() {
-        let dir = std::env::var_os("PROBRL_DATA_DIR").map_or_else(shared, PathBuf::from);
-        let m = load(&dir).unwrap();
+        let dir = shared();
+        let m = load(&dir).unwrap_or_else(|e| {
+            panic!("MNIST is expected in ../shared/data/mnist or PROBRL_DATA_DIR: {e}")
+        });
         assert_eq!(
             (m.train.len(), m.valid.len(), m.test.len()),
             (55_000, 5_000, 10_000)
