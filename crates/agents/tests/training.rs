@@ -170,31 +170,14 @@ fn arsm_and_ars_mc_policy_gradients_are_unbiased_on_a_one_state_mdp() {
             .iter()
             .map(|g| HORIZON as f64 * g)
             .collect();
-        let trials = 4000;
-        let (mut sum, mut sum_sq) = (vec![0.0; c], vec![0.0; c]);
-        for trial in 0..trials {
-            let ctx = UpdateContext {
-                envs: &envs,
-                seed: 1000 + trial,
-                update: 0,
-                episodes_so_far: 0,
-            };
-            let report = agent.update(&ctx).unwrap();
-            // The output layer's bias comes last; ∂loss/∂bias = −Σ_t g_t.
-            let bias = &report.policy_gradient[report.policy_gradient.len() - c..];
-            for k in 0..c {
-                let g = -(bias[k] as f64);
-                sum[k] += g;
-                sum_sq[k] += g * g;
-            }
-        }
+        let (mean, se) = bias_gradient_stats(&mut agent, &envs, c, 4000);
         for k in 0..c {
-            let mean = sum[k] / trials as f64;
-            let se = ((sum_sq[k] / trials as f64 - mean * mean) / trials as f64).sqrt();
             assert!(
-                (mean - expected[k]).abs() <= 5.0 * se + 1e-9,
-                "{variant:?} logit {k}: mean {mean:.5} vs analytic {:.5} (se {se:.5})",
-                expected[k]
+                (mean[k] - expected[k]).abs() <= 5.0 * se[k] + 1e-9,
+                "{variant:?} logit {k}: mean {:.5} vs analytic {:.5} (se {:.5})",
+                mean[k],
+                expected[k],
+                se[k]
             );
         }
         // And the estimate is not trivially zero.
