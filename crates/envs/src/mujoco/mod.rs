@@ -408,7 +408,7 @@ impl Locomotion {
                     .flatten()
                     .map(|f| f.clamp(-1.0, 1.0).powi(2))
                     .collect();
-                let contact_cost = 5e-4 * numpy_sum_f64(&squares);
+                let contact_cost = 5e-4 * numpy_sum(&squares);
                 let reward = (forward + survive) - (ctrl_cost + contact_cost);
                 self.info.entries = vec![
                     ("x_position", qx),
@@ -435,7 +435,7 @@ impl Locomotion {
             num[0] += m * p[0];
             num[1] += m * p[1];
         }
-        let total = numpy_sum_f64(mass);
+        let total = numpy_sum(mass);
         [num[0] / total, num[1] / total]
     }
 
@@ -447,7 +447,7 @@ impl Locomotion {
         let dt = self.dt();
         let (x_velocity, y_velocity) = ((after[0] - before[0]) / dt, (after[1] - before[1]) / dt);
         let squares: Vec<f64> = self.data.ctrl().iter().map(|c| c * c).collect();
-        let ctrl_cost = 0.1 * numpy_sum_f64(&squares);
+        let ctrl_cost = 0.1 * numpy_sum(&squares);
         let forward = 1.25 * x_velocity;
         let z = self.data.qpos()[2];
         let healthy = 1.0 < z && z < 2.0;
@@ -478,7 +478,7 @@ impl Locomotion {
                     .flatten()
                     .map(|f| f * f)
                     .collect();
-                let contact_cost = (5e-7 * numpy_sum_f64(&forces)).min(10.0);
+                let contact_cost = (5e-7 * numpy_sum(&forces)).min(10.0);
                 let reward = (forward + survive) - (ctrl_cost + contact_cost);
                 self.info.entries = vec![
                     ("x_position", qx),
@@ -517,65 +517,38 @@ impl Locomotion {
     }
 }
 
-/// NumPy's pairwise `np.sum` of float64 values (8 accumulators, blocks of 128).
-fn numpy_sum_f64(values: &[f64]) -> f64 {
-    fn pairwise(v: &[f64]) -> f64 {
-        if v.len() < 8 {
-            let mut s = 0.0;
-            for &x in v {
-                s += x;
-            }
-            s
-        } else if v.len() <= 128 {
-            let mut r = [0.0f64; 8];
-            r.copy_from_slice(&v[..8]);
-            let mut i = 8;
-            while i + 8 <= v.len() {
-                for (k, rk) in r.iter_mut().enumerate() {
-                    *rk += v[i + k];
-                }
-                i += 8;
-            }
-            let mut s = ((r[0] + r[1]) + (r[2] + r[3])) + ((r[4] + r[5]) + (r[6] + r[7]));
-            for &x in &v[i..] {
-                s += x;
-            }
-            s
-        } else {
-            let half = (v.len() / 2) / 8 * 8;
-            pairwise(&v[..half]) + pairwise(&v[half..])
+/// NumPy's pairwise `np.sum` (float32 accumulates in float32, float64 in float64):
+/// fewer than 8 values in order; up to 128 with 8 accumulators combined pairwise;
+/// beyond that, the two halves (split at a multiple of 8) recursively.
+fn numpy_sum<T>(v: &[T]) -> T
+where
+    T: Copy + Default + std::ops::Add<Output = T> + std::ops::AddAssign,
+{
+    if v.len() < 8 {
+        let mut s = T::default();
+        for &x in v {
+            s += x;
         }
-    }
-    pairwise(values)
-}
-
-/// NumPy's `np.sum` of float32 values (pairwise with 8 accumulators from 8 values on).
-fn numpy_sum_f32(values: &[f32]) -> f32 {
-    if values.len() < 8 {
-        let mut s = 0.0f32;
-        for &v in values {
-            s += v;
+        s
+    } else if v.len() <= 128 {
+        let mut r = [T::default(); 8];
+        r.copy_from_slice(&v[..8]);
+        let mut i = 8;
+        while i + 8 <= v.len() {
+            for (k, rk) in r.iter_mut().enumerate() {
+                *rk += v[i + k];
+            }
+            i += 8;
         }
-        return s;
-    }
-    assert!(
-        values.len() <= 128,
-        "pairwise blocks beyond 128 values are not needed here"
-    );
-    let mut r = [0.0f32; 8];
-    r.copy_from_slice(&values[..8]);
-    let mut i = 8;
-    while i + 8 <= values.len() {
-        for (k, rk) in r.iter_mut().enumerate() {
-            *rk += values[i + k];
+        let mut s = ((r[0] + r[1]) + (r[2] + r[3])) + ((r[4] + r[5]) + (r[6] + r[7]));
+        for &x in &v[i..] {
+            s += x;
         }
-        i += 8;
+        s
+    } else {
+        let half = (v.len() / 2) / 8 * 8;
+        numpy_sum(&v[..half]) + numpy_sum(&v[half..])
     }
-    let mut s = ((r[0] + r[1]) + (r[2] + r[3])) + ((r[4] + r[5]) + (r[6] + r[7]));
-    for &v in &values[i..] {
-        s += v;
-    }
-    s
 }
 
 impl Env for Locomotion {
@@ -670,11 +643,11 @@ impl Env for Locomotion {
             let d = reacher_before.unwrap_or_else(|| self.fingertip_to_target());
             let reward_dist = -((d[0] * d[0] + d[1] * d[1]) + d[2] * d[2]).sqrt();
             // −np.square(a).sum() · 1 stays float32.
-            let reward_ctrl = (-numpy_sum_f32(&squares)) as f64;
+            let reward_ctrl = (-numpy_sum(&squares)) as f64;
             self.info.entries = vec![("reward_dist", reward_dist), ("reward_ctrl", reward_ctrl)];
             return Transition::checked(&self.obs, reward_dist + reward_ctrl, false, &self.info);
         }
-        let ctrl_cost = (self.params.ctrl_cost_weight * numpy_sum_f32(&squares)) as f64;
+        let ctrl_cost = (self.params.ctrl_cost_weight * numpy_sum(&squares)) as f64;
         if let (Task::Ant, Some(torso)) = (self.task, self.torso) {
             return self.ant_transition(torso, ant_before, ctrl_cost);
         }
