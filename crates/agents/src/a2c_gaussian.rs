@@ -13,8 +13,9 @@ use probrl_nn::{DenseMlp, FlatOptimizer, FlatOptimizerKind};
 
 use crate::a2c::{critic_step, normalised_gae};
 use crate::checkpoint::Checkpoint;
+use crate::collect::collect_episodes;
 use crate::config::Config;
-use crate::episode::{EnvMaker, Episode, Stream, env_seed, rng_for};
+use crate::episode::{EnvMaker, Episode, Stream, rng_for};
 use crate::error::TrainError;
 use crate::networks::{Actor, Learner};
 use crate::trainer::{Agent, UpdateContext, UpdateReport};
@@ -107,21 +108,10 @@ const SCALARS: &[&str] = &[
 
 impl Agent for A2cGaussian {
     fn update(&mut self, ctx: &UpdateContext<'_>) -> Result<UpdateReport, TrainError> {
-        let mut env = (ctx.envs)()?;
-        let mut episodes = Vec::new();
-        let mut steps = 0;
-        while episodes.is_empty() || steps < self.config.batch_steps {
-            let index = ctx.episodes_so_far + episodes.len() as u64;
-            let mut rng = rng_for(ctx.seed, Stream::Train, index, 0, 0);
-            let episode = self.run_episode(
-                env.as_mut(),
-                env_seed(ctx.seed, Stream::Train, index),
-                &mut rng,
-            )?;
-            steps += episode.len();
-            episodes.push(episode);
-        }
-        let n = steps;
+        let episodes = collect_episodes(ctx, self.config.batch_steps, |env, reset_seed, rng| {
+            self.run_episode(env, reset_seed, rng)
+        })?;
+        let n: usize = episodes.iter().map(Episode::len).sum();
         let dims = self.low.len();
         let obs: Vec<f64> = episodes
             .iter()

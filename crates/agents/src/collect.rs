@@ -3,7 +3,34 @@
 use crate::episode::{Episode, Stream, env_seed, rng_for, run_episode};
 use crate::error::TrainError;
 use crate::trainer::UpdateContext;
+use probrl_envs::Env;
+use probrl_estimators::Rng;
 use probrl_nn::DenseMlp;
+
+/// Runs episodes `ctx.episodes_so_far, …` with `run(env, reset_seed, rng)` — each
+/// with its own seeded reset and RNG stream — until they hold at least `min_steps`
+/// steps (at least one episode).
+pub fn collect_episodes(
+    ctx: &UpdateContext<'_>,
+    min_steps: usize,
+    mut run: impl FnMut(&mut dyn Env, u64, &mut Rng) -> Result<Episode, TrainError>,
+) -> Result<Vec<Episode>, TrainError> {
+    let mut env = (ctx.envs)()?;
+    let mut episodes = Vec::new();
+    let mut steps = 0;
+    while episodes.is_empty() || steps < min_steps {
+        let index = ctx.episodes_so_far + episodes.len() as u64;
+        let mut rng = rng_for(ctx.seed, Stream::Train, index, 0, 0);
+        let episode = run(
+            env.as_mut(),
+            env_seed(ctx.seed, Stream::Train, index),
+            &mut rng,
+        )?;
+        steps += episode.len();
+        episodes.push(episode);
+    }
+    Ok(episodes)
+}
 
 /// Whole episodes collected until at least `min_steps` steps (at least one episode).
 pub struct Batch {
@@ -24,22 +51,9 @@ impl Batch {
         policy: &DenseMlp,
         min_steps: usize,
     ) -> Result<Self, TrainError> {
-        let mut env = (ctx.envs)()?;
-        let mut episodes = Vec::new();
-        let mut steps = 0;
-        while episodes.is_empty() || steps < min_steps {
-            let index = ctx.episodes_so_far + episodes.len() as u64;
-            let mut rng = rng_for(ctx.seed, Stream::Train, index, 0, 0);
-            let episode = run_episode(
-                env.as_mut(),
-                policy,
-                env_seed(ctx.seed, Stream::Train, index),
-                &mut rng,
-                false,
-            )?;
-            steps += episode.len();
-            episodes.push(episode);
-        }
+        let episodes = collect_episodes(ctx, min_steps, |env, reset_seed, rng| {
+            run_episode(env, policy, reset_seed, rng, false)
+        })?;
         let obs = episodes
             .iter()
             .flat_map(|e| e.obs.iter().copied())
