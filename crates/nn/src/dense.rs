@@ -7,18 +7,28 @@
 //! rollouts. These networks are exact (checked against finite differences and against
 //! Burn's [`Mlp`](crate::Mlp)), allocation-free in the hot path, deterministic for any
 //! thread count, and their whole training state is a few flat vectors, which makes
-//! checkpoints trivial. Larger models (VAEs, IDAC) use Burn.
+//! checkpoints trivial. Layers with many multiply-adds per batch (the VAEs of §2.4.2)
+//! switch to blocked SIMD products ([`crate::gemm`]), which keeps the same code exact
+//! and fast at both ends.
 
 use probrl_estimators::Rng;
 
+use crate::gemm::{self, MatRef};
+
+/// Layers with at least this many multiply-adds per batch use blocked SIMD products
+/// ([`gemm::matmul`]); smaller ones (the policies' 2×10 networks) a plain loop.
+const GEMM_WORK: usize = 1 << 15;
+
 /// Hidden-layer non-linearity of a [`DenseMlp`] (the output layer is linear).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+#[derive(Clone, Copy, Debug, PartialEq, Default)]
 pub enum DenseActivation {
     /// max(0, x).
     #[default]
     Relu,
     /// tanh(x).
     Tanh,
+    /// max(αx, x) with slope α ∈ (0, 1) for x < 0 (α = 0.2 in the dissertation's VAEs).
+    LeakyRelu(f32),
 }
 
 impl DenseActivation {
@@ -27,6 +37,13 @@ impl DenseActivation {
         match self {
             Self::Relu => x.max(0.0),
             Self::Tanh => x.tanh(),
+            Self::LeakyRelu(alpha) => {
+                if x > 0.0 {
+                    x
+                } else {
+                    alpha * x
+                }
+            }
         }
     }
 
@@ -39,6 +56,13 @@ impl DenseActivation {
                 let y = x.tanh();
                 1.0 - y * y
             }
+            Self::LeakyRelu(alpha) => {
+                if x > 0.0 {
+                    1.0
+                } else {
+                    alpha
+                }
+            }
         }
     }
 
@@ -46,7 +70,7 @@ impl DenseActivation {
     #[inline]
     fn curvature(self, x: f32) -> f32 {
         match self {
-            Self::Relu => 0.0,
+            Self::Relu | Self::LeakyRelu(_) => 0.0,
             Self::Tanh => {
                 let y = x.tanh();
                 -2.0 * y * (1.0 - y * y)
@@ -60,6 +84,14 @@ impl DenseActivation {
         match self {
             Self::Relu => f32::from(y > 0.0),
             Self::Tanh => 1.0 - y * y,
+            // α > 0 keeps the sign, so y > 0 exactly when x > 0.
+            Self::LeakyRelu(alpha) => {
+                if y > 0.0 {
+                    1.0
+                } else {
+                    alpha
+                }
+            }
         }
     }
 }
@@ -70,7 +102,10 @@ impl std::str::FromStr for DenseActivation {
         match s {
             "relu" => Ok(Self::Relu),
             "tanh" => Ok(Self::Tanh),
-            other => Err(format!("unknown activation `{other}`; known: relu, tanh")),
+            "leaky_relu" => Ok(Self::LeakyRelu(0.2)),
+            other => Err(format!(
+                "unknown activation `{other}`; known: relu, tanh, leaky_relu"
+            )),
         }
     }
 }
@@ -255,6 +290,25 @@ impl DenseMlp {
             let input = &inputs[l];
             let output = &mut rest[0];
             output.clear();
+            if batch * n_in * n_out >= GEMM_WORK {
+                output.resize(batch * n_out, 0.0);
+                gemm::matmul(
+                    output,
+                    false,
+                    MatRef::row_major(input, batch, n_in),
+                    MatRef::row_major(weights, n_in, n_out),
+                );
+                let hidden = l + 1 < depth - 1;
+                for y in output.chunks_exact_mut(n_out) {
+                    for (yo, &b) in y.iter_mut().zip(bias) {
+                        *yo += b;
+                        if hidden {
+                            *yo = self.activation.apply(*yo);
+                        }
+                    }
+                }
+                continue;
+            }
             output.reserve(batch * n_out);
             for r in 0..batch {
                 output.extend_from_slice(bias);
@@ -291,9 +345,24 @@ impl DenseMlp {
             let (n_in, n_out) = (self.sizes[l], self.sizes[l + 1]);
             let off = offsets[l];
             let input = &cache.layers[l];
+            let big = batch * n_in * n_out >= GEMM_WORK;
             {
                 let (gw, gb) = grad[off..off + n_in * n_out + n_out].split_at_mut(n_in * n_out);
-                for r in 0..batch {
+                if big {
+                    // ∂W += Xᵀ δ, ∂b += Σ_r δ_r.
+                    gemm::matmul(
+                        gw,
+                        true,
+                        MatRef::row_major(input, batch, n_in).t(),
+                        MatRef::row_major(&delta, batch, n_out),
+                    );
+                    for d in delta.chunks_exact(n_out) {
+                        for (g, &dv) in gb.iter_mut().zip(d) {
+                            *g += dv;
+                        }
+                    }
+                }
+                for r in 0..if big { 0 } else { batch } {
                     let d = &delta[r * n_out..(r + 1) * n_out];
                     for (g, &dv) in gb.iter_mut().zip(d) {
                         *g += dv;
@@ -315,6 +384,19 @@ impl DenseMlp {
             let scratch = &mut cache.scratch;
             scratch.clear();
             scratch.resize(batch * n_in, 0.0);
+            if big {
+                gemm::matmul(
+                    scratch,
+                    false,
+                    MatRef::row_major(&delta, batch, n_out),
+                    MatRef::row_major(weights, n_in, n_out).t(),
+                );
+                for (s, &y) in scratch.iter_mut().zip(input) {
+                    *s *= self.activation.slope_from_output(y);
+                }
+                std::mem::swap(&mut delta, scratch);
+                continue;
+            }
             for r in 0..batch {
                 let d = &delta[r * n_out..(r + 1) * n_out];
                 for i in 0..n_in {
@@ -351,6 +433,21 @@ impl DenseMlp {
             let weights = &self.params[offsets[l]..offsets[l] + n_in * n_out];
             let input = &cache.layers[l];
             let mut next = vec![0.0f32; batch * n_in];
+            if batch * n_in * n_out >= GEMM_WORK {
+                gemm::matmul(
+                    &mut next,
+                    false,
+                    MatRef::row_major(&delta, batch, n_out),
+                    MatRef::row_major(weights, n_in, n_out).t(),
+                );
+                if l > 0 {
+                    for (s, &y) in next.iter_mut().zip(input) {
+                        *s *= self.activation.slope_from_output(y);
+                    }
+                }
+                delta = next;
+                continue;
+            }
             for r in 0..batch {
                 let d = &delta[r * n_out..(r + 1) * n_out];
                 for i in 0..n_in {
@@ -656,8 +753,52 @@ mod tests {
     }
 
     #[test]
+    fn blocked_products_agree_with_the_plain_loop() {
+        // Batched, these layers exceed GEMM_WORK; one row at a time they do not.
+        let mut rng = Rng::new(11);
+        let net = DenseMlp::new(&[64, 48, 40, 8], DenseActivation::LeakyRelu(0.2), &mut rng);
+        let batch = 32;
+        assert!(batch * 64 * 48 >= GEMM_WORK && 64 * 48 < GEMM_WORK);
+        let x: Vec<f32> = (0..batch * 64).map(|_| rng.normal() as f32).collect();
+        let d_out: Vec<f32> = (0..batch * 8).map(|_| rng.normal() as f32).collect();
+        let mut cache = DenseCache::default();
+        net.forward(&x, batch, &mut cache);
+        let output = cache.output().to_vec();
+        let input_grad = net.input_gradient(&cache, &d_out);
+        let mut grad = vec![0.0; net.params().len()];
+        net.backward(&mut cache, &d_out, &mut grad);
+        let mut row_grad = vec![0.0; net.params().len()];
+        for r in 0..batch {
+            let mut one = DenseCache::default();
+            net.forward(&x[r * 64..(r + 1) * 64], 1, &mut one);
+            for (a, b) in one.output().iter().zip(&output[r * 8..(r + 1) * 8]) {
+                assert!((a - b).abs() < 1e-5, "output {a} vs {b}");
+            }
+            let d = &d_out[r * 8..(r + 1) * 8];
+            for (a, b) in net
+                .input_gradient(&one, d)
+                .iter()
+                .zip(&input_grad[r * 64..(r + 1) * 64])
+            {
+                assert!((a - b).abs() < 1e-5, "input gradient {a} vs {b}");
+            }
+            net.backward(&mut one, d, &mut row_grad);
+        }
+        for (a, b) in row_grad.iter().zip(&grad) {
+            assert!(
+                (a - b).abs() < 1e-4 * (1.0 + a.abs()),
+                "gradient {a} vs {b}"
+            );
+        }
+    }
+
+    #[test]
     fn backward_matches_finite_differences() {
-        for activation in [DenseActivation::Relu, DenseActivation::Tanh] {
+        for activation in [
+            DenseActivation::Relu,
+            DenseActivation::Tanh,
+            DenseActivation::LeakyRelu(0.2),
+        ] {
             let mut rng = Rng::new(3);
             let net = DenseMlp::new(&[3, 5, 4, 2], activation, &mut rng);
             let batch = 4;

@@ -12,6 +12,7 @@ pub mod checkpoint;
 pub mod dense;
 pub mod device;
 pub mod error;
+pub mod gemm;
 pub mod mlp;
 pub mod optim;
 pub mod relax;
