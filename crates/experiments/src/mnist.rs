@@ -1,6 +1,7 @@
 //! MNIST from the four standard idx files (gzipped or not), binarised and split as the
-//! ARSM authors' code does: 55,000 training images, the last 5,000 of the training file
-//! for validation, and the 10,000 test images.
+//! ARSM authors' code does: their `input_data.read_data_sets` (TensorFlow 1) keeps the
+//! **first** 5,000 images of the training file for validation and the other 55,000 for
+//! training; the 10,000 test images are the test set.
 
 use std::io::Read;
 use std::path::{Path, PathBuf};
@@ -9,8 +10,8 @@ use crate::ExperimentError;
 
 /// Pixels per image (28 × 28).
 pub const PIXELS: usize = 784;
-/// Training images kept for training; the rest of the training file validates.
-pub const TRAIN: usize = 55_000;
+/// Images of the training file kept for validation (the first ones).
+pub const VALID: usize = 5_000;
 
 /// One split: binarised images (`len × 784`, values 0 or 1) and labels.
 #[derive(Clone, Debug, PartialEq)]
@@ -41,9 +42,9 @@ impl Split {
 /// Binarised MNIST in the dissertation's 55k / 5k / 10k split.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Mnist {
-    /// The first 55,000 training images.
+    /// The last 55,000 images of the training file.
     pub train: Split,
-    /// The last 5,000 training images.
+    /// The first 5,000 images of the training file.
     pub valid: Split,
     /// The 10,000 test images.
     pub test: Split,
@@ -153,10 +154,10 @@ fn load_pair(dir: &Path, prefix: &str, n: usize) -> Result<Split, ExperimentErro
 
 /// Loads and splits MNIST from `dir`.
 pub fn load(dir: &Path) -> Result<Mnist, ExperimentError> {
-    let mut train = load_pair(dir, "train", 60_000)?;
-    let valid = Split {
-        images: train.images.split_off(TRAIN * PIXELS),
-        labels: train.labels.split_off(TRAIN),
+    let mut valid = load_pair(dir, "train", 60_000)?;
+    let train = Split {
+        images: valid.images.split_off(VALID * PIXELS),
+        labels: valid.labels.split_off(VALID),
     };
     let test = load_pair(dir, "t10k", 10_000)?;
     Ok(Mnist { train, valid, test })
@@ -185,6 +186,8 @@ mod tests {
             (55_000, 5_000, 10_000)
         );
         assert!(m.train.images.iter().all(|&p| p <= 1));
+        // The training file starts 5, 0, 4, 1, 9: those images validate (TF 1's split).
+        assert_eq!(&m.valid.labels[..5], &[5, 0, 4, 1, 9]);
         // About 13% of binarised MNIST pixels are on.
         let on = m.test.images.iter().map(|&p| p as f64).sum::<f64>() / m.test.images.len() as f64;
         assert!((0.10..0.16).contains(&on), "{on}");
