@@ -70,6 +70,34 @@ impl GradientVariance {
         }
     }
 
+    /// Folds in one gradient without summarising (for large models, where the
+    /// per-parameter logarithms of [`GradientVariance::update`] would cost more than
+    /// the moments; call [`GradientVariance::summary`] when a value is wanted).
+    pub fn accumulate(&mut self, gradient: &[f32]) {
+        if self.first.len() != gradient.len() {
+            self.first = vec![0.0; gradient.len()];
+            self.second = vec![0.0; gradient.len()];
+        }
+        let (d, w) = (self.decay, 1.0 - self.decay);
+        for ((m1, m2), &g) in self.first.iter_mut().zip(&mut self.second).zip(gradient) {
+            let g = g as f64;
+            *m1 = d * *m1 + w * g;
+            *m2 = d * *m2 + w * g * g;
+        }
+    }
+
+    /// (mean variance, mean log variance) of the moments so far.
+    pub fn summary(&self) -> (f64, f64) {
+        let (mut sum, mut sum_log) = (0.0, 0.0);
+        for (m1, m2) in self.first.iter().zip(&self.second) {
+            let var = (*m2 - *m1 * *m1).max(0.0);
+            sum += var;
+            sum_log += (var + 1e-20).ln();
+        }
+        let n = self.first.len().max(1) as f64;
+        (sum / n, sum_log / n)
+    }
+
     /// Folds in one gradient; returns (mean variance, mean log variance).
     pub fn update(&mut self, gradient: &[f32]) -> (f64, f64) {
         if self.first.len() != gradient.len() {
@@ -90,12 +118,14 @@ impl GradientVariance {
         (sum / n, sum_log / n)
     }
 
-    fn save(&self, name: &str, ckpt: &mut Checkpoint) {
+    /// Stores the moments under `name.first` / `name.second`.
+    pub fn save(&self, name: &str, ckpt: &mut Checkpoint) {
         ckpt.put_f64s(&format!("{name}.first"), &self.first);
         ckpt.put_f64s(&format!("{name}.second"), &self.second);
     }
 
-    fn load(&mut self, name: &str, ckpt: &Checkpoint) -> Result<(), TrainError> {
+    /// Restores what [`GradientVariance::save`] stored.
+    pub fn load(&mut self, name: &str, ckpt: &Checkpoint) -> Result<(), TrainError> {
         self.first = ckpt.f64s(&format!("{name}.first"))?.to_vec();
         self.second = ckpt.f64s(&format!("{name}.second"))?.to_vec();
         Ok(())

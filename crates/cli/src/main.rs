@@ -13,6 +13,7 @@ use serde_json::json;
 
 mod env_cmd;
 mod train_cmd;
+mod vae_cmd;
 
 #[derive(Parser)]
 #[command(
@@ -40,6 +41,8 @@ enum Command {
     Train(train_cmd::TrainArgs),
     /// Learning and variance curves (Fig 2.3 style) from run directories.
     Plot(train_cmd::PlotArgs),
+    /// Train a categorical VAE on binarised MNIST with one estimator (Table 2.1).
+    Vae(vae_cmd::VaeArgs),
     /// Run a dissertation result end to end: fig2.3.
     Reproduce(train_cmd::ReproduceArgs),
 }
@@ -341,6 +344,7 @@ fn main() -> ExitCode {
         Command::Bench(args) => bench_command(args),
         Command::Env(command) => env_cmd::run(command),
         Command::Train(args) => train_cmd::run(args),
+        Command::Vae(args) => vae_cmd::run(args),
         Command::Plot(args) => train_cmd::plot(args),
         Command::Reproduce(args) => train_cmd::reproduce(args),
     };

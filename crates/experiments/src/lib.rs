@@ -12,6 +12,7 @@ pub mod grad;
 pub mod mnist;
 pub mod plot;
 pub mod toy;
+pub mod vae;
 
 /// Errors of the experiments.
 #[derive(Debug, thiserror::Error)]
@@ -22,6 +23,9 @@ pub enum ExperimentError {
     /// A failure in the nn layer.
     #[error(transparent)]
     Nn(#[from] probrl_nn::NnError),
+    /// A run-directory, checkpoint or training failure.
+    #[error(transparent)]
+    Train(#[from] probrl_agents::TrainError),
     /// Bad experiment settings.
     #[error("{0}")]
     Config(String),

@@ -19,6 +19,10 @@ use crate::gemm::{self, MatRef};
 /// ([`gemm::matmul`]); smaller ones (the policies' 2×10 networks) a plain loop.
 const GEMM_WORK: usize = 1 << 15;
 
+/// Optimiser updates of at least this many parameters run on all threads, in chunks.
+const PARALLEL_UPDATE: usize = 1 << 17;
+const UPDATE_CHUNK: usize = 1 << 15;
+
 /// Hidden-layer non-linearity of a [`DenseMlp`] (the output layer is linear).
 #[derive(Clone, Copy, Debug, PartialEq, Default)]
 pub enum DenseActivation {
@@ -161,6 +165,23 @@ impl DenseMlp {
         }
     }
 
+    /// A network with TensorFlow's default dense-layer initialisation (Glorot uniform
+    /// weights on ±√(6/(fan_in + fan_out)), zero biases), what the ARSM authors' VAEs
+    /// used.
+    pub fn new_glorot(sizes: &[usize], activation: DenseActivation, rng: &mut Rng) -> Self {
+        let mut net = Self::new(sizes, activation, rng);
+        let mut offset = 0;
+        for w in sizes.windows(2) {
+            let bound = (6.0 / (w[0] + w[1]) as f64).sqrt();
+            for p in &mut net.params[offset..offset + w[0] * w[1]] {
+                *p = ((2.0 * rng.uniform() - 1.0) * bound) as f32;
+            }
+            net.params[offset + w[0] * w[1]..offset + w[0] * w[1] + w[1]].fill(0.0);
+            offset += w[0] * w[1] + w[1];
+        }
+        net
+    }
+
     /// A network with weights N(0, `std`²) and constant biases (the ARSM authors'
     /// TensorFlow initialisation uses std 0.3 and bias 0.1).
     ///
@@ -280,51 +301,107 @@ impl DenseMlp {
         cache.layers.resize_with(depth, Vec::new);
         cache.layers[0].clear();
         cache.layers[0].extend_from_slice(x);
-        let mut offset = 0;
         for l in 0..depth - 1 {
-            let (n_in, n_out) = (self.sizes[l], self.sizes[l + 1]);
-            let weights = &self.params[offset..offset + n_in * n_out];
-            let bias = &self.params[offset + n_in * n_out..offset + n_in * n_out + n_out];
-            offset += n_in * n_out + n_out;
             let (inputs, rest) = cache.layers.split_at_mut(l + 1);
-            let input = &inputs[l];
-            let output = &mut rest[0];
-            output.clear();
-            if batch * n_in * n_out >= GEMM_WORK {
-                output.resize(batch * n_out, 0.0);
-                gemm::matmul(
-                    output,
-                    false,
-                    MatRef::row_major(input, batch, n_in),
-                    MatRef::row_major(weights, n_in, n_out),
-                );
-                let hidden = l + 1 < depth - 1;
-                for y in output.chunks_exact_mut(n_out) {
-                    for (yo, &b) in y.iter_mut().zip(bias) {
-                        *yo += b;
-                        if hidden {
-                            *yo = self.activation.apply(*yo);
-                        }
-                    }
-                }
-                continue;
-            }
-            output.reserve(batch * n_out);
-            for r in 0..batch {
-                output.extend_from_slice(bias);
-                let y = &mut output[r * n_out..(r + 1) * n_out];
-                for (i, &xi) in input[r * n_in..(r + 1) * n_in].iter().enumerate() {
-                    for (yo, &wij) in y.iter_mut().zip(&weights[i * n_out..(i + 1) * n_out]) {
-                        *yo += xi * wij;
-                    }
-                }
-                if l + 1 < depth - 1 {
-                    for yo in y.iter_mut() {
+            self.layer_forward(l, &inputs[l], batch, &mut rest[0]);
+        }
+    }
+
+    /// Offset of layer `l`'s weights in the flat parameters.
+    fn layer_offset(&self, l: usize) -> usize {
+        self.sizes
+            .windows(2)
+            .take(l)
+            .map(|w| w[0] * w[1] + w[1])
+            .sum()
+    }
+
+    /// Layer `l` on a batch: `output = act(input · W + b)` (no activation on the last).
+    fn layer_forward(&self, l: usize, input: &[f32], batch: usize, output: &mut Vec<f32>) {
+        let (n_in, n_out) = (self.sizes[l], self.sizes[l + 1]);
+        let offset = self.layer_offset(l);
+        let weights = &self.params[offset..offset + n_in * n_out];
+        let bias = &self.params[offset + n_in * n_out..offset + n_in * n_out + n_out];
+        let hidden = l + 2 < self.sizes.len();
+        output.clear();
+        if batch * n_in * n_out >= GEMM_WORK {
+            output.resize(batch * n_out, 0.0);
+            gemm::matmul(
+                output,
+                false,
+                MatRef::row_major(input, batch, n_in),
+                MatRef::row_major(weights, n_in, n_out),
+            );
+            for y in output.chunks_exact_mut(n_out) {
+                for (yo, &b) in y.iter_mut().zip(bias) {
+                    *yo += b;
+                    if hidden {
                         *yo = self.activation.apply(*yo);
                     }
                 }
             }
+            return;
         }
+        output.reserve(batch * n_out);
+        for r in 0..batch {
+            output.extend_from_slice(bias);
+            let y = &mut output[r * n_out..(r + 1) * n_out];
+            for (i, &xi) in input[r * n_in..(r + 1) * n_in].iter().enumerate() {
+                for (yo, &wij) in y.iter_mut().zip(&weights[i * n_out..(i + 1) * n_out]) {
+                    *yo += xi * wij;
+                }
+            }
+            if hidden {
+                for yo in y.iter_mut() {
+                    *yo = self.activation.apply(*yo);
+                }
+            }
+        }
+    }
+
+    /// Forward pass, keeping no activations, of a batch of binary inputs with exactly
+    /// `per_row` ones per row, given by their column indices (`batch × per_row`): the
+    /// one-hot codes of K categorical variables. The first layer is then a sum of
+    /// `per_row` weight rows instead of a dense product. Returns `batch × outputs`.
+    ///
+    /// # Panics
+    /// If an index is not below `inputs()`.
+    pub fn predict_sparse_binary(
+        &self,
+        active: &[u32],
+        per_row: usize,
+        scratch: &mut [Vec<f32>; 2],
+    ) -> Vec<f32> {
+        let batch = active.len() / per_row.max(1);
+        let (n_in, n_out) = (self.sizes[0], self.sizes[1]);
+        let weights = &self.params[..n_in * n_out];
+        let bias = &self.params[n_in * n_out..n_in * n_out + n_out];
+        let [a, b] = scratch;
+        a.clear();
+        a.reserve(batch * n_out);
+        let hidden = self.sizes.len() > 2;
+        for row in active.chunks_exact(per_row) {
+            let start = a.len();
+            a.extend_from_slice(bias);
+            let y = &mut a[start..];
+            for &i in row {
+                let i = i as usize;
+                assert!(i < n_in, "active input {i} of {n_in}");
+                for (yo, &w) in y.iter_mut().zip(&weights[i * n_out..(i + 1) * n_out]) {
+                    *yo += w;
+                }
+            }
+            if hidden {
+                for yo in y.iter_mut() {
+                    *yo = self.activation.apply(*yo);
+                }
+            }
+        }
+        for l in 1..self.sizes.len() - 1 {
+            self.layer_forward(l, a, batch, b);
+            std::mem::swap(a, b);
+        }
+        std::mem::take(a)
     }
 
     /// Back-propagates `d_output` (∂loss/∂output, `batch × outputs`) through the pass
@@ -695,15 +772,24 @@ impl FlatOptimizer {
                 let correction2 = 1.0 - beta2.powi(t);
                 let step_size = lr / correction1;
                 let root2 = correction2.sqrt();
-                for (((p, &g), m), v) in params
-                    .iter_mut()
-                    .zip(grad.iter())
-                    .zip(&mut self.first)
-                    .zip(&mut self.second)
-                {
-                    *m = beta1 * *m + (1.0 - beta1) * g;
-                    *v = beta2 * *v + (1.0 - beta2) * g * g;
-                    *p -= step_size * *m / (v.sqrt() / root2 + eps);
+                let update = |p: &mut [f32], g: &[f32], m: &mut [f32], v: &mut [f32]| {
+                    for (((p, &g), m), v) in p.iter_mut().zip(g).zip(m).zip(v) {
+                        *m = beta1 * *m + (1.0 - beta1) * g;
+                        *v = beta2 * *v + (1.0 - beta2) * g * g;
+                        *p -= step_size * *m / (v.sqrt() / root2 + eps);
+                    }
+                };
+                // Element-wise, so splitting across threads changes no result.
+                if params.len() >= PARALLEL_UPDATE {
+                    use rayon::prelude::*;
+                    params
+                        .par_chunks_mut(UPDATE_CHUNK)
+                        .zip(grad.par_chunks(UPDATE_CHUNK))
+                        .zip(self.first.par_chunks_mut(UPDATE_CHUNK))
+                        .zip(self.second.par_chunks_mut(UPDATE_CHUNK))
+                        .for_each(|(((p, g), m), v)| update(p, g, m, v));
+                } else {
+                    update(params, grad, &mut self.first, &mut self.second);
                 }
             }
             FlatOptimizerKind::RmsProp { alpha, eps } => {
@@ -789,6 +875,26 @@ mod tests {
                 (a - b).abs() < 1e-4 * (1.0 + a.abs()),
                 "gradient {a} vs {b}"
             );
+        }
+    }
+
+    #[test]
+    fn sparse_binary_prediction_equals_the_dense_forward_pass() {
+        let mut rng = Rng::new(5);
+        let net = DenseMlp::new(&[12, 7, 5, 3], DenseActivation::LeakyRelu(0.2), &mut rng);
+        // Three rows of 4 one-hot variables with 3 categories each.
+        let active: Vec<u32> = (0..3)
+            .flat_map(|r| (0..4).map(move |k| (k * 3 + (r + k) % 3) as u32))
+            .collect();
+        let mut dense = vec![0.0f32; 3 * 12];
+        for (r, row) in active.chunks(4).enumerate() {
+            row.iter().for_each(|&i| dense[r * 12 + i as usize] = 1.0);
+        }
+        let mut cache = DenseCache::default();
+        net.forward(&dense, 3, &mut cache);
+        let sparse = net.predict_sparse_binary(&active, 4, &mut Default::default());
+        for (a, b) in sparse.iter().zip(cache.output()) {
+            assert!((a - b).abs() < 1e-6, "{a} vs {b}");
         }
     }
 

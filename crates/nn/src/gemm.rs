@@ -94,7 +94,24 @@ pub fn matmul(dst: &mut [f32], accumulate: bool, lhs: MatRef<'_>, rhs: MatRef<'_
         }
         return;
     }
-    let threads = rayon::current_num_threads();
+    // Inside a rayon task the caller already parallelises; nesting only adds overhead.
+    let threads = if rayon::current_thread_index().is_some() {
+        1
+    } else {
+        rayon::current_num_threads()
+    };
+    matmul_split(dst, accumulate, lhs, rhs, threads);
+}
+
+/// [`matmul`] on checked views, split over `threads` tasks (on the current rayon pool).
+fn matmul_split(
+    dst: &mut [f32],
+    accumulate: bool,
+    lhs: MatRef<'_>,
+    rhs: MatRef<'_>,
+    threads: usize,
+) {
+    let (m, k, n) = (lhs.rows, lhs.cols, rhs.cols);
     let parallelism = if threads > 1 && m * n * k >= PARALLEL_WORK {
         gemm::Parallelism::Rayon(threads)
     } else {
@@ -197,20 +214,10 @@ mod tests {
         let a = values(m * k, 4);
         let b = values(k * n, 5);
         let run = |threads: usize| {
-            let pool = rayon::ThreadPoolBuilder::new()
-                .num_threads(threads)
-                .build()
-                .unwrap();
-            pool.install(|| {
-                let mut dst = vec![0.0; m * n];
-                matmul(
-                    &mut dst,
-                    false,
-                    MatRef::row_major(&a, m, k),
-                    MatRef::row_major(&b, k, n),
-                );
-                dst
-            })
+            let mut dst = vec![0.0; m * n];
+            let (lhs, rhs) = (MatRef::row_major(&a, m, k), MatRef::row_major(&b, k, n));
+            matmul_split(&mut dst, false, lhs, rhs, threads);
+            dst
         };
         let one = run(1);
         assert_eq!(one, run(2));

@@ -1,0 +1,88 @@
+//! `probrl vae`: one categorical-VAE run on binarised MNIST (§2.4.2).
+
+use std::path::PathBuf;
+
+use anyhow::Result;
+use clap::Args;
+use probrl_experiments::vae::{KlMode, VaeConfig, VaeEstimator, VaeOptions, train_vae};
+
+/// Arguments of `probrl vae`.
+#[derive(Args)]
+pub struct VaeArgs {
+    /// Encoder gradient estimator: reinforce, rloo, st-gumbel-softmax, gumbel-softmax,
+    /// ar, ars, arsm (two layers: arsm, st-gumbel-softmax).
+    #[arg(long)]
+    estimator: String,
+    /// Stochastic layers: 1 or 2.
+    #[arg(long, default_value_t = 1)]
+    layers: usize,
+    /// Training epochs (the paper: 1,000).
+    #[arg(long, default_value_t = 10)]
+    epochs: usize,
+    /// Seed of initialisation, shuffling and every sample.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Directory with the four MNIST idx(.gz) files (default: $PROBRL_DATA_DIR).
+    #[arg(long)]
+    data_dir: Option<PathBuf>,
+    /// Run directory (default: runs/vae-<estimator>-l<layers>-seed<seed>).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Adam's learning rate (the paper picks from 5e-4, 1e-4, 5e-5 on validation).
+    #[arg(long, default_value_t = 5e-4)]
+    lr: f64,
+    /// KL term of the score-function estimators: sampled (the authors' ARSM code) or
+    /// analytic.
+    #[arg(long, default_value = "sampled")]
+    kl: String,
+    /// Mini-batch size.
+    #[arg(long, default_value_t = 200)]
+    batch_size: usize,
+    /// Draws per data point for RLOO.
+    #[arg(long, default_value_t = 2)]
+    rloo_samples: usize,
+    /// Continue the run in --out from its checkpoint (--epochs may be raised).
+    #[arg(long)]
+    resume: bool,
+    /// Only the first N images of every split (smoke runs).
+    #[arg(long)]
+    subset: Option<usize>,
+    /// No progress bar.
+    #[arg(long)]
+    quiet: bool,
+}
+
+/// Runs `probrl vae`; the last stdout line is the summary as one JSON object.
+pub fn run(args: VaeArgs) -> Result<()> {
+    let estimator = VaeEstimator::from_name(&args.estimator)?;
+    let mut config = VaeConfig::paper(estimator, args.layers);
+    config.epochs = args.epochs;
+    config.seed = args.seed;
+    config.learning_rate = args.lr;
+    config.batch_size = args.batch_size;
+    config.rloo_samples = args.rloo_samples;
+    config.kl = match args.kl.as_str() {
+        "sampled" => KlMode::Sampled,
+        "analytic" => KlMode::Analytic,
+        other => anyhow::bail!("unknown --kl `{other}`; known: sampled, analytic"),
+    };
+    config.check()?;
+    let out = args.out.unwrap_or_else(|| {
+        PathBuf::from(format!(
+            "runs/vae-{}-l{}-seed{}",
+            estimator.name(),
+            args.layers,
+            args.seed
+        ))
+    });
+    let summary = train_vae(&VaeOptions {
+        config,
+        data_dir: args.data_dir,
+        out,
+        resume: args.resume,
+        quiet: args.quiet,
+        subset: args.subset,
+    })?;
+    println!("{}", serde_json::to_string(&summary)?);
+    Ok(())
+}

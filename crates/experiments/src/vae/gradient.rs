@@ -1,0 +1,693 @@
+//! One optimisation step's gradients for every estimator: the encoder's by the chosen
+//! estimator, the generative networks' by back-propagating the sampled ELBO.
+
+use probrl_estimators::arsm::{ArSample, ArsSample, ArsmSample};
+use probrl_estimators::categorical::softmax_into;
+use probrl_estimators::gumbel::{RelaxedSample, relaxed_backward, relaxed_sample};
+use probrl_estimators::reinforce::{reinforce_gradient, rloo_gradient};
+use probrl_estimators::{EstimatorError, Rng};
+use probrl_nn::DenseCache;
+use rayon::prelude::*;
+
+use super::{CategoricalVae, KlMode, VaeConfig, VaeEstimator, log_probs, log_sum_exp, sample_rows};
+use crate::ExperimentError;
+use crate::mnist::PIXELS;
+
+/// What one step measured besides its gradients.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct StepStats {
+    /// Mean single-sample −ELBO of the batch at the sampled z (nats).
+    pub neg_elbo: f64,
+    /// Mean entropy of q(z_k | ·) per categorical variable (nats), over all layers.
+    pub entropy: f64,
+    /// Fig A.4b's pseudo-action proportion (ARSM only, else NaN), over all layers.
+    pub pseudo_action_proportion: f64,
+    /// Decoder rows evaluated (true samples and unique pseudo vectors).
+    pub decoded_rows: usize,
+    /// Pseudo vectors before deduplication (ARSM's changing swaps; 0 otherwise).
+    pub pseudo_before_dedup: usize,
+}
+
+/// Gradients of one step, one flat vector per network in
+/// [`CategoricalVae::networks`] order.
+#[derive(Clone, Debug)]
+pub struct StepGradients {
+    /// ∂loss/∂params per network.
+    pub grads: Vec<Vec<f32>>,
+    /// Step measurements.
+    pub stats: StepStats,
+}
+
+/// One data point's draw for a score-function estimator.
+enum Draw {
+    Reinforce(Vec<u8>),
+    Rloo(Vec<u8>),
+    Ar(ArSample),
+    Ars(ArsSample),
+    Arsm(ArsmSample),
+}
+
+impl Draw {
+    /// The rows whose decoder gradient trains the model (the true samples).
+    fn true_rows(&self) -> Vec<u8> {
+        match self {
+            Draw::Reinforce(z) | Draw::Rloo(z) => z.clone(),
+            Draw::Ar(s) => to_u8(s.true_action()),
+            Draw::Ars(s) => to_u8(s.actions().true_action()),
+            Draw::Arsm(s) => to_u8(s.actions().true_action()),
+        }
+    }
+
+    /// The unique pseudo action vectors to evaluate (flattened).
+    fn pseudo_rows(&self) -> Vec<u8> {
+        match self {
+            Draw::Ars(s) => to_u8(s.actions().pseudo_actions_flat()),
+            Draw::Arsm(s) => to_u8(s.actions().pseudo_actions_flat()),
+            _ => Vec::new(),
+        }
+    }
+}
+
+fn to_u8(actions: &[usize]) -> Vec<u8> {
+    actions.iter().map(|&a| a as u8).collect()
+}
+
+fn softmax_rows(logits: &[f64], categories: usize) -> Vec<f64> {
+    let mut out = vec![0.0; logits.len()];
+    for (o, row) in out
+        .chunks_exact_mut(categories)
+        .zip(logits.chunks_exact(categories))
+    {
+        softmax_into(row, o);
+    }
+    out
+}
+
+/// Mean entropy per variable of rows of logits.
+fn mean_entropy(logits: &[f64], categories: usize) -> f64 {
+    let probs = softmax_rows(logits, categories);
+    let total: f64 = probs
+        .iter()
+        .filter(|&&p| p > 0.0)
+        .map(|&p| -p * p.ln())
+        .sum();
+    total / (logits.len() / categories) as f64
+}
+
+/// ∇_φ KL(Cat(σ(φ_k)) ‖ uniform) summed over rows: σ_c (ln σ_c − Σ σ ln σ).
+fn kl_uniform_gradient(logits: &[f64], categories: usize) -> Vec<f64> {
+    let mut g = softmax_rows(logits, categories);
+    for (row, logit_row) in g
+        .chunks_exact_mut(categories)
+        .zip(logits.chunks_exact(categories))
+    {
+        let lse = log_sum_exp(logit_row);
+        let log_p: Vec<f64> = logit_row.iter().map(|&l| l - lse).collect();
+        let neg_entropy: f64 = row.iter().zip(&log_p).map(|(p, lp)| p * lp).sum();
+        for (p, lp) in row.iter_mut().zip(&log_p) {
+            *p *= lp - neg_entropy;
+        }
+    }
+    g
+}
+
+/// σ(l) − x: ∂(−ln p(x | l))/∂l, scaled.
+fn bernoulli_residual(logits: &[f32], images: &[f32], owner: &[usize], scale: f32) -> Vec<f32> {
+    let mut d = vec![0.0f32; logits.len()];
+    d.par_chunks_mut(PIXELS)
+        .zip(logits.par_chunks(PIXELS))
+        .zip(owner.par_iter())
+        .for_each(|((d, l), &i)| {
+            let x = &images[i * PIXELS..(i + 1) * PIXELS];
+            for ((dv, &lv), &xv) in d.iter_mut().zip(l).zip(x) {
+                *dv = scale * (1.0 / (1.0 + (-lv).exp()) - xv);
+            }
+        });
+    d
+}
+
+/// softmax(ℓ) − onehot(z) on free logits: ∂(−ln Cat(z; σ(ℓ)))/∂ℓ_free, scaled.
+fn categorical_residual(logits: &[f64], actions: &[u8], categories: usize, scale: f64) -> Vec<f32> {
+    let mut probs = softmax_rows(logits, categories);
+    for (row, &a) in probs.chunks_exact_mut(categories).zip(actions) {
+        row[a as usize] -= 1.0;
+    }
+    probs
+        .chunks_exact(categories)
+        .flat_map(|row| row[1..].iter().map(move |&g| (g * scale) as f32))
+        .collect()
+}
+
+impl CategoricalVae {
+    /// The gradients of one step on `images` (`n × 784`), drawing every random number
+    /// from streams of `step_seed`; `step` sets the Gumbel-Softmax temperature.
+    pub fn gradients(
+        &self,
+        config: &VaeConfig,
+        images: &[f32],
+        step: u64,
+        step_seed: u64,
+    ) -> Result<StepGradients, ExperimentError> {
+        match (config.estimator, &self.upper) {
+            (VaeEstimator::StGumbelSoftmax | VaeEstimator::GumbelSoftmax, None) => {
+                self.relaxed_gradients(config, images, step, step_seed)
+            }
+            (VaeEstimator::StGumbelSoftmax, Some(_)) => {
+                self.two_layer_straight_through(config, images, step, step_seed)
+            }
+            (VaeEstimator::Arsm, Some(_)) => self.two_layer_arsm(images, step_seed),
+            (_, None) => self.score_gradients(config, images, step_seed),
+            (other, Some(_)) => Err(ExperimentError::Config(format!(
+                "{} does not train the two-layer VAE",
+                other.name()
+            ))),
+        }
+    }
+
+    /// REINFORCE, RLOO, AR, ARS, ARSM on the one-layer VAE.
+    fn score_gradients(
+        &self,
+        config: &VaeConfig,
+        images: &[f32],
+        step_seed: u64,
+    ) -> Result<StepGradients, ExperimentError> {
+        let n = images.len() / PIXELS;
+        let (k, c) = (self.latent_dims, self.categories);
+        let width = k * c;
+        let mut enc_cache = DenseCache::default();
+        let logits = self.encode(images, n, &mut enc_cache);
+        let draws: Vec<Draw> = (0..n)
+            .into_par_iter()
+            .map(|i| -> Result<Draw, EstimatorError> {
+                let mut rng = Rng::stream(step_seed, i as u64);
+                let phi = &logits[i * width..(i + 1) * width];
+                Ok(match config.estimator {
+                    VaeEstimator::Reinforce => Draw::Reinforce(sample_rows(phi, c, &mut rng)),
+                    VaeEstimator::Rloo => Draw::Rloo(
+                        (0..config.rloo_samples)
+                            .flat_map(|_| sample_rows(phi, c, &mut rng))
+                            .collect(),
+                    ),
+                    VaeEstimator::Ar => Draw::Ar(ArSample::draw(phi, c, &mut rng)?),
+                    VaeEstimator::Ars => Draw::Ars(ArsSample::draw(phi, c, &mut rng)?),
+                    VaeEstimator::Arsm => Draw::Arsm(ArsmSample::draw(phi, c, &mut rng)?),
+                    other => unreachable!("{other:?} is not a score-function estimator"),
+                })
+            })
+            .collect::<Result<_, _>>()?;
+
+        // True samples: decoded with activations kept, they train the decoder.
+        let true_rows: Vec<Vec<u8>> = draws.iter().map(Draw::true_rows).collect();
+        let samples_per_point = true_rows[0].len() / k;
+        let true_actions: Vec<u8> = true_rows.concat();
+        let true_owner: Vec<usize> = (0..n)
+            .flat_map(|i| std::iter::repeat_n(i, samples_per_point))
+            .collect();
+        let mut dec_cache = DenseCache::default();
+        self.decoder.forward(
+            &self.one_hot(&true_actions),
+            true_owner.len(),
+            &mut dec_cache,
+        );
+        let recon_true = Self::reconstruction(dec_cache.output(), images, &true_owner);
+        let scale = 1.0 / true_owner.len() as f32;
+        let d_logits = bernoulli_residual(dec_cache.output(), images, &true_owner, scale);
+        let mut dec_grad = vec![0.0; self.decoder.params().len()];
+        self.decoder
+            .backward(&mut dec_cache, &d_logits, &mut dec_grad);
+
+        // Unique pseudo vectors of every data point, decoded in one batch.
+        let pseudo_rows: Vec<Vec<u8>> = draws.iter().map(Draw::pseudo_rows).collect();
+        let pseudo_owner: Vec<usize> = pseudo_rows
+            .iter()
+            .enumerate()
+            .flat_map(|(i, rows)| std::iter::repeat_n(i, rows.len() / k))
+            .collect();
+        let recon_pseudo = self.reconstruct_all(&pseudo_rows.concat(), images, &pseudo_owner);
+        let mut pseudo_start = vec![0usize; n + 1];
+        for i in 0..n {
+            pseudo_start[i + 1] = pseudo_start[i] + pseudo_rows[i].len() / k;
+        }
+
+        let log_uniform = -(k as f64) * (c as f64).ln();
+        let sampled = config.kl == KlMode::Sampled;
+        // f(z) of one candidate of data point i (the estimator's "reward").
+        let objective = |i: usize, z: &[u8], recon: f64| -> f64 {
+            if sampled {
+                let phi = &logits[i * width..(i + 1) * width];
+                recon + log_probs(phi, z, c, k)[0] - log_uniform
+            } else {
+                recon
+            }
+        };
+        let per_point: Vec<(Vec<f64>, f64)> = (0..n)
+            .into_par_iter()
+            .map(|i| -> Result<(Vec<f64>, f64), EstimatorError> {
+                let phi = &logits[i * width..(i + 1) * width];
+                let truth = &true_rows[i];
+                let f_true: Vec<f64> = (0..samples_per_point)
+                    .map(|s| {
+                        objective(
+                            i,
+                            &truth[s * k..(s + 1) * k],
+                            recon_true[i * samples_per_point + s],
+                        )
+                    })
+                    .collect();
+                let f_pseudo: Vec<f64> = (pseudo_start[i]..pseudo_start[i + 1])
+                    .map(|r| {
+                        let local = r - pseudo_start[i];
+                        objective(
+                            i,
+                            &pseudo_rows[i][local * k..(local + 1) * k],
+                            recon_pseudo[r],
+                        )
+                    })
+                    .collect();
+                let usize_truth: Vec<usize> = truth.iter().map(|&a| a as usize).collect();
+                let mut g = match &draws[i] {
+                    Draw::Reinforce(_) => reinforce_gradient(phi, c, &usize_truth, f_true[0])?,
+                    Draw::Rloo(_) => rloo_gradient(phi, c, &usize_truth, &f_true)?,
+                    Draw::Ar(s) => s.gradient(f_true[0])?,
+                    Draw::Ars(s) => s.gradient(f_true[0], &f_pseudo)?,
+                    Draw::Arsm(s) => s.gradient(f_true[0], &f_pseudo)?,
+                };
+                if !sampled {
+                    for (gv, kv) in g.iter_mut().zip(kl_uniform_gradient(phi, c)) {
+                        *gv += kv;
+                    }
+                }
+                // The reported −ELBO is the sampled one whatever the training objective.
+                let elbo_terms: f64 = (0..samples_per_point)
+                    .map(|s| {
+                        let z = &truth[s * k..(s + 1) * k];
+                        recon_true[i * samples_per_point + s] + log_probs(phi, z, c, k)[0]
+                            - log_uniform
+                    })
+                    .sum::<f64>()
+                    / samples_per_point as f64;
+                Ok((g, elbo_terms))
+            })
+            .collect::<Result<_, _>>()?;
+        let mut encoder_logit_grad = Vec::with_capacity(n * width);
+        let mut neg_elbo = 0.0;
+        for (g, f) in &per_point {
+            encoder_logit_grad.extend_from_slice(g);
+            neg_elbo += f;
+        }
+        let d_free = self.free_gradient(&encoder_logit_grad, 1.0 / n as f64);
+        let mut enc_grad = vec![0.0; self.encoder.params().len()];
+        self.encoder
+            .backward(&mut enc_cache, &d_free, &mut enc_grad);
+
+        let (proportion, before) = if config.estimator == VaeEstimator::Arsm {
+            let mut total = 0.0;
+            let mut swaps = 0;
+            for d in &draws {
+                if let Draw::Arsm(s) = d {
+                    total += s.pseudo_action_proportion();
+                    swaps += s.swaps().len();
+                }
+            }
+            (total / n as f64, swaps)
+        } else {
+            (f64::NAN, 0)
+        };
+        Ok(StepGradients {
+            grads: vec![enc_grad, dec_grad],
+            stats: StepStats {
+                neg_elbo: neg_elbo / n as f64,
+                entropy: mean_entropy(&logits, c),
+                pseudo_action_proportion: proportion,
+                decoded_rows: true_owner.len() + pseudo_owner.len(),
+                pseudo_before_dedup: before,
+            },
+        })
+    }
+
+    /// Gumbel-Softmax and its straight-through variant on the one-layer VAE: the
+    /// reconstruction is differentiated through the relaxation, the KL exactly.
+    fn relaxed_gradients(
+        &self,
+        config: &VaeConfig,
+        images: &[f32],
+        step: u64,
+        step_seed: u64,
+    ) -> Result<StepGradients, ExperimentError> {
+        let n = images.len() / PIXELS;
+        let (k, c) = (self.latent_dims, self.categories);
+        let width = k * c;
+        let tau = config.temperature_at(step);
+        let straight_through = config.estimator == VaeEstimator::StGumbelSoftmax;
+        let mut enc_cache = DenseCache::default();
+        let logits = self.encode(images, n, &mut enc_cache);
+        let samples: Vec<RelaxedSample> = (0..n)
+            .into_par_iter()
+            .map(|i| {
+                let mut rng = Rng::stream(step_seed, i as u64);
+                relaxed_sample(&logits[i * width..(i + 1) * width], c, tau, &mut rng)
+            })
+            .collect::<Result<_, _>>()?;
+        let hard: Vec<u8> = samples.iter().flat_map(|s| to_u8(&s.hard)).collect();
+        let owner: Vec<usize> = (0..n).collect();
+        let input: Vec<f32> = if straight_through {
+            self.one_hot(&hard)
+        } else {
+            samples
+                .iter()
+                .flat_map(|s| s.soft.iter().map(|&v| v as f32))
+                .collect()
+        };
+        let mut dec_cache = DenseCache::default();
+        self.decoder.forward(&input, n, &mut dec_cache);
+        let scale = 1.0 / n as f32;
+        let d_logits = bernoulli_residual(dec_cache.output(), images, &owner, scale);
+        let d_input = self.decoder.input_gradient(&dec_cache, &d_logits);
+        let recon_hard = if straight_through {
+            Self::reconstruction(dec_cache.output(), images, &owner)
+        } else {
+            self.reconstruct_all(&hard, images, &owner)
+        };
+        let mut dec_grad = vec![0.0; self.decoder.params().len()];
+        self.decoder
+            .backward(&mut dec_cache, &d_logits, &mut dec_grad);
+
+        let log_q = log_probs(&logits, &hard, c, k);
+        let log_uniform = -(k as f64) * (c as f64).ln();
+        let mut encoder_logit_grad = vec![0.0; n * width];
+        encoder_logit_grad
+            .par_chunks_mut(width)
+            .enumerate()
+            .try_for_each(|(i, out)| -> Result<(), EstimatorError> {
+                let dy: Vec<f64> = d_input[i * width..(i + 1) * width]
+                    .iter()
+                    .map(|&v| v as f64)
+                    .collect();
+                let g = relaxed_backward(&samples[i], c, &dy)?;
+                let kl = kl_uniform_gradient(&logits[i * width..(i + 1) * width], c);
+                for ((o, gv), kv) in out.iter_mut().zip(g).zip(kl) {
+                    *o = gv + kv / n as f64;
+                }
+                Ok(())
+            })?;
+        let d_free = self.free_gradient(&encoder_logit_grad, 1.0);
+        let mut enc_grad = vec![0.0; self.encoder.params().len()];
+        self.encoder
+            .backward(&mut enc_cache, &d_free, &mut enc_grad);
+        let neg_elbo = (0..n)
+            .map(|i| recon_hard[i] + log_q[i] - log_uniform)
+            .sum::<f64>()
+            / n as f64;
+        Ok(StepGradients {
+            grads: vec![enc_grad, dec_grad],
+            stats: StepStats {
+                neg_elbo,
+                entropy: mean_entropy(&logits, c),
+                pseudo_action_proportion: f64::NAN,
+                decoded_rows: n,
+                pseudo_before_dedup: 0,
+            },
+        })
+    }
+
+    /// ARSM-2layer: Algorithm 3 / Prop 8 over z₁ (encoder) and z₂ (q(z₂ | z₁)), batched
+    /// over the mini-batch: every unique pseudo z₁ re-samples its own z₂.
+    fn two_layer_arsm(
+        &self,
+        images: &[f32],
+        step_seed: u64,
+    ) -> Result<StepGradients, ExperimentError> {
+        let (q2, p1) = self.upper.as_ref().expect("two-layer model");
+        let n = images.len() / PIXELS;
+        let (k, c) = (self.latent_dims, self.categories);
+        let width = k * c;
+        let log_uniform = -(k as f64) * (c as f64).ln();
+        let mut enc_cache = DenseCache::default();
+        let logits1 = self.encode(images, n, &mut enc_cache);
+        let draws1: Vec<ArsmSample> = (0..n)
+            .into_par_iter()
+            .map(|i| {
+                let mut rng = Rng::stream(step_seed, i as u64);
+                ArsmSample::draw(&logits1[i * width..(i + 1) * width], c, &mut rng)
+            })
+            .collect::<Result<_, _>>()?;
+        // Layer-1 candidates: the true z₁ of every point, then the unique pseudo z₁.
+        let z1: Vec<u8> = draws1
+            .iter()
+            .flat_map(|s| to_u8(s.actions().true_action()))
+            .collect();
+        let pseudo1: Vec<u8> = draws1
+            .iter()
+            .flat_map(|s| to_u8(s.actions().pseudo_actions_flat()))
+            .collect();
+        let pseudo1_owner: Vec<usize> = draws1
+            .iter()
+            .enumerate()
+            .flat_map(|(i, s)| std::iter::repeat_n(i, s.actions().len()))
+            .collect();
+        let candidates1: Vec<u8> = [z1.as_slice(), &pseudo1].concat();
+        let owner1: Vec<usize> = (0..n).chain(pseudo1_owner.iter().copied()).collect();
+        let rows1 = owner1.len();
+        // z₂ ~ q(z₂ | candidate) for every candidate; the true candidate's z₂ is the true z₂.
+        let logits2 = self.linear_logits(q2, &candidates1, rows1);
+        let z2_all: Vec<u8> = (0..rows1)
+            .into_par_iter()
+            .flat_map_iter(|r| {
+                let mut rng = Rng::stream(step_seed ^ 0x2A2A_0002, r as u64);
+                sample_rows(&logits2[r * width..(r + 1) * width], c, &mut rng)
+            })
+            .collect();
+        let prior_logits = self.linear_logits(p1, &z2_all, rows1);
+        let log_q1 = {
+            let expanded: Vec<f64> = owner1
+                .iter()
+                .flat_map(|&i| logits1[i * width..(i + 1) * width].iter().copied())
+                .collect();
+            log_probs(&expanded, &candidates1, c, k)
+        };
+        let log_q2 = log_probs(&logits2, &z2_all, c, k);
+        let log_p1 = log_probs(&prior_logits, &candidates1, c, k);
+        // Decoder: true z₁ with activations (trains it), pseudo z₁ without.
+        let mut dec_cache = DenseCache::default();
+        self.decoder.forward(&self.one_hot(&z1), n, &mut dec_cache);
+        let owner: Vec<usize> = (0..n).collect();
+        let mut recon = Self::reconstruction(dec_cache.output(), images, &owner);
+        let d_logits = bernoulli_residual(dec_cache.output(), images, &owner, 1.0 / n as f32);
+        let mut dec_grad = vec![0.0; self.decoder.params().len()];
+        self.decoder
+            .backward(&mut dec_cache, &d_logits, &mut dec_grad);
+        recon.extend(self.reconstruct_all(&pseudo1, images, &pseudo1_owner));
+        let f1: Vec<f64> = (0..rows1)
+            .map(|r| recon[r] + log_q1[r] + log_q2[r] - log_p1[r] - log_uniform)
+            .collect();
+        let mut start = vec![n; n + 1];
+        for i in 0..n {
+            start[i + 1] = start[i] + draws1[i].actions().len();
+        }
+        let g1: Vec<f64> = (0..n)
+            .into_par_iter()
+            .map(|i| draws1[i].gradient(f1[i], &f1[start[i]..start[i + 1]]))
+            .collect::<Result<Vec<_>, _>>()?
+            .concat();
+
+        // Layer 2 given the true z₁: pseudo z₂ change only ln q(z₂|z₁) − ln p(z₁|z₂).
+        let true_logits2 = &logits2[..n * width];
+        let draws2: Vec<ArsmSample> = (0..n)
+            .into_par_iter()
+            .map(|i| {
+                let mut rng = Rng::stream(step_seed ^ 0x2A2A_0003, i as u64);
+                ArsmSample::draw(&true_logits2[i * width..(i + 1) * width], c, &mut rng)
+            })
+            .collect::<Result<_, _>>()?;
+        let pseudo2: Vec<u8> = draws2
+            .iter()
+            .flat_map(|s| to_u8(s.actions().pseudo_actions_flat()))
+            .collect();
+        let pseudo2_owner: Vec<usize> = draws2
+            .iter()
+            .enumerate()
+            .flat_map(|(i, s)| std::iter::repeat_n(i, s.actions().len()))
+            .collect();
+        let m = pseudo2_owner.len();
+        let pseudo2_prior = self.linear_logits(p1, &pseudo2, m);
+        let owner_z1: Vec<u8> = pseudo2_owner
+            .iter()
+            .flat_map(|&i| z1[i * k..(i + 1) * k].iter().copied())
+            .collect();
+        let owner_logits2: Vec<f64> = pseudo2_owner
+            .iter()
+            .flat_map(|&i| true_logits2[i * width..(i + 1) * width].iter().copied())
+            .collect();
+        let log_p1_pseudo = log_probs(&pseudo2_prior, &owner_z1, c, k);
+        let log_q2_pseudo = log_probs(&owner_logits2, &pseudo2, c, k);
+        let mut start2 = vec![0usize; n + 1];
+        for i in 0..n {
+            start2[i + 1] = start2[i] + draws2[i].actions().len();
+        }
+        let f2_pseudo: Vec<f64> = (0..m)
+            .map(|r| {
+                let i = pseudo2_owner[r];
+                recon[i] + log_q1[i] + log_q2_pseudo[r] - log_p1_pseudo[r] - log_uniform
+            })
+            .collect();
+        let g2: Vec<f64> = (0..n)
+            .into_par_iter()
+            .map(|i| draws2[i].gradient(f1[i], &f2_pseudo[start2[i]..start2[i + 1]]))
+            .collect::<Result<Vec<_>, _>>()?
+            .concat();
+
+        // Back-propagate: encoder ← g₁; q(z₂|z₁) ← g₂ with input z₁; p(z₁|z₂) ← its
+        // negative log-likelihood at the true (z₁, z₂).
+        let inv_n = 1.0 / n as f64;
+        let mut enc_grad = vec![0.0; self.encoder.params().len()];
+        self.encoder.backward(
+            &mut enc_cache,
+            &self.free_gradient(&g1, inv_n),
+            &mut enc_grad,
+        );
+        let mut q2_cache = DenseCache::default();
+        q2.net.forward(&self.one_hot(&z1), n, &mut q2_cache);
+        let mut q2_grad = vec![0.0; q2.net.params().len()];
+        q2.net
+            .backward(&mut q2_cache, &self.free_gradient(&g2, inv_n), &mut q2_grad);
+        let z2 = &z2_all[..n * k];
+        let mut p1_cache = DenseCache::default();
+        p1.net.forward(&self.one_hot(z2), n, &mut p1_cache);
+        let d_prior = categorical_residual(&prior_logits[..n * width], &z1, c, inv_n);
+        let mut p1_grad = vec![0.0; p1.net.params().len()];
+        p1.net.backward(&mut p1_cache, &d_prior, &mut p1_grad);
+
+        let proportion = draws1
+            .iter()
+            .chain(&draws2)
+            .map(ArsmSample::pseudo_action_proportion)
+            .sum::<f64>()
+            / (2 * n) as f64;
+        let before: usize = draws1.iter().map(|s| s.swaps().len()).sum();
+        let entropy = (mean_entropy(&logits1, c) + mean_entropy(true_logits2, c)) / 2.0;
+        Ok(StepGradients {
+            grads: vec![enc_grad, dec_grad, q2_grad, p1_grad],
+            stats: StepStats {
+                neg_elbo: f1[..n].iter().sum::<f64>() * inv_n,
+                entropy,
+                pseudo_action_proportion: proportion,
+                decoded_rows: rows1,
+                pseudo_before_dedup: before,
+            },
+        })
+    }
+
+    /// Straight-through Gumbel-Softmax on the two-layer VAE, as the authors' code
+    /// builds it: hard samples forward everywhere, relaxed Jacobians backward; ln q(z₁|x)
+    /// and ln p(z₁|z₂) at the hard samples, the analytic KL(q(z₂|z₁) ‖ p(z₂)).
+    fn two_layer_straight_through(
+        &self,
+        config: &VaeConfig,
+        images: &[f32],
+        step: u64,
+        step_seed: u64,
+    ) -> Result<StepGradients, ExperimentError> {
+        let (q2, p1) = self.upper.as_ref().expect("two-layer model");
+        let n = images.len() / PIXELS;
+        let (k, c) = (self.latent_dims, self.categories);
+        let width = k * c;
+        let tau = config.temperature_at(step);
+        let inv_n = 1.0 / n as f64;
+        let log_uniform = -(k as f64) * (c as f64).ln();
+        let owner: Vec<usize> = (0..n).collect();
+        let relaxed = |logits: &[f64], salt: u64| -> Result<Vec<RelaxedSample>, EstimatorError> {
+            (0..n)
+                .into_par_iter()
+                .map(|i| {
+                    let mut rng = Rng::stream(step_seed ^ salt, i as u64);
+                    relaxed_sample(&logits[i * width..(i + 1) * width], c, tau, &mut rng)
+                })
+                .collect()
+        };
+        let chain =
+            |samples: &[RelaxedSample], d_input: &[f32]| -> Result<Vec<f64>, EstimatorError> {
+                let parts: Vec<Vec<f64>> = (0..n)
+                    .into_par_iter()
+                    .map(|i| {
+                        let dy: Vec<f64> = d_input[i * width..(i + 1) * width]
+                            .iter()
+                            .map(|&v| v as f64)
+                            .collect();
+                        relaxed_backward(&samples[i], c, &dy)
+                    })
+                    .collect::<Result<_, _>>()?;
+                Ok(parts.concat())
+            };
+
+        let mut enc_cache = DenseCache::default();
+        let logits1 = self.encode(images, n, &mut enc_cache);
+        let s1 = relaxed(&logits1, 0)?;
+        let z1: Vec<u8> = s1.iter().flat_map(|s| to_u8(&s.hard)).collect();
+        let y1 = self.one_hot(&z1);
+        let mut q2_cache = DenseCache::default();
+        q2.net.forward(&y1, n, &mut q2_cache);
+        let logits2 = self.full_logits(q2_cache.output());
+        let s2 = relaxed(&logits2, 0x2A2A_0004)?;
+        let z2: Vec<u8> = s2.iter().flat_map(|s| to_u8(&s.hard)).collect();
+        let mut p1_cache = DenseCache::default();
+        p1.net.forward(&self.one_hot(&z2), n, &mut p1_cache);
+        let prior_logits = self.full_logits(p1_cache.output());
+        let mut dec_cache = DenseCache::default();
+        self.decoder.forward(&y1, n, &mut dec_cache);
+        let recon = Self::reconstruction(dec_cache.output(), images, &owner);
+
+        // −ln p(z₁ | z₂): prior-layer parameters, and back through y₂ to q(z₂ | z₁).
+        let d_prior = categorical_residual(&prior_logits, &z1, c, inv_n);
+        let mut p1_grad = vec![0.0; p1.net.params().len()];
+        let dy2 = p1.net.input_gradient(&p1_cache, &d_prior);
+        p1.net.backward(&mut p1_cache, &d_prior, &mut p1_grad);
+        let mut d_logits2 = chain(&s2, &dy2)?;
+        for (d, kv) in d_logits2.iter_mut().zip(kl_uniform_gradient(&logits2, c)) {
+            *d += kv * inv_n;
+        }
+        let d_free2 = self.free_gradient(&d_logits2, 1.0);
+        let mut q2_grad = vec![0.0; q2.net.params().len()];
+        let dy1_q2 = q2.net.input_gradient(&q2_cache, &d_free2);
+        q2.net.backward(&mut q2_cache, &d_free2, &mut q2_grad);
+        // −ln p(x | z₁): decoder parameters, and back through y₁.
+        let d_logits = bernoulli_residual(dec_cache.output(), images, &owner, inv_n as f32);
+        let dy1_dec = self.decoder.input_gradient(&dec_cache, &d_logits);
+        let mut dec_grad = vec![0.0; self.decoder.params().len()];
+        self.decoder
+            .backward(&mut dec_cache, &d_logits, &mut dec_grad);
+        let dy1: Vec<f32> = dy1_q2.iter().zip(&dy1_dec).map(|(a, b)| a + b).collect();
+        let mut d_logits1 = chain(&s1, &dy1)?;
+        // ∂ ln q(z₁ | x)/∂φ₁ at the hard z₁ (what the authors' code differentiates).
+        let probs1 = softmax_rows(&logits1, c);
+        for (r, &a) in z1.iter().enumerate() {
+            for cat in 0..c {
+                let onehot = f64::from(cat == a as usize);
+                d_logits1[r * c + cat] += (onehot - probs1[r * c + cat]) * inv_n;
+            }
+        }
+        let mut enc_grad = vec![0.0; self.encoder.params().len()];
+        self.encoder.backward(
+            &mut enc_cache,
+            &self.free_gradient(&d_logits1, 1.0),
+            &mut enc_grad,
+        );
+
+        let log_q1 = log_probs(&logits1, &z1, c, k);
+        let log_q2 = log_probs(&logits2, &z2, c, k);
+        let log_p1 = log_probs(&prior_logits, &z1, c, k);
+        let neg_elbo = (0..n)
+            .map(|i| recon[i] + log_q1[i] + log_q2[i] - log_p1[i] - log_uniform)
+            .sum::<f64>()
+            * inv_n;
+        Ok(StepGradients {
+            grads: vec![enc_grad, dec_grad, q2_grad, p1_grad],
+            stats: StepStats {
+                neg_elbo,
+                entropy: (mean_entropy(&logits1, c) + mean_entropy(&logits2, c)) / 2.0,
+                pseudo_action_proportion: f64::NAN,
+                decoded_rows: n,
+                pseudo_before_dedup: 0,
+            },
+        })
+    }
+}

@@ -1,0 +1,204 @@
+//! The VAE's gradients against finite differences of the exact ELBO (K = 2, C = 3:
+//! nine latent configurations, enumerated), and run determinism across thread counts.
+
+use super::*;
+use crate::vae::gradient::StepGradients;
+
+fn tiny(estimator: VaeEstimator, kl: KlMode) -> VaeConfig {
+    VaeConfig {
+        latent_dims: 2,
+        categories: 3,
+        hidden: vec![5],
+        kl,
+        rloo_samples: 3,
+        ..VaeConfig::paper(estimator, 1)
+    }
+}
+
+/// Two fixed binary "images".
+fn images() -> Vec<f32> {
+    (0..2 * PIXELS)
+        .map(|i| f32::from((i * 7919 + i / 13) % 5 < 2))
+        .collect()
+}
+
+/// Exact mean −ELBO of the images, Σ_z q(z|x) f(z) over all C^K vectors z.
+fn exact_neg_elbo(model: &CategoricalVae, images: &[f32]) -> f64 {
+    let (k, c) = (model.latent_dims, model.categories);
+    let n = images.len() / PIXELS;
+    let mut cache = DenseCache::default();
+    let logits = model.encode(images, n, &mut cache);
+    let configs: Vec<Vec<u8>> = (0..c * c)
+        .map(|v| vec![(v % c) as u8, (v / c) as u8])
+        .collect();
+    let log_uniform = -(k as f64) * (c as f64).ln();
+    let mut total = 0.0;
+    for i in 0..n {
+        let phi = &logits[i * k * c..(i + 1) * k * c];
+        for z in &configs {
+            let recon = model.reconstruct_all(z, images, &[i])[0];
+            let log_q = log_probs(phi, z, c, k)[0];
+            total += log_q.exp() * (recon + log_q - log_uniform);
+        }
+    }
+    total / n as f64
+}
+
+/// Central differences of the exact −ELBO in the given parameters of network `net`.
+fn finite_differences(model: &CategoricalVae, net: usize, params: &[usize]) -> Vec<f64> {
+    let h = 1e-2f32;
+    params
+        .iter()
+        .map(|&p| {
+            let mut plus = model.clone();
+            plus.networks_mut()[net].params_mut()[p] += h;
+            let mut minus = model.clone();
+            minus.networks_mut()[net].params_mut()[p] -= h;
+            (exact_neg_elbo(&plus, &images()) - exact_neg_elbo(&minus, &images()))
+                / (2.0 * h as f64)
+        })
+        .collect()
+}
+
+/// Mean and standard error over `draws` steps of the gradient coordinates `params`.
+fn gradient_stats(
+    model: &CategoricalVae,
+    config: &VaeConfig,
+    net: usize,
+    params: &[usize],
+    draws: u64,
+) -> Vec<(f64, f64)> {
+    let x = images();
+    let mut sums = vec![(0.0, 0.0); params.len()];
+    for d in 0..draws {
+        let StepGradients { grads, .. } = model.gradients(config, &x, 0, d).unwrap();
+        for (s, &p) in sums.iter_mut().zip(params) {
+            let g = grads[net][p] as f64;
+            s.0 += g;
+            s.1 += g * g;
+        }
+    }
+    let n = draws as f64;
+    sums.iter()
+        .map(|&(s, s2)| {
+            let mean = s / n;
+            let var = (s2 / n - mean * mean).max(0.0);
+            (mean, (var / n).sqrt())
+        })
+        .collect()
+}
+
+/// The encoder's output biases and a few first-layer weights; every decoder bias.
+fn checked_params(model: &CategoricalVae) -> (Vec<usize>, Vec<usize>) {
+    let enc = model.encoder.params().len();
+    let encoder: Vec<usize> = (enc - 4..enc).chain([3, 100, 2000]).collect();
+    let dec = model.decoder.params().len();
+    (encoder, (dec - 6..dec).collect())
+}
+
+#[test]
+fn unbiased_estimators_match_finite_differences_of_the_exact_elbo() {
+    let mut rng = Rng::new(7);
+    let base = tiny(VaeEstimator::Arsm, KlMode::Sampled);
+    let mut model = CategoricalVae::new(&base, &mut rng);
+    // Larger output weights give the posterior some shape to differentiate.
+    for p in model.encoder.params_mut() {
+        *p *= 3.0;
+    }
+    let (enc_params, dec_params) = checked_params(&model);
+    let enc_fd = finite_differences(&model, 0, &enc_params);
+    let dec_fd = finite_differences(&model, 1, &dec_params);
+    assert!(enc_fd.iter().any(|g| g.abs() > 0.1), "{enc_fd:?}");
+    let cases = [
+        (VaeEstimator::Reinforce, KlMode::Sampled, 20_000),
+        (VaeEstimator::Rloo, KlMode::Analytic, 6_000),
+        (VaeEstimator::Ar, KlMode::Sampled, 20_000),
+        (VaeEstimator::Ars, KlMode::Sampled, 6_000),
+        (VaeEstimator::Arsm, KlMode::Sampled, 3_000),
+        (VaeEstimator::Arsm, KlMode::Analytic, 3_000),
+    ];
+    for (estimator, kl, draws) in cases {
+        let config = tiny(estimator, kl);
+        for (net, params, fd) in [(0, &enc_params, &enc_fd), (1, &dec_params, &dec_fd)] {
+            let stats = gradient_stats(&model, &config, net, params, draws);
+            for ((mean, se), want) in stats.iter().zip(fd.iter()) {
+                // 4.5 standard errors, plus the finite differences' own f32 error.
+                let tolerance = 4.5 * se + 2e-3 * (1.0 + want.abs());
+                assert!(
+                    (mean - want).abs() <= tolerance,
+                    "{} ({kl:?}) network {net}: mean {mean} ± {se}, exact {want}",
+                    estimator.name()
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn the_arsm_gradient_has_lower_variance_than_reinforce_here() {
+    let mut rng = Rng::new(7);
+    let model = CategoricalVae::new(&tiny(VaeEstimator::Arsm, KlMode::Sampled), &mut rng);
+    let (enc_params, _) = checked_params(&model);
+    let se = |e| {
+        gradient_stats(&model, &tiny(e, KlMode::Sampled), 0, &enc_params, 2000)
+            .iter()
+            .map(|s| s.1)
+            .sum::<f64>()
+    };
+    let (arsm, reinforce) = (se(VaeEstimator::Arsm), se(VaeEstimator::Reinforce));
+    assert!(
+        arsm < reinforce / 3.0,
+        "ARSM {arsm} vs REINFORCE {reinforce}"
+    );
+}
+
+#[test]
+fn fast_bernoulli_log_likelihood_matches_the_direct_sum() {
+    let logits: Vec<f32> = (0..PIXELS)
+        .map(|i| ((i * 37) % 200) as f32 / 10.0 - 10.0)
+        .collect();
+    let x = images();
+    let direct: f64 = logits
+        .iter()
+        .zip(&x)
+        .map(|(&l, &xv)| {
+            let t = if xv > 0.5 { -l as f64 } else { l as f64 };
+            t.max(0.0) + (-t.abs()).exp().ln_1p()
+        })
+        .sum();
+    let fast = neg_bernoulli_log_lik(&logits, &x[..PIXELS]);
+    assert!((fast - direct).abs() < 1e-4, "{fast} vs {direct}");
+}
+
+#[test]
+fn two_layer_gradients_are_finite_and_shaped() {
+    for estimator in [VaeEstimator::Arsm, VaeEstimator::StGumbelSoftmax] {
+        let config = VaeConfig {
+            layers: 2,
+            ..tiny(estimator, KlMode::Sampled)
+        };
+        let model = CategoricalVae::new(&config, &mut Rng::new(1));
+        let step = model.gradients(&config, &images(), 0, 3).unwrap();
+        assert_eq!(step.grads.len(), 4);
+        for (g, (_, net)) in step.grads.iter().zip(model.networks()) {
+            assert_eq!(g.len(), net.params().len());
+            assert!(g.iter().all(|v| v.is_finite()));
+            assert!(g.iter().any(|&v| v != 0.0), "{}", estimator.name());
+        }
+        assert!(step.stats.neg_elbo.is_finite() && step.stats.neg_elbo > 0.0);
+    }
+}
+
+#[test]
+fn unknown_estimators_and_bad_settings_are_refused_clearly() {
+    let e = VaeEstimator::from_name("arsmm").unwrap_err().to_string();
+    assert!(e.contains("did you mean `arsm`"), "{e}");
+    let e = VaeConfig::paper(VaeEstimator::Reinforce, 2)
+        .check()
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("two-layer"), "{e}");
+    let mut config = VaeConfig::paper(VaeEstimator::Arsm, 1);
+    config.learning_rate = f64::NAN;
+    assert!(config.check().is_err());
+}
