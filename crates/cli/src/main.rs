@@ -43,6 +43,9 @@ enum Command {
     Plot(train_cmd::PlotArgs),
     /// Train a categorical VAE on binarised MNIST with one estimator (Table 2.1).
     Vae(vae_cmd::VaeArgs),
+    /// Datasets: download and verify MNIST.
+    #[command(subcommand)]
+    Data(vae_cmd::DataCommand),
     /// Run a dissertation result end to end: fig2.3.
     Reproduce(train_cmd::ReproduceArgs),
 }
@@ -345,6 +348,7 @@ fn main() -> ExitCode {
         Command::Env(command) => env_cmd::run(command),
         Command::Train(args) => train_cmd::run(args),
         Command::Vae(args) => vae_cmd::run(args),
+        Command::Data(command) => vae_cmd::data(command),
         Command::Plot(args) => train_cmd::plot(args),
         Command::Reproduce(args) => train_cmd::reproduce(args),
     };

@@ -86,3 +86,28 @@ pub fn run(args: VaeArgs) -> Result<()> {
     println!("{}", serde_json::to_string(&summary)?);
     Ok(())
 }
+
+/// `probrl data …`: datasets.
+#[derive(clap::Subcommand)]
+pub enum DataCommand {
+    /// Download the four MNIST idx files from the standard mirrors into --dir and
+    /// verify their MD5 (files already there and verified are kept).
+    Mnist {
+        /// Target directory (then use it as --data-dir or PROBRL_DATA_DIR).
+        #[arg(long)]
+        dir: PathBuf,
+    },
+}
+
+/// Runs `probrl data`; prints one JSON object per file.
+pub fn data(command: DataCommand) -> Result<()> {
+    match command {
+        DataCommand::Mnist { dir } => {
+            for status in probrl_experiments::mnist_download::download(&dir)? {
+                println!("{}", serde_json::to_string(&status)?);
+            }
+            probrl_experiments::mnist::load(&dir)?;
+            Ok(())
+        }
+    }
+}

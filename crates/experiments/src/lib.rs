@@ -10,7 +10,9 @@ pub mod estimator;
 pub mod fig23;
 pub mod grad;
 pub mod mnist;
+pub mod mnist_download;
 pub mod plot;
+pub mod table21;
 pub mod toy;
 pub mod vae;
 

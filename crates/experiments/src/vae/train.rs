@@ -128,6 +128,8 @@ pub struct VaeSummary {
     pub decoded_rows_per_batch: [f64; 2],
     /// Wall-clock seconds of this session's training.
     pub wall_secs: f64,
+    /// Of which in optimisation steps (no evaluation, checkpoints or data loading).
+    pub train_secs: f64,
     /// The run directory.
     pub run_dir: String,
 }
@@ -278,6 +280,8 @@ pub fn train_vae(opts: &VaeOptions) -> Result<VaeSummary, ExperimentError> {
     } else {
         let run_json = serde_json::json!({
             "kind": "vae",
+            "algo": config.estimator.name(),
+            "env": format!("binarized-MNIST, {} layer(s)", config.layers),
             "estimator": config.estimator.name(),
             "layers": config.layers,
             "seed": config.seed,
@@ -309,12 +313,14 @@ pub fn train_vae(opts: &VaeOptions) -> Result<VaeSummary, ExperimentError> {
     let started = Instant::now();
     let mut rows_first_last = [f64::NAN; 2];
     let mut batch = vec![0.0f32; config.batch_size * PIXELS];
+    let mut train_secs = 0.0;
     while state.epoch < config.epochs as u64 {
         let epoch_start = Instant::now();
         let mut order: Vec<usize> = (0..n_train).collect();
         Rng::stream(config.seed, stream_id(&[1, state.epoch])).shuffle(&mut order);
         let (mut elbo_sum, mut entropy_sum, mut proportion_sum) = (0.0, 0.0, 0.0);
         let (mut rows_sum, mut before_sum) = (0.0, 0.0);
+        let steps_start = Instant::now();
         for b in 0..batches {
             for (slot, &i) in order[b * config.batch_size..(b + 1) * config.batch_size]
                 .iter()
@@ -358,6 +364,7 @@ pub fn train_vae(opts: &VaeOptions) -> Result<VaeSummary, ExperimentError> {
             before_sum += step.stats.pseudo_before_dedup as f64;
             bar.inc(1);
         }
+        train_secs += steps_start.elapsed().as_secs_f64();
         state.epoch += 1;
         let nb = batches as f64;
         let record = EpochRecord {
@@ -413,6 +420,7 @@ pub fn train_vae(opts: &VaeOptions) -> Result<VaeSummary, ExperimentError> {
         test_neg_elbo: evaluate(&state.model, &data.test, config.seed, last, 2),
         decoded_rows_per_batch: rows_first_last,
         wall_secs,
+        train_secs,
         run_dir: opts.out.display().to_string(),
     })
 }
