@@ -12,6 +12,7 @@ pub mod grad;
 pub mod mnist;
 pub mod mnist_download;
 pub mod plot;
+pub mod scn;
 pub mod table21;
 pub mod toy;
 pub mod vae;

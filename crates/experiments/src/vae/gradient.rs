@@ -68,11 +68,11 @@ impl Draw {
     }
 }
 
-fn to_u8(actions: &[usize]) -> Vec<u8> {
+pub(crate) fn to_u8(actions: &[usize]) -> Vec<u8> {
     actions.iter().map(|&a| a as u8).collect()
 }
 
-fn softmax_rows(logits: &[f64], categories: usize) -> Vec<f64> {
+pub(crate) fn softmax_rows(logits: &[f64], categories: usize) -> Vec<f64> {
     let mut out = vec![0.0; logits.len()];
     for (o, row) in out
         .chunks_exact_mut(categories)
@@ -84,7 +84,7 @@ fn softmax_rows(logits: &[f64], categories: usize) -> Vec<f64> {
 }
 
 /// Mean entropy per variable of rows of logits.
-fn mean_entropy(logits: &[f64], categories: usize) -> f64 {
+pub(crate) fn mean_entropy(logits: &[f64], categories: usize) -> f64 {
     let probs = softmax_rows(logits, categories);
     let total: f64 = probs
         .iter()
@@ -112,13 +112,19 @@ fn kl_uniform_gradient(logits: &[f64], categories: usize) -> Vec<f64> {
 }
 
 /// σ(l) − x: ∂(−ln p(x | l))/∂l, scaled.
-fn bernoulli_residual(logits: &[f32], images: &[f32], owner: &[usize], scale: f32) -> Vec<f32> {
+pub(crate) fn bernoulli_residual(
+    logits: &[f32],
+    targets: &[f32],
+    width: usize,
+    owner: &[usize],
+    scale: f32,
+) -> Vec<f32> {
     let mut d = vec![0.0f32; logits.len()];
-    d.par_chunks_mut(PIXELS)
-        .zip(logits.par_chunks(PIXELS))
+    d.par_chunks_mut(width)
+        .zip(logits.par_chunks(width))
         .zip(owner.par_iter())
         .for_each(|((d, l), &i)| {
-            let x = &images[i * PIXELS..(i + 1) * PIXELS];
+            let x = &targets[i * width..(i + 1) * width];
             for ((dv, &lv), &xv) in d.iter_mut().zip(l).zip(x) {
                 *dv = scale * (1.0 / (1.0 + (-lv).exp()) - xv);
             }
@@ -127,7 +133,12 @@ fn bernoulli_residual(logits: &[f32], images: &[f32], owner: &[usize], scale: f3
 }
 
 /// softmax(ℓ) − onehot(z) on free logits: ∂(−ln Cat(z; σ(ℓ)))/∂ℓ_free, scaled.
-fn categorical_residual(logits: &[f64], actions: &[u8], categories: usize, scale: f64) -> Vec<f32> {
+pub(crate) fn categorical_residual(
+    logits: &[f64],
+    actions: &[u8],
+    categories: usize,
+    scale: f64,
+) -> Vec<f32> {
     let mut probs = softmax_rows(logits, categories);
     for (row, &a) in probs.chunks_exact_mut(categories).zip(actions) {
         row[a as usize] -= 1.0;
@@ -211,7 +222,7 @@ impl CategoricalVae {
         );
         let recon_true = Self::reconstruction(dec_cache.output(), images, &true_owner);
         let scale = 1.0 / true_owner.len() as f32;
-        let d_logits = bernoulli_residual(dec_cache.output(), images, &true_owner, scale);
+        let d_logits = bernoulli_residual(dec_cache.output(), images, PIXELS, &true_owner, scale);
         let mut dec_grad = vec![0.0; self.decoder.params().len()];
         self.decoder
             .backward(&mut dec_cache, &d_logits, &mut dec_grad);
@@ -361,7 +372,7 @@ impl CategoricalVae {
         let mut dec_cache = DenseCache::default();
         self.decoder.forward(&input, n, &mut dec_cache);
         let scale = 1.0 / n as f32;
-        let d_logits = bernoulli_residual(dec_cache.output(), images, &owner, scale);
+        let d_logits = bernoulli_residual(dec_cache.output(), images, PIXELS, &owner, scale);
         let d_input = self.decoder.input_gradient(&dec_cache, &d_logits);
         let recon_hard = if straight_through {
             Self::reconstruction(dec_cache.output(), images, &owner)
@@ -472,7 +483,8 @@ impl CategoricalVae {
         self.decoder.forward(&self.one_hot(&z1), n, &mut dec_cache);
         let owner: Vec<usize> = (0..n).collect();
         let mut recon = Self::reconstruction(dec_cache.output(), images, &owner);
-        let d_logits = bernoulli_residual(dec_cache.output(), images, &owner, 1.0 / n as f32);
+        let d_logits =
+            bernoulli_residual(dec_cache.output(), images, PIXELS, &owner, 1.0 / n as f32);
         let mut dec_grad = vec![0.0; self.decoder.params().len()];
         self.decoder
             .backward(&mut dec_cache, &d_logits, &mut dec_grad);
@@ -499,40 +511,41 @@ impl CategoricalVae {
                 ArsmSample::draw(&true_logits2[i * width..(i + 1) * width], c, &mut rng)
             })
             .collect::<Result<_, _>>()?;
-        let pseudo2: Vec<u8> = draws2
+        // Rows: each point's true z₂ of this draw, then its unique pseudo z₂.
+        let mut rows2: Vec<u8> = draws2
             .iter()
-            .flat_map(|s| to_u8(s.actions().pseudo_actions_flat()))
+            .flat_map(|s| to_u8(s.actions().true_action()))
             .collect();
-        let pseudo2_owner: Vec<usize> = draws2
-            .iter()
-            .enumerate()
-            .flat_map(|(i, s)| std::iter::repeat_n(i, s.actions().len()))
-            .collect();
-        let m = pseudo2_owner.len();
-        let pseudo2_prior = self.linear_logits(p1, &pseudo2, m);
-        let owner_z1: Vec<u8> = pseudo2_owner
+        let mut owner2: Vec<usize> = (0..n).collect();
+        for (i, s) in draws2.iter().enumerate() {
+            rows2.extend(to_u8(s.actions().pseudo_actions_flat()));
+            owner2.extend(std::iter::repeat_n(i, s.actions().len()));
+        }
+        let m = owner2.len();
+        let prior2 = self.linear_logits(p1, &rows2, m);
+        let owner_z1: Vec<u8> = owner2
             .iter()
             .flat_map(|&i| z1[i * k..(i + 1) * k].iter().copied())
             .collect();
-        let owner_logits2: Vec<f64> = pseudo2_owner
+        let owner_logits2: Vec<f64> = owner2
             .iter()
             .flat_map(|&i| true_logits2[i * width..(i + 1) * width].iter().copied())
             .collect();
-        let log_p1_pseudo = log_probs(&pseudo2_prior, &owner_z1, c, k);
-        let log_q2_pseudo = log_probs(&owner_logits2, &pseudo2, c, k);
-        let mut start2 = vec![0usize; n + 1];
+        let log_p1_rows = log_probs(&prior2, &owner_z1, c, k);
+        let log_q2_rows = log_probs(&owner_logits2, &rows2, c, k);
+        let f2: Vec<f64> = (0..m)
+            .map(|r| {
+                let i = owner2[r];
+                recon[i] + log_q1[i] + log_q2_rows[r] - log_p1_rows[r] - log_uniform
+            })
+            .collect();
+        let mut start2 = vec![n; n + 1];
         for i in 0..n {
             start2[i + 1] = start2[i] + draws2[i].actions().len();
         }
-        let f2_pseudo: Vec<f64> = (0..m)
-            .map(|r| {
-                let i = pseudo2_owner[r];
-                recon[i] + log_q1[i] + log_q2_pseudo[r] - log_p1_pseudo[r] - log_uniform
-            })
-            .collect();
         let g2: Vec<f64> = (0..n)
             .into_par_iter()
-            .map(|i| draws2[i].gradient(f1[i], &f2_pseudo[start2[i]..start2[i + 1]]))
+            .map(|i| draws2[i].gradient(f2[i], &f2[start2[i]..start2[i + 1]]))
             .collect::<Result<Vec<_>, _>>()?
             .concat();
 
@@ -550,10 +563,11 @@ impl CategoricalVae {
         let mut q2_grad = vec![0.0; q2.net.params().len()];
         q2.net
             .backward(&mut q2_cache, &self.free_gradient(&g2, inv_n), &mut q2_grad);
-        let z2 = &z2_all[..n * k];
+        // p(z₁ | z₂) is trained at layer 2's true z₂ (any z₂ ~ q(z₂ | z₁) is unbiased).
+        let z2 = &rows2[..n * k];
         let mut p1_cache = DenseCache::default();
         p1.net.forward(&self.one_hot(z2), n, &mut p1_cache);
-        let d_prior = categorical_residual(&prior_logits[..n * width], &z1, c, inv_n);
+        let d_prior = categorical_residual(&prior2[..n * width], &z1, c, inv_n);
         let mut p1_grad = vec![0.0; p1.net.params().len()];
         p1.net.backward(&mut p1_cache, &d_prior, &mut p1_grad);
 
@@ -650,7 +664,7 @@ impl CategoricalVae {
         let dy1_q2 = q2.net.input_gradient(&q2_cache, &d_free2);
         q2.net.backward(&mut q2_cache, &d_free2, &mut q2_grad);
         // −ln p(x | z₁): decoder parameters, and back through y₁.
-        let d_logits = bernoulli_residual(dec_cache.output(), images, &owner, inv_n as f32);
+        let d_logits = bernoulli_residual(dec_cache.output(), images, PIXELS, &owner, inv_n as f32);
         let dy1_dec = self.decoder.input_gradient(&dec_cache, &d_logits);
         let mut dec_grad = vec![0.0; self.decoder.params().len()];
         self.decoder

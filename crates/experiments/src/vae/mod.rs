@@ -24,7 +24,7 @@
 //! analytic KL. Whatever the training objective, evaluation is the same sampled
 //! single-sample −ELBO for every estimator.
 
-mod gradient;
+pub(crate) mod gradient;
 #[cfg(test)]
 mod tests;
 mod train;
@@ -440,7 +440,7 @@ impl CategoricalVae {
 /// a product over blocks of 32 pixels (each factor lies in (1, 2], so a block's product
 /// stays below 2³² and is exact to ~1e-14 in f64): one logarithm per block instead of
 /// one per pixel, which was a third of an ARSM step.
-fn neg_bernoulli_log_lik(logits: &[f32], x: &[f32]) -> f64 {
+pub(crate) fn neg_bernoulli_log_lik(logits: &[f32], x: &[f32]) -> f64 {
     let mut total = 0.0f64;
     for (l, xs) in logits.chunks(32).zip(x.chunks(32)) {
         let mut linear = 0.0f32;
@@ -456,7 +456,7 @@ fn neg_bernoulli_log_lik(logits: &[f32], x: &[f32]) -> f64 {
 }
 
 /// z_k ~ Cat(σ(φ_k)) per row by the Gumbel-max trick.
-fn sample_rows(logits: &[f64], categories: usize, rng: &mut Rng) -> Vec<u8> {
+pub(crate) fn sample_rows(logits: &[f64], categories: usize, rng: &mut Rng) -> Vec<u8> {
     logits
         .chunks_exact(categories)
         .map(|row| {
@@ -473,7 +473,12 @@ fn sample_rows(logits: &[f64], categories: usize, rng: &mut Rng) -> Vec<u8> {
 }
 
 /// Σ_k ln σ(φ_k)_{z_k} per data point (`logits` is `n × K × C`, `actions` `n × K`).
-fn log_probs(logits: &[f64], actions: &[u8], categories: usize, dims: usize) -> Vec<f64> {
+pub(crate) fn log_probs(
+    logits: &[f64],
+    actions: &[u8],
+    categories: usize,
+    dims: usize,
+) -> Vec<f64> {
     logits
         .chunks_exact(dims * categories)
         .zip(actions.chunks_exact(dims))
@@ -488,7 +493,7 @@ fn log_probs(logits: &[f64], actions: &[u8], categories: usize, dims: usize) -> 
 }
 
 /// ln Σ_c e^{φ_c}.
-fn log_sum_exp(row: &[f64]) -> f64 {
+pub(crate) fn log_sum_exp(row: &[f64]) -> f64 {
     let max = row.iter().copied().fold(f64::NEG_INFINITY, f64::max);
     max + row.iter().map(|&v| (v - max).exp()).sum::<f64>().ln()
 }

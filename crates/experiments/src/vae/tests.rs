@@ -202,3 +202,72 @@ fn unknown_estimators_and_bad_settings_are_refused_clearly() {
     config.learning_rate = f64::NAN;
     assert!(config.check().is_err());
 }
+
+/// Exact −ELBO of the two-layer model, Σ_{z₁,z₂} q(z₁|x) q(z₂|z₁) f(z₁, z₂).
+fn exact_neg_elbo_two_layers(model: &CategoricalVae, images: &[f32]) -> f64 {
+    let (k, c) = (model.latent_dims, model.categories);
+    let (q2, p1) = model.upper.as_ref().unwrap();
+    let n = images.len() / PIXELS;
+    let mut cache = DenseCache::default();
+    let logits = model.encode(images, n, &mut cache);
+    let configs: Vec<Vec<u8>> = (0..c * c)
+        .map(|v| vec![(v % c) as u8, (v / c) as u8])
+        .collect();
+    let log_uniform = -(k as f64) * (c as f64).ln();
+    let mut total = 0.0;
+    for i in 0..n {
+        let phi = &logits[i * k * c..(i + 1) * k * c];
+        for z1 in &configs {
+            let recon = model.reconstruct_all(z1, images, &[i])[0];
+            let log_q1 = log_probs(phi, z1, c, k)[0];
+            let logits2 = model.linear_logits(q2, z1, 1);
+            for z2 in &configs {
+                let log_q2 = log_probs(&logits2, z2, c, k)[0];
+                let log_p1 = log_probs(&model.linear_logits(p1, z2, 1), z1, c, k)[0];
+                total += (log_q1 + log_q2).exp() * (recon + log_q1 + log_q2 - log_p1 - log_uniform);
+            }
+        }
+    }
+    total / n as f64
+}
+
+#[test]
+fn two_layer_arsm_matches_finite_differences_of_the_exact_elbo() {
+    let config = VaeConfig {
+        layers: 2,
+        ..tiny(VaeEstimator::Arsm, KlMode::Sampled)
+    };
+    let mut model = CategoricalVae::new(&config, &mut Rng::new(21));
+    for net in model.networks_mut() {
+        for p in net.params_mut() {
+            *p *= 3.0;
+        }
+    }
+    let x = images();
+    // Encoder output biases (network 0) and q(z₂|z₁) biases (network 2); p(z₁|z₂)
+    // biases (network 3) have exact gradients too.
+    for (net, draws) in [(0usize, 4000u64), (2, 4000), (3, 1000)] {
+        let len = model.networks()[net].1.params().len();
+        let params: Vec<usize> = (len - 4..len).collect();
+        let h = 1e-2f32;
+        let fd: Vec<f64> = params
+            .iter()
+            .map(|&p| {
+                let mut plus = model.clone();
+                plus.networks_mut()[net].params_mut()[p] += h;
+                let mut minus = model.clone();
+                minus.networks_mut()[net].params_mut()[p] -= h;
+                (exact_neg_elbo_two_layers(&plus, &x) - exact_neg_elbo_two_layers(&minus, &x))
+                    / (2.0 * h as f64)
+            })
+            .collect();
+        let stats = gradient_stats(&model, &config, net, &params, draws);
+        for ((mean, se), want) in stats.iter().zip(&fd) {
+            let tolerance = 4.5 * se + 2e-3 * (1.0 + want.abs());
+            assert!(
+                (mean - want).abs() <= tolerance,
+                "network {net}: mean {mean} ± {se}, exact {want}"
+            );
+        }
+    }
+}

@@ -1,0 +1,533 @@
+//! The stochastic categorical network of §2.4.3 (Table 2.2): p(x_l | x_u) for the lower
+//! and upper halves of a binarised MNIST digit, through two categorical layers,
+//!
+//! x_u (392) → linear → b₂ (20 × 10 categorical) → linear → b₁ (20 × 10) → linear →
+//! 392 Bernoulli logits of x_l,
+//!
+//! trained on the single-sample bound −ln p(x_l | b₁) (K = 1) and evaluated by eq. 2.16,
+//! −ln (1/K) Σ_k p(x_l | b₁⁽ᵏ⁾) with K = 1,000 samples. All 200 logits of a layer are
+//! free (the dissertation's 392-200-200-392). Estimators: ARSM (Prop 8 / Algorithm 3,
+//! every unique pseudo b₂ re-samples its own b₁), ST (straight-through through the
+//! softmax probabilities), ST Gumbel-Softmax and Gumbel-Softmax.
+
+use probrl_estimators::arsm::ArsmSample;
+use probrl_estimators::categorical::softmax_into;
+use probrl_estimators::gumbel::{RelaxedSample, relaxed_backward, relaxed_sample};
+use probrl_estimators::{EstimatorError, Rng};
+use probrl_nn::{DenseActivation, DenseCache, DenseMlp};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use crate::ExperimentError;
+use crate::mnist::PIXELS;
+use crate::vae::gradient::{StepGradients, StepStats, bernoulli_residual, mean_entropy, to_u8};
+use crate::vae::{neg_bernoulli_log_lik, sample_rows};
+
+/// Pixels per half image.
+pub const HALF: usize = PIXELS / 2;
+
+/// A gradient estimator for the stochastic network.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ScnEstimator {
+    /// Hierarchical ARSM (Algorithm 3).
+    Arsm,
+    /// Straight-through: hard samples forward, ∂softmax(φ)/∂φ backward.
+    St,
+    /// Straight-through Gumbel-Softmax.
+    StGumbelSoftmax,
+    /// Gumbel-Softmax (relaxed samples forward).
+    GumbelSoftmax,
+}
+
+impl ScnEstimator {
+    /// Every estimator, in Table 2.2's order.
+    pub const ALL: [Self; 4] = [
+        Self::Arsm,
+        Self::St,
+        Self::GumbelSoftmax,
+        Self::StGumbelSoftmax,
+    ];
+
+    /// The command-line name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Arsm => "arsm",
+            Self::St => "st",
+            Self::StGumbelSoftmax => "st-gumbel-softmax",
+            Self::GumbelSoftmax => "gumbel-softmax",
+        }
+    }
+
+    /// Parses a command-line name; unknown names get the closest known one.
+    pub fn from_name(name: &str) -> Result<Self, ExperimentError> {
+        let lower = name.to_ascii_lowercase();
+        if let Some(e) = Self::ALL.into_iter().find(|e| e.name() == lower) {
+            return Ok(e);
+        }
+        let known: Vec<&str> = Self::ALL.iter().map(|e| e.name()).collect();
+        let closest = known
+            .iter()
+            .min_by_key(|k| strsim::levenshtein(k, &lower))
+            .expect("estimators exist");
+        Err(ExperimentError::Config(format!(
+            "unknown estimator `{name}` (did you mean `{closest}`?); known: {}",
+            known.join(", ")
+        )))
+    }
+}
+
+/// Everything that defines a stochastic-network run.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ScnConfig {
+    /// The gradient estimator.
+    pub estimator: ScnEstimator,
+    /// Categorical variables per layer, K (20).
+    pub latent_dims: usize,
+    /// Categories per variable, C (10).
+    pub categories: usize,
+    /// Mini-batch size (100 in the dissertation).
+    pub batch_size: usize,
+    /// Adam's learning rate (10⁻⁴).
+    pub learning_rate: f64,
+    /// Training epochs (2,000 in the paper).
+    pub epochs: usize,
+    /// Seed of initialisation, shuffling and every sample.
+    pub seed: u64,
+    /// Gumbel-Softmax temperature τ₀ (annealed as for the VAE).
+    pub temperature: f64,
+    /// Lowest temperature.
+    pub min_temperature: f64,
+    /// Annealing rate per step (updated every 1,000 steps).
+    pub anneal_rate: f64,
+    /// Samples of eq. 2.16 for the final test NLL (1,000).
+    pub eval_samples: usize,
+    /// Samples of eq. 2.16 for the per-epoch curves (cheaper).
+    pub curve_samples: usize,
+    /// Decay of the gradient-variance moments.
+    pub variance_decay: f64,
+}
+
+impl ScnConfig {
+    /// The dissertation's settings for `estimator`.
+    pub fn paper(estimator: ScnEstimator) -> Self {
+        Self {
+            estimator,
+            latent_dims: 20,
+            categories: 10,
+            batch_size: 100,
+            learning_rate: 1e-4,
+            epochs: 2000,
+            seed: 0,
+            temperature: 1.0,
+            min_temperature: 0.5,
+            anneal_rate: 1e-5,
+            eval_samples: 1000,
+            curve_samples: 100,
+            variance_decay: 0.999,
+        }
+    }
+
+    /// Rejects settings that cannot train.
+    pub fn check(&self) -> Result<(), ExperimentError> {
+        let bad = |m: String| Err(ExperimentError::Config(m));
+        if self.latent_dims == 0 || !(2..=256).contains(&self.categories) {
+            return bad("need latent_dims ≥ 1 and 2 ≤ categories ≤ 256".into());
+        }
+        if self.batch_size == 0 || self.eval_samples == 0 || self.curve_samples == 0 {
+            return bad("batch_size and sample counts must be positive".into());
+        }
+        if !(self.learning_rate > 0.0 && self.learning_rate.is_finite()) {
+            return bad(format!(
+                "learning_rate must be positive, got {}",
+                self.learning_rate
+            ));
+        }
+        if !(self.temperature > 0.0 && self.min_temperature > 0.0) {
+            return bad("temperatures must be positive".into());
+        }
+        Ok(())
+    }
+
+    /// Gumbel-Softmax temperature at step `step`.
+    pub fn temperature_at(&self, step: u64) -> f64 {
+        let stepped = (step / 1000 * 1000) as f64;
+        (self.temperature * (-self.anneal_rate * stepped).exp()).max(self.min_temperature)
+    }
+}
+
+/// The three linear maps of the network.
+#[derive(Clone, Debug, PartialEq)]
+pub struct StochasticNetwork {
+    /// K variables per layer.
+    pub latent_dims: usize,
+    /// C categories.
+    pub categories: usize,
+    /// x_u → logits of b₂.
+    pub upper: DenseMlp,
+    /// one-hot b₂ → logits of b₁.
+    pub middle: DenseMlp,
+    /// one-hot b₁ → Bernoulli logits of x_l.
+    pub lower: DenseMlp,
+}
+
+fn to_f64(values: &[f32]) -> Vec<f64> {
+    values.iter().map(|&v| v as f64).collect()
+}
+
+/// Column indices of one-hot codes (`n × K` actions → `n × K` indices).
+fn active(actions: &[u8], dims: usize, categories: usize) -> Vec<u32> {
+    actions
+        .iter()
+        .enumerate()
+        .map(|(i, &a)| ((i % dims) * categories + a as usize) as u32)
+        .collect()
+}
+
+/// Splits `n × 784` images into (upper halves, lower halves).
+pub fn halves(images: &[f32]) -> (Vec<f32>, Vec<f32>) {
+    let mut upper = Vec::with_capacity(images.len() / 2);
+    let mut lower = Vec::with_capacity(images.len() / 2);
+    for image in images.chunks_exact(PIXELS) {
+        upper.extend_from_slice(&image[..HALF]);
+        lower.extend_from_slice(&image[HALF..]);
+    }
+    (upper, lower)
+}
+
+/// y ⊙ (dy − ⟨y, dy⟩): the softmax Jacobian-vector product per row (τ = 1).
+fn straight_through(logits: &[f64], hard: &[u8], categories: usize) -> RelaxedSample {
+    let mut soft = vec![0.0; logits.len()];
+    for (o, row) in soft
+        .chunks_exact_mut(categories)
+        .zip(logits.chunks_exact(categories))
+    {
+        softmax_into(row, o);
+    }
+    RelaxedSample {
+        temperature: 1.0,
+        soft,
+        hard: hard.iter().map(|&a| a as usize).collect(),
+    }
+}
+
+impl StochasticNetwork {
+    /// The network of `config`, Glorot-initialised from `rng`.
+    pub fn new(config: &ScnConfig, rng: &mut Rng) -> Self {
+        let width = config.latent_dims * config.categories;
+        let linear = DenseActivation::Relu; // unused: single-layer nets are linear
+        Self {
+            latent_dims: config.latent_dims,
+            categories: config.categories,
+            upper: DenseMlp::new_glorot(&[HALF, width], linear, rng),
+            middle: DenseMlp::new_glorot(&[width, width], linear, rng),
+            lower: DenseMlp::new_glorot(&[width, HALF], linear, rng),
+        }
+    }
+
+    /// The networks in a fixed order.
+    pub fn networks(&self) -> Vec<(&'static str, &DenseMlp)> {
+        vec![
+            ("upper", &self.upper),
+            ("middle", &self.middle),
+            ("lower", &self.lower),
+        ]
+    }
+
+    /// Mutable [`StochasticNetwork::networks`].
+    pub fn networks_mut(&mut self) -> Vec<&mut DenseMlp> {
+        vec![&mut self.upper, &mut self.middle, &mut self.lower]
+    }
+
+    fn width(&self) -> usize {
+        self.latent_dims * self.categories
+    }
+
+    /// Logits of the next layer for rows of one-hot codes.
+    fn linear_on_codes(&self, net: &DenseMlp, codes: &[u8]) -> Vec<f32> {
+        let (k, c) = (self.latent_dims, self.categories);
+        net.predict_sparse_binary(&active(codes, k, c), k, &mut Default::default())
+    }
+
+    /// −ln p(x_l | b₁) per row of b₁ codes, against lower half `owner[r]`.
+    fn reconstruction(&self, b1: &[u8], lower: &[f32], owner: &[usize]) -> Vec<f64> {
+        let k = self.latent_dims;
+        b1.par_chunks(256 * k)
+            .zip(owner.par_chunks(256))
+            .flat_map_iter(|(codes, owners)| {
+                let logits = self.linear_on_codes(&self.lower, codes);
+                logits
+                    .chunks_exact(HALF)
+                    .zip(owners)
+                    .map(|(l, &i)| neg_bernoulli_log_lik(l, &lower[i * HALF..(i + 1) * HALF]))
+                    .collect::<Vec<_>>()
+            })
+            .collect()
+    }
+
+    /// Samples b₁ ~ p(b₁ | b₂) for rows of b₂ codes, row r from stream (seed, r).
+    fn sample_middle(&self, b2: &[u8], seed: u64) -> Vec<u8> {
+        let (k, c) = (self.latent_dims, self.categories);
+        b2.par_chunks(256 * k)
+            .enumerate()
+            .flat_map_iter(|(chunk, codes)| {
+                let logits = to_f64(&self.linear_on_codes(&self.middle, codes));
+                logits
+                    .chunks_exact(k * c)
+                    .enumerate()
+                    .flat_map(|(r, row)| {
+                        let mut rng = Rng::stream(seed, (chunk * 256 + r) as u64);
+                        sample_rows(row, c, &mut rng)
+                    })
+                    .collect::<Vec<_>>()
+            })
+            .collect()
+    }
+
+    /// Eq. 2.16: −ln (1/S) Σ_s p(x_l | b₁⁽ˢ⁾) per image with `samples` draws.
+    pub fn test_nll(&self, images: &[f32], samples: usize, seed: u64) -> Vec<f64> {
+        let c = self.categories;
+        let width = self.width();
+        let (upper, lower) = halves(images);
+        let n = images.len() / PIXELS;
+        let mut cache = DenseCache::default();
+        self.upper.forward(&upper, n, &mut cache);
+        let logits2 = to_f64(cache.output());
+        (0..n)
+            .into_par_iter()
+            .map(|i| {
+                let mut rng = Rng::stream(seed, i as u64);
+                let phi2 = &logits2[i * width..(i + 1) * width];
+                let b2: Vec<u8> = (0..samples)
+                    .flat_map(|_| sample_rows(phi2, c, &mut rng))
+                    .collect();
+                let logits1 = to_f64(&self.linear_on_codes(&self.middle, &b2));
+                let b1: Vec<u8> = logits1
+                    .chunks_exact(width)
+                    .flat_map(|row| sample_rows(row, c, &mut rng))
+                    .collect();
+                let x_logits = self.linear_on_codes(&self.lower, &b1);
+                let target = &lower[i * HALF..(i + 1) * HALF];
+                let log_liks: Vec<f64> = x_logits
+                    .chunks_exact(HALF)
+                    .map(|l| -neg_bernoulli_log_lik(l, target))
+                    .collect();
+                let max = log_liks.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+                let mean = log_liks.iter().map(|v| (v - max).exp()).sum::<f64>() / samples as f64;
+                -(max + mean.ln())
+            })
+            .collect()
+    }
+
+    /// Gradients of one step of the single-sample bound on `images` (`n × 784`).
+    pub fn gradients(
+        &self,
+        config: &ScnConfig,
+        images: &[f32],
+        step: u64,
+        step_seed: u64,
+    ) -> Result<StepGradients, ExperimentError> {
+        match config.estimator {
+            ScnEstimator::Arsm => self.arsm_gradients(images, step_seed),
+            other => self.relaxed_gradients(config, other, images, step, step_seed),
+        }
+    }
+
+    fn arsm_gradients(&self, images: &[f32], seed: u64) -> Result<StepGradients, ExperimentError> {
+        let (k, c) = (self.latent_dims, self.categories);
+        let width = self.width();
+        let (upper, lower) = halves(images);
+        let n = images.len() / PIXELS;
+        let mut up_cache = DenseCache::default();
+        self.upper.forward(&upper, n, &mut up_cache);
+        let logits2 = to_f64(up_cache.output());
+        // Layer b₂: every candidate (true first, then unique pseudo) re-samples b₁.
+        let draws2: Vec<ArsmSample> = (0..n)
+            .into_par_iter()
+            .map(|i| {
+                let mut rng = Rng::stream(seed, i as u64);
+                ArsmSample::draw(&logits2[i * width..(i + 1) * width], c, &mut rng)
+            })
+            .collect::<Result<_, _>>()?;
+        let b2: Vec<u8> = draws2
+            .iter()
+            .flat_map(|s| to_u8(s.actions().true_action()))
+            .collect();
+        let mut candidates2 = b2.clone();
+        let mut owner2: Vec<usize> = (0..n).collect();
+        for (i, s) in draws2.iter().enumerate() {
+            candidates2.extend(to_u8(s.actions().pseudo_actions_flat()));
+            owner2.extend(std::iter::repeat_n(i, s.actions().len()));
+        }
+        let b1_all = self.sample_middle(&candidates2, seed ^ 0x5C4E_0001);
+        let f2 = self.reconstruction(&b1_all, &lower, &owner2);
+        let mut start = vec![n; n + 1];
+        for i in 0..n {
+            start[i + 1] = start[i] + draws2[i].actions().len();
+        }
+        let g2: Vec<f64> = (0..n)
+            .into_par_iter()
+            .map(|i| draws2[i].gradient(f2[i], &f2[start[i]..start[i + 1]]))
+            .collect::<Result<Vec<_>, _>>()?
+            .concat();
+        // Layer b₁ given the true b₂.
+        let mut mid_cache = DenseCache::default();
+        let onehot2 = one_hot(&b2, c);
+        self.middle.forward(&onehot2, n, &mut mid_cache);
+        let logits1 = to_f64(mid_cache.output());
+        // Algorithm 3: layer b₁ draws its own noise given the true b₂ (the b₁ inside
+        // f₂'s true candidate was an independent sample, as in `hierarchical_arsm`).
+        let draws1: Vec<ArsmSample> = (0..n)
+            .into_par_iter()
+            .map(|i| {
+                let mut rng = Rng::stream(seed ^ 0x5C4E_0002, i as u64);
+                ArsmSample::draw(&logits1[i * width..(i + 1) * width], c, &mut rng)
+            })
+            .collect::<Result<_, EstimatorError>>()?;
+        let b1_true: Vec<u8> = draws1
+            .iter()
+            .flat_map(|s| to_u8(s.actions().true_action()))
+            .collect();
+        let mut candidates1 = b1_true.clone();
+        let mut owner1: Vec<usize> = (0..n).collect();
+        for (i, s) in draws1.iter().enumerate() {
+            candidates1.extend(to_u8(s.actions().pseudo_actions_flat()));
+            owner1.extend(std::iter::repeat_n(i, s.actions().len()));
+        }
+        let f1 = self.reconstruction(&candidates1, &lower, &owner1);
+        let mut start1 = vec![n; n + 1];
+        for i in 0..n {
+            start1[i + 1] = start1[i] + draws1[i].actions().len();
+        }
+        let g1: Vec<f64> = (0..n)
+            .into_par_iter()
+            .map(|i| draws1[i].gradient(f1[i], &f1[start1[i]..start1[i + 1]]))
+            .collect::<Result<Vec<_>, _>>()?
+            .concat();
+        // Back-propagate: lower ← −ln p(x_l | b₁) at the true b₁; middle ← g₁; upper ← g₂.
+        let inv_n = 1.0 / n as f64;
+        let mut low_cache = DenseCache::default();
+        self.lower.forward(&one_hot(&b1_true, c), n, &mut low_cache);
+        let owner: Vec<usize> = (0..n).collect();
+        let d_x = bernoulli_residual(low_cache.output(), &lower, HALF, &owner, inv_n as f32);
+        let mut low_grad = vec![0.0; self.lower.params().len()];
+        self.lower.backward(&mut low_cache, &d_x, &mut low_grad);
+        let scale = |g: &[f64]| -> Vec<f32> { g.iter().map(|&v| (v * inv_n) as f32).collect() };
+        let mut mid_grad = vec![0.0; self.middle.params().len()];
+        self.middle
+            .backward(&mut mid_cache, &scale(&g1), &mut mid_grad);
+        let mut up_grad = vec![0.0; self.upper.params().len()];
+        self.upper
+            .backward(&mut up_cache, &scale(&g2), &mut up_grad);
+        let proportion = draws1
+            .iter()
+            .chain(&draws2)
+            .map(ArsmSample::pseudo_action_proportion)
+            .sum::<f64>()
+            / (2 * n) as f64;
+        Ok(StepGradients {
+            grads: vec![up_grad, mid_grad, low_grad],
+            stats: StepStats {
+                neg_elbo: f1[..n].iter().sum::<f64>() * inv_n,
+                entropy: (mean_entropy(&logits2, c) + mean_entropy(&logits1, c)) / 2.0,
+                pseudo_action_proportion: proportion,
+                decoded_rows: owner1.len() + owner2.len(),
+                pseudo_before_dedup: draws1.iter().chain(&draws2).map(|s| s.swaps().len()).sum(),
+            },
+        })
+    }
+
+    fn relaxed_gradients(
+        &self,
+        config: &ScnConfig,
+        estimator: ScnEstimator,
+        images: &[f32],
+        step: u64,
+        seed: u64,
+    ) -> Result<StepGradients, ExperimentError> {
+        let c = self.categories;
+        let width = self.width();
+        let (upper, lower) = halves(images);
+        let n = images.len() / PIXELS;
+        let tau = config.temperature_at(step);
+        let draw = |logits: &[f64], salt: u64| -> Result<Vec<RelaxedSample>, EstimatorError> {
+            (0..n)
+                .into_par_iter()
+                .map(|i| {
+                    let mut rng = Rng::stream(seed ^ salt, i as u64);
+                    let row = &logits[i * width..(i + 1) * width];
+                    if estimator == ScnEstimator::St {
+                        Ok(straight_through(row, &sample_rows(row, c, &mut rng), c))
+                    } else {
+                        relaxed_sample(row, c, tau, &mut rng)
+                    }
+                })
+                .collect()
+        };
+        // What the next layer sees: the relaxed sample (GS) or the hard one (ST, ST-GS).
+        let forward_value = |samples: &[RelaxedSample]| -> Vec<f32> {
+            if estimator == ScnEstimator::GumbelSoftmax {
+                samples
+                    .iter()
+                    .flat_map(|s| s.soft.iter().map(|&v| v as f32))
+                    .collect()
+            } else {
+                let hard: Vec<u8> = samples.iter().flat_map(|s| to_u8(&s.hard)).collect();
+                one_hot(&hard, c)
+            }
+        };
+        let chain = |samples: &[RelaxedSample], d: &[f32]| -> Result<Vec<f32>, EstimatorError> {
+            let parts: Vec<Vec<f64>> = (0..n)
+                .into_par_iter()
+                .map(|i| relaxed_backward(&samples[i], c, &to_f64(&d[i * width..(i + 1) * width])))
+                .collect::<Result<_, _>>()?;
+            Ok(parts.concat().iter().map(|&v| v as f32).collect())
+        };
+        let mut up_cache = DenseCache::default();
+        self.upper.forward(&upper, n, &mut up_cache);
+        let logits2 = to_f64(up_cache.output());
+        let s2 = draw(&logits2, 0x5C4E_0003)?;
+        let mut mid_cache = DenseCache::default();
+        self.middle.forward(&forward_value(&s2), n, &mut mid_cache);
+        let logits1 = to_f64(mid_cache.output());
+        let s1 = draw(&logits1, 0x5C4E_0004)?;
+        let mut low_cache = DenseCache::default();
+        self.lower.forward(&forward_value(&s1), n, &mut low_cache);
+        let owner: Vec<usize> = (0..n).collect();
+        let inv_n = 1.0 / n as f32;
+        let d_x = bernoulli_residual(low_cache.output(), &lower, HALF, &owner, inv_n);
+        let mut low_grad = vec![0.0; self.lower.params().len()];
+        let d_b1 = self.lower.input_gradient(&low_cache, &d_x);
+        self.lower.backward(&mut low_cache, &d_x, &mut low_grad);
+        let d_phi1 = chain(&s1, &d_b1)?;
+        let mut mid_grad = vec![0.0; self.middle.params().len()];
+        let d_b2 = self.middle.input_gradient(&mid_cache, &d_phi1);
+        self.middle.backward(&mut mid_cache, &d_phi1, &mut mid_grad);
+        let d_phi2 = chain(&s2, &d_b2)?;
+        let mut up_grad = vec![0.0; self.upper.params().len()];
+        self.upper.backward(&mut up_cache, &d_phi2, &mut up_grad);
+        // The reported bound is at the hard samples whatever the relaxation.
+        let b1: Vec<u8> = s1.iter().flat_map(|s| to_u8(&s.hard)).collect();
+        let bound = self.reconstruction(&b1, &lower, &owner).iter().sum::<f64>() / n as f64;
+        Ok(StepGradients {
+            grads: vec![up_grad, mid_grad, low_grad],
+            stats: StepStats {
+                neg_elbo: bound,
+                entropy: (mean_entropy(&logits2, c) + mean_entropy(&logits1, c)) / 2.0,
+                pseudo_action_proportion: f64::NAN,
+                decoded_rows: n,
+                pseudo_before_dedup: 0,
+            },
+        })
+    }
+}
+
+/// One-hot rows of codes (`n × K` → `n × K·C`).
+fn one_hot(codes: &[u8], categories: usize) -> Vec<f32> {
+    let mut x = vec![0.0; codes.len() * categories];
+    for (i, &a) in codes.iter().enumerate() {
+        x[i * categories + a as usize] = 1.0;
+    }
+    x
+}
