@@ -43,6 +43,8 @@ enum Command {
     Plot(train_cmd::PlotArgs),
     /// Train a categorical VAE on binarised MNIST with one estimator (Table 2.1).
     Vae(vae_cmd::VaeArgs),
+    /// Train the stochastic categorical network x_u → x_l on MNIST (Table 2.2).
+    Scn(vae_cmd::ScnArgs),
     /// Datasets: download and verify MNIST.
     #[command(subcommand)]
     Data(vae_cmd::DataCommand),
@@ -349,6 +351,7 @@ fn main() -> ExitCode {
         Command::Train(args) => train_cmd::run(args),
         Command::Vae(args) => vae_cmd::run(args),
         Command::Data(command) => vae_cmd::data(command),
+        Command::Scn(args) => vae_cmd::scn(args),
         Command::Plot(args) => train_cmd::plot(args),
         Command::Reproduce(args) => train_cmd::reproduce(args),
     };

@@ -115,7 +115,7 @@ pub fn plot(args: PlotArgs) -> Result<()> {
 /// Arguments of `probrl reproduce`.
 #[derive(Args)]
 pub struct ReproduceArgs {
-    /// Which result: fig2.3, table2.1.
+    /// Which result: fig2.3, table2.1, table2.2.
     what: String,
     /// quick (minutes) or paper (the dissertation's episode counts, 10 seeds).
     #[arg(long, default_value = "quick")]
@@ -129,10 +129,11 @@ pub struct ReproduceArgs {
     /// No per-run lines.
     #[arg(long)]
     quiet: bool,
-    /// table2.1: epochs per run instead of the budget's (quick 15, paper 1,000).
+    /// table2.1/2.2: epochs per run instead of the budget's (quick 12/10, paper
+    /// 1,000/2,000).
     #[arg(long)]
     epochs: Option<usize>,
-    /// MNIST directory for table2.1 (default: $PROBRL_DATA_DIR).
+    /// MNIST directory for table2.1/2.2 (default: $PROBRL_DATA_DIR).
     #[arg(long)]
     data_dir: Option<PathBuf>,
 }
@@ -168,6 +169,22 @@ pub fn reproduce(args: ReproduceArgs) -> Result<()> {
             );
             Ok(())
         }
-        other => anyhow::bail!("unknown result `{other}`; known: fig2.3, table2.1"),
+        "table2.2" => {
+            let out = args.out.unwrap_or_else(|| PathBuf::from("runs/table2.2"));
+            let report = probrl_experiments::table22::reproduce(
+                budget,
+                args.seeds,
+                args.epochs,
+                args.data_dir.as_deref(),
+                &out,
+                args.quiet,
+            )?;
+            println!(
+                "{}",
+                serde_json::json!({ "report": report.display().to_string() })
+            );
+            Ok(())
+        }
+        other => anyhow::bail!("unknown result `{other}`; known: fig2.3, table2.1, table2.2"),
     }
 }

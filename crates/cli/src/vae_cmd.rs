@@ -111,3 +111,63 @@ pub fn data(command: DataCommand) -> Result<()> {
         }
     }
 }
+
+/// Arguments of `probrl scn`.
+#[derive(Args)]
+pub struct ScnArgs {
+    /// Gradient estimator: arsm, st, st-gumbel-softmax, gumbel-softmax.
+    #[arg(long)]
+    estimator: String,
+    /// Training epochs (the paper: 2,000).
+    #[arg(long, default_value_t = 10)]
+    epochs: usize,
+    /// Seed of initialisation, shuffling and every sample.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Directory with the four MNIST idx(.gz) files (default: $PROBRL_DATA_DIR).
+    #[arg(long)]
+    data_dir: Option<PathBuf>,
+    /// Run directory (default: runs/scn-<estimator>-seed<seed>).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Adam's learning rate (the paper: 1e-4).
+    #[arg(long, default_value_t = 1e-4)]
+    lr: f64,
+    /// Samples of eq. 2.16 for the final validation and test NLL.
+    #[arg(long, default_value_t = 1000)]
+    eval_samples: usize,
+    /// Continue the run in --out from its checkpoint (--epochs may be raised).
+    #[arg(long)]
+    resume: bool,
+    /// Only the first N images of every split (smoke runs).
+    #[arg(long)]
+    subset: Option<usize>,
+    /// No progress bar.
+    #[arg(long)]
+    quiet: bool,
+}
+
+/// Runs `probrl scn`; the last stdout line is the summary as one JSON object.
+pub fn scn(args: ScnArgs) -> Result<()> {
+    use probrl_experiments::scn::{ScnConfig, ScnEstimator, ScnOptions, train_scn};
+    let estimator = ScnEstimator::from_name(&args.estimator)?;
+    let mut config = ScnConfig::paper(estimator);
+    config.epochs = args.epochs;
+    config.seed = args.seed;
+    config.learning_rate = args.lr;
+    config.eval_samples = args.eval_samples;
+    config.check()?;
+    let out = args.out.unwrap_or_else(|| {
+        PathBuf::from(format!("runs/scn-{}-seed{}", estimator.name(), args.seed))
+    });
+    let summary = train_scn(&ScnOptions {
+        config,
+        data_dir: args.data_dir,
+        out,
+        resume: args.resume,
+        quiet: args.quiet,
+        subset: args.subset,
+    })?;
+    println!("{}", serde_json::to_string(&summary)?);
+    Ok(())
+}

@@ -14,6 +14,7 @@ pub mod mnist_download;
 pub mod plot;
 pub mod scn;
 pub mod table21;
+pub mod table22;
 pub mod toy;
 pub mod vae;
 

@@ -21,6 +21,7 @@ use serde::{Deserialize, Serialize};
 use crate::ExperimentError;
 use crate::mnist::PIXELS;
 use crate::vae::gradient::{StepGradients, StepStats, bernoulli_residual, mean_entropy, to_u8};
+use crate::vae::{EpochExperiment, RunOptions, train_epochs};
 use crate::vae::{neg_bernoulli_log_lik, sample_rows};
 
 /// Pixels per half image.
@@ -335,7 +336,7 @@ impl StochasticNetwork {
     }
 
     fn arsm_gradients(&self, images: &[f32], seed: u64) -> Result<StepGradients, ExperimentError> {
-        let (k, c) = (self.latent_dims, self.categories);
+        let c = self.categories;
         let width = self.width();
         let (upper, lower) = halves(images);
         let n = images.len() / PIXELS;
@@ -530,4 +531,274 @@ fn one_hot(codes: &[u8], categories: usize) -> Vec<f32> {
         x[i * categories + a as usize] = 1.0;
     }
     x
+}
+
+impl EpochExperiment for ScnConfig {
+    type Model = StochasticNetwork;
+    const METRICS: [&'static str; 3] = ["train_bound", "valid_nll", "test_nll"];
+    fn check(&self) -> Result<(), ExperimentError> {
+        ScnConfig::check(self)
+    }
+    fn estimator_name(&self) -> &'static str {
+        self.estimator.name()
+    }
+    fn model_name(&self) -> String {
+        "MNIST x_u → x_l stochastic categorical network".into()
+    }
+    fn schedule(&self) -> (usize, usize, u64, f64, f64) {
+        (
+            self.epochs,
+            self.batch_size,
+            self.seed,
+            self.learning_rate,
+            self.variance_decay,
+        )
+    }
+    fn set_epochs(&mut self, epochs: usize) {
+        self.epochs = epochs;
+    }
+    fn temperature_at(&self, step: u64) -> f64 {
+        ScnConfig::temperature_at(self, step)
+    }
+    fn build(&self, rng: &mut Rng) -> StochasticNetwork {
+        StochasticNetwork::new(self, rng)
+    }
+    fn networks<'a>(&self, model: &'a StochasticNetwork) -> Vec<(&'static str, &'a DenseMlp)> {
+        model.networks()
+    }
+    fn networks_mut<'a>(&self, model: &'a mut StochasticNetwork) -> Vec<&'a mut DenseMlp> {
+        model.networks_mut()
+    }
+    fn gradients(
+        &self,
+        model: &StochasticNetwork,
+        images: &[f32],
+        step: u64,
+        step_seed: u64,
+    ) -> Result<StepGradients, ExperimentError> {
+        model.gradients(self, images, step, step_seed)
+    }
+    /// Eq. 2.16 with `curve_samples` draws per epoch, `eval_samples` for the final
+    /// validation and test numbers (the training split keeps `curve_samples`: 55,000 ×
+    /// 1,000 draws would dominate a short run).
+    fn evaluate(
+        &self,
+        model: &StochasticNetwork,
+        images: &[f32],
+        seed: u64,
+        split: u64,
+        last: bool,
+    ) -> f64 {
+        let samples = if last && split > 0 {
+            self.eval_samples
+        } else {
+            self.curve_samples
+        };
+        let values = model.test_nll(images, samples, seed);
+        values.iter().sum::<f64>() / values.len().max(1) as f64
+    }
+}
+
+/// [`RunOptions`] of a stochastic-network run.
+pub type ScnOptions = RunOptions<ScnConfig>;
+
+/// The outcome of `probrl scn`; the CLI prints it as its last stdout line.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct ScnSummary {
+    /// Estimator name.
+    pub estimator: String,
+    /// Epochs trained.
+    pub epochs: u64,
+    /// Adam's learning rate.
+    pub learning_rate: f64,
+    /// The run's seed.
+    pub seed: u64,
+    /// Eq. 2.16 on the test split with `eval_samples` draws (nats).
+    pub test_nll: f64,
+    /// … on the validation split.
+    pub valid_nll: f64,
+    /// Eq. 2.16 on the training split with `curve_samples` draws.
+    pub train_nll: f64,
+    /// Draws per image of the test and validation NLL.
+    pub eval_samples: usize,
+    /// Wall-clock seconds of this session.
+    pub wall_secs: f64,
+    /// Of which in optimisation steps.
+    pub train_secs: f64,
+    /// The run directory.
+    pub run_dir: String,
+}
+
+/// Trains the stochastic categorical network (the shared epoch loop).
+pub fn train_scn(opts: &ScnOptions) -> Result<ScnSummary, ExperimentError> {
+    let (config, result) = train_epochs(opts)?;
+    Ok(ScnSummary {
+        estimator: config.estimator.name().to_string(),
+        epochs: result.epochs,
+        learning_rate: config.learning_rate,
+        seed: config.seed,
+        test_nll: result.metrics[2],
+        valid_nll: result.metrics[1],
+        train_nll: result.metrics[0],
+        eval_samples: config.eval_samples,
+        wall_secs: result.wall_secs,
+        train_secs: result.train_secs,
+        run_dir: opts.out.display().to_string(),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn tiny(estimator: ScnEstimator) -> ScnConfig {
+        ScnConfig {
+            latent_dims: 2,
+            categories: 3,
+            ..ScnConfig::paper(estimator)
+        }
+    }
+
+    fn images() -> Vec<f32> {
+        (0..2 * PIXELS)
+            .map(|i| f32::from((i * 7919 + i / 11) % 5 < 2))
+            .collect()
+    }
+
+    /// E_{b₂, b₁}[−ln p(x_l | b₁)] by enumerating all b₂ and b₁.
+    fn exact_bound(net: &StochasticNetwork, images: &[f32]) -> f64 {
+        let c = net.categories;
+        let (upper, lower) = halves(images);
+        let n = images.len() / PIXELS;
+        let configs: Vec<Vec<u8>> = (0..c * c)
+            .map(|v| vec![(v % c) as u8, (v / c) as u8])
+            .collect();
+        let log_prob = |logits: &[f64], z: &[u8]| -> f64 {
+            logits
+                .chunks_exact(c)
+                .zip(z)
+                .map(|(row, &a)| row[a as usize] - crate::vae::log_sum_exp(row))
+                .sum()
+        };
+        let mut cache = DenseCache::default();
+        net.upper.forward(&upper, n, &mut cache);
+        let logits2 = to_f64(cache.output());
+        let mut total = 0.0;
+        for i in 0..n {
+            for b2 in &configs {
+                let p2 = log_prob(&logits2[i * 2 * c..(i + 1) * 2 * c], b2).exp();
+                let logits1 = to_f64(&net.linear_on_codes(&net.middle, b2));
+                for b1 in &configs {
+                    let p1 = log_prob(&logits1, b1).exp();
+                    total += p2 * p1 * net.reconstruction(b1, &lower, &[i])[0];
+                }
+            }
+        }
+        total / n as f64
+    }
+
+    #[test]
+    fn hierarchical_arsm_matches_finite_differences_of_the_exact_bound() {
+        let config = tiny(ScnEstimator::Arsm);
+        let mut net = StochasticNetwork::new(&config, &mut Rng::new(4));
+        for p in net
+            .upper
+            .params_mut()
+            .iter_mut()
+            .chain(net.middle.params_mut())
+        {
+            *p *= 3.0;
+        }
+        let x = images();
+        for (which, draws) in [(0usize, 4000u64), (1, 3000)] {
+            let len = net.networks()[which].1.params().len();
+            let params: Vec<usize> = (len - 6..len).collect();
+            let h = 1e-2f32;
+            let fd: Vec<f64> = params
+                .iter()
+                .map(|&p| {
+                    let mut plus = net.clone();
+                    plus.networks_mut()[which].params_mut()[p] += h;
+                    let mut minus = net.clone();
+                    minus.networks_mut()[which].params_mut()[p] -= h;
+                    (exact_bound(&plus, &x) - exact_bound(&minus, &x)) / (2.0 * h as f64)
+                })
+                .collect();
+            let mut sums = vec![(0.0, 0.0); params.len()];
+            for d in 0..draws {
+                let step = net.gradients(&config, &x, 0, d).unwrap();
+                for (s, &p) in sums.iter_mut().zip(&params) {
+                    let g = step.grads[which][p] as f64;
+                    s.0 += g;
+                    s.1 += g * g;
+                }
+            }
+            for ((s, s2), want) in sums.iter().zip(&fd) {
+                let mean = s / draws as f64;
+                let se = ((s2 / draws as f64 - mean * mean).max(0.0) / draws as f64).sqrt();
+                assert!(
+                    (mean - want).abs() <= 4.5 * se + 2e-3 * (1.0 + want.abs()),
+                    "network {which}: mean {mean} ± {se}, exact {want}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn relaxed_estimators_give_finite_gradients_and_eq_2_16_nears_the_exact_likelihood() {
+        for estimator in [
+            ScnEstimator::St,
+            ScnEstimator::StGumbelSoftmax,
+            ScnEstimator::GumbelSoftmax,
+        ] {
+            let config = tiny(estimator);
+            let net = StochasticNetwork::new(&config, &mut Rng::new(2));
+            let step = net.gradients(&config, &images(), 0, 1).unwrap();
+            for g in &step.grads {
+                assert!(g.iter().all(|v| v.is_finite()) && g.iter().any(|&v| v != 0.0));
+            }
+        }
+        // Eq. 2.16 with many samples approaches the exact −ln p(x_l | x_u).
+        let net = StochasticNetwork::new(&tiny(ScnEstimator::Arsm), &mut Rng::new(2));
+        let x = images();
+        let (upper, lower) = halves(&x);
+        let c = net.categories;
+        let configs: Vec<Vec<u8>> = (0..c * c)
+            .map(|v| vec![(v % c) as u8, (v / c) as u8])
+            .collect();
+        let mut cache = DenseCache::default();
+        net.upper.forward(&upper, 2, &mut cache);
+        let logits2 = to_f64(cache.output());
+        let log_prob = |logits: &[f64], z: &[u8]| -> f64 {
+            logits
+                .chunks_exact(c)
+                .zip(z)
+                .map(|(row, &a)| row[a as usize] - crate::vae::log_sum_exp(row))
+                .sum()
+        };
+        let estimates = net.test_nll(&x, 4000, 9);
+        for (i, estimate) in estimates.iter().enumerate() {
+            let mut likelihood = 0.0;
+            for b2 in &configs {
+                let p2 = log_prob(&logits2[i * 2 * c..(i + 1) * 2 * c], b2).exp();
+                let logits1 = to_f64(&net.linear_on_codes(&net.middle, b2));
+                for b1 in &configs {
+                    let p1 = log_prob(&logits1, b1).exp();
+                    let recon = net.reconstruction(b1, &lower, &[i])[0];
+                    likelihood += p2 * p1 * (-recon).exp();
+                }
+            }
+            let exact = -likelihood.ln();
+            assert!(
+                (estimate - exact).abs() < 0.5,
+                "{estimate} vs exact {exact}"
+            );
+        }
+        assert!(
+            ScnEstimator::from_name("arsn")
+                .unwrap_err()
+                .to_string()
+                .contains("arsm")
+        );
+    }
 }

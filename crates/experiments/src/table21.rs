@@ -102,21 +102,24 @@ pub fn reproduce(
                 let dir = out
                     .join("runs")
                     .join(format!("{}-lr{lr:e}-seed{seed}", slug(label)));
-                if dir.exists() {
+                let mut config = VaeConfig::paper(estimator, layers);
+                config.epochs = epochs;
+                config.learning_rate = lr;
+                config.seed = seed;
+                // A finished or interrupted run of the same settings is continued (or
+                // only re-evaluated); anything else in its place is replaced.
+                let resume = same_settings(&dir, &config);
+                if dir.exists() && !resume {
                     std::fs::remove_dir_all(&dir).map_err(|source| ExperimentError::Io {
                         path: dir.display().to_string(),
                         source,
                     })?;
                 }
-                let mut config = VaeConfig::paper(estimator, layers);
-                config.epochs = epochs;
-                config.learning_rate = lr;
-                config.seed = seed;
                 let summary = train_vae(&VaeOptions {
                     config,
                     data_dir: data_dir.map(Path::to_path_buf),
                     out: dir.clone(),
-                    resume: false,
+                    resume,
                     quiet: true,
                     subset: None,
                 })?;
@@ -152,6 +155,32 @@ pub fn reproduce(
     let path = out.join("report.md");
     write_atomic(&path, report.as_bytes())?;
     Ok(path)
+}
+
+/// Whether `dir` holds a checkpointed run whose settings equal `config` but for the
+/// number of epochs (which a resumed run may raise).
+fn same_settings(dir: &Path, config: &VaeConfig) -> bool {
+    let Ok(text) = std::fs::read_to_string(dir.join("config.toml")) else {
+        return false;
+    };
+    let Ok(mut saved) = toml::from_str::<VaeConfig>(&text) else {
+        return false;
+    };
+    saved.epochs = config.epochs;
+    saved == *config && dir.join("checkpoint.safetensors").exists()
+}
+
+/// Total training wall time of a run from `timing.csv`, summed over sessions (each
+/// session's clock restarts at zero).
+fn total_wall_secs(dir: &Path) -> f64 {
+    let times = wall_times(dir);
+    let mut total = 0.0;
+    let mut last = 0.0;
+    for t in times {
+        total += if t >= last { t - last } else { t };
+        last = t;
+    }
+    total
 }
 
 /// Cumulative wall seconds per epoch from `timing.csv`.
@@ -295,7 +324,11 @@ fn report(
             col.mean(|s| s.train_neg_elbo),
             col.mean(|s| s.test_neg_elbo),
             col.runs[0].0.learning_rate,
-            col.mean(|s| s.wall_secs),
+            col.runs
+                .iter()
+                .map(|(_, d)| total_wall_secs(d))
+                .sum::<f64>()
+                / col.runs.len() as f64,
             rows[0],
             rows[1],
         );

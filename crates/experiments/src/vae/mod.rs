@@ -37,7 +37,10 @@ use serde::{Deserialize, Serialize};
 use crate::ExperimentError;
 use crate::mnist::PIXELS;
 
-pub use train::{EpochRecord, VaeOptions, VaeSummary, train_vae};
+pub use train::{
+    EpochExperiment, EpochRecord, RunOptions, RunResult, VaeOptions, VaeSummary, train_epochs,
+    train_vae,
+};
 
 /// A gradient estimator for the encoder of a categorical VAE.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]

@@ -12,15 +12,123 @@ use probrl_estimators::Rng;
 use probrl_nn::{FlatOptimizer, FlatOptimizerKind};
 use serde::Serialize;
 
+use super::gradient::StepGradients;
 use super::{CategoricalVae, VaeConfig};
 use crate::ExperimentError;
 use crate::mnist::{self, PIXELS, Split};
+use probrl_nn::DenseMlp;
 
-/// How to run [`train_vae`].
+/// A model trained epoch by epoch on MNIST images by [`train_epochs`]: the VAEs and the
+/// stochastic categorical network share one loop, run directory and checkpoint format.
+pub trait EpochExperiment:
+    Clone + PartialEq + Serialize + serde::de::DeserializeOwned + Send + Sync
+{
+    /// The networks being trained.
+    type Model: Send + Sync;
+    /// Names of the three per-split metrics (train, validation, test) in metrics.csv.
+    const METRICS: [&'static str; 3];
+    /// Rejects settings that cannot train.
+    fn check(&self) -> Result<(), ExperimentError>;
+    /// Estimator name.
+    fn estimator_name(&self) -> &'static str;
+    /// Model description for run.json and the progress bar.
+    fn model_name(&self) -> String;
+    /// Epochs, batch size, seed, learning rate, gradient-variance decay.
+    fn schedule(&self) -> (usize, usize, u64, f64, f64);
+    /// Raises the epoch count (resume).
+    fn set_epochs(&mut self, epochs: usize);
+    /// Gumbel-Softmax temperature at a step (NaN where unused).
+    fn temperature_at(&self, step: u64) -> f64;
+    /// The initial model.
+    fn build(&self, rng: &mut Rng) -> Self::Model;
+    /// Its networks in a fixed order; the first is the one whose gradient variance is
+    /// tracked.
+    fn networks<'a>(&self, model: &'a Self::Model) -> Vec<(&'static str, &'a DenseMlp)>;
+    /// Mutable networks, same order.
+    fn networks_mut<'a>(&self, model: &'a mut Self::Model) -> Vec<&'a mut DenseMlp>;
+    /// One step's gradients on a batch of images.
+    fn gradients(
+        &self,
+        model: &Self::Model,
+        images: &[f32],
+        step: u64,
+        step_seed: u64,
+    ) -> Result<StepGradients, ExperimentError>;
+    /// Mean evaluation metric of split `split` (0 train, 1 validation, 2 test); `last`:
+    /// the run's final evaluation.
+    fn evaluate(
+        &self,
+        model: &Self::Model,
+        images: &[f32],
+        seed: u64,
+        split: u64,
+        last: bool,
+    ) -> f64;
+}
+
+impl EpochExperiment for VaeConfig {
+    type Model = CategoricalVae;
+    const METRICS: [&'static str; 3] = ["train_neg_elbo", "valid_neg_elbo", "test_neg_elbo"];
+    fn check(&self) -> Result<(), ExperimentError> {
+        VaeConfig::check(self)
+    }
+    fn estimator_name(&self) -> &'static str {
+        self.estimator.name()
+    }
+    fn model_name(&self) -> String {
+        format!("binarized-MNIST VAE, {} layer(s)", self.layers)
+    }
+    fn schedule(&self) -> (usize, usize, u64, f64, f64) {
+        (
+            self.epochs,
+            self.batch_size,
+            self.seed,
+            self.learning_rate,
+            self.variance_decay,
+        )
+    }
+    fn set_epochs(&mut self, epochs: usize) {
+        self.epochs = epochs;
+    }
+    fn temperature_at(&self, step: u64) -> f64 {
+        VaeConfig::temperature_at(self, step)
+    }
+    fn build(&self, rng: &mut Rng) -> CategoricalVae {
+        CategoricalVae::new(self, rng)
+    }
+    fn networks<'a>(&self, model: &'a CategoricalVae) -> Vec<(&'static str, &'a DenseMlp)> {
+        model.networks()
+    }
+    fn networks_mut<'a>(&self, model: &'a mut CategoricalVae) -> Vec<&'a mut DenseMlp> {
+        model.networks_mut()
+    }
+    fn gradients(
+        &self,
+        model: &CategoricalVae,
+        images: &[f32],
+        step: u64,
+        step_seed: u64,
+    ) -> Result<StepGradients, ExperimentError> {
+        model.gradients(self, images, step, step_seed)
+    }
+    fn evaluate(
+        &self,
+        model: &CategoricalVae,
+        images: &[f32],
+        seed: u64,
+        _split: u64,
+        _last: bool,
+    ) -> f64 {
+        let values = model.neg_elbo(images, seed);
+        values.iter().sum::<f64>() / values.len().max(1) as f64
+    }
+}
+
+/// How to run [`train_epochs`] ([`train_vae`], [`crate::scn::train_scn`]).
 #[derive(Clone, Debug)]
-pub struct VaeOptions {
+pub struct RunOptions<C> {
     /// The model, estimator and optimisation settings.
-    pub config: VaeConfig,
+    pub config: C,
     /// MNIST directory (else `PROBRL_DATA_DIR`).
     pub data_dir: Option<PathBuf>,
     /// The run directory.
@@ -33,7 +141,12 @@ pub struct VaeOptions {
     pub subset: Option<usize>,
 }
 
-/// One epoch's row of `metrics.csv`.
+/// [`RunOptions`] of a VAE.
+pub type VaeOptions = RunOptions<VaeConfig>;
+
+/// One epoch's row of `metrics.csv` (for the stochastic network the three split
+/// metrics are its training bound and validation/test NLL, named by
+/// [`EpochExperiment::METRICS`]).
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct EpochRecord {
     /// Epochs completed.
@@ -64,9 +177,9 @@ impl EpochRecord {
     const COLUMNS: [&'static str; 11] = [
         "epoch",
         "step",
-        "train_neg_elbo",
-        "valid_neg_elbo",
-        "test_neg_elbo",
+        "",
+        "",
+        "",
         "encoder_grad_log_variance",
         "entropy",
         "pseudo_action_proportion",
@@ -77,9 +190,9 @@ impl EpochRecord {
     const TAGS: [&'static str; 11] = [
         "charts/epoch",
         "charts/step",
-        "losses/train_neg_elbo",
-        "losses/valid_neg_elbo",
-        "losses/test_neg_elbo",
+        "",
+        "",
+        "",
         "charts/encoder_grad_log_variance",
         "charts/entropy",
         "charts/pseudo_action_proportion",
@@ -156,33 +269,41 @@ fn stream_id(parts: &[u64]) -> u64 {
     })
 }
 
-/// Mean single-sample −ELBO of a split, from the evaluation stream of `epoch`.
-fn evaluate(model: &CategoricalVae, images: &[f32], seed: u64, epoch: u64, split: u64) -> f64 {
+/// A split's metric from the evaluation stream of `epoch`.
+fn evaluate<C: EpochExperiment>(
+    config: &C,
+    model: &C::Model,
+    images: &[f32],
+    epoch: u64,
+    split: u64,
+    last: bool,
+) -> f64 {
+    let seed = config.schedule().2;
     let rng_seed = Rng::stream(seed, stream_id(&[2, epoch, split])).next_u64();
-    let values = model.neg_elbo(images, rng_seed);
-    values.iter().sum::<f64>() / values.len().max(1) as f64
+    config.evaluate(model, images, rng_seed, split, last)
 }
 
 /// The training state that a checkpoint holds.
-struct State {
-    model: CategoricalVae,
+struct State<C: EpochExperiment> {
+    model: C::Model,
     optimizers: Vec<FlatOptimizer>,
     variance: GradientVariance,
     epoch: u64,
     step: u64,
 }
 
-impl State {
-    fn new(config: &VaeConfig) -> Self {
-        let mut rng = Rng::stream(config.seed, stream_id(&[0]));
-        let model = CategoricalVae::new(config, &mut rng);
-        let optimizers = model
-            .networks()
+impl<C: EpochExperiment> State<C> {
+    fn new(config: &C) -> Self {
+        let (_, _, seed, learning_rate, decay) = config.schedule();
+        let mut rng = Rng::stream(seed, stream_id(&[0]));
+        let model = config.build(&mut rng);
+        let optimizers = config
+            .networks(&model)
             .iter()
             .map(|(_, net)| {
                 FlatOptimizer::new(
                     FlatOptimizerKind::ADAM,
-                    config.learning_rate as f32,
+                    learning_rate as f32,
                     None,
                     net.params().len(),
                 )
@@ -191,34 +312,38 @@ impl State {
         Self {
             model,
             optimizers,
-            variance: GradientVariance::new(config.variance_decay),
+            variance: GradientVariance::new(decay),
             epoch: 0,
             step: 0,
         }
     }
 
-    fn save(&self, path: &Path) -> Result<(), ExperimentError> {
+    fn save(&self, config: &C, path: &Path) -> Result<(), ExperimentError> {
         let mut ckpt = Checkpoint::default();
-        for ((name, net), opt) in self.model.networks().iter().zip(&self.optimizers) {
+        for ((name, net), opt) in config.networks(&self.model).iter().zip(&self.optimizers) {
             ckpt.put_tensor(&format!("{name}.params"), net.params());
             let (steps, first, second) = opt.state();
             ckpt.put_tensor(&format!("{name}.adam.first"), first);
             ckpt.put_tensor(&format!("{name}.adam.second"), second);
             ckpt.put_u64(&format!("{name}.adam.steps"), steps);
         }
-        self.variance.save("encoder_variance", &mut ckpt);
+        self.variance.save("variance", &mut ckpt);
         ckpt.put_u64("epoch", self.epoch);
         ckpt.put_u64("step", self.step);
         Ok(ckpt.save_atomic(path)?)
     }
 
-    fn load(config: &VaeConfig, path: &Path) -> Result<Self, ExperimentError> {
+    fn load(config: &C, path: &Path) -> Result<Self, ExperimentError> {
         let ckpt = Checkpoint::load(path)?;
         let mut state = Self::new(config);
-        let names: Vec<&str> = state.model.networks().iter().map(|(n, _)| *n).collect();
+        let names: Vec<&str> = config
+            .networks(&state.model)
+            .iter()
+            .map(|(n, _)| *n)
+            .collect();
         for ((name, net), opt) in names
             .iter()
-            .zip(state.model.networks_mut())
+            .zip(config.networks_mut(&mut state.model))
             .zip(&mut state.optimizers)
         {
             let bad = |m: String| ExperimentError::Config(format!("{}: {m}", path.display()));
@@ -231,30 +356,69 @@ impl State {
             )
             .map_err(bad)?;
         }
-        state.variance.load("encoder_variance", &ckpt)?;
+        state.variance.load("variance", &ckpt)?;
         state.epoch = ckpt.u64("epoch")?;
         state.step = ckpt.u64("step")?;
         Ok(state)
     }
 }
 
+/// What [`train_epochs`] ends with.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RunResult {
+    /// Epochs trained in all.
+    pub epochs: u64,
+    /// The final train / validation / test metrics.
+    pub metrics: [f64; 3],
+    /// Decoder rows per batch in the first and the last epoch of this session.
+    pub decoded_rows_per_batch: [f64; 2],
+    /// Wall-clock seconds of this session.
+    pub wall_secs: f64,
+    /// Of which in optimisation steps.
+    pub train_secs: f64,
+}
+
+/// Trains a categorical VAE (see [`train_epochs`]).
+pub fn train_vae(opts: &VaeOptions) -> Result<VaeSummary, ExperimentError> {
+    let (config, result) = train_epochs(opts)?;
+    Ok(VaeSummary {
+        estimator: config.estimator.name().to_string(),
+        layers: config.layers,
+        epochs: result.epochs,
+        learning_rate: config.learning_rate,
+        seed: config.seed,
+        train_neg_elbo: result.metrics[0],
+        valid_neg_elbo: result.metrics[1],
+        test_neg_elbo: result.metrics[2],
+        decoded_rows_per_batch: result.decoded_rows_per_batch,
+        wall_secs: result.wall_secs,
+        train_secs: result.train_secs,
+        run_dir: opts.out.display().to_string(),
+    })
+}
+
 fn io_error(path: &Path, e: impl std::fmt::Display) -> ExperimentError {
     ExperimentError::Config(format!("{}: {e}", path.display()))
 }
 
-/// Trains a categorical VAE, writing `config.toml`, `run.json`, `metrics.csv`,
-/// `timing.csv`, TensorBoard events and `checkpoint.safetensors` into `opts.out`.
-pub fn train_vae(opts: &VaeOptions) -> Result<VaeSummary, ExperimentError> {
+/// Trains on MNIST epoch by epoch, writing `config.toml`, `run.json`, `metrics.csv`,
+/// `timing.csv`, TensorBoard events and `checkpoint.safetensors` (atomically, after every
+/// epoch) into `opts.out`; returns the settings used (a resumed run's own) and the result.
+pub fn train_epochs<C: EpochExperiment>(
+    opts: &RunOptions<C>,
+) -> Result<(C, RunResult), ExperimentError> {
     let config = if opts.resume {
         let path = opts.out.join(run_dir::CONFIG);
         let text = std::fs::read_to_string(&path).map_err(|e| io_error(&path, e))?;
-        let mut saved: VaeConfig = toml::from_str(&text).map_err(|e| io_error(&path, e))?;
-        saved.epochs = saved.epochs.max(opts.config.epochs);
+        let mut saved: C = toml::from_str(&text).map_err(|e| io_error(&path, e))?;
+        let epochs = saved.schedule().0.max(opts.config.schedule().0);
+        saved.set_epochs(epochs);
         saved
     } else {
         opts.config.clone()
     };
     config.check()?;
+    let (epochs, batch_size, seed, _, _) = config.schedule();
     let dir = mnist::data_dir(opts.data_dir.as_deref())?;
     let mnist = mnist::load(&dir)?;
     let data = Data {
@@ -263,41 +427,41 @@ pub fn train_vae(opts: &VaeOptions) -> Result<VaeSummary, ExperimentError> {
         test: to_f32(&mnist.test, opts.subset),
     };
     let n_train = data.train.len() / PIXELS;
-    let batches = n_train / config.batch_size;
+    let batches = n_train / batch_size;
     if batches == 0 {
         return Err(ExperimentError::Config(format!(
-            "{n_train} training images do not fill one batch of {}",
-            config.batch_size
+            "{n_train} training images do not fill one batch of {batch_size}"
         )));
     }
-    let columns: Vec<String> = EpochRecord::COLUMNS.iter().map(|s| s.to_string()).collect();
-    let tags: Vec<String> = EpochRecord::TAGS.iter().map(|s| s.to_string()).collect();
+    let mut columns: Vec<String> = EpochRecord::COLUMNS.iter().map(|s| s.to_string()).collect();
+    let mut tags: Vec<String> = EpochRecord::TAGS.iter().map(|s| s.to_string()).collect();
+    for (i, name) in C::METRICS.iter().enumerate() {
+        columns[2 + i] = name.to_string();
+        tags[2 + i] = format!("losses/{name}");
+    }
     let checkpoint_path = opts.out.join(run_dir::CHECKPOINT);
     let (mut state, mut run) = if opts.resume {
-        let state = State::load(&config, &checkpoint_path)?;
+        let state = State::<C>::load(&config, &checkpoint_path)?;
         let run = RunDir::resume(&opts.out, state.epoch)?;
         (state, run)
     } else {
         let run_json = serde_json::json!({
-            "kind": "vae",
-            "algo": config.estimator.name(),
-            "env": format!("binarized-MNIST, {} layer(s)", config.layers),
-            "estimator": config.estimator.name(),
-            "layers": config.layers,
-            "seed": config.seed,
+            "algo": config.estimator_name(),
+            "env": config.model_name(),
+            "seed": seed,
         });
         let config_toml = toml::to_string(&config)
             .map_err(|e| ExperimentError::Config(format!("config: {e}")))?;
         let run = RunDir::create(&opts.out, &run_json.to_string(), &config_toml, &columns)?;
-        let state = State::new(&config);
-        state.save(&checkpoint_path)?;
+        let state = State::<C>::new(&config);
+        state.save(&config, &checkpoint_path)?;
         (state, run)
     };
 
     let bar = if opts.quiet {
         indicatif::ProgressBar::hidden()
     } else {
-        let total = (config.epochs as u64).saturating_sub(state.epoch) * batches as u64;
+        let total = (epochs as u64).saturating_sub(state.epoch) * batches as u64;
         indicatif::ProgressBar::new(total).with_style(
             indicatif::ProgressStyle::with_template(
                 "{prefix} [{elapsed_precise}] {wide_bar} epoch {msg} ({eta} left)",
@@ -306,33 +470,31 @@ pub fn train_vae(opts: &VaeOptions) -> Result<VaeSummary, ExperimentError> {
         )
     };
     bar.set_prefix(format!(
-        "vae {} ×{}",
-        config.estimator.name(),
-        config.layers
+        "{} {}",
+        config.estimator_name(),
+        config.model_name()
     ));
     let started = Instant::now();
     let mut rows_first_last = [f64::NAN; 2];
-    let mut batch = vec![0.0f32; config.batch_size * PIXELS];
+    let mut batch = vec![0.0f32; batch_size * PIXELS];
     let mut train_secs = 0.0;
-    while state.epoch < config.epochs as u64 {
+    while state.epoch < epochs as u64 {
         let epoch_start = Instant::now();
         let mut order: Vec<usize> = (0..n_train).collect();
-        Rng::stream(config.seed, stream_id(&[1, state.epoch])).shuffle(&mut order);
+        Rng::stream(seed, stream_id(&[1, state.epoch])).shuffle(&mut order);
         let (mut elbo_sum, mut entropy_sum, mut proportion_sum) = (0.0, 0.0, 0.0);
         let (mut rows_sum, mut before_sum) = (0.0, 0.0);
         let steps_start = Instant::now();
         for b in 0..batches {
-            for (slot, &i) in order[b * config.batch_size..(b + 1) * config.batch_size]
+            for (slot, &i) in order[b * batch_size..(b + 1) * batch_size]
                 .iter()
                 .enumerate()
             {
                 batch[slot * PIXELS..(slot + 1) * PIXELS]
                     .copy_from_slice(&data.train[i * PIXELS..(i + 1) * PIXELS]);
             }
-            let step_seed = Rng::stream(config.seed, stream_id(&[3, state.step])).next_u64();
-            let mut step = state
-                .model
-                .gradients(&config, &batch, state.step, step_seed)?;
+            let step_seed = Rng::stream(seed, stream_id(&[3, state.step])).next_u64();
+            let mut step = config.gradients(&state.model, &batch, state.step, step_seed)?;
             if let Some(bad) = step
                 .grads
                 .iter()
@@ -340,16 +502,15 @@ pub fn train_vae(opts: &VaeOptions) -> Result<VaeSummary, ExperimentError> {
             {
                 return Err(probrl_agents::TrainError::NonFinite(format!(
                     "gradient of {} at epoch {} step {}",
-                    state.model.networks()[bad].0,
+                    config.networks(&state.model)[bad].0,
                     state.epoch,
                     state.step
                 ))
                 .into());
             }
             state.variance.accumulate(&step.grads[0]);
-            for ((net, opt), grad) in state
-                .model
-                .networks_mut()
+            for ((net, opt), grad) in config
+                .networks_mut(&mut state.model)
                 .into_iter()
                 .zip(&mut state.optimizers)
                 .zip(&mut step.grads)
@@ -371,8 +532,8 @@ pub fn train_vae(opts: &VaeOptions) -> Result<VaeSummary, ExperimentError> {
             epoch: state.epoch,
             step: state.step,
             train_neg_elbo: elbo_sum / nb,
-            valid_neg_elbo: evaluate(&state.model, &data.valid, config.seed, state.epoch, 1),
-            test_neg_elbo: evaluate(&state.model, &data.test, config.seed, state.epoch, 2),
+            valid_neg_elbo: evaluate(&config, &state.model, &data.valid, state.epoch, 1, false),
+            test_neg_elbo: evaluate(&config, &state.model, &data.test, state.epoch, 2, false),
             encoder_grad_log_variance: state.variance.summary().1,
             entropy: entropy_sum / nb,
             pseudo_action_proportion: proportion_sum / nb,
@@ -397,30 +558,31 @@ pub fn train_vae(opts: &VaeOptions) -> Result<VaeSummary, ExperimentError> {
             &record.values(),
             &tags,
             started.elapsed().as_secs_f64(),
-            (batches * config.batch_size) as f64 / secs,
+            (batches * batch_size) as f64 / secs,
         )?;
         run.flush()?;
-        state.save(&checkpoint_path)?;
+        state.save(&config, &checkpoint_path)?;
         bar.set_message(format!(
-            "{}/{}: train {:.2} valid {:.2}",
-            state.epoch, config.epochs, record.train_neg_elbo, record.valid_neg_elbo
+            "{}/{epochs}: train {:.2} valid {:.2}",
+            state.epoch, record.train_neg_elbo, record.valid_neg_elbo
         ));
     }
     bar.finish_and_clear();
     let wall_secs = started.elapsed().as_secs_f64();
     let last = state.epoch;
-    Ok(VaeSummary {
-        estimator: config.estimator.name().to_string(),
-        layers: config.layers,
-        epochs: last,
-        learning_rate: config.learning_rate,
-        seed: config.seed,
-        train_neg_elbo: evaluate(&state.model, &data.train, config.seed, last, 0),
-        valid_neg_elbo: evaluate(&state.model, &data.valid, config.seed, last, 1),
-        test_neg_elbo: evaluate(&state.model, &data.test, config.seed, last, 2),
-        decoded_rows_per_batch: rows_first_last,
-        wall_secs,
-        train_secs,
-        run_dir: opts.out.display().to_string(),
-    })
+    let metrics = [
+        evaluate(&config, &state.model, &data.train, last, 0, true),
+        evaluate(&config, &state.model, &data.valid, last, 1, true),
+        evaluate(&config, &state.model, &data.test, last, 2, true),
+    ];
+    Ok((
+        config,
+        RunResult {
+            epochs: last,
+            metrics,
+            decoded_rows_per_batch: rows_first_last,
+            wall_secs,
+            train_secs,
+        },
+    ))
 }
