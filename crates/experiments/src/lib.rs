@@ -51,6 +51,29 @@ pub enum ExperimentError {
     },
 }
 
+/// Finds `name` (case-insensitive) among the names of `known`; an unknown name is an
+/// error that suggests the closest known one and lists them all.
+pub fn parse_name<T: Copy>(
+    what: &str,
+    name: &str,
+    known: &[T],
+    name_of: impl Fn(T) -> &'static str,
+) -> Result<T, ExperimentError> {
+    let lower = name.to_ascii_lowercase();
+    if let Some(&found) = known.iter().find(|&&k| name_of(k) == lower) {
+        return Ok(found);
+    }
+    let names: Vec<&str> = known.iter().map(|&k| name_of(k)).collect();
+    let closest = names
+        .iter()
+        .min_by_key(|k| strsim::levenshtein(k, &lower))
+        .map_or(String::new(), |c| format!(" (did you mean `{c}`?)"));
+    Err(ExperimentError::Config(format!(
+        "unknown {what} `{name}`{closest}; known: {}",
+        names.join(", ")
+    )))
+}
+
 /// Writes `contents` to `path` atomically (temporary file, then rename).
 pub fn write_atomic(path: &std::path::Path, contents: &[u8]) -> Result<(), ExperimentError> {
     let io = |source| ExperimentError::Io {

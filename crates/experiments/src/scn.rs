@@ -20,7 +20,9 @@ use serde::{Deserialize, Serialize};
 
 use crate::ExperimentError;
 use crate::mnist::PIXELS;
-use crate::vae::gradient::{StepGradients, StepStats, bernoulli_residual, mean_entropy, to_u8};
+use crate::vae::gradient::{
+    Candidates, StepGradients, StepStats, bernoulli_residual, mean_entropy, to_u8,
+};
 use crate::vae::{EpochExperiment, RunOptions, train_epochs};
 use crate::vae::{neg_bernoulli_log_lik, sample_rows};
 
@@ -62,19 +64,7 @@ impl ScnEstimator {
 
     /// Parses a command-line name; unknown names get the closest known one.
     pub fn from_name(name: &str) -> Result<Self, ExperimentError> {
-        let lower = name.to_ascii_lowercase();
-        if let Some(e) = Self::ALL.into_iter().find(|e| e.name() == lower) {
-            return Ok(e);
-        }
-        let known: Vec<&str> = Self::ALL.iter().map(|e| e.name()).collect();
-        let closest = known
-            .iter()
-            .min_by_key(|k| strsim::levenshtein(k, &lower))
-            .expect("estimators exist");
-        Err(ExperimentError::Config(format!(
-            "unknown estimator `{name}` (did you mean `{closest}`?); known: {}",
-            known.join(", ")
-        )))
+        crate::parse_name("estimator", name, &Self::ALL, Self::name)
     }
 }
 
@@ -351,27 +341,11 @@ impl StochasticNetwork {
                 ArsmSample::draw(&logits2[i * width..(i + 1) * width], c, &mut rng)
             })
             .collect::<Result<_, _>>()?;
-        let b2: Vec<u8> = draws2
-            .iter()
-            .flat_map(|s| to_u8(s.actions().true_action()))
-            .collect();
-        let mut candidates2 = b2.clone();
-        let mut owner2: Vec<usize> = (0..n).collect();
-        for (i, s) in draws2.iter().enumerate() {
-            candidates2.extend(to_u8(s.actions().pseudo_actions_flat()));
-            owner2.extend(std::iter::repeat_n(i, s.actions().len()));
-        }
-        let b1_all = self.sample_middle(&candidates2, seed ^ 0x5C4E_0001);
-        let f2 = self.reconstruction(&b1_all, &lower, &owner2);
-        let mut start = vec![n; n + 1];
-        for i in 0..n {
-            start[i + 1] = start[i] + draws2[i].actions().len();
-        }
-        let g2: Vec<f64> = (0..n)
-            .into_par_iter()
-            .map(|i| draws2[i].gradient(f2[i], &f2[start[i]..start[i + 1]]))
-            .collect::<Result<Vec<_>, _>>()?
-            .concat();
+        let layer2 = Candidates::of(&draws2);
+        let b2 = layer2.rows[..n * self.latent_dims].to_vec();
+        let b1_all = self.sample_middle(&layer2.rows, seed ^ 0x5C4E_0001);
+        let f2 = self.reconstruction(&b1_all, &lower, &layer2.owner);
+        let g2 = layer2.gradients(&draws2, &f2)?;
         // Layer b₁ given the true b₂.
         let mut mid_cache = DenseCache::default();
         let onehot2 = one_hot(&b2, c);
@@ -386,26 +360,10 @@ impl StochasticNetwork {
                 ArsmSample::draw(&logits1[i * width..(i + 1) * width], c, &mut rng)
             })
             .collect::<Result<_, EstimatorError>>()?;
-        let b1_true: Vec<u8> = draws1
-            .iter()
-            .flat_map(|s| to_u8(s.actions().true_action()))
-            .collect();
-        let mut candidates1 = b1_true.clone();
-        let mut owner1: Vec<usize> = (0..n).collect();
-        for (i, s) in draws1.iter().enumerate() {
-            candidates1.extend(to_u8(s.actions().pseudo_actions_flat()));
-            owner1.extend(std::iter::repeat_n(i, s.actions().len()));
-        }
-        let f1 = self.reconstruction(&candidates1, &lower, &owner1);
-        let mut start1 = vec![n; n + 1];
-        for i in 0..n {
-            start1[i + 1] = start1[i] + draws1[i].actions().len();
-        }
-        let g1: Vec<f64> = (0..n)
-            .into_par_iter()
-            .map(|i| draws1[i].gradient(f1[i], &f1[start1[i]..start1[i + 1]]))
-            .collect::<Result<Vec<_>, _>>()?
-            .concat();
+        let layer1 = Candidates::of(&draws1);
+        let b1_true = layer1.rows[..n * self.latent_dims].to_vec();
+        let f1 = self.reconstruction(&layer1.rows, &lower, &layer1.owner);
+        let g1 = layer1.gradients(&draws1, &f1)?;
         // Back-propagate: lower ← −ln p(x_l | b₁) at the true b₁; middle ← g₁; upper ← g₂.
         let inv_n = 1.0 / n as f64;
         let mut low_cache = DenseCache::default();
@@ -433,7 +391,7 @@ impl StochasticNetwork {
                 neg_elbo: f1[..n].iter().sum::<f64>() * inv_n,
                 entropy: (mean_entropy(&logits2, c) + mean_entropy(&logits1, c)) / 2.0,
                 pseudo_action_proportion: proportion,
-                decoded_rows: owner1.len() + owner2.len(),
+                decoded_rows: layer1.owner.len() + layer2.owner.len(),
                 pseudo_before_dedup: draws1.iter().chain(&draws2).map(|s| s.swaps().len()).sum(),
             },
         })

@@ -2,7 +2,7 @@
 //! estimator, the generative networks' by back-propagating the sampled ELBO.
 
 use probrl_estimators::arsm::{ArSample, ArsSample, ArsmSample};
-use probrl_estimators::categorical::softmax_into;
+use probrl_estimators::categorical::softmax_rows;
 use probrl_estimators::gumbel::{RelaxedSample, relaxed_backward, relaxed_sample};
 use probrl_estimators::reinforce::{reinforce_gradient, rloo_gradient};
 use probrl_estimators::{EstimatorError, Rng};
@@ -72,17 +72,6 @@ pub(crate) fn to_u8(actions: &[usize]) -> Vec<u8> {
     actions.iter().map(|&a| a as u8).collect()
 }
 
-pub(crate) fn softmax_rows(logits: &[f64], categories: usize) -> Vec<f64> {
-    let mut out = vec![0.0; logits.len()];
-    for (o, row) in out
-        .chunks_exact_mut(categories)
-        .zip(logits.chunks_exact(categories))
-    {
-        softmax_into(row, o);
-    }
-    out
-}
-
 /// Mean entropy per variable of rows of logits.
 pub(crate) fn mean_entropy(logits: &[f64], categories: usize) -> f64 {
     let probs = softmax_rows(logits, categories);
@@ -147,6 +136,45 @@ pub(crate) fn categorical_residual(
         .chunks_exact(categories)
         .flat_map(|row| row[1..].iter().map(move |&g| (g * scale) as f32))
         .collect()
+}
+
+/// The candidates of a batch of ARSM draws laid out for one evaluation batch: the true
+/// action vector of every point (rows `0..n`), then each point's unique pseudo vectors.
+pub(crate) struct Candidates {
+    /// Flattened action vectors (`rows × K`).
+    pub rows: Vec<u8>,
+    /// The data point of each row.
+    pub owner: Vec<usize>,
+    /// Point i's pseudo rows are `start[i]..start[i + 1]`.
+    start: Vec<usize>,
+}
+
+impl Candidates {
+    /// Lays out `draws` (one per data point).
+    pub fn of(draws: &[ArsmSample]) -> Self {
+        let n = draws.len();
+        let mut rows: Vec<u8> = draws
+            .iter()
+            .flat_map(|s| to_u8(s.actions().true_action()))
+            .collect();
+        let mut owner: Vec<usize> = (0..n).collect();
+        let mut start = vec![n; n + 1];
+        for (i, s) in draws.iter().enumerate() {
+            rows.extend(to_u8(s.actions().pseudo_actions_flat()));
+            owner.extend(std::iter::repeat_n(i, s.actions().len()));
+            start[i + 1] = start[i] + s.actions().len();
+        }
+        Self { rows, owner, start }
+    }
+
+    /// Every point's ARSM gradient (concatenated `K × C` blocks) from f of every row.
+    pub fn gradients(&self, draws: &[ArsmSample], f: &[f64]) -> Result<Vec<f64>, EstimatorError> {
+        Ok((0..draws.len())
+            .into_par_iter()
+            .map(|i| draws[i].gradient(f[i], &f[self.start[i]..self.start[i + 1]]))
+            .collect::<Result<Vec<_>, _>>()?
+            .concat())
+    }
 }
 
 impl CategoricalVae {
@@ -443,24 +471,13 @@ impl CategoricalVae {
             })
             .collect::<Result<_, _>>()?;
         // Layer-1 candidates: the true z₁ of every point, then the unique pseudo z₁.
-        let z1: Vec<u8> = draws1
-            .iter()
-            .flat_map(|s| to_u8(s.actions().true_action()))
-            .collect();
-        let pseudo1: Vec<u8> = draws1
-            .iter()
-            .flat_map(|s| to_u8(s.actions().pseudo_actions_flat()))
-            .collect();
-        let pseudo1_owner: Vec<usize> = draws1
-            .iter()
-            .enumerate()
-            .flat_map(|(i, s)| std::iter::repeat_n(i, s.actions().len()))
-            .collect();
-        let candidates1: Vec<u8> = [z1.as_slice(), &pseudo1].concat();
-        let owner1: Vec<usize> = (0..n).chain(pseudo1_owner.iter().copied()).collect();
+        let layer1 = Candidates::of(&draws1);
+        let (candidates1, owner1) = (&layer1.rows, &layer1.owner);
+        let z1 = candidates1[..n * k].to_vec();
+        let (pseudo1, pseudo1_owner) = (&candidates1[n * k..], &owner1[n..]);
         let rows1 = owner1.len();
         // z₂ ~ q(z₂ | candidate) for every candidate; the true candidate's z₂ is the true z₂.
-        let logits2 = self.linear_logits(q2, &candidates1, rows1);
+        let logits2 = self.linear_logits(q2, candidates1, rows1);
         let z2_all: Vec<u8> = (0..rows1)
             .into_par_iter()
             .flat_map_iter(|r| {
@@ -474,10 +491,10 @@ impl CategoricalVae {
                 .iter()
                 .flat_map(|&i| logits1[i * width..(i + 1) * width].iter().copied())
                 .collect();
-            log_probs(&expanded, &candidates1, c, k)
+            log_probs(&expanded, candidates1, c, k)
         };
         let log_q2 = log_probs(&logits2, &z2_all, c, k);
-        let log_p1 = log_probs(&prior_logits, &candidates1, c, k);
+        let log_p1 = log_probs(&prior_logits, candidates1, c, k);
         // Decoder: true z₁ with activations (trains it), pseudo z₁ without.
         let mut dec_cache = DenseCache::default();
         self.decoder.forward(&self.one_hot(&z1), n, &mut dec_cache);
@@ -488,19 +505,11 @@ impl CategoricalVae {
         let mut dec_grad = vec![0.0; self.decoder.params().len()];
         self.decoder
             .backward(&mut dec_cache, &d_logits, &mut dec_grad);
-        recon.extend(self.reconstruct_all(&pseudo1, images, &pseudo1_owner));
+        recon.extend(self.reconstruct_all(pseudo1, images, pseudo1_owner));
         let f1: Vec<f64> = (0..rows1)
             .map(|r| recon[r] + log_q1[r] + log_q2[r] - log_p1[r] - log_uniform)
             .collect();
-        let mut start = vec![n; n + 1];
-        for i in 0..n {
-            start[i + 1] = start[i] + draws1[i].actions().len();
-        }
-        let g1: Vec<f64> = (0..n)
-            .into_par_iter()
-            .map(|i| draws1[i].gradient(f1[i], &f1[start[i]..start[i + 1]]))
-            .collect::<Result<Vec<_>, _>>()?
-            .concat();
+        let g1 = layer1.gradients(&draws1, &f1)?;
 
         // Layer 2 given the true z₁: pseudo z₂ change only ln q(z₂|z₁) − ln p(z₁|z₂).
         let true_logits2 = &logits2[..n * width];
@@ -512,17 +521,10 @@ impl CategoricalVae {
             })
             .collect::<Result<_, _>>()?;
         // Rows: each point's true z₂ of this draw, then its unique pseudo z₂.
-        let mut rows2: Vec<u8> = draws2
-            .iter()
-            .flat_map(|s| to_u8(s.actions().true_action()))
-            .collect();
-        let mut owner2: Vec<usize> = (0..n).collect();
-        for (i, s) in draws2.iter().enumerate() {
-            rows2.extend(to_u8(s.actions().pseudo_actions_flat()));
-            owner2.extend(std::iter::repeat_n(i, s.actions().len()));
-        }
+        let layer2 = Candidates::of(&draws2);
+        let (rows2, owner2) = (&layer2.rows, &layer2.owner);
         let m = owner2.len();
-        let prior2 = self.linear_logits(p1, &rows2, m);
+        let prior2 = self.linear_logits(p1, rows2, m);
         let owner_z1: Vec<u8> = owner2
             .iter()
             .flat_map(|&i| z1[i * k..(i + 1) * k].iter().copied())
@@ -532,22 +534,14 @@ impl CategoricalVae {
             .flat_map(|&i| true_logits2[i * width..(i + 1) * width].iter().copied())
             .collect();
         let log_p1_rows = log_probs(&prior2, &owner_z1, c, k);
-        let log_q2_rows = log_probs(&owner_logits2, &rows2, c, k);
+        let log_q2_rows = log_probs(&owner_logits2, rows2, c, k);
         let f2: Vec<f64> = (0..m)
             .map(|r| {
                 let i = owner2[r];
                 recon[i] + log_q1[i] + log_q2_rows[r] - log_p1_rows[r] - log_uniform
             })
             .collect();
-        let mut start2 = vec![n; n + 1];
-        for i in 0..n {
-            start2[i + 1] = start2[i] + draws2[i].actions().len();
-        }
-        let g2: Vec<f64> = (0..n)
-            .into_par_iter()
-            .map(|i| draws2[i].gradient(f2[i], &f2[start2[i]..start2[i + 1]]))
-            .collect::<Result<Vec<_>, _>>()?
-            .concat();
+        let g2 = layer2.gradients(&draws2, &f2)?;
 
         // Back-propagate: encoder ← g₁; q(z₂|z₁) ← g₂ with input z₁; p(z₁|z₂) ← its
         // negative log-likelihood at the true (z₁, z₂).

@@ -90,19 +90,7 @@ impl VaeEstimator {
 
     /// Parses a command-line name; unknown names get the closest known one.
     pub fn from_name(name: &str) -> Result<Self, ExperimentError> {
-        let lower = name.to_ascii_lowercase();
-        if let Some(e) = Self::ALL.into_iter().find(|e| e.name() == lower) {
-            return Ok(e);
-        }
-        let known: Vec<&str> = Self::ALL.iter().map(|e| e.name()).collect();
-        let closest = known
-            .iter()
-            .min_by_key(|k| strsim::levenshtein(k, &lower))
-            .expect("estimators exist");
-        Err(ExperimentError::Config(format!(
-            "unknown estimator `{name}` (did you mean `{closest}`?); known: {}",
-            known.join(", ")
-        )))
+        crate::parse_name("estimator", name, &Self::ALL, Self::name)
     }
 
     /// Whether the estimator trains the two-layer VAE (Table 2.1 has ARSM-2layer and
