@@ -14,7 +14,7 @@ use crate::{ExperimentError, write_atomic};
 pub type Entry = (&'static str, VaeEstimator, usize, Option<(f64, f64)>);
 
 /// The columns run, in the table's order (RLOO and plain Gumbel-Softmax added).
-pub const ENTRIES: [Entry; 9] = [
+pub const ENTRIES: [Entry; 10] = [
     (
         "REINFORCE",
         VaeEstimator::Reinforce,
@@ -22,6 +22,7 @@ pub const ENTRIES: [Entry; 9] = [
         Some((127.0, 127.6)),
     ),
     ("RLOO", VaeEstimator::Rloo, 1, None),
+    ("RELAX", VaeEstimator::Relax, 1, Some((117.4, 118.7))),
     (
         "ST Gumbel-S.",
         VaeEstimator::StGumbelSoftmax,
@@ -92,7 +93,6 @@ pub fn reproduce(
     let (default_epochs, rates, default_seeds) = grid(budget);
     let epochs = epochs.unwrap_or(default_epochs);
     let seeds = seeds.unwrap_or(default_seeds);
-    let started = std::time::Instant::now();
     let mut columns = Vec::new();
     for (label, estimator, layers, paper) in ENTRIES {
         let mut by_rate = Vec::new();
@@ -149,7 +149,11 @@ pub fn reproduce(
             runs: best,
         });
     }
-    let total = started.elapsed().as_secs_f64();
+    // The runs' own training time (a continued run's earlier sessions included).
+    let total = columns
+        .iter()
+        .flat_map(|c| c.runs.iter().map(|(_, d)| total_wall_secs(d)))
+        .sum::<f64>();
     plot(&columns, out)?;
     let report = report(&columns, budget, epochs, &rates, seeds, total);
     let path = out.join("report.md");
@@ -296,7 +300,8 @@ fn report(
         "Budget `{}`: {epochs} epochs, learning rate from {:?} chosen on validation, {seeds} seed(s); \
          K = 20 variables × C = 10 categories, batch 200, Adam. The dissertation trained 1,000 epochs. \
          Every −ELBO is the single-sample estimate averaged over the split (nats); train and test \
-         after the last epoch. Total wall time {:.1} min on this machine.\n",
+         after the last epoch. The runs took {:.1} min in all on this machine (2 cores, one \
+         run at a time; each run's time from its timing.csv).\n",
         if budget == Budget::Quick {
             "quick"
         } else {
@@ -335,8 +340,9 @@ fn report(
     }
     let _ = writeln!(
         r,
-        "| RELAX | not run | not run | 117.4 | 118.7 | | | |\n\n\
-         RELAX is not yet implemented for the VAE in probrl (it is for policies, `probrl train relax`)."
+        "\nRLOO (2 draws) and plain Gumbel-Softmax are not in the dissertation's table. \
+         probrl's RELAX control variate is r_ρ(z, x) without Grathwohl et al.'s relaxed \
+         decoder term."
     );
     // Does our ranking by test −ELBO agree with the dissertation's?
     let ranked: Vec<(&str, f64, f64)> = columns

@@ -195,6 +195,7 @@ impl CategoricalVae {
                 self.two_layer_straight_through(config, images, step, step_seed)
             }
             (VaeEstimator::Arsm, Some(_)) => self.two_layer_arsm(images, step_seed),
+            (VaeEstimator::Relax, None) => self.relax_gradients(config, images, step_seed),
             (_, None) => self.score_gradients(config, images, step_seed),
             (other, Some(_)) => Err(ExperimentError::Config(format!(
                 "{} does not train the two-layer VAE",
@@ -360,6 +361,181 @@ impl CategoricalVae {
                 pseudo_action_proportion: proportion,
                 decoded_rows: true_owner.len() + pseudo_owner.len(),
                 pseudo_before_dedup: before,
+            },
+        })
+    }
+
+    /// RELAX (Grathwohl et al. 2018, categorical case) on the one-layer VAE:
+    /// g = [f(b) − c(z̃)] ∇ln q(b) + ∇_φ c(z) − ∇_φ c(z̃), z = ln q + Gumbel noise,
+    /// b = argmax z, z̃ ~ p(z | b), with c(z) = r_ρ([z, x]) a network trained to minimise
+    /// Σ_i ‖g_i‖² (the per-data-point variance of the logit-space estimate) by exact
+    /// forward-over-reverse derivatives. Unbiased for any ρ. (Grathwohl et al.'s VAE
+    /// control variate also adds the relaxed decoder term f(σ_λ(z)); probrl's does not.)
+    fn relax_gradients(
+        &self,
+        config: &VaeConfig,
+        images: &[f32],
+        step_seed: u64,
+    ) -> Result<StepGradients, ExperimentError> {
+        let cv = self.control_variate.as_ref().expect("RELAX model");
+        let n = images.len() / PIXELS;
+        let (k, c) = (self.latent_dims, self.categories);
+        let width = k * c;
+        let mut enc_cache = DenseCache::default();
+        let logits = self.encode(images, n, &mut enc_cache);
+        let probs = softmax_rows(&logits, c);
+        // Per point: z, z̃, b, and w_i = ∂z̃_i/∂θ_i · θ_i (0 at b) for z̃'s Jacobian.
+        struct Noise {
+            z: Vec<f64>,
+            z_tilde: Vec<f64>,
+            b: Vec<u8>,
+            w: Vec<f64>,
+        }
+        let noise: Vec<Noise> = (0..n)
+            .into_par_iter()
+            .map(|i| {
+                let mut rng = Rng::stream(step_seed, i as u64);
+                let q = &probs[i * width..(i + 1) * width];
+                let (mut z, mut z_tilde, mut w) =
+                    (vec![0.0; width], vec![0.0; width], vec![0.0; width]);
+                let mut b = Vec::with_capacity(k);
+                for d in 0..k {
+                    let row = d * c..(d + 1) * c;
+                    for j in row.clone() {
+                        z[j] = q[j].max(f64::MIN_POSITIVE).ln() + rng.gumbel();
+                    }
+                    let best = row
+                        .clone()
+                        .max_by(|&x, &y| z[x].total_cmp(&z[y]))
+                        .expect("C ≥ 2")
+                        - d * c;
+                    b.push(best as u8);
+                    let e: Vec<f64> = (0..c).map(|_| rng.exponential()).collect();
+                    let e_b = e[best];
+                    for (j, &e_j) in e.iter().enumerate() {
+                        let at = d * c + j;
+                        if j == best {
+                            z_tilde[at] = -e_b.ln();
+                        } else {
+                            let a = e_j / q[at] + e_b;
+                            z_tilde[at] = -a.ln();
+                            w[at] = e_j / (q[at] * a);
+                        }
+                    }
+                }
+                Noise { z, z_tilde, b, w }
+            })
+            .collect();
+        // f(b) and the decoder gradient at the hard samples.
+        let b: Vec<u8> = noise.iter().flat_map(|p| p.b.iter().copied()).collect();
+        let owner: Vec<usize> = (0..n).collect();
+        let mut dec_cache = DenseCache::default();
+        self.decoder.forward(&self.one_hot(&b), n, &mut dec_cache);
+        let recon = Self::reconstruction(dec_cache.output(), images, &owner);
+        let d_logits =
+            bernoulli_residual(dec_cache.output(), images, PIXELS, &owner, 1.0 / n as f32);
+        let mut dec_grad = vec![0.0; self.decoder.params().len()];
+        self.decoder
+            .backward(&mut dec_cache, &d_logits, &mut dec_grad);
+        let log_q = log_probs(&logits, &b, c, k);
+        let log_uniform = -(k as f64) * (c as f64).ln();
+        let sampled = config.kl == KlMode::Sampled;
+        // c and ∇_z c at z and at z̃: inputs [z, x].
+        let inputs = |pick: &dyn Fn(&Noise) -> &[f64]| -> Vec<f32> {
+            (0..n)
+                .flat_map(|i| {
+                    pick(&noise[i])
+                        .iter()
+                        .map(|&v| v as f32)
+                        .chain(images[i * PIXELS..(i + 1) * PIXELS].iter().copied())
+                        .collect::<Vec<_>>()
+                })
+                .collect()
+        };
+        let x_z = inputs(&|p| &p.z);
+        let x_tilde = inputs(&|p| &p.z_tilde);
+        let in_width = width + PIXELS;
+        let ones = vec![1.0f32; n];
+        let mut cache_z = DenseCache::default();
+        cv.forward(&x_z, n, &mut cache_z);
+        let grad_z = cv.input_gradient(&cache_z, &ones);
+        let mut cache_t = DenseCache::default();
+        cv.forward(&x_tilde, n, &mut cache_t);
+        let c_tilde = cache_t.output().to_vec();
+        let grad_t = cv.input_gradient(&cache_t, &ones);
+        let mut g = vec![0.0; n * width];
+        let mut score_dot = vec![0.0; n];
+        let mut dir_z = vec![0.0f32; n * in_width];
+        let mut dir_t = vec![0.0f32; n * in_width];
+        for i in 0..n {
+            let f = if sampled {
+                recon[i] + log_q[i] - log_uniform
+            } else {
+                recon[i]
+            };
+            let q = &probs[i * width..(i + 1) * width];
+            let p = &noise[i];
+            let gi = &mut g[i * width..(i + 1) * width];
+            let gz = &grad_z[i * in_width..i * in_width + width];
+            let gt = &grad_t[i * in_width..i * in_width + width];
+            let advantage = f - c_tilde[i] as f64;
+            let mut score = vec![0.0; width];
+            for d in 0..k {
+                let row = d * c..(d + 1) * c;
+                let sum_gz: f64 = row.clone().map(|j| gz[j] as f64).sum();
+                let sum_wgt: f64 = row.clone().map(|j| p.w[j] * gt[j] as f64).sum();
+                for j in row {
+                    score[j] = f64::from(j - d * c == p.b[d] as usize) - q[j];
+                    // Jᵀ∇c(z): ∂z_i/∂φ_j = δ_ij − q_j; J̃ᵀ∇c(z̃): ∂z̃_i/∂φ_j = w_i(δ_ij − q_j).
+                    let through_z = gz[j] as f64 - q[j] * sum_gz;
+                    let through_t = p.w[j] * gt[j] as f64 - q[j] * sum_wgt;
+                    gi[j] = advantage * score[j] + through_z - through_t;
+                }
+            }
+            if !sampled {
+                let phi = &logits[i * width..(i + 1) * width];
+                for (gv, kv) in gi.iter_mut().zip(kl_uniform_gradient(phi, c)) {
+                    *gv += kv;
+                }
+            }
+            score_dot[i] = score.iter().zip(gi.iter()).map(|(s, g)| s * g).sum();
+            // Directions J g and J̃ g for the variance gradient (zero for the x part).
+            for d in 0..k {
+                let row = d * c..(d + 1) * c;
+                let mean: f64 = row.clone().map(|j| q[j] * gi[j]).sum();
+                for j in row {
+                    dir_z[i * in_width + j] = (gi[j] - mean) as f32;
+                    dir_t[i * in_width + j] = (p.w[j] * (gi[j] - mean)) as f32;
+                }
+            }
+        }
+        // ∂(Σ_i ‖g_i‖² / n)/∂ρ = (2/n) Σ_i g_i · ∂g_i/∂ρ, g held fixed:
+        // −(s·g) ∂c(z̃)/∂ρ + ∂[(J g)·∇c(z)]/∂ρ − ∂[(J̃ g)·∇c(z̃)]/∂ρ.
+        let scale = 2.0 / n as f32;
+        let mut cv_grad = vec![0.0; cv.params().len()];
+        let zeros = vec![0.0f32; n];
+        let beta = vec![scale; n];
+        cv.tangent_gradient(&x_z, &dir_z, n, &zeros, &beta, &mut cv_grad);
+        let alpha: Vec<f32> = score_dot.iter().map(|&s| -scale * s as f32).collect();
+        let minus_beta = vec![-scale; n];
+        cv.tangent_gradient(&x_tilde, &dir_t, n, &alpha, &minus_beta, &mut cv_grad);
+
+        let d_free = self.free_gradient(&g, 1.0 / n as f64);
+        let mut enc_grad = vec![0.0; self.encoder.params().len()];
+        self.encoder
+            .backward(&mut enc_cache, &d_free, &mut enc_grad);
+        let neg_elbo = (0..n)
+            .map(|i| recon[i] + log_q[i] - log_uniform)
+            .sum::<f64>()
+            / n as f64;
+        Ok(StepGradients {
+            grads: vec![enc_grad, dec_grad, cv_grad],
+            stats: StepStats {
+                neg_elbo,
+                entropy: mean_entropy(&logits, c),
+                pseudo_action_proportion: f64::NAN,
+                decoded_rows: n,
+                pseudo_before_dedup: 0,
             },
         })
     }

@@ -18,7 +18,7 @@
 //! E_q[∇ ln q] is zero, so this stays unbiased). Their REINFORCE code uses
 //! f = −ln p(x|z) + KL(q‖p) instead, and Jang et al.'s Gumbel-Softmax code differentiates
 //! the reconstruction through the relaxation and adds the analytic KL. probrl follows
-//! each: the score-function estimators (REINFORCE, RLOO, AR, ARS, ARSM) use the
+//! each: the score-function estimators (REINFORCE, RLOO, RELAX, AR, ARS, ARSM) use the
 //! sampled form by default (`kl = "sampled"`), or the reconstruction alone plus the
 //! exact ∇KL with `kl = "analytic"`; the Gumbel-Softmax estimators always use the
 //! analytic KL. Whatever the training objective, evaluation is the same sampled
@@ -50,6 +50,8 @@ pub enum VaeEstimator {
     Reinforce,
     /// REINFORCE with a leave-one-out baseline over `rloo_samples` draws.
     Rloo,
+    /// RELAX (Grathwohl et al. 2018) with a learned control variate r_ρ(z, x).
+    Relax,
     /// Straight-through Gumbel-Softmax: hard sample forward, relaxed backward.
     StGumbelSoftmax,
     /// Gumbel-Softmax: the decoder sees the relaxed sample.
@@ -65,9 +67,10 @@ pub enum VaeEstimator {
 
 impl VaeEstimator {
     /// Every estimator, in Table 2.1's order.
-    pub const ALL: [Self; 7] = [
+    pub const ALL: [Self; 8] = [
         Self::Reinforce,
         Self::Rloo,
+        Self::Relax,
         Self::StGumbelSoftmax,
         Self::GumbelSoftmax,
         Self::Ar,
@@ -80,6 +83,7 @@ impl VaeEstimator {
         match self {
             Self::Reinforce => "reinforce",
             Self::Rloo => "rloo",
+            Self::Relax => "relax",
             Self::StGumbelSoftmax => "st-gumbel-softmax",
             Self::GumbelSoftmax => "gumbel-softmax",
             Self::Ar => "ar",
@@ -145,6 +149,13 @@ pub struct VaeConfig {
     pub anneal_rate: f64,
     /// Decay of the moving moments behind the gradient variance of Fig A.3 (0.999).
     pub variance_decay: f64,
+    /// Hidden width of RELAX's control-variate network r_ρ(z, x).
+    #[serde(default = "default_relax_hidden")]
+    pub relax_hidden: usize,
+}
+
+fn default_relax_hidden() -> usize {
+    200
 }
 
 impl VaeConfig {
@@ -166,6 +177,7 @@ impl VaeConfig {
             min_temperature: 0.5,
             anneal_rate: 1e-5,
             variance_decay: 0.999,
+            relax_hidden: 200,
         }
     }
 
@@ -245,6 +257,8 @@ pub struct CategoricalVae {
     pub decoder: DenseMlp,
     /// The two-layer model's q(z₂ | z₁) and p(z₁ | z₂).
     pub upper: Option<(LinearCategorical, LinearCategorical)>,
+    /// RELAX's control variate r_ρ([z, x]) → ℝ (RELAX only).
+    pub control_variate: Option<DenseMlp>,
 }
 
 /// Rows per parallel task when decoding pseudo vectors.
@@ -269,12 +283,15 @@ impl CategoricalVae {
             };
             (linear(rng), linear(rng))
         });
+        let control_variate = (config.estimator == VaeEstimator::Relax)
+            .then(|| DenseMlp::new_glorot(&[k * c + PIXELS, config.relax_hidden, 1], act, rng));
         Self {
             latent_dims: k,
             categories: c,
             encoder,
             decoder,
             upper,
+            control_variate,
         }
     }
 
@@ -285,6 +302,9 @@ impl CategoricalVae {
             nets.push(("posterior2", &q2.net));
             nets.push(("prior1", &p1.net));
         }
+        if let Some(cv) = &self.control_variate {
+            nets.push(("control_variate", cv));
+        }
         nets
     }
 
@@ -294,6 +314,9 @@ impl CategoricalVae {
         if let Some((q2, p1)) = &mut self.upper {
             nets.push(&mut q2.net);
             nets.push(&mut p1.net);
+        }
+        if let Some(cv) = &mut self.control_variate {
+            nets.push(cv);
         }
         nets
     }

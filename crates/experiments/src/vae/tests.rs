@@ -112,15 +112,28 @@ fn unbiased_estimators_match_finite_differences_of_the_exact_elbo() {
     let cases = [
         (VaeEstimator::Reinforce, KlMode::Sampled, 20_000),
         (VaeEstimator::Rloo, KlMode::Analytic, 6_000),
+        (VaeEstimator::Relax, KlMode::Sampled, 8_000),
+        (VaeEstimator::Relax, KlMode::Analytic, 8_000),
         (VaeEstimator::Ar, KlMode::Sampled, 20_000),
         (VaeEstimator::Ars, KlMode::Sampled, 6_000),
         (VaeEstimator::Arsm, KlMode::Sampled, 3_000),
         (VaeEstimator::Arsm, KlMode::Analytic, 3_000),
     ];
+    let mut relax_model = model.clone();
+    relax_model.control_variate = Some(probrl_nn::DenseMlp::new_glorot(
+        &[2 * 3 + PIXELS, 8, 1],
+        probrl_nn::DenseActivation::LeakyRelu(0.2),
+        &mut rng,
+    ));
     for (estimator, kl, draws) in cases {
         let config = tiny(estimator, kl);
+        let model = if estimator == VaeEstimator::Relax {
+            &relax_model
+        } else {
+            &model
+        };
         for (net, params, fd) in [(0, &enc_params, &enc_fd), (1, &dec_params, &dec_fd)] {
-            let stats = gradient_stats(&model, &config, net, params, draws);
+            let stats = gradient_stats(model, &config, net, params, draws);
             for ((mean, se), want) in stats.iter().zip(fd.iter()) {
                 // 4.5 standard errors, plus the finite differences' own f32 error.
                 let tolerance = 4.5 * se + 2e-3 * (1.0 + want.abs());
@@ -270,4 +283,36 @@ fn two_layer_arsm_matches_finite_differences_of_the_exact_elbo() {
             );
         }
     }
+}
+
+#[test]
+fn relax_control_variate_training_lowers_the_gradient_variance() {
+    let config = tiny(VaeEstimator::Relax, KlMode::Sampled);
+    let mut model = CategoricalVae::new(&config, &mut Rng::new(7));
+    for p in model.encoder.params_mut() {
+        *p *= 3.0;
+    }
+    let (enc_params, _) = checked_params(&model);
+    let spread = |model: &CategoricalVae| {
+        gradient_stats(model, &config, 0, &enc_params, 1500)
+            .iter()
+            .map(|s| s.1)
+            .sum::<f64>()
+    };
+    let before = spread(&model);
+    let cv_len = model.control_variate.as_ref().unwrap().params().len();
+    let mut adam =
+        probrl_nn::FlatOptimizer::new(probrl_nn::FlatOptimizerKind::ADAM, 1e-2, None, cv_len);
+    let x = images();
+    for step in 0..400u64 {
+        let mut grads = model
+            .gradients(&config, &x, 0, 1_000_000 + step)
+            .unwrap()
+            .grads;
+        let cv = model.control_variate.as_mut().unwrap();
+        adam.step(cv.params_mut(), &mut grads[2]);
+    }
+    let after = spread(&model);
+    assert!(after < 0.8 * before, "standard errors {before} → {after}");
+    eprintln!("RELAX standard errors {before} → {after}");
 }

@@ -327,7 +327,7 @@ impl<C: EpochExperiment> State<C> {
             ckpt.put_tensor(&format!("{name}.adam.second"), second);
             ckpt.put_u64(&format!("{name}.adam.steps"), steps);
         }
-        self.variance.save("variance", &mut ckpt);
+        self.variance.save("encoder_variance", &mut ckpt);
         ckpt.put_u64("epoch", self.epoch);
         ckpt.put_u64("step", self.step);
         Ok(ckpt.save_atomic(path)?)
@@ -356,7 +356,7 @@ impl<C: EpochExperiment> State<C> {
             )
             .map_err(bad)?;
         }
-        state.variance.load("variance", &ckpt)?;
+        state.variance.load("encoder_variance", &ckpt)?;
         state.epoch = ckpt.u64("epoch")?;
         state.step = ckpt.u64("step")?;
         Ok(state)
