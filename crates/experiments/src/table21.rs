@@ -321,10 +321,32 @@ fn report(
             .map_or(("—".to_string(), "—".to_string()), |(a, b)| {
                 (format!("{a:.1}"), format!("{b:.1}"))
             });
-        let rows = col.runs[0].0.decoded_rows_per_batch;
+        // Decoder rows per batch (and ARSM's pseudo vectors before deduplication) in the
+        // first and last epoch, from the run's metrics.csv.
+        let metrics = RunMetrics::load(&col.runs[0].1).ok();
+        let ends = |name: &str| -> (f64, f64) {
+            metrics
+                .as_ref()
+                .and_then(|m| m.column(name))
+                .and_then(|v| Some((*v.first()?, *v.last()?)))
+                .unwrap_or((f64::NAN, f64::NAN))
+        };
+        let rows = ends("decoded_rows_per_batch");
+        let before = ends("pseudo_before_dedup_per_batch");
+        let dedup = if before.0 > 0.0 {
+            // Decoded rows are the batch's true samples plus the unique pseudo vectors.
+            let batch = col.runs[0].0.batch_size as f64;
+            format!(
+                " ({:.0} → {:.0} without dedup)",
+                before.0 + batch,
+                before.1 + batch
+            )
+        } else {
+            String::new()
+        };
         let _ = writeln!(
             r,
-            "| {} | {:.1} | {:.1} | {paper_train} | {paper_test} | {:e} | {:.0} | {:.0} → {:.0} |",
+            "| {} | {:.1} | {:.1} | {paper_train} | {paper_test} | {:e} | {:.0} | {:.0} → {:.0}{dedup} |",
             col.label,
             col.mean(|s| s.train_neg_elbo),
             col.mean(|s| s.test_neg_elbo),
@@ -334,16 +356,10 @@ fn report(
                 .map(|(_, d)| total_wall_secs(d))
                 .sum::<f64>()
                 / col.runs.len() as f64,
-            rows[0],
-            rows[1],
+            rows.0,
+            rows.1,
         );
     }
-    let _ = writeln!(
-        r,
-        "\nRLOO (2 draws) and plain Gumbel-Softmax are not in the dissertation's table. \
-         probrl's RELAX control variate is r_ρ(z, x) without Grathwohl et al.'s relaxed \
-         decoder term."
-    );
     // Does our ranking by test −ELBO agree with the dissertation's?
     let ranked: Vec<(&str, f64, f64)> = columns
         .iter()

@@ -229,6 +229,8 @@ pub struct VaeSummary {
     pub epochs: u64,
     /// Adam's learning rate.
     pub learning_rate: f64,
+    /// Mini-batch size.
+    pub batch_size: usize,
     /// The run's seed.
     pub seed: u64,
     /// Single-sample −ELBO over the whole training split after training (nats).
@@ -386,6 +388,7 @@ pub fn train_vae(opts: &VaeOptions) -> Result<VaeSummary, ExperimentError> {
         layers: config.layers,
         epochs: result.epochs,
         learning_rate: config.learning_rate,
+        batch_size: config.batch_size,
         seed: config.seed,
         train_neg_elbo: result.metrics[0],
         valid_neg_elbo: result.metrics[1],
