@@ -153,25 +153,16 @@ pub fn reproduce(args: ReproduceArgs) -> Result<()> {
             );
             Ok(())
         }
-        "table2.1" => {
-            let out = args.out.unwrap_or_else(|| PathBuf::from("runs/table2.1"));
-            let report = probrl_experiments::table21::reproduce(
-                budget,
-                args.seeds,
-                args.epochs,
-                args.data_dir.as_deref(),
-                &out,
-                args.quiet,
-            )?;
-            println!(
-                "{}",
-                serde_json::json!({ "report": report.display().to_string() })
-            );
-            Ok(())
-        }
-        "table2.2" => {
-            let out = args.out.unwrap_or_else(|| PathBuf::from("runs/table2.2"));
-            let report = probrl_experiments::table22::reproduce(
+        table @ ("table2.1" | "table2.2") => {
+            let out = args
+                .out
+                .unwrap_or_else(|| PathBuf::from(format!("runs/{table}")));
+            let run = if table == "table2.1" {
+                probrl_experiments::table21::reproduce
+            } else {
+                probrl_experiments::table22::reproduce
+            };
+            let report = run(
                 budget,
                 args.seeds,
                 args.epochs,
