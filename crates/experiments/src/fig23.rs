@@ -284,12 +284,7 @@ pub fn reproduce(
         .par_iter()
         .map(|(algo, env, episodes, seed)| {
             let dir = out.join("runs").join(format!("{algo}-{env}-seed{seed}"));
-            if dir.exists() {
-                std::fs::remove_dir_all(&dir).map_err(|source| ExperimentError::Io {
-                    path: dir.display().to_string(),
-                    source,
-                })?;
-            }
+            crate::remove_run_dir(&dir)?;
             let config =
                 Config::built_in(algo, env).map_err(|e| ExperimentError::Config(e.to_string()))?;
             let summary = train(&TrainOptions {

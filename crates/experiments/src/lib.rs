@@ -74,6 +74,17 @@ pub fn parse_name<T: Copy>(
     )))
 }
 
+/// Removes a run directory left by an earlier invocation, if there is one.
+pub fn remove_run_dir(dir: &std::path::Path) -> Result<(), ExperimentError> {
+    if dir.exists() {
+        std::fs::remove_dir_all(dir).map_err(|source| ExperimentError::Io {
+            path: dir.display().to_string(),
+            source,
+        })?;
+    }
+    Ok(())
+}
+
 /// Writes `contents` to `path` atomically (temporary file, then rename).
 pub fn write_atomic(path: &std::path::Path, contents: &[u8]) -> Result<(), ExperimentError> {
     let io = |source| ExperimentError::Io {

@@ -164,11 +164,11 @@ pub fn load(dir: &Path) -> Result<Mnist, ExperimentError> {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
 
     /// `PROBRL_DATA_DIR`, else the workplace's `shared/data/mnist` beside the project.
-    fn shared() -> PathBuf {
+    pub(crate) fn shared() -> PathBuf {
         std::env::var_os("PROBRL_DATA_DIR").map_or_else(
             || PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/mnist"),
             PathBuf::from,

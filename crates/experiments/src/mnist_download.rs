@@ -146,13 +146,7 @@ pub fn download(dir: &Path) -> Result<Vec<FileStatus>, ExperimentError> {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    fn shared() -> PathBuf {
-        std::env::var_os("PROBRL_DATA_DIR").map_or_else(
-            || PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/mnist"),
-            PathBuf::from,
-        )
-    }
+    use crate::mnist::tests::shared;
 
     #[test]
     fn the_shared_files_verify_by_content() {

@@ -24,7 +24,7 @@ use crate::vae::gradient::{
     Candidates, StepGradients, StepStats, bernoulli_residual, mean_entropy, to_u8,
 };
 use crate::vae::{EpochExperiment, RunOptions, train_epochs};
-use crate::vae::{neg_bernoulli_log_lik, sample_rows};
+use crate::vae::{neg_bernoulli_log_lik, one_hot, sample_rows};
 
 /// Pixels per half image.
 pub const HALF: usize = PIXELS / 2;
@@ -334,13 +334,7 @@ impl StochasticNetwork {
         self.upper.forward(&upper, n, &mut up_cache);
         let logits2 = to_f64(up_cache.output());
         // Layer b₂: every candidate (true first, then unique pseudo) re-samples b₁.
-        let draws2: Vec<ArsmSample> = (0..n)
-            .into_par_iter()
-            .map(|i| {
-                let mut rng = Rng::stream(seed, i as u64);
-                ArsmSample::draw(&logits2[i * width..(i + 1) * width], c, &mut rng)
-            })
-            .collect::<Result<_, _>>()?;
+        let draws2 = Candidates::draw(&logits2, width, c, seed)?;
         let layer2 = Candidates::of(&draws2);
         let b2 = layer2.rows[..n * self.latent_dims].to_vec();
         let b1_all = self.sample_middle(&layer2.rows, seed ^ 0x5C4E_0001);
@@ -353,13 +347,7 @@ impl StochasticNetwork {
         let logits1 = to_f64(mid_cache.output());
         // Algorithm 3: layer b₁ draws its own noise given the true b₂ (the b₁ inside
         // f₂'s true candidate was an independent sample, as in `hierarchical_arsm`).
-        let draws1: Vec<ArsmSample> = (0..n)
-            .into_par_iter()
-            .map(|i| {
-                let mut rng = Rng::stream(seed ^ 0x5C4E_0002, i as u64);
-                ArsmSample::draw(&logits1[i * width..(i + 1) * width], c, &mut rng)
-            })
-            .collect::<Result<_, EstimatorError>>()?;
+        let draws1 = Candidates::draw(&logits1, width, c, seed ^ 0x5C4E_0002)?;
         let layer1 = Candidates::of(&draws1);
         let b1_true = layer1.rows[..n * self.latent_dims].to_vec();
         let f1 = self.reconstruction(&layer1.rows, &lower, &layer1.owner);
@@ -480,15 +468,6 @@ impl StochasticNetwork {
             },
         })
     }
-}
-
-/// One-hot rows of codes (`n × K` → `n × K·C`).
-fn one_hot(codes: &[u8], categories: usize) -> Vec<f32> {
-    let mut x = vec![0.0; codes.len() * categories];
-    for (i, &a) in codes.iter().enumerate() {
-        x[i * categories + a as usize] = 1.0;
-    }
-    x
 }
 
 impl EpochExperiment for ScnConfig {

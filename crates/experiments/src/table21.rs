@@ -109,11 +109,8 @@ pub fn reproduce(
                 // A finished or interrupted run of the same settings is continued (or
                 // only re-evaluated); anything else in its place is replaced.
                 let resume = same_settings(&dir, &config);
-                if dir.exists() && !resume {
-                    std::fs::remove_dir_all(&dir).map_err(|source| ExperimentError::Io {
-                        path: dir.display().to_string(),
-                        source,
-                    })?;
+                if !resume {
+                    crate::remove_run_dir(&dir)?;
                 }
                 let summary = train_vae(&VaeOptions {
                     config,

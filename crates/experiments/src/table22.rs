@@ -52,12 +52,7 @@ pub fn reproduce(
             let dir = out
                 .join("runs")
                 .join(format!("{}-seed{seed}", estimator.name()));
-            if dir.exists() {
-                std::fs::remove_dir_all(&dir).map_err(|source| ExperimentError::Io {
-                    path: dir.display().to_string(),
-                    source,
-                })?;
-            }
+            crate::remove_run_dir(&dir)?;
             let mut config = ScnConfig::paper(estimator);
             config.epochs = epochs;
             config.seed = seed;

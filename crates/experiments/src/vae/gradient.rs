@@ -9,7 +9,10 @@ use probrl_estimators::{EstimatorError, Rng};
 use probrl_nn::DenseCache;
 use rayon::prelude::*;
 
-use super::{CategoricalVae, KlMode, VaeConfig, VaeEstimator, log_probs, log_sum_exp, sample_rows};
+use super::{
+    CategoricalVae, KlMode, VaeConfig, VaeEstimator, log_prob, log_probs, log_softmax_rows,
+    log_sum_exp, sample_rows,
+};
 use crate::ExperimentError;
 use crate::mnist::PIXELS;
 
@@ -150,6 +153,24 @@ pub(crate) struct Candidates {
 }
 
 impl Candidates {
+    /// One ARSM draw per data point from rows of `n × K × C` logits, point i from the
+    /// stream (seed, i).
+    pub fn draw(
+        logits: &[f64],
+        width: usize,
+        categories: usize,
+        seed: u64,
+    ) -> Result<Vec<ArsmSample>, EstimatorError> {
+        logits
+            .par_chunks_exact(width)
+            .enumerate()
+            .map(|(i, phi)| {
+                let mut rng = Rng::stream(seed, i as u64);
+                ArsmSample::draw(phi, categories, &mut rng)
+            })
+            .collect()
+    }
+
     /// Lays out `draws` (one per data point).
     pub fn of(draws: &[ArsmSample]) -> Self {
         let n = draws.len();
@@ -271,11 +292,12 @@ impl CategoricalVae {
 
         let log_uniform = -(k as f64) * (c as f64).ln();
         let sampled = config.kl == KlMode::Sampled;
+        let log_q_table = log_softmax_rows(&logits, c);
+        let log_q = |i: usize, z: &[u8]| log_prob(&log_q_table[i * width..(i + 1) * width], z, c);
         // f(z) of one candidate of data point i (the estimator's "reward").
         let objective = |i: usize, z: &[u8], recon: f64| -> f64 {
             if sampled {
-                let phi = &logits[i * width..(i + 1) * width];
-                recon + log_probs(phi, z, c, k)[0] - log_uniform
+                recon + log_q(i, z) - log_uniform
             } else {
                 recon
             }
@@ -321,8 +343,7 @@ impl CategoricalVae {
                 let elbo_terms: f64 = (0..samples_per_point)
                     .map(|s| {
                         let z = &truth[s * k..(s + 1) * k];
-                        recon_true[i * samples_per_point + s] + log_probs(phi, z, c, k)[0]
-                            - log_uniform
+                        recon_true[i * samples_per_point + s] + log_q(i, z) - log_uniform
                     })
                     .sum::<f64>()
                     / samples_per_point as f64;
@@ -639,13 +660,7 @@ impl CategoricalVae {
         let log_uniform = -(k as f64) * (c as f64).ln();
         let mut enc_cache = DenseCache::default();
         let logits1 = self.encode(images, n, &mut enc_cache);
-        let draws1: Vec<ArsmSample> = (0..n)
-            .into_par_iter()
-            .map(|i| {
-                let mut rng = Rng::stream(step_seed, i as u64);
-                ArsmSample::draw(&logits1[i * width..(i + 1) * width], c, &mut rng)
-            })
-            .collect::<Result<_, _>>()?;
+        let draws1 = Candidates::draw(&logits1, width, c, step_seed)?;
         // Layer-1 candidates: the true z₁ of every point, then the unique pseudo z₁.
         let layer1 = Candidates::of(&draws1);
         let (candidates1, owner1) = (&layer1.rows, &layer1.owner);
@@ -662,13 +677,12 @@ impl CategoricalVae {
             })
             .collect();
         let prior_logits = self.linear_logits(p1, &z2_all, rows1);
-        let log_q1 = {
-            let expanded: Vec<f64> = owner1
-                .iter()
-                .flat_map(|&i| logits1[i * width..(i + 1) * width].iter().copied())
-                .collect();
-            log_probs(&expanded, candidates1, c, k)
-        };
+        let log_q1_table = log_softmax_rows(&logits1, c);
+        let log_q1: Vec<f64> = owner1
+            .iter()
+            .zip(candidates1.chunks_exact(k))
+            .map(|(&i, z)| log_prob(&log_q1_table[i * width..(i + 1) * width], z, c))
+            .collect();
         let log_q2 = log_probs(&logits2, &z2_all, c, k);
         let log_p1 = log_probs(&prior_logits, candidates1, c, k);
         // Decoder: true z₁ with activations (trains it), pseudo z₁ without.
@@ -689,13 +703,7 @@ impl CategoricalVae {
 
         // Layer 2 given the true z₁: pseudo z₂ change only ln q(z₂|z₁) − ln p(z₁|z₂).
         let true_logits2 = &logits2[..n * width];
-        let draws2: Vec<ArsmSample> = (0..n)
-            .into_par_iter()
-            .map(|i| {
-                let mut rng = Rng::stream(step_seed ^ 0x2A2A_0003, i as u64);
-                ArsmSample::draw(&true_logits2[i * width..(i + 1) * width], c, &mut rng)
-            })
-            .collect::<Result<_, _>>()?;
+        let draws2 = Candidates::draw(true_logits2, width, c, step_seed ^ 0x2A2A_0003)?;
         // Rows: each point's true z₂ of this draw, then its unique pseudo z₂.
         let layer2 = Candidates::of(&draws2);
         let (rows2, owner2) = (&layer2.rows, &layer2.owner);
@@ -705,12 +713,13 @@ impl CategoricalVae {
             .iter()
             .flat_map(|&i| z1[i * k..(i + 1) * k].iter().copied())
             .collect();
-        let owner_logits2: Vec<f64> = owner2
-            .iter()
-            .flat_map(|&i| true_logits2[i * width..(i + 1) * width].iter().copied())
-            .collect();
+        let log_q2_table = log_softmax_rows(true_logits2, c);
         let log_p1_rows = log_probs(&prior2, &owner_z1, c, k);
-        let log_q2_rows = log_probs(&owner_logits2, rows2, c, k);
+        let log_q2_rows: Vec<f64> = owner2
+            .iter()
+            .zip(rows2.chunks_exact(k))
+            .map(|(&i, z)| log_prob(&log_q2_table[i * width..(i + 1) * width], z, c))
+            .collect();
         let f2: Vec<f64> = (0..m)
             .map(|r| {
                 let i = owner2[r];

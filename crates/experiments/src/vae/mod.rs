@@ -347,12 +347,7 @@ impl CategoricalVae {
 
     /// One-hot rows (`n × K·C`) of flattened action vectors (`n × K`).
     fn one_hot(&self, actions: &[u8]) -> Vec<f32> {
-        let c = self.categories;
-        let mut x = vec![0.0; actions.len() * c];
-        for (i, &a) in actions.iter().enumerate() {
-            x[i * c + a as usize] = 1.0;
-        }
-        x
+        one_hot(actions, self.categories)
     }
 
     /// −ln p(x | z) for decoder logits `logits` (`n × 784`) against images `owner[r]`
@@ -448,6 +443,15 @@ impl CategoricalVae {
     }
 }
 
+/// One-hot rows of category codes (`n × K` codes → `n × K·C`).
+pub(crate) fn one_hot(codes: &[u8], categories: usize) -> Vec<f32> {
+    let mut x = vec![0.0; codes.len() * categories];
+    for (i, &a) in codes.iter().enumerate() {
+        x[i * categories + a as usize] = 1.0;
+    }
+    x
+}
+
 /// −Σ_d ln Bernoulli(x_d; σ(l_d)) = Σ_d softplus(t_d) with t_d = (1 − 2x_d)·l_d.
 ///
 /// softplus(t) = max(t, 0) + ln(1 + e^{−|t|}); the logarithms are merged as the log of
@@ -493,17 +497,33 @@ pub(crate) fn log_probs(
     categories: usize,
     dims: usize,
 ) -> Vec<f64> {
-    logits
+    let table = log_softmax_rows(logits, categories);
+    table
         .chunks_exact(dims * categories)
         .zip(actions.chunks_exact(dims))
-        .map(|(point, z)| {
-            point
-                .chunks_exact(categories)
-                .zip(z)
-                .map(|(row, &a)| row[a as usize] - log_sum_exp(row))
-                .sum()
+        .map(|(point, z)| log_prob(point, z, categories))
+        .collect()
+}
+
+/// ln σ(φ_k)_c for every row of a logit matrix (same shape): computed once, it turns
+/// ln q(z) of each of the many vectors an estimator evaluates into K look-ups.
+pub(crate) fn log_softmax_rows(logits: &[f64], categories: usize) -> Vec<f64> {
+    logits
+        .chunks_exact(categories)
+        .flat_map(|row| {
+            let lse = log_sum_exp(row);
+            row.iter().map(move |&v| v - lse)
         })
         .collect()
+}
+
+/// Σ_k ln σ(φ_k)_{z_k} from one point's [`log_softmax_rows`] table (`K × C`).
+pub(crate) fn log_prob(table: &[f64], z: &[u8], categories: usize) -> f64 {
+    table
+        .chunks_exact(categories)
+        .zip(z)
+        .map(|(row, &a)| row[a as usize])
+        .sum()
 }
 
 /// ln Σ_c e^{φ_c}.
