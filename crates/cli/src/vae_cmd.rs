@@ -4,19 +4,12 @@ use std::path::PathBuf;
 
 use anyhow::Result;
 use clap::Args;
-use probrl_experiments::vae::{KlMode, VaeConfig, VaeEstimator, VaeOptions, train_vae};
+use probrl_experiments::vae::{KlMode, RunOptions, VaeConfig, VaeEstimator, train_vae};
 
-/// Arguments of `probrl vae`.
+/// What `probrl vae` and `probrl scn` share: the epoch loop's run settings.
 #[derive(Args)]
-pub struct VaeArgs {
-    /// Encoder gradient estimator: reinforce, rloo, st-gumbel-softmax, gumbel-softmax,
-    /// ar, ars, arsm (two layers: arsm, st-gumbel-softmax).
-    #[arg(long)]
-    estimator: String,
-    /// Stochastic layers: 1 or 2.
-    #[arg(long, default_value_t = 1)]
-    layers: usize,
-    /// Training epochs (the paper: 1,000).
+pub struct RunArgs {
+    /// Training epochs (the paper: 1,000 for the VAEs, 2,000 for the network).
     #[arg(long, default_value_t = 10)]
     epochs: usize,
     /// Seed of initialisation, shuffling and every sample.
@@ -25,9 +18,45 @@ pub struct VaeArgs {
     /// Directory with the four MNIST idx(.gz) files (default: $PROBRL_DATA_DIR).
     #[arg(long)]
     data_dir: Option<PathBuf>,
-    /// Run directory (default: runs/vae-<estimator>-l<layers>-seed<seed>).
+    /// Run directory (default: runs/vae-<estimator>-l<layers>-seed<seed> or
+    /// runs/scn-<estimator>-seed<seed>).
     #[arg(long)]
     out: Option<PathBuf>,
+    /// Continue the run in --out from its checkpoint (--epochs may be raised).
+    #[arg(long)]
+    resume: bool,
+    /// Only the first N images of every split (smoke runs).
+    #[arg(long)]
+    subset: Option<usize>,
+    /// No progress bar.
+    #[arg(long)]
+    quiet: bool,
+}
+
+impl RunArgs {
+    /// The loop's options for `config`, with `default_out` when --out is absent.
+    fn options<C>(self, config: C, default_out: String) -> RunOptions<C> {
+        RunOptions {
+            config,
+            data_dir: self.data_dir,
+            out: self.out.unwrap_or_else(|| PathBuf::from(default_out)),
+            resume: self.resume,
+            quiet: self.quiet,
+            subset: self.subset,
+        }
+    }
+}
+
+/// Arguments of `probrl vae`.
+#[derive(Args)]
+pub struct VaeArgs {
+    /// Encoder gradient estimator: reinforce, rloo, relax, st-gumbel-softmax,
+    /// gumbel-softmax, ar, ars, arsm (two layers: arsm, st-gumbel-softmax).
+    #[arg(long)]
+    estimator: String,
+    /// Stochastic layers: 1 or 2.
+    #[arg(long, default_value_t = 1)]
+    layers: usize,
     /// Adam's learning rate (the paper picks from 5e-4, 1e-4, 5e-5 on validation).
     #[arg(long, default_value_t = 5e-4)]
     lr: f64,
@@ -41,23 +70,16 @@ pub struct VaeArgs {
     /// Draws per data point for RLOO.
     #[arg(long, default_value_t = 2)]
     rloo_samples: usize,
-    /// Continue the run in --out from its checkpoint (--epochs may be raised).
-    #[arg(long)]
-    resume: bool,
-    /// Only the first N images of every split (smoke runs).
-    #[arg(long)]
-    subset: Option<usize>,
-    /// No progress bar.
-    #[arg(long)]
-    quiet: bool,
+    #[command(flatten)]
+    run: RunArgs,
 }
 
 /// Runs `probrl vae`; the last stdout line is the summary as one JSON object.
 pub fn run(args: VaeArgs) -> Result<()> {
     let estimator = VaeEstimator::from_name(&args.estimator)?;
     let mut config = VaeConfig::paper(estimator, args.layers);
-    config.epochs = args.epochs;
-    config.seed = args.seed;
+    config.epochs = args.run.epochs;
+    config.seed = args.run.seed;
     config.learning_rate = args.lr;
     config.batch_size = args.batch_size;
     config.rloo_samples = args.rloo_samples;
@@ -67,22 +89,13 @@ pub fn run(args: VaeArgs) -> Result<()> {
         other => anyhow::bail!("unknown --kl `{other}`; known: sampled, analytic"),
     };
     config.check()?;
-    let out = args.out.unwrap_or_else(|| {
-        PathBuf::from(format!(
-            "runs/vae-{}-l{}-seed{}",
-            estimator.name(),
-            args.layers,
-            args.seed
-        ))
-    });
-    let summary = train_vae(&VaeOptions {
-        config,
-        data_dir: args.data_dir,
-        out,
-        resume: args.resume,
-        quiet: args.quiet,
-        subset: args.subset,
-    })?;
+    let default_out = format!(
+        "runs/vae-{}-l{}-seed{}",
+        estimator.name(),
+        args.layers,
+        config.seed
+    );
+    let summary = train_vae(&args.run.options(config, default_out))?;
     println!("{}", serde_json::to_string(&summary)?);
     Ok(())
 }
@@ -118,56 +131,28 @@ pub struct ScnArgs {
     /// Gradient estimator: arsm, st, st-gumbel-softmax, gumbel-softmax.
     #[arg(long)]
     estimator: String,
-    /// Training epochs (the paper: 2,000).
-    #[arg(long, default_value_t = 10)]
-    epochs: usize,
-    /// Seed of initialisation, shuffling and every sample.
-    #[arg(long, default_value_t = 0)]
-    seed: u64,
-    /// Directory with the four MNIST idx(.gz) files (default: $PROBRL_DATA_DIR).
-    #[arg(long)]
-    data_dir: Option<PathBuf>,
-    /// Run directory (default: runs/scn-<estimator>-seed<seed>).
-    #[arg(long)]
-    out: Option<PathBuf>,
     /// Adam's learning rate (the paper: 1e-4).
     #[arg(long, default_value_t = 1e-4)]
     lr: f64,
     /// Samples of eq. 2.16 for the final validation and test NLL.
     #[arg(long, default_value_t = 1000)]
     eval_samples: usize,
-    /// Continue the run in --out from its checkpoint (--epochs may be raised).
-    #[arg(long)]
-    resume: bool,
-    /// Only the first N images of every split (smoke runs).
-    #[arg(long)]
-    subset: Option<usize>,
-    /// No progress bar.
-    #[arg(long)]
-    quiet: bool,
+    #[command(flatten)]
+    run: RunArgs,
 }
 
 /// Runs `probrl scn`; the last stdout line is the summary as one JSON object.
 pub fn scn(args: ScnArgs) -> Result<()> {
-    use probrl_experiments::scn::{ScnConfig, ScnEstimator, ScnOptions, train_scn};
+    use probrl_experiments::scn::{ScnConfig, ScnEstimator, train_scn};
     let estimator = ScnEstimator::from_name(&args.estimator)?;
     let mut config = ScnConfig::paper(estimator);
-    config.epochs = args.epochs;
-    config.seed = args.seed;
+    config.epochs = args.run.epochs;
+    config.seed = args.run.seed;
     config.learning_rate = args.lr;
     config.eval_samples = args.eval_samples;
     config.check()?;
-    let out = args.out.unwrap_or_else(|| {
-        PathBuf::from(format!("runs/scn-{}-seed{}", estimator.name(), args.seed))
-    });
-    let summary = train_scn(&ScnOptions {
-        config,
-        data_dir: args.data_dir,
-        out,
-        resume: args.resume,
-        quiet: args.quiet,
-        subset: args.subset,
-    })?;
+    let default_out = format!("runs/scn-{}-seed{}", estimator.name(), config.seed);
+    let summary = train_scn(&args.run.options(config, default_out))?;
     println!("{}", serde_json::to_string(&summary)?);
     Ok(())
 }
