@@ -46,20 +46,18 @@ fn transitions_match_gymnasium_on_the_same_engine() {
         for episode in fx["episodes"].as_array().unwrap() {
             let seed = episode["seed"].as_u64().unwrap();
             env.reset(Some(seed)).unwrap();
-            // Uniform reset noise is drawn as Gymnasium draws it: the same state for the
-            // same seed. (HalfCheetah's and Ant's normal velocity noise is not NumPy's ziggurat.)
-            if !id.starts_with("HalfCheetah") && !id.starts_with("Ant") {
-                assert_eq!(
-                    env.state(),
-                    floats(&episode["state"]),
-                    "{id}: reset(seed={seed})"
-                );
-                assert_eq!(
-                    env.observation(),
-                    floats(&episode["reset_obs"]).as_slice(),
-                    "{id}: reset obs"
-                );
-            }
+            // Reset noise (uniform, and the ziggurat normal of HalfCheetah and Ant) is
+            // drawn as Gymnasium draws it: the same state for the same seed.
+            assert_eq!(
+                env.state(),
+                floats(&episode["state"]),
+                "{id}: reset(seed={seed})"
+            );
+            assert_eq!(
+                env.observation(),
+                floats(&episode["reset_obs"]).as_slice(),
+                "{id}: reset obs"
+            );
             env.set_state(&floats(&episode["state"])).unwrap();
             for s in episode["steps"].as_array().unwrap() {
                 let t = env.step(Action::Continuous(&floats(&s["action"]))).unwrap();

@@ -8,6 +8,7 @@
 //! seed, e.g. one per parallel rollout.
 
 pub mod numpy;
+mod ziggurat_tables;
 
 pub use numpy::NumpyRng;
 

@@ -8,10 +8,9 @@
 //! restoring is exact and costs one copy. The torque cost is computed in `float32`
 //! as NumPy 2 does for a `float32` action.
 //!
-//! Reset noise: uniform noise comes from NumPy's PCG64 exactly as Gymnasium draws it;
-//! HalfCheetah's normal velocity noise uses probrl's own normal sampler on that
-//! generator (NumPy's ziggurat tables are not reproduced), so its seeded resets match
-//! Gymnasium's in distribution, not bit for bit.
+//! Reset noise comes from NumPy's PCG64 exactly as Gymnasium draws it, uniform and
+//! (HalfCheetah's and Ant's velocities) normal by NumPy's own ziggurat, so a seeded
+//! reset gives Gymnasium's state bit for bit.
 
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -595,7 +594,7 @@ impl Env for Locomotion {
         let qvel: Vec<f64> = if self.params.normal_velocity_noise {
             self.init_qvel
                 .iter()
-                .map(|v| v + noise * normal(&mut self.rng))
+                .map(|v| v + noise * self.rng.standard_normal())
                 .collect()
         } else {
             self.init_qvel
@@ -768,19 +767,6 @@ impl Env for Locomotion {
         self.write_state(&state[..nq], &state[nq..]);
         self.observe();
         Ok(())
-    }
-}
-
-/// A standard normal from NumPy's generator by the polar method (not NumPy's ziggurat:
-/// same distribution, different draws).
-fn normal(rng: &mut NumpyRng) -> f64 {
-    loop {
-        let u = 2.0 * rng.random() - 1.0;
-        let v = 2.0 * rng.random() - 1.0;
-        let s = u * u + v * v;
-        if s > 0.0 && s < 1.0 {
-            return u * (-2.0 * s.ln() / s).sqrt();
-        }
     }
 }
 
