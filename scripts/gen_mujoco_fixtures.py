@@ -7,9 +7,10 @@ Usage (after ./setup.sh, which installs gymnasium 1.4.0 and mujoco 3.17.0 in .ve
 
 For every task and version it records episodes of up to 100 steps under random actions
 (drawn from 1.2x the action box, so MuJoCo's control clamping is exercised): the
-qpos and qvel after `reset(seed=s)` (probrl sets them with `set_state`, as `probrl env
-replay` does), the actions, and Gymnasium's observation, reward, terminated flag and
-info values per step. Writes crates/envs/tests/fixtures/mujoco/<ID>.json (committed).
+qpos and qvel, observation and info after `reset(seed=s)` (probrl checks that its own
+seeded reset gives them, then sets the state with `set_state`, as `probrl env replay`
+does), the actions, and Gymnasium's observation, reward, terminated flag and info
+(scalars and arrays) per step. Writes crates/envs/tests/fixtures/mujoco/<ID>.json (committed).
 """
 
 import json
@@ -26,6 +27,15 @@ EPISODES = 5
 MAX_STEPS = 100
 
 
+def scalars(info):
+    return {k: float(v) for k, v in info.items() if np.ndim(v) == 0}
+
+
+def arrays(info):
+    """The array-valued keys (Humanoid-v5's tendon lengths and velocities)."""
+    return {k: [float(x) for x in np.ravel(v)] for k, v in info.items() if np.ndim(v) > 0}
+
+
 def main():
     if gym.__version__ != "1.4.0" or mujoco.__version__ != "3.17.0":
         sys.exit(f"gymnasium 1.4.0 and mujoco 3.17.0 are required, found {gym.__version__}, {mujoco.__version__}")
@@ -36,7 +46,7 @@ def main():
         episodes = []
         for e in range(EPISODES):
             seed = 500 + e
-            env.reset(seed=seed)
+            _, reset_info = env.reset(seed=seed)
             state = [float(x) for x in np.concatenate([env.data.qpos, env.data.qvel])]
             reset_obs = [float(o) for o in env._get_obs()]
             steps = []
@@ -49,12 +59,14 @@ def main():
                     "obs": [float(o) for o in obs],
                     "reward": float(reward),
                     "terminated": bool(terminated),
-                    # Scalars only (Humanoid-v5 also reports tendon arrays).
-                    "info": {k: float(v) for k, v in info.items() if np.ndim(v) == 0},
+                    "info": scalars(info),
+                    "info_arrays": arrays(info),
                 })
                 if terminated:
                     break
-            episodes.append({"seed": seed, "state": state, "reset_obs": reset_obs, "steps": steps})
+            episodes.append({"seed": seed, "state": state, "reset_obs": reset_obs,
+                             "reset_info": scalars(reset_info), "reset_info_arrays": arrays(reset_info),
+                             "steps": steps})
         fixture = {"env": env_id, "gymnasium": gym.__version__, "mujoco": mujoco.__version__, "episodes": episodes}
         (OUT / f"{env_id}.json").write_text(json.dumps(fixture, separators=(",", ":")) + "\n")
         print(f"{env_id}: {sum(len(e['steps']) for e in episodes)} transitions")

@@ -47,12 +47,14 @@ fn suggestion(close: &[String]) -> String {
     }
 }
 
-/// Gymnasium's `info` dict: named numbers (reward terms and the like). Empty for the
-/// classic control tasks.
+/// Gymnasium's `info` dict: named numbers (reward terms and the like) and named arrays
+/// (Humanoid-v5's tendon lengths and velocities). Empty for the classic control tasks.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct Info {
     /// (key, value) pairs in insertion order.
     pub entries: Vec<(&'static str, f64)>,
+    /// (key, values) pairs for the array-valued keys, in insertion order.
+    pub arrays: Vec<(&'static str, Vec<f64>)>,
 }
 
 impl Info {
@@ -62,6 +64,20 @@ impl Info {
             .iter()
             .find(|(k, _)| *k == key)
             .map(|&(_, v)| v)
+    }
+
+    /// The array under `key`.
+    pub fn get_array(&self, key: &str) -> Option<&[f64]> {
+        self.arrays
+            .iter()
+            .find(|(k, _)| *k == key)
+            .map(|(_, v)| v.as_slice())
+    }
+
+    /// Removes every entry and array.
+    pub fn clear(&mut self) {
+        self.entries.clear();
+        self.arrays.clear();
     }
 }
 

@@ -51,13 +51,17 @@ def flat(obs):
     return np.asarray(obs, dtype=np.float64).ravel().tolist()
 
 def numeric(info):
-    out = []
+    import numpy as np
+    scalars, arrays = [], []
     for k, v in info.items():
         try:
-            out.append((str(k), float(v)))
+            if np.ndim(v) == 0:
+                scalars.append((str(k), float(v)))
+            else:
+                arrays.append((str(k), np.asarray(v, dtype=np.float64).ravel().tolist()))
         except (TypeError, ValueError):
             pass
-    return out
+    return scalars, arrays
 
 def reset(env, seed):
     obs, info = env.reset(seed=seed)
@@ -154,6 +158,8 @@ pub struct GymEnv {
 }
 
 type SpaceDescription = (String, Vec<f64>, Vec<f64>, String);
+/// An `info` dict's numeric scalars and arrays (other values are left out).
+type InfoValues = (Vec<(String, f64)>, Vec<(String, Vec<f64>)>);
 
 impl GymEnv {
     /// `gymnasium.make(id)` (with Gymnasium's own wrappers and time limit).
@@ -175,8 +181,9 @@ impl GymEnv {
         .map_err(bridge_error)
     }
 
-    fn set_info(&mut self, entries: Vec<(String, f64)>) {
+    fn set_info(&mut self, (entries, arrays): InfoValues) {
         self.info.entries = entries.into_iter().map(|(k, v)| (intern(k), v)).collect();
+        self.info.arrays = arrays.into_iter().map(|(k, v)| (intern(k), v)).collect();
     }
 }
 
@@ -190,7 +197,7 @@ impl Env for GymEnv {
     }
 
     fn reset(&mut self, seed: Option<u64>) -> Result<(&[f64], &Info), EnvError> {
-        let (obs, info): (Vec<f64>, Vec<(String, f64)>) = Python::attach(|py| {
+        let (obs, info): (Vec<f64>, InfoValues) = Python::attach(|py| {
             helper(py)?
                 .getattr("reset")?
                 .call1((self.env.bind(py), seed))?
@@ -208,7 +215,7 @@ impl Env for GymEnv {
             return Err(EnvError::NotReset);
         }
         self.action_space.check_action(&action)?;
-        let result: (Vec<f64>, f64, bool, bool, Vec<(String, f64)>) = Python::attach(|py| {
+        let result: (Vec<f64>, f64, bool, bool, InfoValues) = Python::attach(|py| {
             let step = helper(py)?.getattr("step")?;
             match action {
                 Action::Discrete(a) => step.call1((self.env.bind(py), a)),

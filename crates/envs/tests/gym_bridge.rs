@@ -64,3 +64,35 @@ fn unseeded_resets_continue_the_same_stream_as_gymnasium() {
     };
     assert_eq!(stats("CartPole-v1"), stats("gym:CartPole-v1"));
 }
+
+/// With MuJoCo too: the native and bridged Humanoid-v5 agree on whole seeded episodes,
+/// `info` (scalars and the tendon arrays) included.
+#[cfg(feature = "mujoco")]
+#[test]
+fn bridged_and_native_humanoid_agree_including_info_arrays() {
+    let mut native = make("Humanoid-v5").unwrap();
+    let mut bridged = make("gym:Humanoid-v5").unwrap();
+    let (obs, info) = native.reset(Some(3)).unwrap();
+    let (obs, info) = (obs.to_vec(), info.clone());
+    let (b_obs, b_info) = bridged.reset(Some(3)).unwrap();
+    assert_eq!((obs.as_slice(), &info), (b_obs, b_info));
+    assert_eq!(info.get_array("tendon_length").map(<[f64]>::len), Some(2));
+    let dim = native.action_space().flat_dim();
+    for t in 0..50 {
+        let action: Vec<f64> = (0..dim)
+            .map(|i| ((t * 31 + i * 7) % 9) as f64 / 10.0 - 0.4)
+            .collect();
+        let n = native.step(Action::Continuous(&action)).unwrap();
+        let (n_obs, n_r, n_term, n_info) = (n.obs.to_vec(), n.reward, n.terminated, n.info.clone());
+        let b = bridged.step(Action::Continuous(&action)).unwrap();
+        assert_eq!(
+            (n_obs.as_slice(), n_r, n_term),
+            (b.obs, b.reward, b.terminated),
+            "step {t}"
+        );
+        assert_eq!(&n_info, b.info, "step {t}");
+        if n_term {
+            break;
+        }
+    }
+}

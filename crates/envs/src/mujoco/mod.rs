@@ -353,6 +353,40 @@ impl Locomotion {
         }
     }
 
+    /// Gymnasium's `_get_reset_info`: nothing for v4 (and Reacher), the position keys of
+    /// the v5 tasks (and Humanoid-v5's tendon arrays).
+    fn set_reset_info(&mut self) {
+        self.info.clear();
+        if self.version == Version::V4 {
+            return;
+        }
+        let qpos = self.data.qpos();
+        let x = ("x_position", qpos[0]);
+        self.info.entries = match self.task {
+            Task::HalfCheetah => vec![x],
+            Task::Hopper | Task::Walker2d => {
+                vec![x, ("z_distance_from_origin", qpos[1] - self.init_qpos[1])]
+            }
+            Task::Ant | Task::Swimmer | Task::Humanoid => vec![
+                x,
+                ("y_position", qpos[1]),
+                ("distance_from_origin", numpy_norm(&qpos[..2])),
+            ],
+            Task::Reacher => vec![],
+        };
+        if self.task == Task::Humanoid {
+            self.set_tendon_info();
+        }
+    }
+
+    /// Humanoid-v5's `tendon_length` and `tendon_velocity` info arrays.
+    fn set_tendon_info(&mut self) {
+        self.info.arrays = vec![
+            ("tendon_length", self.data.ten_length().to_vec()),
+            ("tendon_velocity", self.data.ten_velocity().to_vec()),
+        ];
+    }
+
     /// Gymnasium's `set_state`: qpos, qvel, then `mj_forward`.
     fn write_state(&mut self, qpos: &[f64], qvel: &[f64]) {
         self.data.qpos_mut().copy_from_slice(qpos);
@@ -391,7 +425,7 @@ impl Locomotion {
                     ("reward_survive", survive),
                     ("x_position", after[0]),
                     ("y_position", after[1]),
-                    ("distance_from_origin", after[0].hypot(after[1])),
+                    ("distance_from_origin", numpy_norm(&after)),
                     ("x_velocity", x_velocity),
                     ("y_velocity", y_velocity),
                     ("forward_reward", forward),
@@ -412,7 +446,7 @@ impl Locomotion {
                 self.info.entries = vec![
                     ("x_position", qx),
                     ("y_position", qy),
-                    ("distance_from_origin", qx.hypot(qy)),
+                    ("distance_from_origin", numpy_norm(&[qx, qy])),
                     ("x_velocity", x_velocity),
                     ("y_velocity", y_velocity),
                     ("reward_forward", forward),
@@ -439,8 +473,7 @@ impl Locomotion {
     }
 
     /// Humanoid's reward, termination and info (Gymnasium's humanoid_v4/v5); the
-    /// control cost is on `data.ctrl` in float64, as Gymnasium computes it. v5's
-    /// tendon arrays are left out of `info` (it holds scalars).
+    /// control cost is on `data.ctrl` in float64, as Gymnasium computes it.
     fn humanoid_transition(&mut self, before: [f64; 2]) -> Result<Transition<'_>, EnvError> {
         let after = self.mass_center();
         let dt = self.dt();
@@ -461,7 +494,7 @@ impl Locomotion {
                     ("reward_alive", survive),
                     ("x_position", after[0]),
                     ("y_position", after[1]),
-                    ("distance_from_origin", after[0].hypot(after[1])),
+                    ("distance_from_origin", numpy_norm(&after)),
                     ("x_velocity", x_velocity),
                     ("y_velocity", y_velocity),
                     ("forward_reward", forward),
@@ -482,7 +515,7 @@ impl Locomotion {
                 self.info.entries = vec![
                     ("x_position", qx),
                     ("y_position", qy),
-                    ("distance_from_origin", qx.hypot(qy)),
+                    ("distance_from_origin", numpy_norm(&[qx, qy])),
                     ("x_velocity", x_velocity),
                     ("y_velocity", y_velocity),
                     ("reward_survive", survive),
@@ -490,6 +523,7 @@ impl Locomotion {
                     ("reward_ctrl", -ctrl_cost),
                     ("reward_contact", -contact_cost),
                 ];
+                self.set_tendon_info();
                 Transition::checked(&self.obs, reward, !healthy, &self.info)
             }
         }
@@ -514,6 +548,14 @@ impl Locomotion {
         });
         state_ok && z_lo < z && z < z_hi && a_lo < angle && angle < a_hi
     }
+}
+
+/// `np.linalg.norm` of a short float64 vector: NumPy takes √(x·x) with OpenBLAS's
+/// `ddot`, whose short-vector loop is a chain of fused multiply-adds on x86-64 CPUs with
+/// FMA (checked against NumPy 2.4.6 for lengths 2 to 9; `hypot` and a plain sum of
+/// squares differ in the last bit for 15% and 8% of 2-vectors).
+fn numpy_norm(values: &[f64]) -> f64 {
+    values.iter().fold(0.0, |acc, &v| v.mul_add(v, acc)).sqrt()
 }
 
 /// NumPy's pairwise `np.sum` (float32 accumulates in float32, float64 in float64):
@@ -572,7 +614,7 @@ impl Env for Locomotion {
             // The goal: uniform in the square until inside the disc of radius 0.2.
             let goal = loop {
                 let g = [self.rng.uniform(-0.2, 0.2), self.rng.uniform(-0.2, 0.2)];
-                if (g[0] * g[0] + g[1] * g[1]).sqrt() < 0.2 {
+                if numpy_norm(&g) < 0.2 {
                     break g;
                 }
             };
@@ -588,7 +630,7 @@ impl Env for Locomotion {
             self.write_state(&qpos, &qvel);
             self.observe();
             self.ready = true;
-            self.info.entries.clear();
+            self.set_reset_info();
             return Ok((&self.obs, &self.info));
         }
         let qvel: Vec<f64> = if self.params.normal_velocity_noise {
@@ -605,7 +647,7 @@ impl Env for Locomotion {
         self.write_state(&qpos, &qvel);
         self.observe();
         self.ready = true;
-        self.info.entries = vec![("x_position", self.data.qpos()[0])];
+        self.set_reset_info();
         Ok((&self.obs, &self.info))
     }
 
@@ -640,7 +682,7 @@ impl Env for Locomotion {
         let squares: Vec<f32> = action32.iter().map(|a| a * a).collect();
         if self.task == Task::Reacher {
             let d = reacher_before.unwrap_or_else(|| self.fingertip_to_target());
-            let reward_dist = -((d[0] * d[0] + d[1] * d[1]) + d[2] * d[2]).sqrt();
+            let reward_dist = -numpy_norm(&d);
             // −np.square(a).sum() · 1 stays float32.
             let reward_ctrl = (-numpy_sum(&squares)) as f64;
             self.info.entries = vec![("reward_dist", reward_dist), ("reward_ctrl", reward_ctrl)];
@@ -673,7 +715,7 @@ impl Env for Locomotion {
                 let y_velocity = (y_after - xy_before[1]) / dt;
                 info.extend([
                     ("y_position", y_after),
-                    ("distance_from_origin", x_after.hypot(y_after)),
+                    ("distance_from_origin", numpy_norm(&[x_after, y_after])),
                     ("x_velocity", x_velocity),
                     ("y_velocity", y_velocity),
                 ]);
