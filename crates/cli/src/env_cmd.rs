@@ -57,6 +57,10 @@ pub struct BenchArgs {
     /// Copies in the vectorised measurement.
     #[arg(long, default_value_t = 1024)]
     copies: usize,
+    /// Rounds of all measurements, interleaved; the table shows each column's median
+    /// (this machine's noise is ±10% between runs).
+    #[arg(long, default_value_t = 1)]
+    rounds: usize,
     /// Python with gymnasium for the baseline (default: .venv/bin/python if present;
     /// `none` skips it).
     #[arg(long)]
@@ -237,27 +241,31 @@ fn bench(args: BenchArgs) -> Result<()> {
             venv.exists().then(|| venv.display().to_string())
         }
     };
-    let threads = rayon_threads();
+    let threads = machine_threads();
     println!(
         "| env | probrl 1 env (steps/s) | VecEnv {c} envs, 1 thread | VecEnv {c} envs, {threads} threads | scaling | Gymnasium (steps/s) | probrl / Gymnasium |",
         c = args.copies
     );
     println!("|---|---:|---:|---:|---:|---:|---:|");
     let mut rows = Vec::new();
+    if args.rounds == 0 {
+        bail!("--rounds must be at least 1");
+    }
     for id in &ids {
-        let single = single_env_rate(id, args.secs)?;
-        let vector_1 = vector_env_rate(id, args.copies, 1, args.secs)?;
-        let vector = vector_env_rate(id, args.copies, threads, args.secs)?;
-        let gym = match &python {
-            Some(p) => match gymnasium_rate(p, id, args.secs) {
-                Ok(rate) => Some(rate),
-                Err(e) => {
-                    eprintln!("{id}: Gymnasium baseline skipped: {e:#}");
-                    None
+        let (mut singles, mut vectors_1, mut vectors, mut gyms) = (vec![], vec![], vec![], vec![]);
+        for _ in 0..args.rounds {
+            singles.push(single_env_rate(id, args.secs)?);
+            vectors_1.push(vector_env_rate(id, args.copies, 1, args.secs)?);
+            vectors.push(vector_env_rate(id, args.copies, threads, args.secs)?);
+            if let Some(p) = &python {
+                match gymnasium_rate(p, id, args.secs) {
+                    Ok(rate) => gyms.push(rate),
+                    Err(e) => eprintln!("{id}: Gymnasium baseline skipped: {e:#}"),
                 }
-            },
-            None => None,
-        };
+            }
+        }
+        let (single, vector_1, vector) = (median(singles), median(vectors_1), median(vectors));
+        let gym = (!gyms.is_empty()).then(|| median(gyms));
         println!(
             "| {id} | {single:.3e} | {vector_1:.3e} | {vector:.3e} | {:.2}× | {} | {} |",
             vector / vector_1,
@@ -266,7 +274,8 @@ fn bench(args: BenchArgs) -> Result<()> {
         );
         rows.push(json!({ "env": id, "single_steps_per_sec": single,
             "vector_1_thread_steps_per_sec": vector_1, "vector_steps_per_sec": vector,
-            "threads": threads, "copies": args.copies, "gymnasium_steps_per_sec": gym,
+            "threads": threads, "copies": args.copies, "rounds": args.rounds,
+            "gymnasium_steps_per_sec": gym,
             "ratio": gym.map(|g| single / g) }));
     }
     if args.json {
@@ -275,6 +284,17 @@ fn bench(args: BenchArgs) -> Result<()> {
     Ok(())
 }
 
-fn rayon_threads() -> usize {
+/// The median (the mean of the middle two for an even count) of a non-empty list.
+fn median(mut values: Vec<f64>) -> f64 {
+    values.sort_by(f64::total_cmp);
+    let mid = values.len() / 2;
+    if values.len() % 2 == 1 {
+        values[mid]
+    } else {
+        (values[mid - 1] + values[mid]) / 2.0
+    }
+}
+
+fn machine_threads() -> usize {
     std::thread::available_parallelism().map_or(1, |n| n.get())
 }

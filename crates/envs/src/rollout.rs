@@ -154,12 +154,8 @@ pub fn vector_env_rate(
     threads: usize,
     secs: f64,
 ) -> Result<f64, EnvError> {
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(threads)
-        .build()
-        .map_err(|e| EnvError::InvalidState(format!("thread pool of {threads}: {e}")))?;
-    pool.install(|| {
-        let mut envs = VecEnv::new(id, copies)?;
+    {
+        let mut envs = VecEnv::with_threads(id, copies, threads)?;
         envs.reset(Some(0))?;
         let mut rng = Rng::new(0);
         let space = envs.action_space().clone();
@@ -197,5 +193,5 @@ pub fn vector_env_rate(
                 return Ok(steps as f64 / elapsed);
             }
         }
-    })
+    }
 }

@@ -124,28 +124,114 @@ fn discretised_actions_are_evenly_spaced_and_drive_the_env() {
 
 #[test]
 fn vector_env_is_identical_for_any_thread_count() {
-    let run = |threads: usize| {
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .build()
-            .unwrap();
-        pool.install(|| {
-            let mut envs = VecEnv::new("CartPole-v1", 16).unwrap();
-            envs.reset(Some(7)).unwrap();
-            let mut rng = Rng::new(3);
-            let mut trace = Vec::new();
-            for _ in 0..400 {
-                let actions: Vec<Action<'_>> =
-                    (0..16).map(|_| Action::Discrete(rng.below(2))).collect();
-                envs.step(&actions).unwrap();
-                trace.extend_from_slice(envs.observations());
-                trace.extend_from_slice(envs.rewards());
+    // `parallel_above` zero hands every step to the helper threads; the default lets
+    // cheap CartPole steps run on the calling thread.
+    let run = |threads: usize, always_parallel: bool| {
+        let mut envs = VecEnv::with_threads("CartPole-v1", 16, threads).unwrap();
+        if always_parallel {
+            envs.set_parallel_above(std::time::Duration::ZERO);
+        }
+        assert_eq!(envs.threads(), threads);
+        envs.reset(Some(7)).unwrap();
+        let mut rng = Rng::new(3);
+        let mut trace = Vec::new();
+        for _ in 0..400 {
+            let actions: Vec<Action<'_>> =
+                (0..16).map(|_| Action::Discrete(rng.below(2))).collect();
+            envs.step(&actions).unwrap();
+            trace.extend_from_slice(envs.observations());
+            trace.extend_from_slice(envs.rewards());
+            for i in 0..16 {
+                if let Some(last) = envs.final_observation(i) {
+                    trace.extend_from_slice(last);
+                }
             }
-            trace
+        }
+        trace
+    };
+    let one = run(1, false);
+    for threads in [2, 3, 4] {
+        assert_eq!(one, run(threads, true), "{threads} threads, parallel");
+        assert_eq!(one, run(threads, false), "{threads} threads, adaptive");
+    }
+}
+
+/// An environment that panics on its third step.
+struct Fragile {
+    space: Space,
+    obs: Vec<f64>,
+    info: probrl_envs::Info,
+    steps: usize,
+}
+
+impl Env for Fragile {
+    fn observation_space(&self) -> &Space {
+        &self.space
+    }
+    fn action_space(&self) -> &Space {
+        &self.space
+    }
+    fn reset(&mut self, _seed: Option<u64>) -> Result<(&[f64], &probrl_envs::Info), EnvError> {
+        self.steps = 0;
+        Ok((&self.obs, &self.info))
+    }
+    fn step(&mut self, _action: Action<'_>) -> Result<probrl_envs::Transition<'_>, EnvError> {
+        self.steps += 1;
+        assert!(self.steps < 3, "fragile environment broke");
+        probrl_envs::Transition::checked(&self.obs, 0.0, false, &self.info)
+    }
+    fn observation(&self) -> &[f64] {
+        &self.obs
+    }
+    fn snapshot(&self) -> probrl_envs::Snapshot {
+        probrl_envs::Snapshot::new(self.steps)
+    }
+    fn restore(&mut self, snapshot: &probrl_envs::Snapshot) -> Result<(), EnvError> {
+        self.steps = *snapshot.downcast::<usize>()?;
+        Ok(())
+    }
+    fn state(&self) -> Vec<f64> {
+        self.obs.clone()
+    }
+    fn set_state(&mut self, _state: &[f64]) -> Result<(), EnvError> {
+        Ok(())
+    }
+}
+
+#[test]
+fn vector_env_reports_errors_and_panics_of_helper_copies() {
+    let mut envs = VecEnv::with_threads("CartPole-v1", 4, 2).unwrap();
+    envs.set_parallel_above(std::time::Duration::ZERO);
+    envs.reset(Some(0)).unwrap();
+    let mut actions = vec![Action::Discrete(0); 4];
+    actions[3] = Action::Discrete(5); // copy 3 is stepped by the helper
+    let err = envs.step(&actions).unwrap_err();
+    assert!(matches!(err, EnvError::InvalidAction(_)), "{err}");
+    assert!(envs.step(&[Action::Discrete(0); 4]).is_ok());
+
+    let space = Space::Box {
+        low: vec![-1.0],
+        high: vec![1.0],
+        dtype: probrl_envs::Dtype::F64,
+    };
+    let fragile = |_| -> Box<dyn Env> {
+        Box::new(Fragile {
+            space: space.clone(),
+            obs: vec![0.0],
+            info: Default::default(),
+            steps: 0,
         })
     };
-    assert_eq!(run(1), run(2));
-    assert_eq!(run(1), run(4));
+    let mut envs = VecEnv::from_envs_with_threads((0..4).map(fragile).collect(), 2).unwrap();
+    envs.set_parallel_above(std::time::Duration::ZERO);
+    envs.reset(None).unwrap();
+    let action = [0.5];
+    let actions = vec![Action::Continuous(&action); 4];
+    envs.step(&actions).unwrap();
+    envs.step(&actions).unwrap();
+    let err = envs.step(&actions).unwrap_err();
+    assert!(err.to_string().contains("panicked"), "{err}");
+    assert!(VecEnv::from_envs(Vec::new()).is_err());
 }
 
 #[test]
