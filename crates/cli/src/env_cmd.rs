@@ -197,8 +197,9 @@ fn rollout(args: RolloutArgs) -> Result<()> {
     Ok(())
 }
 
-/// Gymnasium's steps per second for `id`, via `scripts/gym_bench.py`.
-fn gymnasium_rate(python: &str, id: &str, secs: f64) -> Result<f64> {
+/// Gymnasium's steps per second for `id`, via `scripts/gym_bench.py`, and for MuJoCo
+/// tasks the share of its step spent in the physics engine.
+fn gymnasium_rate(python: &str, id: &str, secs: f64) -> Result<(f64, Option<f64>)> {
     let script = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../scripts/gym_bench.py");
     let out = Command::new(python)
         .arg(&script)
@@ -216,9 +217,10 @@ fn gymnasium_rate(python: &str, id: &str, secs: f64) -> Result<f64> {
         );
     }
     let v: Value = serde_json::from_slice(&out.stdout).context("gym_bench.py output")?;
-    v["steps_per_sec"]
+    let rate = v["steps_per_sec"]
         .as_f64()
-        .context("gym_bench.py output has no steps_per_sec")
+        .context("gym_bench.py output has no steps_per_sec")?;
+    Ok((rate, v["physics_share"].as_f64()))
 }
 
 fn bench(args: BenchArgs) -> Result<()> {
@@ -243,39 +245,47 @@ fn bench(args: BenchArgs) -> Result<()> {
     };
     let threads = machine_threads();
     println!(
-        "| env | probrl 1 env (steps/s) | VecEnv {c} envs, 1 thread | VecEnv {c} envs, {threads} threads | scaling | Gymnasium (steps/s) | probrl / Gymnasium |",
+        "| env | probrl 1 env (steps/s) | VecEnv {c} envs, 1 thread | VecEnv {c} envs, {threads} threads | scaling | Gymnasium (steps/s) | probrl / Gymnasium | 1 / Gymnasium's MuJoCo share |",
         c = args.copies
     );
-    println!("|---|---:|---:|---:|---:|---:|---:|");
+    println!("|---|---:|---:|---:|---:|---:|---:|---:|");
     let mut rows = Vec::new();
     if args.rounds == 0 {
         bail!("--rounds must be at least 1");
     }
     for id in &ids {
-        let (mut singles, mut vectors_1, mut vectors, mut gyms) = (vec![], vec![], vec![], vec![]);
+        let (mut singles, mut vectors_1, mut vectors) = (vec![], vec![], vec![]);
+        let (mut gyms, mut shares) = (vec![], vec![]);
         for _ in 0..args.rounds {
             singles.push(single_env_rate(id, args.secs)?);
             vectors_1.push(vector_env_rate(id, args.copies, 1, args.secs)?);
             vectors.push(vector_env_rate(id, args.copies, threads, args.secs)?);
             if let Some(p) = &python {
                 match gymnasium_rate(p, id, args.secs) {
-                    Ok(rate) => gyms.push(rate),
+                    Ok((rate, share)) => {
+                        gyms.push(rate);
+                        shares.extend(share);
+                    }
                     Err(e) => eprintln!("{id}: Gymnasium baseline skipped: {e:#}"),
                 }
             }
         }
         let (single, vector_1, vector) = (median(singles), median(vectors_1), median(vectors));
         let gym = (!gyms.is_empty()).then(|| median(gyms));
+        // The ratio a wrapper with no overhead of its own would reach if MuJoCo ran as
+        // fast as it does inside Gymnasium.
+        let zero_overhead_ratio = (!shares.is_empty()).then(|| 1.0 / median(shares));
         println!(
-            "| {id} | {single:.3e} | {vector_1:.3e} | {vector:.3e} | {:.2}× | {} | {} |",
+            "| {id} | {single:.3e} | {vector_1:.3e} | {vector:.3e} | {:.2}× | {} | {} | {} |",
             vector / vector_1,
             gym.map_or("–".into(), |g| format!("{g:.3e}")),
-            gym.map_or("–".into(), |g| format!("{:.1}×", single / g))
+            gym.map_or("–".into(), |g| format!("{:.2}×", single / g)),
+            zero_overhead_ratio.map_or("–".into(), |c| format!("{c:.2}×"))
         );
         rows.push(json!({ "env": id, "single_steps_per_sec": single,
             "vector_1_thread_steps_per_sec": vector_1, "vector_steps_per_sec": vector,
             "threads": threads, "copies": args.copies, "rounds": args.rounds,
-            "gymnasium_steps_per_sec": gym,
+            "gymnasium_steps_per_sec": gym, "inverse_mujoco_share": zero_overhead_ratio,
             "ratio": gym.map(|g| single / g) }));
     }
     if args.json {

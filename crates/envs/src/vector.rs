@@ -28,9 +28,9 @@ use crate::space::{Action, Space};
 
 /// How long a helper spins for the next step before it sleeps on a condition variable.
 const SPIN_BEFORE_SLEEP: Duration = Duration::from_millis(2);
-/// Steps whose estimated total cost is below this run on the calling thread alone
-/// (the default of [`VecEnv::set_parallel_above`]).
-const PARALLEL_ABOVE: Duration = Duration::from_micros(40);
+/// Steps estimated to cost more than this go to the helpers, and back to the calling
+/// thread alone below half of it (the default of [`VecEnv::set_parallel_above`]).
+const PARALLEL_ABOVE: Duration = Duration::from_micros(100);
 
 /// One copy and the results of its last step.
 struct Slot {
@@ -348,8 +348,11 @@ pub struct VecEnv {
     epoch: u64,
     /// Smoothed cost of stepping one copy, to decide whether helpers are worth waking.
     step_cost: Option<Duration>,
-    /// Steps estimated to cost less than this run on the calling thread alone.
+    /// Steps estimated to cost more than this go to the helpers.
     parallel_above: Duration,
+    /// Whether steps currently go to the helpers (switched with hysteresis, so that
+    /// copies do not migrate between caches at every step near the threshold).
+    parallel_steps: bool,
     out: Outputs,
 }
 
@@ -474,6 +477,7 @@ impl VecEnv {
             epoch: 0,
             step_cost: None,
             parallel_above: PARALLEL_ABOVE,
+            parallel_steps: false,
             out: Outputs {
                 obs: vec![0.0; n * d],
                 rewards: vec![0.0; n],
@@ -501,9 +505,10 @@ impl VecEnv {
     }
 
     /// Steps whose estimated cost (all copies, from the calling thread's recent steps)
-    /// is below `threshold` run on the calling thread alone: handing a step to the
-    /// helpers costs a few microseconds. Default 40 µs; zero always uses the helpers.
-    /// Results do not depend on it.
+    /// exceeds `threshold` go to the helper threads; they come back to the calling
+    /// thread alone when it falls below half of it (handing a step over costs a few
+    /// microseconds, and per-copy results cross between caches). Default 100 µs; zero
+    /// uses the helpers from the second step on. Results do not depend on it.
     pub fn set_parallel_above(&mut self, threshold: Duration) {
         self.parallel_above = threshold;
     }
@@ -539,13 +544,10 @@ impl VecEnv {
     /// Runs `command` over every block (on the helpers when that pays), then gathers
     /// the results; the first error, by copy index, is returned.
     fn run(&mut self, command: Command, actions: &[Action<'_>]) -> Result<(), EnvError> {
-        // Helpers are worth waking only when the step costs more than handing it over
-        // (the first step, and every reset, go to them).
+        // Helpers are worth waking only when the step costs more than handing it over;
+        // resets always go to them.
         let parallel = !self.helpers.is_empty()
-            && (matches!(command, Command::Reset(_))
-                || self
-                    .step_cost
-                    .is_none_or(|cost| cost * self.n as u32 > self.parallel_above));
+            && (matches!(command, Command::Reset(_)) || self.parallel_steps);
         self.epoch += 1;
         for helper in &self.helpers {
             prepare(&mut lock(&helper.shared.block), command, actions);
@@ -559,10 +561,16 @@ impl VecEnv {
         if matches!(command, Command::Step) {
             // Exponential smoothing over about 16 steps.
             let per_copy = started.elapsed() / self.home.slots.len() as u32;
-            self.step_cost = Some(
-                self.step_cost
-                    .map_or(per_copy, |c| (c * 15 + per_copy) / 16),
-            );
+            let cost = self
+                .step_cost
+                .map_or(per_copy, |c| (c * 15 + per_copy) / 16);
+            self.step_cost = Some(cost);
+            let total = cost * self.n as u32;
+            if total > self.parallel_above {
+                self.parallel_steps = true;
+            } else if total < self.parallel_above / 2 {
+                self.parallel_steps = false;
+            }
         }
         let d = self.obs_dim;
         let mut first_error = self.home.error.take();
