@@ -243,7 +243,7 @@ fn bench(args: BenchArgs) -> Result<()> {
             venv.exists().then(|| venv.display().to_string())
         }
     };
-    let threads = machine_threads();
+    let threads = probrl_envs::available_threads();
     println!(
         "| env | probrl 1 env (steps/s) | VecEnv {c} envs, 1 thread | VecEnv {c} envs, {threads} threads | scaling | Gymnasium (steps/s) | probrl / Gymnasium | 1 / Gymnasium's MuJoCo share |",
         c = args.copies
@@ -303,8 +303,4 @@ fn median(mut values: Vec<f64>) -> f64 {
     } else {
         (values[mid - 1] + values[mid]) / 2.0
     }
-}
-
-fn machine_threads() -> usize {
-    std::thread::available_parallelism().map_or(1, |n| n.get())
 }

@@ -41,5 +41,5 @@ pub mod wrappers;
 pub use env::{Env, EnvError, Info, Snapshot, Transition};
 pub use registry::{EnvSpec, make, make_unwrapped, registry};
 pub use space::{Action, Dtype, Space};
-pub use vector::VecEnv;
+pub use vector::{VecEnv, available_threads};
 pub use wrappers::{DiscretizeActions, TimeLimit};

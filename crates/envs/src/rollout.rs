@@ -154,44 +154,42 @@ pub fn vector_env_rate(
     threads: usize,
     secs: f64,
 ) -> Result<f64, EnvError> {
-    {
-        let mut envs = VecEnv::with_threads(id, copies, threads)?;
-        envs.reset(Some(0))?;
-        let mut rng = Rng::new(0);
-        let space = envs.action_space().clone();
-        let dim = space.flat_dim();
-        let mut discrete = vec![0usize; copies];
-        let mut continuous = vec![0.0f64; copies * dim];
-        let start = Instant::now();
-        let mut steps = 0u64;
-        loop {
-            for _ in 0..16 {
-                let actions: Vec<Action<'_>> = match &space {
-                    Space::Discrete { n } => {
-                        discrete.iter_mut().for_each(|a| *a = rng.below(*n));
-                        discrete.iter().map(|&a| Action::Discrete(a)).collect()
-                    }
-                    Space::Box { low, high, .. } => {
-                        for chunk in continuous.chunks_mut(dim) {
-                            for ((v, l), h) in chunk.iter_mut().zip(low).zip(high) {
-                                *v = l + (h - l) * rng.uniform();
-                            }
+    let mut envs = VecEnv::with_threads(id, copies, threads)?;
+    envs.reset(Some(0))?;
+    let mut rng = Rng::new(0);
+    let space = envs.action_space().clone();
+    let dim = space.flat_dim();
+    let mut discrete = vec![0usize; copies];
+    let mut continuous = vec![0.0f64; copies * dim];
+    let start = Instant::now();
+    let mut steps = 0u64;
+    loop {
+        for _ in 0..16 {
+            let actions: Vec<Action<'_>> = match &space {
+                Space::Discrete { n } => {
+                    discrete.iter_mut().for_each(|a| *a = rng.below(*n));
+                    discrete.iter().map(|&a| Action::Discrete(a)).collect()
+                }
+                Space::Box { low, high, .. } => {
+                    for chunk in continuous.chunks_mut(dim) {
+                        for ((v, l), h) in chunk.iter_mut().zip(low).zip(high) {
+                            *v = l + (h - l) * rng.uniform();
                         }
-                        continuous.chunks(dim).map(Action::Continuous).collect()
                     }
-                    Space::MultiDiscrete { nvec } => {
-                        return Err(EnvError::InvalidAction(format!(
-                            "no vector benchmark for MultiDiscrete({nvec:?})"
-                        )));
-                    }
-                };
-                envs.step(&actions)?;
-            }
-            steps += 16 * copies as u64;
-            let elapsed = start.elapsed().as_secs_f64();
-            if elapsed >= secs {
-                return Ok(steps as f64 / elapsed);
-            }
+                    continuous.chunks(dim).map(Action::Continuous).collect()
+                }
+                Space::MultiDiscrete { nvec } => {
+                    return Err(EnvError::InvalidAction(format!(
+                        "no vector benchmark for MultiDiscrete({nvec:?})"
+                    )));
+                }
+            };
+            envs.step(&actions)?;
+        }
+        steps += 16 * copies as u64;
+        let elapsed = start.elapsed().as_secs_f64();
+        if elapsed >= secs {
+            return Ok(steps as f64 / elapsed);
         }
     }
 }

@@ -32,6 +32,11 @@ const SPIN_BEFORE_SLEEP: Duration = Duration::from_millis(2);
 /// thread alone below half of it (the default of [`VecEnv::set_parallel_above`]).
 const PARALLEL_ABOVE: Duration = Duration::from_micros(100);
 
+/// The threads this machine runs at once (what [`VecEnv::new`] uses).
+pub fn available_threads() -> usize {
+    std::thread::available_parallelism().map_or(1, |t| t.get())
+}
+
 /// One copy and the results of its last step.
 struct Slot {
     env: Box<dyn Env>,
@@ -390,7 +395,7 @@ impl VecEnv {
     /// `n ≥ 1` copies of the registered environment `id`, with its time limit, stepped by
     /// as many threads as the machine has cores (at most one per copy).
     pub fn new(id: &str, n: usize) -> Result<Self, EnvError> {
-        let threads = std::thread::available_parallelism().map_or(1, |t| t.get());
+        let threads = available_threads();
         Self::with_threads(id, n, threads)
     }
 
@@ -402,7 +407,7 @@ impl VecEnv {
     /// Wraps existing environments (all with the same spaces; at least one), stepped by
     /// as many threads as the machine has cores.
     pub fn from_envs(envs: Vec<Box<dyn Env>>) -> Result<Self, EnvError> {
-        let threads = std::thread::available_parallelism().map_or(1, |t| t.get());
+        let threads = available_threads();
         Self::from_envs_with_threads(envs, threads)
     }
 
@@ -448,7 +453,7 @@ impl VecEnv {
         let block_len = n.div_ceil(threads.min(n));
         let home = Block::new(0, source(0, block_len.min(n))?.envs(block_len.min(n))?);
         let (ready, built) = std::sync::mpsc::channel();
-        let cores = std::thread::available_parallelism().map_or(1, |t| t.get());
+        let cores = available_threads();
         let spin = if n.div_ceil(block_len) <= cores {
             SPIN_BEFORE_SLEEP
         } else {
