@@ -6,13 +6,13 @@
 
 use probrl_nn::DenseMlp;
 
-use crate::checkpoint::Checkpoint;
 use crate::collect::{Batch, normalise};
 use crate::config::Config;
 use crate::episode::{EnvMaker, Episode, Stream, discrete_actions, rng_for};
 use crate::error::TrainError;
 use crate::networks::{Learner, policy_gradient_loss};
 use crate::trainer::{Agent, UpdateContext, UpdateReport};
+use probrl_run::Checkpoint;
 
 /// The A2C agent.
 pub struct A2c {

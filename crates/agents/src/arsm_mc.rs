@@ -17,7 +17,6 @@ use rayon::prelude::*;
 use probrl_estimators::{ArsSample, ArsmSample};
 use probrl_nn::DenseMlp;
 
-use crate::checkpoint::Checkpoint;
 use crate::config::Config;
 use crate::episode::{
     EnvMaker, Stream, discrete_actions, env_seed, rng_for, rollout_return, run_episode,
@@ -25,6 +24,7 @@ use crate::episode::{
 use crate::error::TrainError;
 use crate::networks::{Learner, entropy_and_gradient, softmax};
 use crate::trainer::{Agent, UpdateContext, UpdateReport};
+use probrl_run::Checkpoint;
 
 /// Which swap estimator turns the rollouts into a gradient.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

@@ -186,19 +186,14 @@ impl Config {
         let known = Self::default().to_table();
         for key in table.keys() {
             if !known.contains_key(key) {
-                let mut close: Vec<(f64, &String)> = known
-                    .keys()
-                    .map(|k| (strsim::jaro_winkler(key, k), k))
-                    .filter(|(s, _)| *s > 0.8)
-                    .collect();
-                close.sort_by(|a, b| b.0.total_cmp(&a.0));
-                let hint = match close.first() {
-                    Some((_, k)) => format!("; did you mean `{k}`?"),
-                    None => format!(
-                        "; known keys: {}",
-                        known.keys().cloned().collect::<Vec<_>>().join(", ")
-                    ),
-                };
+                let hint =
+                    match probrl_run::names::closest(key, known.keys().map(String::as_str), 0.8) {
+                        Some(k) => format!("; did you mean `{k}`?"),
+                        None => format!(
+                            "; known keys: {}",
+                            known.keys().cloned().collect::<Vec<_>>().join(", ")
+                        ),
+                    };
                 return Err(TrainError::Config(format!(
                     "unknown config key `{key}`{hint}"
                 )));

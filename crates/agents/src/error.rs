@@ -1,6 +1,7 @@
 //! What can stop a training run.
 
 use probrl_envs::EnvError;
+use probrl_run::RunError;
 
 /// A training failure, with enough context to act on it.
 #[derive(Debug, thiserror::Error)]
@@ -29,21 +30,13 @@ pub enum TrainError {
     #[error("non-finite value: {0} (the last good checkpoint is kept)")]
     NonFinite(String),
     /// A run directory or checkpoint problem.
-    #[error("{path}: {message}")]
-    Io {
-        /// The file or directory.
-        path: String,
-        /// What went wrong.
-        message: String,
-    },
+    #[error(transparent)]
+    Run(#[from] RunError),
 }
 
 impl TrainError {
     /// An I/O error on `path`.
     pub fn io(path: &std::path::Path, message: impl ToString) -> Self {
-        Self::Io {
-            path: path.display().to_string(),
-            message: message.to_string(),
-        }
+        Self::Run(RunError::io(path, message))
     }
 }

@@ -5,13 +5,13 @@
 //!   ARS-MC, Algorithm 4), [`a2c`] (App. B.2.2) and [`a2c_gaussian`] for Box actions, [`reinforce`], [`relax_pg`] (RELAX).
 //! * Shared: [`config`] (TOML + `--set` overrides), [`episode`] (seeded episodes,
 //!   snapshot rollouts, evaluation), [`networks`] (policy/critic learners),
-//!   [`metrics`] (moving averages, gradient variance), [`run_dir`] (metrics.csv,
-//!   TensorBoard, checkpoints), [`trainer`] (the loop, resume, stopping rules).
+//!   [`metrics`] (the trainer's trackers), [`trainer`] (the loop, resume, stopping
+//!   rules). Run directories, checkpoints, metrics files and progress output are
+//!   [`probrl_run`]'s.
 
 pub mod a2c;
 pub mod a2c_gaussian;
 pub mod arsm_mc;
-pub mod checkpoint;
 pub mod collect;
 pub mod config;
 pub mod episode;
@@ -20,9 +20,9 @@ pub mod metrics;
 pub mod networks;
 pub mod reinforce;
 pub mod relax_pg;
-pub mod run_dir;
 pub mod trainer;
 
 pub use config::Config;
 pub use error::TrainError;
-pub use trainer::{ALGORITHMS, Agent, Progress, Summary, TrainOptions, make_agent, train};
+pub use probrl_run::progress::Progress;
+pub use trainer::{ALGORITHMS, Agent, Summary, TrainOptions, make_agent, train};

@@ -4,9 +4,9 @@
 use probrl_estimators::Rng;
 use probrl_nn::{DenseActivation, DenseCache, DenseMlp, FlatOptimizer, FlatOptimizerKind};
 
-use crate::checkpoint::Checkpoint;
 use crate::config::Config;
 use crate::error::TrainError;
+use probrl_run::Checkpoint;
 
 /// A network and its optimiser.
 #[derive(Clone, Debug)]

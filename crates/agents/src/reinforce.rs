@@ -4,13 +4,13 @@
 use probrl_nn::DenseMlp;
 
 use crate::a2c::critic_step;
-use crate::checkpoint::Checkpoint;
 use crate::collect::Batch;
 use crate::config::Config;
 use crate::episode::{EnvMaker, Stream, discrete_actions, rng_for};
 use crate::error::TrainError;
 use crate::networks::{Learner, policy_gradient_loss};
 use crate::trainer::{Agent, UpdateContext, UpdateReport};
+use probrl_run::Checkpoint;
 
 /// The REINFORCE agent.
 pub struct Reinforce {

@@ -16,7 +16,6 @@
 
 use probrl_nn::{DenseCache, DenseMlp};
 
-use crate::checkpoint::Checkpoint;
 use crate::collect::normalise;
 use crate::config::Config;
 use crate::episode::{
@@ -25,6 +24,7 @@ use crate::episode::{
 use crate::error::TrainError;
 use crate::networks::{Learner, entropy_and_gradient, softmax};
 use crate::trainer::{Agent, UpdateContext, UpdateReport};
+use probrl_run::Checkpoint;
 
 /// The RELAX agent: a policy and a control variate c_ψ(s, z).
 pub struct RelaxPg {

@@ -1,9 +1,8 @@
 //! The training loop every agent shares: updates, the evaluation protocol, metrics,
 //! checkpoints, resuming, stopping rules and progress output.
 
-use std::io::IsTerminal;
 use std::path::PathBuf;
-use std::time::{Duration, Instant};
+use std::time::Instant;
 
 use probrl_envs::registry::spec;
 use probrl_nn::DenseMlp;
@@ -11,15 +10,17 @@ use probrl_nn::DenseMlp;
 use crate::a2c::A2c;
 use crate::a2c_gaussian::A2cGaussian;
 use crate::arsm_mc::{ArsmMc, Variant};
-use crate::checkpoint::Checkpoint;
 use crate::config::Config;
 use crate::episode::{EnvMaker, Stream, env_seed, evaluate, registry_maker, rng_for};
 use crate::error::TrainError;
 use crate::metrics::Trackers;
 use crate::reinforce::Reinforce;
 use crate::relax_pg::RelaxPg;
-use crate::run_dir::{self, RunDir};
 use probrl_estimators::Rng;
+use probrl_run::Checkpoint;
+use probrl_run::names;
+use probrl_run::progress::{Progress, Reporter};
+use probrl_run::run_dir::{self, RunDir};
 
 /// What an agent needs to know for one update.
 pub struct UpdateContext<'a> {
@@ -93,32 +94,11 @@ pub fn make_agent(
 
 /// The error for an unknown algorithm name, with the closest known names.
 pub fn unknown_algorithm(name: &str) -> TrainError {
-    // A name that starts a known one (`arsm` → `arsm-mc`) first, then by similarity.
-    let mut close: Vec<(f64, &str)> = ALGORITHMS
-        .iter()
-        .map(|a| {
-            let prefix = if a.starts_with(name) { 1.0 } else { 0.0 };
-            (prefix + strsim::jaro_winkler(name, a), *a)
-        })
-        .filter(|(s, _)| *s > 0.75)
-        .collect();
-    close.sort_by(|a, b| b.0.total_cmp(&a.0));
     TrainError::UnknownAlgorithm {
         name: name.to_string(),
-        hint: close
-            .first()
-            .map_or(String::new(), |(_, a)| format!("; did you mean `{a}`?")),
+        hint: names::did_you_mean(name, ALGORITHMS.iter().copied(), 0.75),
         known: ALGORITHMS.join(", "),
     }
-}
-
-/// How much a run reports while it trains.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Progress {
-    /// A progress bar on a terminal, plain periodic lines otherwise.
-    Auto,
-    /// Nothing.
-    Quiet,
 }
 
 /// Everything [`train`] needs.
@@ -224,7 +204,7 @@ fn save_checkpoint(
         ckpt.put_u64("run.solved_updates", u);
         ckpt.put_f64s("run.solved_wall_secs", &[w]);
     }
-    ckpt.save_atomic(&dir.path().join(run_dir::CHECKPOINT))
+    Ok(ckpt.save_atomic(&dir.path().join(run_dir::CHECKPOINT))?)
 }
 
 fn run_json(opts: &TrainOptions) -> String {
@@ -280,19 +260,13 @@ pub fn train(opts: &TrainOptions) -> Result<Summary, TrainError> {
     let max_episodes = opts.episodes.unwrap_or(opts.config.episodes);
     let start = Instant::now();
     let wall = |p: &Progression| p.wall_secs_before + start.elapsed().as_secs_f64();
-    let bar = (opts.progress == Progress::Auto && std::io::stderr().is_terminal()).then(|| {
-        let bar = indicatif::ProgressBar::new(max_episodes);
-        bar.set_style(
-            indicatif::ProgressStyle::with_template(
-                "{elapsed_precise} [{bar:30}] {pos}/{len} episodes {msg}",
-            )
-            .expect("valid template")
-            .progress_chars("=> "),
-        );
-        bar.set_position(p.episodes);
-        bar
-    });
-    let mut last_line = Instant::now();
+    let mut reporter = Reporter::new(
+        opts.progress,
+        format!("{} {} seed {}", opts.algo, opts.env_id, opts.seed),
+        "episodes",
+        max_episodes,
+        p.episodes,
+    );
     let mut last_steps = (p.env_steps, Instant::now());
     let done = |p: &Progression| {
         p.episodes >= max_episodes
@@ -346,32 +320,16 @@ pub fn train(opts: &TrainOptions) -> Result<Summary, TrainError> {
         if p.updates % opts.config.checkpoint_every == 0 {
             save_checkpoint(&mut dir, agent.as_ref(), &trackers, &p, wall(&p))?;
         }
-        match &bar {
-            Some(bar) => {
-                bar.set_position(p.episodes.min(max_episodes));
-                bar.set_message(format!("return(100) {mean_100:.1}  steps {}", p.env_steps));
-            }
-            None if opts.progress == Progress::Auto
-                && last_line.elapsed() >= Duration::from_secs(10) =>
-            {
-                eprintln!(
-                    "{} {} seed {}: episode {}/{max_episodes}, steps {}, mean return (100) {mean_100:.1}, {:.0} s",
-                    opts.algo,
-                    opts.env_id,
-                    opts.seed,
-                    p.episodes,
-                    p.env_steps,
-                    wall(&p)
-                );
-                last_line = Instant::now();
-            }
-            None => {}
-        }
+        reporter.update(p.episodes, || {
+            format!(
+                "mean return (100) {mean_100:.1}, steps {}, {:.0} s",
+                p.env_steps,
+                wall(&p)
+            )
+        });
     }
     save_checkpoint(&mut dir, agent.as_ref(), &trackers, &p, wall(&p))?;
-    if let Some(bar) = bar {
-        bar.finish_and_clear();
-    }
+    reporter.finish();
     Ok(Summary {
         algo: opts.algo.clone(),
         env: opts.env_id.clone(),

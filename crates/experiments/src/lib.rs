@@ -27,9 +27,15 @@ pub enum ExperimentError {
     /// A failure in the nn layer.
     #[error(transparent)]
     Nn(#[from] probrl_nn::NnError),
-    /// A run-directory, checkpoint or training failure.
+    /// A training failure (Fig 2.3's agents).
     #[error(transparent)]
     Train(#[from] probrl_agents::TrainError),
+    /// A run-directory or checkpoint failure.
+    #[error(transparent)]
+    Run(#[from] probrl_run::RunError),
+    /// NaN or infinity in a loss or gradient.
+    #[error("non-finite value: {0} (the last good checkpoint is kept)")]
+    NonFinite(String),
     /// Bad experiment settings.
     #[error("{0}")]
     Config(String),
@@ -64,9 +70,7 @@ pub fn parse_name<T: Copy>(
         return Ok(found);
     }
     let names: Vec<&str> = known.iter().map(|&k| name_of(k)).collect();
-    let closest = names
-        .iter()
-        .min_by_key(|k| strsim::levenshtein(k, &lower))
+    let closest = probrl_run::names::closest(&lower, names.iter().copied(), 0.0)
         .map_or(String::new(), |c| format!(" (did you mean `{c}`?)"));
     Err(ExperimentError::Config(format!(
         "unknown {what} `{name}`{closest}; known: {}",
@@ -85,13 +89,7 @@ pub fn remove_run_dir(dir: &std::path::Path) -> Result<(), ExperimentError> {
     Ok(())
 }
 
-/// Writes `contents` to `path` atomically (temporary file, then rename).
+/// Writes `contents` to `path` atomically (temporary file, fsync, rename).
 pub fn write_atomic(path: &std::path::Path, contents: &[u8]) -> Result<(), ExperimentError> {
-    let io = |source| ExperimentError::Io {
-        path: path.display().to_string(),
-        source,
-    };
-    let temp = path.with_extension(format!("{}.tmp", std::process::id()));
-    std::fs::write(&temp, contents).map_err(io)?;
-    std::fs::rename(&temp, path).map_err(io)
+    Ok(probrl_run::atomic::write_atomic(path, contents)?)
 }

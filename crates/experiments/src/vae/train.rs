@@ -5,11 +5,12 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use probrl_agents::checkpoint::Checkpoint;
-use probrl_agents::metrics::GradientVariance;
-use probrl_agents::run_dir::{self, RunDir};
 use probrl_estimators::Rng;
 use probrl_nn::{FlatOptimizer, FlatOptimizerKind};
+use probrl_run::Checkpoint;
+use probrl_run::metrics::GradientVariance;
+use probrl_run::progress::{Progress, Reporter};
+use probrl_run::run_dir::{self, RunDir};
 use serde::Serialize;
 
 use super::gradient::StepGradients;
@@ -461,22 +462,18 @@ pub fn train_epochs<C: EpochExperiment>(
         (state, run)
     };
 
-    let bar = if opts.quiet {
-        indicatif::ProgressBar::hidden()
-    } else {
-        let total = (epochs as u64).saturating_sub(state.epoch) * batches as u64;
-        indicatif::ProgressBar::new(total).with_style(
-            indicatif::ProgressStyle::with_template(
-                "{prefix} [{elapsed_precise}] {wide_bar} epoch {msg} ({eta} left)",
-            )
-            .expect("valid template"),
-        )
-    };
-    bar.set_prefix(format!(
-        "{} {}",
-        config.estimator_name(),
-        config.model_name()
-    ));
+    let mut reporter = Reporter::new(
+        if opts.quiet {
+            Progress::Quiet
+        } else {
+            Progress::Auto
+        },
+        format!("{} {}", config.estimator_name(), config.model_name()),
+        "batches",
+        epochs as u64 * batches as u64,
+        state.epoch * batches as u64,
+    );
+    let mut last_message = String::new();
     let started = Instant::now();
     let mut rows_first_last = [f64::NAN; 2];
     let mut batch = vec![0.0f32; batch_size * PIXELS];
@@ -503,13 +500,12 @@ pub fn train_epochs<C: EpochExperiment>(
                 .iter()
                 .position(|g| g.iter().any(|v| !v.is_finite()))
             {
-                return Err(probrl_agents::TrainError::NonFinite(format!(
+                return Err(ExperimentError::NonFinite(format!(
                     "gradient of {} at epoch {} step {}",
                     config.networks(&state.model)[bad].0,
                     state.epoch,
                     state.step
-                ))
-                .into());
+                )));
             }
             state.variance.accumulate(&step.grads[0]);
             for ((net, opt), grad) in config
@@ -526,7 +522,7 @@ pub fn train_epochs<C: EpochExperiment>(
             proportion_sum += step.stats.pseudo_action_proportion;
             rows_sum += step.stats.decoded_rows as f64;
             before_sum += step.stats.pseudo_before_dedup as f64;
-            bar.inc(1);
+            reporter.update(state.step, || last_message.clone());
         }
         train_secs += steps_start.elapsed().as_secs_f64();
         state.epoch += 1;
@@ -545,11 +541,10 @@ pub fn train_epochs<C: EpochExperiment>(
             temperature: config.temperature_at(state.step),
         };
         if !record.train_neg_elbo.is_finite() || !record.valid_neg_elbo.is_finite() {
-            return Err(probrl_agents::TrainError::NonFinite(format!(
+            return Err(ExperimentError::NonFinite(format!(
                 "−ELBO at epoch {}",
                 state.epoch
-            ))
-            .into());
+            )));
         }
         if rows_first_last[0].is_nan() {
             rows_first_last[0] = record.decoded_rows_per_batch;
@@ -565,12 +560,12 @@ pub fn train_epochs<C: EpochExperiment>(
         )?;
         run.flush()?;
         state.save(&config, &checkpoint_path)?;
-        bar.set_message(format!(
-            "{}/{epochs}: train {:.2} valid {:.2}",
+        last_message = format!(
+            "epoch {}/{epochs}: train {:.2} valid {:.2}",
             state.epoch, record.train_neg_elbo, record.valid_neg_elbo
-        ));
+        );
     }
-    bar.finish_and_clear();
+    reporter.finish();
     let wall_secs = started.elapsed().as_secs_f64();
     let last = state.epoch;
     let metrics = [

@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 
 use syntaxdot_summary::SummaryWriter;
 
-use crate::error::TrainError;
+use crate::error::RunError;
 
 /// File names inside a run directory.
 pub const CONFIG: &str = "config.toml";
@@ -31,18 +31,18 @@ pub struct RunDir {
 
 /// Keeps the header and the first `rows` data rows of a CSV file (a resumed run
 /// rewrites the rows after its checkpoint).
-fn truncate_rows(path: &Path, rows: u64) -> Result<(), TrainError> {
-    let file = File::open(path).map_err(|e| TrainError::io(path, e))?;
+fn truncate_rows(path: &Path, rows: u64) -> Result<(), RunError> {
+    let file = File::open(path).map_err(|e| RunError::io(path, e))?;
     let mut kept = String::new();
     for (i, line) in BufReader::new(file).lines().enumerate() {
-        let line = line.map_err(|e| TrainError::io(path, e))?;
+        let line = line.map_err(|e| RunError::io(path, e))?;
         if i as u64 > rows {
             break;
         }
         kept.push_str(&line);
         kept.push('\n');
     }
-    std::fs::write(path, kept).map_err(|e| TrainError::io(path, e))
+    std::fs::write(path, kept).map_err(|e| RunError::io(path, e))
 }
 
 impl RunDir {
@@ -53,46 +53,45 @@ impl RunDir {
         run_json: &str,
         config_toml: &str,
         columns: &[String],
-    ) -> Result<Self, TrainError> {
+    ) -> Result<Self, RunError> {
         if path.join(RUN).exists() {
-            return Err(TrainError::io(
+            return Err(RunError::io(
                 path,
                 "already holds a run; pass --resume to continue it or choose another --out",
             ));
         }
-        std::fs::create_dir_all(path).map_err(|e| TrainError::io(path, e))?;
-        std::fs::write(path.join(CONFIG), config_toml).map_err(|e| TrainError::io(path, e))?;
-        std::fs::write(path.join(RUN), run_json).map_err(|e| TrainError::io(path, e))?;
+        std::fs::create_dir_all(path).map_err(|e| RunError::io(path, e))?;
+        std::fs::write(path.join(CONFIG), config_toml).map_err(|e| RunError::io(path, e))?;
+        std::fs::write(path.join(RUN), run_json).map_err(|e| RunError::io(path, e))?;
         std::fs::write(path.join(METRICS), format!("{}\n", columns.join(",")))
-            .map_err(|e| TrainError::io(path, e))?;
+            .map_err(|e| RunError::io(path, e))?;
         std::fs::write(path.join(TIMING), "update,wall_secs,steps_per_sec\n")
-            .map_err(|e| TrainError::io(path, e))?;
+            .map_err(|e| RunError::io(path, e))?;
         Self::open(path, 0)
     }
 
     /// Reopens an existing run at the checkpoint after `updates` updates; rows written
     /// after it are dropped.
-    pub fn resume(path: &Path, updates: u64) -> Result<Self, TrainError> {
+    pub fn resume(path: &Path, updates: u64) -> Result<Self, RunError> {
         truncate_rows(&path.join(METRICS), updates)?;
         truncate_rows(&path.join(TIMING), updates)?;
         Self::open(path, updates)
     }
 
-    fn open(path: &Path, updates: u64) -> Result<Self, TrainError> {
-        let append = |name: &str| -> Result<BufWriter<File>, TrainError> {
+    fn open(path: &Path, updates: u64) -> Result<Self, RunError> {
+        let append = |name: &str| -> Result<BufWriter<File>, RunError> {
             let p = path.join(name);
             let file = OpenOptions::new()
                 .append(true)
                 .open(&p)
-                .map_err(|e| TrainError::io(&p, e))?;
+                .map_err(|e| RunError::io(&p, e))?;
             Ok(BufWriter::new(file))
         };
         // One event file per session; TensorBoard merges a directory's files.
         let events_path = path.join(format!("events.out.tfevents.{updates:09}.probrl"));
-        let events_file =
-            File::create(&events_path).map_err(|e| TrainError::io(&events_path, e))?;
+        let events_file = File::create(&events_path).map_err(|e| RunError::io(&events_path, e))?;
         let events = SummaryWriter::new(BufWriter::new(events_file))
-            .map_err(|e| TrainError::io(&events_path, e))?;
+            .map_err(|e| RunError::io(&events_path, e))?;
         Ok(Self {
             path: path.to_path_buf(),
             metrics: append(METRICS)?,
@@ -114,9 +113,9 @@ impl RunDir {
         tags: &[String],
         wall_secs: f64,
         steps_per_sec: f64,
-    ) -> Result<(), TrainError> {
+    ) -> Result<(), RunError> {
         let row: Vec<String> = values.iter().map(|v| format_value(*v)).collect();
-        let io = |e: std::io::Error| TrainError::io(&self.path, e);
+        let io = |e: std::io::Error| RunError::io(&self.path, e);
         writeln!(self.metrics, "{}", row.join(",")).map_err(io)?;
         writeln!(self.timing, "{update},{wall_secs:.3},{steps_per_sec:.1}").map_err(io)?;
         for (tag, &v) in tags.iter().zip(values) {
@@ -133,9 +132,9 @@ impl RunDir {
     }
 
     /// Flushes every file (before a checkpoint, so the rows it covers are on disk).
-    pub fn flush(&mut self) -> Result<(), TrainError> {
+    pub fn flush(&mut self) -> Result<(), RunError> {
         let path = self.path.clone();
-        let io = |e: std::io::Error| TrainError::io(&path, e);
+        let io = |e: std::io::Error| RunError::io(&path, e);
         self.metrics.flush().map_err(io)?;
         self.timing.flush().map_err(io)?;
         Ok(())

@@ -2,12 +2,11 @@
 //! safetensors file, written atomically (temporary file, fsync, rename).
 
 use std::collections::{BTreeMap, HashMap};
-use std::io::Write;
 use std::path::Path;
 
 use safetensors::tensor::{Dtype, SafeTensors, TensorView};
 
-use crate::error::TrainError;
+use crate::error::RunError;
 
 /// The complete state of a run at an update boundary.
 #[derive(Clone, Debug, Default, PartialEq)]
@@ -17,8 +16,8 @@ pub struct Checkpoint {
     meta: BTreeMap<String, String>,
 }
 
-fn missing(name: &str) -> TrainError {
-    TrainError::Config(format!("checkpoint has no entry `{name}`"))
+fn missing(name: &str) -> RunError {
+    RunError::Checkpoint(format!("no entry `{name}`"))
 }
 
 impl Checkpoint {
@@ -43,7 +42,7 @@ impl Checkpoint {
     }
 
     /// An `f32` vector.
-    pub fn tensor(&self, name: &str) -> Result<&[f32], TrainError> {
+    pub fn tensor(&self, name: &str) -> Result<&[f32], RunError> {
         self.f32s
             .get(name)
             .map(Vec::as_slice)
@@ -51,7 +50,7 @@ impl Checkpoint {
     }
 
     /// An `f64` vector.
-    pub fn f64s(&self, name: &str) -> Result<&[f64], TrainError> {
+    pub fn f64s(&self, name: &str) -> Result<&[f64], RunError> {
         self.f64s
             .get(name)
             .map(Vec::as_slice)
@@ -59,16 +58,16 @@ impl Checkpoint {
     }
 
     /// An integer.
-    pub fn u64(&self, name: &str) -> Result<u64, TrainError> {
+    pub fn u64(&self, name: &str) -> Result<u64, RunError> {
         self.meta
             .get(name)
             .ok_or_else(|| missing(name))?
             .parse()
-            .map_err(|_| TrainError::Config(format!("checkpoint entry `{name}` is not an integer")))
+            .map_err(|_| RunError::Checkpoint(format!("entry `{name}` is not an integer")))
     }
 
     /// A string.
-    pub fn str(&self, name: &str) -> Result<&str, TrainError> {
+    pub fn str(&self, name: &str) -> Result<&str, RunError> {
         self.meta
             .get(name)
             .map(String::as_str)
@@ -77,7 +76,7 @@ impl Checkpoint {
 
     /// Writes the checkpoint to `path` atomically: a crash leaves either the old file
     /// or the new one, never a torn one.
-    pub fn save_atomic(&self, path: &Path) -> Result<(), TrainError> {
+    pub fn save_atomic(&self, path: &Path) -> Result<(), RunError> {
         let bytes_f32: Vec<(String, Vec<u8>)> = self
             .f32s
             .iter()
@@ -96,28 +95,20 @@ impl Checkpoint {
         {
             let n = bytes.len() * 8 / dtype.bitsize();
             let view = TensorView::new(dtype, vec![n], bytes)
-                .map_err(|e| TrainError::io(path, format!("{name}: {e}")))?;
+                .map_err(|e| RunError::io(path, format!("{name}: {e}")))?;
             views.push((name.clone(), view));
         }
         let meta: HashMap<String, String> = self.meta.clone().into_iter().collect();
-        let data = safetensors::tensor::serialize(views, Some(meta))
-            .map_err(|e| TrainError::io(path, e))?;
-        let temp = path.with_extension("safetensors.tmp");
-        {
-            let mut file = std::fs::File::create(&temp).map_err(|e| TrainError::io(&temp, e))?;
-            file.write_all(&data)
-                .map_err(|e| TrainError::io(&temp, e))?;
-            file.sync_all().map_err(|e| TrainError::io(&temp, e))?;
-        }
-        std::fs::rename(&temp, path).map_err(|e| TrainError::io(path, e))
+        let data =
+            safetensors::tensor::serialize(views, Some(meta)).map_err(|e| RunError::io(path, e))?;
+        crate::atomic::write_atomic(path, &data)
     }
 
     /// Reads a checkpoint written by [`Checkpoint::save_atomic`].
-    pub fn load(path: &Path) -> Result<Self, TrainError> {
-        let data = std::fs::read(path).map_err(|e| TrainError::io(path, e))?;
-        let tensors = SafeTensors::deserialize(&data).map_err(|e| TrainError::io(path, e))?;
-        let (_, metadata) =
-            SafeTensors::read_metadata(&data).map_err(|e| TrainError::io(path, e))?;
+    pub fn load(path: &Path) -> Result<Self, RunError> {
+        let data = std::fs::read(path).map_err(|e| RunError::io(path, e))?;
+        let tensors = SafeTensors::deserialize(&data).map_err(|e| RunError::io(path, e))?;
+        let (_, metadata) = SafeTensors::read_metadata(&data).map_err(|e| RunError::io(path, e))?;
         let mut ckpt = Checkpoint {
             meta: metadata
                 .metadata()
@@ -146,7 +137,7 @@ impl Checkpoint {
                     ckpt.f64s.insert(name, v);
                 }
                 other => {
-                    return Err(TrainError::io(
+                    return Err(RunError::io(
                         path,
                         format!("tensor `{name}` has dtype {other:?}, not F32/F64"),
                     ));
