@@ -6,12 +6,13 @@
 
 use probrl_nn::DenseMlp;
 
+use crate::agent::{Agent, UpdateContext, UpdateReport};
 use crate::collect::{Batch, normalise};
 use crate::config::Config;
 use crate::episode::{EnvMaker, Episode, Stream, discrete_actions, rng_for};
 use crate::error::TrainError;
 use crate::networks::{Learner, policy_gradient_loss};
-use crate::trainer::{Agent, UpdateContext, UpdateReport};
+use crate::registry::{AlgorithmEntry, Kind};
 use probrl_run::Checkpoint;
 
 /// The A2C agent.
@@ -37,6 +38,21 @@ impl A2c {
         })
     }
 }
+
+/// The registry's entry for `probrl train a2c` (categorical policy for Discrete
+/// actions, diagonal Gaussian for Box actions).
+pub const ENTRY: AlgorithmEntry = AlgorithmEntry {
+    name: "a2c",
+    about: "advantage actor-critic, the dissertation's baseline (Discrete or Box actions)",
+    kind: Kind::Episodic(|envs, config, seed| {
+        Ok(match envs()?.action_space() {
+            probrl_envs::Space::Box { .. } => {
+                Box::new(crate::a2c_gaussian::A2cGaussian::new(envs, config, seed)?)
+            }
+            _ => Box::new(A2c::new(envs, config, seed)?),
+        })
+    }),
+};
 
 /// GAE(γ, λ) advantages and the value targets A_t + V(s_t) of one batch, from the
 /// critic's values (`values[t]`) and bootstrap values for truncated episodes.

@@ -12,12 +12,12 @@ use probrl_estimators::Rng;
 use probrl_nn::{DenseMlp, FlatOptimizer, FlatOptimizerKind};
 
 use crate::a2c::{critic_step, normalised_gae};
+use crate::agent::{Agent, UpdateContext, UpdateReport};
 use crate::collect::collect_episodes;
 use crate::config::Config;
 use crate::episode::{EnvMaker, Episode, Stream, rng_for};
 use crate::error::TrainError;
 use crate::networks::{Actor, Learner};
-use crate::trainer::{Agent, UpdateContext, UpdateReport};
 use probrl_run::Checkpoint;
 
 /// The Gaussian-policy A2C agent.

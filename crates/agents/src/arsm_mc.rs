@@ -17,13 +17,14 @@ use rayon::prelude::*;
 use probrl_estimators::{ArsSample, ArsmSample};
 use probrl_nn::DenseMlp;
 
+use crate::agent::{Agent, UpdateContext, UpdateReport};
 use crate::config::Config;
 use crate::episode::{
     EnvMaker, Stream, discrete_actions, env_seed, rng_for, rollout_return, run_episode,
 };
 use crate::error::TrainError;
 use crate::networks::{Learner, entropy_and_gradient, softmax};
-use crate::trainer::{Agent, UpdateContext, UpdateReport};
+use crate::registry::{AlgorithmEntry, Kind};
 use probrl_run::Checkpoint;
 
 /// Which swap estimator turns the rollouts into a gradient.
@@ -100,6 +101,24 @@ impl ArsmMc {
         })
     }
 }
+
+/// The registry's entry for `probrl train arsm-mc`.
+pub const ENTRY_ARSM: AlgorithmEntry = AlgorithmEntry {
+    name: "arsm-mc",
+    about: "ARSM policy gradient with Monte-Carlo pseudo-action rollouts (Algorithm 4; Discrete actions)",
+    kind: Kind::Episodic(|envs, config, seed| {
+        Ok(Box::new(ArsmMc::new(Variant::Arsm, envs, config, seed)?))
+    }),
+};
+
+/// The registry's entry for `probrl train ars-mc`.
+pub const ENTRY_ARS: AlgorithmEntry = AlgorithmEntry {
+    name: "ars-mc",
+    about: "ARS-MC: one random reference category per step (eq. 2.11; Discrete actions)",
+    kind: Kind::Episodic(|envs, config, seed| {
+        Ok(Box::new(ArsmMc::new(Variant::Ars, envs, config, seed)?))
+    }),
+};
 
 /// Scalars ARSM-MC reports per update, in CSV order.
 const SCALARS: &[&str] = &[

@@ -1,8 +1,8 @@
 //! A batch of whole episodes for the actor-critic and score-function agents.
 
+use crate::agent::UpdateContext;
 use crate::episode::{Episode, Stream, env_seed, rng_for, run_episode};
 use crate::error::TrainError;
-use crate::trainer::UpdateContext;
 use probrl_envs::Env;
 use probrl_estimators::Rng;
 use probrl_nn::DenseMlp;

@@ -1,87 +1,105 @@
 //! Hyperparameters: one TOML table per run, `--set key=value` overrides, unknown keys
 //! rejected with suggestions.
 
-use serde::{Deserialize, Serialize};
-
+use crate::algo_config::{self, AlgoConfig};
 use crate::error::TrainError;
 
+crate::algo_config! {
 /// Every hyperparameter of a training run. Algorithms ignore the fields that do not
 /// apply to them (each field's doc says which use it), and [`Config::check`] rejects
 /// settings that make no sense for the chosen algorithm.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
 pub struct Config {
     /// Discount factor γ.
-    pub gamma: f64,
+    pub gamma: f64 = 0.99,
     /// Hidden layer widths of the policy (and critic) networks.
-    pub hidden: Vec<usize>,
+    pub hidden: Vec<usize> = vec![10, 10],
     /// Hidden activation: `relu` or `tanh`.
-    pub activation: String,
+    pub activation: String = "relu".into(),
     /// Network initialisation: `pytorch` (uniform ±1/√fan_in) or `authors` (weights
     /// N(0, 0.3²), biases 0.1, as the ARSM authors' TensorFlow code).
-    pub init: String,
+    pub init: String = "pytorch".into(),
     /// Optimiser: `adam` or `rmsprop`.
-    pub optimizer: String,
+    pub optimizer: String = "adam".into(),
     /// Policy learning rate.
-    pub learning_rate: f64,
+    pub learning_rate: f64 = 0.01,
     /// Critic learning rate (A2C, REINFORCE with baseline).
-    pub critic_learning_rate: f64,
+    pub critic_learning_rate: f64 = 0.01,
     /// Entropy bonus coefficient α (all algorithms; 0 disables).
-    pub entropy_coef: f64,
+    pub entropy_coef: f64 = 0.0,
     /// Value-loss weight c in L = L_policy + c·L_value (A2C).
-    pub value_coef: f64,
+    pub value_coef: f64 = 0.5,
     /// GAE λ (A2C).
-    pub gae_lambda: f64,
+    pub gae_lambda: f64 = 0.95,
     /// Gradient updates per batch, v_iter of App. B.2.2 (A2C).
-    pub update_iterations: usize,
+    pub update_iterations: usize = 1,
     /// Minimum environment steps per batch; whole episodes are collected until it is
     /// reached (A2C, REINFORCE; 0 = one episode per update).
-    pub batch_steps: usize,
+    pub batch_steps: usize = 0,
     /// Global gradient-norm clipping (0 = none).
-    pub max_grad_norm: f64,
+    pub max_grad_norm: f64 = 0.0,
     /// Maximum number of state–pseudo-action rollouts per update, S_max (ARSM-MC).
-    pub max_rollouts: usize,
+    pub max_rollouts: usize = 16,
     /// Re-draw the policy network when an update's gradient is exactly zero during the
     /// first this many episodes (ARSM-MC; the authors' code uses 25: with a bad
     /// initialisation no pseudo action changes the return and nothing is learned).
-    pub reinit_zero_gradient_episodes: u64,
+    pub reinit_zero_gradient_episodes: u64 = 0,
     /// Learned state-value baseline (REINFORCE).
-    pub baseline: bool,
+    pub baseline: bool = true,
     /// Standardise the returns-to-go of each episode before use (RELAX, App. B.2.2's
     /// "normalised advantage"; off makes the estimator exactly unbiased).
-    pub normalise_advantage: bool,
+    pub normalise_advantage: bool = true,
     /// Training episodes (the run's length unless the command line says otherwise).
-    pub episodes: u64,
+    pub episodes: u64 = 1000,
     /// Write a checkpoint every this many updates (and at the end).
-    pub checkpoint_every: u64,
+    pub checkpoint_every: u64 = 100,
     /// Stop as soon as the environment's solved criterion is met.
-    pub stop_when_solved: bool,
+    pub stop_when_solved: bool = false,
 }
 
-impl Default for Config {
-    fn default() -> Self {
-        Self {
-            gamma: 0.99,
-            hidden: vec![10, 10],
-            activation: "relu".into(),
-            init: "pytorch".into(),
-            optimizer: "adam".into(),
-            learning_rate: 0.01,
-            critic_learning_rate: 0.01,
-            entropy_coef: 0.0,
-            value_coef: 0.5,
-            gae_lambda: 0.95,
-            update_iterations: 1,
-            batch_steps: 0,
-            max_grad_norm: 0.0,
-            max_rollouts: 16,
-            reinit_zero_gradient_episodes: 0,
-            baseline: true,
-            normalise_advantage: true,
-            episodes: 1000,
-            checkpoint_every: 100,
-            stop_when_solved: false,
+    check(self) {
+        let bad = |what: String| Err(TrainError::Config(what));
+        if !(self.gamma > 0.0 && self.gamma <= 1.0) {
+            return bad(format!("gamma = {} is not in (0, 1]", self.gamma));
         }
+        if self.hidden.is_empty() || self.hidden.contains(&0) {
+            return bad(format!(
+                "hidden = {:?}: need at least one layer, all widths positive",
+                self.hidden
+            ));
+        }
+        self.activation
+            .parse::<probrl_nn::DenseActivation>()
+            .map_err(TrainError::Config)?;
+        if !matches!(self.init.as_str(), "pytorch" | "authors") {
+            return bad(format!("init = `{}`; known: pytorch, authors", self.init));
+        }
+        probrl_nn::FlatOptimizerKind::from_name(&self.optimizer).map_err(TrainError::Config)?;
+        for (name, lr) in [
+            ("learning_rate", self.learning_rate),
+            ("critic_learning_rate", self.critic_learning_rate),
+        ] {
+            if !(lr.is_finite() && lr > 0.0) {
+                return bad(format!("{name} = {lr} must be positive"));
+            }
+        }
+        for (name, v) in [
+            ("entropy_coef", self.entropy_coef),
+            ("value_coef", self.value_coef),
+            ("max_grad_norm", self.max_grad_norm),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return bad(format!("{name} = {v} must be ≥ 0"));
+            }
+        }
+        if !(0.0..=1.0).contains(&self.gae_lambda) {
+            return bad(format!("gae_lambda = {} is not in [0, 1]", self.gae_lambda));
+        }
+        if self.update_iterations == 0 || self.max_rollouts == 0 || self.checkpoint_every == 0 {
+            return bad(
+                "update_iterations, max_rollouts and checkpoint_every must be at least 1".into(),
+            );
+        }
+        Ok(())
     }
 }
 
@@ -147,117 +165,22 @@ impl Config {
     /// Parses a TOML document over the defaults and applies `key=value` overrides
     /// (values in TOML syntax; bare words are strings).
     pub fn from_toml(text: &str, overrides: &[String]) -> Result<Self, TrainError> {
-        let mut table: toml::Table = text
-            .parse()
-            .map_err(|e: toml::de::Error| TrainError::Config(e.to_string()))?;
-        Self::merge(&mut table, overrides)?;
-        Self::from_table(table)
+        algo_config::parse(text, overrides)
     }
 
     /// This config with `key=value` overrides applied.
     pub fn with_overrides(&self, overrides: &[String]) -> Result<Self, TrainError> {
-        let mut table = self.to_table();
-        Self::merge(&mut table, overrides)?;
-        Self::from_table(table)
-    }
-
-    fn merge(table: &mut toml::Table, overrides: &[String]) -> Result<(), TrainError> {
-        for item in overrides {
-            let (key, value) = item
-                .split_once('=')
-                .ok_or_else(|| TrainError::Config(format!("`--set {item}`: expected key=value")))?;
-            let key = key.trim();
-            let value = value.trim();
-            let parsed = format!("v = {value}")
-                .parse::<toml::Table>()
-                .ok()
-                .and_then(|mut t| t.remove("v"))
-                .unwrap_or_else(|| toml::Value::String(value.to_string()));
-            table.insert(key.to_string(), parsed);
-        }
-        Ok(())
-    }
-
-    fn to_table(&self) -> toml::Table {
-        toml::Table::try_from(self).expect("a config serialises to a table")
-    }
-
-    fn from_table(table: toml::Table) -> Result<Self, TrainError> {
-        let known = Self::default().to_table();
-        for key in table.keys() {
-            if !known.contains_key(key) {
-                let hint =
-                    match probrl_run::names::closest(key, known.keys().map(String::as_str), 0.8) {
-                        Some(k) => format!("; did you mean `{k}`?"),
-                        None => format!(
-                            "; known keys: {}",
-                            known.keys().cloned().collect::<Vec<_>>().join(", ")
-                        ),
-                    };
-                return Err(TrainError::Config(format!(
-                    "unknown config key `{key}`{hint}"
-                )));
-            }
-        }
-        let mut merged = known;
-        merged.extend(table);
-        let config: Self = toml::Value::Table(merged)
-            .try_into()
-            .map_err(|e: toml::de::Error| TrainError::Config(e.to_string()))?;
-        config.check()?;
-        Ok(config)
+        algo_config::with_overrides(self, overrides)
     }
 
     /// Rejects values outside their domain.
     pub fn check(&self) -> Result<(), TrainError> {
-        let bad = |what: String| Err(TrainError::Config(what));
-        if !(self.gamma > 0.0 && self.gamma <= 1.0) {
-            return bad(format!("gamma = {} is not in (0, 1]", self.gamma));
-        }
-        if self.hidden.is_empty() || self.hidden.contains(&0) {
-            return bad(format!(
-                "hidden = {:?}: need at least one layer, all widths positive",
-                self.hidden
-            ));
-        }
-        self.activation
-            .parse::<probrl_nn::DenseActivation>()
-            .map_err(TrainError::Config)?;
-        if !matches!(self.init.as_str(), "pytorch" | "authors") {
-            return bad(format!("init = `{}`; known: pytorch, authors", self.init));
-        }
-        probrl_nn::FlatOptimizerKind::from_name(&self.optimizer).map_err(TrainError::Config)?;
-        for (name, lr) in [
-            ("learning_rate", self.learning_rate),
-            ("critic_learning_rate", self.critic_learning_rate),
-        ] {
-            if !(lr.is_finite() && lr > 0.0) {
-                return bad(format!("{name} = {lr} must be positive"));
-            }
-        }
-        for (name, v) in [
-            ("entropy_coef", self.entropy_coef),
-            ("value_coef", self.value_coef),
-            ("max_grad_norm", self.max_grad_norm),
-        ] {
-            if !(v.is_finite() && v >= 0.0) {
-                return bad(format!("{name} = {v} must be ≥ 0"));
-            }
-        }
-        if !(0.0..=1.0).contains(&self.gae_lambda) {
-            return bad(format!("gae_lambda = {} is not in [0, 1]", self.gae_lambda));
-        }
-        if self.update_iterations == 0 || self.max_rollouts == 0 || self.checkpoint_every == 0 {
-            return bad(
-                "update_iterations, max_rollouts and checkpoint_every must be at least 1".into(),
-            );
-        }
-        Ok(())
+        AlgoConfig::check(self)
     }
 
     /// The resolved config as TOML (what the run directory keeps).
     pub fn to_toml(&self) -> String {
-        toml::to_string(self).expect("a config serialises")
+        algo_config::to_toml(self)
     }
 }
 

@@ -11,18 +11,29 @@
 
 pub mod a2c;
 pub mod a2c_gaussian;
+pub mod agent;
+pub mod algo_config;
 pub mod arsm_mc;
 pub mod collect;
 pub mod config;
+pub mod distributions;
+pub mod env_slots;
 pub mod episode;
 pub mod error;
 pub mod metrics;
 pub mod networks;
+pub mod offpolicy;
+pub mod registry;
 pub mod reinforce;
 pub mod relax_pg;
+pub mod replay;
+pub mod sac;
+pub mod td3;
 pub mod trainer;
 
+pub use agent::Agent;
 pub use config::Config;
 pub use error::TrainError;
 pub use probrl_run::progress::Progress;
-pub use trainer::{ALGORITHMS, Agent, Summary, TrainOptions, make_agent, train};
+pub use registry::{ALGORITHMS, RunRequest, Summary};
+pub use trainer::{TrainOptions, train};

@@ -28,23 +28,58 @@ impl Learner {
         config: &Config,
         rng: &mut Rng,
     ) -> Result<Self, TrainError> {
-        let activation: DenseActivation = config.activation.parse().map_err(TrainError::Config)?;
-        let mut sizes = vec![inputs];
-        sizes.extend(&config.hidden);
-        sizes.push(outputs);
-        let net = match config.init.as_str() {
-            "authors" => DenseMlp::new_normal(&sizes, activation, 0.3, 0.1, rng),
-            _ => DenseMlp::new(&sizes, activation, rng),
+        let spec = NetSpec {
+            hidden: config.hidden.clone(),
+            activation: config.activation.parse().map_err(TrainError::Config)?,
+            authors_init: config.init == "authors",
+            optimizer: FlatOptimizerKind::from_name(&config.optimizer)
+                .map_err(TrainError::Config)?,
+            max_grad_norm: config.max_grad_norm,
         };
-        let kind = FlatOptimizerKind::from_name(&config.optimizer).map_err(TrainError::Config)?;
-        let clip = (config.max_grad_norm > 0.0).then_some(config.max_grad_norm as f32);
-        let optimizer = FlatOptimizer::new(kind, learning_rate as f32, clip, net.params().len());
-        Ok(Self {
+        Ok(Self::build(inputs, outputs, learning_rate, &spec, rng))
+    }
+
+    /// A `inputs → spec.hidden → outputs` network and its optimiser.
+    pub fn build(
+        inputs: usize,
+        outputs: usize,
+        learning_rate: f64,
+        spec: &NetSpec,
+        rng: &mut Rng,
+    ) -> Self {
+        let mut sizes = vec![inputs];
+        sizes.extend(&spec.hidden);
+        sizes.push(outputs);
+        let net = if spec.authors_init {
+            DenseMlp::new_normal(&sizes, spec.activation, 0.3, 0.1, rng)
+        } else {
+            DenseMlp::new(&sizes, spec.activation, rng)
+        };
+        let clip = (spec.max_grad_norm > 0.0).then_some(spec.max_grad_norm as f32);
+        let optimizer = FlatOptimizer::new(
+            spec.optimizer,
+            learning_rate as f32,
+            clip,
+            net.params().len(),
+        );
+        Self {
             net,
             optimizer,
             cache: DenseCache::default(),
             inputs: Vec::new(),
-        })
+        }
+    }
+
+    /// Forward pass over `batch` inputs in `f32` (`batch × inputs`); keeps the
+    /// activations for [`Learner::gradient`] and [`Learner::input_gradient`].
+    pub fn forward_f32(&mut self, x: &[f32], batch: usize) -> &[f32] {
+        self.net.forward(x, batch, &mut self.cache);
+        self.cache.output()
+    }
+
+    /// ∂(Σ d_output·y)/∂x of the last forward pass (`batch × inputs`).
+    pub fn input_gradient(&self, d_output: &[f32]) -> Vec<f32> {
+        self.net.input_gradient(&self.cache, d_output)
     }
 
     /// Forward pass over `batch` inputs given in `f64` (`batch × inputs`); returns the
@@ -105,6 +140,117 @@ impl Learner {
             .map_err(bad)?;
         Ok(())
     }
+}
+
+/// How [`Learner::build`] makes a network and its optimiser.
+#[derive(Clone, Debug, PartialEq)]
+pub struct NetSpec {
+    /// Hidden layer widths.
+    pub hidden: Vec<usize>,
+    /// Hidden activation.
+    pub activation: DenseActivation,
+    /// Weights N(0, 0.3²) and biases 0.1 (the ARSM authors' code) instead of
+    /// PyTorch's uniform ±1/√fan_in.
+    pub authors_init: bool,
+    /// Adam or RMSProp.
+    pub optimizer: FlatOptimizerKind,
+    /// Global gradient-norm clipping (0 = none).
+    pub max_grad_norm: f64,
+}
+
+impl NetSpec {
+    /// ReLU layers of `hidden` widths, PyTorch's initialisation, Adam, no clipping —
+    /// the networks of SAC, TD3 and IDAC (Table C.1: 2×256).
+    pub fn relu_adam(hidden: &[usize]) -> Self {
+        Self {
+            hidden: hidden.to_vec(),
+            activation: DenseActivation::Relu,
+            authors_init: false,
+            optimizer: FlatOptimizerKind::ADAM,
+            max_grad_norm: 0.0,
+        }
+    }
+}
+
+/// Soft target update θ′ ← (1 − τ)·θ′ + τ·θ, computed as PyTorch's
+/// `target.mul_(1 − τ).add_(θ, alpha=τ)` (Stable-Baselines3's `polyak_update`).
+pub fn polyak_update(target: &mut [f32], online: &[f32], tau: f32) {
+    assert_eq!(
+        target.len(),
+        online.len(),
+        "target and online networks differ"
+    );
+    let keep = 1.0 - tau;
+    for (t, &p) in target.iter_mut().zip(online) {
+        *t = *t * keep + tau * p;
+    }
+}
+
+/// `[rows of a | rows of b]`, `batch × (da + db)`: the critic input s ⊕ a.
+pub fn concat_rows(a: &[f32], da: usize, b: &[f32], db: usize, out: &mut Vec<f32>) {
+    out.clear();
+    for (ra, rb) in a.chunks_exact(da).zip(b.chunks_exact(db)) {
+        out.extend_from_slice(ra);
+        out.extend_from_slice(rb);
+    }
+}
+
+/// min(Q_1(x), Q_2(x)) per row: the clipped double-Q of TD3 and SAC.
+pub fn twin_min(q1: &DenseMlp, q2: &DenseMlp, x: &[f32], batch: usize) -> Vec<f32> {
+    let mut cache = DenseCache::default();
+    q1.forward(x, batch, &mut cache);
+    let first = cache.output().to_vec();
+    q2.forward(x, batch, &mut cache);
+    first
+        .iter()
+        .zip(cache.output())
+        .map(|(p, q)| p.min(*q))
+        .collect()
+}
+
+/// The gradients of a twin-critic regression step and what it measured.
+#[derive(Clone, Debug)]
+pub struct TwinCriticStep {
+    /// ∂J/∂θ_k of each critic.
+    pub gradients: [Vec<f32>; 2],
+    /// mean (Q_k(x) − y)² of each critic.
+    pub mse: [f64; 2],
+    /// mean Q_1(x).
+    pub q1_mean: f64,
+}
+
+/// The gradients of J = weight · Σ_k mean_r (Q_k(x_r) − y_r)² for two critics on the
+/// same inputs `x` (`batch × inputs`): ∂J/∂Q_k(x_r) = 2·weight·(Q_k − y_r)/B.
+/// SAC weighs ½ (Stable-Baselines3's `0.5 · Σ mse`), TD3 1.
+pub fn twin_critic_gradients(
+    critics: &mut [Learner; 2],
+    x: &[f32],
+    y: &[f32],
+    weight: f32,
+) -> Result<TwinCriticStep, TrainError> {
+    let b = y.len();
+    let mut gradients: [Vec<f32>; 2] = [Vec::new(), Vec::new()];
+    let (mut mse, mut q1_mean) = ([0.0; 2], 0.0);
+    for k in 0..2 {
+        let q = critics[k].forward_f32(x, b);
+        if k == 0 {
+            q1_mean = q.iter().map(|&v| f64::from(v)).sum::<f64>() / b as f64;
+        }
+        mse[k] = q
+            .iter()
+            .zip(y)
+            .map(|(q, y)| f64::from(q - y).powi(2))
+            .sum::<f64>()
+            / b as f64;
+        let scale = 2.0 * weight / b as f32;
+        let d_q: Vec<f32> = q.iter().zip(y).map(|(q, y)| scale * (q - y)).collect();
+        gradients[k] = critics[k].gradient(&d_q)?;
+    }
+    Ok(TwinCriticStep {
+        gradients,
+        mse,
+        q1_mean,
+    })
 }
 
 /// Per-thread buffers for evaluating a policy one observation at a time.

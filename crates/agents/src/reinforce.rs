@@ -4,13 +4,21 @@
 use probrl_nn::DenseMlp;
 
 use crate::a2c::critic_step;
+use crate::agent::{Agent, UpdateContext, UpdateReport};
 use crate::collect::Batch;
 use crate::config::Config;
 use crate::episode::{EnvMaker, Stream, discrete_actions, rng_for};
 use crate::error::TrainError;
 use crate::networks::{Learner, policy_gradient_loss};
-use crate::trainer::{Agent, UpdateContext, UpdateReport};
+use crate::registry::{AlgorithmEntry, Kind};
 use probrl_run::Checkpoint;
+
+/// The registry's entry for `probrl train reinforce`.
+pub const ENTRY: AlgorithmEntry = AlgorithmEntry {
+    name: "reinforce",
+    about: "REINFORCE with an optional learned baseline (Discrete actions)",
+    kind: Kind::Episodic(|envs, config, seed| Ok(Box::new(Reinforce::new(envs, config, seed)?))),
+};
 
 /// The REINFORCE agent.
 pub struct Reinforce {

@@ -16,6 +16,7 @@
 
 use probrl_nn::{DenseCache, DenseMlp};
 
+use crate::agent::{Agent, UpdateContext, UpdateReport};
 use crate::collect::normalise;
 use crate::config::Config;
 use crate::episode::{
@@ -23,8 +24,15 @@ use crate::episode::{
 };
 use crate::error::TrainError;
 use crate::networks::{Learner, entropy_and_gradient, softmax};
-use crate::trainer::{Agent, UpdateContext, UpdateReport};
+use crate::registry::{AlgorithmEntry, Kind};
 use probrl_run::Checkpoint;
+
+/// The registry's entry for `probrl train relax`.
+pub const ENTRY: AlgorithmEntry = AlgorithmEntry {
+    name: "relax",
+    about: "RELAX policy gradient with a learned control variate (Discrete actions)",
+    kind: Kind::Episodic(|envs, config, seed| Ok(Box::new(RelaxPg::new(envs, config, seed)?))),
+};
 
 /// The RELAX agent: a policy and a control variate c_ψ(s, z).
 pub struct RelaxPg {

@@ -5,106 +5,22 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use probrl_envs::registry::spec;
-use probrl_nn::DenseMlp;
 
-use crate::a2c::A2c;
-use crate::a2c_gaussian::A2cGaussian;
-use crate::arsm_mc::{ArsmMc, Variant};
+use crate::agent::Agent;
+use crate::agent::UpdateContext;
 use crate::config::Config;
-use crate::episode::{EnvMaker, Stream, env_seed, evaluate, registry_maker, rng_for};
+use crate::episode::{Stream, env_seed, registry_maker, rng_for};
 use crate::error::TrainError;
 use crate::metrics::Trackers;
-use crate::reinforce::Reinforce;
-use crate::relax_pg::RelaxPg;
-use probrl_estimators::Rng;
+use crate::registry::{self, Kind, Summary};
 use probrl_run::Checkpoint;
-use probrl_run::names;
 use probrl_run::progress::{Progress, Reporter};
 use probrl_run::run_dir::{self, RunDir};
-
-/// What an agent needs to know for one update.
-pub struct UpdateContext<'a> {
-    /// Makes copies of the environment.
-    pub envs: &'a EnvMaker,
-    /// The run's seed.
-    pub seed: u64,
-    /// Index of this update (0-based).
-    pub update: u64,
-    /// Training episodes run before this update (the index of its first episode).
-    pub episodes_so_far: u64,
-}
-
-/// What one update did.
-pub struct UpdateReport {
-    /// Training episodes it ran.
-    pub episodes: u64,
-    /// Environment steps it took (true trajectories and rollouts).
-    pub env_steps: u64,
-    /// Mean undiscounted return of its training episodes.
-    pub train_return: f64,
-    /// The policy-gradient estimate it applied (∂loss/∂θ), for the variance tracker.
-    pub policy_gradient: Vec<f32>,
-    /// Mean policy entropy over its training states.
-    pub entropy: f64,
-    /// The agent's own scalars, in the order of [`Agent::scalar_names`].
-    pub scalars: Vec<f64>,
-}
-
-/// A learning algorithm, driven by [`train`].
-pub trait Agent: Send {
-    /// Runs fresh episodes and updates the networks once.
-    fn update(&mut self, ctx: &UpdateContext<'_>) -> Result<UpdateReport, TrainError>;
-    /// The current policy network (for evaluation).
-    fn policy(&self) -> &DenseMlp;
-    /// The undiscounted return of one evaluation episode of the current policy on a
-    /// fresh environment reset with `reset_seed` (categorical by default).
-    fn evaluate(&self, envs: &EnvMaker, reset_seed: u64, rng: &mut Rng) -> Result<f64, TrainError> {
-        evaluate(envs, self.policy(), reset_seed, rng)
-    }
-    /// Names of the agent's scalars (metrics columns and TensorBoard tags).
-    fn scalar_names(&self) -> &'static [&'static str];
-    /// Adds the agent's networks and optimiser states to a checkpoint.
-    fn save(&self, ckpt: &mut Checkpoint);
-    /// Restores them.
-    fn load(&mut self, ckpt: &Checkpoint) -> Result<(), TrainError>;
-}
-
-/// The implemented algorithms.
-pub const ALGORITHMS: &[&str] = &["arsm-mc", "ars-mc", "a2c", "reinforce", "relax"];
-
-/// The agent `algo` for `env_id`, initialised from `seed`.
-pub fn make_agent(
-    algo: &str,
-    envs: &EnvMaker,
-    config: &Config,
-    seed: u64,
-) -> Result<Box<dyn Agent>, TrainError> {
-    Ok(match algo {
-        "arsm-mc" => Box::new(ArsmMc::new(Variant::Arsm, envs, config, seed)?),
-        "ars-mc" => Box::new(ArsmMc::new(Variant::Ars, envs, config, seed)?),
-        "a2c" => match envs()?.action_space() {
-            probrl_envs::Space::Box { .. } => Box::new(A2cGaussian::new(envs, config, seed)?),
-            _ => Box::new(A2c::new(envs, config, seed)?),
-        },
-        "reinforce" => Box::new(Reinforce::new(envs, config, seed)?),
-        "relax" => Box::new(RelaxPg::new(envs, config, seed)?),
-        other => return Err(unknown_algorithm(other)),
-    })
-}
-
-/// The error for an unknown algorithm name, with the closest known names.
-pub fn unknown_algorithm(name: &str) -> TrainError {
-    TrainError::UnknownAlgorithm {
-        name: name.to_string(),
-        hint: names::did_you_mean(name, ALGORITHMS.iter().copied(), 0.75),
-        known: ALGORITHMS.join(", "),
-    }
-}
 
 /// Everything [`train`] needs.
 #[derive(Clone, Debug)]
 pub struct TrainOptions {
-    /// Algorithm name (see [`ALGORITHMS`]).
+    /// Algorithm name (an episodic entry of [`registry::ALGORITHMS`]).
     pub algo: String,
     /// Environment ID.
     pub env_id: String,
@@ -126,44 +42,16 @@ pub struct TrainOptions {
     pub progress: Progress,
 }
 
-/// The outcome of a run (also the last line `probrl train` prints, as JSON).
-#[derive(Clone, Debug, serde::Serialize)]
-pub struct Summary {
-    /// Algorithm.
-    pub algo: String,
-    /// Environment ID.
-    pub env: String,
-    /// Seed.
-    pub seed: u64,
-    /// Training episodes.
-    pub episodes: u64,
-    /// Updates.
-    pub updates: u64,
-    /// Environment steps (true trajectories and rollouts).
-    pub env_steps: u64,
-    /// Wall time over all sessions of the run.
-    pub wall_secs: f64,
-    /// Whether the environment's criterion was met (mean of the last 100 evaluation
-    /// returns ≥ Gymnasium's reward threshold).
-    pub solved: bool,
-    /// Wall time when it was first met.
-    pub solved_wall_secs: Option<f64>,
-    /// Updates when it was first met.
-    pub solved_updates: Option<u64>,
-    /// Mean of the last 100 evaluation returns.
-    pub final_mean_return_100: f64,
-    /// The run directory.
-    pub out: String,
-}
-
 /// Counters of a run, saved in every checkpoint.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq)]
 struct Progression {
     updates: u64,
     episodes: u64,
     env_steps: u64,
     wall_secs_before: f64,
     solved_at: Option<(u64, f64)>,
+    /// The last and the best evaluation return.
+    evals: [f64; 2],
 }
 
 fn metric_columns(agent: &dyn Agent) -> Vec<String> {
@@ -200,6 +88,7 @@ fn save_checkpoint(
     ckpt.put_u64("run.episodes", p.episodes);
     ckpt.put_u64("run.env_steps", p.env_steps);
     ckpt.put_f64s("run.wall_secs", &[wall_secs]);
+    ckpt.put_f64s("run.evals", &p.evals);
     if let Some((u, w)) = p.solved_at {
         ckpt.put_u64("run.solved_updates", u);
         ckpt.put_f64s("run.solved_wall_secs", &[w]);
@@ -217,10 +106,23 @@ pub fn train(opts: &TrainOptions) -> Result<Summary, TrainError> {
     let env_spec = spec(&opts.env_id)?;
     let threshold = env_spec.reward_threshold;
     let envs = registry_maker(&opts.env_id)?;
-    let mut agent = make_agent(&opts.algo, &envs, &opts.config, opts.seed)?;
+    let Kind::Episodic(make_agent) = registry::find(&opts.algo)?.kind else {
+        return Err(TrainError::Unsupported(format!(
+            "{} has its own loop; run it through its registry entry",
+            opts.algo
+        )));
+    };
+    let mut agent = make_agent(&envs, &opts.config, opts.seed)?;
     let columns = metric_columns(agent.as_ref());
     let mut trackers = Trackers::default();
-    let mut p = Progression::default();
+    let mut p = Progression {
+        updates: 0,
+        episodes: 0,
+        env_steps: 0,
+        wall_secs_before: 0.0,
+        solved_at: None,
+        evals: [f64::NAN, f64::NEG_INFINITY],
+    };
     let mut dir = if opts.resume {
         let saved_run = std::fs::read_to_string(opts.out.join(run_dir::RUN))
             .map_err(|e| TrainError::io(&opts.out.join(run_dir::RUN), e))?;
@@ -248,6 +150,8 @@ pub fn train(opts: &TrainOptions) -> Result<Summary, TrainError> {
             p.episodes = ckpt.u64("run.episodes")?;
             p.env_steps = ckpt.u64("run.env_steps")?;
             p.wall_secs_before = ckpt.f64s("run.wall_secs")?[0];
+            let evals = ckpt.f64s("run.evals")?;
+            p.evals = [evals[0], evals[1]];
             if let Ok(u) = ckpt.u64("run.solved_updates") {
                 p.solved_at = Some((u, ckpt.f64s("run.solved_wall_secs")?[0]));
             }
@@ -293,6 +197,7 @@ pub fn train(opts: &TrainOptions) -> Result<Summary, TrainError> {
             &mut eval_rng,
         )?;
         trackers.eval_returns.push(eval_return);
+        p.evals = [eval_return, p.evals[1].max(eval_return)];
         let mean_100 = trackers.eval_returns.mean();
         let (variance, log_variance) = trackers.variance.update(&report.policy_gradient);
         if p.solved_at.is_none()
@@ -317,7 +222,7 @@ pub fn train(opts: &TrainOptions) -> Result<Summary, TrainError> {
             / now.duration_since(last_steps.1).as_secs_f64().max(1e-9);
         last_steps = (p.env_steps, now);
         dir.log(p.updates, &values, &columns, wall(&p), sps)?;
-        if p.updates % opts.config.checkpoint_every == 0 {
+        if p.updates.is_multiple_of(opts.config.checkpoint_every) {
             save_checkpoint(&mut dir, agent.as_ref(), &trackers, &p, wall(&p))?;
         }
         reporter.update(p.episodes, || {
@@ -343,5 +248,8 @@ pub fn train(opts: &TrainOptions) -> Result<Summary, TrainError> {
         solved_updates: p.solved_at.map(|s| s.0),
         final_mean_return_100: trackers.eval_returns.mean(),
         out: opts.out.display().to_string(),
+        final_eval_return: p.evals[0],
+        best_eval_return: p.evals[1],
+        steps_per_second: p.env_steps as f64 / wall(&p).max(1e-9),
     })
 }

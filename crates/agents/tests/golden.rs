@@ -1,43 +1,68 @@
-//! Golden runs of every agent: a few seeded updates each, whose `metrics.csv` must
-//! equal the committed `tests/golden/<case>.csv` bit for bit (see `probrl_run::golden`
-//! for how to regenerate them deliberately).
+//! Golden runs of every algorithm in the registry: a few seeded updates each, whose
+//! `metrics.csv` must equal the committed `tests/golden/<case>.csv` bit for bit (see
+//! `probrl_run::golden` for how to regenerate them deliberately).
 //!
 //! One test function: the cases run one after another, each on rayon's global pool.
 
 use std::path::Path;
 
-use probrl_agents::{Config, Progress, TrainOptions, train};
+use probrl_agents::Progress;
+use probrl_agents::registry::{ALGORITHMS, RunRequest, run};
 use probrl_run::golden::Golden;
 
-/// (algorithm, environment, training episodes, config overrides).
-const CASES: &[(&str, &str, u64, &[&str])] = &[
-    ("arsm-mc", "CartPole-v1", 6, &[]),
-    ("ars-mc", "CartPole-v1", 6, &[]),
-    ("arsm-mc", "LunarLander-v3", 2, &["max_rollouts=64"]),
-    ("a2c", "CartPole-v1", 8, &[]),
-    // Acrobot's 500-step episodes take the 2×10 networks across the gemm threshold.
-    ("a2c", "Acrobot-v1", 3, &[]),
-    ("a2c", "Pendulum-v1", 3, &[]),
-    ("reinforce", "CartPole-v1", 8, &[]),
-    ("relax", "CartPole-v1", 8, &[]),
-    ("relax", "Acrobot-v1", 2, &[]),
+/// How long a golden run is.
+#[derive(Clone, Copy)]
+enum Budget {
+    Episodes(u64),
+    Steps(u64),
+}
+
+/// Off-policy runs: small networks and batches, training from step 100.
+const SMALL_OFF_POLICY: &[&str] = &[
+    "hidden=[32, 32]",
+    "learning_starts=100",
+    "batch_size=32",
+    "eval_every=200",
+    "eval_episodes=1",
 ];
 
-fn run(algo: &str, env: &str, episodes: u64, overrides: &[&str], out: &Path) -> String {
-    let overrides: Vec<String> = overrides.iter().map(|s| s.to_string()).collect();
-    let config = Config::built_in(algo, env)
-        .unwrap()
-        .with_overrides(&overrides)
-        .unwrap();
-    train(&TrainOptions {
+/// (algorithm, environment, budget, config overrides).
+const CASES: &[(&str, &str, Budget, &[&str])] = &[
+    ("arsm-mc", "CartPole-v1", Budget::Episodes(6), &[]),
+    ("ars-mc", "CartPole-v1", Budget::Episodes(6), &[]),
+    (
+        "arsm-mc",
+        "LunarLander-v3",
+        Budget::Episodes(2),
+        &["max_rollouts=64"],
+    ),
+    ("a2c", "CartPole-v1", Budget::Episodes(8), &[]),
+    // Acrobot's 500-step episodes take the 2×10 networks across the gemm threshold.
+    ("a2c", "Acrobot-v1", Budget::Episodes(3), &[]),
+    ("a2c", "Pendulum-v1", Budget::Episodes(3), &[]),
+    ("reinforce", "CartPole-v1", Budget::Episodes(8), &[]),
+    ("relax", "CartPole-v1", Budget::Episodes(8), &[]),
+    ("relax", "Acrobot-v1", Budget::Episodes(2), &[]),
+    ("sac", "Pendulum-v1", Budget::Steps(600), SMALL_OFF_POLICY),
+    ("td3", "Pendulum-v1", Budget::Steps(600), SMALL_OFF_POLICY),
+];
+
+fn run_case(algo: &str, env: &str, budget: Budget, overrides: &[&str], out: &Path) -> String {
+    let (episodes, total_steps) = match budget {
+        Budget::Episodes(n) => (Some(n), None),
+        Budget::Steps(n) => (None, Some(n)),
+    };
+    run(&RunRequest {
         algo: algo.into(),
         env_id: env.into(),
-        config,
+        config_text: None,
+        overrides: overrides.iter().map(|s| s.to_string()).collect(),
         seed: 7,
         out: out.to_path_buf(),
         max_wall_secs: None,
-        total_steps: None,
-        episodes: Some(episodes),
+        total_steps,
+        episodes,
+        stop_when_solved: false,
         resume: false,
         progress: Progress::Quiet,
     })
@@ -46,16 +71,25 @@ fn run(algo: &str, env: &str, episodes: u64, overrides: &[&str], out: &Path) -> 
 }
 
 #[test]
-fn golden_runs_of_every_agent() {
+fn golden_runs_of_every_algorithm() {
+    for entry in ALGORITHMS {
+        assert!(
+            CASES.iter().any(|c| c.0 == entry.name),
+            "{} has no golden run",
+            entry.name
+        );
+    }
     let golden = Golden::new(Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/golden"));
     let tmp = tempfile::tempdir().unwrap();
     let cases: Vec<(String, String)> = CASES
         .iter()
         .enumerate()
-        .map(|(i, &(algo, env, episodes, overrides))| {
-            let name = format!("{algo}-{env}.csv");
+        .map(|(i, &(algo, env, budget, overrides))| {
             let out = tmp.path().join(i.to_string());
-            (name, run(algo, env, episodes, overrides, &out))
+            (
+                format!("{algo}-{env}.csv"),
+                run_case(algo, env, budget, overrides, &out),
+            )
         })
         .collect();
     golden.assert_all(&cases);

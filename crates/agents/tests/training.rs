@@ -4,11 +4,11 @@
 
 use std::sync::Arc;
 
+use probrl_agents::agent::{Agent, UpdateContext};
 use probrl_agents::arsm_mc::{ArsmMc, Variant};
 use probrl_agents::episode::EnvMaker;
 use probrl_agents::networks::Actor;
 use probrl_agents::relax_pg::RelaxPg;
-use probrl_agents::trainer::{Agent, UpdateContext};
 use probrl_agents::{Config, Progress, TrainOptions, train};
 use probrl_envs::{Action, Env, EnvError, Info, Snapshot, Space, Transition};
 use probrl_estimators::true_gradient;
@@ -349,7 +349,12 @@ fn gaussian_a2c_moves_its_mean_to_the_best_action() {
         entropy_coef: 0.0,
         ..Config::default()
     };
-    let mut agent = probrl_agents::make_agent("a2c", &envs, &config, 3).unwrap();
+    let probrl_agents::registry::Kind::Episodic(make) =
+        probrl_agents::registry::find("a2c").unwrap().kind
+    else {
+        panic!("a2c is episodic")
+    };
+    let mut agent = make(&envs, &config, 3).unwrap();
     let mean = |agent: &dyn Agent| Actor::default().logits(agent.policy(), &[1.0]).unwrap()[0];
     let before = mean(agent.as_ref());
     for update in 0..400 {

@@ -6,7 +6,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::{Context, Result, bail};
-use clap::{Args, Parser, Subcommand};
+use clap::{Args, CommandFactory, FromArgMatches, Parser, Subcommand};
 use probrl_estimators::{EstimatorKind, EstimatorOptions};
 use probrl_experiments::{bench, grad, toy};
 use serde_json::json;
@@ -37,7 +37,7 @@ enum Command {
     /// Environments: list, replay, rollout, bench.
     #[command(subcommand)]
     Env(env_cmd::EnvCommand),
-    /// Train an agent (arsm-mc, ars-mc, a2c, reinforce) on an environment.
+    /// Train an agent on an environment (`probrl train --help` lists the algorithms).
     Train(train_cmd::TrainArgs),
     /// Learning and variance curves (Fig 2.3 style) from run directories.
     Plot(train_cmd::PlotArgs),
@@ -48,7 +48,7 @@ enum Command {
     /// Datasets: download and verify MNIST.
     #[command(subcommand)]
     Data(vae_cmd::DataCommand),
-    /// Run a dissertation result end to end: fig2.3.
+    /// Run a dissertation result end to end (`probrl reproduce --help` lists the targets).
     Reproduce(train_cmd::ReproduceArgs),
 }
 
@@ -342,7 +342,14 @@ fn bench_command(args: BenchArgs) -> Result<()> {
 }
 
 fn main() -> ExitCode {
-    let cli = Cli::parse();
+    // The lists in `train --help` and `reproduce --help` come from the registries.
+    let command = Cli::command()
+        .mut_subcommand("train", |c| c.after_help(train_cmd::algorithms_help()))
+        .mut_subcommand("reproduce", |c| c.after_help(train_cmd::targets_help()));
+    let cli = match Cli::from_arg_matches(&command.get_matches()) {
+        Ok(cli) => cli,
+        Err(e) => e.exit(),
+    };
     let result = match cli.command {
         Command::Grad(args) => grad_command(args),
         Command::Toy(args) => toy_command(args),

@@ -4,17 +4,21 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result};
 use clap::Args;
-use probrl_agents::trainer::unknown_algorithm;
-use probrl_agents::{ALGORITHMS, Config, Progress, TrainOptions, train};
+use probrl_agents::registry::{self, RunRequest};
+use probrl_agents::{ALGORITHMS, Progress};
 
 /// Arguments of `probrl train`.
 #[derive(Args)]
 pub struct TrainArgs {
-    /// Algorithm: arsm-mc, ars-mc, a2c, reinforce, relax.
+    /// Algorithm (listed below).
     algo: String,
     /// Environment ID (`probrl env list`).
+    #[arg(long, required_unless_present = "show_config")]
+    env: Option<String>,
+    /// Print every config key of the algorithm with its default and documentation,
+    /// then exit.
     #[arg(long)]
-    env: String,
+    show_config: bool,
     /// TOML file with hyperparameters (default: the built-in file for this
     /// algorithm and environment, `configs/<algo>/<env>.toml`).
     #[arg(long)]
@@ -48,40 +52,51 @@ pub struct TrainArgs {
     quiet: bool,
 }
 
+/// The algorithms for `probrl train --help`, from the registry.
+pub fn algorithms_help() -> String {
+    let mut text = String::from("Algorithms:\n");
+    for a in ALGORITHMS {
+        text.push_str(&format!("  {:<10} {}\n", a.name, a.about));
+    }
+    text.push_str("\n`probrl train ALGO --show-config` lists an algorithm's config keys.");
+    text
+}
+
 /// Runs `probrl train`.
 pub fn run(args: TrainArgs) -> Result<()> {
-    if !ALGORITHMS.contains(&args.algo.as_str()) {
-        return Err(unknown_algorithm(&args.algo).into());
+    let entry = registry::find(&args.algo)?;
+    if args.show_config {
+        print!("{}", entry.describe_config());
+        return Ok(());
     }
-    probrl_envs::registry::spec(&args.env)?;
-    let mut config = match &args.config {
-        Some(path) => {
-            let text = std::fs::read_to_string(path)
-                .with_context(|| format!("reading config {}", path.display()))?;
-            Config::from_toml(&text, &args.set)?
-        }
-        None => Config::built_in(&args.algo, &args.env)?.with_overrides(&args.set)?,
+    let env = args.env.expect("clap requires --env without --show-config");
+    probrl_envs::registry::spec(&env)?;
+    let config_text = match &args.config {
+        Some(path) => Some(
+            std::fs::read_to_string(path)
+                .with_context(|| format!("reading config {}", path.display()))?,
+        ),
+        None => None,
     };
-    if args.stop_when_solved {
-        config.stop_when_solved = true;
-    }
     if let Some(t) = args.max_wall_secs
         && !(t.is_finite() && t > 0.0)
     {
         anyhow::bail!("--max-wall-secs must be positive");
     }
-    let out = args.out.unwrap_or_else(|| {
-        PathBuf::from(format!("runs/{}-{}-seed{}", args.algo, args.env, args.seed))
-    });
-    let summary = train(&TrainOptions {
+    let out = args
+        .out
+        .unwrap_or_else(|| PathBuf::from(format!("runs/{}-{}-seed{}", args.algo, env, args.seed)));
+    let summary = entry.run(&RunRequest {
         algo: args.algo,
-        env_id: args.env,
-        config,
+        env_id: env,
+        config_text,
+        overrides: args.set,
         seed: args.seed,
         out,
         max_wall_secs: args.max_wall_secs,
         total_steps: args.total_steps,
         episodes: args.episodes,
+        stop_when_solved: args.stop_when_solved,
         resume: args.resume,
         progress: if args.quiet {
             Progress::Quiet
@@ -115,7 +130,7 @@ pub fn plot(args: PlotArgs) -> Result<()> {
 /// Arguments of `probrl reproduce`.
 #[derive(Args)]
 pub struct ReproduceArgs {
-    /// Which result: fig2.3, table2.1, table2.2.
+    /// Which result (listed below).
     what: String,
     /// quick (minutes) or paper (the dissertation's episode counts, 10 seeds).
     #[arg(long, default_value = "quick")]
@@ -136,6 +151,31 @@ pub struct ReproduceArgs {
     /// MNIST directory for table2.1/2.2 (default: $PROBRL_DATA_DIR).
     #[arg(long)]
     data_dir: Option<PathBuf>,
+}
+
+/// The reproduce targets, for `probrl reproduce --help`.
+const TARGETS: &[(&str, &str)] = &[
+    (
+        "fig2.3",
+        "ARSM-MC vs A2C vs RELAX on CartPole, Acrobot, LunarLander (§2.4.4)",
+    ),
+    (
+        "table2.1",
+        "categorical VAEs on binarised MNIST, every estimator (§2.4.2)",
+    ),
+    (
+        "table2.2",
+        "the stochastic categorical network on MNIST (§2.4.3)",
+    ),
+];
+
+/// The targets for `probrl reproduce --help`.
+pub fn targets_help() -> String {
+    let mut text = String::from("Targets:\n");
+    for (name, about) in TARGETS {
+        text.push_str(&format!("  {name:<10} {about}\n"));
+    }
+    text
 }
 
 /// Runs `probrl reproduce`.
@@ -176,6 +216,9 @@ pub fn reproduce(args: ReproduceArgs) -> Result<()> {
             );
             Ok(())
         }
-        other => anyhow::bail!("unknown result `{other}`; known: fig2.3, table2.1, table2.2"),
+        other => anyhow::bail!(
+            "unknown result `{other}`; known: {}",
+            TARGETS.iter().map(|t| t.0).collect::<Vec<_>>().join(", ")
+        ),
     }
 }

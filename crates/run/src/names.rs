@@ -1,7 +1,8 @@
 //! "Did you mean …?" for names typed by a user: algorithms, estimators, config keys.
 
-/// The known name closest to `name`: one that `name` starts (`arsm` → `arsm-mc`)
-/// first, then by Jaro–Winkler similarity above `threshold`.
+/// The known name closest to `name`: one within a typo or two (optimal string
+/// alignment distance ≤ max(1, len/4): `tua` → `tau`) or that `name` starts (`arsm` →
+/// `arsm-mc`) first, then by Jaro–Winkler similarity above `threshold`.
 pub fn closest<'a>(
     name: &str,
     known: impl IntoIterator<Item = &'a str>,
@@ -14,7 +15,13 @@ pub fn closest<'a>(
         } else {
             0.0
         };
-        let score = prefix + strsim::jaro_winkler(name, candidate);
+        let typos = strsim::osa_distance(name, candidate);
+        let close = if typos <= (name.chars().count() / 4).max(1) {
+            2.0 - 0.1 * typos as f64
+        } else {
+            0.0
+        };
+        let score = close + prefix + strsim::jaro_winkler(name, candidate);
         if score > threshold && best.is_none_or(|(s, _)| score > s) {
             best = Some((score, candidate));
         }
@@ -41,6 +48,10 @@ mod tests {
         assert_eq!(closest("arsm", known, 0.75), Some("arsm-mc"));
         assert_eq!(closest("a2", known, 0.75), Some("a2c"));
         assert_eq!(closest("zzzz", known, 0.75), None);
+        assert_eq!(
+            closest("tua", ["gamma", "tau", "train_freq"], 0.8),
+            Some("tau")
+        );
         assert_eq!(
             did_you_mean("ars-m", known, 0.75),
             "; did you mean `ars-mc`?"

@@ -1,0 +1,141 @@
+//! Per-algorithm configuration: one struct per algorithm, declared with
+//! [`algo_config!`] so that every field's doc comment is also its `--help` and TOML
+//! documentation; TOML files and `--set key=value` overrides over the defaults;
+//! unknown keys rejected with the closest known one; validation by the algorithm.
+
+use serde::Serialize;
+use serde::de::DeserializeOwned;
+
+use crate::error::TrainError;
+
+/// A configuration struct declared with [`algo_config!`].
+pub trait AlgoConfig:
+    Serialize + DeserializeOwned + Default + PartialEq + Clone + Send + Sync
+{
+    /// Each field's name, its default in TOML syntax is taken from `Default`, and its
+    /// doc comment.
+    const FIELDS: &'static [(&'static str, &'static str)];
+
+    /// Rejects values the algorithm cannot train with.
+    fn check(&self) -> Result<(), TrainError>;
+}
+
+/// Declares a configuration struct: every field with a doc comment and a default,
+/// `#[serde(deny_unknown_fields, default)]`, and the [`AlgoConfig::FIELDS`] table.
+/// The `check` method is written separately (`impl AlgoConfig` needs it).
+#[macro_export]
+macro_rules! algo_config {
+    (
+        $(#[$meta:meta])*
+        pub struct $name:ident {
+            $(
+                $(#[doc = $doc:literal])+
+                pub $field:ident : $ty:ty = $default:expr,
+            )*
+        }
+        check($self_:ident) $check:block
+    ) => {
+        $(#[$meta])*
+        #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+        #[serde(deny_unknown_fields, default)]
+        pub struct $name {
+            $(
+                $(#[doc = $doc])+
+                pub $field: $ty,
+            )*
+        }
+
+        impl Default for $name {
+            fn default() -> Self {
+                Self { $($field: $default,)* }
+            }
+        }
+
+        impl $crate::algo_config::AlgoConfig for $name {
+            const FIELDS: &'static [(&'static str, &'static str)] = &[
+                $((stringify!($field), concat!($($doc),+)),)*
+            ];
+
+            fn check(&$self_) -> Result<(), $crate::error::TrainError> $check
+        }
+    };
+}
+
+/// Parses a TOML document over the defaults of `C` and applies `key=value` overrides
+/// (values in TOML syntax; bare words are strings), then validates.
+pub fn parse<C: AlgoConfig>(text: &str, overrides: &[String]) -> Result<C, TrainError> {
+    let mut table: toml::Table = text
+        .parse()
+        .map_err(|e: toml::de::Error| TrainError::Config(e.to_string()))?;
+    merge(&mut table, overrides)?;
+    from_table(table)
+}
+
+/// `config` with `key=value` overrides applied, validated.
+pub fn with_overrides<C: AlgoConfig>(config: &C, overrides: &[String]) -> Result<C, TrainError> {
+    let mut table = to_table(config);
+    merge(&mut table, overrides)?;
+    from_table(table)
+}
+
+/// The resolved config as TOML (what the run directory keeps).
+pub fn to_toml<C: AlgoConfig>(config: &C) -> String {
+    toml::to_string(config).expect("a config serialises")
+}
+
+/// Every key of `C` with its default and its documentation, one TOML line each (the
+/// text `probrl train ALGO --help-config` prints).
+pub fn describe<C: AlgoConfig>() -> String {
+    let defaults = to_table(&C::default());
+    let mut out = String::new();
+    for (key, doc) in C::FIELDS {
+        let value = defaults
+            .get(*key)
+            .map_or_else(|| "(none)".to_string(), |v| v.to_string());
+        out.push_str(&format!("{key} = {value}\n    {}\n", doc.trim()));
+    }
+    out
+}
+
+fn merge(table: &mut toml::Table, overrides: &[String]) -> Result<(), TrainError> {
+    for item in overrides {
+        let (key, value) = item
+            .split_once('=')
+            .ok_or_else(|| TrainError::Config(format!("`--set {item}`: expected key=value")))?;
+        let key = key.trim();
+        let value = value.trim();
+        let parsed = format!("v = {value}")
+            .parse::<toml::Table>()
+            .ok()
+            .and_then(|mut t| t.remove("v"))
+            .unwrap_or_else(|| toml::Value::String(value.to_string()));
+        table.insert(key.to_string(), parsed);
+    }
+    Ok(())
+}
+
+fn to_table<C: AlgoConfig>(config: &C) -> toml::Table {
+    toml::Table::try_from(config).expect("a config serialises to a table")
+}
+
+fn from_table<C: AlgoConfig>(table: toml::Table) -> Result<C, TrainError> {
+    let known: Vec<&str> = C::FIELDS.iter().map(|(k, _)| *k).collect();
+    for key in table.keys() {
+        if !known.contains(&key.as_str()) {
+            let hint = match probrl_run::names::closest(key, known.iter().copied(), 0.8) {
+                Some(k) => format!("; did you mean `{k}`?"),
+                None => format!("; known keys: {}", known.join(", ")),
+            };
+            return Err(TrainError::Config(format!(
+                "unknown config key `{key}`{hint}"
+            )));
+        }
+    }
+    let mut merged = to_table(&C::default());
+    merged.extend(table);
+    let config: C = toml::Value::Table(merged)
+        .try_into()
+        .map_err(|e: toml::de::Error| TrainError::Config(e.to_string()))?;
+    config.check()?;
+    Ok(config)
+}

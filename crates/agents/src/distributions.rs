@@ -1,0 +1,182 @@
+//! Action distributions with their log-probabilities and hand-written derivatives
+//! (checked against finite differences in the tests below).
+//!
+//! [`SquashedGaussian`]: a = tanh(u), u = μ + σ·ε, ε ~ N(0, I), the policy of SAC
+//! (Haarnoja et al. 2018, App. C) and of IDAC's actor. With a per-dimension
+//! log σ clamped to [`LOG_STD_MIN`, `LOG_STD_MAX`] as Stable-Baselines3 does,
+//!
+//! log π(a|s) = Σ_i [−ε_i²/2 − log σ_i − ln(2π)/2 − log(1 − tanh² u_i)],
+//!
+//! and log(1 − tanh² u) = 2(ln 2 − u − softplus(−2u)) is evaluated in that stable form.
+//! Under the reparameterisation (ε fixed) ∂ log π/∂u_i = 2a_i and ∂ log π/∂log σ_i
+//! = −1 + 2a_i σ_i ε_i.
+
+/// Lower clamp of log σ (Stable-Baselines3's `LOG_STD_MIN`).
+pub const LOG_STD_MIN: f32 = -20.0;
+/// Upper clamp of log σ (Stable-Baselines3's `LOG_STD_MAX`).
+pub const LOG_STD_MAX: f32 = 2.0;
+
+const HALF_LN_2PI: f64 = 0.918_938_533_204_672_8;
+
+fn softplus(x: f64) -> f64 {
+    if x > 0.0 {
+        x + (-x).exp().ln_1p()
+    } else {
+        x.exp().ln_1p()
+    }
+}
+
+/// `n` standard normals as `f32` into `out`.
+pub fn standard_normals(rng: &mut probrl_estimators::Rng, n: usize, out: &mut Vec<f32>) {
+    out.clear();
+    out.extend((0..n).map(|_| rng.normal() as f32));
+}
+
+/// Reparameterised samples of a batch of tanh-squashed diagonal Gaussians, kept for
+/// the backward pass.
+#[derive(Clone, Debug, Default)]
+pub struct SquashedGaussian {
+    dims: usize,
+    /// Actions a = tanh(u), `batch × dims`, in [−1, 1].
+    pub actions: Vec<f32>,
+    /// log π(a|s) per row.
+    pub log_probs: Vec<f32>,
+    /// σ·ε per element (∂u/∂log σ).
+    sigma_eps: Vec<f32>,
+    /// Whether log σ was inside the clamp (its derivative passes).
+    inside: Vec<bool>,
+}
+
+impl SquashedGaussian {
+    /// Samples from network outputs `params` (`batch × 2·dims`: μ then raw log σ per
+    /// row) with standard-normal `noise` (`batch × dims`).
+    pub fn sample(params: &[f32], noise: &[f32], dims: usize) -> Self {
+        let batch = noise.len() / dims;
+        assert_eq!(
+            params.len(),
+            batch * 2 * dims,
+            "params are not batch × 2·dims"
+        );
+        let mut out = Self {
+            dims,
+            actions: Vec::with_capacity(batch * dims),
+            log_probs: Vec::with_capacity(batch),
+            sigma_eps: Vec::with_capacity(batch * dims),
+            inside: Vec::with_capacity(batch * dims),
+        };
+        for (row, eps) in params.chunks_exact(2 * dims).zip(noise.chunks_exact(dims)) {
+            let (mu, raw) = row.split_at(dims);
+            let mut log_prob = 0.0f64;
+            for i in 0..dims {
+                let log_std = raw[i].clamp(LOG_STD_MIN, LOG_STD_MAX);
+                out.inside
+                    .push((LOG_STD_MIN..=LOG_STD_MAX).contains(&raw[i]));
+                let std = f64::from(log_std).exp();
+                let e = f64::from(eps[i]);
+                let u = f64::from(mu[i]) + std * e;
+                let log_one_minus_a2 = 2.0 * (std::f64::consts::LN_2 - u - softplus(-2.0 * u));
+                log_prob += -0.5 * e * e - f64::from(log_std) - HALF_LN_2PI - log_one_minus_a2;
+                out.actions.push(u.tanh() as f32);
+                out.sigma_eps.push((std * e) as f32);
+            }
+            out.log_probs.push(log_prob as f32);
+        }
+        out
+    }
+
+    /// The deterministic action tanh(μ) of each row of `params`.
+    pub fn mode(params: &[f32], dims: usize) -> Vec<f32> {
+        params
+            .chunks_exact(2 * dims)
+            .flat_map(|row| row[..dims].iter().map(|m| m.tanh()))
+            .collect()
+    }
+
+    /// ∂L/∂params (`batch × 2·dims`) from ∂L/∂a (`batch × dims`) and ∂L/∂log π
+    /// (`batch`), through the samples drawn by [`SquashedGaussian::sample`].
+    pub fn backward(&self, d_actions: &[f32], d_log_probs: &[f32]) -> Vec<f32> {
+        let dims = self.dims;
+        let mut d = vec![0.0f32; self.log_probs.len() * 2 * dims];
+        for (r, (d_row, &g_log_prob)) in d.chunks_exact_mut(2 * dims).zip(d_log_probs).enumerate() {
+            for i in 0..dims {
+                let k = r * dims + i;
+                let a = self.actions[k];
+                // ∂L/∂u = ∂L/∂a · (1 − a²) + ∂L/∂log π · 2a.
+                let d_u = d_actions[k] * (1.0 - a * a) + g_log_prob * 2.0 * a;
+                d_row[i] = d_u;
+                d_row[dims + i] = if self.inside[k] {
+                    d_u * self.sigma_eps[k] - g_log_prob
+                } else {
+                    0.0
+                };
+            }
+        }
+        d
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// L = Σ w_a·a + Σ w_l·log π, differentiated by central differences in f64 terms.
+    fn loss(params: &[f32], noise: &[f32], dims: usize, wa: &[f32], wl: &[f32]) -> f64 {
+        let s = SquashedGaussian::sample(params, noise, dims);
+        let a: f64 = s
+            .actions
+            .iter()
+            .zip(wa)
+            .map(|(a, w)| f64::from(a * w))
+            .sum();
+        let l: f64 = s
+            .log_probs
+            .iter()
+            .zip(wl)
+            .map(|(l, w)| f64::from(l * w))
+            .sum();
+        a + l
+    }
+
+    #[test]
+    fn backward_matches_finite_differences() {
+        let dims = 3;
+        let params = [
+            0.3f32, -1.2, 0.05, -0.5, 0.4, -1.0, 1.5, 0.0, -0.7, 0.2, -25.0, 1.0,
+        ];
+        let noise = [0.7f32, -1.1, 0.3, -0.2, 1.9, -0.8];
+        let wa = [0.5f32, -1.0, 2.0, 0.3, -0.4, 1.1];
+        let wl = [0.8f32, -0.6];
+        let s = SquashedGaussian::sample(&params, &noise, dims);
+        let d = s.backward(&wa, &wl);
+        let h = 1e-3f32;
+        for k in 0..params.len() {
+            let (mut plus, mut minus) = (params, params);
+            plus[k] += h;
+            minus[k] -= h;
+            let fd = (loss(&plus, &noise, dims, &wa, &wl) - loss(&minus, &noise, dims, &wa, &wl))
+                / (2.0 * f64::from(h));
+            assert!(
+                (fd - f64::from(d[k])).abs() < 2e-3 * (1.0 + fd.abs()),
+                "param {k}: finite difference {fd}, analytic {}",
+                d[k]
+            );
+        }
+        // The clamped log σ (−25) passes no gradient.
+        assert_eq!(d[2 * dims + dims + 1], 0.0);
+    }
+
+    #[test]
+    fn log_prob_is_the_change_of_variables_density() {
+        // One dimension: π(a) = N(u; μ, σ) / (1 − a²) with u = atanh(a).
+        let (mu, log_std, eps) = (0.4f32, -0.3f32, 0.9f32);
+        let s = SquashedGaussian::sample(&[mu, log_std], &[eps], 1);
+        let std = f64::from(log_std).exp();
+        let u = f64::from(mu) + std * f64::from(eps);
+        let a = u.tanh();
+        let density = (-0.5 * f64::from(eps).powi(2)).exp()
+            / (std * (2.0 * std::f64::consts::PI).sqrt())
+            / (1.0 - a * a);
+        assert!((f64::from(s.log_probs[0]) - density.ln()).abs() < 1e-5);
+        assert_eq!(SquashedGaussian::mode(&[mu, log_std], 1), vec![mu.tanh()]);
+    }
+}

@@ -1,0 +1,219 @@
+//! The algorithm registry: name → how to run it. The CLI's `train`, its help texts and
+//! the reproduce targets read this list; adding an algorithm is its own file (with an
+//! `ENTRY`) plus one line here.
+
+use std::path::PathBuf;
+
+use probrl_run::names;
+use probrl_run::progress::Progress;
+
+use crate::agent::MakeAgent;
+use crate::algo_config::{self, AlgoConfig};
+use crate::config::Config;
+use crate::error::TrainError;
+use crate::offpolicy::StepRun;
+use crate::trainer::{TrainOptions, train};
+
+/// Every implemented algorithm, in the order `probrl train --help` lists them.
+pub const ALGORITHMS: &[AlgorithmEntry] = &[
+    crate::arsm_mc::ENTRY_ARSM,
+    crate::arsm_mc::ENTRY_ARS,
+    crate::a2c::ENTRY,
+    crate::reinforce::ENTRY,
+    crate::relax_pg::ENTRY,
+    crate::sac::ENTRY,
+    crate::td3::ENTRY,
+];
+
+/// One algorithm.
+#[derive(Clone, Copy)]
+pub struct AlgorithmEntry {
+    /// The command-line name.
+    pub name: &'static str,
+    /// One line for `--help`.
+    pub about: &'static str,
+    /// How it runs.
+    pub kind: Kind,
+}
+
+/// How an algorithm runs.
+#[derive(Clone, Copy)]
+pub enum Kind {
+    /// An episode-based agent of Ch. 2 on [`crate::trainer`], configured by the shared
+    /// [`Config`].
+    Episodic(MakeAgent),
+    /// An algorithm with its own config struct and a step-based loop.
+    Steps {
+        /// Every config key with its default and documentation.
+        describe: fn() -> String,
+        /// Resolves the config and runs.
+        run: fn(&RunRequest) -> Result<Summary, TrainError>,
+    },
+}
+
+impl AlgorithmEntry {
+    /// Every config key with its default and documentation.
+    pub fn describe_config(&self) -> String {
+        match self.kind {
+            Kind::Episodic(_) => algo_config::describe::<Config>(),
+            Kind::Steps { describe, .. } => describe(),
+        }
+    }
+
+    /// Runs `request` (whose `algo` is this entry's name).
+    pub fn run(&self, request: &RunRequest) -> Result<Summary, TrainError> {
+        match self.kind {
+            Kind::Episodic(_) => {
+                let mut config = match &request.config_text {
+                    Some(text) => Config::from_toml(text, &request.overrides)?,
+                    None => Config::built_in(self.name, &request.env_id)?
+                        .with_overrides(&request.overrides)?,
+                };
+                if request.stop_when_solved {
+                    config.stop_when_solved = true;
+                }
+                train(&TrainOptions {
+                    algo: self.name.to_string(),
+                    env_id: request.env_id.clone(),
+                    config,
+                    seed: request.seed,
+                    out: request.out.clone(),
+                    max_wall_secs: request.max_wall_secs,
+                    total_steps: request.total_steps,
+                    episodes: request.episodes,
+                    resume: request.resume,
+                    progress: request.progress,
+                })
+            }
+            Kind::Steps { run, .. } => {
+                if request.episodes.is_some() {
+                    return Err(TrainError::Config(format!(
+                        "{} counts its budget in environment steps: use --total-steps, not --episodes",
+                        self.name
+                    )));
+                }
+                run(request)
+            }
+        }
+    }
+}
+
+/// The names of [`ALGORITHMS`].
+pub fn names() -> Vec<&'static str> {
+    ALGORITHMS.iter().map(|a| a.name).collect()
+}
+
+/// The entry called `name`, or an error suggesting the closest one.
+pub fn find(name: &str) -> Result<&'static AlgorithmEntry, TrainError> {
+    ALGORITHMS
+        .iter()
+        .find(|a| a.name == name)
+        .ok_or_else(|| TrainError::UnknownAlgorithm {
+            name: name.to_string(),
+            hint: names::did_you_mean(name, names(), 0.75),
+            known: names().join(", "),
+        })
+}
+
+/// A request to train: everything `probrl train` was told.
+#[derive(Clone, Debug)]
+pub struct RunRequest {
+    /// Algorithm name.
+    pub algo: String,
+    /// Environment ID.
+    pub env_id: String,
+    /// The contents of a `--config` TOML file (else the built-in file for the
+    /// algorithm and environment, else the defaults).
+    pub config_text: Option<String>,
+    /// `key=value` overrides.
+    pub overrides: Vec<String>,
+    /// The seed of everything random in the run.
+    pub seed: u64,
+    /// Run directory.
+    pub out: PathBuf,
+    /// Stop after this much wall time.
+    pub max_wall_secs: Option<f64>,
+    /// Stop after this many environment steps.
+    pub total_steps: Option<u64>,
+    /// Stop after this many training episodes (episodic algorithms).
+    pub episodes: Option<u64>,
+    /// Stop when the environment's solved criterion is met (episodic algorithms).
+    pub stop_when_solved: bool,
+    /// Continue the run in `out`.
+    pub resume: bool,
+    /// Output while training.
+    pub progress: Progress,
+}
+
+impl RunRequest {
+    /// The config of a step-based algorithm: `--config`, else its built-in file for the
+    /// environment, else its defaults — then the overrides.
+    pub fn resolve_config<C: AlgoConfig>(
+        &self,
+        built_in: &[(&str, &str)],
+    ) -> Result<C, TrainError> {
+        match &self.config_text {
+            Some(text) => algo_config::parse(text, &self.overrides),
+            None => match built_in.iter().find(|(env, _)| *env == self.env_id) {
+                Some((_, text)) => algo_config::parse(text, &self.overrides),
+                None => algo_config::with_overrides(&C::default(), &self.overrides),
+            },
+        }
+    }
+
+    /// The [`StepRun`] for a resolved config.
+    pub fn step_run(&self, config_toml: String) -> StepRun {
+        StepRun {
+            algo: self.algo.clone(),
+            env_id: self.env_id.clone(),
+            seed: self.seed,
+            out: self.out.clone(),
+            config_toml,
+            max_wall_secs: self.max_wall_secs,
+            total_steps: self.total_steps,
+            resume: self.resume,
+            progress: self.progress,
+        }
+    }
+}
+
+/// Runs `request` with the algorithm it names.
+pub fn run(request: &RunRequest) -> Result<Summary, TrainError> {
+    find(&request.algo)?.run(request)
+}
+
+/// The outcome of a run (also the last line `probrl train` prints, as JSON).
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct Summary {
+    /// Algorithm.
+    pub algo: String,
+    /// Environment ID.
+    pub env: String,
+    /// Seed.
+    pub seed: u64,
+    /// Training episodes.
+    pub episodes: u64,
+    /// Updates.
+    pub updates: u64,
+    /// Environment steps (true trajectories and rollouts).
+    pub env_steps: u64,
+    /// Wall time over all sessions of the run.
+    pub wall_secs: f64,
+    /// Whether the environment's criterion was met (mean of the last 100 evaluation
+    /// returns ≥ Gymnasium's reward threshold).
+    pub solved: bool,
+    /// Wall time when it was first met.
+    pub solved_wall_secs: Option<f64>,
+    /// Updates when it was first met.
+    pub solved_updates: Option<u64>,
+    /// Mean of the last 100 evaluation returns.
+    pub final_mean_return_100: f64,
+    /// The run directory.
+    pub out: String,
+    /// Mean return of the last evaluation.
+    pub final_eval_return: f64,
+    /// Best mean return of any evaluation.
+    pub best_eval_return: f64,
+    /// Environment steps per second of wall time, over the whole run.
+    pub steps_per_second: f64,
+}

@@ -1,0 +1,525 @@
+//! SAC — soft actor-critic with a tanh-squashed Gaussian policy, twin Q critics and a
+//! learned temperature (Haarnoja et al. 2018, "Soft Actor-Critic Algorithms and
+//! Applications", Algorithm 1), as Stable-Baselines3 implements it. Per gradient
+//! step, on a minibatch (s, a, r, s′, d):
+//!
+//! 1. ã ~ π(·|s) by reparameterisation (kept for steps 2 and 5);
+//! 2. temperature: J(α) = −E[log α · (log π(ã|s) + H̄)], H̄ = −dim(A) (eq. 18);
+//! 3. target y = r + γ(1 − d)(min_k Q̄_k(s′, ã′) − α log π(ã′|s′)), ã′ ~ π(·|s′),
+//!    with the target critics Q̄_k (eqs. 2–3 with the clipped double-Q of §5);
+//! 4. critics: J(Q) = ½ Σ_k mean (Q_k(s, a) − y)² (eq. 5);
+//! 5. actor: J(π) = mean(α log π(ã|s) − min_k Q_k(s, ã)) with the updated critics
+//!    (eq. 7), its gradient through ã by the reparameterisation (eq. 13);
+//! 6. Q̄_k ← (1 − τ)Q̄_k + τQ_k every `target_update_interval` steps.
+//!
+//! Every derivative is written out here and in [`crate::distributions`], and tested
+//! against finite differences of these losses.
+
+use probrl_estimators::Rng;
+use probrl_nn::{DenseCache, DenseMlp, FlatOptimizer, FlatOptimizerKind};
+use probrl_run::Checkpoint;
+
+use crate::algo_config;
+use crate::distributions::{SquashedGaussian, standard_normals};
+use crate::episode::{Stream, registry_maker, rng_for};
+use crate::error::TrainError;
+use crate::networks::{
+    Learner, NetSpec, TwinCriticStep, concat_rows, polyak_update, twin_critic_gradients, twin_min,
+};
+use crate::offpolicy::{ActionScale, LoopSettings, OffPolicyAgent, ScalarMeans, train_off_policy};
+use crate::registry::Summary;
+use crate::registry::{AlgorithmEntry, Kind, RunRequest};
+use crate::replay::Minibatch;
+
+crate::algo_config! {
+    /// SAC's hyperparameters. Defaults: Table C.1 of the dissertation [D] where it
+    /// fixes them, else Stable-Baselines3 / rl-zoo's [P: SB3] choices for MuJoCo.
+    pub struct SacConfig {
+        /// Discount factor γ. [D] Table C.1
+        pub gamma: f64 = 0.99,
+        /// Soft target update rate τ. [D] Table C.1
+        pub tau: f64 = 0.005,
+        /// Adam learning rate of the actor, the critics and α. [D] Table C.1
+        pub learning_rate: f64 = 3e-4,
+        /// Hidden layer widths (ReLU) of the actor and of each critic. [D] 2×256
+        pub hidden: Vec<usize> = vec![256, 256],
+        /// Replay buffer capacity. [D] 10⁶
+        pub buffer_size: usize = 1_000_000,
+        /// Minibatch size. [D] 256
+        pub batch_size: usize = 256,
+        /// Uniformly random actions and no training for this many steps. [P: rl-zoo] 10,000
+        pub learning_starts: u64 = 10_000,
+        /// Train every this many steps of each environment copy. [D] 1
+        pub train_freq: u64 = 1,
+        /// Gradient steps each time it trains. [D] 1
+        pub gradient_steps: u64 = 1,
+        /// Update the target critics every this many gradient steps. [P: SB3] 1
+        pub target_update_interval: u64 = 1,
+        /// Initial entropy coefficient α. [P: SB3] "auto" starts at 1
+        pub alpha: f64 = 1.0,
+        /// Learn α by eq. 18 (else keep it fixed). [D]
+        pub learn_alpha: bool = true,
+        /// Target entropy H̄ = −scale·dim(A). [D] scale 1
+        pub target_entropy_scale: f64 = 1.0,
+        /// Environment steps of the run. [D] 10⁶ for MuJoCo
+        pub total_steps: u64 = 1_000_000,
+        /// Training copies of the environment. [P: SB3] 1
+        pub n_envs: usize = 1,
+        /// Evaluate every this many environment steps. [P] 5,000
+        pub eval_every: u64 = 5_000,
+        /// Deterministic episodes per evaluation. [P] 10
+        pub eval_episodes: u64 = 10,
+        /// Checkpoint at the first evaluation this many steps after the last one. [P]
+        pub checkpoint_every: u64 = 50_000,
+    }
+
+    check(self) {
+        let bad = |m: String| Err(TrainError::Config(m));
+        if !(self.gamma > 0.0 && self.gamma <= 1.0) {
+            return bad(format!("gamma = {} is not in (0, 1]", self.gamma));
+        }
+        if !(self.tau > 0.0 && self.tau <= 1.0) {
+            return bad(format!("tau = {} is not in (0, 1]", self.tau));
+        }
+        if !(self.learning_rate.is_finite() && self.learning_rate > 0.0) {
+            return bad(format!("learning_rate = {} must be positive", self.learning_rate));
+        }
+        if !(self.alpha.is_finite() && self.alpha > 0.0) {
+            return bad(format!("alpha = {} must be positive", self.alpha));
+        }
+        if !self.target_entropy_scale.is_finite() {
+            return bad("target_entropy_scale must be finite".into());
+        }
+        if self.hidden.is_empty() || self.hidden.contains(&0) {
+            return bad(format!("hidden = {:?}: need at least one layer, all widths positive", self.hidden));
+        }
+        crate::offpolicy::check_loop(&self.loop_settings())
+    }
+}
+
+impl SacConfig {
+    /// The loop's share of the config.
+    pub fn loop_settings(&self) -> LoopSettings {
+        LoopSettings {
+            total_steps: self.total_steps,
+            learning_starts: self.learning_starts,
+            train_freq: self.train_freq,
+            gradient_steps: self.gradient_steps,
+            batch_size: self.batch_size,
+            buffer_size: self.buffer_size,
+            n_envs: self.n_envs,
+            eval_every: self.eval_every,
+            eval_episodes: self.eval_episodes,
+            checkpoint_every: self.checkpoint_every,
+        }
+    }
+}
+
+/// Per-environment config files, `configs/sac/<env>.toml`.
+const BUILT_IN: &[(&str, &str)] = &[(
+    "Pendulum-v1",
+    include_str!("../../../configs/sac/Pendulum-v1.toml"),
+)];
+
+/// The registry's entry for `probrl train sac`.
+pub const ENTRY: AlgorithmEntry = AlgorithmEntry {
+    name: "sac",
+    about: "soft actor-critic: squashed Gaussian, twin Q, learned α (Box actions)",
+    kind: Kind::Steps {
+        describe: algo_config::describe::<SacConfig>,
+        run,
+    },
+};
+
+fn run(request: &RunRequest) -> Result<Summary, TrainError> {
+    let config: SacConfig = request.resolve_config(BUILT_IN)?;
+    let env = registry_maker(&request.env_id)?()?;
+    let scale = ActionScale::of(env.action_space(), "sac")?;
+    let obs_dim = env.observation_space().flat_dim();
+    let agent = Sac::new(&config, obs_dim, scale.dims(), request.seed);
+    let run = request.step_run(algo_config::to_toml(&config));
+    train_off_policy(&run, &config.loop_settings(), Box::new(agent))
+}
+
+const SCALARS: &[&str] = &[
+    "losses/qf1_loss",
+    "losses/qf2_loss",
+    "losses/actor_loss",
+    "losses/alpha",
+    "losses/alpha_loss",
+    "losses/qf1_values",
+    "charts/entropy",
+];
+
+/// The SAC agent.
+pub struct Sac {
+    config: SacConfig,
+    obs_dim: usize,
+    act_dim: usize,
+    actor: Learner,
+    critics: [Learner; 2],
+    targets: [DenseMlp; 2],
+    log_alpha: [f32; 1],
+    alpha_optimizer: FlatOptimizer,
+    target_entropy: f32,
+    gradient_steps: u64,
+    scalars: ScalarMeans,
+    // Scratch kept between steps (no allocation in the hot loop beyond gradients).
+    scratch: [Vec<f32>; 2],
+    actor_out: Vec<f32>,
+    obs32: Vec<f32>,
+    cache: DenseCache,
+    x: Vec<f32>,
+    noise: Vec<f32>,
+}
+
+impl Sac {
+    /// A SAC agent for `obs_dim`-dimensional observations and `act_dim` actions,
+    /// networks initialised from the run seed (actor, then critic 1, critic 2; the
+    /// target critics start as copies).
+    pub fn new(config: &SacConfig, obs_dim: usize, act_dim: usize, seed: u64) -> Self {
+        let mut rng = rng_for(seed, Stream::Init, 0, 0, 0);
+        let spec = NetSpec::relu_adam(&config.hidden);
+        let lr = config.learning_rate;
+        let actor = Learner::build(obs_dim, 2 * act_dim, lr, &spec, &mut rng);
+        let critics = [
+            Learner::build(obs_dim + act_dim, 1, lr, &spec, &mut rng),
+            Learner::build(obs_dim + act_dim, 1, lr, &spec, &mut rng),
+        ];
+        let targets = [critics[0].net.clone(), critics[1].net.clone()];
+        Self {
+            config: config.clone(),
+            obs_dim,
+            act_dim,
+            actor,
+            critics,
+            targets,
+            log_alpha: [(config.alpha as f32).ln()],
+            alpha_optimizer: FlatOptimizer::new(FlatOptimizerKind::ADAM, lr as f32, None, 1),
+            target_entropy: -(config.target_entropy_scale * act_dim as f64) as f32,
+            gradient_steps: 0,
+            scalars: ScalarMeans::default(),
+            scratch: [Vec::new(), Vec::new()],
+            actor_out: Vec::new(),
+            obs32: Vec::new(),
+            cache: DenseCache::default(),
+            x: Vec::new(),
+            noise: Vec::new(),
+        }
+    }
+
+    /// The losses of one gradient step at the current parameters, without updating:
+    /// (critic loss ½Σ_k mse_k, actor loss, α loss) — what [`Sac::train_step`]
+    /// descends, for the finite-difference tests.
+    pub fn losses(&self, batch: &Minibatch, eps_pi: &[f32], eps_next: &[f32]) -> (f64, f64, f64) {
+        let (b, d, a) = (batch.len, self.obs_dim, self.act_dim);
+        let alpha = self.log_alpha[0].exp();
+        let mut cache = DenseCache::default();
+        let pi = {
+            self.actor.net.forward(&batch.obs, b, &mut cache);
+            SquashedGaussian::sample(cache.output(), eps_pi, a)
+        };
+        let next = {
+            self.actor.net.forward(&batch.next_obs, b, &mut cache);
+            SquashedGaussian::sample(cache.output(), eps_next, a)
+        };
+        let mut x = Vec::new();
+        concat_rows(&batch.next_obs, d, &next.actions, a, &mut x);
+        let target_min = twin_min(&self.targets[0], &self.targets[1], &x, b);
+        let y: Vec<f32> = (0..b)
+            .map(|r| {
+                batch.rewards[r]
+                    + self.config.gamma as f32
+                        * (1.0 - batch.terminated[r])
+                        * (target_min[r] - alpha * next.log_probs[r])
+            })
+            .collect();
+        concat_rows(&batch.obs, d, &batch.actions, a, &mut x);
+        let mut critic_loss = 0.0;
+        for net in [&self.critics[0].net, &self.critics[1].net] {
+            net.forward(&x, b, &mut cache);
+            critic_loss += 0.5
+                * cache
+                    .output()
+                    .iter()
+                    .zip(&y)
+                    .map(|(q, y)| f64::from(q - y).powi(2))
+                    .sum::<f64>()
+                / b as f64;
+        }
+        concat_rows(&batch.obs, d, &pi.actions, a, &mut x);
+        let q_min = twin_min(&self.critics[0].net, &self.critics[1].net, &x, b);
+        let actor_loss = (0..b)
+            .map(|r| f64::from(alpha * pi.log_probs[r] - q_min[r]))
+            .sum::<f64>()
+            / b as f64;
+        let alpha_loss = -f64::from(self.log_alpha[0])
+            * pi.log_probs
+                .iter()
+                .map(|l| f64::from(l + self.target_entropy))
+                .sum::<f64>()
+            / b as f64;
+        (critic_loss, actor_loss, alpha_loss)
+    }
+
+    /// The gradients one step would apply, without applying them: (critic 1, critic
+    /// 2, actor, log α) — for the finite-difference tests; [`OffPolicyAgent::train_step`]
+    /// applies the same formulas in SB3's order (α, critics, then the actor against
+    /// the updated critics).
+    pub fn gradients(
+        &mut self,
+        batch: &Minibatch,
+        eps_pi: &[f32],
+        eps_next: &[f32],
+    ) -> Result<[Vec<f32>; 4], TrainError> {
+        let (alpha_grad, y, pi) = self.alpha_and_targets(batch, eps_pi, eps_next);
+        let [c1, c2] = self.critic_gradients(batch, &y)?.gradients;
+        let alpha = self.log_alpha[0].exp();
+        let (actor, _) = self.actor_gradient(batch, &pi, alpha)?;
+        Ok([c1, c2, actor, vec![alpha_grad]])
+    }
+
+    /// Steps 1–3: ã ~ π(·|s) (the actor's cache keeps this pass), ∂J(α)/∂log α, and
+    /// the critic targets y.
+    fn alpha_and_targets(
+        &mut self,
+        batch: &Minibatch,
+        eps_pi: &[f32],
+        eps_next: &[f32],
+    ) -> (f32, Vec<f32>, SquashedGaussian) {
+        let (b, d, a) = (batch.len, self.obs_dim, self.act_dim);
+        let pi = SquashedGaussian::sample(self.actor.forward_f32(&batch.obs, b), eps_pi, a);
+        let alpha_grad = -pi
+            .log_probs
+            .iter()
+            .map(|l| f64::from(l + self.target_entropy))
+            .sum::<f64>() as f32
+            / b as f32;
+        let alpha = self.log_alpha[0].exp();
+        self.actor.net.forward(&batch.next_obs, b, &mut self.cache);
+        let next = SquashedGaussian::sample(self.cache.output(), eps_next, a);
+        concat_rows(&batch.next_obs, d, &next.actions, a, &mut self.x);
+        let target_min = twin_min(&self.targets[0], &self.targets[1], &self.x, b);
+        let gamma = self.config.gamma as f32;
+        let y = (0..b)
+            .map(|r| {
+                batch.rewards[r]
+                    + gamma
+                        * (1.0 - batch.terminated[r])
+                        * (target_min[r] - alpha * next.log_probs[r])
+            })
+            .collect();
+        (alpha_grad, y, pi)
+    }
+
+    /// Step 5's gradient through ã = tanh(μ + σε): ∂J/∂ã = −∂min_k Q_k/∂a / B and
+    /// ∂J/∂log π = α/B, back through the squashed Gaussian and the actor.
+    fn actor_gradient(
+        &mut self,
+        batch: &Minibatch,
+        pi: &SquashedGaussian,
+        alpha: f32,
+    ) -> Result<(Vec<f32>, f64), TrainError> {
+        let (b, d, a) = (batch.len, self.obs_dim, self.act_dim);
+        concat_rows(&batch.obs, d, &pi.actions, a, &mut self.x);
+        let q1 = self.critics[0].forward_f32(&self.x, b).to_vec();
+        let q2 = self.critics[1].forward_f32(&self.x, b).to_vec();
+        let inv_b = 1.0 / b as f32;
+        let pick: Vec<bool> = q1.iter().zip(&q2).map(|(x, y)| x <= y).collect();
+        let d1: Vec<f32> = pick.iter().map(|&p| if p { -inv_b } else { 0.0 }).collect();
+        let d2: Vec<f32> = pick.iter().map(|&p| if p { 0.0 } else { -inv_b }).collect();
+        let g1 = self.critics[0].input_gradient(&d1);
+        let g2 = self.critics[1].input_gradient(&d2);
+        let width = d + a;
+        let mut d_actions = vec![0.0f32; b * a];
+        for r in 0..b {
+            for i in 0..a {
+                d_actions[r * a + i] = g1[r * width + d + i] + g2[r * width + d + i];
+            }
+        }
+        let d_log_probs = vec![alpha * inv_b; b];
+        let loss = (0..b)
+            .map(|r| f64::from(alpha * pi.log_probs[r] - q1[r].min(q2[r])))
+            .sum::<f64>()
+            / b as f64;
+        let d_params = pi.backward(&d_actions, &d_log_probs);
+        Ok((self.actor.gradient(&d_params)?, loss))
+    }
+}
+
+/// The parameter vectors of a [`Sac`] agent, for tests and inspection.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum SacParams {
+    /// The actor.
+    Actor,
+    /// Critic 1.
+    Critic1,
+    /// Critic 2.
+    Critic2,
+    /// log α.
+    LogAlpha,
+}
+
+impl Sac {
+    /// The parameters `which`, mutable.
+    pub fn params_mut(&mut self, which: SacParams) -> &mut [f32] {
+        match which {
+            SacParams::Actor => self.actor.net.params_mut(),
+            SacParams::Critic1 => self.critics[0].net.params_mut(),
+            SacParams::Critic2 => self.critics[1].net.params_mut(),
+            SacParams::LogAlpha => &mut self.log_alpha,
+        }
+    }
+}
+
+impl Sac {
+    /// The critic step's gradients on the minibatch's (s, a) towards y.
+    fn critic_gradients(
+        &mut self,
+        batch: &Minibatch,
+        y: &[f32],
+    ) -> Result<TwinCriticStep, TrainError> {
+        concat_rows(
+            &batch.obs,
+            self.obs_dim,
+            &batch.actions,
+            self.act_dim,
+            &mut self.x,
+        );
+        twin_critic_gradients(&mut self.critics, &self.x, y, 0.5)
+    }
+}
+
+impl OffPolicyAgent for Sac {
+    fn act(
+        &mut self,
+        obs: &[f64],
+        deterministic: bool,
+        rng: &mut Rng,
+        action: &mut [f32],
+        _extras: &mut [f32],
+    ) -> Result<(), TrainError> {
+        self.obs32.clear();
+        self.obs32.extend(obs.iter().map(|&v| v as f32));
+        self.actor_out.resize(2 * self.act_dim, 0.0);
+        self.actor
+            .net
+            .forward_one(&self.obs32, &mut self.actor_out, &mut self.scratch);
+        if let Some(i) = self.actor_out.iter().position(|v| !v.is_finite()) {
+            return Err(TrainError::NonFinite(format!(
+                "actor output [{i}] = {}",
+                self.actor_out[i]
+            )));
+        }
+        if deterministic {
+            action.copy_from_slice(&SquashedGaussian::mode(&self.actor_out, self.act_dim));
+        } else {
+            standard_normals(rng, self.act_dim, &mut self.noise);
+            action.copy_from_slice(
+                &SquashedGaussian::sample(&self.actor_out, &self.noise, self.act_dim).actions,
+            );
+        }
+        Ok(())
+    }
+
+    fn train_step(&mut self, batch: &Minibatch, rng: &mut Rng) -> Result<(), TrainError> {
+        let n = batch.len * self.act_dim;
+        let (mut eps_pi, mut eps_next) = (Vec::new(), Vec::new());
+        standard_normals(rng, n, &mut eps_pi);
+        standard_normals(rng, n, &mut eps_next);
+        let alpha = self.log_alpha[0].exp();
+        // Steps 1–3 (α's step uses log π of step 1; y uses the α before it).
+        let (alpha_grad, y, pi) = self.alpha_and_targets(batch, &eps_pi, &eps_next);
+        // J(α) = log α · ∂J/∂log α (the derivative does not depend on α).
+        let alpha_loss = f64::from(self.log_alpha[0]) * f64::from(alpha_grad);
+        if self.config.learn_alpha {
+            let mut g = [alpha_grad];
+            self.alpha_optimizer.step(&mut self.log_alpha, &mut g);
+        }
+        // Step 4.
+        let critic = self.critic_gradients(batch, &y)?;
+        let ([mse1, mse2], q_mean) = (critic.mse, critic.q1_mean);
+        let [g1, g2] = critic.gradients;
+        self.critics[0].apply(g1);
+        self.critics[1].apply(g2);
+        // Step 5, against the updated critics, with the α of steps 1–3.
+        let (g_actor, actor_loss) = self.actor_gradient(batch, &pi, alpha)?;
+        self.actor.apply(g_actor);
+        // Step 6.
+        self.gradient_steps += 1;
+        if self
+            .gradient_steps
+            .is_multiple_of(self.config.target_update_interval)
+        {
+            let tau = self.config.tau as f32;
+            for k in 0..2 {
+                polyak_update(
+                    self.targets[k].params_mut(),
+                    self.critics[k].net.params(),
+                    tau,
+                );
+            }
+        }
+        let entropy = -pi.log_probs.iter().map(|&l| f64::from(l)).sum::<f64>() / batch.len as f64;
+        self.scalars.add(&[
+            mse1,
+            mse2,
+            actor_loss,
+            f64::from(alpha),
+            alpha_loss,
+            q_mean,
+            entropy,
+        ]);
+        Ok(())
+    }
+
+    fn scalar_names(&self) -> &'static [&'static str] {
+        SCALARS
+    }
+
+    fn take_scalars(&mut self) -> Vec<f64> {
+        self.scalars.take(SCALARS.len())
+    }
+
+    fn save(&self, ckpt: &mut Checkpoint) {
+        self.actor.save("actor", ckpt);
+        self.critics[0].save("critic1", ckpt);
+        self.critics[1].save("critic2", ckpt);
+        ckpt.put_tensor("target1.params", self.targets[0].params());
+        ckpt.put_tensor("target2.params", self.targets[1].params());
+        ckpt.put_tensor("log_alpha", &self.log_alpha);
+        let (step, first, second) = self.alpha_optimizer.state();
+        ckpt.put_u64("log_alpha.optimizer.step", step);
+        ckpt.put_tensor("log_alpha.optimizer.first", first);
+        ckpt.put_tensor("log_alpha.optimizer.second", second);
+        ckpt.put_u64("sac.gradient_steps", self.gradient_steps);
+        self.scalars.save("sac.scalars", ckpt);
+    }
+
+    fn load(&mut self, ckpt: &Checkpoint) -> Result<(), TrainError> {
+        let bad = |m: String| TrainError::Config(format!("checkpoint: {m}"));
+        self.actor.load("actor", ckpt)?;
+        self.critics[0].load("critic1", ckpt)?;
+        self.critics[1].load("critic2", ckpt)?;
+        self.targets[0]
+            .set_params(ckpt.tensor("target1.params")?)
+            .map_err(bad)?;
+        self.targets[1]
+            .set_params(ckpt.tensor("target2.params")?)
+            .map_err(bad)?;
+        let log_alpha = ckpt.tensor("log_alpha")?;
+        if log_alpha.len() != 1 {
+            return Err(bad("log_alpha is not one value".into()));
+        }
+        self.log_alpha = [log_alpha[0]];
+        self.alpha_optimizer
+            .set_state(
+                ckpt.u64("log_alpha.optimizer.step")?,
+                ckpt.tensor("log_alpha.optimizer.first")?,
+                ckpt.tensor("log_alpha.optimizer.second")?,
+            )
+            .map_err(bad)?;
+        self.gradient_steps = ckpt.u64("sac.gradient_steps")?;
+        self.scalars.load("sac.scalars", ckpt)
+    }
+}

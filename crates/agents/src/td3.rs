@@ -1,0 +1,423 @@
+//! TD3 — twin delayed deep deterministic policy gradient (Fujimoto et al. 2018,
+//! Algorithm 1), as Stable-Baselines3 implements it. Per gradient step n, on a
+//! minibatch (s, a, r, s′, d):
+//!
+//! 1. target policy smoothing: ã′ = clip(μ̄(s′) + clip(ε, −c, c), −1, 1),
+//!    ε ~ N(0, σ̃²) (eq. 14);
+//! 2. clipped double Q: y = r + γ(1 − d) min_k Q̄_k(s′, ã′) (eq. 10);
+//! 3. critics: J(Q) = Σ_k mean (Q_k(s, a) − y)²;
+//! 4. every `policy_delay` steps: actor J(μ) = −mean Q_1(s, μ(s)) (eq. 6 / Alg. 1's
+//!    deterministic policy gradient), then soft updates of Q̄_k and μ̄ with τ.
+//!
+//! Exploration adds N(0, σ²) to μ(s) and clips to [−1, 1]. The actor's output layer
+//! is tanh; its derivative (1 − a²) is applied here, the rest by the dense networks.
+
+use probrl_estimators::Rng;
+use probrl_nn::{DenseCache, DenseMlp};
+use probrl_run::Checkpoint;
+
+use crate::algo_config;
+use crate::episode::{Stream, registry_maker, rng_for};
+use crate::error::TrainError;
+use crate::networks::{
+    Learner, NetSpec, TwinCriticStep, concat_rows, polyak_update, twin_critic_gradients, twin_min,
+};
+use crate::offpolicy::{ActionScale, LoopSettings, OffPolicyAgent, ScalarMeans, train_off_policy};
+use crate::registry::{AlgorithmEntry, Kind, RunRequest, Summary};
+use crate::replay::Minibatch;
+
+crate::algo_config! {
+    /// TD3's hyperparameters. Defaults: the dissertation's Table C.1 [D] where it
+    /// fixes them, else Fujimoto et al.'s / Stable-Baselines3's [P: SB3].
+    pub struct Td3Config {
+        /// Discount factor γ. [D] Table C.1
+        pub gamma: f64 = 0.99,
+        /// Soft target update rate τ. [D] Table C.1
+        pub tau: f64 = 0.005,
+        /// Adam learning rate of the actor and the critics. [P: SB3] 1e-3
+        pub learning_rate: f64 = 1e-3,
+        /// Hidden layer widths (ReLU) of the actor and of each critic. [D] 2×256
+        pub hidden: Vec<usize> = vec![256, 256],
+        /// Replay buffer capacity. [D] 10⁶
+        pub buffer_size: usize = 1_000_000,
+        /// Minibatch size. [D] 256
+        pub batch_size: usize = 256,
+        /// Uniformly random actions and no training for this many steps. [P: rl-zoo] 10,000
+        pub learning_starts: u64 = 10_000,
+        /// Train every this many steps of each environment copy. [D] 1
+        pub train_freq: u64 = 1,
+        /// Gradient steps each time it trains. [D] 1
+        pub gradient_steps: u64 = 1,
+        /// Update the actor and the targets every this many gradient steps. [P: SB3] 2
+        pub policy_delay: u64 = 2,
+        /// Standard deviation σ of the exploration noise (in [−1, 1] action units). [P: rl-zoo] 0.1
+        pub exploration_noise: f64 = 0.1,
+        /// Standard deviation σ̃ of the target policy smoothing noise. [P: SB3] 0.2
+        pub target_policy_noise: f64 = 0.2,
+        /// Clip c of the target policy smoothing noise. [P: SB3] 0.5
+        pub target_noise_clip: f64 = 0.5,
+        /// Environment steps of the run. [D] 10⁶ for MuJoCo
+        pub total_steps: u64 = 1_000_000,
+        /// Training copies of the environment. [P: SB3] 1
+        pub n_envs: usize = 1,
+        /// Evaluate every this many environment steps. [P] 5,000
+        pub eval_every: u64 = 5_000,
+        /// Deterministic episodes per evaluation. [P] 10
+        pub eval_episodes: u64 = 10,
+        /// Checkpoint at the first evaluation this many steps after the last one. [P]
+        pub checkpoint_every: u64 = 50_000,
+    }
+
+    check(self) {
+        let bad = |m: String| Err(TrainError::Config(m));
+        if !(self.gamma > 0.0 && self.gamma <= 1.0) {
+            return bad(format!("gamma = {} is not in (0, 1]", self.gamma));
+        }
+        if !(self.tau > 0.0 && self.tau <= 1.0) {
+            return bad(format!("tau = {} is not in (0, 1]", self.tau));
+        }
+        if !(self.learning_rate.is_finite() && self.learning_rate > 0.0) {
+            return bad(format!("learning_rate = {} must be positive", self.learning_rate));
+        }
+        for (name, v) in [
+            ("exploration_noise", self.exploration_noise),
+            ("target_policy_noise", self.target_policy_noise),
+            ("target_noise_clip", self.target_noise_clip),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return bad(format!("{name} = {v} must be ≥ 0"));
+            }
+        }
+        if self.policy_delay == 0 {
+            return bad("policy_delay must be at least 1".into());
+        }
+        if self.hidden.is_empty() || self.hidden.contains(&0) {
+            return bad(format!("hidden = {:?}: need at least one layer, all widths positive", self.hidden));
+        }
+        crate::offpolicy::check_loop(&self.loop_settings())
+    }
+}
+
+impl Td3Config {
+    /// The loop's share of the config.
+    pub fn loop_settings(&self) -> LoopSettings {
+        LoopSettings {
+            total_steps: self.total_steps,
+            learning_starts: self.learning_starts,
+            train_freq: self.train_freq,
+            gradient_steps: self.gradient_steps,
+            batch_size: self.batch_size,
+            buffer_size: self.buffer_size,
+            n_envs: self.n_envs,
+            eval_every: self.eval_every,
+            eval_episodes: self.eval_episodes,
+            checkpoint_every: self.checkpoint_every,
+        }
+    }
+}
+
+/// Per-environment config files, `configs/td3/<env>.toml`.
+const BUILT_IN: &[(&str, &str)] = &[(
+    "Pendulum-v1",
+    include_str!("../../../configs/td3/Pendulum-v1.toml"),
+)];
+
+/// The registry's entry for `probrl train td3`.
+pub const ENTRY: AlgorithmEntry = AlgorithmEntry {
+    name: "td3",
+    about: "twin delayed DDPG: deterministic actor, clipped double Q, target smoothing (Box actions)",
+    kind: Kind::Steps {
+        describe: algo_config::describe::<Td3Config>,
+        run,
+    },
+};
+
+fn run(request: &RunRequest) -> Result<Summary, TrainError> {
+    let config: Td3Config = request.resolve_config(BUILT_IN)?;
+    let env = registry_maker(&request.env_id)?()?;
+    let scale = ActionScale::of(env.action_space(), "td3")?;
+    let obs_dim = env.observation_space().flat_dim();
+    let agent = Td3::new(&config, obs_dim, scale.dims(), request.seed);
+    let run = request.step_run(algo_config::to_toml(&config));
+    train_off_policy(&run, &config.loop_settings(), Box::new(agent))
+}
+
+const SCALARS: &[&str] = &[
+    "losses/qf1_loss",
+    "losses/qf2_loss",
+    "losses/actor_loss",
+    "losses/qf1_values",
+];
+
+/// The TD3 agent.
+pub struct Td3 {
+    config: Td3Config,
+    obs_dim: usize,
+    act_dim: usize,
+    actor: Learner,
+    actor_target: DenseMlp,
+    critics: [Learner; 2],
+    targets: [DenseMlp; 2],
+    gradient_steps: u64,
+    scalars: ScalarMeans,
+    actor_loss: f64,
+    scratch: [Vec<f32>; 2],
+    obs32: Vec<f32>,
+    x: Vec<f32>,
+}
+
+/// The parameter vectors of a [`Td3`] agent, for tests and inspection.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Td3Params {
+    /// The actor.
+    Actor,
+    /// Critic 1.
+    Critic1,
+    /// Critic 2.
+    Critic2,
+}
+
+impl Td3 {
+    /// A TD3 agent, networks initialised from the run seed (actor, critic 1, critic
+    /// 2; the targets start as copies).
+    pub fn new(config: &Td3Config, obs_dim: usize, act_dim: usize, seed: u64) -> Self {
+        let mut rng = rng_for(seed, Stream::Init, 0, 0, 0);
+        let spec = NetSpec::relu_adam(&config.hidden);
+        let lr = config.learning_rate;
+        let actor = Learner::build(obs_dim, act_dim, lr, &spec, &mut rng);
+        let critics = [
+            Learner::build(obs_dim + act_dim, 1, lr, &spec, &mut rng),
+            Learner::build(obs_dim + act_dim, 1, lr, &spec, &mut rng),
+        ];
+        Self {
+            config: config.clone(),
+            obs_dim,
+            act_dim,
+            actor_target: actor.net.clone(),
+            targets: [critics[0].net.clone(), critics[1].net.clone()],
+            actor,
+            critics,
+            gradient_steps: 0,
+            scalars: ScalarMeans::default(),
+            actor_loss: f64::NAN,
+            scratch: [Vec::new(), Vec::new()],
+            obs32: Vec::new(),
+            x: Vec::new(),
+        }
+    }
+
+    /// The parameters `which`, mutable.
+    pub fn params_mut(&mut self, which: Td3Params) -> &mut [f32] {
+        match which {
+            Td3Params::Actor => self.actor.net.params_mut(),
+            Td3Params::Critic1 => self.critics[0].net.params_mut(),
+            Td3Params::Critic2 => self.critics[1].net.params_mut(),
+        }
+    }
+
+    /// The smoothing noise clip(σ̃·ε, −c, c) for `eps` ~ N(0, 1).
+    fn smoothing(&self, eps: f32) -> f32 {
+        let c = self.config.target_noise_clip as f32;
+        (self.config.target_policy_noise as f32 * eps).clamp(-c, c)
+    }
+
+    /// Steps 1–2: the critic targets y, with standard normals `eps` for the
+    /// smoothing noise.
+    fn targets_y(&self, batch: &Minibatch, eps: &[f32]) -> Vec<f32> {
+        let (b, d, a) = (batch.len, self.obs_dim, self.act_dim);
+        let mut cache = DenseCache::default();
+        self.actor_target.forward(&batch.next_obs, b, &mut cache);
+        let next: Vec<f32> = cache
+            .output()
+            .iter()
+            .zip(eps)
+            .map(|(&o, &e)| (o.tanh() + self.smoothing(e)).clamp(-1.0, 1.0))
+            .collect();
+        let mut x = Vec::new();
+        concat_rows(&batch.next_obs, d, &next, a, &mut x);
+        let q = twin_min(&self.targets[0], &self.targets[1], &x, b);
+        let gamma = self.config.gamma as f32;
+        (0..b)
+            .map(|r| batch.rewards[r] + gamma * (1.0 - batch.terminated[r]) * q[r])
+            .collect()
+    }
+
+    /// (critic loss Σ_k mse_k, actor loss −mean Q_1(s, μ(s))) at the current
+    /// parameters, for the finite-difference tests.
+    pub fn losses(&self, batch: &Minibatch, eps: &[f32]) -> (f64, f64) {
+        let (b, d, a) = (batch.len, self.obs_dim, self.act_dim);
+        let y = self.targets_y(batch, eps);
+        let mut x = Vec::new();
+        concat_rows(&batch.obs, d, &batch.actions, a, &mut x);
+        let mut cache = DenseCache::default();
+        let mut critic = 0.0;
+        for q in &self.critics {
+            q.net.forward(&x, b, &mut cache);
+            critic += cache
+                .output()
+                .iter()
+                .zip(&y)
+                .map(|(q, y)| f64::from(q - y).powi(2))
+                .sum::<f64>()
+                / b as f64;
+        }
+        self.actor.net.forward(&batch.obs, b, &mut cache);
+        let mu: Vec<f32> = cache.output().iter().map(|o| o.tanh()).collect();
+        concat_rows(&batch.obs, d, &mu, a, &mut x);
+        self.critics[0].net.forward(&x, b, &mut cache);
+        let actor = -cache.output().iter().map(|&q| f64::from(q)).sum::<f64>() / b as f64;
+        (critic, actor)
+    }
+
+    /// The gradients of [`Td3::losses`] (critic 1, critic 2, actor), not applied.
+    pub fn gradients(
+        &mut self,
+        batch: &Minibatch,
+        eps: &[f32],
+    ) -> Result<[Vec<f32>; 3], TrainError> {
+        let y = self.targets_y(batch, eps);
+        let [c1, c2] = self.critic_gradients(batch, &y)?.gradients;
+        let (actor, _) = self.actor_gradient(batch)?;
+        Ok([c1, c2, actor])
+    }
+
+    /// Step 4's actor gradient: ∂J/∂a = −∂Q_1/∂a / B, times (1 − a²) through tanh.
+    fn actor_gradient(&mut self, batch: &Minibatch) -> Result<(Vec<f32>, f64), TrainError> {
+        let (b, d, a) = (batch.len, self.obs_dim, self.act_dim);
+        let mu: Vec<f32> = self
+            .actor
+            .forward_f32(&batch.obs, b)
+            .iter()
+            .map(|o| o.tanh())
+            .collect();
+        concat_rows(&batch.obs, d, &mu, a, &mut self.x);
+        let q = self.critics[0].forward_f32(&self.x, b);
+        let loss = -q.iter().map(|&v| f64::from(v)).sum::<f64>() / b as f64;
+        let g = self.critics[0].input_gradient(&vec![-1.0 / b as f32; b]);
+        let width = d + a;
+        let d_out: Vec<f32> = (0..b * a)
+            .map(|k| {
+                let (r, i) = (k / a, k % a);
+                g[r * width + d + i] * (1.0 - mu[k] * mu[k])
+            })
+            .collect();
+        Ok((self.actor.gradient(&d_out)?, loss))
+    }
+}
+
+impl Td3 {
+    /// The critic step's gradients on the minibatch's (s, a) towards y.
+    fn critic_gradients(
+        &mut self,
+        batch: &Minibatch,
+        y: &[f32],
+    ) -> Result<TwinCriticStep, TrainError> {
+        concat_rows(
+            &batch.obs,
+            self.obs_dim,
+            &batch.actions,
+            self.act_dim,
+            &mut self.x,
+        );
+        twin_critic_gradients(&mut self.critics, &self.x, y, 1.0)
+    }
+}
+
+impl OffPolicyAgent for Td3 {
+    fn act(
+        &mut self,
+        obs: &[f64],
+        deterministic: bool,
+        rng: &mut Rng,
+        action: &mut [f32],
+        _extras: &mut [f32],
+    ) -> Result<(), TrainError> {
+        self.obs32.clear();
+        self.obs32.extend(obs.iter().map(|&v| v as f32));
+        self.actor
+            .net
+            .forward_one(&self.obs32, action, &mut self.scratch);
+        if let Some(i) = action.iter().position(|v| !v.is_finite()) {
+            return Err(TrainError::NonFinite(format!(
+                "actor output [{i}] = {}",
+                action[i]
+            )));
+        }
+        let sigma = self.config.exploration_noise as f32;
+        for a in action.iter_mut() {
+            *a = a.tanh();
+            if !deterministic {
+                *a = (*a + sigma * rng.normal() as f32).clamp(-1.0, 1.0);
+            }
+        }
+        Ok(())
+    }
+
+    fn train_step(&mut self, batch: &Minibatch, rng: &mut Rng) -> Result<(), TrainError> {
+        let eps: Vec<f32> = (0..batch.len * self.act_dim)
+            .map(|_| rng.normal() as f32)
+            .collect();
+        self.gradient_steps += 1;
+        let y = self.targets_y(batch, &eps);
+        let critic = self.critic_gradients(batch, &y)?;
+        let ([mse1, mse2], q_mean) = (critic.mse, critic.q1_mean);
+        let [g1, g2] = critic.gradients;
+        self.critics[0].apply(g1);
+        self.critics[1].apply(g2);
+        if self.gradient_steps.is_multiple_of(self.config.policy_delay) {
+            let (g, loss) = self.actor_gradient(batch)?;
+            self.actor.apply(g);
+            self.actor_loss = loss;
+            let tau = self.config.tau as f32;
+            for k in 0..2 {
+                polyak_update(
+                    self.targets[k].params_mut(),
+                    self.critics[k].net.params(),
+                    tau,
+                );
+            }
+            polyak_update(self.actor_target.params_mut(), self.actor.net.params(), tau);
+        }
+        self.scalars.add(&[mse1, mse2, self.actor_loss, q_mean]);
+        Ok(())
+    }
+
+    fn scalar_names(&self) -> &'static [&'static str] {
+        SCALARS
+    }
+
+    fn take_scalars(&mut self) -> Vec<f64> {
+        self.scalars.take(SCALARS.len())
+    }
+
+    fn save(&self, ckpt: &mut Checkpoint) {
+        self.actor.save("actor", ckpt);
+        self.critics[0].save("critic1", ckpt);
+        self.critics[1].save("critic2", ckpt);
+        ckpt.put_tensor("actor_target.params", self.actor_target.params());
+        ckpt.put_tensor("target1.params", self.targets[0].params());
+        ckpt.put_tensor("target2.params", self.targets[1].params());
+        ckpt.put_u64("td3.gradient_steps", self.gradient_steps);
+        ckpt.put_f64s("td3.actor_loss", &[self.actor_loss]);
+        self.scalars.save("td3.scalars", ckpt);
+    }
+
+    fn load(&mut self, ckpt: &Checkpoint) -> Result<(), TrainError> {
+        let bad = |m: String| TrainError::Config(format!("checkpoint: {m}"));
+        self.actor.load("actor", ckpt)?;
+        self.critics[0].load("critic1", ckpt)?;
+        self.critics[1].load("critic2", ckpt)?;
+        self.actor_target
+            .set_params(ckpt.tensor("actor_target.params")?)
+            .map_err(bad)?;
+        self.targets[0]
+            .set_params(ckpt.tensor("target1.params")?)
+            .map_err(bad)?;
+        self.targets[1]
+            .set_params(ckpt.tensor("target2.params")?)
+            .map_err(bad)?;
+        self.gradient_steps = ckpt.u64("td3.gradient_steps")?;
+        self.actor_loss = ckpt.f64s("td3.actor_loss")?[0];
+        self.scalars.load("td3.scalars", ckpt)
+    }
+}

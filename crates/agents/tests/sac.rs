@@ -1,0 +1,185 @@
+//! SAC: its hand-written gradients against finite differences of its losses, identical
+//! metrics on 1 and 2 threads, a resumed run equal to an uninterrupted one (replay
+//! buffer and environments included), clear errors for what it cannot drive, and —
+//! behind `--ignored` (release build: `cargo test --release -p probrl-agents --test
+//! sac -- --ignored`) — the learning target on Pendulum-v1.
+
+use std::path::Path;
+
+use probrl_agents::Progress;
+use probrl_agents::registry::{RunRequest, run};
+use probrl_agents::replay::Minibatch;
+use probrl_agents::sac::{Sac, SacConfig, SacParams};
+use probrl_estimators::Rng;
+
+fn random_batch(rng: &mut Rng, b: usize, d: usize, a: usize) -> Minibatch {
+    let mut v = |n: usize, s: f64| {
+        (0..n)
+            .map(|_| (s * rng.normal()) as f32)
+            .collect::<Vec<f32>>()
+    };
+    Minibatch {
+        len: b,
+        obs: v(b * d, 1.0),
+        actions: v(b * a, 0.5).iter().map(|x| x.tanh()).collect(),
+        rewards: v(b, 1.0),
+        next_obs: v(b * d, 1.0),
+        terminated: (0..b).map(|r| f32::from(u8::from(r % 3 == 0))).collect(),
+        extras: Vec::new(),
+    }
+}
+
+#[test]
+fn gradients_match_finite_differences_of_the_losses() {
+    let config = SacConfig {
+        hidden: vec![16, 16],
+        alpha: 0.3,
+        ..SacConfig::default()
+    };
+    let (d, a, b) = (3, 2, 6);
+    let mut sac = Sac::new(&config, d, a, 4);
+    let mut rng = Rng::new(9);
+    let batch = random_batch(&mut rng, b, d, a);
+    let eps_pi: Vec<f32> = (0..b * a).map(|_| rng.normal() as f32).collect();
+    let eps_next: Vec<f32> = (0..b * a).map(|_| rng.normal() as f32).collect();
+    let grads = sac.gradients(&batch, &eps_pi, &eps_next).unwrap();
+    // (parameters, which loss: 0 critic, 1 actor, 2 α, the analytic gradient).
+    let cases = [
+        (SacParams::Critic1, 0, &grads[0]),
+        (SacParams::Critic2, 0, &grads[1]),
+        (SacParams::Actor, 1, &grads[2]),
+        (SacParams::LogAlpha, 2, &grads[3]),
+    ];
+    let h = 2e-3f32;
+    let mut checked = 0;
+    for (which, loss_index, analytic) in cases {
+        let n = sac.params_mut(which).len();
+        let mut pick = Rng::new(17);
+        let indices: Vec<usize> = (0..25.min(n)).map(|_| pick.below(n)).collect();
+        for &k in &indices {
+            let loss_at = |sac: &mut Sac, delta: f32| {
+                let original = sac.params_mut(which)[k];
+                sac.params_mut(which)[k] = original + delta;
+                let l = sac.losses(&batch, &eps_pi, &eps_next);
+                sac.params_mut(which)[k] = original;
+                [l.0, l.1, l.2][loss_index]
+            };
+            let fd = (loss_at(&mut sac, h) - loss_at(&mut sac, -h)) / (2.0 * f64::from(h));
+            let g = f64::from(analytic[k]);
+            assert!(
+                (fd - g).abs() < 2e-2 * fd.abs().max(g.abs()) + 2e-4,
+                "{which:?}[{k}]: finite difference {fd}, analytic {g}"
+            );
+            checked += 1;
+        }
+    }
+    assert!(checked >= 76);
+}
+
+fn request(out: &Path, total_steps: u64, resume: bool) -> RunRequest {
+    RunRequest {
+        algo: "sac".into(),
+        env_id: "Pendulum-v1".into(),
+        config_text: None,
+        overrides: [
+            "hidden=[32, 32]",
+            "learning_starts=100",
+            "batch_size=32",
+            "eval_every=150",
+            "eval_episodes=1",
+            "checkpoint_every=150",
+        ]
+        .iter()
+        .map(|s| s.to_string())
+        .collect(),
+        seed: 3,
+        out: out.to_path_buf(),
+        max_wall_secs: None,
+        total_steps: Some(total_steps),
+        episodes: None,
+        stop_when_solved: false,
+        resume,
+        progress: Progress::Quiet,
+    }
+}
+
+fn metrics(dir: &Path) -> String {
+    std::fs::read_to_string(dir.join("metrics.csv")).unwrap()
+}
+
+fn in_pool<T: Send>(threads: usize, f: impl FnOnce() -> T + Send) -> T {
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .unwrap()
+        .install(f)
+}
+
+#[test]
+fn same_metrics_on_one_and_two_threads_and_resume_equals_uninterrupted() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (one, two) = (tmp.path().join("one"), tmp.path().join("two"));
+    let a = in_pool(1, || run(&request(&one, 450, false)).unwrap());
+    let b = in_pool(2, || run(&request(&two, 450, false)).unwrap());
+    assert_eq!(metrics(&one), metrics(&two));
+    assert_eq!(a.final_eval_return, b.final_eval_return);
+    assert_eq!(metrics(&one).lines().count(), 4);
+    assert_eq!(a.env_steps, 450);
+    assert_eq!(a.updates, 350);
+    // Stopped at 300 steps (mid-episode: Pendulum's episodes are 200 steps), resumed.
+    let parts = tmp.path().join("parts");
+    run(&request(&parts, 300, false)).unwrap();
+    assert!(
+        run(&request(&parts, 450, false)).is_err(),
+        "a second start is refused"
+    );
+    let resumed = run(&request(&parts, 450, true)).unwrap();
+    assert_eq!(metrics(&parts), metrics(&one));
+    assert_eq!(resumed.final_eval_return, a.final_eval_return);
+    assert_eq!(resumed.best_eval_return, a.best_eval_return);
+}
+
+#[test]
+fn discrete_actions_and_bad_settings_are_clear_errors() {
+    let tmp = tempfile::tempdir().unwrap();
+    let mut r = request(&tmp.path().join("a"), 100, false);
+    r.env_id = "CartPole-v1".into();
+    let e = run(&r).unwrap_err().to_string();
+    assert!(
+        e.contains("continuous (Box) action space") && e.contains("Discrete"),
+        "{e}"
+    );
+    let mut r = request(&tmp.path().join("b"), 100, false);
+    r.overrides.push("tua=0.1".into());
+    let e = run(&r).unwrap_err().to_string();
+    assert!(e.contains("did you mean `tau`"), "{e}");
+    let mut r = request(&tmp.path().join("c"), 100, false);
+    r.overrides.push("tau=0".into());
+    assert!(run(&r).unwrap_err().to_string().contains("tau"));
+    let mut r = request(&tmp.path().join("d"), 100, false);
+    r.episodes = Some(3);
+    assert!(run(&r).unwrap_err().to_string().contains("--total-steps"));
+}
+
+/// The learning target: mean evaluation return ≥ −200 within 20,000 steps
+/// for seeds 0, 1, 2 (the built-in Pendulum config: rl-zoo's settings).
+#[test]
+#[ignore = "minutes in release mode; run with --release -- --ignored"]
+fn solves_pendulum_within_20k_steps() {
+    let tmp = tempfile::tempdir().unwrap();
+    for seed in 0..3 {
+        let mut r = request(&tmp.path().join(seed.to_string()), 20_000, false);
+        r.overrides.clear();
+        r.seed = seed;
+        let s = run(&r).unwrap();
+        eprintln!(
+            "seed {seed}: best {:.1}, final {:.1}, {:.0} steps/s",
+            s.best_eval_return, s.final_eval_return, s.steps_per_second
+        );
+        assert!(
+            s.final_eval_return >= -200.0,
+            "seed {seed}: {}",
+            s.final_eval_return
+        );
+    }
+}

@@ -1,0 +1,136 @@
+//! TD3: its hand-written gradients against finite differences of its losses, identical
+//! metrics on 1 and 2 threads with resume equal to an uninterrupted run, and — behind
+//! `--ignored` (release build) — the learning target on Pendulum-v1.
+
+use std::path::Path;
+
+use probrl_agents::Progress;
+use probrl_agents::registry::{RunRequest, run};
+use probrl_agents::replay::Minibatch;
+use probrl_agents::td3::{Td3, Td3Config, Td3Params};
+use probrl_estimators::Rng;
+
+#[test]
+fn gradients_match_finite_differences_of_the_losses() {
+    let config = Td3Config {
+        hidden: vec![16, 16],
+        ..Td3Config::default()
+    };
+    let (d, a, b) = (3, 2, 6);
+    let mut td3 = Td3::new(&config, d, a, 4);
+    let mut rng = Rng::new(9);
+    let mut v = |n: usize| (0..n).map(|_| rng.normal() as f32).collect::<Vec<f32>>();
+    let batch = Minibatch {
+        len: b,
+        obs: v(b * d),
+        actions: v(b * a).iter().map(|x| x.tanh()).collect(),
+        rewards: v(b),
+        next_obs: v(b * d),
+        terminated: (0..b).map(|r| f32::from(u8::from(r % 3 == 0))).collect(),
+        extras: Vec::new(),
+    };
+    let eps = v(b * a);
+    let grads = td3.gradients(&batch, &eps).unwrap();
+    let h = 2e-3f32;
+    for (which, loss_index, analytic) in [
+        (Td3Params::Critic1, 0, &grads[0]),
+        (Td3Params::Critic2, 0, &grads[1]),
+        (Td3Params::Actor, 1, &grads[2]),
+    ] {
+        let n = td3.params_mut(which).len();
+        let mut pick = Rng::new(23);
+        for _ in 0..25 {
+            let k = pick.below(n);
+            let mut loss_at = |delta: f32| {
+                let original = td3.params_mut(which)[k];
+                td3.params_mut(which)[k] = original + delta;
+                let l = td3.losses(&batch, &eps);
+                td3.params_mut(which)[k] = original;
+                [l.0, l.1][loss_index]
+            };
+            let fd = (loss_at(h) - loss_at(-h)) / (2.0 * f64::from(h));
+            let g = f64::from(analytic[k]);
+            assert!(
+                (fd - g).abs() < 2e-2 * fd.abs().max(g.abs()) + 2e-4,
+                "{which:?}[{k}]: finite difference {fd}, analytic {g}"
+            );
+        }
+    }
+}
+
+fn request(out: &Path, total_steps: u64, resume: bool) -> RunRequest {
+    RunRequest {
+        algo: "td3".into(),
+        env_id: "Pendulum-v1".into(),
+        config_text: None,
+        overrides: [
+            "hidden=[32, 32]",
+            "learning_starts=100",
+            "batch_size=32",
+            "eval_every=150",
+            "eval_episodes=1",
+            "checkpoint_every=150",
+        ]
+        .iter()
+        .map(|s| s.to_string())
+        .collect(),
+        seed: 5,
+        out: out.to_path_buf(),
+        max_wall_secs: None,
+        total_steps: Some(total_steps),
+        episodes: None,
+        stop_when_solved: false,
+        resume,
+        progress: Progress::Quiet,
+    }
+}
+
+fn metrics(dir: &Path) -> String {
+    std::fs::read_to_string(dir.join("metrics.csv")).unwrap()
+}
+
+#[test]
+fn same_metrics_on_one_and_two_threads_and_resume_equals_uninterrupted() {
+    let pool = |n: usize| {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(n)
+            .build()
+            .unwrap()
+    };
+    let tmp = tempfile::tempdir().unwrap();
+    let (one, two, parts) = (
+        tmp.path().join("one"),
+        tmp.path().join("two"),
+        tmp.path().join("parts"),
+    );
+    let a = pool(1).install(|| run(&request(&one, 450, false)).unwrap());
+    pool(2).install(|| run(&request(&two, 450, false)).unwrap());
+    assert_eq!(metrics(&one), metrics(&two));
+    run(&request(&parts, 300, false)).unwrap();
+    let resumed = run(&request(&parts, 450, true)).unwrap();
+    assert_eq!(metrics(&parts), metrics(&one));
+    assert_eq!(resumed.final_eval_return, a.final_eval_return);
+}
+
+/// The learning target: mean evaluation return ≥ −200 within 20,000 steps
+/// for seeds 0, 1, 2 (the built-in Pendulum config).
+#[test]
+#[ignore = "minutes in release mode; run with --release -- --ignored"]
+fn solves_pendulum_within_20k_steps() {
+    let tmp = tempfile::tempdir().unwrap();
+    for seed in 0..3 {
+        let mut r = request(&tmp.path().join(seed.to_string()), 20_000, false);
+        r.overrides.clear();
+        r.seed = seed;
+        let s = run(&r).unwrap();
+        eprintln!(
+            "seed {seed}: best {:.1}, final {:.1}, {:.0} steps/s",
+            s.best_eval_return, s.final_eval_return, s.steps_per_second
+        );
+        assert!(
+            s.final_eval_return >= -200.0,
+            "seed {seed}: {}",
+            s.final_eval_return
+        );
+    }
+}
