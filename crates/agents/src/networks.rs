@@ -77,6 +77,12 @@ impl Learner {
         self.cache.output()
     }
 
+    /// The network and the cache of its last forward pass, borrowed apart (to run a
+    /// second pass beside the cached one).
+    pub fn parts(&mut self) -> (&DenseMlp, &mut DenseCache) {
+        (&self.net, &mut self.cache)
+    }
+
     /// ∂(Σ d_output·y)/∂x of the last forward pass (`batch × inputs`).
     pub fn input_gradient(&self, d_output: &[f32]) -> Vec<f32> {
         self.net.input_gradient(&self.cache, d_output)
@@ -195,17 +201,16 @@ pub fn concat_rows(a: &[f32], da: usize, b: &[f32], db: usize, out: &mut Vec<f32
     }
 }
 
-/// min(Q_1(x), Q_2(x)) per row: the clipped double-Q of TD3 and SAC.
+/// min(Q_1(x), Q_2(x)) per row: the clipped double-Q of TD3 and SAC (the two
+/// networks evaluated in parallel when the pool has two threads).
 pub fn twin_min(q1: &DenseMlp, q2: &DenseMlp, x: &[f32], batch: usize) -> Vec<f32> {
-    let mut cache = DenseCache::default();
-    q1.forward(x, batch, &mut cache);
-    let first = cache.output().to_vec();
-    q2.forward(x, batch, &mut cache);
-    first
-        .iter()
-        .zip(cache.output())
-        .map(|(p, q)| p.min(*q))
-        .collect()
+    let eval = |net: &DenseMlp| {
+        let mut cache = DenseCache::default();
+        net.forward(x, batch, &mut cache);
+        cache.output().to_vec()
+    };
+    let (first, second) = rayon::join(|| eval(q1), || eval(q2));
+    first.iter().zip(&second).map(|(p, q)| p.min(*q)).collect()
 }
 
 /// The gradients of a twin-critic regression step and what it measured.
@@ -229,28 +234,34 @@ pub fn twin_critic_gradients(
     weight: f32,
 ) -> Result<TwinCriticStep, TrainError> {
     let b = y.len();
-    let mut gradients: [Vec<f32>; 2] = [Vec::new(), Vec::new()];
-    let (mut mse, mut q1_mean) = ([0.0; 2], 0.0);
-    for k in 0..2 {
-        let q = critics[k].forward_f32(x, b);
-        if k == 0 {
-            q1_mean = q.iter().map(|&v| f64::from(v)).sum::<f64>() / b as f64;
-        }
-        mse[k] = q
+    let scale = 2.0 * weight / b as f32;
+    let step = |critic: &mut Learner| -> Result<(Vec<f32>, f64, f64), TrainError> {
+        let q = critic.forward_f32(x, b);
+        let mean = q.iter().map(|&v| f64::from(v)).sum::<f64>() / b as f64;
+        let mse = q
             .iter()
             .zip(y)
             .map(|(q, y)| f64::from(q - y).powi(2))
             .sum::<f64>()
             / b as f64;
-        let scale = 2.0 * weight / b as f32;
         let d_q: Vec<f32> = q.iter().zip(y).map(|(q, y)| scale * (q - y)).collect();
-        gradients[k] = critics[k].gradient(&d_q)?;
-    }
+        Ok((critic.gradient(&d_q)?, mse, mean))
+    };
+    let [c1, c2] = critics;
+    let (first, second) = rayon::join(|| step(c1), || step(c2));
+    let ((g1, mse1, q1_mean), (g2, mse2, _)) = (first?, second?);
     Ok(TwinCriticStep {
-        gradients,
-        mse,
+        gradients: [g1, g2],
+        mse: [mse1, mse2],
         q1_mean,
     })
+}
+
+/// Applies each critic's gradient (the two optimiser steps in parallel).
+pub fn apply_twin(critics: &mut [Learner; 2], gradients: [Vec<f32>; 2]) {
+    let [c1, c2] = critics;
+    let [g1, g2] = gradients;
+    rayon::join(|| c1.apply(g1), || c2.apply(g2));
 }
 
 /// Per-thread buffers for evaluating a policy one observation at a time.

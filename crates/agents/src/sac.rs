@@ -24,7 +24,8 @@ use crate::distributions::{SquashedGaussian, standard_normals};
 use crate::episode::{Stream, registry_maker, rng_for};
 use crate::error::TrainError;
 use crate::networks::{
-    Learner, NetSpec, TwinCriticStep, concat_rows, polyak_update, twin_critic_gradients, twin_min,
+    Learner, NetSpec, TwinCriticStep, apply_twin, concat_rows, polyak_update,
+    twin_critic_gradients, twin_min,
 };
 use crate::offpolicy::{ActionScale, LoopSettings, OffPolicyAgent, ScalarMeans, train_off_policy};
 use crate::registry::Summary;
@@ -288,7 +289,16 @@ impl Sac {
         eps_next: &[f32],
     ) -> (f32, Vec<f32>, SquashedGaussian) {
         let (b, d, a) = (batch.len, self.obs_dim, self.act_dim);
-        let pi = SquashedGaussian::sample(self.actor.forward_f32(&batch.obs, b), eps_pi, a);
+        // π at s (cached for the actor's backward pass) and at s′, side by side.
+        let mut next_cache = std::mem::take(&mut self.cache);
+        let (net, cache) = self.actor.parts();
+        rayon::join(
+            || net.forward(&batch.obs, b, cache),
+            || net.forward(&batch.next_obs, b, &mut next_cache),
+        );
+        let pi = SquashedGaussian::sample(cache.output(), eps_pi, a);
+        let next = SquashedGaussian::sample(next_cache.output(), eps_next, a);
+        self.cache = next_cache;
         let alpha_grad = -pi
             .log_probs
             .iter()
@@ -296,8 +306,6 @@ impl Sac {
             .sum::<f64>() as f32
             / b as f32;
         let alpha = self.log_alpha[0].exp();
-        self.actor.net.forward(&batch.next_obs, b, &mut self.cache);
-        let next = SquashedGaussian::sample(self.cache.output(), eps_next, a);
         concat_rows(&batch.next_obs, d, &next.actions, a, &mut self.x);
         let target_min = twin_min(&self.targets[0], &self.targets[1], &self.x, b);
         let gamma = self.config.gamma as f32;
@@ -322,14 +330,18 @@ impl Sac {
     ) -> Result<(Vec<f32>, f64), TrainError> {
         let (b, d, a) = (batch.len, self.obs_dim, self.act_dim);
         concat_rows(&batch.obs, d, &pi.actions, a, &mut self.x);
-        let q1 = self.critics[0].forward_f32(&self.x, b).to_vec();
-        let q2 = self.critics[1].forward_f32(&self.x, b).to_vec();
         let inv_b = 1.0 / b as f32;
+        // ∂(−min_k Q_k)/∂a: each row's gradient flows through the smaller critic.
+        let x = &self.x;
+        let [c1, c2] = &mut self.critics;
+        let (q1, q2) = rayon::join(
+            || c1.forward_f32(x, b).to_vec(),
+            || c2.forward_f32(x, b).to_vec(),
+        );
         let pick: Vec<bool> = q1.iter().zip(&q2).map(|(x, y)| x <= y).collect();
         let d1: Vec<f32> = pick.iter().map(|&p| if p { -inv_b } else { 0.0 }).collect();
         let d2: Vec<f32> = pick.iter().map(|&p| if p { 0.0 } else { -inv_b }).collect();
-        let g1 = self.critics[0].input_gradient(&d1);
-        let g2 = self.critics[1].input_gradient(&d2);
+        let (g1, g2) = rayon::join(|| c1.input_gradient(&d1), || c2.input_gradient(&d2));
         let width = d + a;
         let mut d_actions = vec![0.0f32; b * a];
         for r in 0..b {
@@ -439,9 +451,7 @@ impl OffPolicyAgent for Sac {
         // Step 4.
         let critic = self.critic_gradients(batch, &y)?;
         let ([mse1, mse2], q_mean) = (critic.mse, critic.q1_mean);
-        let [g1, g2] = critic.gradients;
-        self.critics[0].apply(g1);
-        self.critics[1].apply(g2);
+        apply_twin(&mut self.critics, critic.gradients);
         // Step 5, against the updated critics, with the α of steps 1–3.
         let (g_actor, actor_loss) = self.actor_gradient(batch, &pi, alpha)?;
         self.actor.apply(g_actor);

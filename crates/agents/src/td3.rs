@@ -20,7 +20,8 @@ use crate::algo_config;
 use crate::episode::{Stream, registry_maker, rng_for};
 use crate::error::TrainError;
 use crate::networks::{
-    Learner, NetSpec, TwinCriticStep, concat_rows, polyak_update, twin_critic_gradients, twin_min,
+    Learner, NetSpec, TwinCriticStep, apply_twin, concat_rows, polyak_update,
+    twin_critic_gradients, twin_min,
 };
 use crate::offpolicy::{ActionScale, LoopSettings, OffPolicyAgent, ScalarMeans, train_off_policy};
 use crate::registry::{AlgorithmEntry, Kind, RunRequest, Summary};
@@ -361,9 +362,7 @@ impl OffPolicyAgent for Td3 {
         let y = self.targets_y(batch, &eps);
         let critic = self.critic_gradients(batch, &y)?;
         let ([mse1, mse2], q_mean) = (critic.mse, critic.q1_mean);
-        let [g1, g2] = critic.gradients;
-        self.critics[0].apply(g1);
-        self.critics[1].apply(g2);
+        apply_twin(&mut self.critics, critic.gradients);
         if self.gradient_steps.is_multiple_of(self.config.policy_delay) {
             let (g, loss) = self.actor_gradient(batch)?;
             self.actor.apply(g);
