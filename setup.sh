@@ -47,8 +47,8 @@ mkdir -p .venv/mujoco-lib
 ln -sf "$mujoco_lib/libmujoco.so.3.17.0" .venv/mujoco-lib/libmujoco.so
 ln -sf "$mujoco_lib/libmujoco.so.3.17.0" .venv/mujoco-lib/libmujoco.so.3.17.0
 
-echo "setup.sh: building probrl (release; a clean build takes about 15 minutes on 2 cores)"
-cargo build --release --locked -p probrl-cli
+echo "setup.sh: building probrl with the MuJoCo tasks (release; a clean build takes about 15 minutes on 2 cores)"
+cargo build --release --locked -p probrl-cli --features mujoco
 bin_dir="${CARGO_HOME:-$HOME/.cargo}/bin"
 mkdir -p "$bin_dir"
 install -m 755 target/release/probrl "$bin_dir/probrl"

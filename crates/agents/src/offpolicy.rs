@@ -22,14 +22,15 @@ use probrl_envs::Space;
 use probrl_envs::registry::spec;
 use probrl_estimators::Rng;
 use probrl_run::Checkpoint;
-use probrl_run::progress::{Progress, Reporter};
+use probrl_run::progress::Reporter;
 use probrl_run::run_dir::{self, RunDir};
 
-use crate::env_slots::{EnvSlots, episode_seed};
+use crate::env_slots::EnvSlots;
 use crate::episode::{EnvMaker, Stream, registry_maker, rng_for};
 use crate::error::TrainError;
 use crate::registry::Summary;
 use crate::replay::{Minibatch, ReplayBuffer};
+use crate::step_run::{Counters, StepRun, evaluate_policy, open_run_dir};
 
 /// The loop's settings, part of every off-policy algorithm's config.
 #[derive(Clone, Debug, PartialEq)]
@@ -198,167 +199,6 @@ impl ActionScale {
     }
 }
 
-/// A step-based run: which algorithm on which environment, where, for how long.
-#[derive(Clone, Debug)]
-pub struct StepRun {
-    /// Algorithm name.
-    pub algo: String,
-    /// Environment ID.
-    pub env_id: String,
-    /// The seed of everything random in the run.
-    pub seed: u64,
-    /// Run directory.
-    pub out: std::path::PathBuf,
-    /// The resolved config as TOML (kept in the run directory; a resumed run must
-    /// match it).
-    pub config_toml: String,
-    /// Stop after this much wall time (all sessions).
-    pub max_wall_secs: Option<f64>,
-    /// Environment steps (instead of the config's).
-    pub total_steps: Option<u64>,
-    /// Continue the run in `out`.
-    pub resume: bool,
-    /// Output while training.
-    pub progress: Progress,
-}
-
-impl StepRun {
-    /// `run.json` of the run directory.
-    pub fn run_json(&self) -> String {
-        serde_json::json!({ "algo": self.algo, "env": self.env_id, "seed": self.seed }).to_string()
-    }
-}
-
-/// Counters of a run, saved in every checkpoint.
-#[derive(Clone, Debug, Default)]
-struct Counters {
-    env_steps: u64,
-    episodes: u64,
-    gradient_steps: u64,
-    rows: u64,
-    wall_secs_before: f64,
-    last_checkpoint: u64,
-    final_eval: f64,
-    best_eval: f64,
-    /// Last 100 training-episode returns.
-    recent: Vec<f64>,
-    /// Sum and count of the training returns since the last row.
-    train_sum: f64,
-    train_count: u64,
-}
-
-impl Counters {
-    fn save(&self, ckpt: &mut Checkpoint, wall_secs: f64) {
-        ckpt.put_u64("run.env_steps", self.env_steps);
-        ckpt.put_u64("run.episodes", self.episodes);
-        ckpt.put_u64("run.gradient_steps", self.gradient_steps);
-        ckpt.put_u64("run.rows", self.rows);
-        ckpt.put_u64("run.last_checkpoint", self.last_checkpoint);
-        ckpt.put_f64s("run.wall_secs", &[wall_secs]);
-        ckpt.put_f64s("run.evals", &[self.final_eval, self.best_eval]);
-        ckpt.put_f64s("run.recent_returns", &self.recent);
-        ckpt.put_f64s(
-            "run.train_since_row",
-            &[self.train_sum, self.train_count as f64],
-        );
-    }
-
-    fn load(ckpt: &Checkpoint) -> Result<Self, TrainError> {
-        let evals = ckpt.f64s("run.evals")?;
-        Ok(Self {
-            env_steps: ckpt.u64("run.env_steps")?,
-            episodes: ckpt.u64("run.episodes")?,
-            gradient_steps: ckpt.u64("run.gradient_steps")?,
-            rows: ckpt.u64("run.rows")?,
-            wall_secs_before: ckpt.f64s("run.wall_secs")?[0],
-            last_checkpoint: ckpt.u64("run.last_checkpoint")?,
-            final_eval: evals[0],
-            best_eval: evals[1],
-            recent: ckpt.f64s("run.recent_returns")?.to_vec(),
-            train_sum: ckpt.f64s("run.train_since_row")?[0],
-            train_count: ckpt.f64s("run.train_since_row")?[1] as u64,
-        })
-    }
-}
-
-/// Opens the run directory: a new one, or (with `resume`) the existing one checked
-/// against this run, reopened at its checkpoint, which is returned.
-pub fn open_run_dir(
-    run: &StepRun,
-    columns: &[String],
-) -> Result<(RunDir, Option<Checkpoint>), TrainError> {
-    if !run.resume {
-        let dir = RunDir::create(&run.out, &run.run_json(), &run.config_toml, columns)?;
-        return Ok((dir, None));
-    }
-    let read = |name: &str| {
-        let path = run.out.join(name);
-        std::fs::read_to_string(&path).map_err(|e| TrainError::io(&path, e))
-    };
-    let saved_run = read(run_dir::RUN)?;
-    if saved_run != run.run_json() {
-        return Err(TrainError::Config(format!(
-            "--resume: {} was started as {saved_run}, not {}",
-            run.out.display(),
-            run.run_json()
-        )));
-    }
-    if read(run_dir::CONFIG)? != run.config_toml {
-        return Err(TrainError::Config(format!(
-            "--resume: the config differs from the one saved in {}",
-            run.out.join(run_dir::CONFIG).display()
-        )));
-    }
-    let path = run.out.join(run_dir::CHECKPOINT);
-    if !path.exists() {
-        return Ok((RunDir::resume(&run.out, 0)?, None));
-    }
-    let ckpt = Checkpoint::load(&path)?;
-    let rows = ckpt.u64("run.rows")?;
-    Ok((RunDir::resume(&run.out, rows)?, Some(ckpt)))
-}
-
-/// Mean and standard deviation of `episodes` evaluation episodes with deterministic
-/// actions, evaluation `index` (its reset seeds and noise streams derive from it).
-fn evaluate(
-    agent: &mut dyn OffPolicyAgent,
-    env: &mut dyn probrl_envs::Env,
-    scale: &ActionScale,
-    extra_width: usize,
-    seed: u64,
-    index: u64,
-    episodes: u64,
-) -> Result<(f64, f64), TrainError> {
-    let mut returns = Vec::with_capacity(episodes as usize);
-    let (mut action, mut extras, mut env_action) = (
-        vec![0.0f32; scale.dims()],
-        vec![0.0f32; extra_width],
-        Vec::new(),
-    );
-    for e in 0..episodes {
-        let mut rng = rng_for(seed, Stream::Eval, index, e, 0);
-        let (obs, _) = env.reset(Some(episode_seed(seed, Stream::Eval, index, e)))?;
-        let mut obs = obs.to_vec();
-        let mut total = 0.0;
-        loop {
-            agent.act(&obs, true, &mut rng, &mut action, &mut extras)?;
-            scale.to_env(&action, &mut env_action);
-            let t = env.step(probrl_envs::Action::Continuous(&env_action))?;
-            total += t.reward;
-            if t.terminated || t.truncated {
-                break;
-            }
-            obs.clear();
-            obs.extend_from_slice(t.obs);
-        }
-        returns.push(total);
-    }
-    let n = returns.len() as f64;
-    let mean = returns.iter().sum::<f64>() / n;
-    let var = returns.iter().map(|r| (r - mean).powi(2)).sum::<f64>() / n;
-    Ok((mean, var.sqrt()))
-}
-
 /// The columns of `metrics.csv`: the loop's, then the agent's scalars.
 fn columns(agent: &dyn OffPolicyAgent) -> Vec<String> {
     let mut columns: Vec<String> = [
@@ -471,13 +311,7 @@ pub fn train_off_policy(
                 &offsets,
             );
             if let Some((ret, _)) = step.finished {
-                c.episodes += 1;
-                c.train_sum += ret;
-                c.train_count += 1;
-                c.recent.push(ret);
-                if c.recent.len() > 100 {
-                    c.recent.remove(0);
-                }
+                c.episode_done(ret);
             }
         }
         c.env_steps += n;
@@ -495,14 +329,16 @@ pub fn train_off_policy(
         // 3. Evaluate, log, checkpoint.
         let due = c.env_steps % settings.eval_every < n || c.env_steps >= total;
         if due {
-            let (mean, std) = evaluate(
-                agent.as_mut(),
+            let (mean, std) = evaluate_policy(
                 eval_env.as_mut(),
-                &scale,
-                extra_width,
                 run.seed,
                 c.rows,
                 settings.eval_episodes,
+                |obs, rng, env_action| {
+                    agent.act(obs, true, rng, &mut action, &mut extras)?;
+                    scale.to_env(&action, env_action);
+                    Ok(())
+                },
             )?;
             c.rows += 1;
             c.final_eval = mean;
@@ -513,13 +349,8 @@ pub fn train_off_policy(
                 c.gradient_steps as f64,
                 mean,
                 std,
-                if c.train_count > 0 {
-                    c.train_sum / c.train_count as f64
-                } else {
-                    f64::NAN
-                },
+                c.take_train_return(),
             ];
-            (c.train_sum, c.train_count) = (0.0, 0);
             values.extend(agent.take_scalars());
             let now = Instant::now();
             let sps = (c.env_steps - last_row.0) as f64
@@ -542,27 +373,5 @@ pub fn train_off_policy(
         save(&mut dir, agent.as_ref(), &buffer, &slots, &c, wall(&c))?;
     }
     reporter.finish();
-    let wall_secs = wall(&c);
-    let recent_mean = if c.recent.is_empty() {
-        f64::NAN
-    } else {
-        c.recent.iter().sum::<f64>() / c.recent.len() as f64
-    };
-    Ok(Summary {
-        algo: run.algo.clone(),
-        env: run.env_id.clone(),
-        seed: run.seed,
-        episodes: c.episodes,
-        updates: c.gradient_steps,
-        env_steps: c.env_steps,
-        wall_secs,
-        solved: threshold.is_some_and(|t| c.final_eval >= t),
-        solved_wall_secs: None,
-        solved_updates: None,
-        final_mean_return_100: recent_mean,
-        out: run.out.display().to_string(),
-        final_eval_return: c.final_eval,
-        best_eval_return: c.best_eval,
-        steps_per_second: c.env_steps as f64 / wall_secs.max(1e-9),
-    })
+    Ok(c.summary(run, threshold, wall(&c)))
 }

@@ -11,7 +11,7 @@ use crate::agent::MakeAgent;
 use crate::algo_config::{self, AlgoConfig};
 use crate::config::Config;
 use crate::error::TrainError;
-use crate::offpolicy::StepRun;
+use crate::step_run::StepRun;
 use crate::trainer::{TrainOptions, train};
 
 /// Every implemented algorithm, in the order `probrl train --help` lists them.
@@ -23,6 +23,7 @@ pub const ALGORITHMS: &[AlgorithmEntry] = &[
     crate::relax_pg::ENTRY,
     crate::sac::ENTRY,
     crate::td3::ENTRY,
+    crate::ppo::ENTRY,
 ];
 
 /// One algorithm.

@@ -45,6 +45,19 @@ const CASES: &[(&str, &str, Budget, &[&str])] = &[
     ("relax", "Acrobot-v1", Budget::Episodes(2), &[]),
     ("sac", "Pendulum-v1", Budget::Steps(600), SMALL_OFF_POLICY),
     ("td3", "Pendulum-v1", Budget::Steps(600), SMALL_OFF_POLICY),
+    (
+        "ppo",
+        "Pendulum-v1",
+        Budget::Steps(1024),
+        &[
+            "n_envs=2",
+            "n_steps=128",
+            "eval_every=256",
+            "eval_episodes=1",
+            "normalize_obs=true",
+            "normalize_reward=true",
+        ],
+    ),
 ];
 
 fn run_case(algo: &str, env: &str, budget: Budget, overrides: &[&str], out: &Path) -> String {

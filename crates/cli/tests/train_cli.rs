@@ -164,41 +164,25 @@ fn bad_input_is_a_clear_error() {
     }
 }
 
-#[test]
-fn a_killed_run_resumes_to_the_uninterrupted_result() {
+/// Runs `args` (with `--out DIR` appended) to the end, and again killed with SIGKILL
+/// once its first checkpoint exists, then resumed: both `metrics.csv` must agree.
+fn kill_and_resume(args: &[&str], done: (&str, u64)) {
     let dir = tempfile::tempdir().unwrap();
-    let args = |out: &str| -> Vec<String> {
-        [
-            "train",
-            "arsm-mc",
-            "--env",
-            "LunarLander-v3",
-            "--seed",
-            "4",
-            "--episodes",
-            "40",
-            "--set",
-            "max_rollouts=64",
-            "--set",
-            "checkpoint_every=3",
-            "--quiet",
-            "--out",
-            out,
-        ]
-        .iter()
-        .map(|s| s.to_string())
-        .collect()
+    let with_out = |out: &std::path::Path| -> Vec<String> {
+        let mut v: Vec<String> = args.iter().map(|s| s.to_string()).collect();
+        v.extend(["--quiet".into(), "--out".into(), out.display().to_string()]);
+        v
     };
     let whole = dir.path().join("whole");
     let out = Command::new(env!("CARGO_BIN_EXE_probrl"))
-        .args(args(whole.to_str().unwrap()))
+        .args(with_out(&whole))
         .output()
         .unwrap();
     assert!(out.status.success(), "{}", stderr(&out));
 
     let killed = dir.path().join("killed");
     let mut child = Command::new(env!("CARGO_BIN_EXE_probrl"))
-        .args(args(killed.to_str().unwrap()))
+        .args(with_out(&killed))
         .stdout(Stdio::null())
         .stderr(Stdio::null())
         .spawn()
@@ -212,17 +196,68 @@ fn a_killed_run_resumes_to_the_uninterrupted_result() {
     }
     child.kill().unwrap();
     child.wait().unwrap();
-    let mut resume = args(killed.to_str().unwrap());
+    let mut resume = with_out(&killed);
     resume.push("--resume".into());
     let out = Command::new(env!("CARGO_BIN_EXE_probrl"))
         .args(&resume)
         .output()
         .unwrap();
     assert!(out.status.success(), "{}", stderr(&out));
-    assert_eq!(last_json(&out)["episodes"], 40);
+    assert_eq!(last_json(&out)[done.0], done.1);
     assert_eq!(
         std::fs::read_to_string(killed.join("metrics.csv")).unwrap(),
         std::fs::read_to_string(whole.join("metrics.csv")).unwrap()
+    );
+}
+
+#[test]
+fn a_killed_run_resumes_to_the_uninterrupted_result() {
+    kill_and_resume(
+        &[
+            "train",
+            "arsm-mc",
+            "--env",
+            "LunarLander-v3",
+            "--seed",
+            "4",
+            "--episodes",
+            "40",
+            "--set",
+            "max_rollouts=64",
+            "--set",
+            "checkpoint_every=3",
+        ],
+        ("episodes", 40),
+    );
+}
+
+#[test]
+fn a_killed_off_policy_run_resumes_to_the_uninterrupted_result() {
+    // The checkpoint holds the replay buffer and each environment's episode so far.
+    kill_and_resume(
+        &[
+            "train",
+            "sac",
+            "--env",
+            "Pendulum-v1",
+            "--seed",
+            "2",
+            "--total-steps",
+            "3000",
+            "--set",
+            "hidden=[32, 32]",
+            "--set",
+            "learning_starts=100",
+            "--set",
+            "batch_size=32",
+            "--set",
+            "eval_every=150",
+            "--set",
+            "eval_episodes=1",
+            "--set",
+            "checkpoint_every=300",
+        ],
+        ("env_steps", 3000),
     );
 }
 

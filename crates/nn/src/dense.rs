@@ -182,6 +182,50 @@ impl DenseMlp {
         net
     }
 
+    /// A network with orthogonal weights scaled by `gains[l]` per layer and zero
+    /// biases — Stable-Baselines3's and CleanRL's PPO initialisation (PyTorch's
+    /// `orthogonal_`: a Gaussian matrix orthonormalised by Gram–Schmidt).
+    ///
+    /// # Panics
+    /// As [`DenseMlp::new`], or if `gains` does not have one gain per layer.
+    pub fn new_orthogonal(
+        sizes: &[usize],
+        activation: DenseActivation,
+        gains: &[f64],
+        rng: &mut Rng,
+    ) -> Self {
+        assert_eq!(gains.len(), sizes.len() - 1, "one gain per layer");
+        let mut net = Self::new(sizes, activation, rng);
+        let mut offset = 0;
+        for (w, &gain) in sizes.windows(2).zip(gains) {
+            let (n_in, n_out) = (w[0], w[1]);
+            let (long, short) = (n_in.max(n_out), n_in.min(n_out));
+            // `short` orthonormal columns of length `long` (modified Gram–Schmidt).
+            let mut q: Vec<Vec<f64>> = Vec::with_capacity(short);
+            while q.len() < short {
+                let mut v: Vec<f64> = (0..long).map(|_| rng.normal()).collect();
+                for u in &q {
+                    let dot: f64 = v.iter().zip(u).map(|(a, b)| a * b).sum();
+                    v.iter_mut().zip(u).for_each(|(a, b)| *a -= dot * b);
+                }
+                let norm = v.iter().map(|a| a * a).sum::<f64>().sqrt();
+                if norm > 1e-8 {
+                    q.push(v.into_iter().map(|a| a / norm).collect());
+                }
+            }
+            let weights = &mut net.params[offset..offset + n_in * n_out];
+            for (k, w) in weights.iter_mut().enumerate() {
+                let (i, j) = (k / n_out, k % n_out);
+                // W (n_in × n_out) is Q when n_in ≥ n_out, else Qᵀ.
+                let value = if n_in >= n_out { q[j][i] } else { q[i][j] };
+                *w = (gain * value) as f32;
+            }
+            net.params[offset + n_in * n_out..offset + n_in * n_out + n_out].fill(0.0);
+            offset += n_in * n_out + n_out;
+        }
+        net
+    }
+
     /// A network with weights N(0, `std`²) and constant biases (the ARSM authors'
     /// TensorFlow initialisation uses std 0.3 and bias 0.1).
     ///

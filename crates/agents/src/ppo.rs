@@ -1,0 +1,544 @@
+//! PPO — proximal policy optimisation with the clipped surrogate (Schulman et al.
+//! 2017, eq. 7 and Algorithm 1), for Box actions with a diagonal Gaussian policy of
+//! state-independent log σ, as Stable-Baselines3 implements it. Per rollout (from
+//! [`crate::onpolicy`]), for `n_epochs` epochs over shuffled minibatches:
+//!
+//! r = π(a|s)/π_old(a|s), Â the minibatch-normalised GAE advantage,
+//! L = −mean min(r·Â, clip(r, 1 − ε, 1 + ε)·Â) + c_v·mean (V(s) − R)² − c_H·H[π],
+//!
+//! one Adam step on the policy mean network, log σ and the value network together,
+//! their joint gradient clipped to `max_grad_norm`. Networks: separate 2×64 tanh MLPs
+//! with orthogonal initialisation (gains √2, 0.01 for the mean, 1 for the value).
+
+use probrl_estimators::Rng;
+use probrl_nn::{DenseActivation, DenseCache, DenseMlp, FlatOptimizer, FlatOptimizerKind};
+use probrl_run::Checkpoint;
+
+use crate::algo_config;
+use crate::episode::{Stream, registry_maker, rng_for};
+use crate::error::TrainError;
+use crate::offpolicy::ScalarMeans;
+use crate::onpolicy::{OnPolicyAgent, OnPolicySettings, Rollout, train_on_policy};
+use crate::registry::{AlgorithmEntry, Kind, RunRequest, Summary};
+
+crate::algo_config! {
+    /// PPO's hyperparameters: Stable-Baselines3's defaults [P: SB3] (the original
+    /// paper's MuJoCo settings but for the minibatch size).
+    pub struct PpoConfig {
+        /// Discount factor γ. [P: SB3] 0.99
+        pub gamma: f64 = 0.99,
+        /// GAE λ. [P: SB3] 0.95
+        pub gae_lambda: f64 = 0.95,
+        /// Adam learning rate. [P: SB3] 3e-4
+        pub learning_rate: f64 = 3e-4,
+        /// Steps per environment copy per rollout. [P: SB3] 2048
+        pub n_steps: usize = 2048,
+        /// Minibatch size. [P: SB3] 64
+        pub batch_size: usize = 64,
+        /// Epochs over each rollout. [P: SB3] 10
+        pub n_epochs: usize = 10,
+        /// Clip range ε of the ratio. [P: SB3] 0.2
+        pub clip_range: f64 = 0.2,
+        /// Entropy coefficient c_H. [P: SB3] 0
+        pub ent_coef: f64 = 0.0,
+        /// Value-loss coefficient c_v. [P: SB3] 0.5
+        pub vf_coef: f64 = 0.5,
+        /// Global gradient-norm clip. [P: SB3] 0.5
+        pub max_grad_norm: f64 = 0.5,
+        /// Hidden widths of the policy and of the value network (tanh). [P: SB3] 2×64
+        pub hidden: Vec<usize> = vec![64, 64],
+        /// Initial log σ. [P: SB3] 0
+        pub log_std_init: f64 = 0.0,
+        /// Normalise advantages per minibatch. [P: SB3] true
+        pub normalize_advantage: bool = true,
+        /// Normalise observations by running statistics (VecNormalize). [P: rl-zoo] false by default
+        pub normalize_obs: bool = false,
+        /// Normalise rewards by the running return's standard deviation. [P: rl-zoo] false by default
+        pub normalize_reward: bool = false,
+        /// Environment steps of the run. [D] 10⁶ for MuJoCo
+        pub total_steps: u64 = 1_000_000,
+        /// Environment copies stepped together. [P: SB3] 1
+        pub n_envs: usize = 1,
+        /// Evaluate at the first rollout boundary after every this many steps. [P]
+        pub eval_every: u64 = 10_000,
+        /// Deterministic episodes per evaluation. [P] 10
+        pub eval_episodes: u64 = 10,
+        /// Checkpoint at the first evaluation this many steps after the last one. [P]
+        pub checkpoint_every: u64 = 50_000,
+    }
+
+    check(self) {
+        let bad = |m: String| Err(TrainError::Config(m));
+        if !(self.gamma > 0.0 && self.gamma <= 1.0) {
+            return bad(format!("gamma = {} is not in (0, 1]", self.gamma));
+        }
+        if !(0.0..=1.0).contains(&self.gae_lambda) {
+            return bad(format!("gae_lambda = {} is not in [0, 1]", self.gae_lambda));
+        }
+        if !(self.learning_rate.is_finite() && self.learning_rate > 0.0) {
+            return bad(format!("learning_rate = {} must be positive", self.learning_rate));
+        }
+        if !(self.clip_range.is_finite() && self.clip_range > 0.0) {
+            return bad(format!("clip_range = {} must be positive", self.clip_range));
+        }
+        for (name, v) in [("ent_coef", self.ent_coef), ("vf_coef", self.vf_coef), ("max_grad_norm", self.max_grad_norm)] {
+            if !(v.is_finite() && v >= 0.0) {
+                return bad(format!("{name} = {v} must be ≥ 0"));
+            }
+        }
+        if self.n_steps == 0 || self.batch_size == 0 || self.n_epochs == 0 || self.n_envs == 0 {
+            return bad("n_steps, batch_size, n_epochs and n_envs must be at least 1".into());
+        }
+        if self.eval_every == 0 || self.eval_episodes == 0 || self.checkpoint_every == 0 || self.total_steps == 0 {
+            return bad("eval_every, eval_episodes, checkpoint_every and total_steps must be at least 1".into());
+        }
+        if self.hidden.is_empty() || self.hidden.contains(&0) {
+            return bad(format!("hidden = {:?}: need at least one layer, all widths positive", self.hidden));
+        }
+        Ok(())
+    }
+}
+
+impl PpoConfig {
+    /// The loop's share of the config.
+    pub fn settings(&self) -> OnPolicySettings {
+        OnPolicySettings {
+            total_steps: self.total_steps,
+            n_envs: self.n_envs,
+            n_steps: self.n_steps,
+            gamma: self.gamma,
+            gae_lambda: self.gae_lambda,
+            normalize_obs: self.normalize_obs,
+            normalize_reward: self.normalize_reward,
+            eval_every: self.eval_every,
+            eval_episodes: self.eval_episodes,
+            checkpoint_every: self.checkpoint_every,
+        }
+    }
+}
+
+/// Per-environment config files, `configs/ppo/<env>.toml`.
+const BUILT_IN: &[(&str, &str)] = &[(
+    "Pendulum-v1",
+    include_str!("../../../configs/ppo/Pendulum-v1.toml"),
+)];
+
+/// The registry's entry for `probrl train ppo`.
+pub const ENTRY: AlgorithmEntry = AlgorithmEntry {
+    name: "ppo",
+    about: "proximal policy optimisation, clipped surrogate, GAE, minibatch epochs (Box actions)",
+    kind: Kind::Steps {
+        describe: algo_config::describe::<PpoConfig>,
+        run,
+    },
+};
+
+fn run(request: &RunRequest) -> Result<Summary, TrainError> {
+    let config: PpoConfig = request.resolve_config(BUILT_IN)?;
+    let env = registry_maker(&request.env_id)?()?;
+    let obs_dim = env.observation_space().flat_dim();
+    let act_dim = match env.action_space() {
+        probrl_envs::Space::Box { low, .. } => low.len(),
+        other => {
+            return Err(TrainError::Unsupported(format!(
+                "ppo here needs a continuous (Box) action space, the environment has {other}"
+            )));
+        }
+    };
+    let agent = Ppo::new(&config, obs_dim, act_dim, request.seed);
+    let run = request.step_run(algo_config::to_toml(&config));
+    train_on_policy(&run, &config.settings(), Box::new(agent))
+}
+
+const SCALARS: &[&str] = &[
+    "losses/policy_gradient_loss",
+    "losses/value_loss",
+    "losses/entropy_loss",
+    "losses/approx_kl",
+    "losses/clip_fraction",
+    "losses/explained_variance",
+    "losses/std",
+];
+
+const HALF_LN_2PI: f64 = 0.918_938_533_204_672_8;
+
+/// The PPO agent.
+pub struct Ppo {
+    config: PpoConfig,
+    obs_dim: usize,
+    act_dim: usize,
+    policy: DenseMlp,
+    value: DenseMlp,
+    log_std: Vec<f32>,
+    /// One Adam over [policy, log σ, value] (per-parameter, so the order is moot).
+    optimizer: FlatOptimizer,
+    scalars: ScalarMeans,
+    scratch: [Vec<f32>; 2],
+    obs32: Vec<f32>,
+    out: Vec<f32>,
+}
+
+/// The parameter vectors of a [`Ppo`] agent, for tests and inspection.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum PpoParams {
+    /// The policy mean network.
+    Policy,
+    /// log σ.
+    LogStd,
+    /// The value network.
+    Value,
+}
+
+/// What one minibatch step computed.
+struct MinibatchStep {
+    /// ∂L/∂[policy, log σ, value], concatenated.
+    gradient: Vec<f32>,
+    /// policy loss, value loss, entropy loss, approx KL, clip fraction.
+    stats: [f64; 5],
+}
+
+impl Ppo {
+    /// A PPO agent, networks initialised from the run seed (policy, then value).
+    pub fn new(config: &PpoConfig, obs_dim: usize, act_dim: usize, seed: u64) -> Self {
+        let mut rng = rng_for(seed, Stream::Init, 0, 0, 0);
+        let sizes = |out: usize| {
+            let mut s = vec![obs_dim];
+            s.extend(&config.hidden);
+            s.push(out);
+            s
+        };
+        let gains = |last: f64| {
+            let mut g = vec![std::f64::consts::SQRT_2; config.hidden.len()];
+            g.push(last);
+            g
+        };
+        let policy = DenseMlp::new_orthogonal(
+            &sizes(act_dim),
+            DenseActivation::Tanh,
+            &gains(0.01),
+            &mut rng,
+        );
+        let value =
+            DenseMlp::new_orthogonal(&sizes(1), DenseActivation::Tanh, &gains(1.0), &mut rng);
+        let total = policy.params().len() + act_dim + value.params().len();
+        let adam = FlatOptimizerKind::Adam {
+            beta1: 0.9,
+            beta2: 0.999,
+            eps: 1e-5,
+        };
+        Self {
+            config: config.clone(),
+            obs_dim,
+            act_dim,
+            policy,
+            value,
+            log_std: vec![config.log_std_init as f32; act_dim],
+            optimizer: FlatOptimizer::new(adam, config.learning_rate as f32, None, total),
+            scalars: ScalarMeans::default(),
+            scratch: [Vec::new(), Vec::new()],
+            obs32: Vec::new(),
+            out: Vec::new(),
+        }
+    }
+
+    /// The parameters `which`, mutable.
+    pub fn params_mut(&mut self, which: PpoParams) -> &mut [f32] {
+        match which {
+            PpoParams::Policy => self.policy.params_mut(),
+            PpoParams::LogStd => &mut self.log_std,
+            PpoParams::Value => self.value.params_mut(),
+        }
+    }
+
+    /// log N(a; μ, σ) summed over dimensions, and its gradients with respect to μ and
+    /// log σ: (a − μ)/σ² and ((a − μ)/σ)² − 1.
+    fn log_prob(
+        &self,
+        mu: &[f32],
+        action: &[f32],
+        d_mu: Option<&mut [f32]>,
+        d_log_std: Option<&mut [f32]>,
+    ) -> f64 {
+        let mut lp = 0.0;
+        let (mut dm, mut ds) = (d_mu, d_log_std);
+        for i in 0..self.act_dim {
+            let ls = f64::from(self.log_std[i]);
+            let z = (f64::from(action[i]) - f64::from(mu[i])) / ls.exp();
+            lp += -0.5 * z * z - ls - HALF_LN_2PI;
+            if let Some(dm) = dm.as_deref_mut() {
+                dm[i] = (z / ls.exp()) as f32;
+            }
+            if let Some(ds) = ds.as_deref_mut() {
+                ds[i] = (z * z - 1.0) as f32;
+            }
+        }
+        lp
+    }
+
+    /// The loss of one minibatch (rows `idx` of the rollout) at the current
+    /// parameters and its gradient — for training and for the finite-difference tests.
+    fn minibatch(
+        &self,
+        rollout: &Rollout,
+        idx: &[usize],
+    ) -> Result<(f64, MinibatchStep), TrainError> {
+        let (d, a, m) = (self.obs_dim, self.act_dim, idx.len());
+        let obs: Vec<f32> = idx
+            .iter()
+            .flat_map(|&k| rollout.obs[k * d..(k + 1) * d].iter().copied())
+            .collect();
+        let mut adv: Vec<f64> = idx
+            .iter()
+            .map(|&k| f64::from(rollout.advantages[k]))
+            .collect();
+        if self.config.normalize_advantage && m > 1 {
+            let mean = adv.iter().sum::<f64>() / m as f64;
+            let sd = (adv.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (m - 1) as f64).sqrt();
+            adv.iter_mut().for_each(|x| *x = (*x - mean) / (sd + 1e-8));
+        }
+        let (mut pc, mut vc) = (DenseCache::default(), DenseCache::default());
+        self.policy.forward(&obs, m, &mut pc);
+        self.value.forward(&obs, m, &mut vc);
+        let eps = self.config.clip_range;
+        let inv_m = 1.0 / m as f64;
+        let (mut d_mu, mut d_log_std) = (vec![0.0f32; m * a], vec![0.0f64; a]);
+        let (mut dm_row, mut ds_row) = (vec![0.0f32; a], vec![0.0f32; a]);
+        let (mut policy_loss, mut kl, mut clipped) = (0.0, 0.0, 0.0);
+        for (r, &k) in idx.iter().enumerate() {
+            let mu = &pc.output()[r * a..(r + 1) * a];
+            let act = &rollout.actions[k * a..(k + 1) * a];
+            let log_ratio = self.log_prob(mu, act, Some(&mut dm_row), Some(&mut ds_row))
+                - f64::from(rollout.log_probs[k]);
+            let ratio = log_ratio.exp();
+            let clip_ratio = ratio.clamp(1.0 - eps, 1.0 + eps);
+            let (plain, cut) = (ratio * adv[r], clip_ratio * adv[r]);
+            policy_loss -= inv_m * plain.min(cut);
+            // ∂ min(rÂ, clip(r)Â)/∂ log π = rÂ where the unclipped term is the one taken
+            // or r lies inside the clip range; 0 where the clipped constant is taken.
+            let live = plain <= cut || (1.0 - eps..=1.0 + eps).contains(&ratio);
+            let d_log_prob = if live { -inv_m * ratio * adv[r] } else { 0.0 };
+            for i in 0..a {
+                d_mu[r * a + i] = (d_log_prob * f64::from(dm_row[i])) as f32;
+                d_log_std[i] += d_log_prob * f64::from(ds_row[i]);
+            }
+            kl += inv_m * ((ratio - 1.0) - log_ratio);
+            clipped += inv_m * f64::from(u8::from((ratio - 1.0).abs() > eps));
+        }
+        // Entropy of the Gaussian: Σ_i log σ_i + ½ ln(2πe) per row; ∂H/∂ log σ_i = 1.
+        let entropy: f64 = self
+            .log_std
+            .iter()
+            .map(|&l| f64::from(l) + HALF_LN_2PI + 0.5)
+            .sum();
+        let entropy_loss = -entropy;
+        for g in d_log_std.iter_mut() {
+            *g -= self.config.ent_coef;
+        }
+        let values = vc.output();
+        let value_loss = idx
+            .iter()
+            .enumerate()
+            .map(|(r, &k)| (f64::from(values[r]) - f64::from(rollout.returns[k])).powi(2))
+            .sum::<f64>()
+            * inv_m;
+        let d_value: Vec<f32> = idx
+            .iter()
+            .enumerate()
+            .map(|(r, &k)| {
+                (self.config.vf_coef
+                    * 2.0
+                    * inv_m
+                    * (f64::from(values[r]) - f64::from(rollout.returns[k]))) as f32
+            })
+            .collect();
+        let mut gradient = vec![0.0f32; self.policy.params().len()];
+        self.policy.backward(&mut pc, &d_mu, &mut gradient);
+        gradient.extend(d_log_std.iter().map(|&g| g as f32));
+        let mut g_value = vec![0.0f32; self.value.params().len()];
+        self.value.backward(&mut vc, &d_value, &mut g_value);
+        gradient.extend(g_value);
+        if let Some(i) = gradient.iter().position(|g| !g.is_finite()) {
+            return Err(TrainError::NonFinite(format!(
+                "PPO gradient [{i}] = {}",
+                gradient[i]
+            )));
+        }
+        let loss =
+            policy_loss + self.config.vf_coef * value_loss + self.config.ent_coef * entropy_loss;
+        Ok((
+            loss,
+            MinibatchStep {
+                gradient,
+                stats: [policy_loss, value_loss, entropy_loss, kl, clipped],
+            },
+        ))
+    }
+
+    /// The loss and gradient of one minibatch, for the finite-difference tests:
+    /// ∂L/∂[policy, log σ, value].
+    pub fn loss_and_gradient(
+        &self,
+        rollout: &Rollout,
+        idx: &[usize],
+    ) -> Result<(f64, Vec<f32>), TrainError> {
+        let (loss, step) = self.minibatch(rollout, idx)?;
+        Ok((loss, step.gradient))
+    }
+
+    fn apply(&mut self, mut gradient: Vec<f32>) {
+        let norm = gradient
+            .iter()
+            .map(|g| f64::from(*g).powi(2))
+            .sum::<f64>()
+            .sqrt();
+        let max = self.config.max_grad_norm;
+        if max > 0.0 && norm > max {
+            let scale = (max / (norm + 1e-6)) as f32;
+            gradient.iter_mut().for_each(|g| *g *= scale);
+        }
+        let (np, nv) = (self.policy.params().len(), self.value.params().len());
+        let mut params = Vec::with_capacity(np + self.act_dim + nv);
+        params.extend_from_slice(self.policy.params());
+        params.extend_from_slice(&self.log_std);
+        params.extend_from_slice(self.value.params());
+        self.optimizer.step(&mut params, &mut gradient);
+        self.policy.params_mut().copy_from_slice(&params[..np]);
+        self.log_std.copy_from_slice(&params[np..np + self.act_dim]);
+        self.value
+            .params_mut()
+            .copy_from_slice(&params[np + self.act_dim..]);
+    }
+}
+
+impl OnPolicyAgent for Ppo {
+    fn act(
+        &mut self,
+        obs: &[f64],
+        deterministic: bool,
+        rng: &mut Rng,
+        action: &mut [f32],
+    ) -> Result<(f32, f32), TrainError> {
+        self.obs32.clear();
+        self.obs32.extend(obs.iter().map(|&v| v as f32));
+        self.out.resize(self.act_dim, 0.0);
+        self.policy
+            .forward_one(&self.obs32, &mut self.out, &mut self.scratch);
+        if let Some(i) = self.out.iter().position(|v| !v.is_finite()) {
+            return Err(TrainError::NonFinite(format!(
+                "policy mean [{i}] = {}",
+                self.out[i]
+            )));
+        }
+        for ((a, &mu), &log_std) in action.iter_mut().zip(&self.out).zip(&self.log_std) {
+            *a = if deterministic {
+                mu
+            } else {
+                mu + (f64::from(log_std).exp() * rng.normal()) as f32
+            };
+        }
+        let mu = self.out.clone();
+        let log_prob = self.log_prob(&mu, action, None, None) as f32;
+        Ok((log_prob, self.value(obs)?))
+    }
+
+    fn value(&mut self, obs: &[f64]) -> Result<f32, TrainError> {
+        self.obs32.clear();
+        self.obs32.extend(obs.iter().map(|&v| v as f32));
+        let mut v = [0.0f32];
+        self.value
+            .forward_one(&self.obs32, &mut v, &mut self.scratch);
+        if !v[0].is_finite() {
+            return Err(TrainError::NonFinite(format!("value {}", v[0])));
+        }
+        Ok(v[0])
+    }
+
+    fn train(&mut self, rollout: &Rollout, rng: &mut Rng) -> Result<(), TrainError> {
+        let mut order: Vec<usize> = (0..rollout.len).collect();
+        for _ in 0..self.config.n_epochs {
+            rng.shuffle(&mut order);
+            for idx in order.chunks(self.config.batch_size) {
+                let (_, step) = self.minibatch(rollout, idx)?;
+                self.apply(step.gradient);
+                let std = self
+                    .log_std
+                    .iter()
+                    .map(|&l| f64::from(l).exp())
+                    .sum::<f64>()
+                    / self.act_dim as f64;
+                let [p, v, e, kl, cf] = step.stats;
+                self.scalars
+                    .add(&[p, v, e, kl, cf, explained_variance(rollout), std]);
+            }
+        }
+        Ok(())
+    }
+
+    fn scalar_names(&self) -> &'static [&'static str] {
+        SCALARS
+    }
+
+    fn take_scalars(&mut self) -> Vec<f64> {
+        self.scalars.take(SCALARS.len())
+    }
+
+    fn save(&self, ckpt: &mut Checkpoint) {
+        ckpt.put_tensor("policy.params", self.policy.params());
+        ckpt.put_tensor("log_std", &self.log_std);
+        ckpt.put_tensor("value.params", self.value.params());
+        let (step, first, second) = self.optimizer.state();
+        ckpt.put_u64("optimizer.step", step);
+        ckpt.put_tensor("optimizer.first", first);
+        ckpt.put_tensor("optimizer.second", second);
+        self.scalars.save("ppo.scalars", ckpt);
+    }
+
+    fn load(&mut self, ckpt: &Checkpoint) -> Result<(), TrainError> {
+        let bad = |m: String| TrainError::Config(format!("checkpoint: {m}"));
+        self.policy
+            .set_params(ckpt.tensor("policy.params")?)
+            .map_err(bad)?;
+        self.value
+            .set_params(ckpt.tensor("value.params")?)
+            .map_err(bad)?;
+        let log_std = ckpt.tensor("log_std")?;
+        if log_std.len() != self.act_dim {
+            return Err(bad(format!("log_std has {} values", log_std.len())));
+        }
+        self.log_std.copy_from_slice(log_std);
+        self.optimizer
+            .set_state(
+                ckpt.u64("optimizer.step")?,
+                ckpt.tensor("optimizer.first")?,
+                ckpt.tensor("optimizer.second")?,
+            )
+            .map_err(bad)?;
+        self.scalars.load("ppo.scalars", ckpt)
+    }
+}
+
+/// 1 − Var(R − V)/Var(R) over the rollout (SB3's `explained_variance`).
+fn explained_variance(rollout: &Rollout) -> f64 {
+    let n = rollout.len as f64;
+    let mean = |xs: &mut dyn Iterator<Item = f64>| xs.sum::<f64>() / n;
+    let r_mean = mean(&mut rollout.returns.iter().map(|&r| f64::from(r)));
+    let var_r = mean(
+        &mut rollout
+            .returns
+            .iter()
+            .map(|&r| (f64::from(r) - r_mean).powi(2)),
+    );
+    let diff: Vec<f64> = rollout
+        .returns
+        .iter()
+        .zip(&rollout.values)
+        .map(|(r, v)| f64::from(r - v))
+        .collect();
+    let d_mean = diff.iter().sum::<f64>() / n;
+    let var_d = diff.iter().map(|x| (x - d_mean).powi(2)).sum::<f64>() / n;
+    if var_r == 0.0 {
+        f64::NAN
+    } else {
+        1.0 - var_d / var_r
+    }
+}

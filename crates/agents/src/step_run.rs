@@ -1,0 +1,220 @@
+//! What the step-based loops ([`crate::offpolicy`], [`crate::onpolicy`]) share: the
+//! run request, the run directory with resume checks, the counters saved in every
+//! checkpoint, deterministic evaluation on a separate copy, and the summary.
+
+use probrl_estimators::Rng;
+use probrl_run::Checkpoint;
+use probrl_run::progress::Progress;
+use probrl_run::run_dir::{self, RunDir};
+
+use crate::env_slots::episode_seed;
+use crate::episode::{Stream, rng_for};
+use crate::error::TrainError;
+use crate::registry::Summary;
+
+/// A step-based run: which algorithm on which environment, where, for how long.
+#[derive(Clone, Debug)]
+pub struct StepRun {
+    /// Algorithm name.
+    pub algo: String,
+    /// Environment ID.
+    pub env_id: String,
+    /// The seed of everything random in the run.
+    pub seed: u64,
+    /// Run directory.
+    pub out: std::path::PathBuf,
+    /// The resolved config as TOML (kept in the run directory; a resumed run must
+    /// match it).
+    pub config_toml: String,
+    /// Stop after this much wall time (all sessions).
+    pub max_wall_secs: Option<f64>,
+    /// Environment steps (instead of the config's).
+    pub total_steps: Option<u64>,
+    /// Continue the run in `out`.
+    pub resume: bool,
+    /// Output while training.
+    pub progress: Progress,
+}
+
+impl StepRun {
+    /// `run.json` of the run directory.
+    pub fn run_json(&self) -> String {
+        serde_json::json!({ "algo": self.algo, "env": self.env_id, "seed": self.seed }).to_string()
+    }
+}
+
+/// Counters of a step-based run, saved in every checkpoint (`gradient_steps` counts
+/// the algorithm's updates).
+#[derive(Clone, Debug, Default)]
+pub(crate) struct Counters {
+    pub(crate) env_steps: u64,
+    pub(crate) episodes: u64,
+    pub(crate) gradient_steps: u64,
+    pub(crate) rows: u64,
+    pub(crate) wall_secs_before: f64,
+    pub(crate) last_checkpoint: u64,
+    pub(crate) final_eval: f64,
+    pub(crate) best_eval: f64,
+    /// Last 100 training-episode returns.
+    pub(crate) recent: Vec<f64>,
+    /// Sum and count of the training returns since the last row.
+    pub(crate) train_sum: f64,
+    pub(crate) train_count: u64,
+}
+
+impl Counters {
+    pub(crate) fn save(&self, ckpt: &mut Checkpoint, wall_secs: f64) {
+        ckpt.put_u64("run.env_steps", self.env_steps);
+        ckpt.put_u64("run.episodes", self.episodes);
+        ckpt.put_u64("run.gradient_steps", self.gradient_steps);
+        ckpt.put_u64("run.rows", self.rows);
+        ckpt.put_u64("run.last_checkpoint", self.last_checkpoint);
+        ckpt.put_f64s("run.wall_secs", &[wall_secs]);
+        ckpt.put_f64s("run.evals", &[self.final_eval, self.best_eval]);
+        ckpt.put_f64s("run.recent_returns", &self.recent);
+        ckpt.put_f64s(
+            "run.train_since_row",
+            &[self.train_sum, self.train_count as f64],
+        );
+    }
+
+    pub(crate) fn load(ckpt: &Checkpoint) -> Result<Self, TrainError> {
+        let evals = ckpt.f64s("run.evals")?;
+        Ok(Self {
+            env_steps: ckpt.u64("run.env_steps")?,
+            episodes: ckpt.u64("run.episodes")?,
+            gradient_steps: ckpt.u64("run.gradient_steps")?,
+            rows: ckpt.u64("run.rows")?,
+            wall_secs_before: ckpt.f64s("run.wall_secs")?[0],
+            last_checkpoint: ckpt.u64("run.last_checkpoint")?,
+            final_eval: evals[0],
+            best_eval: evals[1],
+            recent: ckpt.f64s("run.recent_returns")?.to_vec(),
+            train_sum: ckpt.f64s("run.train_since_row")?[0],
+            train_count: ckpt.f64s("run.train_since_row")?[1] as u64,
+        })
+    }
+}
+
+/// Opens the run directory: a new one, or (with `resume`) the existing one checked
+/// against this run, reopened at its checkpoint, which is returned.
+pub fn open_run_dir(
+    run: &StepRun,
+    columns: &[String],
+) -> Result<(RunDir, Option<Checkpoint>), TrainError> {
+    if !run.resume {
+        let dir = RunDir::create(&run.out, &run.run_json(), &run.config_toml, columns)?;
+        return Ok((dir, None));
+    }
+    let read = |name: &str| {
+        let path = run.out.join(name);
+        std::fs::read_to_string(&path).map_err(|e| TrainError::io(&path, e))
+    };
+    let saved_run = read(run_dir::RUN)?;
+    if saved_run != run.run_json() {
+        return Err(TrainError::Config(format!(
+            "--resume: {} was started as {saved_run}, not {}",
+            run.out.display(),
+            run.run_json()
+        )));
+    }
+    if read(run_dir::CONFIG)? != run.config_toml {
+        return Err(TrainError::Config(format!(
+            "--resume: the config differs from the one saved in {}",
+            run.out.join(run_dir::CONFIG).display()
+        )));
+    }
+    let path = run.out.join(run_dir::CHECKPOINT);
+    if !path.exists() {
+        return Ok((RunDir::resume(&run.out, 0)?, None));
+    }
+    let ckpt = Checkpoint::load(&path)?;
+    let rows = ckpt.u64("run.rows")?;
+    Ok((RunDir::resume(&run.out, rows)?, Some(ckpt)))
+}
+
+/// Mean and standard deviation of the undiscounted returns of `episodes` evaluation
+/// episodes on `env`, evaluation `index` (reset seeds and noise streams derive from
+/// it); `act(obs, rng, env_action)` gives the policy's deterministic action in the
+/// environment's units.
+pub fn evaluate_policy(
+    env: &mut dyn probrl_envs::Env,
+    seed: u64,
+    index: u64,
+    episodes: u64,
+    mut act: impl FnMut(&[f64], &mut Rng, &mut Vec<f64>) -> Result<(), TrainError>,
+) -> Result<(f64, f64), TrainError> {
+    let mut returns = Vec::with_capacity(episodes as usize);
+    let mut env_action = Vec::new();
+    for e in 0..episodes {
+        let mut rng = rng_for(seed, Stream::Eval, index, e, 0);
+        let (obs, _) = env.reset(Some(episode_seed(seed, Stream::Eval, index, e)))?;
+        let mut obs = obs.to_vec();
+        let mut total = 0.0;
+        loop {
+            act(&obs, &mut rng, &mut env_action)?;
+            let t = env.step(probrl_envs::Action::Continuous(&env_action))?;
+            total += t.reward;
+            if t.terminated || t.truncated {
+                break;
+            }
+            obs.clear();
+            obs.extend_from_slice(t.obs);
+        }
+        returns.push(total);
+    }
+    let n = returns.len() as f64;
+    let mean = returns.iter().sum::<f64>() / n;
+    let var = returns.iter().map(|r| (r - mean).powi(2)).sum::<f64>() / n;
+    Ok((mean, var.sqrt()))
+}
+
+impl Counters {
+    /// Counts a finished training episode.
+    pub(crate) fn episode_done(&mut self, ret: f64) {
+        self.episodes += 1;
+        self.train_sum += ret;
+        self.train_count += 1;
+        self.recent.push(ret);
+        if self.recent.len() > 100 {
+            self.recent.remove(0);
+        }
+    }
+
+    /// The mean training return since the last row (NaN for none), then starts again.
+    pub(crate) fn take_train_return(&mut self) -> f64 {
+        let mean = if self.train_count > 0 {
+            self.train_sum / self.train_count as f64
+        } else {
+            f64::NAN
+        };
+        (self.train_sum, self.train_count) = (0.0, 0);
+        mean
+    }
+
+    /// The summary of a run that ends with these counters.
+    pub(crate) fn summary(&self, run: &StepRun, threshold: Option<f64>, wall_secs: f64) -> Summary {
+        let recent_mean = if self.recent.is_empty() {
+            f64::NAN
+        } else {
+            self.recent.iter().sum::<f64>() / self.recent.len() as f64
+        };
+        Summary {
+            algo: run.algo.clone(),
+            env: run.env_id.clone(),
+            seed: run.seed,
+            episodes: self.episodes,
+            updates: self.gradient_steps,
+            env_steps: self.env_steps,
+            wall_secs,
+            solved: threshold.is_some_and(|t| self.final_eval >= t),
+            solved_wall_secs: None,
+            solved_updates: None,
+            final_mean_return_100: recent_mean,
+            out: run.out.display().to_string(),
+            final_eval_return: self.final_eval,
+            best_eval_return: self.best_eval,
+            steps_per_second: self.env_steps as f64 / wall_secs.max(1e-9),
+        }
+    }
+}

@@ -1,0 +1,118 @@
+#!/usr/bin/env python3
+"""Steps per second of off-policy training, in one run on this machine: Stable-
+Baselines3 2.9's SAC and TD3 (one torch thread), a single-file CleanRL-style PyTorch
+SAC (scripts/sac_pytorch.py, one thread), and probrl's `sac` and `td3` on 1 and 2
+threads — each with one gradient step of batch 256 per environment step after
+`--learning-starts` random steps, 2×256 networks, timed over the `--timed-steps`
+steps after that.
+
+Set-up (a separate virtual environment keeps the project's pinned one small):
+
+    python3 -m venv .venv-sb3
+    .venv-sb3/bin/pip install "stable-baselines3==2.9.*" "gymnasium[mujoco]==1.4.0" \
+        "mujoco==3.17.0" "numpy==2.4.6"
+    ./setup.sh        # builds target/release/probrl with the MuJoCo tasks
+    .venv-sb3/bin/python scripts/bench_offpolicy.py [--envs HalfCheetah-v5 Hopper-v5]
+
+Prints a markdown table and, as its last line, one JSON object.
+"""
+
+import argparse
+import json
+import os
+import pathlib
+import subprocess
+import sys
+import tempfile
+import time
+
+ROOT = pathlib.Path(__file__).resolve().parent.parent
+PROBRL = ROOT / "target" / "release" / "probrl"
+
+
+def sb3_rate(algo, env_id, learning_starts, timed, seed):
+    import gymnasium as gym
+    import torch
+    from stable_baselines3 import SAC, TD3
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    torch.set_num_threads(1)
+
+    class Clock(BaseCallback):
+        def __init__(self):
+            super().__init__()
+            self.start = None
+
+        def _on_step(self):
+            if self.num_timesteps == learning_starts:
+                self.start = time.perf_counter()
+            return True
+
+    env = gym.make(env_id)
+    common = dict(learning_starts=learning_starts, batch_size=256, buffer_size=learning_starts + timed,
+                  train_freq=1, gradient_steps=1, seed=seed, device="cpu", verbose=0,
+                  policy_kwargs=dict(net_arch=[256, 256]))
+    model = (SAC if algo == "sac" else TD3)("MlpPolicy", env, **common)
+    clock = Clock()
+    model.learn(learning_starts + timed, callback=clock)
+    return timed / (time.perf_counter() - clock.start)
+
+
+def pytorch_rate(env_id, learning_starts, timed, seed):
+    out = subprocess.run(
+        [sys.executable, str(ROOT / "scripts" / "sac_pytorch.py"), "--env", env_id,
+         "--learning-starts", str(learning_starts), "--timed-steps", str(timed), "--seed", str(seed)],
+        check=True, capture_output=True, text=True)
+    return json.loads(out.stdout.strip().splitlines()[-1])["steps_per_second"]
+
+
+def probrl_rate(algo, env_id, learning_starts, timed, seed, threads):
+    with tempfile.TemporaryDirectory() as tmp:
+        out = pathlib.Path(tmp) / "run"
+        cmd = [str(PROBRL), "train", algo, "--env", env_id, "--seed", str(seed), "--out", str(out),
+               "--quiet", "--total-steps", str(learning_starts + timed),
+               "--set", f"learning_starts={learning_starts}", "--set", f"eval_every={learning_starts}",
+               "--set", "eval_episodes=1", "--set", "checkpoint_every=1000000000",
+               "--set", f"buffer_size={learning_starts + timed}"]
+        subprocess.run(cmd, check=True, capture_output=True, env={**os.environ, "RAYON_NUM_THREADS": str(threads)})
+        rows = [line.split(",") for line in (out / "timing.csv").read_text().splitlines()[1:]]
+        walls = {int(r[0]): float(r[1]) for r in rows}
+        # Row 1 is logged at step learning_starts, the last at learning_starts + timed.
+        return timed / (walls[max(walls)] - walls[1])
+
+
+def main():
+    p = argparse.ArgumentParser()
+    p.add_argument("--envs", nargs="+", default=["HalfCheetah-v5", "Hopper-v5"])
+    p.add_argument("--learning-starts", type=int, default=1000)
+    p.add_argument("--timed-steps", type=int, default=2000)
+    p.add_argument("--seed", type=int, default=0)
+    args = p.parse_args()
+    if not PROBRL.exists():
+        sys.exit(f"{PROBRL} is missing: run ./setup.sh (or cargo build --release -p probrl-cli --features mujoco)")
+    if args.timed_steps % args.learning_starts:
+        sys.exit("--timed-steps must be a multiple of --learning-starts (probrl's rows fall on it)")
+    results = []
+    L, N = args.learning_starts, args.timed_steps
+    for env_id in args.envs:
+        for algo in ("sac", "td3"):
+            row = {"env": env_id, "algo": algo}
+            row["sb3"] = sb3_rate(algo, env_id, L, N, args.seed)
+            row["pytorch_script"] = pytorch_rate(env_id, L, N, args.seed) if algo == "sac" else None
+            row["probrl_1_thread"] = probrl_rate(algo, env_id, L, N, args.seed, 1)
+            row["probrl_2_threads"] = probrl_rate(algo, env_id, L, N, args.seed, 2)
+            results.append(row)
+            print(json.dumps(row), file=sys.stderr)
+    fmt = lambda v: "–" if v is None else f"{v:.1f}"
+    print("| env | algorithm | SB3 2.9 (1 thread) | PyTorch script (1 thread) | probrl 1 thread | probrl 2 threads | probrl 1 thread / SB3 | 2 threads / SB3 | 1 thread / PyTorch script | 2 threads / PyTorch script |")
+    print("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|")
+    ratio = lambda a, b: "–" if b is None else f"{a / b:.2f}×"
+    for r in results:
+        one, two, sb3, pt = r["probrl_1_thread"], r["probrl_2_threads"], r["sb3"], r["pytorch_script"]
+        print(f"| {r['env']} | {r['algo']} | {fmt(sb3)} | {fmt(pt)} | {fmt(one)} | {fmt(two)} | "
+              f"{ratio(one, sb3)} | {ratio(two, sb3)} | {ratio(one, pt)} | {ratio(two, pt)} |")
+    print(json.dumps({"learning_starts": L, "timed_steps": N, "results": results}))
+
+
+if __name__ == "__main__":
+    main()
