@@ -1,6 +1,6 @@
 #!/usr/bin/env python3
 """A single-file, CleanRL-style SAC in PyTorch — the baseline of
-scripts/bench_offpolicy.py. It does per environment step exactly the work probrl's
+scripts/bench_mujoco.py. It does per environment step exactly the work probrl's
 `sac` does (Stable-Baselines3's update order): one minibatch of 256, the temperature
 step, the twin-critic step against targets from the target critics, the actor step
 against the updated critics, and a Polyak update of the targets with τ = 0.005 —

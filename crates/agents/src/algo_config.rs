@@ -61,6 +61,56 @@ macro_rules! algo_config {
     };
 }
 
+/// `name = value` must lie in (0, 1] (γ, τ).
+pub fn in_unit_interval(name: &str, value: f64) -> Result<(), TrainError> {
+    if value > 0.0 && value <= 1.0 {
+        Ok(())
+    } else {
+        Err(TrainError::Config(format!(
+            "{name} = {value} is not in (0, 1]"
+        )))
+    }
+}
+
+/// `name = value` must be finite and positive (learning rates, α).
+pub fn positive(name: &str, value: f64) -> Result<(), TrainError> {
+    if value.is_finite() && value > 0.0 {
+        Ok(())
+    } else {
+        Err(TrainError::Config(format!(
+            "{name} = {value} must be positive"
+        )))
+    }
+}
+
+/// `name = value` must be finite and ≥ 0 (noise scales, coefficients).
+pub fn non_negative(name: &str, value: f64) -> Result<(), TrainError> {
+    if value.is_finite() && value >= 0.0 {
+        Ok(())
+    } else {
+        Err(TrainError::Config(format!("{name} = {value} must be ≥ 0")))
+    }
+}
+
+/// Hidden layer widths: at least one layer, all positive.
+pub fn hidden_widths(hidden: &[usize]) -> Result<(), TrainError> {
+    if hidden.is_empty() || hidden.contains(&0) {
+        Err(TrainError::Config(format!(
+            "hidden = {hidden:?}: need at least one layer, all widths positive"
+        )))
+    } else {
+        Ok(())
+    }
+}
+
+/// Each named count must be at least 1.
+pub fn at_least_one(counts: &[(&str, u64)]) -> Result<(), TrainError> {
+    match counts.iter().find(|(_, v)| *v == 0) {
+        Some((name, _)) => Err(TrainError::Config(format!("{name} must be at least 1"))),
+        None => Ok(()),
+    }
+}
+
 /// Parses a TOML document over the defaults of `C` and applies `key=value` overrides
 /// (values in TOML syntax; bare words are strings), then validates.
 pub fn parse<C: AlgoConfig>(text: &str, overrides: &[String]) -> Result<C, TrainError> {

@@ -25,12 +25,13 @@ use probrl_run::Checkpoint;
 use probrl_run::progress::Reporter;
 use probrl_run::run_dir::{self, RunDir};
 
+use crate::algo_config::AlgoConfig;
 use crate::env_slots::EnvSlots;
 use crate::episode::{EnvMaker, Stream, registry_maker, rng_for};
 use crate::error::TrainError;
-use crate::registry::Summary;
+use crate::registry::{RunRequest, Summary};
 use crate::replay::{Minibatch, ReplayBuffer};
-use crate::step_run::{Counters, StepRun, evaluate_policy, open_run_dir};
+use crate::step_run::{Counters, StepRun, Trainable, columns, evaluate_policy, open_run_dir};
 
 /// The loop's settings, part of every off-policy algorithm's config.
 #[derive(Clone, Debug, PartialEq)]
@@ -59,24 +60,21 @@ pub struct LoopSettings {
 
 /// Rejects loop settings that cannot run.
 pub fn check_loop(s: &LoopSettings) -> Result<(), TrainError> {
-    let bad = |m: &str| Err(TrainError::Config(m.to_string()));
-    if s.batch_size == 0 || s.buffer_size == 0 || s.n_envs == 0 {
-        return bad("batch_size, buffer_size and n_envs must be at least 1");
-    }
-    if s.train_freq == 0 || s.eval_every == 0 || s.eval_episodes == 0 || s.checkpoint_every == 0 {
-        return bad(
-            "train_freq, eval_every, eval_episodes and checkpoint_every must be at least 1",
-        );
-    }
-    if s.total_steps == 0 {
-        return bad("total_steps must be at least 1");
-    }
-    Ok(())
+    crate::algo_config::at_least_one(&[
+        ("batch_size", s.batch_size as u64),
+        ("buffer_size", s.buffer_size as u64),
+        ("n_envs", s.n_envs as u64),
+        ("train_freq", s.train_freq),
+        ("eval_every", s.eval_every),
+        ("eval_episodes", s.eval_episodes),
+        ("checkpoint_every", s.checkpoint_every),
+        ("total_steps", s.total_steps),
+    ])
 }
 
 /// What an off-policy algorithm supplies to [`train_off_policy`]: its policy and its
 /// update; the loop owns the environments, the buffer, evaluation and checkpoints.
-pub trait OffPolicyAgent: Send {
+pub trait OffPolicyAgent: Trainable {
     /// Widths of extra per-transition columns to store (IDAC's behaviour noise ξ).
     fn extra_dims(&self) -> Vec<usize> {
         Vec::new()
@@ -93,15 +91,6 @@ pub trait OffPolicyAgent: Send {
     ) -> Result<(), TrainError>;
     /// One gradient step on a minibatch, with `rng` for the algorithm's own noise.
     fn train_step(&mut self, batch: &Minibatch, rng: &mut Rng) -> Result<(), TrainError>;
-    /// Names of the scalars [`OffPolicyAgent::take_scalars`] returns (`losses/…`).
-    fn scalar_names(&self) -> &'static [&'static str];
-    /// Means of the scalars over the gradient steps since the last call (NaN before
-    /// the first).
-    fn take_scalars(&mut self) -> Vec<f64>;
-    /// Adds networks and optimiser states to a checkpoint.
-    fn save(&self, ckpt: &mut Checkpoint);
-    /// Restores them.
-    fn load(&mut self, ckpt: &Checkpoint) -> Result<(), TrainError>;
 }
 
 /// Averages of per-step scalars between two metrics rows.
@@ -199,21 +188,26 @@ impl ActionScale {
     }
 }
 
-/// The columns of `metrics.csv`: the loop's, then the agent's scalars.
-fn columns(agent: &dyn OffPolicyAgent) -> Vec<String> {
-    let mut columns: Vec<String> = [
-        "env_steps",
-        "episodes",
-        "gradient_steps",
-        "charts/eval_return",
-        "charts/eval_return_std",
-        "charts/train_return",
-    ]
-    .iter()
-    .map(|s| s.to_string())
-    .collect();
-    columns.extend(agent.scalar_names().iter().map(|s| s.to_string()));
-    columns
+/// Resolves an off-policy algorithm's config for `request` (its `--config`, else its
+/// built-in file for the environment, else its defaults), builds the agent for the
+/// environment's observation and Box action dimensions and trains it.
+pub fn run_request<C: AlgoConfig>(
+    request: &RunRequest,
+    built_in: &[(&str, &str)],
+    settings: impl Fn(&C) -> LoopSettings,
+    make: impl Fn(&C, usize, usize, u64) -> Box<dyn OffPolicyAgent>,
+) -> Result<Summary, TrainError> {
+    let config: C = request.resolve_config(built_in)?;
+    let env = registry_maker(&request.env_id)?()?;
+    let scale = ActionScale::of(env.action_space(), &request.algo)?;
+    let agent = make(
+        &config,
+        env.observation_space().flat_dim(),
+        scale.dims(),
+        request.seed,
+    );
+    let run = request.step_run(crate::algo_config::to_toml(&config));
+    train_off_policy(&run, &settings(&config), agent)
 }
 
 /// Trains `agent` with `settings` on the registered environment `run.env_id`.
@@ -235,7 +229,7 @@ pub fn train_off_policy(
         scale.dims(),
         &extra_dims,
     );
-    let columns = columns(agent.as_ref());
+    let columns = columns("gradient_steps", agent.scalar_names());
     let (mut dir, ckpt) = open_run_dir(run, &columns)?;
     let mut c = Counters {
         final_eval: f64::NAN,
@@ -340,26 +334,16 @@ pub fn train_off_policy(
                     Ok(())
                 },
             )?;
-            c.rows += 1;
-            c.final_eval = mean;
-            c.best_eval = c.best_eval.max(mean);
-            let mut values = vec![
-                c.env_steps as f64,
-                c.episodes as f64,
-                c.gradient_steps as f64,
-                mean,
-                std,
-                c.take_train_return(),
-            ];
-            values.extend(agent.take_scalars());
-            let now = Instant::now();
-            let sps = (c.env_steps - last_row.0) as f64
-                / now.duration_since(last_row.1).as_secs_f64().max(1e-9);
-            last_row = (c.env_steps, now);
-            dir.log(c.rows, &values, &columns, wall(&c), sps)?;
-            if c.env_steps - c.last_checkpoint >= settings.checkpoint_every || c.env_steps >= total
-            {
-                c.last_checkpoint = c.env_steps;
+            let scalars = agent.take_scalars();
+            let sps = c.log_evaluation(
+                &mut dir,
+                &columns,
+                (mean, std),
+                scalars,
+                wall(&c),
+                &mut last_row,
+            )?;
+            if c.checkpoint_due(settings.checkpoint_every, total) {
                 save(&mut dir, agent.as_ref(), &buffer, &slots, &c, wall(&c))?;
             }
             reporter.update(c.env_steps, || {

@@ -26,7 +26,7 @@ use crate::episode::{EnvMaker, Stream, registry_maker, rng_for};
 use crate::error::TrainError;
 use crate::normalize::Normalizer;
 use crate::registry::Summary;
-use crate::step_run::{Counters, StepRun, evaluate_policy, open_run_dir};
+use crate::step_run::{Counters, StepRun, Trainable, columns, evaluate_policy, open_run_dir};
 
 /// The loop's settings, part of every on-policy algorithm's config.
 #[derive(Clone, Debug, PartialEq)]
@@ -77,7 +77,7 @@ pub struct Rollout {
 }
 
 /// What an on-policy algorithm supplies to [`train_on_policy`].
-pub trait OnPolicyAgent: Send {
+pub trait OnPolicyAgent: Trainable {
     /// Draws an action at `obs` in the environment's units (the mode when
     /// `deterministic`) into `action`; returns (log π(a|s), V(s)).
     fn act(
@@ -91,14 +91,6 @@ pub trait OnPolicyAgent: Send {
     fn value(&mut self, obs: &[f64]) -> Result<f32, TrainError>;
     /// Trains on one rollout, with `rng` for minibatch order.
     fn train(&mut self, rollout: &Rollout, rng: &mut Rng) -> Result<(), TrainError>;
-    /// Names of the scalars [`OnPolicyAgent::take_scalars`] returns.
-    fn scalar_names(&self) -> &'static [&'static str];
-    /// Means since the last call.
-    fn take_scalars(&mut self) -> Vec<f64>;
-    /// Adds networks and optimiser states to a checkpoint.
-    fn save(&self, ckpt: &mut Checkpoint);
-    /// Restores them.
-    fn load(&mut self, ckpt: &Checkpoint) -> Result<(), TrainError>;
 }
 
 /// GAE(γ, λ) over a time-major rollout of `n_envs` copies: `dones[k]` marks a step
@@ -144,22 +136,6 @@ fn box_bounds(space: &Space, algo: &str) -> Result<(Vec<f64>, Vec<f64>), TrainEr
     }
 }
 
-fn columns(agent: &dyn OnPolicyAgent) -> Vec<String> {
-    let mut columns: Vec<String> = [
-        "env_steps",
-        "episodes",
-        "updates",
-        "charts/eval_return",
-        "charts/eval_return_std",
-        "charts/train_return",
-    ]
-    .iter()
-    .map(|s| s.to_string())
-    .collect();
-    columns.extend(agent.scalar_names().iter().map(|s| s.to_string()));
-    columns
-}
-
 /// Trains `agent` with `settings` on the registered environment `run.env_id`.
 pub fn train_on_policy(
     run: &StepRun,
@@ -179,7 +155,7 @@ pub fn train_on_policy(
         n,
         settings.gamma,
     );
-    let columns = columns(agent.as_ref());
+    let columns = columns("updates", agent.scalar_names());
     let (mut dir, ckpt) = open_run_dir(run, &columns)?;
     let mut c = Counters {
         final_eval: f64::NAN,
@@ -305,26 +281,16 @@ pub fn train_on_policy(
                     Ok(())
                 },
             )?;
-            c.rows += 1;
-            c.final_eval = mean;
-            c.best_eval = c.best_eval.max(mean);
-            let mut values = vec![
-                c.env_steps as f64,
-                c.episodes as f64,
-                c.gradient_steps as f64,
-                mean,
-                std,
-                c.take_train_return(),
-            ];
-            values.extend(agent.take_scalars());
-            let now = Instant::now();
-            let sps = (c.env_steps - last_row.0) as f64
-                / now.duration_since(last_row.1).as_secs_f64().max(1e-9);
-            last_row = (c.env_steps, now);
-            dir.log(c.rows, &values, &columns, wall(&c), sps)?;
-            if c.env_steps - c.last_checkpoint >= settings.checkpoint_every || c.env_steps >= total
-            {
-                c.last_checkpoint = c.env_steps;
+            let scalars = agent.take_scalars();
+            let sps = c.log_evaluation(
+                &mut dir,
+                &columns,
+                (mean, std),
+                scalars,
+                wall(&c),
+                &mut last_row,
+            )?;
+            if c.checkpoint_due(settings.checkpoint_every, total) {
                 save(&mut dir, agent.as_ref(), &slots, &norm, &c, wall(&c))?;
             }
             reporter.update(c.env_steps, || {

@@ -20,6 +20,7 @@ use crate::error::TrainError;
 use crate::offpolicy::ScalarMeans;
 use crate::onpolicy::{OnPolicyAgent, OnPolicySettings, Rollout, train_on_policy};
 use crate::registry::{AlgorithmEntry, Kind, RunRequest, Summary};
+use crate::step_run::Trainable;
 
 crate::algo_config! {
     /// PPO's hyperparameters: Stable-Baselines3's defaults [P: SB3] (the original
@@ -68,33 +69,26 @@ crate::algo_config! {
     }
 
     check(self) {
-        let bad = |m: String| Err(TrainError::Config(m));
-        if !(self.gamma > 0.0 && self.gamma <= 1.0) {
-            return bad(format!("gamma = {} is not in (0, 1]", self.gamma));
-        }
+        algo_config::in_unit_interval("gamma", self.gamma)?;
         if !(0.0..=1.0).contains(&self.gae_lambda) {
-            return bad(format!("gae_lambda = {} is not in [0, 1]", self.gae_lambda));
+            return Err(TrainError::Config(format!("gae_lambda = {} is not in [0, 1]", self.gae_lambda)));
         }
-        if !(self.learning_rate.is_finite() && self.learning_rate > 0.0) {
-            return bad(format!("learning_rate = {} must be positive", self.learning_rate));
-        }
-        if !(self.clip_range.is_finite() && self.clip_range > 0.0) {
-            return bad(format!("clip_range = {} must be positive", self.clip_range));
-        }
-        for (name, v) in [("ent_coef", self.ent_coef), ("vf_coef", self.vf_coef), ("max_grad_norm", self.max_grad_norm)] {
-            if !(v.is_finite() && v >= 0.0) {
-                return bad(format!("{name} = {v} must be ≥ 0"));
-            }
-        }
-        if self.n_steps == 0 || self.batch_size == 0 || self.n_epochs == 0 || self.n_envs == 0 {
-            return bad("n_steps, batch_size, n_epochs and n_envs must be at least 1".into());
-        }
-        if self.eval_every == 0 || self.eval_episodes == 0 || self.checkpoint_every == 0 || self.total_steps == 0 {
-            return bad("eval_every, eval_episodes, checkpoint_every and total_steps must be at least 1".into());
-        }
-        if self.hidden.is_empty() || self.hidden.contains(&0) {
-            return bad(format!("hidden = {:?}: need at least one layer, all widths positive", self.hidden));
-        }
+        algo_config::positive("learning_rate", self.learning_rate)?;
+        algo_config::positive("clip_range", self.clip_range)?;
+        algo_config::non_negative("ent_coef", self.ent_coef)?;
+        algo_config::non_negative("vf_coef", self.vf_coef)?;
+        algo_config::non_negative("max_grad_norm", self.max_grad_norm)?;
+        algo_config::at_least_one(&[
+            ("n_steps", self.n_steps as u64),
+            ("batch_size", self.batch_size as u64),
+            ("n_epochs", self.n_epochs as u64),
+            ("n_envs", self.n_envs as u64),
+            ("eval_every", self.eval_every),
+            ("eval_episodes", self.eval_episodes),
+            ("checkpoint_every", self.checkpoint_every),
+            ("total_steps", self.total_steps),
+        ])?;
+        algo_config::hidden_widths(&self.hidden)?;
         Ok(())
     }
 }
@@ -473,7 +467,9 @@ impl OnPolicyAgent for Ppo {
         }
         Ok(())
     }
+}
 
+impl Trainable for Ppo {
     fn scalar_names(&self) -> &'static [&'static str] {
         SCALARS
     }

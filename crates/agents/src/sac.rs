@@ -21,16 +21,17 @@ use probrl_run::Checkpoint;
 
 use crate::algo_config;
 use crate::distributions::{SquashedGaussian, standard_normals};
-use crate::episode::{Stream, registry_maker, rng_for};
+use crate::episode::{Stream, rng_for};
 use crate::error::TrainError;
 use crate::networks::{
     Learner, NetSpec, TwinCriticStep, apply_twin, concat_rows, polyak_update,
     twin_critic_gradients, twin_min,
 };
-use crate::offpolicy::{ActionScale, LoopSettings, OffPolicyAgent, ScalarMeans, train_off_policy};
+use crate::offpolicy::{LoopSettings, OffPolicyAgent, ScalarMeans, run_request};
 use crate::registry::Summary;
 use crate::registry::{AlgorithmEntry, Kind, RunRequest};
 use crate::replay::Minibatch;
+use crate::step_run::Trainable;
 
 crate::algo_config! {
     /// SAC's hyperparameters. Defaults: Table C.1 of the dissertation [D] where it
@@ -75,25 +76,15 @@ crate::algo_config! {
     }
 
     check(self) {
-        let bad = |m: String| Err(TrainError::Config(m));
-        if !(self.gamma > 0.0 && self.gamma <= 1.0) {
-            return bad(format!("gamma = {} is not in (0, 1]", self.gamma));
-        }
-        if !(self.tau > 0.0 && self.tau <= 1.0) {
-            return bad(format!("tau = {} is not in (0, 1]", self.tau));
-        }
-        if !(self.learning_rate.is_finite() && self.learning_rate > 0.0) {
-            return bad(format!("learning_rate = {} must be positive", self.learning_rate));
-        }
-        if !(self.alpha.is_finite() && self.alpha > 0.0) {
-            return bad(format!("alpha = {} must be positive", self.alpha));
-        }
+        algo_config::in_unit_interval("gamma", self.gamma)?;
+        algo_config::in_unit_interval("tau", self.tau)?;
+        algo_config::positive("learning_rate", self.learning_rate)?;
+        algo_config::positive("alpha", self.alpha)?;
         if !self.target_entropy_scale.is_finite() {
-            return bad("target_entropy_scale must be finite".into());
+            return Err(TrainError::Config("target_entropy_scale must be finite".into()));
         }
-        if self.hidden.is_empty() || self.hidden.contains(&0) {
-            return bad(format!("hidden = {:?}: need at least one layer, all widths positive", self.hidden));
-        }
+        algo_config::hidden_widths(&self.hidden)?;
+        algo_config::at_least_one(&[("target_update_interval", self.target_update_interval)])?;
         crate::offpolicy::check_loop(&self.loop_settings())
     }
 }
@@ -133,13 +124,14 @@ pub const ENTRY: AlgorithmEntry = AlgorithmEntry {
 };
 
 fn run(request: &RunRequest) -> Result<Summary, TrainError> {
-    let config: SacConfig = request.resolve_config(BUILT_IN)?;
-    let env = registry_maker(&request.env_id)?()?;
-    let scale = ActionScale::of(env.action_space(), "sac")?;
-    let obs_dim = env.observation_space().flat_dim();
-    let agent = Sac::new(&config, obs_dim, scale.dims(), request.seed);
-    let run = request.step_run(algo_config::to_toml(&config));
-    train_off_policy(&run, &config.loop_settings(), Box::new(agent))
+    run_request(
+        request,
+        BUILT_IN,
+        SacConfig::loop_settings,
+        |config: &SacConfig, obs_dim, act_dim, seed| {
+            Box::new(Sac::new(config, obs_dim, act_dim, seed))
+        },
+    )
 }
 
 const SCALARS: &[&str] = &[
@@ -482,7 +474,9 @@ impl OffPolicyAgent for Sac {
         ]);
         Ok(())
     }
+}
 
+impl Trainable for Sac {
     fn scalar_names(&self) -> &'static [&'static str] {
         SCALARS
     }

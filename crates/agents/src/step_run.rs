@@ -7,6 +7,19 @@ use probrl_run::Checkpoint;
 use probrl_run::progress::Progress;
 use probrl_run::run_dir::{self, RunDir};
 
+/// What every step-based algorithm reports and checkpoints, whichever loop drives it.
+pub trait Trainable: Send {
+    /// Names of the scalars [`Trainable::take_scalars`] returns (`losses/…`).
+    fn scalar_names(&self) -> &'static [&'static str];
+    /// Means of the scalars over the updates since the last call (NaN before the
+    /// first).
+    fn take_scalars(&mut self) -> Vec<f64>;
+    /// Adds networks and optimiser states to a checkpoint.
+    fn save(&self, ckpt: &mut Checkpoint);
+    /// Restores them.
+    fn load(&mut self, ckpt: &Checkpoint) -> Result<(), TrainError>;
+}
+
 use crate::env_slots::episode_seed;
 use crate::episode::{Stream, rng_for};
 use crate::error::TrainError;
@@ -169,7 +182,66 @@ pub fn evaluate_policy(
     Ok((mean, var.sqrt()))
 }
 
+/// The columns of a step-based loop's `metrics.csv`: its counters (`updates` names
+/// the algorithm's update count), the evaluation, then the algorithm's scalars.
+pub(crate) fn columns(updates: &str, scalars: &[&str]) -> Vec<String> {
+    [
+        "env_steps",
+        "episodes",
+        updates,
+        "charts/eval_return",
+        "charts/eval_return_std",
+        "charts/train_return",
+    ]
+    .iter()
+    .chain(scalars)
+    .map(|s| s.to_string())
+    .collect()
+}
+
 impl Counters {
+    /// Writes the metrics row of an evaluation (mean, std) with the algorithm's
+    /// `scalars`; `clock` holds the steps and time of the previous row. Returns the
+    /// steps per second since then.
+    pub(crate) fn log_evaluation(
+        &mut self,
+        dir: &mut RunDir,
+        columns: &[String],
+        (mean, std): (f64, f64),
+        scalars: Vec<f64>,
+        wall_secs: f64,
+        clock: &mut (u64, std::time::Instant),
+    ) -> Result<f64, TrainError> {
+        self.rows += 1;
+        self.final_eval = mean;
+        self.best_eval = self.best_eval.max(mean);
+        let mut values = vec![
+            self.env_steps as f64,
+            self.episodes as f64,
+            self.gradient_steps as f64,
+            mean,
+            std,
+            self.take_train_return(),
+        ];
+        values.extend(scalars);
+        let now = std::time::Instant::now();
+        let sps =
+            (self.env_steps - clock.0) as f64 / now.duration_since(clock.1).as_secs_f64().max(1e-9);
+        *clock = (self.env_steps, now);
+        dir.log(self.rows, &values, columns, wall_secs, sps)?;
+        Ok(sps)
+    }
+
+    /// Whether a checkpoint is due after this row (every `every` steps and at the
+    /// end); marks it taken.
+    pub(crate) fn checkpoint_due(&mut self, every: u64, total: u64) -> bool {
+        let due = self.env_steps - self.last_checkpoint >= every || self.env_steps >= total;
+        if due {
+            self.last_checkpoint = self.env_steps;
+        }
+        due
+    }
+
     /// Counts a finished training episode.
     pub(crate) fn episode_done(&mut self, ret: f64) {
         self.episodes += 1;

@@ -17,15 +17,16 @@ use probrl_nn::{DenseCache, DenseMlp};
 use probrl_run::Checkpoint;
 
 use crate::algo_config;
-use crate::episode::{Stream, registry_maker, rng_for};
+use crate::episode::{Stream, rng_for};
 use crate::error::TrainError;
 use crate::networks::{
     Learner, NetSpec, TwinCriticStep, apply_twin, concat_rows, polyak_update,
     twin_critic_gradients, twin_min,
 };
-use crate::offpolicy::{ActionScale, LoopSettings, OffPolicyAgent, ScalarMeans, train_off_policy};
+use crate::offpolicy::{LoopSettings, OffPolicyAgent, ScalarMeans, run_request};
 use crate::registry::{AlgorithmEntry, Kind, RunRequest, Summary};
 use crate::replay::Minibatch;
+use crate::step_run::Trainable;
 
 crate::algo_config! {
     /// TD3's hyperparameters. Defaults: the dissertation's Table C.1 [D] where it
@@ -70,31 +71,14 @@ crate::algo_config! {
     }
 
     check(self) {
-        let bad = |m: String| Err(TrainError::Config(m));
-        if !(self.gamma > 0.0 && self.gamma <= 1.0) {
-            return bad(format!("gamma = {} is not in (0, 1]", self.gamma));
-        }
-        if !(self.tau > 0.0 && self.tau <= 1.0) {
-            return bad(format!("tau = {} is not in (0, 1]", self.tau));
-        }
-        if !(self.learning_rate.is_finite() && self.learning_rate > 0.0) {
-            return bad(format!("learning_rate = {} must be positive", self.learning_rate));
-        }
-        for (name, v) in [
-            ("exploration_noise", self.exploration_noise),
-            ("target_policy_noise", self.target_policy_noise),
-            ("target_noise_clip", self.target_noise_clip),
-        ] {
-            if !(v.is_finite() && v >= 0.0) {
-                return bad(format!("{name} = {v} must be ≥ 0"));
-            }
-        }
-        if self.policy_delay == 0 {
-            return bad("policy_delay must be at least 1".into());
-        }
-        if self.hidden.is_empty() || self.hidden.contains(&0) {
-            return bad(format!("hidden = {:?}: need at least one layer, all widths positive", self.hidden));
-        }
+        algo_config::in_unit_interval("gamma", self.gamma)?;
+        algo_config::in_unit_interval("tau", self.tau)?;
+        algo_config::positive("learning_rate", self.learning_rate)?;
+        algo_config::non_negative("exploration_noise", self.exploration_noise)?;
+        algo_config::non_negative("target_policy_noise", self.target_policy_noise)?;
+        algo_config::non_negative("target_noise_clip", self.target_noise_clip)?;
+        algo_config::at_least_one(&[("policy_delay", self.policy_delay)])?;
+        algo_config::hidden_widths(&self.hidden)?;
         crate::offpolicy::check_loop(&self.loop_settings())
     }
 }
@@ -134,13 +118,14 @@ pub const ENTRY: AlgorithmEntry = AlgorithmEntry {
 };
 
 fn run(request: &RunRequest) -> Result<Summary, TrainError> {
-    let config: Td3Config = request.resolve_config(BUILT_IN)?;
-    let env = registry_maker(&request.env_id)?()?;
-    let scale = ActionScale::of(env.action_space(), "td3")?;
-    let obs_dim = env.observation_space().flat_dim();
-    let agent = Td3::new(&config, obs_dim, scale.dims(), request.seed);
-    let run = request.step_run(algo_config::to_toml(&config));
-    train_off_policy(&run, &config.loop_settings(), Box::new(agent))
+    run_request(
+        request,
+        BUILT_IN,
+        Td3Config::loop_settings,
+        |config: &Td3Config, obs_dim, act_dim, seed| {
+            Box::new(Td3::new(config, obs_dim, act_dim, seed))
+        },
+    )
 }
 
 const SCALARS: &[&str] = &[
@@ -380,7 +365,9 @@ impl OffPolicyAgent for Td3 {
         self.scalars.add(&[mse1, mse2, self.actor_loss, q_mean]);
         Ok(())
     }
+}
 
+impl Trainable for Td3 {
     fn scalar_names(&self) -> &'static [&'static str] {
         SCALARS
     }

@@ -1,10 +1,11 @@
 #!/usr/bin/env python3
-"""Steps per second of off-policy training, in one run on this machine: Stable-
-Baselines3 2.9's SAC and TD3 (one torch thread), a single-file CleanRL-style PyTorch
-SAC (scripts/sac_pytorch.py, one thread), and probrl's `sac` and `td3` on 1 and 2
-threads — each with one gradient step of batch 256 per environment step after
+"""Steps per second of training, in one run on this machine: Stable-Baselines3 2.9's
+SAC, TD3 and PPO (one torch thread), a single-file CleanRL-style PyTorch SAC
+(scripts/sac_pytorch.py, one thread), and probrl's `sac`, `td3` and `ppo` on 1 and 2
+threads. SAC and TD3: one gradient step of batch 256 per environment step after
 `--learning-starts` random steps, 2×256 networks, timed over the `--timed-steps`
-steps after that.
+steps after that. PPO: SB3's defaults (2,048-step rollouts, 10 epochs of batch 64,
+2×64 tanh networks), `--ppo-rollouts` rollouts timed whole.
 
 Set-up (a separate virtual environment keeps the project's pinned one small):
 
@@ -12,7 +13,7 @@ Set-up (a separate virtual environment keeps the project's pinned one small):
     .venv-sb3/bin/pip install "stable-baselines3==2.9.*" "gymnasium[mujoco]==1.4.0" \
         "mujoco==3.17.0" "numpy==2.4.6"
     ./setup.sh        # builds target/release/probrl with the MuJoCo tasks
-    .venv-sb3/bin/python scripts/bench_offpolicy.py [--envs HalfCheetah-v5 Hopper-v5]
+    .venv-sb3/bin/python scripts/bench_mujoco.py [--envs HalfCheetah-v5 Hopper-v5]
 
 Prints a markdown table and, as its last line, one JSON object.
 """
@@ -58,6 +59,27 @@ def sb3_rate(algo, env_id, learning_starts, timed, seed):
     return timed / (time.perf_counter() - clock.start)
 
 
+def sb3_ppo_rate(env_id, steps, seed):
+    import gymnasium as gym
+    import torch
+    from stable_baselines3 import PPO
+
+    torch.set_num_threads(1)
+    model = PPO("MlpPolicy", gym.make(env_id), seed=seed, device="cpu", verbose=0)
+    start = time.perf_counter()
+    model.learn(steps)
+    return steps / (time.perf_counter() - start)
+
+
+def probrl_ppo_rate(env_id, steps, seed, threads):
+    with tempfile.TemporaryDirectory() as tmp:
+        cmd = [str(PROBRL), "train", "ppo", "--env", env_id, "--seed", str(seed), "--out", str(pathlib.Path(tmp) / "run"),
+               "--quiet", "--total-steps", str(steps), "--set", "eval_every=1000000000", "--set", "eval_episodes=1"]
+        out = subprocess.run(cmd, check=True, capture_output=True, text=True,
+                             env={**os.environ, "RAYON_NUM_THREADS": str(threads)})
+        return json.loads(out.stdout.strip().splitlines()[-1])["steps_per_second"]
+
+
 def pytorch_rate(env_id, learning_starts, timed, seed):
     out = subprocess.run(
         [sys.executable, str(ROOT / "scripts" / "sac_pytorch.py"), "--env", env_id,
@@ -86,6 +108,7 @@ def main():
     p.add_argument("--envs", nargs="+", default=["HalfCheetah-v5", "Hopper-v5"])
     p.add_argument("--learning-starts", type=int, default=1000)
     p.add_argument("--timed-steps", type=int, default=2000)
+    p.add_argument("--ppo-rollouts", type=int, default=5)
     p.add_argument("--seed", type=int, default=0)
     args = p.parse_args()
     if not PROBRL.exists():
@@ -103,6 +126,12 @@ def main():
             row["probrl_2_threads"] = probrl_rate(algo, env_id, L, N, args.seed, 2)
             results.append(row)
             print(json.dumps(row), file=sys.stderr)
+        steps = 2048 * args.ppo_rollouts
+        row = {"env": env_id, "algo": "ppo", "sb3": sb3_ppo_rate(env_id, steps, args.seed), "pytorch_script": None,
+               "probrl_1_thread": probrl_ppo_rate(env_id, steps, args.seed, 1),
+               "probrl_2_threads": probrl_ppo_rate(env_id, steps, args.seed, 2)}
+        results.append(row)
+        print(json.dumps(row), file=sys.stderr)
     fmt = lambda v: "–" if v is None else f"{v:.1f}"
     print("| env | algorithm | SB3 2.9 (1 thread) | PyTorch script (1 thread) | probrl 1 thread | probrl 2 threads | probrl 1 thread / SB3 | 2 threads / SB3 | 1 thread / PyTorch script | 2 threads / PyTorch script |")
     print("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|")
