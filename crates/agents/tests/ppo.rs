@@ -4,11 +4,13 @@
 
 use std::path::Path;
 
-use probrl_agents::Progress;
 use probrl_agents::onpolicy::Rollout;
 use probrl_agents::ppo::{Ppo, PpoConfig, PpoParams};
 use probrl_agents::registry::{RunRequest, run};
 use probrl_estimators::Rng;
+
+mod common;
+use common::{in_pool, metrics, step_request};
 
 #[test]
 fn minibatch_gradient_matches_finite_differences() {
@@ -73,56 +75,33 @@ fn minibatch_gradient_matches_finite_differences() {
     }
 }
 
-fn request(out: &Path, total_steps: u64, resume: bool) -> RunRequest {
-    RunRequest {
-        algo: "ppo".into(),
-        env_id: "Pendulum-v1".into(),
-        config_text: None,
-        overrides: [
-            "n_envs=2",
-            "n_steps=64",
-            "batch_size=32",
-            "n_epochs=2",
-            "eval_every=256",
-            "eval_episodes=1",
-            "checkpoint_every=256",
-            "normalize_obs=true",
-            "normalize_reward=true",
-        ]
-        .iter()
-        .map(|s| s.to_string())
-        .collect(),
-        seed: 6,
-        out: out.to_path_buf(),
-        max_wall_secs: None,
-        total_steps: Some(total_steps),
-        episodes: None,
-        stop_when_solved: false,
-        resume,
-        progress: Progress::Quiet,
-    }
-}
+/// The short run the determinism and resume tests share.
+const OVERRIDES: &[&str] = &[
+    "n_envs=2",
+    "n_steps=64",
+    "batch_size=32",
+    "n_epochs=2",
+    "eval_every=256",
+    "eval_episodes=1",
+    "checkpoint_every=256",
+    "normalize_obs=true",
+    "normalize_reward=true",
+];
 
-fn metrics(dir: &Path) -> String {
-    std::fs::read_to_string(dir.join("metrics.csv")).unwrap()
+fn request(out: &Path, total_steps: u64, resume: bool) -> RunRequest {
+    step_request("ppo", "Pendulum-v1", OVERRIDES, 6, out, total_steps, resume)
 }
 
 #[test]
 fn same_metrics_on_one_and_two_threads_and_resume_equals_uninterrupted() {
-    let pool = |n: usize| {
-        rayon::ThreadPoolBuilder::new()
-            .num_threads(n)
-            .build()
-            .unwrap()
-    };
     let tmp = tempfile::tempdir().unwrap();
     let (one, two, parts) = (
         tmp.path().join("one"),
         tmp.path().join("two"),
         tmp.path().join("parts"),
     );
-    let a = pool(1).install(|| run(&request(&one, 1024, false)).unwrap());
-    pool(2).install(|| run(&request(&two, 1024, false)).unwrap());
+    let a = in_pool(1, || run(&request(&one, 1024, false)).unwrap());
+    in_pool(2, || run(&request(&two, 1024, false)).unwrap());
     assert_eq!(metrics(&one), metrics(&two));
     assert_eq!(metrics(&one).lines().count(), 5);
     run(&request(&parts, 512, false)).unwrap();

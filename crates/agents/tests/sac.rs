@@ -6,11 +6,13 @@
 
 use std::path::Path;
 
-use probrl_agents::Progress;
 use probrl_agents::registry::{RunRequest, run};
 use probrl_agents::replay::Minibatch;
 use probrl_agents::sac::{Sac, SacConfig, SacParams};
 use probrl_estimators::Rng;
+
+mod common;
+use common::{in_pool, metrics, step_request};
 
 fn random_batch(rng: &mut Rng, b: usize, d: usize, a: usize) -> Minibatch {
     let mut v = |n: usize, s: f64| {
@@ -76,43 +78,18 @@ fn gradients_match_finite_differences_of_the_losses() {
     assert!(checked >= 76);
 }
 
+/// The short run the determinism and resume tests share.
+const OVERRIDES: &[&str] = &[
+    "hidden=[32, 32]",
+    "learning_starts=100",
+    "batch_size=32",
+    "eval_every=150",
+    "eval_episodes=1",
+    "checkpoint_every=150",
+];
+
 fn request(out: &Path, total_steps: u64, resume: bool) -> RunRequest {
-    RunRequest {
-        algo: "sac".into(),
-        env_id: "Pendulum-v1".into(),
-        config_text: None,
-        overrides: [
-            "hidden=[32, 32]",
-            "learning_starts=100",
-            "batch_size=32",
-            "eval_every=150",
-            "eval_episodes=1",
-            "checkpoint_every=150",
-        ]
-        .iter()
-        .map(|s| s.to_string())
-        .collect(),
-        seed: 3,
-        out: out.to_path_buf(),
-        max_wall_secs: None,
-        total_steps: Some(total_steps),
-        episodes: None,
-        stop_when_solved: false,
-        resume,
-        progress: Progress::Quiet,
-    }
-}
-
-fn metrics(dir: &Path) -> String {
-    std::fs::read_to_string(dir.join("metrics.csv")).unwrap()
-}
-
-fn in_pool<T: Send>(threads: usize, f: impl FnOnce() -> T + Send) -> T {
-    rayon::ThreadPoolBuilder::new()
-        .num_threads(threads)
-        .build()
-        .unwrap()
-        .install(f)
+    step_request("sac", "Pendulum-v1", OVERRIDES, 3, out, total_steps, resume)
 }
 
 #[test]

@@ -4,11 +4,13 @@
 
 use std::path::Path;
 
-use probrl_agents::Progress;
 use probrl_agents::registry::{RunRequest, run};
 use probrl_agents::replay::Minibatch;
 use probrl_agents::td3::{Td3, Td3Config, Td3Params};
 use probrl_estimators::Rng;
+
+mod common;
+use common::{in_pool, metrics, step_request};
 
 #[test]
 fn gradients_match_finite_differences_of_the_losses() {
@@ -58,53 +60,30 @@ fn gradients_match_finite_differences_of_the_losses() {
     }
 }
 
-fn request(out: &Path, total_steps: u64, resume: bool) -> RunRequest {
-    RunRequest {
-        algo: "td3".into(),
-        env_id: "Pendulum-v1".into(),
-        config_text: None,
-        overrides: [
-            "hidden=[32, 32]",
-            "learning_starts=100",
-            "batch_size=32",
-            "eval_every=150",
-            "eval_episodes=1",
-            "checkpoint_every=150",
-        ]
-        .iter()
-        .map(|s| s.to_string())
-        .collect(),
-        seed: 5,
-        out: out.to_path_buf(),
-        max_wall_secs: None,
-        total_steps: Some(total_steps),
-        episodes: None,
-        stop_when_solved: false,
-        resume,
-        progress: Progress::Quiet,
-    }
-}
+/// The short run the determinism and resume tests share.
+const OVERRIDES: &[&str] = &[
+    "hidden=[32, 32]",
+    "learning_starts=100",
+    "batch_size=32",
+    "eval_every=150",
+    "eval_episodes=1",
+    "checkpoint_every=150",
+];
 
-fn metrics(dir: &Path) -> String {
-    std::fs::read_to_string(dir.join("metrics.csv")).unwrap()
+fn request(out: &Path, total_steps: u64, resume: bool) -> RunRequest {
+    step_request("td3", "Pendulum-v1", OVERRIDES, 5, out, total_steps, resume)
 }
 
 #[test]
 fn same_metrics_on_one_and_two_threads_and_resume_equals_uninterrupted() {
-    let pool = |n: usize| {
-        rayon::ThreadPoolBuilder::new()
-            .num_threads(n)
-            .build()
-            .unwrap()
-    };
     let tmp = tempfile::tempdir().unwrap();
     let (one, two, parts) = (
         tmp.path().join("one"),
         tmp.path().join("two"),
         tmp.path().join("parts"),
     );
-    let a = pool(1).install(|| run(&request(&one, 450, false)).unwrap());
-    pool(2).install(|| run(&request(&two, 450, false)).unwrap());
+    let a = in_pool(1, || run(&request(&one, 450, false)).unwrap());
+    in_pool(2, || run(&request(&two, 450, false)).unwrap());
     assert_eq!(metrics(&one), metrics(&two));
     run(&request(&parts, 300, false)).unwrap();
     let resumed = run(&request(&parts, 450, true)).unwrap();
