@@ -104,6 +104,86 @@ fn train_writes_a_run_directory_and_a_summary_line() {
 }
 
 #[test]
+fn step_based_training_summary_and_learning_curves() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut runs = Vec::new();
+    for (algo, seed) in [("sac", "0"), ("sac", "1"), ("td3", "0")] {
+        let out_dir = dir.path().join(format!("{algo}{seed}"));
+        let out = probrl(&[
+            "train",
+            algo,
+            "--env",
+            "Pendulum-v1",
+            "--seed",
+            seed,
+            "--total-steps",
+            "400",
+            "--set",
+            "hidden=[16, 16]",
+            "--set",
+            "learning_starts=100",
+            "--set",
+            "batch_size=16",
+            "--set",
+            "eval_every=200",
+            "--set",
+            "eval_episodes=1",
+            "--quiet",
+            "--out",
+            out_dir.to_str().unwrap(),
+        ]);
+        assert!(out.status.success(), "{}", stderr(&out));
+        let summary = last_json(&out);
+        for key in [
+            "final_eval_return",
+            "best_eval_return",
+            "env_steps",
+            "steps_per_second",
+            "final_mean_return_100",
+        ] {
+            assert!(summary.get(key).is_some(), "{key} missing from {summary}");
+        }
+        assert_eq!(summary["env_steps"], 400);
+        runs.push(out_dir);
+    }
+    let plots = dir.path().join("plots");
+    let mut args = vec!["plot".to_string()];
+    args.extend(runs.iter().map(|r| r.display().to_string()));
+    args.extend(["--out".to_string(), plots.display().to_string()]);
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    let out = probrl(&args);
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert!(
+        plots.join("learning_curves.png").exists() && plots.join("learning_curves.svg").exists()
+    );
+    // --show-config documents every key; --episodes is refused for a step budget.
+    let out = probrl(&["train", "sac", "--show-config"]);
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success()
+            && text.contains("tau = 0.005")
+            && text.contains("Soft target update rate"),
+        "{text}"
+    );
+    let out = probrl(&[
+        "train",
+        "td3",
+        "--env",
+        "Pendulum-v1",
+        "--episodes",
+        "3",
+        "--quiet",
+        "--out",
+        dir.path().join("x").to_str().unwrap(),
+    ]);
+    assert!(
+        !out.status.success() && stderr(&out).contains("--total-steps"),
+        "{}",
+        stderr(&out)
+    );
+}
+
+#[test]
 fn bad_input_is_a_clear_error() {
     let dir = tempfile::tempdir().unwrap();
     let out_dir = dir.path().join("x");

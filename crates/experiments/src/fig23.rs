@@ -128,11 +128,118 @@ fn band(runs: &[&RunMetrics], column: &str, points: usize) -> Series {
     series
 }
 
+/// Mean ± one standard deviation across runs of `column` against the `env_steps`
+/// column, per row index as far as every run goes (step-based runs evaluate at the
+/// same steps for the same config).
+fn step_band(runs: &[&RunMetrics], column: &str) -> Series {
+    let values: Vec<Vec<f64>> = runs.iter().filter_map(|r| r.column(column)).collect();
+    let steps = runs[0].column("env_steps").unwrap_or_default();
+    let len = values
+        .iter()
+        .map(Vec::len)
+        .min()
+        .unwrap_or(0)
+        .min(steps.len());
+    let mut series = Series::default();
+    for (u, &x) in steps.iter().enumerate().take(len) {
+        let at: Vec<f64> = values
+            .iter()
+            .map(|v| v[u])
+            .filter(|x| x.is_finite())
+            .collect();
+        if at.is_empty() {
+            continue;
+        }
+        let n = at.len() as f64;
+        let mean = at.iter().sum::<f64>() / n;
+        let sd = (at.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n).sqrt();
+        series.points.push((x, mean));
+        series.band.push((x, mean - sd, mean + sd));
+    }
+    series
+}
+
+/// Learning curves of step-based runs (SAC, TD3, PPO, …): one panel per environment,
+/// evaluation return against environment steps, one line per algorithm (mean over
+/// seeds, ± one standard deviation band). Writes `<out>/learning_curves.png` and
+/// `.svg`.
+fn plot_step_runs(runs: &[&RunMetrics], out: &Path) -> Result<Vec<PathBuf>, ExperimentError> {
+    let mut by_env: BTreeMap<&str, BTreeMap<&str, Vec<&RunMetrics>>> = BTreeMap::new();
+    for r in runs {
+        by_env
+            .entry(&r.env)
+            .or_default()
+            .entry(&r.algo)
+            .or_default()
+            .push(r);
+    }
+    let panels: Vec<Panel> = by_env
+        .iter()
+        .map(|(env, algos)| Panel {
+            title: env.to_string(),
+            y_label: "evaluation return".into(),
+            x_label: "environment steps".into(),
+            reference: probrl_envs::registry::spec(env)
+                .ok()
+                .and_then(|s| s.reward_threshold),
+            series: algos
+                .iter()
+                .map(|(a, rs)| Series {
+                    label: format!("{} ({} seeds)", a.to_uppercase(), rs.len()),
+                    ..step_band(rs, "charts/eval_return")
+                })
+                .collect(),
+            ..Default::default()
+        })
+        .collect();
+    std::fs::create_dir_all(out).map_err(|source| ExperimentError::Io {
+        path: out.display().to_string(),
+        source,
+    })?;
+    let mut written = Vec::new();
+    for ext in ["png", "svg"] {
+        let path = out.join(format!("learning_curves.{ext}"));
+        draw_grid(&path, 1, panels.len(), &panels)?;
+        written.push(path);
+    }
+    Ok(written)
+}
+
+/// Draws the runs' curves: episodic runs (the Ch. 2 agents) as Fig 2.3
+/// (`fig2.3.png/.svg`), step-based runs as learning curves over environment steps
+/// (`learning_curves.png/.svg`); returns the files written.
+pub fn plot_runs(dirs: &[PathBuf], out: &Path) -> Result<Vec<PathBuf>, ExperimentError> {
+    if dirs.is_empty() {
+        return Err(ExperimentError::Config("no run directories given".into()));
+    }
+    let runs: Vec<RunMetrics> = dirs
+        .iter()
+        .map(|d| RunMetrics::load(d))
+        .collect::<Result<_, _>>()?;
+    let (episodic, steps): (Vec<&RunMetrics>, Vec<&RunMetrics>) = runs
+        .iter()
+        .partition(|r| r.column("charts/eval_return_mean_100").is_some());
+    let mut written = Vec::new();
+    if !steps.is_empty() {
+        written.extend(plot_step_runs(&steps, out)?);
+    }
+    if !episodic.is_empty() {
+        let dirs: Vec<PathBuf> = dirs
+            .iter()
+            .zip(&runs)
+            .filter(|(_, r)| r.column("charts/eval_return_mean_100").is_some())
+            .map(|(d, _)| d.clone())
+            .collect();
+        written.extend(plot_episodic_runs(&dirs, out)?);
+    }
+    Ok(written)
+}
+
 /// Draws Fig 2.3 from run directories: one column per environment, rows for the
 /// moving-average evaluation return and the gradient variance (log scale); one line
 /// per algorithm (median over seeds, 10th–90th percentile band). Writes
 /// `<out>/fig2.3.png` and `.svg`; returns their paths.
-pub fn plot_runs(dirs: &[PathBuf], out: &Path) -> Result<Vec<PathBuf>, ExperimentError> {
+fn plot_episodic_runs(dirs: &[PathBuf], out: &Path) -> Result<Vec<PathBuf>, ExperimentError> {
     if dirs.is_empty() {
         return Err(ExperimentError::Config("no run directories given".into()));
     }
