@@ -229,6 +229,8 @@ impl Counters {
             (self.env_steps - clock.0) as f64 / now.duration_since(clock.1).as_secs_f64().max(1e-9);
         *clock = (self.env_steps, now);
         dir.log(self.rows, &values, columns, wall_secs, sps)?;
+        // Rows are minutes apart: make each visible at once (`tail -f metrics.csv`).
+        dir.flush()?;
         Ok(sps)
     }
 
