@@ -159,11 +159,10 @@ fn step_band(runs: &[&RunMetrics], column: &str) -> Series {
     series
 }
 
-/// Learning curves of step-based runs (SAC, TD3, PPO, …): one panel per environment,
-/// evaluation return against environment steps, one line per algorithm (mean over
-/// seeds, ± one standard deviation band). Writes `<out>/learning_curves.png` and
-/// `.svg`.
-fn plot_step_runs(runs: &[&RunMetrics], out: &Path) -> Result<Vec<PathBuf>, ExperimentError> {
+/// The runs grouped by environment, then algorithm.
+fn by_env_and_algo<'a>(
+    runs: &[&'a RunMetrics],
+) -> BTreeMap<&'a str, BTreeMap<&'a str, Vec<&'a RunMetrics>>> {
     let mut by_env: BTreeMap<&str, BTreeMap<&str, Vec<&RunMetrics>>> = BTreeMap::new();
     for r in runs {
         by_env
@@ -173,6 +172,36 @@ fn plot_step_runs(runs: &[&RunMetrics], out: &Path) -> Result<Vec<PathBuf>, Expe
             .or_default()
             .push(r);
     }
+    by_env
+}
+
+/// Writes `panels` as a `rows × cols` grid to `<out>/<name>.png` and `.svg`.
+fn write_figure(
+    out: &Path,
+    name: &str,
+    rows: usize,
+    cols: usize,
+    panels: &[Panel],
+) -> Result<Vec<PathBuf>, ExperimentError> {
+    std::fs::create_dir_all(out).map_err(|source| ExperimentError::Io {
+        path: out.display().to_string(),
+        source,
+    })?;
+    let mut written = Vec::new();
+    for ext in ["png", "svg"] {
+        let path = out.join(format!("{name}.{ext}"));
+        draw_grid(&path, rows, cols, panels)?;
+        written.push(path);
+    }
+    Ok(written)
+}
+
+/// Learning curves of step-based runs (SAC, TD3, PPO, …): one panel per environment,
+/// evaluation return against environment steps, one line per algorithm (mean over
+/// seeds, ± one standard deviation band). Writes `<out>/learning_curves.png` and
+/// `.svg`.
+fn plot_step_runs(runs: &[&RunMetrics], out: &Path) -> Result<Vec<PathBuf>, ExperimentError> {
+    let by_env = by_env_and_algo(runs);
     let panels: Vec<Panel> = by_env
         .iter()
         .map(|(env, algos)| Panel {
@@ -192,17 +221,7 @@ fn plot_step_runs(runs: &[&RunMetrics], out: &Path) -> Result<Vec<PathBuf>, Expe
             ..Default::default()
         })
         .collect();
-    std::fs::create_dir_all(out).map_err(|source| ExperimentError::Io {
-        path: out.display().to_string(),
-        source,
-    })?;
-    let mut written = Vec::new();
-    for ext in ["png", "svg"] {
-        let path = out.join(format!("learning_curves.{ext}"));
-        draw_grid(&path, 1, panels.len(), &panels)?;
-        written.push(path);
-    }
-    Ok(written)
+    write_figure(out, "learning_curves", 1, panels.len(), &panels)
 }
 
 /// Draws the runs' curves: episodic runs (the Ch. 2 agents) as Fig 2.3
@@ -224,13 +243,7 @@ pub fn plot_runs(dirs: &[PathBuf], out: &Path) -> Result<Vec<PathBuf>, Experimen
         written.extend(plot_step_runs(&steps, out)?);
     }
     if !episodic.is_empty() {
-        let dirs: Vec<PathBuf> = dirs
-            .iter()
-            .zip(&runs)
-            .filter(|(_, r)| r.column("charts/eval_return_mean_100").is_some())
-            .map(|(d, _)| d.clone())
-            .collect();
-        written.extend(plot_episodic_runs(&dirs, out)?);
+        written.extend(plot_episodic_runs(&episodic, out)?);
     }
     Ok(written)
 }
@@ -239,23 +252,8 @@ pub fn plot_runs(dirs: &[PathBuf], out: &Path) -> Result<Vec<PathBuf>, Experimen
 /// moving-average evaluation return and the gradient variance (log scale); one line
 /// per algorithm (median over seeds, 10th–90th percentile band). Writes
 /// `<out>/fig2.3.png` and `.svg`; returns their paths.
-fn plot_episodic_runs(dirs: &[PathBuf], out: &Path) -> Result<Vec<PathBuf>, ExperimentError> {
-    if dirs.is_empty() {
-        return Err(ExperimentError::Config("no run directories given".into()));
-    }
-    let runs: Vec<RunMetrics> = dirs
-        .iter()
-        .map(|d| RunMetrics::load(d))
-        .collect::<Result<_, _>>()?;
-    let mut by_env: BTreeMap<&str, BTreeMap<&str, Vec<&RunMetrics>>> = BTreeMap::new();
-    for r in &runs {
-        by_env
-            .entry(&r.env)
-            .or_default()
-            .entry(&r.algo)
-            .or_default()
-            .push(r);
-    }
+fn plot_episodic_runs(runs: &[&RunMetrics], out: &Path) -> Result<Vec<PathBuf>, ExperimentError> {
+    let by_env = by_env_and_algo(runs);
     let envs: Vec<&str> = by_env.keys().copied().collect();
     let mut returns = Vec::new();
     let mut variances = Vec::new();
@@ -295,17 +293,7 @@ fn plot_episodic_runs(dirs: &[PathBuf], out: &Path) -> Result<Vec<PathBuf>, Expe
         });
     }
     returns.extend(variances);
-    std::fs::create_dir_all(out).map_err(|source| ExperimentError::Io {
-        path: out.display().to_string(),
-        source,
-    })?;
-    let mut written = Vec::new();
-    for ext in ["png", "svg"] {
-        let path = out.join(format!("fig2.3.{ext}"));
-        draw_grid(&path, 2, envs.len(), &returns)?;
-        written.push(path);
-    }
-    Ok(written)
+    write_figure(out, "fig2.3", 2, envs.len(), &returns)
 }
 
 /// How much of Fig 2.3 to run.
