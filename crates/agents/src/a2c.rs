@@ -142,7 +142,7 @@ const SCALARS: &[&str] = &["losses/policy_loss", "losses/value_loss"];
 
 impl Agent for A2c {
     fn update(&mut self, ctx: &UpdateContext<'_>) -> Result<UpdateReport, TrainError> {
-        let batch = Batch::collect(ctx, &self.policy.net, self.config.batch_steps)?;
+        let batch = Batch::collect(ctx, self.policy.dense(), self.config.batch_steps)?;
         let n = batch.steps();
         let (advantages, targets) = normalised_gae(
             &mut self.critic,
@@ -189,7 +189,7 @@ impl Agent for A2c {
     }
 
     fn policy(&self) -> &DenseMlp {
-        &self.policy.net
+        self.policy.dense()
     }
 
     fn scalar_names(&self) -> &'static [&'static str] {

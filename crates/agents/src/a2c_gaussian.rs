@@ -76,7 +76,7 @@ impl A2cGaussian {
         };
         let mut clipped = vec![0.0; dims];
         loop {
-            let mean = actor.logits(&self.policy.net, &obs)?;
+            let mean = actor.logits(self.policy.dense(), &obs)?;
             episode.obs.extend_from_slice(&obs);
             episode.logits.extend_from_slice(mean);
             for k in 0..dims {
@@ -189,7 +189,7 @@ impl Agent for A2cGaussian {
     }
 
     fn policy(&self) -> &DenseMlp {
-        &self.policy.net
+        self.policy.dense()
     }
 
     fn scalar_names(&self) -> &'static [&'static str] {

@@ -121,6 +121,11 @@ pub fn parse<C: AlgoConfig>(text: &str, overrides: &[String]) -> Result<C, Train
     from_table(table)
 }
 
+/// Parses and checks `text` as a `C` (the registry's `validate`).
+pub fn validate<C: AlgoConfig>(text: &str) -> Result<(), TrainError> {
+    parse::<C>(text, &[]).map(|_| ())
+}
+
 /// `config` with `key=value` overrides applied, validated.
 pub fn with_overrides<C: AlgoConfig>(config: &C, overrides: &[String]) -> Result<C, TrainError> {
     let mut table = to_table(config);

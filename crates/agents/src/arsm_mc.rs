@@ -135,7 +135,13 @@ impl Agent for ArsmMc {
         // Line 60: the true trajectory, with a snapshot of every state.
         let mut rng = rng_for(ctx.seed, Stream::Train, episode_index, 0, 0);
         let reset_seed = env_seed(ctx.seed, Stream::Train, episode_index);
-        let episode = run_episode(env.as_mut(), &self.policy.net, reset_seed, &mut rng, true)?;
+        let episode = run_episode(
+            env.as_mut(),
+            self.policy.dense(),
+            reset_seed,
+            &mut rng,
+            true,
+        )?;
         let horizon = episode.len();
         let c = self.actions;
         let returns = episode.returns_to_go(self.gamma);
@@ -182,7 +188,7 @@ impl Agent for ArsmMc {
             .enumerate()
             .flat_map(|(h, (t, _, pseudo))| pseudo.iter().map(move |&a| (h, *t, a)))
             .collect();
-        let net = &self.policy.net;
+        let net = self.policy.dense();
         let results: Vec<Result<(f64, u64), TrainError>> = jobs
             .par_iter()
             .map(|&(_, t, a)| {
@@ -280,7 +286,7 @@ impl Agent for ArsmMc {
     }
 
     fn policy(&self) -> &DenseMlp {
-        &self.policy.net
+        self.policy.dense()
     }
 
     fn scalar_names(&self) -> &'static [&'static str] {

@@ -2,7 +2,9 @@
 //! arithmetic (softmax, entropy and their gradients with respect to the logits).
 
 use probrl_estimators::Rng;
-use probrl_nn::{DenseActivation, DenseCache, DenseMlp, FlatOptimizer, FlatOptimizerKind};
+use probrl_nn::{
+    DenseActivation, DenseMlp, FlatOptimizer, FlatOptimizerKind, Net, NetBackend, NetCache,
+};
 
 use crate::config::Config;
 use crate::error::TrainError;
@@ -12,9 +14,9 @@ use probrl_run::Checkpoint;
 #[derive(Clone, Debug)]
 pub struct Learner {
     /// The network.
-    pub net: DenseMlp,
+    pub net: Net,
     optimizer: FlatOptimizer,
-    cache: DenseCache,
+    cache: NetCache,
     inputs: Vec<f32>,
 }
 
@@ -35,6 +37,7 @@ impl Learner {
             optimizer: FlatOptimizerKind::from_name(&config.optimizer)
                 .map_err(TrainError::Config)?,
             max_grad_norm: config.max_grad_norm,
+            backend: NetBackend::Dense,
         };
         Ok(Self::build(inputs, outputs, learning_rate, &spec, rng))
     }
@@ -50,11 +53,12 @@ impl Learner {
         let mut sizes = vec![inputs];
         sizes.extend(&spec.hidden);
         sizes.push(outputs);
-        let net = if spec.authors_init {
+        let dense = if spec.authors_init {
             DenseMlp::new_normal(&sizes, spec.activation, 0.3, 0.1, rng)
         } else {
             DenseMlp::new(&sizes, spec.activation, rng)
         };
+        let net = Net::on(dense, &spec.backend);
         let clip = (spec.max_grad_norm > 0.0).then_some(spec.max_grad_norm as f32);
         let optimizer = FlatOptimizer::new(
             spec.optimizer,
@@ -65,8 +69,20 @@ impl Learner {
         Self {
             net,
             optimizer,
-            cache: DenseCache::default(),
+            cache: NetCache::default(),
             inputs: Vec::new(),
+        }
+    }
+
+    /// The network as a [`DenseMlp`]: the Ch. 2 agents' networks, which
+    /// [`Learner::new`] always builds on the dense backend.
+    ///
+    /// # Panics
+    /// If the network was built on another backend.
+    pub fn dense(&self) -> &DenseMlp {
+        match &self.net {
+            Net::Dense(net) => net,
+            Net::Burn(_) => panic!("a Ch. 2 agent's network is dense (Learner::new)"),
         }
     }
 
@@ -79,13 +95,13 @@ impl Learner {
 
     /// The network and the cache of its last forward pass, borrowed apart (to run a
     /// second pass beside the cached one).
-    pub fn parts(&mut self) -> (&DenseMlp, &mut DenseCache) {
+    pub fn parts(&mut self) -> (&Net, &mut NetCache) {
         (&self.net, &mut self.cache)
     }
 
     /// ∂(Σ d_output·y)/∂x of the last forward pass (`batch × inputs`).
-    pub fn input_gradient(&self, d_output: &[f32]) -> Vec<f32> {
-        self.net.input_gradient(&self.cache, d_output)
+    pub fn input_gradient(&mut self, d_output: &[f32]) -> Vec<f32> {
+        self.net.input_gradient(&mut self.cache, d_output)
     }
 
     /// Forward pass over `batch` inputs given in `f64` (`batch × inputs`); returns the
@@ -148,8 +164,27 @@ impl Learner {
     }
 }
 
+/// A hidden-layer activation as a config value: `"relu"` or `"tanh"`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum HiddenActivation {
+    /// max(0, x).
+    Relu,
+    /// tanh(x).
+    Tanh,
+}
+
+impl From<HiddenActivation> for DenseActivation {
+    fn from(activation: HiddenActivation) -> Self {
+        match activation {
+            HiddenActivation::Relu => DenseActivation::Relu,
+            HiddenActivation::Tanh => DenseActivation::Tanh,
+        }
+    }
+}
+
 /// How [`Learner::build`] makes a network and its optimiser.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug)]
 pub struct NetSpec {
     /// Hidden layer widths.
     pub hidden: Vec<usize>,
@@ -162,18 +197,21 @@ pub struct NetSpec {
     pub optimizer: FlatOptimizerKind,
     /// Global gradient-norm clipping (0 = none).
     pub max_grad_norm: f64,
+    /// Where the network runs.
+    pub backend: NetBackend,
 }
 
 impl NetSpec {
-    /// ReLU layers of `hidden` widths, PyTorch's initialisation, Adam, no clipping —
-    /// the networks of SAC, TD3 and IDAC (Table C.1: 2×256).
-    pub fn relu_adam(hidden: &[usize]) -> Self {
+    /// ReLU layers of `hidden` widths, PyTorch's initialisation, Adam, no clipping, on
+    /// `backend` — the networks of SAC, TD3 and IDAC (Table C.1: 2×256).
+    pub fn relu_adam(hidden: &[usize], backend: &NetBackend) -> Self {
         Self {
             hidden: hidden.to_vec(),
             activation: DenseActivation::Relu,
             authors_init: false,
             optimizer: FlatOptimizerKind::ADAM,
             max_grad_norm: 0.0,
+            backend: backend.clone(),
         }
     }
 }
@@ -203,9 +241,9 @@ pub fn concat_rows(a: &[f32], da: usize, b: &[f32], db: usize, out: &mut Vec<f32
 
 /// min(Q_1(x), Q_2(x)) per row: the clipped double-Q of TD3 and SAC (the two
 /// networks evaluated in parallel when the pool has two threads).
-pub fn twin_min(q1: &DenseMlp, q2: &DenseMlp, x: &[f32], batch: usize) -> Vec<f32> {
-    let eval = |net: &DenseMlp| {
-        let mut cache = DenseCache::default();
+pub fn twin_min(q1: &Net, q2: &Net, x: &[f32], batch: usize) -> Vec<f32> {
+    let eval = |net: &Net| {
+        let mut cache = NetCache::default();
         net.forward(x, batch, &mut cache);
         cache.output().to_vec()
     };

@@ -21,6 +21,7 @@ use std::time::Instant;
 use probrl_envs::Space;
 use probrl_envs::registry::spec;
 use probrl_estimators::Rng;
+use probrl_nn::NetBackend;
 use probrl_run::Checkpoint;
 use probrl_run::progress::Reporter;
 use probrl_run::run_dir::{self, RunDir};
@@ -195,9 +196,10 @@ pub fn run_request<C: AlgoConfig>(
     request: &RunRequest,
     built_in: &[(&str, &str)],
     settings: impl Fn(&C) -> LoopSettings,
-    make: impl Fn(&C, usize, usize, u64) -> Box<dyn OffPolicyAgent>,
+    make: impl Fn(&C, usize, usize, u64, &NetBackend) -> Box<dyn OffPolicyAgent>,
 ) -> Result<Summary, TrainError> {
     let config: C = request.resolve_config(built_in)?;
+    let backend = request.backend()?;
     let env = registry_maker(&request.env_id)?()?;
     let scale = ActionScale::of(env.action_space(), &request.algo)?;
     let agent = make(
@@ -205,6 +207,7 @@ pub fn run_request<C: AlgoConfig>(
         env.observation_space().flat_dim(),
         scale.dims(),
         request.seed,
+        &backend,
     );
     let run = request.step_run(crate::algo_config::to_toml(&config));
     train_off_policy(&run, &settings(&config), agent)

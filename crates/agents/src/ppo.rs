@@ -11,12 +11,15 @@
 //! with orthogonal initialisation (gains √2, 0.01 for the mean, 1 for the value).
 
 use probrl_estimators::Rng;
-use probrl_nn::{DenseActivation, DenseCache, DenseMlp, FlatOptimizer, FlatOptimizerKind};
+use probrl_nn::{
+    DenseActivation, DenseMlp, FlatOptimizer, FlatOptimizerKind, Net, NetBackend, NetCache,
+};
 use probrl_run::Checkpoint;
 
 use crate::algo_config;
 use crate::episode::{Stream, registry_maker, rng_for};
 use crate::error::TrainError;
+use crate::networks::HiddenActivation;
 use crate::offpolicy::ScalarMeans;
 use crate::onpolicy::{OnPolicyAgent, OnPolicySettings, Rollout, train_on_policy};
 use crate::registry::{AlgorithmEntry, Kind, RunRequest, Summary};
@@ -46,8 +49,12 @@ crate::algo_config! {
         pub vf_coef: f64 = 0.5,
         /// Global gradient-norm clip. [P: SB3] 0.5
         pub max_grad_norm: f64 = 0.5,
-        /// Hidden widths of the policy and of the value network (tanh). [P: SB3] 2×64
+        /// Hidden widths of the policy and of the value network. [P: SB3] 2×64
         pub hidden: Vec<usize> = vec![64, 64],
+        /// Hidden activation of both networks: "tanh" or "relu". [P: SB3] tanh
+        pub activation: HiddenActivation = HiddenActivation::Tanh,
+        /// Orthogonal initialisation (gains √2, 0.01 policy, 1 value); else PyTorch's uniform ±1/√fan_in. [P: SB3] true
+        pub ortho_init: bool = true,
         /// Initial log σ. [P: SB3] 0
         pub log_std_init: f64 = 0.0,
         /// Normalise advantages per minibatch. [P: SB3] true
@@ -111,11 +118,37 @@ impl PpoConfig {
     }
 }
 
-/// Per-environment config files, `configs/ppo/<env>.toml`.
-const BUILT_IN: &[(&str, &str)] = &[(
-    "Pendulum-v1",
-    include_str!("../../../configs/ppo/Pendulum-v1.toml"),
-)];
+/// Per-environment config files, `configs/ppo/<env>.toml` (a file named after a task
+/// without version serves every version, see [`crate::registry::built_in_text`]).
+const BUILT_IN: &[(&str, &str)] = &[
+    (
+        "Pendulum-v1",
+        include_str!("../../../configs/ppo/Pendulum-v1.toml"),
+    ),
+    (
+        "LunarLanderContinuous-v3",
+        include_str!("../../../configs/ppo/LunarLanderContinuous-v3.toml"),
+    ),
+    (
+        "BipedalWalker-v3",
+        include_str!("../../../configs/ppo/BipedalWalker-v3.toml"),
+    ),
+    (
+        "HalfCheetah",
+        include_str!("../../../configs/ppo/HalfCheetah.toml"),
+    ),
+    ("Hopper", include_str!("../../../configs/ppo/Hopper.toml")),
+    (
+        "Walker2d",
+        include_str!("../../../configs/ppo/Walker2d.toml"),
+    ),
+    ("Ant", include_str!("../../../configs/ppo/Ant.toml")),
+    (
+        "Humanoid",
+        include_str!("../../../configs/ppo/Humanoid.toml"),
+    ),
+    ("Swimmer", include_str!("../../../configs/ppo/Swimmer.toml")),
+];
 
 /// The registry's entry for `probrl train ppo`.
 pub const ENTRY: AlgorithmEntry = AlgorithmEntry {
@@ -123,6 +156,8 @@ pub const ENTRY: AlgorithmEntry = AlgorithmEntry {
     about: "proximal policy optimisation, clipped surrogate, GAE, minibatch epochs (Box actions)",
     kind: Kind::Steps {
         describe: algo_config::describe::<PpoConfig>,
+        built_in: BUILT_IN,
+        validate: algo_config::validate::<PpoConfig>,
         run,
     },
 };
@@ -139,7 +174,7 @@ fn run(request: &RunRequest) -> Result<Summary, TrainError> {
             )));
         }
     };
-    let agent = Ppo::new(&config, obs_dim, act_dim, request.seed);
+    let agent = Ppo::new(&config, obs_dim, act_dim, request.seed, &request.backend()?);
     let run = request.step_run(algo_config::to_toml(&config));
     train_on_policy(&run, &config.settings(), Box::new(agent))
 }
@@ -161,8 +196,8 @@ pub struct Ppo {
     config: PpoConfig,
     obs_dim: usize,
     act_dim: usize,
-    policy: DenseMlp,
-    value: DenseMlp,
+    policy: Net,
+    value: Net,
     log_std: Vec<f32>,
     /// One Adam over [policy, log σ, value] (per-parameter, so the order is moot).
     optimizer: FlatOptimizer,
@@ -193,7 +228,13 @@ struct MinibatchStep {
 
 impl Ppo {
     /// A PPO agent, networks initialised from the run seed (policy, then value).
-    pub fn new(config: &PpoConfig, obs_dim: usize, act_dim: usize, seed: u64) -> Self {
+    pub fn new(
+        config: &PpoConfig,
+        obs_dim: usize,
+        act_dim: usize,
+        seed: u64,
+        backend: &NetBackend,
+    ) -> Self {
         let mut rng = rng_for(seed, Stream::Init, 0, 0, 0);
         let sizes = |out: usize| {
             let mut s = vec![obs_dim];
@@ -206,14 +247,17 @@ impl Ppo {
             g.push(last);
             g
         };
-        let policy = DenseMlp::new_orthogonal(
-            &sizes(act_dim),
-            DenseActivation::Tanh,
-            &gains(0.01),
-            &mut rng,
-        );
-        let value =
-            DenseMlp::new_orthogonal(&sizes(1), DenseActivation::Tanh, &gains(1.0), &mut rng);
+        let activation = DenseActivation::from(config.activation);
+        let (policy, value) = if config.ortho_init {
+            let policy =
+                DenseMlp::new_orthogonal(&sizes(act_dim), activation, &gains(0.01), &mut rng);
+            let value = DenseMlp::new_orthogonal(&sizes(1), activation, &gains(1.0), &mut rng);
+            (policy, value)
+        } else {
+            let policy = DenseMlp::new(&sizes(act_dim), activation, &mut rng);
+            (policy, DenseMlp::new(&sizes(1), activation, &mut rng))
+        };
+        let (policy, value) = (Net::on(policy, backend), Net::on(value, backend));
         let total = policy.params().len() + act_dim + value.params().len();
         let adam = FlatOptimizerKind::Adam {
             beta1: 0.9,
@@ -290,7 +334,7 @@ impl Ppo {
             let sd = (adv.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (m - 1) as f64).sqrt();
             adv.iter_mut().for_each(|x| *x = (*x - mean) / (sd + 1e-8));
         }
-        let (mut pc, mut vc) = (DenseCache::default(), DenseCache::default());
+        let (mut pc, mut vc) = (NetCache::default(), NetCache::default());
         self.policy.forward(&obs, m, &mut pc);
         self.value.forward(&obs, m, &mut vc);
         let eps = self.config.clip_range;

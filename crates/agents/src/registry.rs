@@ -7,6 +7,8 @@ use std::path::PathBuf;
 use probrl_run::names;
 use probrl_run::progress::Progress;
 
+use probrl_nn::NetBackend;
+
 use crate::agent::MakeAgent;
 use crate::algo_config::{self, AlgoConfig};
 use crate::config::Config;
@@ -47,6 +49,10 @@ pub enum Kind {
     Steps {
         /// Every config key with its default and documentation.
         describe: fn() -> String,
+        /// Its per-environment config files (environment or task name, TOML text).
+        built_in: &'static [(&'static str, &'static str)],
+        /// Parses and checks a config text (for the built-in files' test).
+        validate: fn(&str) -> Result<(), TrainError>,
         /// Resolves the config and runs.
         run: fn(&RunRequest) -> Result<Summary, TrainError>,
     },
@@ -65,6 +71,12 @@ impl AlgorithmEntry {
     pub fn run(&self, request: &RunRequest) -> Result<Summary, TrainError> {
         match self.kind {
             Kind::Episodic(_) => {
+                if request.device != "cpu" {
+                    return Err(TrainError::Config(format!(
+                        "{} runs its small networks on the CPU only (--device cpu), not `{}`",
+                        self.name, request.device
+                    )));
+                }
                 let mut config = match &request.config_text {
                     Some(text) => Config::from_toml(text, &request.overrides)?,
                     None => Config::built_in(self.name, &request.env_id)?
@@ -144,9 +156,17 @@ pub struct RunRequest {
     pub resume: bool,
     /// Output while training.
     pub progress: Progress,
+    /// Where the networks run: `cpu` (nn::dense), `burn-cpu`, `cuda` or `wgpu`
+    /// ([`probrl_nn::NetBackend`]).
+    pub device: String,
 }
 
 impl RunRequest {
+    /// The network backend `device` names.
+    pub fn backend(&self) -> Result<NetBackend, TrainError> {
+        NetBackend::from_name(&self.device).map_err(|e| TrainError::Config(e.to_string()))
+    }
+
     /// The config of a step-based algorithm: `--config`, else its built-in file for the
     /// environment, else its defaults — then the overrides.
     pub fn resolve_config<C: AlgoConfig>(
@@ -155,8 +175,8 @@ impl RunRequest {
     ) -> Result<C, TrainError> {
         match &self.config_text {
             Some(text) => algo_config::parse(text, &self.overrides),
-            None => match built_in.iter().find(|(env, _)| *env == self.env_id) {
-                Some((_, text)) => algo_config::parse(text, &self.overrides),
+            None => match built_in_text(built_in, &self.env_id) {
+                Some(text) => algo_config::parse(text, &self.overrides),
                 None => algo_config::with_overrides(&C::default(), &self.overrides),
             },
         }
@@ -174,8 +194,21 @@ impl RunRequest {
             total_steps: self.total_steps,
             resume: self.resume,
             progress: self.progress,
+            device: self.device.clone(),
         }
     }
+}
+
+/// The built-in config text for `env_id`: the file named after the id
+/// (`BipedalWalker-v3`), else the one named after its task without the version
+/// (`HalfCheetah` serves HalfCheetah-v4 and -v5).
+pub fn built_in_text<'a>(built_in: &[(&str, &'a str)], env_id: &str) -> Option<&'a str> {
+    let task = env_id.rsplit_once("-v").map_or(env_id, |(task, _)| task);
+    built_in
+        .iter()
+        .find(|(env, _)| *env == env_id)
+        .or_else(|| built_in.iter().find(|(env, _)| *env == task))
+        .map(|(_, text)| *text)
 }
 
 /// Runs `request` with the algorithm it names.
@@ -217,4 +250,46 @@ pub struct Summary {
     pub best_eval_return: f64,
     /// Environment steps per second of wall time, over the whole run.
     pub steps_per_second: f64,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use probrl_envs::registry::spec;
+
+    #[test]
+    fn built_in_configs_parse_check_and_name_registered_environments() {
+        let mut files = 0;
+        for entry in ALGORITHMS {
+            if let Kind::Steps {
+                built_in, validate, ..
+            } = entry.kind
+            {
+                for (env, text) in built_in {
+                    validate(text)
+                        .unwrap_or_else(|e| panic!("configs/{}/{env}.toml: {e}", entry.name));
+                    // A task file must serve a registered id (MuJoCo ids count without the feature).
+                    let registered = |id: &str| {
+                        matches!(spec(id), Ok(_) | Err(probrl_envs::EnvError::Unavailable(_)))
+                    };
+                    let known = registered(env) || registered(&format!("{env}-v4"));
+                    assert!(
+                        known,
+                        "configs/{}/{env}.toml names no registered environment",
+                        entry.name
+                    );
+                    files += 1;
+                }
+            }
+        }
+        assert!(files >= 27, "{files} built-in files");
+    }
+
+    #[test]
+    fn a_versioned_file_wins_over_the_task_file() {
+        let table = [("Hopper", "task"), ("Hopper-v4", "v4")];
+        assert_eq!(built_in_text(&table, "Hopper-v4"), Some("v4"));
+        assert_eq!(built_in_text(&table, "Hopper-v5"), Some("task"));
+        assert_eq!(built_in_text(&table, "Walker2d-v5"), None);
+    }
 }

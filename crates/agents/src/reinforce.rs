@@ -60,7 +60,7 @@ const SCALARS: &[&str] = &["losses/policy_loss", "losses/value_loss"];
 
 impl Agent for Reinforce {
     fn update(&mut self, ctx: &UpdateContext<'_>) -> Result<UpdateReport, TrainError> {
-        let batch = Batch::collect(ctx, &self.policy.net, self.config.batch_steps)?;
+        let batch = Batch::collect(ctx, self.policy.dense(), self.config.batch_steps)?;
         let n = batch.steps();
         let returns: Vec<f64> = batch
             .episodes
@@ -100,7 +100,7 @@ impl Agent for Reinforce {
     }
 
     fn policy(&self) -> &DenseMlp {
-        &self.policy.net
+        self.policy.dense()
     }
 
     fn scalar_names(&self) -> &'static [&'static str] {

@@ -78,7 +78,7 @@ impl RelaxPg {
 
     /// c(x) per row and ∂c/∂z per row (`horizon × C`).
     fn control_and_gradient(&self, x: &[f32], horizon: usize) -> (Vec<f64>, Vec<f64>) {
-        let net: &DenseMlp = &self.control.net;
+        let net: &DenseMlp = self.control.dense();
         let mut cache = DenseCache::default();
         net.forward(x, horizon, &mut cache);
         let values = cache.output().iter().map(|&v| v as f64).collect();
@@ -104,7 +104,7 @@ impl Agent for RelaxPg {
         let mut rng = rng_for(ctx.seed, Stream::Train, index, 0, 0);
         let episode = run_episode_with(
             env.as_mut(),
-            &self.policy.net,
+            self.policy.dense(),
             env_seed(ctx.seed, Stream::Train, index),
             &mut rng,
             false,
@@ -198,7 +198,7 @@ impl Agent for RelaxPg {
                 dir_zt[t * (d + c) + d + i] = (kappa[k] * (g[k] - pv)) as f32;
             }
         }
-        let net = &self.control.net;
+        let net = self.control.dense();
         let mut control_grad = vec![0.0f32; net.params().len()];
         net.tangent_gradient(
             &x,
@@ -238,7 +238,7 @@ impl Agent for RelaxPg {
     }
 
     fn policy(&self) -> &DenseMlp {
-        &self.policy.net
+        self.policy.dense()
     }
 
     fn scalar_names(&self) -> &'static [&'static str] {

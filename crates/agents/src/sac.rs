@@ -16,7 +16,7 @@
 //! against finite differences of these losses.
 
 use probrl_estimators::Rng;
-use probrl_nn::{DenseCache, DenseMlp, FlatOptimizer, FlatOptimizerKind};
+use probrl_nn::{FlatOptimizer, FlatOptimizerKind, Net, NetBackend, NetCache};
 use probrl_run::Checkpoint;
 
 use crate::algo_config;
@@ -107,11 +107,37 @@ impl SacConfig {
     }
 }
 
-/// Per-environment config files, `configs/sac/<env>.toml`.
-const BUILT_IN: &[(&str, &str)] = &[(
-    "Pendulum-v1",
-    include_str!("../../../configs/sac/Pendulum-v1.toml"),
-)];
+/// Per-environment config files, `configs/sac/<env>.toml` (a file named after a task
+/// without version serves every version, see [`crate::registry::built_in_text`]).
+const BUILT_IN: &[(&str, &str)] = &[
+    (
+        "Pendulum-v1",
+        include_str!("../../../configs/sac/Pendulum-v1.toml"),
+    ),
+    (
+        "LunarLanderContinuous-v3",
+        include_str!("../../../configs/sac/LunarLanderContinuous-v3.toml"),
+    ),
+    (
+        "BipedalWalker-v3",
+        include_str!("../../../configs/sac/BipedalWalker-v3.toml"),
+    ),
+    (
+        "HalfCheetah",
+        include_str!("../../../configs/sac/HalfCheetah.toml"),
+    ),
+    ("Hopper", include_str!("../../../configs/sac/Hopper.toml")),
+    (
+        "Walker2d",
+        include_str!("../../../configs/sac/Walker2d.toml"),
+    ),
+    ("Ant", include_str!("../../../configs/sac/Ant.toml")),
+    (
+        "Humanoid",
+        include_str!("../../../configs/sac/Humanoid.toml"),
+    ),
+    ("Swimmer", include_str!("../../../configs/sac/Swimmer.toml")),
+];
 
 /// The registry's entry for `probrl train sac`.
 pub const ENTRY: AlgorithmEntry = AlgorithmEntry {
@@ -119,6 +145,8 @@ pub const ENTRY: AlgorithmEntry = AlgorithmEntry {
     about: "soft actor-critic: squashed Gaussian, twin Q, learned α (Box actions)",
     kind: Kind::Steps {
         describe: algo_config::describe::<SacConfig>,
+        built_in: BUILT_IN,
+        validate: algo_config::validate::<SacConfig>,
         run,
     },
 };
@@ -128,8 +156,8 @@ fn run(request: &RunRequest) -> Result<Summary, TrainError> {
         request,
         BUILT_IN,
         SacConfig::loop_settings,
-        |config: &SacConfig, obs_dim, act_dim, seed| {
-            Box::new(Sac::new(config, obs_dim, act_dim, seed))
+        |config: &SacConfig, obs_dim, act_dim, seed, backend| {
+            Box::new(Sac::new(config, obs_dim, act_dim, seed, backend))
         },
     )
 }
@@ -151,7 +179,7 @@ pub struct Sac {
     act_dim: usize,
     actor: Learner,
     critics: [Learner; 2],
-    targets: [DenseMlp; 2],
+    targets: [Net; 2],
     log_alpha: [f32; 1],
     alpha_optimizer: FlatOptimizer,
     target_entropy: f32,
@@ -161,7 +189,7 @@ pub struct Sac {
     scratch: [Vec<f32>; 2],
     actor_out: Vec<f32>,
     obs32: Vec<f32>,
-    cache: DenseCache,
+    cache: NetCache,
     x: Vec<f32>,
     noise: Vec<f32>,
 }
@@ -169,10 +197,16 @@ pub struct Sac {
 impl Sac {
     /// A SAC agent for `obs_dim`-dimensional observations and `act_dim` actions,
     /// networks initialised from the run seed (actor, then critic 1, critic 2; the
-    /// target critics start as copies).
-    pub fn new(config: &SacConfig, obs_dim: usize, act_dim: usize, seed: u64) -> Self {
+    /// target critics start as copies), on `backend`.
+    pub fn new(
+        config: &SacConfig,
+        obs_dim: usize,
+        act_dim: usize,
+        seed: u64,
+        backend: &NetBackend,
+    ) -> Self {
         let mut rng = rng_for(seed, Stream::Init, 0, 0, 0);
-        let spec = NetSpec::relu_adam(&config.hidden);
+        let spec = NetSpec::relu_adam(&config.hidden, backend);
         let lr = config.learning_rate;
         let actor = Learner::build(obs_dim, 2 * act_dim, lr, &spec, &mut rng);
         let critics = [
@@ -195,7 +229,7 @@ impl Sac {
             scratch: [Vec::new(), Vec::new()],
             actor_out: Vec::new(),
             obs32: Vec::new(),
-            cache: DenseCache::default(),
+            cache: NetCache::default(),
             x: Vec::new(),
             noise: Vec::new(),
         }
@@ -207,7 +241,7 @@ impl Sac {
     pub fn losses(&self, batch: &Minibatch, eps_pi: &[f32], eps_next: &[f32]) -> (f64, f64, f64) {
         let (b, d, a) = (batch.len, self.obs_dim, self.act_dim);
         let alpha = self.log_alpha[0].exp();
-        let mut cache = DenseCache::default();
+        let mut cache = NetCache::default();
         let pi = {
             self.actor.net.forward(&batch.obs, b, &mut cache);
             SquashedGaussian::sample(cache.output(), eps_pi, a)

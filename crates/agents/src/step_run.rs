@@ -47,12 +47,21 @@ pub struct StepRun {
     pub resume: bool,
     /// Output while training.
     pub progress: Progress,
+    /// Where the networks run (see [`crate::registry::RunRequest::device`]).
+    pub device: String,
 }
 
 impl StepRun {
-    /// `run.json` of the run directory.
+    /// `run.json` of the run directory (the device only when it is not the default
+    /// `cpu`: results differ across backends by summation order, so a resumed run
+    /// must keep its device).
     pub fn run_json(&self) -> String {
-        serde_json::json!({ "algo": self.algo, "env": self.env_id, "seed": self.seed }).to_string()
+        let mut run =
+            serde_json::json!({ "algo": self.algo, "env": self.env_id, "seed": self.seed });
+        if self.device != "cpu" {
+            run["device"] = self.device.clone().into();
+        }
+        run.to_string()
     }
 }
 

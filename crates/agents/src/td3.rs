@@ -13,7 +13,7 @@
 //! is tanh; its derivative (1 − a²) is applied here, the rest by the dense networks.
 
 use probrl_estimators::Rng;
-use probrl_nn::{DenseCache, DenseMlp};
+use probrl_nn::{Net, NetBackend, NetCache};
 use probrl_run::Checkpoint;
 
 use crate::algo_config;
@@ -101,11 +101,37 @@ impl Td3Config {
     }
 }
 
-/// Per-environment config files, `configs/td3/<env>.toml`.
-const BUILT_IN: &[(&str, &str)] = &[(
-    "Pendulum-v1",
-    include_str!("../../../configs/td3/Pendulum-v1.toml"),
-)];
+/// Per-environment config files, `configs/td3/<env>.toml` (a file named after a task
+/// without version serves every version, see [`crate::registry::built_in_text`]).
+const BUILT_IN: &[(&str, &str)] = &[
+    (
+        "Pendulum-v1",
+        include_str!("../../../configs/td3/Pendulum-v1.toml"),
+    ),
+    (
+        "LunarLanderContinuous-v3",
+        include_str!("../../../configs/td3/LunarLanderContinuous-v3.toml"),
+    ),
+    (
+        "BipedalWalker-v3",
+        include_str!("../../../configs/td3/BipedalWalker-v3.toml"),
+    ),
+    (
+        "HalfCheetah",
+        include_str!("../../../configs/td3/HalfCheetah.toml"),
+    ),
+    ("Hopper", include_str!("../../../configs/td3/Hopper.toml")),
+    (
+        "Walker2d",
+        include_str!("../../../configs/td3/Walker2d.toml"),
+    ),
+    ("Ant", include_str!("../../../configs/td3/Ant.toml")),
+    (
+        "Humanoid",
+        include_str!("../../../configs/td3/Humanoid.toml"),
+    ),
+    ("Swimmer", include_str!("../../../configs/td3/Swimmer.toml")),
+];
 
 /// The registry's entry for `probrl train td3`.
 pub const ENTRY: AlgorithmEntry = AlgorithmEntry {
@@ -113,6 +139,8 @@ pub const ENTRY: AlgorithmEntry = AlgorithmEntry {
     about: "twin delayed DDPG: deterministic actor, clipped double Q, target smoothing (Box actions)",
     kind: Kind::Steps {
         describe: algo_config::describe::<Td3Config>,
+        built_in: BUILT_IN,
+        validate: algo_config::validate::<Td3Config>,
         run,
     },
 };
@@ -122,8 +150,8 @@ fn run(request: &RunRequest) -> Result<Summary, TrainError> {
         request,
         BUILT_IN,
         Td3Config::loop_settings,
-        |config: &Td3Config, obs_dim, act_dim, seed| {
-            Box::new(Td3::new(config, obs_dim, act_dim, seed))
+        |config: &Td3Config, obs_dim, act_dim, seed, backend| {
+            Box::new(Td3::new(config, obs_dim, act_dim, seed, backend))
         },
     )
 }
@@ -141,9 +169,9 @@ pub struct Td3 {
     obs_dim: usize,
     act_dim: usize,
     actor: Learner,
-    actor_target: DenseMlp,
+    actor_target: Net,
     critics: [Learner; 2],
-    targets: [DenseMlp; 2],
+    targets: [Net; 2],
     gradient_steps: u64,
     scalars: ScalarMeans,
     actor_loss: f64,
@@ -165,10 +193,16 @@ pub enum Td3Params {
 
 impl Td3 {
     /// A TD3 agent, networks initialised from the run seed (actor, critic 1, critic
-    /// 2; the targets start as copies).
-    pub fn new(config: &Td3Config, obs_dim: usize, act_dim: usize, seed: u64) -> Self {
+    /// 2; the targets start as copies), on `backend`.
+    pub fn new(
+        config: &Td3Config,
+        obs_dim: usize,
+        act_dim: usize,
+        seed: u64,
+        backend: &NetBackend,
+    ) -> Self {
         let mut rng = rng_for(seed, Stream::Init, 0, 0, 0);
-        let spec = NetSpec::relu_adam(&config.hidden);
+        let spec = NetSpec::relu_adam(&config.hidden, backend);
         let lr = config.learning_rate;
         let actor = Learner::build(obs_dim, act_dim, lr, &spec, &mut rng);
         let critics = [
@@ -211,7 +245,7 @@ impl Td3 {
     /// smoothing noise.
     fn targets_y(&self, batch: &Minibatch, eps: &[f32]) -> Vec<f32> {
         let (b, d, a) = (batch.len, self.obs_dim, self.act_dim);
-        let mut cache = DenseCache::default();
+        let mut cache = NetCache::default();
         self.actor_target.forward(&batch.next_obs, b, &mut cache);
         let next: Vec<f32> = cache
             .output()
@@ -235,7 +269,7 @@ impl Td3 {
         let y = self.targets_y(batch, eps);
         let mut x = Vec::new();
         concat_rows(&batch.obs, d, &batch.actions, a, &mut x);
-        let mut cache = DenseCache::default();
+        let mut cache = NetCache::default();
         let mut critic = 0.0;
         for q in &self.critics {
             q.net.forward(&x, b, &mut cache);

@@ -78,6 +78,7 @@ fn run_case(algo: &str, env: &str, budget: Budget, overrides: &[&str], out: &Pat
         stop_when_solved: false,
         resume: false,
         progress: Progress::Quiet,
+        device: "cpu".into(),
     })
     .unwrap_or_else(|e| panic!("{algo} on {env}: {e}"));
     std::fs::read_to_string(out.join("metrics.csv")).unwrap()

@@ -8,6 +8,7 @@ use probrl_agents::onpolicy::Rollout;
 use probrl_agents::ppo::{Ppo, PpoConfig, PpoParams};
 use probrl_agents::registry::{RunRequest, run};
 use probrl_estimators::Rng;
+use probrl_nn::NetBackend;
 
 mod common;
 use common::{in_pool, metrics, step_request};
@@ -21,7 +22,7 @@ fn minibatch_gradient_matches_finite_differences() {
         ..PpoConfig::default()
     };
     let (d, a, n) = (3, 2, 12);
-    let mut ppo = Ppo::new(&config, d, a, 2);
+    let mut ppo = Ppo::new(&config, d, a, 2, &NetBackend::Dense);
     // Move the policy away from its near-zero initial output so that some ratios clip.
     for p in ppo.params_mut(PpoParams::Policy) {
         *p *= 30.0;

@@ -10,6 +10,7 @@ use probrl_agents::registry::{RunRequest, run};
 use probrl_agents::replay::Minibatch;
 use probrl_agents::sac::{Sac, SacConfig, SacParams};
 use probrl_estimators::Rng;
+use probrl_nn::NetBackend;
 
 mod common;
 use common::{in_pool, metrics, step_request};
@@ -39,7 +40,7 @@ fn gradients_match_finite_differences_of_the_losses() {
         ..SacConfig::default()
     };
     let (d, a, b) = (3, 2, 6);
-    let mut sac = Sac::new(&config, d, a, 4);
+    let mut sac = Sac::new(&config, d, a, 4, &NetBackend::Dense);
     let mut rng = Rng::new(9);
     let batch = random_batch(&mut rng, b, d, a);
     let eps_pi: Vec<f32> = (0..b * a).map(|_| rng.normal() as f32).collect();

@@ -8,6 +8,7 @@ use probrl_agents::registry::{RunRequest, run};
 use probrl_agents::replay::Minibatch;
 use probrl_agents::td3::{Td3, Td3Config, Td3Params};
 use probrl_estimators::Rng;
+use probrl_nn::NetBackend;
 
 mod common;
 use common::{in_pool, metrics, step_request};
@@ -19,7 +20,7 @@ fn gradients_match_finite_differences_of_the_losses() {
         ..Td3Config::default()
     };
     let (d, a, b) = (3, 2, 6);
-    let mut td3 = Td3::new(&config, d, a, 4);
+    let mut td3 = Td3::new(&config, d, a, 4, &NetBackend::Dense);
     let mut rng = Rng::new(9);
     let mut v = |n: usize| (0..n).map(|_| rng.normal() as f32).collect::<Vec<f32>>();
     let batch = Minibatch {

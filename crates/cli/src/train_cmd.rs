@@ -32,6 +32,11 @@ pub struct TrainArgs {
     /// Run directory (default: runs/<algo>-<env>-seed<seed>).
     #[arg(long)]
     out: Option<PathBuf>,
+    /// Where the networks run: cpu (hand-written dense passes, the fastest on CPU),
+    /// burn-cpu (Burn's flex backend), cuda or wgpu (builds with `--features cuda` /
+    /// `wgpu`). Step-based algorithms only.
+    #[arg(long, default_value = "cpu")]
+    device: String,
     /// Stop after this many seconds of wall time.
     #[arg(long)]
     max_wall_secs: Option<f64>,
@@ -103,6 +108,7 @@ pub fn run(args: TrainArgs) -> Result<()> {
         } else {
             Progress::Auto
         },
+        device: args.device,
     })?;
     println!("{}", serde_json::to_string(&summary)?);
     Ok(())

@@ -8,12 +8,14 @@
 //! The default backend is Burn's pure-Rust `flex` CPU backend with autodiff; the `cuda`
 //! and `wgpu` cargo features add GPU devices (see [`device`]).
 
+pub mod burn_dense;
 pub mod checkpoint;
 pub mod dense;
 pub mod device;
 pub mod error;
 pub mod gemm;
 pub mod mlp;
+pub mod net;
 pub mod optim;
 pub mod relax;
 pub mod surrogate;
@@ -23,6 +25,7 @@ pub use burn::tensor::{Device, Tensor};
 pub use dense::{DenseActivation, DenseCache, DenseMlp, FlatOptimizer, FlatOptimizerKind};
 pub use error::NnError;
 pub use mlp::{Activation, Mlp, MlpConfig};
+pub use net::{Net, NetBackend, NetCache};
 pub use optim::{Optimizer, OptimizerConfig, OptimizerKind};
 pub use relax::{Relax, RelaxConfig};
 pub use surrogate::surrogate_loss;

@@ -29,6 +29,7 @@ pub fn step_request(
         stop_when_solved: false,
         resume,
         progress: Progress::Quiet,
+        device: "cpu".into(),
     }
 }
 
