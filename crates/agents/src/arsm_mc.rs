@@ -23,8 +23,9 @@ use crate::episode::{
     EnvMaker, Stream, discrete_actions, env_seed, rng_for, rollout_return, run_episode,
 };
 use crate::error::TrainError;
-use crate::networks::{Learner, entropy_and_gradient, softmax};
+use crate::networks::{Learner, entropy_and_gradient};
 use crate::registry::{AlgorithmEntry, Kind};
+use probrl_estimators::categorical::log_softmax_into;
 use probrl_run::Checkpoint;
 
 /// Which swap estimator turns the rollouts into a gradient.
@@ -225,7 +226,7 @@ impl Agent for ArsmMc {
         let (mut probs, mut log_probs) = (Vec::new(), Vec::new());
         let mut entropy_sum = 0.0;
         for t in 0..horizon {
-            softmax(
+            log_softmax_into(
                 &episode.logits[t * c..(t + 1) * c],
                 &mut probs,
                 &mut log_probs,

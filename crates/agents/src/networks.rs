@@ -2,6 +2,7 @@
 //! arithmetic (softmax, entropy and their gradients with respect to the logits).
 
 use probrl_estimators::Rng;
+use probrl_estimators::categorical::log_softmax_into;
 use probrl_nn::{
     DenseActivation, DenseMlp, FlatOptimizer, FlatOptimizerKind, Net, NetBackend, NetCache,
 };
@@ -332,16 +333,6 @@ impl Actor {
     }
 }
 
-/// softmax(φ) into `probs`, and log-softmax into `log_probs`.
-pub fn softmax(logits: &[f64], probs: &mut Vec<f64>, log_probs: &mut Vec<f64>) {
-    let max = logits.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-    let log_z = max + logits.iter().map(|&l| (l - max).exp()).sum::<f64>().ln();
-    log_probs.clear();
-    log_probs.extend(logits.iter().map(|&l| l - log_z));
-    probs.clear();
-    probs.extend(log_probs.iter().map(|&l| l.exp()));
-}
-
 /// Entropy H = −Σ p log p and its gradient ∂H/∂φ_c = −p_c (log p_c + H), added
 /// `scale`-weighted to `grad`.
 pub fn entropy_and_gradient(probs: &[f64], log_probs: &[f64], scale: f64, grad: &mut [f64]) -> f64 {
@@ -379,7 +370,7 @@ pub fn policy_gradient_loss(
     let (mut loss, mut entropy_sum) = (0.0, 0.0);
     for t in 0..n {
         let row = &logits[t * categories..(t + 1) * categories];
-        softmax(row, &mut probs, &mut log_probs);
+        log_softmax_into(row, &mut probs, &mut log_probs);
         let a = actions[t];
         let adv = advantages[t];
         loss -= inv_n * log_probs[a] * adv;

@@ -14,6 +14,7 @@
 //! policy network), using the exact forward-over-reverse derivatives of
 //! [`DenseMlp::tangent_gradient`](probrl_nn::DenseMlp::tangent_gradient).
 
+use probrl_estimators::relax::{self, RelaxRows};
 use probrl_nn::{DenseCache, DenseMlp};
 
 use crate::agent::{Agent, UpdateContext, UpdateReport};
@@ -23,8 +24,9 @@ use crate::episode::{
     EnvMaker, Sampler, Stream, discrete_actions, env_seed, rng_for, run_episode_with,
 };
 use crate::error::TrainError;
-use crate::networks::{Learner, entropy_and_gradient, softmax};
+use crate::networks::{Learner, entropy_and_gradient};
 use crate::registry::{AlgorithmEntry, Kind};
+use probrl_estimators::categorical::log_softmax_into;
 use probrl_run::Checkpoint;
 
 /// The registry's entry for `probrl train relax`.
@@ -123,20 +125,12 @@ impl Agent for RelaxPg {
         let mut kappa = vec![0.0; horizon * c];
         let (mut p, mut log_p) = (Vec::new(), Vec::new());
         for t in 0..horizon {
-            softmax(&episode.logits[t * c..(t + 1) * c], &mut p, &mut log_p);
-            probs[t * c..(t + 1) * c].copy_from_slice(&p);
-            let b = episode.actions[t];
-            let log_v: Vec<f64> = (0..c).map(|_| update_rng.uniform_open().ln()).collect();
-            for i in 0..c {
-                let k = t * c + i;
-                if i == b {
-                    z_tilde[k] = -(-log_v[b]).ln();
-                } else {
-                    let a = -log_v[i] / p[i] - log_v[b];
-                    z_tilde[k] = -a.ln();
-                    kappa[k] = -log_v[i] / (p[i] * a);
-                }
-            }
+            let row = t * c..(t + 1) * c;
+            log_softmax_into(&episode.logits[row.clone()], &mut p, &mut log_p);
+            probs[row.clone()].copy_from_slice(&p);
+            let e: Vec<f64> = (0..c).map(|_| update_rng.exponential()).collect();
+            let (zt, k) = (&mut z_tilde[row.clone()], &mut kappa[row]);
+            relax::conditional_sample(&p, episode.actions[t], &e, zt, k);
         }
         let x = self.inputs(&episode.obs, &episode.relaxed, horizon);
         let x_tilde = self.inputs(&episode.obs, &z_tilde, horizon);
@@ -148,16 +142,16 @@ impl Agent for RelaxPg {
         let mut score_dot = vec![0.0; horizon];
         for t in 0..horizon {
             let row = t * c..(t + 1) * c;
-            let sum_gz: f64 = grad_z[row.clone()].iter().sum();
-            let sum_kgzt: f64 = row.clone().map(|k| kappa[k] * grad_zt[k]).sum();
-            for k in row {
-                let i = k - t * c;
-                let score = f64::from(i == episode.actions[t]) - probs[k];
-                let dcz = grad_z[k] - probs[k] * sum_gz;
-                let dczt = kappa[k] * grad_zt[k] - probs[k] * sum_kgzt;
-                g[k] = (advantages[t] - c_tilde[t]) * score + dcz - dczt;
-                score_dot[t] += g[k] * score;
-            }
+            let rows = RelaxRows {
+                probs: &probs[row.clone()],
+                actions: &[episode.actions[t]],
+                kappa: &kappa[row.clone()],
+                categories: c,
+            };
+            let advantage = advantages[t] - c_tilde[t];
+            let (gz, gzt) = (&grad_z[row.clone()], &grad_zt[row.clone()]);
+            rows.assemble(advantage, gz, gzt, &mut g[row.clone()]);
+            score_dot[t] = rows.score_dot(&g[row]);
         }
         if let Some(k) = g.iter().position(|v| !v.is_finite()) {
             return Err(TrainError::NonFinite(format!(
@@ -172,7 +166,7 @@ impl Agent for RelaxPg {
         let (mut p, mut log_p) = (Vec::new(), Vec::new());
         let mut entropy = 0.0;
         for t in 0..horizon {
-            softmax(&episode.logits[t * c..(t + 1) * c], &mut p, &mut log_p);
+            log_softmax_into(&episode.logits[t * c..(t + 1) * c], &mut p, &mut log_p);
             entropy += entropy_and_gradient(
                 &p,
                 &log_p,
@@ -190,13 +184,14 @@ impl Agent for RelaxPg {
         let mut dir_z = vec![0.0f32; horizon * (d + c)];
         let mut dir_zt = vec![0.0f32; horizon * (d + c)];
         for t in 0..horizon {
-            let row = t * c..(t + 1) * c;
-            let pv: f64 = row.clone().map(|k| probs[k] * g[k]).sum();
-            for k in row {
-                let i = k - t * c;
-                dir_z[t * (d + c) + d + i] = (g[k] - pv) as f32;
-                dir_zt[t * (d + c) + d + i] = (kappa[k] * (g[k] - pv)) as f32;
-            }
+            let (row, z_part) = (t * c..(t + 1) * c, t * (d + c) + d..(t + 1) * (d + c));
+            let rows = RelaxRows {
+                probs: &probs[row.clone()],
+                actions: &[episode.actions[t]],
+                kappa: &kappa[row.clone()],
+                categories: c,
+            };
+            rows.directions(&g[row], &mut dir_z[z_part.clone()], &mut dir_zt[z_part]);
         }
         let net = self.control.dense();
         let mut control_grad = vec![0.0f32; net.params().len()];

@@ -161,3 +161,55 @@ fn solves_pendulum_within_20k_steps() {
         );
     }
 }
+
+/// The same agent code on the Burn backend (its flex CPU backend here; cuda takes the
+/// same path): identical initial parameters, the same gradients to f32 rounding.
+#[test]
+fn the_burn_backend_gives_the_dense_gradients() {
+    let config = SacConfig {
+        hidden: vec![64, 64],
+        alpha: 0.3,
+        ..SacConfig::default()
+    };
+    let (d, a, b) = (5, 3, 64);
+    let burn = NetBackend::from_name("burn-cpu").unwrap();
+    let mut dense = Sac::new(&config, d, a, 4, &NetBackend::Dense);
+    let mut on_burn = Sac::new(&config, d, a, 4, &burn);
+    let mut rng = Rng::new(9);
+    let batch = random_batch(&mut rng, b, d, a);
+    let eps_pi: Vec<f32> = (0..b * a).map(|_| rng.normal() as f32).collect();
+    let eps_next: Vec<f32> = (0..b * a).map(|_| rng.normal() as f32).collect();
+    let want = dense.gradients(&batch, &eps_pi, &eps_next).unwrap();
+    let got = on_burn.gradients(&batch, &eps_pi, &eps_next).unwrap();
+    for (k, (w, g)) in want.iter().zip(&got).enumerate() {
+        let scale = w.iter().fold(1e-3f32, |m, v| m.max(v.abs()));
+        for (i, (x, y)) in w.iter().zip(g).enumerate() {
+            assert!(
+                (x - y).abs() <= 1e-3 * scale,
+                "gradient {k}[{i}]: dense {x}, burn {y}"
+            );
+        }
+    }
+}
+
+#[test]
+fn a_run_on_the_burn_backend_trains_and_records_its_device() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("burn");
+    let mut request = request(&out, 300, false);
+    request.device = "burn-cpu".into();
+    let summary = run(&request).unwrap();
+    assert_eq!(summary.env_steps, 300);
+    assert!(summary.final_eval_return.is_finite());
+    let run_json = std::fs::read_to_string(out.join("run.json")).unwrap();
+    assert!(run_json.contains("\"device\":\"burn-cpu\""), "{run_json}");
+    // Resuming it on the dense backend is refused (the numbers would differ).
+    let mut resumed = request.clone();
+    (resumed.device, resumed.resume, resumed.total_steps) = ("cpu".into(), true, Some(450));
+    assert!(run(&resumed).is_err());
+    let mut bad = request.clone();
+    bad.device = "tpu".into();
+    bad.out = tmp.path().join("bad");
+    let e = run(&bad).unwrap_err().to_string();
+    assert!(e.contains("tpu") && e.contains("burn-cpu"), "{e}");
+}

@@ -114,3 +114,39 @@ fn solves_pendulum_within_20k_steps() {
         );
     }
 }
+
+/// TD3's gradients on the Burn backend equal the dense ones to f32 rounding.
+#[test]
+fn the_burn_backend_gives_the_dense_gradients() {
+    let config = Td3Config {
+        hidden: vec![64, 64],
+        ..Td3Config::default()
+    };
+    let (d, a, b) = (5, 3, 64);
+    let burn = NetBackend::from_name("burn-cpu").unwrap();
+    let mut dense = Td3::new(&config, d, a, 4, &NetBackend::Dense);
+    let mut on_burn = Td3::new(&config, d, a, 4, &burn);
+    let mut rng = Rng::new(9);
+    let mut v = |n: usize| (0..n).map(|_| rng.normal() as f32).collect::<Vec<f32>>();
+    let batch = Minibatch {
+        len: b,
+        obs: v(b * d),
+        actions: v(b * a).iter().map(|x| x.tanh()).collect(),
+        rewards: v(b),
+        next_obs: v(b * d),
+        terminated: (0..b).map(|r| f32::from(u8::from(r % 3 == 0))).collect(),
+        extras: Vec::new(),
+    };
+    let eps = v(b * a);
+    let want = dense.gradients(&batch, &eps).unwrap();
+    let got = on_burn.gradients(&batch, &eps).unwrap();
+    for (k, (w, g)) in want.iter().zip(&got).enumerate() {
+        let scale = w.iter().fold(1e-3f32, |m, v| m.max(v.abs()));
+        for (i, (x, y)) in w.iter().zip(g).enumerate() {
+            assert!(
+                (x - y).abs() <= 1e-3 * scale,
+                "gradient {k}[{i}]: dense {x}, burn {y}"
+            );
+        }
+    }
+}

@@ -23,6 +23,18 @@ pub fn softmax_into(logits: &[f64], out: &mut [f64]) {
     out.iter_mut().for_each(|o| *o *= inv);
 }
 
+/// log σ(φ) into `log_probs` and σ(φ) = exp(log σ(φ)) into `probs` (both resized to
+/// the row): what a policy's log-probabilities, entropy and their gradients need, with
+/// p and log p consistent to the last bit.
+pub fn log_softmax_into(logits: &[f64], probs: &mut Vec<f64>, log_probs: &mut Vec<f64>) {
+    let max = logits.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    let log_z = max + logits.iter().map(|&l| (l - max).exp()).sum::<f64>().ln();
+    log_probs.clear();
+    log_probs.extend(logits.iter().map(|&l| l - log_z));
+    probs.clear();
+    probs.extend(log_probs.iter().map(|&l| l.exp()));
+}
+
 /// Row-wise softmax of a `dims × categories` matrix.
 pub fn softmax_rows(logits: &[f64], categories: usize) -> Vec<f64> {
     let mut out = vec![0.0; logits.len()];

@@ -29,6 +29,7 @@ pub mod gumbel;
 pub mod hierarchical;
 pub mod reference;
 pub mod reinforce;
+pub mod relax;
 pub mod swap;
 
 /// The shared seedable generator (re-exported from `probrl-rng`).

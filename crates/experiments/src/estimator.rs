@@ -1,7 +1,6 @@
 //! A univariate estimator of any kind, including the stateful RELAX, behind one type.
 
 use probrl_estimators::{Estimate, EstimatorKind, EstimatorOptions, Rng, estimate_univariate};
-use probrl_nn::device::default_device;
 use probrl_nn::{Relax, RelaxConfig};
 
 use crate::ExperimentError;
@@ -28,7 +27,6 @@ impl UnivariateEstimator {
                 categories,
                 &RelaxConfig::default(),
                 rng,
-                &default_device(),
             ))),
             other => Self::Stateless(other, options),
         }

@@ -1058,27 +1058,6 @@ mod tests {
     }
 
     #[test]
-    fn matches_burns_mlp_with_the_same_seed() {
-        let device = crate::device::default_device();
-        let config = crate::MlpConfig::new(4, &[10, 10], 3);
-        let burn_net = config.init(&mut Rng::new(11), &device);
-        let net = DenseMlp::new(&[4, 10, 10, 3], DenseActivation::Relu, &mut Rng::new(11));
-        let mut rng = Rng::new(12);
-        let x: Vec<f64> = (0..5 * 4).map(|_| rng.normal()).collect();
-        let theirs = crate::tensor::to_f64(
-            burn_net.forward(crate::tensor::matrix(&x, 5, 4, &device)),
-            "output",
-        )
-        .unwrap();
-        let x32: Vec<f32> = x.iter().map(|&v| v as f32).collect();
-        let mut cache = DenseCache::default();
-        net.forward(&x32, 5, &mut cache);
-        for (a, b) in cache.output().iter().zip(&theirs) {
-            assert!((*a as f64 - b).abs() < 1e-5, "{a} vs {b}");
-        }
-    }
-
-    #[test]
     fn adam_minimises_a_quadratic_and_restores_exactly() {
         let target = [1.0f32, -2.0, 0.5];
         let mut params = vec![0.0f32; 3];

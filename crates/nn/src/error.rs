@@ -14,12 +14,4 @@ pub enum NnError {
     /// A device name that is unknown or not compiled in.
     #[error("device `{0}` is not available: {1}")]
     Device(String, String),
-    /// Reading or writing a checkpoint failed.
-    #[error("checkpoint {path}: {message}")]
-    Checkpoint {
-        /// The file involved.
-        path: String,
-        /// What failed.
-        message: String,
-    },
 }

@@ -1,52 +1,51 @@
 //! RELAX (Grathwohl et al. 2018) for `K × C` categorical variables, with a learned
-//! neural control variate c_ρ.
+//! neural control variate c_ρ on the relaxed sample — the estimator of the toy (§2.4.1)
+//! and of Fig 2.2's variance comparison.
 //!
-//! With p = σ(φ) per row, u, v ~ U(0,1): z = ln p + Gumbel(u), b = argmax z (so
-//! b ~ Cat(p)), and z̃ ~ p(z | b) by the conditional Gumbel construction
-//! z̃_b = −ln(−ln v_b), z̃_i = −ln(−ln v_i / p_i − ln v_b). The estimate
+//! With p = σ(φ) per row: z = ln p + Gumbel noise, b = argmax z (so b ~ Cat(p)), and
+//! z̃ ~ p(z | b) by the conditional construction of
+//! [`probrl_estimators::relax`], which also assembles
 //!
-//! ĝ = [f(b) − c_ρ(z̃)] ∇_φ ln p(b) + ∇_φ c_ρ(z) − ∇_φ c_ρ(z̃)
+//! ĝ = [f(b) − c_ρ(z̃)] ∇_φ ln p(b) + ∇_φ c_ρ(z) − ∇_φ c_ρ(z̃),
 //!
-//! is unbiased for any ρ; ρ is trained online to minimise ‖ĝ‖² (the variance, since
-//! the mean does not depend on ρ). That needs ∂ĝ/∂ρ, i.e. derivatives of ∇c; Burn has
-//! no double backward, so the loss uses exact forward-mode tangents of the MLP:
-//! ∂/∂ρ (vᵀĝ) = ∂/∂ρ [−c_ρ(z̃)(vᵀs) + ⟨∇c_ρ(z), J_z v⟩ − ⟨∇c_ρ(z̃), J_z̃ v⟩] at v = ĝ.
+//! unbiased for any ρ. ρ is trained online to minimise ‖ĝ‖² (the variance, since the
+//! mean does not depend on ρ): ∂/∂ρ (vᵀĝ) at v = ĝ is the gradient of
+//! −c_ρ(z̃)(vᵀs) + ⟨∇c_ρ(z), J_z v⟩ − ⟨∇c_ρ(z̃), J_z̃ v⟩, which the dense network's exact
+//! forward-over-reverse pass ([`DenseMlp::tangent_gradient`]) gives.
 
-use burn::tensor::{Device, Tensor};
 use probrl_estimators::Rng;
 use probrl_estimators::categorical::{argmax, softmax_rows};
 use probrl_estimators::error::{check_finite, check_logits};
+use probrl_estimators::relax::{RelaxRows, conditional_sample};
 
+use crate::dense::{DenseActivation, DenseCache, DenseMlp, FlatOptimizer, FlatOptimizerKind};
 use crate::error::NnError;
-use crate::mlp::{Activation, Mlp, MlpConfig};
-use crate::optim::{Optimizer, OptimizerConfig};
-use crate::tensor::{matrix, to_f64};
 
 /// Settings of [`Relax`].
 #[derive(Clone, Debug, PartialEq)]
 pub struct RelaxConfig {
     /// Hidden widths of the control-variate network (tanh activations).
     pub hidden: Vec<usize>,
-    /// Optimiser of the control variate.
-    pub optimizer: OptimizerConfig,
+    /// Adam learning rate of the control variate.
+    pub learning_rate: f64,
 }
 
 impl Default for RelaxConfig {
     fn default() -> Self {
         Self {
             hidden: vec![32],
-            optimizer: OptimizerConfig::adam(1e-2),
+            learning_rate: 1e-2,
         }
     }
 }
 
 /// The RELAX estimator and its control-variate network.
+#[derive(Clone, Debug)]
 pub struct Relax {
     dims: usize,
     categories: usize,
-    control: Option<Mlp>,
-    optimizer: Optimizer,
-    device: Device,
+    control: DenseMlp,
+    optimizer: FlatOptimizer,
     learning: bool,
 }
 
@@ -62,38 +61,46 @@ pub struct RelaxEstimate {
 }
 
 impl Relax {
-    /// A RELAX estimator for `dims × categories` logits.
-    pub fn new(
-        dims: usize,
-        categories: usize,
-        config: &RelaxConfig,
-        rng: &mut Rng,
-        device: &Device,
-    ) -> Self {
-        let control = MlpConfig::new(dims * categories, &config.hidden, 1)
-            .with_activation(Activation::Tanh)
-            .init(rng, device);
+    /// A RELAX estimator for `dims × categories` logits; `rng` initialises the control
+    /// variate (PyTorch's uniform ±1/√fan_in).
+    pub fn new(dims: usize, categories: usize, config: &RelaxConfig, rng: &mut Rng) -> Self {
+        let mut sizes = vec![dims * categories];
+        sizes.extend(&config.hidden);
+        sizes.push(1);
+        let control = DenseMlp::new(&sizes, DenseActivation::Tanh, rng);
+        let optimizer = FlatOptimizer::new(
+            FlatOptimizerKind::ADAM,
+            config.learning_rate as f32,
+            None,
+            control.params().len(),
+        );
         Self {
             dims,
             categories,
-            control: Some(control),
-            optimizer: config.optimizer.init(),
-            device: device.clone(),
+            control,
+            optimizer,
             learning: true,
         }
     }
 
     /// The control-variate network.
-    pub fn control_variate(&self) -> &Mlp {
-        self.control
-            .as_ref()
-            .expect("control variate present between calls")
+    pub fn control_variate(&self) -> &DenseMlp {
+        &self.control
     }
 
     /// Whether [`Relax::estimate`] trains the control variate (on by default); turn it
     /// off for diagnostics that must not change the estimator.
     pub fn set_learning(&mut self, learning: bool) {
         self.learning = learning;
+    }
+
+    /// c(x) and ∇_x c(x) of one input row.
+    fn value_and_gradient(&self, x: &[f32]) -> (f64, Vec<f64>) {
+        let mut cache = DenseCache::default();
+        self.control.forward(x, 1, &mut cache);
+        let value = f64::from(cache.output()[0]);
+        let gradient = self.control.input_gradient(&cache, &[1.0]);
+        (value, gradient.into_iter().map(f64::from).collect())
     }
 
     /// Draws b, evaluates `f(b)` once, returns ĝ, and takes one variance-reducing step
@@ -114,8 +121,7 @@ impl Relax {
         }
         let n = k_dims * c;
         let p = softmax_rows(logits, c);
-        // Relaxed sample z, hard sample b, conditional relaxed sample z̃ and the
-        // diagonal κ of ∂z̃/∂(ln p) (κ_b = 0: z̃_b does not depend on φ).
+        // Relaxed sample z, hard sample b, conditional relaxed sample z̃ and κ.
         let mut z = vec![0.0; n];
         let mut z_tilde = vec![0.0; n];
         let mut kappa = vec![0.0; n];
@@ -127,97 +133,47 @@ impl Relax {
             }
             let b = argmax(&z[row.clone()]);
             action.push(b);
-            let log_v: Vec<f64> = (0..c).map(|_| rng.uniform_open().ln()).collect();
-            for i in 0..c {
-                let idx = k * c + i;
-                if i == b {
-                    z_tilde[idx] = -(-log_v[b]).ln();
-                } else {
-                    let a = -log_v[i] / p[idx] - log_v[b];
-                    z_tilde[idx] = -a.ln();
-                    kappa[idx] = -log_v[i] / (p[idx] * a);
-                }
-            }
+            let e: Vec<f64> = (0..c).map(|_| rng.exponential()).collect();
+            conditional_sample(
+                &p[row.clone()],
+                b,
+                &e,
+                &mut z_tilde[row.clone()],
+                &mut kappa[row],
+            );
         }
         let reward = f(&action);
         check_finite("reward", &[reward])?;
 
-        // c(z), c(z̃) and their input gradients in one backward pass.
-        let control = self
-            .control
-            .take()
-            .expect("control variate present between calls");
-        let z_leaf = matrix(&z, 1, n, &self.device).require_grad();
-        let zt_leaf = matrix(&z_tilde, 1, n, &self.device).require_grad();
-        let c_z = control.forward(z_leaf.clone());
-        let c_zt = control.forward(zt_leaf.clone());
-        let c_zt_value = to_f64(c_zt.clone(), "control variate c(z~)");
-        let grads = c_z.add(c_zt).sum().backward();
-        let grad_z = z_leaf.grad(&grads).map(|g| to_f64(g, "dc/dz"));
-        let grad_zt = zt_leaf.grad(&grads).map(|g| to_f64(g, "dc/dz~"));
-        let (c_zt_value, grad_z, grad_zt) = match (c_zt_value, grad_z, grad_zt) {
-            (Ok(v), Some(Ok(gz)), Some(Ok(gzt))) => (v[0], gz, gzt),
-            (Err(e), _, _) | (_, Some(Err(e)), _) | (_, _, Some(Err(e))) => {
-                self.control = Some(control);
-                return Err(e);
-            }
-            _ => {
-                self.control = Some(control);
-                return Err(NnError::NonFinite(
-                    "no input gradient of the control variate".into(),
-                ));
-            }
+        let z32: Vec<f32> = z.iter().map(|&v| v as f32).collect();
+        let zt32: Vec<f32> = z_tilde.iter().map(|&v| v as f32).collect();
+        let (_, grad_z) = self.value_and_gradient(&z32);
+        let (c_zt, grad_zt) = self.value_and_gradient(&zt32);
+        let rows = RelaxRows {
+            probs: &p,
+            actions: &action,
+            kappa: &kappa,
+            categories: c,
         };
-
-        // ĝ row by row: ∂z/∂φ_c = e_c − p_c·1 and ∂z̃_i/∂φ_c = κ_i (δ_ic − p_c).
         let mut gradient = vec![0.0; n];
-        let mut score_dot = 0.0; // vᵀs, needed below with v = ĝ
-        for (k, &b) in action.iter().enumerate() {
-            let row = k * c..(k + 1) * c;
-            let sum_gz: f64 = grad_z[row.clone()].iter().sum();
-            let sum_kgzt: f64 = row.clone().map(|i| kappa[i] * grad_zt[i]).sum();
-            for i in row {
-                let score = if i - k * c == b { 1.0 } else { 0.0 } - p[i];
-                let dcz = grad_z[i] - p[i] * sum_gz;
-                let dczt = kappa[i] * grad_zt[i] - p[i] * sum_kgzt;
-                gradient[i] = (reward - c_zt_value) * score + dcz - dczt;
-                score_dot += gradient[i] * score;
-            }
-        }
-        if let Err(e) = check_finite("RELAX gradient", &gradient) {
-            self.control = Some(control);
-            return Err(e.into());
-        }
+        rows.assemble(reward - c_zt, &grad_z, &grad_zt, &mut gradient);
+        check_finite("RELAX gradient", &gradient)?;
 
-        if !self.learning {
-            self.control = Some(control);
-            return Ok(RelaxEstimate {
-                action,
-                reward,
-                gradient,
-            });
-        }
-        // Variance step: directions J_z v and J_z̃ v with v = ĝ (held fixed).
-        let mut dir_z = vec![0.0; n];
-        let mut dir_zt = vec![0.0; n];
-        for k in 0..k_dims {
-            let row = k * c..(k + 1) * c;
-            let pv: f64 = row.clone().map(|i| p[i] * gradient[i]).sum();
-            for i in row {
-                dir_z[i] = gradient[i] - pv;
-                dir_zt[i] = kappa[i] * (gradient[i] - pv);
+        if self.learning {
+            let dot = rows.score_dot(&gradient);
+            let (mut dir_z, mut dir_zt) = (vec![0.0f32; n], vec![0.0f32; n]);
+            rows.directions(&gradient, &mut dir_z, &mut dir_zt);
+            let mut grad = vec![0.0f32; self.control.params().len()];
+            self.control
+                .tangent_gradient(&z32, &dir_z, 1, &[0.0], &[1.0], &mut grad);
+            self.control
+                .tangent_gradient(&zt32, &dir_zt, 1, &[-dot as f32], &[-1.0], &mut grad);
+            if grad.iter().all(|g| g.is_finite()) {
+                self.optimizer.step(self.control.params_mut(), &mut grad);
+            } else {
+                return Err(NnError::NonFinite("RELAX control-variate gradient".into()));
             }
         }
-        let (_, jvp_z) = control.forward_with_tangent(
-            matrix(&z, 1, n, &self.device),
-            matrix(&dir_z, 1, n, &self.device),
-        );
-        let (c_zt, jvp_zt) = control.forward_with_tangent(
-            matrix(&z_tilde, 1, n, &self.device),
-            matrix(&dir_zt, 1, n, &self.device),
-        );
-        let loss: Tensor<1> = c_zt.mul_scalar(-score_dot).add(jvp_z).sub(jvp_zt).sum();
-        self.control = Some(self.optimizer.minimize(control, loss));
         Ok(RelaxEstimate {
             action,
             reward,

@@ -5,11 +5,14 @@
 //! first differing row. When the change is deliberate, regenerate the files with
 //! `PROBRL_BLESS=1 cargo test --workspace golden` and say why in the commit.
 //!
-//! Bit-reproducibility holds for one instruction-set level: dense layers above
-//! `probrl_nn`'s gemm threshold run the `gemm` crate's SIMD kernels, chosen at run
-//! time from the CPU's features, and a kernel of another width may round
-//! differently. Each golden directory therefore records the level it was blessed
-//! on ([`isa_level`]); on another level the comparisons are reported and skipped
+//! Bit-reproducibility holds within one numeric class of CPUs ([`numeric_class`]):
+//! dense layers above `probrl_nn`'s gemm threshold run the `gemm` crate's SIMD
+//! kernels, chosen at run time from the CPU's features. Its AVX2+FMA (x86-64-v3) and
+//! AVX-512 (x86-64-v4) kernels accumulate every output element over the inner
+//! dimension in the same order with fused multiply-adds, so the two levels give the
+//! same bits (every golden run blessed on an AVX2 machine matched on an AVX-512 one);
+//! older CPUs without FMA round differently. Each golden directory records the class
+//! it was blessed on; on another class the comparisons are reported and skipped
 //! instead of failing (README, "Reproducibility").
 
 use std::path::{Path, PathBuf};
@@ -45,6 +48,15 @@ pub fn isa_level() -> String {
     }
 }
 
+/// The class of CPUs that give identical results: `x86-64-v3+` for x86-64 with AVX2
+/// and FMA (levels v3 and v4), else [`isa_level`].
+pub fn numeric_class() -> String {
+    match isa_level().as_str() {
+        "x86-64-v3" | "x86-64-v4" => "x86-64-v3+".into(),
+        other => other.into(),
+    }
+}
+
 /// A directory of golden files.
 #[derive(Clone, Debug)]
 pub struct Golden {
@@ -70,13 +82,14 @@ impl Golden {
         let dir = dir.as_ref().to_path_buf();
         let bless = std::env::var_os(BLESS).is_some_and(|v| !v.is_empty() && v != "0");
         let recorded = std::fs::read_to_string(dir.join(PLATFORM)).ok();
-        let comparable = recorded.as_deref().map(str::trim) == Some(isa_level().as_str());
+        let comparable = recorded.as_deref().map(str::trim) == Some(numeric_class().as_str());
         if !bless && !comparable {
             eprintln!(
-                "golden runs in {} were blessed on {}, this CPU is {}: comparisons skipped \
-                 (results are bit-identical within one instruction-set level)",
+                "golden runs in {} were blessed on {}, this CPU is {} ({}): comparisons \
+                 skipped (results are bit-identical within one numeric class)",
                 dir.display(),
                 recorded.as_deref().map_or("(no PLATFORM file)", str::trim),
+                numeric_class(),
                 isa_level()
             );
         }
@@ -95,7 +108,7 @@ impl Golden {
         if self.bless {
             std::fs::create_dir_all(&self.dir)
                 .map_err(|e| format!("{}: {e}", self.dir.display()))?;
-            std::fs::write(self.dir.join(PLATFORM), format!("{}\n", isa_level()))
+            std::fs::write(self.dir.join(PLATFORM), format!("{}\n", numeric_class()))
                 .map_err(|e| format!("{}: {e}", self.dir.display()))?;
             std::fs::write(&path, actual).map_err(|e| format!("{}: {e}", path.display()))?;
             return Ok(Outcome::Blessed);
@@ -154,7 +167,7 @@ mod tests {
     #[test]
     fn compares_exactly_and_names_the_first_difference() {
         let tmp = tempfile::tempdir().unwrap();
-        std::fs::write(tmp.path().join(PLATFORM), isa_level()).unwrap();
+        std::fs::write(tmp.path().join(PLATFORM), numeric_class()).unwrap();
         std::fs::write(tmp.path().join("a.csv"), "x,y\n1,2\n3,4\n").unwrap();
         let g = Golden {
             dir: tmp.path().to_path_buf(),

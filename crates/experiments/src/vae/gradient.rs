@@ -5,6 +5,7 @@ use probrl_estimators::arsm::{ArSample, ArsSample, ArsmSample};
 use probrl_estimators::categorical::softmax_rows;
 use probrl_estimators::gumbel::{RelaxedSample, relaxed_backward, relaxed_sample};
 use probrl_estimators::reinforce::{reinforce_gradient, rloo_gradient};
+use probrl_estimators::relax;
 use probrl_estimators::{EstimatorError, Rng};
 use probrl_nn::DenseCache;
 use rayon::prelude::*;
@@ -432,17 +433,8 @@ impl CategoricalVae {
                         - d * c;
                     b.push(best as u8);
                     let e: Vec<f64> = (0..c).map(|_| rng.exponential()).collect();
-                    let e_b = e[best];
-                    for (j, &e_j) in e.iter().enumerate() {
-                        let at = d * c + j;
-                        if j == best {
-                            z_tilde[at] = -e_b.ln();
-                        } else {
-                            let a = e_j / q[at] + e_b;
-                            z_tilde[at] = -a.ln();
-                            w[at] = e_j / (q[at] * a);
-                        }
-                    }
+                    let (zt, wt) = (&mut z_tilde[row.clone()], &mut w[row.clone()]);
+                    relax::conditional_sample(&q[row], best, &e, zt, wt);
                 }
                 Noise { z, z_tilde, b, w }
             })
@@ -497,38 +489,28 @@ impl CategoricalVae {
             let q = &probs[i * width..(i + 1) * width];
             let p = &noise[i];
             let gi = &mut g[i * width..(i + 1) * width];
-            let gz = &grad_z[i * in_width..i * in_width + width];
-            let gt = &grad_t[i * in_width..i * in_width + width];
+            let f64s = |v: &[f32]| v.iter().map(|&x| f64::from(x)).collect::<Vec<f64>>();
+            let gz = f64s(&grad_z[i * in_width..i * in_width + width]);
+            let gt = f64s(&grad_t[i * in_width..i * in_width + width]);
+            let b: Vec<usize> = p.b.iter().map(|&v| usize::from(v)).collect();
             let advantage = f - c_tilde[i] as f64;
-            let mut score = vec![0.0; width];
-            for d in 0..k {
-                let row = d * c..(d + 1) * c;
-                let sum_gz: f64 = row.clone().map(|j| gz[j] as f64).sum();
-                let sum_wgt: f64 = row.clone().map(|j| p.w[j] * gt[j] as f64).sum();
-                for j in row {
-                    score[j] = f64::from(j - d * c == p.b[d] as usize) - q[j];
-                    // Jᵀ∇c(z): ∂z_i/∂φ_j = δ_ij − q_j; J̃ᵀ∇c(z̃): ∂z̃_i/∂φ_j = w_i(δ_ij − q_j).
-                    let through_z = gz[j] as f64 - q[j] * sum_gz;
-                    let through_t = p.w[j] * gt[j] as f64 - q[j] * sum_wgt;
-                    gi[j] = advantage * score[j] + through_z - through_t;
-                }
-            }
+            let rows = relax::RelaxRows {
+                probs: q,
+                actions: &b,
+                kappa: &p.w,
+                categories: c,
+            };
+            rows.assemble(advantage, &gz, &gt, gi);
             if !sampled {
                 let phi = &logits[i * width..(i + 1) * width];
                 for (gv, kv) in gi.iter_mut().zip(kl_uniform_gradient(phi, c)) {
                     *gv += kv;
                 }
             }
-            score_dot[i] = score.iter().zip(gi.iter()).map(|(s, g)| s * g).sum();
+            score_dot[i] = rows.score_dot(gi);
             // Directions J g and J̃ g for the variance gradient (zero for the x part).
-            for d in 0..k {
-                let row = d * c..(d + 1) * c;
-                let mean: f64 = row.clone().map(|j| q[j] * gi[j]).sum();
-                for j in row {
-                    dir_z[i * in_width + j] = (gi[j] - mean) as f32;
-                    dir_t[i * in_width + j] = (p.w[j] * (gi[j] - mean)) as f32;
-                }
-            }
+            let z_part = i * in_width..i * in_width + width;
+            rows.directions(gi, &mut dir_z[z_part.clone()], &mut dir_t[z_part]);
         }
         // ∂(Σ_i ‖g_i‖² / n)/∂ρ = (2/n) Σ_i g_i · ∂g_i/∂ρ, g held fixed:
         // −(s·g) ∂c(z̃)/∂ρ + ∂[(J g)·∇c(z)]/∂ρ − ∂[(J̃ g)·∇c(z̃)]/∂ρ.
