@@ -7,30 +7,12 @@
 use std::path::Path;
 
 use probrl_agents::registry::{RunRequest, run};
-use probrl_agents::replay::Minibatch;
 use probrl_agents::sac::{Sac, SacConfig, SacParams};
 use probrl_estimators::Rng;
 use probrl_nn::NetBackend;
 
 mod common;
-use common::{in_pool, metrics, step_request};
-
-fn random_batch(rng: &mut Rng, b: usize, d: usize, a: usize) -> Minibatch {
-    let mut v = |n: usize, s: f64| {
-        (0..n)
-            .map(|_| (s * rng.normal()) as f32)
-            .collect::<Vec<f32>>()
-    };
-    Minibatch {
-        len: b,
-        obs: v(b * d, 1.0),
-        actions: v(b * a, 0.5).iter().map(|x| x.tanh()).collect(),
-        rewards: v(b, 1.0),
-        next_obs: v(b * d, 1.0),
-        terminated: (0..b).map(|r| f32::from(u8::from(r % 3 == 0))).collect(),
-        extras: Vec::new(),
-    }
-}
+use common::{assert_gradients_close, in_pool, metrics, random_batch, step_request};
 
 #[test]
 fn gradients_match_finite_differences_of_the_losses() {
@@ -181,15 +163,7 @@ fn the_burn_backend_gives_the_dense_gradients() {
     let eps_next: Vec<f32> = (0..b * a).map(|_| rng.normal() as f32).collect();
     let want = dense.gradients(&batch, &eps_pi, &eps_next).unwrap();
     let got = on_burn.gradients(&batch, &eps_pi, &eps_next).unwrap();
-    for (k, (w, g)) in want.iter().zip(&got).enumerate() {
-        let scale = w.iter().fold(1e-3f32, |m, v| m.max(v.abs()));
-        for (i, (x, y)) in w.iter().zip(g).enumerate() {
-            assert!(
-                (x - y).abs() <= 1e-3 * scale,
-                "gradient {k}[{i}]: dense {x}, burn {y}"
-            );
-        }
-    }
+    assert_gradients_close(&want, &got);
 }
 
 #[test]

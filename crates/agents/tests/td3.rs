@@ -5,13 +5,12 @@
 use std::path::Path;
 
 use probrl_agents::registry::{RunRequest, run};
-use probrl_agents::replay::Minibatch;
 use probrl_agents::td3::{Td3, Td3Config, Td3Params};
 use probrl_estimators::Rng;
 use probrl_nn::NetBackend;
 
 mod common;
-use common::{in_pool, metrics, step_request};
+use common::{assert_gradients_close, in_pool, metrics, random_batch, step_request};
 
 #[test]
 fn gradients_match_finite_differences_of_the_losses() {
@@ -22,17 +21,8 @@ fn gradients_match_finite_differences_of_the_losses() {
     let (d, a, b) = (3, 2, 6);
     let mut td3 = Td3::new(&config, d, a, 4, &NetBackend::Dense);
     let mut rng = Rng::new(9);
-    let mut v = |n: usize| (0..n).map(|_| rng.normal() as f32).collect::<Vec<f32>>();
-    let batch = Minibatch {
-        len: b,
-        obs: v(b * d),
-        actions: v(b * a).iter().map(|x| x.tanh()).collect(),
-        rewards: v(b),
-        next_obs: v(b * d),
-        terminated: (0..b).map(|r| f32::from(u8::from(r % 3 == 0))).collect(),
-        extras: Vec::new(),
-    };
-    let eps = v(b * a);
+    let batch = random_batch(&mut rng, b, d, a);
+    let eps: Vec<f32> = (0..b * a).map(|_| rng.normal() as f32).collect();
     let grads = td3.gradients(&batch, &eps).unwrap();
     let h = 2e-3f32;
     for (which, loss_index, analytic) in [
@@ -127,26 +117,9 @@ fn the_burn_backend_gives_the_dense_gradients() {
     let mut dense = Td3::new(&config, d, a, 4, &NetBackend::Dense);
     let mut on_burn = Td3::new(&config, d, a, 4, &burn);
     let mut rng = Rng::new(9);
-    let mut v = |n: usize| (0..n).map(|_| rng.normal() as f32).collect::<Vec<f32>>();
-    let batch = Minibatch {
-        len: b,
-        obs: v(b * d),
-        actions: v(b * a).iter().map(|x| x.tanh()).collect(),
-        rewards: v(b),
-        next_obs: v(b * d),
-        terminated: (0..b).map(|r| f32::from(u8::from(r % 3 == 0))).collect(),
-        extras: Vec::new(),
-    };
-    let eps = v(b * a);
+    let batch = random_batch(&mut rng, b, d, a);
+    let eps: Vec<f32> = (0..b * a).map(|_| rng.normal() as f32).collect();
     let want = dense.gradients(&batch, &eps).unwrap();
     let got = on_burn.gradients(&batch, &eps).unwrap();
-    for (k, (w, g)) in want.iter().zip(&got).enumerate() {
-        let scale = w.iter().fold(1e-3f32, |m, v| m.max(v.abs()));
-        for (i, (x, y)) in w.iter().zip(g).enumerate() {
-            assert!(
-                (x - y).abs() <= 1e-3 * scale,
-                "gradient {k}[{i}]: dense {x}, burn {y}"
-            );
-        }
-    }
+    assert_gradients_close(&want, &got);
 }

@@ -17,9 +17,7 @@ use crate::dense::{DenseActivation, DenseMlp};
 /// An MLP with [`DenseMlp`]'s parameters, evaluated by Burn on `device`.
 #[derive(Clone, Debug)]
 pub struct BurnMlp {
-    sizes: Vec<usize>,
-    activation: DenseActivation,
-    params: Vec<f32>,
+    host: DenseMlp,
     device: Device,
 }
 
@@ -75,45 +73,20 @@ impl BurnMlp {
     /// every device of [`crate::device`] does).
     pub fn from_dense(net: &DenseMlp, device: &Device) -> Self {
         Self {
-            sizes: net.sizes().to_vec(),
-            activation: net.activation(),
-            params: net.params().to_vec(),
+            host: net.clone(),
             device: device.clone(),
         }
     }
 
-    /// Layer widths, input first.
-    pub fn sizes(&self) -> &[usize] {
-        &self.sizes
+    /// The host copy — architecture and parameters, the source of truth that every
+    /// forward pass uploads.
+    pub fn host(&self) -> &DenseMlp {
+        &self.host
     }
 
-    /// The hidden activation.
-    pub fn activation(&self) -> DenseActivation {
-        self.activation
-    }
-
-    /// The flat parameters (host copy, the source of truth).
-    pub fn params(&self) -> &[f32] {
-        &self.params
-    }
-
-    /// The flat parameters, mutable; the next forward pass uploads them.
-    pub fn params_mut(&mut self) -> &mut [f32] {
-        &mut self.params
-    }
-
-    /// Replaces the parameters; errors if the length differs.
-    pub fn set_params(&mut self, params: &[f32]) -> Result<(), String> {
-        if params.len() != self.params.len() {
-            return Err(format!(
-                "{} parameters for a network of {:?} that has {}",
-                params.len(),
-                self.sizes,
-                self.params.len()
-            ));
-        }
-        self.params.copy_from_slice(params);
-        Ok(())
+    /// The host copy, mutable (parameter edits reach the device at the next pass).
+    pub fn host_mut(&mut self) -> &mut DenseMlp {
+        &mut self.host
     }
 
     /// The device the passes run on.
@@ -122,7 +95,7 @@ impl BurnMlp {
     }
 
     fn activate(&self, x: Tensor<2>) -> Tensor<2> {
-        match self.activation {
+        match self.host.activation() {
             DenseActivation::Relu => relu(x),
             DenseActivation::Tanh => x.tanh(),
             DenseActivation::LeakyRelu(alpha) => leaky_relu(x, f64::from(alpha)),
@@ -131,9 +104,10 @@ impl BurnMlp {
 
     /// Records a pass over `input` (`batch × inputs`).
     fn record(&self, input: &[f32], batch: usize) -> Graph {
-        let n_in = self.sizes[0];
+        let (sizes, params) = (self.host.sizes(), self.host.params());
+        let n_in = sizes[0];
         let theta = Tensor::<1>::from_data(
-            TensorData::new(self.params.clone(), [self.params.len()]),
+            TensorData::new(params.to_vec(), [params.len()]),
             &self.device,
         )
         .require_grad();
@@ -142,8 +116,8 @@ impl BurnMlp {
                 .require_grad();
         let mut h = x.clone();
         let mut offset = 0;
-        let layers = self.sizes.len() - 1;
-        for (l, w) in self.sizes.windows(2).enumerate() {
+        let layers = sizes.len() - 1;
+        for (l, w) in sizes.windows(2).enumerate() {
             let (i, o) = (w[0], w[1]);
             let weight = theta.clone().narrow(0, offset, i * o).reshape([i, o]);
             let bias = theta.clone().narrow(0, offset + i * o, o).reshape([1, o]);
@@ -162,12 +136,8 @@ impl BurnMlp {
     /// # Panics
     /// If `x` is not `batch × inputs`.
     pub fn forward(&self, x: &[f32], batch: usize, cache: &mut BurnCache) {
-        assert_eq!(
-            x.len(),
-            batch * self.sizes[0],
-            "input is not batch × {}",
-            self.sizes[0]
-        );
+        let inputs = self.host.inputs();
+        assert_eq!(x.len(), batch * inputs, "input is not batch × {inputs}");
         let graph = self.record(x, batch);
         cache.batch = batch;
         cache.input.clear();
@@ -179,7 +149,7 @@ impl BurnMlp {
 
     /// One backward sweep from `d_output`: returns (∂L/∂θ, ∂L/∂X).
     fn sweep(&self, cache: &mut BurnCache, d_output: &[f32]) -> (Vec<f32>, Vec<f32>) {
-        let outputs = *self.sizes.last().expect("at least two sizes");
+        let outputs = self.host.outputs();
         assert_eq!(d_output.len(), cache.batch * outputs, "d_output shape");
         let graph = match cache.graph.take() {
             Some(graph) => graph,
@@ -194,7 +164,7 @@ impl BurnMlp {
         let d_theta = graph
             .theta
             .grad(&grads)
-            .map_or_else(|| zero(self.params.len()), host);
+            .map_or_else(|| zero(self.host.params().len()), host);
         let d_x = graph
             .x
             .grad(&grads)
@@ -209,7 +179,7 @@ impl BurnMlp {
     /// # Panics
     /// If the shapes do not match the last forward pass.
     pub fn backward(&self, cache: &mut BurnCache, d_output: &[f32], grad: &mut [f32]) {
-        assert_eq!(grad.len(), self.params.len(), "gradient length");
+        assert_eq!(grad.len(), self.host.params().len(), "gradient length");
         let (d_theta, _) = self.sweep(cache, d_output);
         for (g, d) in grad.iter_mut().zip(d_theta) {
             *g += d;

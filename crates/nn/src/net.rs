@@ -116,54 +116,54 @@ impl Net {
         }
     }
 
+    /// The architecture and the host parameters, whatever the backend.
+    pub fn host(&self) -> &DenseMlp {
+        match self {
+            Self::Dense(n) => n,
+            Self::Burn(n) => n.host(),
+        }
+    }
+
+    fn host_mut(&mut self) -> &mut DenseMlp {
+        match self {
+            Self::Dense(n) => n,
+            Self::Burn(n) => n.host_mut(),
+        }
+    }
+
     /// Layer widths, input first.
     pub fn sizes(&self) -> &[usize] {
-        match self {
-            Self::Dense(n) => n.sizes(),
-            Self::Burn(n) => n.sizes(),
-        }
+        self.host().sizes()
     }
 
     /// Input width.
     pub fn inputs(&self) -> usize {
-        self.sizes()[0]
+        self.host().inputs()
     }
 
     /// Output width.
     pub fn outputs(&self) -> usize {
-        *self.sizes().last().expect("at least two sizes")
+        self.host().outputs()
     }
 
     /// The hidden activation.
     pub fn activation(&self) -> DenseActivation {
-        match self {
-            Self::Dense(n) => n.activation(),
-            Self::Burn(n) => n.activation(),
-        }
+        self.host().activation()
     }
 
     /// The flat parameters (layer by layer: `W` row-major inputs × outputs, then `b`).
     pub fn params(&self) -> &[f32] {
-        match self {
-            Self::Dense(n) => n.params(),
-            Self::Burn(n) => n.params(),
-        }
+        self.host().params()
     }
 
     /// The flat parameters, mutable.
     pub fn params_mut(&mut self) -> &mut [f32] {
-        match self {
-            Self::Dense(n) => n.params_mut(),
-            Self::Burn(n) => n.params_mut(),
-        }
+        self.host_mut().params_mut()
     }
 
     /// Replaces the parameters; errors if the length differs.
     pub fn set_params(&mut self, params: &[f32]) -> Result<(), String> {
-        match self {
-            Self::Dense(n) => n.set_params(params),
-            Self::Burn(n) => n.set_params(params),
-        }
+        self.host_mut().set_params(params)
     }
 
     /// Forward pass of a batch (`x` is `batch × inputs`); the output is

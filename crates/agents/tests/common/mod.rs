@@ -5,6 +5,8 @@ use std::path::Path;
 
 use probrl_agents::Progress;
 use probrl_agents::registry::RunRequest;
+use probrl_agents::replay::Minibatch;
+use probrl_estimators::Rng;
 
 /// A quiet step-budget run of `algo` on `env` with these overrides.
 pub fn step_request(
@@ -45,4 +47,38 @@ pub fn in_pool<T: Send>(threads: usize, f: impl FnOnce() -> T + Send) -> T {
         .build()
         .unwrap()
         .install(f)
+}
+
+/// A minibatch of `b` random transitions (`d`-dimensional observations, `a` actions in
+/// (−1, 1), every third terminal) for the gradient tests.
+pub fn random_batch(rng: &mut Rng, b: usize, d: usize, a: usize) -> Minibatch {
+    let mut v = |n: usize, s: f64| {
+        (0..n)
+            .map(|_| (s * rng.normal()) as f32)
+            .collect::<Vec<f32>>()
+    };
+    Minibatch {
+        len: b,
+        obs: v(b * d, 1.0),
+        actions: v(b * a, 0.5).iter().map(|x| x.tanh()).collect(),
+        rewards: v(b, 1.0),
+        next_obs: v(b * d, 1.0),
+        terminated: (0..b).map(|r| f32::from(u8::from(r % 3 == 0))).collect(),
+        extras: Vec::new(),
+    }
+}
+
+/// Each gradient of `got` equals the one of `want` to f32 rounding (a thousandth of its
+/// largest entry): a backend against the dense one.
+pub fn assert_gradients_close(want: &[Vec<f32>], got: &[Vec<f32>]) {
+    assert_eq!(want.len(), got.len());
+    for (k, (w, g)) in want.iter().zip(got).enumerate() {
+        let scale = w.iter().fold(1e-3f32, |m, v| m.max(v.abs()));
+        for (i, (x, y)) in w.iter().zip(g).enumerate() {
+            assert!(
+                (x - y).abs() <= 1e-3 * scale,
+                "gradient {k}[{i}]: dense {x}, other backend {y}"
+            );
+        }
+    }
 }
