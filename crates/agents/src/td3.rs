@@ -235,31 +235,16 @@ impl Td3 {
         }
     }
 
-    /// The smoothing noise clip(σ̃·ε, −c, c) for `eps` ~ N(0, 1).
-    fn smoothing(&self, eps: f32) -> f32 {
-        let c = self.config.target_noise_clip as f32;
-        (self.config.target_policy_noise as f32 * eps).clamp(-c, c)
-    }
-
     /// Steps 1–2: the critic targets y, with standard normals `eps` for the
     /// smoothing noise.
     fn targets_y(&self, batch: &Minibatch, eps: &[f32]) -> Vec<f32> {
-        let (b, d, a) = (batch.len, self.obs_dim, self.act_dim);
-        let mut cache = NetCache::default();
-        self.actor_target.forward(&batch.next_obs, b, &mut cache);
-        let next: Vec<f32> = cache
-            .output()
-            .iter()
-            .zip(eps)
-            .map(|(&o, &e)| (o.tanh() + self.smoothing(e)).clamp(-1.0, 1.0))
-            .collect();
-        let mut x = Vec::new();
-        concat_rows(&batch.next_obs, d, &next, a, &mut x);
-        let q = twin_min(&self.targets[0], &self.targets[1], &x, b);
-        let gamma = self.config.gamma as f32;
-        (0..b)
-            .map(|r| batch.rewards[r] + gamma * (1.0 - batch.terminated[r]) * q[r])
-            .collect()
+        critic_targets(
+            &self.config,
+            (&self.actor_target, &self.targets),
+            (self.obs_dim, self.act_dim),
+            batch,
+            eps,
+        )
     }
 
     /// (critic loss Σ_k mse_k, actor loss −mean Q_1(s, μ(s))) at the current
@@ -303,26 +288,65 @@ impl Td3 {
 
     /// Step 4's actor gradient: ∂J/∂a = −∂Q_1/∂a / B, times (1 − a²) through tanh.
     fn actor_gradient(&mut self, batch: &Minibatch) -> Result<(Vec<f32>, f64), TrainError> {
-        let (b, d, a) = (batch.len, self.obs_dim, self.act_dim);
-        let mu: Vec<f32> = self
-            .actor
-            .forward_f32(&batch.obs, b)
-            .iter()
-            .map(|o| o.tanh())
-            .collect();
-        concat_rows(&batch.obs, d, &mu, a, &mut self.x);
-        let q = self.critics[0].forward_f32(&self.x, b);
-        let loss = -q.iter().map(|&v| f64::from(v)).sum::<f64>() / b as f64;
-        let g = self.critics[0].input_gradient(&vec![-1.0 / b as f32; b]);
-        let width = d + a;
-        let d_out: Vec<f32> = (0..b * a)
-            .map(|k| {
-                let (r, i) = (k / a, k % a);
-                g[r * width + d + i] * (1.0 - mu[k] * mu[k])
-            })
-            .collect();
-        Ok((self.actor.gradient(&d_out)?, loss))
+        self.actor.forward_f32(&batch.obs, batch.len);
+        let (net, cache) = self.critics[0].parts();
+        let dims = (self.obs_dim, self.act_dim);
+        actor_gradient_from_pass(&mut self.actor, (net, cache), dims, batch, &mut self.x)
     }
+}
+
+/// Steps 1–2 of TD3: y = r + γ(1 − d)·min_k Q′_k(s′, clip(μ′(s′) + clip(σ̃ε, −c, c), −1, 1)).
+fn critic_targets(
+    config: &Td3Config,
+    (actor_target, targets): (&Net, &[Net; 2]),
+    (d, a): (usize, usize),
+    batch: &Minibatch,
+    eps: &[f32],
+) -> Vec<f32> {
+    let b = batch.len;
+    let c = config.target_noise_clip as f32;
+    let sigma = config.target_policy_noise as f32;
+    let mut cache = NetCache::default();
+    actor_target.forward(&batch.next_obs, b, &mut cache);
+    let next: Vec<f32> = cache
+        .output()
+        .iter()
+        .zip(eps)
+        .map(|(&o, &e)| (o.tanh() + (sigma * e).clamp(-c, c)).clamp(-1.0, 1.0))
+        .collect();
+    let mut x = Vec::new();
+    concat_rows(&batch.next_obs, d, &next, a, &mut x);
+    let q = twin_min(&targets[0], &targets[1], &x, b);
+    let gamma = config.gamma as f32;
+    (0..b)
+        .map(|r| batch.rewards[r] + gamma * (1.0 - batch.terminated[r]) * q[r])
+        .collect()
+}
+
+/// Step 4 from the actor's cached pass μ(s) over `batch.obs`: the gradient of
+/// −mean Q_1(s, tanh μ(s)) for the actor, and the loss. `x` is scratch.
+fn actor_gradient_from_pass(
+    actor: &mut Learner,
+    (critic, critic_cache): (&Net, &mut NetCache),
+    (d, a): (usize, usize),
+    batch: &Minibatch,
+    x: &mut Vec<f32>,
+) -> Result<(Vec<f32>, f64), TrainError> {
+    let b = batch.len;
+    let mu: Vec<f32> = actor.parts().1.output().iter().map(|o| o.tanh()).collect();
+    concat_rows(&batch.obs, d, &mu, a, x);
+    critic.forward(x, b, critic_cache);
+    let q = critic_cache.output();
+    let loss = -q.iter().map(|&v| f64::from(v)).sum::<f64>() / b as f64;
+    let g = critic.input_gradient(critic_cache, &vec![-1.0 / b as f32; b]);
+    let width = d + a;
+    let d_out: Vec<f32> = (0..b * a)
+        .map(|k| {
+            let (r, i) = (k / a, k % a);
+            g[r * width + d + i] * (1.0 - mu[k] * mu[k])
+        })
+        .collect();
+    Ok((actor.gradient(&d_out)?, loss))
 }
 
 impl Td3 {
@@ -378,22 +402,51 @@ impl OffPolicyAgent for Td3 {
             .map(|_| rng.normal() as f32)
             .collect();
         self.gradient_steps += 1;
-        let y = self.targets_y(batch, &eps);
-        let critic = self.critic_gradients(batch, &y)?;
+        let policy_step = self.gradient_steps.is_multiple_of(self.config.policy_delay);
+        let dims = (self.obs_dim, self.act_dim);
+        // Steps 1–2, and on a policy step the actor's pass μ(s) beside them: the critic
+        // step does not change the actor, so it is the pass step 4 differentiates.
+        let (actor, critics, targets) = (&mut self.actor, &mut self.critics, &self.targets);
+        let (y, ()) = rayon::join(
+            || {
+                critic_targets(
+                    &self.config,
+                    (&self.actor_target, targets),
+                    dims,
+                    batch,
+                    &eps,
+                )
+            },
+            || {
+                if policy_step {
+                    actor.forward_f32(&batch.obs, batch.len);
+                }
+            },
+        );
+        concat_rows(&batch.obs, dims.0, &batch.actions, dims.1, &mut self.x);
+        let critic = twin_critic_gradients(critics, &self.x, &y, 1.0)?;
         let ([mse1, mse2], q_mean) = (critic.mse, critic.q1_mean);
-        apply_twin(&mut self.critics, critic.gradients);
-        if self.gradient_steps.is_multiple_of(self.config.policy_delay) {
-            let (g, loss) = self.actor_gradient(batch)?;
-            self.actor.apply(g);
-            self.actor_loss = loss;
+        apply_twin(critics, critic.gradients);
+        if policy_step {
+            // Step 4 beside the critics' Polyak updates (both read the updated critics).
             let tau = self.config.tau as f32;
-            for k in 0..2 {
-                polyak_update(
-                    self.targets[k].params_mut(),
-                    self.critics[k].net.params(),
-                    tau,
-                );
-            }
+            let [c1, c2] = critics;
+            let (net1, (net0, cache0)) = (&c2.net, c1.parts());
+            let (targets, x) = (&mut self.targets, &mut self.x);
+            let (step, ()) = rayon::join(
+                || -> Result<f64, TrainError> {
+                    let (g, loss) =
+                        actor_gradient_from_pass(actor, (net0, cache0), dims, batch, x)?;
+                    actor.apply(g);
+                    Ok(loss)
+                },
+                || {
+                    let [t0, t1] = targets;
+                    polyak_update(t0.params_mut(), net0.params(), tau);
+                    polyak_update(t1.params_mut(), net1.params(), tau);
+                },
+            );
+            self.actor_loss = step?;
             polyak_update(self.actor_target.params_mut(), self.actor.net.params(), tau);
         }
         self.scalars.add(&[mse1, mse2, self.actor_loss, q_mean]);
