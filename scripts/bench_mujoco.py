@@ -13,7 +13,7 @@ Set-up (a separate virtual environment keeps the project's pinned one small):
     .venv-sb3/bin/pip install "stable-baselines3==2.9.*" "gymnasium[mujoco]==1.4.0" \
         "mujoco==3.17.0" "numpy==2.4.6"
     ./setup.sh        # builds target/release/probrl with the MuJoCo tasks
-    .venv-sb3/bin/python scripts/bench_mujoco.py [--envs HalfCheetah-v5 Hopper-v5]
+    .venv-sb3/bin/python scripts/bench_mujoco.py [--envs HalfCheetah-v5 Hopper-v5] [--algos sac td3 ppo]
 
 Prints a markdown table and, as its last line, one JSON object.
 """
@@ -29,6 +29,14 @@ import time
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 PROBRL = ROOT / "target" / "release" / "probrl"
+
+
+def defaults_config(tmp):
+    """An empty --config file: probrl's built-in defaults (SB3's for PPO), not the
+    per-environment rl-zoo files that `probrl train` would otherwise pick."""
+    path = pathlib.Path(tmp) / "defaults.toml"
+    path.write_text("# the algorithm's defaults\n")
+    return str(path)
 
 
 def sb3_rate(algo, env_id, learning_starts, timed, seed):
@@ -74,6 +82,7 @@ def sb3_ppo_rate(env_id, steps, seed):
 def probrl_ppo_rate(env_id, steps, seed, threads):
     with tempfile.TemporaryDirectory() as tmp:
         cmd = [str(PROBRL), "train", "ppo", "--env", env_id, "--seed", str(seed), "--out", str(pathlib.Path(tmp) / "run"),
+               "--config", defaults_config(tmp),
                "--quiet", "--total-steps", str(steps), "--set", "eval_every=1000000000", "--set", "eval_episodes=1"]
         out = subprocess.run(cmd, check=True, capture_output=True, text=True,
                              env={**os.environ, "RAYON_NUM_THREADS": str(threads)})
@@ -92,7 +101,7 @@ def probrl_rate(algo, env_id, learning_starts, timed, seed, threads):
     with tempfile.TemporaryDirectory() as tmp:
         out = pathlib.Path(tmp) / "run"
         cmd = [str(PROBRL), "train", algo, "--env", env_id, "--seed", str(seed), "--out", str(out),
-               "--quiet", "--total-steps", str(learning_starts + timed),
+               "--config", defaults_config(tmp), "--quiet", "--total-steps", str(learning_starts + timed),
                "--set", f"learning_starts={learning_starts}", "--set", f"eval_every={learning_starts}",
                "--set", "eval_episodes=1", "--set", "checkpoint_every=1000000000",
                "--set", f"buffer_size={learning_starts + timed}"]
@@ -110,6 +119,7 @@ def main():
     p.add_argument("--timed-steps", type=int, default=2000)
     p.add_argument("--ppo-rollouts", type=int, default=5)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--algos", nargs="+", default=["sac", "td3", "ppo"])
     args = p.parse_args()
     if not PROBRL.exists():
         sys.exit(f"{PROBRL} is missing: run ./setup.sh (or cargo build --release -p probrl-cli --features mujoco)")
@@ -118,7 +128,7 @@ def main():
     results = []
     L, N = args.learning_starts, args.timed_steps
     for env_id in args.envs:
-        for algo in ("sac", "td3"):
+        for algo in [a for a in ("sac", "td3") if a in args.algos]:
             row = {"env": env_id, "algo": algo}
             row["sb3"] = sb3_rate(algo, env_id, L, N, args.seed)
             row["pytorch_script"] = pytorch_rate(env_id, L, N, args.seed) if algo == "sac" else None
@@ -126,12 +136,14 @@ def main():
             row["probrl_2_threads"] = probrl_rate(algo, env_id, L, N, args.seed, 2)
             results.append(row)
             print(json.dumps(row), file=sys.stderr)
-        steps = 2048 * args.ppo_rollouts
-        row = {"env": env_id, "algo": "ppo", "sb3": sb3_ppo_rate(env_id, steps, args.seed), "pytorch_script": None,
-               "probrl_1_thread": probrl_ppo_rate(env_id, steps, args.seed, 1),
-               "probrl_2_threads": probrl_ppo_rate(env_id, steps, args.seed, 2)}
-        results.append(row)
-        print(json.dumps(row), file=sys.stderr)
+        if "ppo" in args.algos:
+            steps = 2048 * args.ppo_rollouts
+            row = {"env": env_id, "algo": "ppo", "sb3": sb3_ppo_rate(env_id, steps, args.seed),
+                   "pytorch_script": None,
+                   "probrl_1_thread": probrl_ppo_rate(env_id, steps, args.seed, 1),
+                   "probrl_2_threads": probrl_ppo_rate(env_id, steps, args.seed, 2)}
+            results.append(row)
+            print(json.dumps(row), file=sys.stderr)
     fmt = lambda v: "–" if v is None else f"{v:.1f}"
     print("| env | algorithm | SB3 2.9 (1 thread) | PyTorch script (1 thread) | probrl 1 thread | probrl 2 threads | probrl 1 thread / SB3 | 2 threads / SB3 | 1 thread / PyTorch script | 2 threads / PyTorch script |")
     print("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|")
