@@ -22,6 +22,7 @@ pub mod algo_config;
 pub mod arsm_mc;
 pub mod collect;
 pub mod config;
+pub mod distributional;
 pub mod distributions;
 pub mod env_slots;
 pub mod episode;
