@@ -367,9 +367,12 @@ impl DenseMlp {
         let weights = &self.params[offset..offset + n_in * n_out];
         let bias = &self.params[offset + n_in * n_out..offset + n_in * n_out + n_out];
         let hidden = l + 2 < self.sizes.len();
-        output.clear();
         if batch * n_in * n_out >= GEMM_WORK {
-            output.resize(batch * n_out, 0.0);
+            // gemm overwrites every entry: a buffer of the right size needs no zeroing.
+            if output.len() != batch * n_out {
+                output.clear();
+                output.resize(batch * n_out, 0.0);
+            }
             gemm::matmul(
                 output,
                 false,
@@ -386,6 +389,7 @@ impl DenseMlp {
             }
             return;
         }
+        output.clear();
         output.reserve(batch * n_out);
         for r in 0..batch {
             output.extend_from_slice(bias);
@@ -503,8 +507,11 @@ impl DenseMlp {
             // δ_{l−1} = (δ_l Wᵀ) ⊙ act'(input of layer l).
             let weights = &self.params[off..off + n_in * n_out];
             let scratch = &mut cache.scratch;
-            scratch.clear();
-            scratch.resize(batch * n_in, 0.0);
+            if !big || scratch.len() != batch * n_in {
+                // The loop below writes only where the slope is non-zero; gemm writes all.
+                scratch.clear();
+                scratch.resize(batch * n_in, 0.0);
+            }
             if big {
                 gemm::matmul(
                     scratch,
@@ -796,16 +803,16 @@ impl FlatOptimizer {
     }
 
     /// One descent step on `params` along `grad` (∂loss/∂params). `grad` is clipped in
-    /// place when a maximum norm is set; returns the gradient's norm before clipping.
-    pub fn step(&mut self, params: &mut [f32], grad: &mut [f32]) -> f32 {
+    /// place when a maximum norm is set (its norm is computed only then).
+    pub fn step(&mut self, params: &mut [f32], grad: &mut [f32]) {
         assert_eq!(params.len(), self.first.len(), "parameter count");
         assert_eq!(grad.len(), params.len(), "gradient length");
-        let norm = grad.iter().map(|g| g * g).sum::<f32>().sqrt();
-        if let Some(max) = self.max_grad_norm
-            && norm > max
-        {
-            let scale = max / (norm + 1e-6);
-            grad.iter_mut().for_each(|g| *g *= scale);
+        if let Some(max) = self.max_grad_norm {
+            let norm = grad.iter().map(|g| g * g).sum::<f32>().sqrt();
+            if norm > max {
+                let scale = max / (norm + 1e-6);
+                grad.iter_mut().for_each(|g| *g *= scale);
+            }
         }
         self.step += 1;
         let lr = self.learning_rate;
@@ -843,7 +850,6 @@ impl FlatOptimizer {
                 }
             }
         }
-        norm
     }
 
     /// The state to checkpoint: (step count, first moments, second moments).
