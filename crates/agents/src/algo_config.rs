@@ -61,6 +61,16 @@ macro_rules! algo_config {
     };
 }
 
+/// The built-in config files of one algorithm, `configs/<algo>/<name>.toml`, embedded
+/// in the binary: `built_in_configs!("sac": "Pendulum-v1", "Hopper")` is the table of
+/// (name, TOML text) that [`crate::registry::built_in_text`] searches.
+#[macro_export]
+macro_rules! built_in_configs {
+    ($algo:literal: $($env:literal),+ $(,)?) => {
+        &[$(($env, include_str!(concat!("../../../configs/", $algo, "/", $env, ".toml")))),+]
+    };
+}
+
 /// `name = value` must lie in (0, 1] (γ, τ).
 pub fn in_unit_interval(name: &str, value: f64) -> Result<(), TrainError> {
     if value > 0.0 && value <= 1.0 {

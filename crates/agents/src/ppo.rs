@@ -120,35 +120,17 @@ impl PpoConfig {
 
 /// Per-environment config files, `configs/ppo/<env>.toml` (a file named after a task
 /// without version serves every version, see [`crate::registry::built_in_text`]).
-const BUILT_IN: &[(&str, &str)] = &[
-    (
-        "Pendulum-v1",
-        include_str!("../../../configs/ppo/Pendulum-v1.toml"),
-    ),
-    (
-        "LunarLanderContinuous-v3",
-        include_str!("../../../configs/ppo/LunarLanderContinuous-v3.toml"),
-    ),
-    (
-        "BipedalWalker-v3",
-        include_str!("../../../configs/ppo/BipedalWalker-v3.toml"),
-    ),
-    (
-        "HalfCheetah",
-        include_str!("../../../configs/ppo/HalfCheetah.toml"),
-    ),
-    ("Hopper", include_str!("../../../configs/ppo/Hopper.toml")),
-    (
-        "Walker2d",
-        include_str!("../../../configs/ppo/Walker2d.toml"),
-    ),
-    ("Ant", include_str!("../../../configs/ppo/Ant.toml")),
-    (
-        "Humanoid",
-        include_str!("../../../configs/ppo/Humanoid.toml"),
-    ),
-    ("Swimmer", include_str!("../../../configs/ppo/Swimmer.toml")),
-];
+const BUILT_IN: &[(&str, &str)] = crate::built_in_configs!("ppo":
+    "Pendulum-v1",
+    "LunarLanderContinuous-v3",
+    "BipedalWalker-v3",
+    "HalfCheetah",
+    "Hopper",
+    "Walker2d",
+    "Ant",
+    "Humanoid",
+    "Swimmer"
+);
 
 /// The registry's entry for `probrl train ppo`.
 pub const ENTRY: AlgorithmEntry = AlgorithmEntry {

@@ -109,35 +109,17 @@ impl SacConfig {
 
 /// Per-environment config files, `configs/sac/<env>.toml` (a file named after a task
 /// without version serves every version, see [`crate::registry::built_in_text`]).
-const BUILT_IN: &[(&str, &str)] = &[
-    (
-        "Pendulum-v1",
-        include_str!("../../../configs/sac/Pendulum-v1.toml"),
-    ),
-    (
-        "LunarLanderContinuous-v3",
-        include_str!("../../../configs/sac/LunarLanderContinuous-v3.toml"),
-    ),
-    (
-        "BipedalWalker-v3",
-        include_str!("../../../configs/sac/BipedalWalker-v3.toml"),
-    ),
-    (
-        "HalfCheetah",
-        include_str!("../../../configs/sac/HalfCheetah.toml"),
-    ),
-    ("Hopper", include_str!("../../../configs/sac/Hopper.toml")),
-    (
-        "Walker2d",
-        include_str!("../../../configs/sac/Walker2d.toml"),
-    ),
-    ("Ant", include_str!("../../../configs/sac/Ant.toml")),
-    (
-        "Humanoid",
-        include_str!("../../../configs/sac/Humanoid.toml"),
-    ),
-    ("Swimmer", include_str!("../../../configs/sac/Swimmer.toml")),
-];
+const BUILT_IN: &[(&str, &str)] = crate::built_in_configs!("sac":
+    "Pendulum-v1",
+    "LunarLanderContinuous-v3",
+    "BipedalWalker-v3",
+    "HalfCheetah",
+    "Hopper",
+    "Walker2d",
+    "Ant",
+    "Humanoid",
+    "Swimmer"
+);
 
 /// The registry's entry for `probrl train sac`.
 pub const ENTRY: AlgorithmEntry = AlgorithmEntry {

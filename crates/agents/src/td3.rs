@@ -103,35 +103,17 @@ impl Td3Config {
 
 /// Per-environment config files, `configs/td3/<env>.toml` (a file named after a task
 /// without version serves every version, see [`crate::registry::built_in_text`]).
-const BUILT_IN: &[(&str, &str)] = &[
-    (
-        "Pendulum-v1",
-        include_str!("../../../configs/td3/Pendulum-v1.toml"),
-    ),
-    (
-        "LunarLanderContinuous-v3",
-        include_str!("../../../configs/td3/LunarLanderContinuous-v3.toml"),
-    ),
-    (
-        "BipedalWalker-v3",
-        include_str!("../../../configs/td3/BipedalWalker-v3.toml"),
-    ),
-    (
-        "HalfCheetah",
-        include_str!("../../../configs/td3/HalfCheetah.toml"),
-    ),
-    ("Hopper", include_str!("../../../configs/td3/Hopper.toml")),
-    (
-        "Walker2d",
-        include_str!("../../../configs/td3/Walker2d.toml"),
-    ),
-    ("Ant", include_str!("../../../configs/td3/Ant.toml")),
-    (
-        "Humanoid",
-        include_str!("../../../configs/td3/Humanoid.toml"),
-    ),
-    ("Swimmer", include_str!("../../../configs/td3/Swimmer.toml")),
-];
+const BUILT_IN: &[(&str, &str)] = crate::built_in_configs!("td3":
+    "Pendulum-v1",
+    "LunarLanderContinuous-v3",
+    "BipedalWalker-v3",
+    "HalfCheetah",
+    "Hopper",
+    "Walker2d",
+    "Ant",
+    "Humanoid",
+    "Swimmer"
+);
 
 /// The registry's entry for `probrl train td3`.
 pub const ENTRY: AlgorithmEntry = AlgorithmEntry {
