@@ -64,8 +64,24 @@ macro_rules! algo_config {
 /// The built-in config files of one algorithm, `configs/<algo>/<name>.toml`, embedded
 /// in the binary: `built_in_configs!("sac": "Pendulum-v1", "Hopper")` is the table of
 /// (name, TOML text) that [`crate::registry::built_in_text`] searches.
+/// `built_in_configs!("sac": continuous_control)` names the Box-action tasks every
+/// continuous-control algorithm ships a file for: Pendulum-v1,
+/// LunarLanderContinuous-v3, BipedalWalker-v3 and the MuJoCo tasks (by task name).
 #[macro_export]
 macro_rules! built_in_configs {
+    ($algo:literal: continuous_control) => {
+        $crate::built_in_configs!($algo:
+            "Pendulum-v1",
+            "LunarLanderContinuous-v3",
+            "BipedalWalker-v3",
+            "HalfCheetah",
+            "Hopper",
+            "Walker2d",
+            "Ant",
+            "Humanoid",
+            "Swimmer"
+        )
+    };
     ($algo:literal: $($env:literal),+ $(,)?) => {
         &[$(($env, include_str!(concat!("../../../configs/", $algo, "/", $env, ".toml")))),+]
     };

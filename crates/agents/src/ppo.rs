@@ -120,17 +120,7 @@ impl PpoConfig {
 
 /// Per-environment config files, `configs/ppo/<env>.toml` (a file named after a task
 /// without version serves every version, see [`crate::registry::built_in_text`]).
-const BUILT_IN: &[(&str, &str)] = crate::built_in_configs!("ppo":
-    "Pendulum-v1",
-    "LunarLanderContinuous-v3",
-    "BipedalWalker-v3",
-    "HalfCheetah",
-    "Hopper",
-    "Walker2d",
-    "Ant",
-    "Humanoid",
-    "Swimmer"
-);
+const BUILT_IN: &[(&str, &str)] = crate::built_in_configs!("ppo": continuous_control);
 
 /// The registry's entry for `probrl train ppo`.
 pub const ENTRY: AlgorithmEntry = AlgorithmEntry {

@@ -259,6 +259,9 @@ mod tests {
 
     #[test]
     fn built_in_configs_parse_check_and_name_registered_environments() {
+        // A task file must serve a registered id (MuJoCo ids count without the feature).
+        let registered =
+            |id: &str| matches!(spec(id), Ok(_) | Err(probrl_envs::EnvError::Unavailable(_)));
         let mut files = 0;
         for entry in ALGORITHMS {
             if let Kind::Steps {
@@ -268,10 +271,6 @@ mod tests {
                 for (env, text) in built_in {
                     validate(text)
                         .unwrap_or_else(|e| panic!("configs/{}/{env}.toml: {e}", entry.name));
-                    // A task file must serve a registered id (MuJoCo ids count without the feature).
-                    let registered = |id: &str| {
-                        matches!(spec(id), Ok(_) | Err(probrl_envs::EnvError::Unavailable(_)))
-                    };
                     let known = registered(env) || registered(&format!("{env}-v4"));
                     assert!(
                         known,

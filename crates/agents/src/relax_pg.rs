@@ -121,6 +121,7 @@ impl Agent for RelaxPg {
         // p_t, the conditional sample z̃_t and κ_t = ∂z̃_ti/∂ln p_ti (0 at the action).
         let mut update_rng = rng_for(ctx.seed, Stream::Update, index, 0, 0);
         let mut probs = vec![0.0; horizon * c];
+        let mut log_probs = vec![0.0; horizon * c];
         let mut z_tilde = vec![0.0; horizon * c];
         let mut kappa = vec![0.0; horizon * c];
         let (mut p, mut log_p) = (Vec::new(), Vec::new());
@@ -128,6 +129,7 @@ impl Agent for RelaxPg {
             let row = t * c..(t + 1) * c;
             log_softmax_into(&episode.logits[row.clone()], &mut p, &mut log_p);
             probs[row.clone()].copy_from_slice(&p);
+            log_probs[row.clone()].copy_from_slice(&log_p);
             let e: Vec<f64> = (0..c).map(|_| update_rng.exponential()).collect();
             let (zt, k) = (&mut z_tilde[row.clone()], &mut kappa[row]);
             relax::conditional_sample(&p, episode.actions[t], &e, zt, k);
@@ -137,11 +139,14 @@ impl Agent for RelaxPg {
         let (_, grad_z) = self.control_and_gradient(&x, horizon);
         let (c_tilde, grad_zt) = self.control_and_gradient(&x_tilde, horizon);
 
-        // ĝ_t with ∂z/∂φ_c = e_c − p_c·1 and ∂z̃_i/∂φ_c = κ_i (δ_ic − p_c).
+        // ĝ_t with ∂z/∂φ_c = e_c − p_c·1 and ∂z̃_i/∂φ_c = κ_i (δ_ic − p_c), and the
+        // control variate's input directions J_z ĝ_t, J_z̃ ĝ_t (in the z part of its input).
         let mut g = vec![0.0; horizon * c];
         let mut score_dot = vec![0.0; horizon];
+        let mut dir_z = vec![0.0f32; horizon * (d + c)];
+        let mut dir_zt = vec![0.0f32; horizon * (d + c)];
         for t in 0..horizon {
-            let row = t * c..(t + 1) * c;
+            let (row, z_part) = (t * c..(t + 1) * c, t * (d + c) + d..(t + 1) * (d + c));
             let rows = RelaxRows {
                 probs: &probs[row.clone()],
                 actions: &[episode.actions[t]],
@@ -151,7 +156,8 @@ impl Agent for RelaxPg {
             let advantage = advantages[t] - c_tilde[t];
             let (gz, gzt) = (&grad_z[row.clone()], &grad_zt[row.clone()]);
             rows.assemble(advantage, gz, gzt, &mut g[row.clone()]);
-            score_dot[t] = rows.score_dot(&g[row]);
+            score_dot[t] = rows.score_dot(&g[row.clone()]);
+            rows.directions(&g[row], &mut dir_z[z_part.clone()], &mut dir_zt[z_part]);
         }
         if let Some(k) = g.iter().position(|v| !v.is_finite()) {
             return Err(TrainError::NonFinite(format!(
@@ -163,15 +169,14 @@ impl Agent for RelaxPg {
         // Policy: ascend mean_t ĝ_t (loss derivative −ĝ_t / T), plus the entropy bonus.
         let inv_t = 1.0 / horizon as f64;
         let mut d_logits: Vec<f64> = g.iter().map(|v| -v * inv_t).collect();
-        let (mut p, mut log_p) = (Vec::new(), Vec::new());
         let mut entropy = 0.0;
         for t in 0..horizon {
-            log_softmax_into(&episode.logits[t * c..(t + 1) * c], &mut p, &mut log_p);
+            let row = t * c..(t + 1) * c;
             entropy += entropy_and_gradient(
-                &p,
-                &log_p,
+                &probs[row.clone()],
+                &log_probs[row.clone()],
                 -self.config.entropy_coef * inv_t,
-                &mut d_logits[t * c..(t + 1) * c],
+                &mut d_logits[row],
             );
         }
         self.policy.forward(&episode.obs, horizon);
@@ -181,18 +186,6 @@ impl Agent for RelaxPg {
 
         // Control variate: descend Σ_t ‖ĝ_t‖²/2, i.e. the ψ-gradient of
         // Σ_t [−(ĝ_tᵀs_t) c(s_t, z̃_t) + ⟨∇_z c(s_t, z_t), J_z ĝ_t⟩ − ⟨∇_z c(s_t, z̃_t), J_z̃ ĝ_t⟩].
-        let mut dir_z = vec![0.0f32; horizon * (d + c)];
-        let mut dir_zt = vec![0.0f32; horizon * (d + c)];
-        for t in 0..horizon {
-            let (row, z_part) = (t * c..(t + 1) * c, t * (d + c) + d..(t + 1) * (d + c));
-            let rows = RelaxRows {
-                probs: &probs[row.clone()],
-                actions: &[episode.actions[t]],
-                kappa: &kappa[row.clone()],
-                categories: c,
-            };
-            rows.directions(&g[row], &mut dir_z[z_part.clone()], &mut dir_zt[z_part]);
-        }
         let net = self.control.dense();
         let mut control_grad = vec![0.0f32; net.params().len()];
         net.tangent_gradient(

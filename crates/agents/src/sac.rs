@@ -109,17 +109,7 @@ impl SacConfig {
 
 /// Per-environment config files, `configs/sac/<env>.toml` (a file named after a task
 /// without version serves every version, see [`crate::registry::built_in_text`]).
-const BUILT_IN: &[(&str, &str)] = crate::built_in_configs!("sac":
-    "Pendulum-v1",
-    "LunarLanderContinuous-v3",
-    "BipedalWalker-v3",
-    "HalfCheetah",
-    "Hopper",
-    "Walker2d",
-    "Ant",
-    "Humanoid",
-    "Swimmer"
-);
+const BUILT_IN: &[(&str, &str)] = crate::built_in_configs!("sac": continuous_control);
 
 /// The registry's entry for `probrl train sac`.
 pub const ENTRY: AlgorithmEntry = AlgorithmEntry {

@@ -103,17 +103,7 @@ impl Td3Config {
 
 /// Per-environment config files, `configs/td3/<env>.toml` (a file named after a task
 /// without version serves every version, see [`crate::registry::built_in_text`]).
-const BUILT_IN: &[(&str, &str)] = crate::built_in_configs!("td3":
-    "Pendulum-v1",
-    "LunarLanderContinuous-v3",
-    "BipedalWalker-v3",
-    "HalfCheetah",
-    "Hopper",
-    "Walker2d",
-    "Ant",
-    "Humanoid",
-    "Swimmer"
-);
+const BUILT_IN: &[(&str, &str)] = crate::built_in_configs!("td3": continuous_control);
 
 /// The registry's entry for `probrl train td3`.
 pub const ENTRY: AlgorithmEntry = AlgorithmEntry {
@@ -388,7 +378,7 @@ impl OffPolicyAgent for Td3 {
         let dims = (self.obs_dim, self.act_dim);
         // Steps 1–2, and on a policy step the actor's pass μ(s) beside them: the critic
         // step does not change the actor, so it is the pass step 4 differentiates.
-        let (actor, critics, targets) = (&mut self.actor, &mut self.critics, &self.targets);
+        let (actor, targets) = (&mut self.actor, &self.targets);
         let (y, ()) = rayon::join(
             || {
                 critic_targets(
@@ -405,14 +395,13 @@ impl OffPolicyAgent for Td3 {
                 }
             },
         );
-        concat_rows(&batch.obs, dims.0, &batch.actions, dims.1, &mut self.x);
-        let critic = twin_critic_gradients(critics, &self.x, &y, 1.0)?;
+        let critic = self.critic_gradients(batch, &y)?;
         let ([mse1, mse2], q_mean) = (critic.mse, critic.q1_mean);
-        apply_twin(critics, critic.gradients);
+        apply_twin(&mut self.critics, critic.gradients);
         if policy_step {
             // Step 4 beside the critics' Polyak updates (both read the updated critics).
             let tau = self.config.tau as f32;
-            let [c1, c2] = critics;
+            let (actor, [c1, c2]) = (&mut self.actor, &mut self.critics);
             let (net1, (net0, cache0)) = (&c2.net, c1.parts());
             let (targets, x) = (&mut self.targets, &mut self.x);
             let (step, ()) = rayon::join(

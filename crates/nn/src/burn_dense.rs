@@ -28,8 +28,6 @@ pub struct BurnCache {
     input: Vec<f32>,
     output: Vec<f32>,
     graph: Option<Graph>,
-    /// ∂L/∂X of the last backward and the ∂L/∂Y it came from.
-    input_grad: Option<(Vec<f32>, Vec<f32>)>,
 }
 
 /// The recorded pass: leaves X and θ, output Y.
@@ -48,7 +46,6 @@ impl Clone for BurnCache {
             input: self.input.clone(),
             output: self.output.clone(),
             graph: None,
-            input_grad: self.input_grad.clone(),
         }
     }
 }
@@ -144,7 +141,6 @@ impl BurnMlp {
         cache.input.extend_from_slice(x);
         cache.output = host(graph.y.clone());
         cache.graph = Some(graph);
-        cache.input_grad = None;
     }
 
     /// One backward sweep from `d_output`: returns (∂L/∂θ, ∂L/∂X).
@@ -169,7 +165,6 @@ impl BurnMlp {
             .x
             .grad(&grads)
             .map_or_else(|| zero(cache.input.len()), host);
-        cache.input_grad = Some((d_output.to_vec(), d_x.clone()));
         (d_theta, d_x)
     }
 
@@ -188,11 +183,6 @@ impl BurnMlp {
 
     /// ∂(Σ d_output ⊙ y)/∂x of the last forward pass (`batch × inputs`).
     pub fn input_gradient(&self, cache: &mut BurnCache, d_output: &[f32]) -> Vec<f32> {
-        if let Some((seen, d_x)) = &cache.input_grad
-            && seen == d_output
-        {
-            return d_x.clone();
-        }
         self.sweep(cache, d_output).1
     }
 }
