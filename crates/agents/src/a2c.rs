@@ -1,116 +1,242 @@
 //! A2C for discrete actions (Mnih et al. 2016) as the dissertation's baseline (Box
-//! action spaces get [`crate::a2c_gaussian`])
-//! (App. B.2.2): a policy and a state-value critic, normalised GAE advantages, the
-//! joint loss L = L_policy + c·L_value − α·H, and `update_iterations` (v_iter = 10)
-//! gradient steps on each batch.
+//! action spaces get [`crate::a2c_gaussian`]) (App. B.2.2): a policy and a
+//! state-value critic, normalised GAE advantages, the joint loss
+//! L = L_policy + c·L_value − α·H, and `update_iterations` (v_iter = 10) gradient steps
+//! on each batch — whole episodes (Fig 2.3) or `n_steps` from a persistent
+//! environment (Ch. 3's T = 2,048).
 
-use probrl_nn::DenseMlp;
-
-use crate::agent::{Agent, UpdateContext, UpdateReport};
-use crate::collect::{Batch, normalise};
-use crate::config::Config;
-use crate::episode::{EnvMaker, Episode, Stream, discrete_actions, rng_for};
-use crate::error::TrainError;
-use crate::networks::{Learner, policy_gradient_loss};
-use crate::registry::{AlgorithmEntry, Kind};
+use probrl_envs::Space;
+use probrl_estimators::Rng;
 use probrl_run::Checkpoint;
 
-/// The A2C agent.
-pub struct A2c {
-    policy: Learner,
-    critic: Learner,
-    config: Config,
-    actions: usize,
-}
+use crate::algo_config;
+use crate::episode::{Stream, discrete_actions, rng_for};
+use crate::episodic::{self, EnvShape, EpisodicConfig, Init, Optimizer, Protocol};
+use crate::error::TrainError;
+use crate::networks::{
+    Actor, HiddenActivation, Learner, NetSpec, Sampler, categorical_act, policy_gradient_loss,
+};
+use crate::offpolicy::ScalarMeans;
+use crate::onpolicy::{OnPolicyAgent, Rollout, UpdateContext, UpdateReport};
+use crate::registry::{AlgorithmEntry, RunRequest, Summary};
+use crate::step_run::Trainable;
 
-impl A2c {
-    /// The agent for the environment `envs` makes, networks initialised from the run seed.
-    pub fn new(envs: &EnvMaker, config: &Config, seed: u64) -> Result<Self, TrainError> {
-        let env = envs()?;
-        let actions = discrete_actions(env.action_space(), "a2c")?;
-        let inputs = env.observation_space().flat_dim();
-        let mut rng = rng_for(seed, Stream::Init, 0, 0, 0);
-        Ok(Self {
-            policy: Learner::new(inputs, actions, config.learning_rate, config, &mut rng)?,
-            critic: Learner::new(inputs, 1, config.critic_learning_rate, config, &mut rng)?,
-            config: config.clone(),
-            actions,
-        })
+crate::algo_config! {
+    /// A2C's hyperparameters (categorical or diagonal-Gaussian policy). Defaults: the
+    /// dissertation's [D] (§2.4.4, App. B.2.2) or probrl's [P].
+    pub struct A2cConfig {
+        /// Discount factor γ. [D] 0.99
+        pub gamma: f64 = 0.99,
+        /// Hidden layer widths of the policy and of the critic. [D] 2×10 (Ch. 2)
+        pub hidden: Vec<usize> = vec![10, 10],
+        /// Hidden activation: "relu" or "tanh". [D] relu
+        pub activation: HiddenActivation = HiddenActivation::Relu,
+        /// Initialisation: "pytorch" (uniform ±1/√fan_in) or "authors" (N(0, 0.3²), biases 0.1). [P] pytorch
+        pub init: Init = Init::Pytorch,
+        /// Optimiser: "adam" or "rmsprop". [D] grid {Adam, RMSProp}
+        pub optimizer: Optimizer = Optimizer::Adam,
+        /// Policy learning rate. [D] grid {1, 3, 10, 30}e-3
+        pub learning_rate: f64 = 0.01,
+        /// Critic learning rate. [D] one optimiser for L = L_policy + 0.5 L_value
+        pub critic_learning_rate: f64 = 0.01,
+        /// Entropy bonus coefficient α (0 disables). [P] 0; Fig 2.3's files: [D] 0.01
+        pub entropy_coef: f64 = 0.0,
+        /// Value-loss weight c in L = L_policy + c·L_value. [D] App. B.2.2: 0.5
+        pub value_coef: f64 = 0.5,
+        /// GAE λ. [P] 0.95 (App. B.2.2 uses normalised GAE without stating λ)
+        pub gae_lambda: f64 = 0.95,
+        /// Gradient steps per batch, v_iter. [P] 1 as Fig 2.3's A2C; App. B.2.2 (Ch. 3) uses 10
+        pub update_iterations: usize = 1,
+        /// Minimum steps per batch of whole episodes (0: one episode per update). [P] 0
+        pub batch_steps: usize = 0,
+        /// Steps per batch from a persistent environment instead of whole episodes (0: whole episodes). [D] Ch. 3: T = 2048
+        pub n_steps: usize = 0,
+        /// Global gradient-norm clipping (0 = none). [P] 0
+        pub max_grad_norm: f64 = 0.0,
+        /// Training episodes of the run. [P] 1500
+        pub episodes: u64 = 1500,
+        /// Evaluate every this many steps with deterministic episodes (0: one sampled episode after every update, Fig 2.3). [D] 0
+        pub eval_every: u64 = 0,
+        /// Deterministic episodes per evaluation when eval_every > 0. [P] 10
+        pub eval_episodes: u64 = 10,
+        /// Checkpoint every this many updates (steps when eval_every > 0). [P] 100
+        pub checkpoint_every: u64 = 100,
+        /// Stop once the environment's solved criterion is met. [P] false
+        pub stop_when_solved: bool = false,
+    }
+
+    check(self) {
+        algo_config::in_unit_interval("gamma", self.gamma)?;
+        algo_config::hidden_widths(&self.hidden)?;
+        algo_config::positive("learning_rate", self.learning_rate)?;
+        algo_config::positive("critic_learning_rate", self.critic_learning_rate)?;
+        algo_config::non_negative("entropy_coef", self.entropy_coef)?;
+        algo_config::non_negative("value_coef", self.value_coef)?;
+        algo_config::non_negative("max_grad_norm", self.max_grad_norm)?;
+        if !(0.0..=1.0).contains(&self.gae_lambda) {
+            return Err(TrainError::Config(format!("gae_lambda = {} is not in [0, 1]", self.gae_lambda)));
+        }
+        algo_config::at_least_one(&[("update_iterations", self.update_iterations as u64)])?;
+        self.protocol().check()
     }
 }
+
+impl EpisodicConfig for A2cConfig {
+    fn protocol(&self) -> Protocol {
+        Protocol {
+            episodes: self.episodes,
+            batch_steps: self.batch_steps,
+            n_steps: self.n_steps,
+            eval_every: self.eval_every,
+            eval_episodes: self.eval_episodes,
+            checkpoint_every: self.checkpoint_every,
+            stop_when_solved: self.stop_when_solved,
+        }
+    }
+}
+
+impl A2cConfig {
+    /// The policy's and the critic's network settings.
+    pub fn net_spec(&self) -> NetSpec {
+        episodic::net_spec(
+            &self.hidden,
+            self.activation,
+            self.init,
+            self.optimizer,
+            self.max_grad_norm,
+        )
+    }
+}
+
+/// Per-environment config files, `configs/a2c/<env>.toml`.
+const BUILT_IN: &[(&str, &str)] = crate::built_in_configs!("a2c":
+    "CartPole-v1", "CartPole-v0", "Acrobot-v1", "LunarLander-v3");
 
 /// The registry's entry for `probrl train a2c` (categorical policy for Discrete
 /// actions, diagonal Gaussian for Box actions).
 pub const ENTRY: AlgorithmEntry = AlgorithmEntry {
     name: "a2c",
     about: "advantage actor-critic, the dissertation's baseline (Discrete or Box actions)",
-    kind: Kind::Episodic(|envs, config, seed| {
-        Ok(match envs()?.action_space() {
-            probrl_envs::Space::Box { .. } => {
-                Box::new(crate::a2c_gaussian::A2cGaussian::new(envs, config, seed)?)
-            }
-            _ => Box::new(A2c::new(envs, config, seed)?),
-        })
-    }),
+    describe: algo_config::describe::<A2cConfig>,
+    built_in: BUILT_IN,
+    validate: algo_config::validate::<A2cConfig>,
+    run,
 };
 
-/// GAE(γ, λ) advantages and the value targets A_t + V(s_t) of one batch, from the
-/// critic's values (`values[t]`) and bootstrap values for truncated episodes.
+fn run(request: &RunRequest) -> Result<Summary, TrainError> {
+    episodic::run_request(
+        request,
+        BUILT_IN,
+        |config: &A2cConfig, env: &EnvShape, seed| {
+            Ok(match &env.action_space {
+                Space::Box { low, high, .. } => Box::new(crate::a2c_gaussian::A2cGaussian::new(
+                    config,
+                    env.obs_dim,
+                    (low.clone(), high.clone()),
+                    seed,
+                )),
+                space => Box::new(A2c::new(
+                    config,
+                    env.obs_dim,
+                    discrete_actions(space, "a2c")?,
+                    seed,
+                )),
+            })
+        },
+    )
+}
+
+/// The A2C agent.
+pub struct A2c {
+    policy: Learner,
+    critic: Learner,
+    config: A2cConfig,
+    actions: usize,
+    actor: Actor,
+    scalars: ScalarMeans,
+}
+
+impl A2c {
+    /// The agent for `inputs`-dimensional observations and `actions` categories,
+    /// networks initialised from the run seed (policy, then critic).
+    pub fn new(config: &A2cConfig, inputs: usize, actions: usize, seed: u64) -> Self {
+        let mut rng = rng_for(seed, Stream::Init, 0, 0, 0);
+        let spec = config.net_spec();
+        Self {
+            policy: Learner::build(inputs, actions, config.learning_rate, &spec, &mut rng),
+            critic: Learner::build(inputs, 1, config.critic_learning_rate, &spec, &mut rng),
+            config: config.clone(),
+            actions,
+            actor: Actor::default(),
+            scalars: ScalarMeans::default(),
+        }
+    }
+}
+
+/// GAE(γ, λ) advantages and the value targets A_t + V(s_t) of a single-copy rollout,
+/// from the critic's values (`values[t]`) and one bootstrap value per episode
+/// ([`Rollout::segments`]; unused for one that terminated).
 pub fn gae(
-    episodes: &[Episode],
+    rollout: &Rollout,
     values: &[f64],
     bootstrap: &[f64],
     gamma: f64,
     lambda: f64,
 ) -> (Vec<f64>, Vec<f64>) {
-    let mut advantages = vec![0.0; episodes.iter().map(Episode::len).sum()];
-    let mut start = 0;
-    for (e, episode) in episodes.iter().enumerate() {
-        let len = episode.len();
-        let mut next_value = if episode.terminated {
-            0.0
-        } else {
-            bootstrap[e]
-        };
+    let mut advantages = vec![0.0; rollout.len];
+    for (segment, &last) in rollout.segments().iter().zip(bootstrap) {
+        let mut next_value = if segment.terminated { 0.0 } else { last };
         let mut running = 0.0;
-        for t in (0..len).rev() {
-            let i = start + t;
-            let delta = episode.rewards[t] + gamma * next_value - values[i];
+        for i in (segment.start..segment.start + segment.len).rev() {
+            let delta = rollout.rewards[i] + gamma * next_value - values[i];
             running = delta + gamma * lambda * running;
             advantages[i] = running;
             next_value = values[i];
         }
-        start += len;
     }
     let targets = advantages.iter().zip(values).map(|(a, v)| a + v).collect();
     (advantages, targets)
 }
 
-/// Normalised GAE advantages and the value targets of whole episodes (`obs` holds
-/// their observations in order), from the critic's current values, bootstrapping
-/// truncated episodes from their final observations.
+/// Normalised GAE advantages and the value targets of a single-copy rollout, from the
+/// critic's current values, bootstrapping each unfinished or truncated episode from
+/// the observation after it.
 pub fn normalised_gae(
     critic: &mut Learner,
-    episodes: &[Episode],
-    obs: &[f64],
+    rollout: &Rollout,
     gamma: f64,
     lambda: f64,
 ) -> (Vec<f64>, Vec<f64>) {
-    let n: usize = episodes.iter().map(Episode::len).sum();
-    let obs_dim = obs.len() / n;
-    let values: Vec<f64> = critic.forward(obs, n).iter().map(|&v| v as f64).collect();
-    let finals: Vec<f64> = episodes
-        .iter()
-        .flat_map(|e| e.final_obs.iter().copied())
-        .collect();
-    let bootstrap: Vec<f64> = critic
-        .forward(&finals, finals.len() / obs_dim)
+    let n = rollout.len;
+    let values: Vec<f64> = critic
+        .forward(&rollout.obs, n)
         .iter()
         .map(|&v| v as f64)
         .collect();
-    let (mut advantages, targets) = gae(episodes, &values, &bootstrap, gamma, lambda);
+    let segments = rollout.segments();
+    let finals: Vec<f64> = segments
+        .iter()
+        .flat_map(|s| s.final_obs.iter().copied())
+        .collect();
+    let bootstrap: Vec<f64> = critic
+        .forward(&finals, segments.len())
+        .iter()
+        .map(|&v| v as f64)
+        .collect();
+    let (mut advantages, targets) = gae(rollout, &values, &bootstrap, gamma, lambda);
     normalise(&mut advantages);
     (advantages, targets)
+}
+
+/// Scales `values` to mean 0 and standard deviation 1 (unchanged if constant).
+pub fn normalise(values: &mut [f64]) {
+    let n = values.len() as f64;
+    let mean = values.iter().sum::<f64>() / n;
+    let var = values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n;
+    let sd = var.sqrt();
+    for v in values.iter_mut() {
+        *v = (*v - mean) / (sd + 1e-8);
+    }
 }
 
 /// One critic step on c·mean((V(s) − target)²); returns the mean squared error.
@@ -140,17 +266,46 @@ pub fn critic_step(
 
 const SCALARS: &[&str] = &["losses/policy_loss", "losses/value_loss"];
 
-impl Agent for A2c {
-    fn update(&mut self, ctx: &UpdateContext<'_>) -> Result<UpdateReport, TrainError> {
-        let batch = Batch::collect(ctx, self.policy.dense(), self.config.batch_steps)?;
-        let n = batch.steps();
+impl OnPolicyAgent for A2c {
+    fn record_width(&self) -> usize {
+        2 * self.actions
+    }
+
+    fn act(
+        &mut self,
+        obs: &[f64],
+        deterministic: bool,
+        rng: &mut Rng,
+        action: &mut [f64],
+        record: &mut [f64],
+    ) -> Result<(), TrainError> {
+        let net = self.policy.dense();
+        let sampler = Sampler::Dirichlet;
+        categorical_act(
+            &mut self.actor,
+            net,
+            obs,
+            deterministic,
+            sampler,
+            rng,
+            action,
+            record,
+        )
+    }
+
+    fn train(
+        &mut self,
+        batch: &Rollout,
+        _ctx: &UpdateContext<'_>,
+    ) -> Result<UpdateReport, TrainError> {
+        let n = batch.len;
         let (advantages, targets) = normalised_gae(
             &mut self.critic,
-            &batch.episodes,
-            &batch.obs,
+            batch,
             self.config.gamma,
             self.config.gae_lambda,
         );
+        let actions: Vec<usize> = batch.actions.iter().map(|&a| a as usize).collect();
         let (mut first_gradient, mut policy_loss, mut value_loss, mut entropy) =
             (None, 0.0, 0.0, 0.0);
         for iteration in 0..self.config.update_iterations {
@@ -162,7 +317,7 @@ impl Agent for A2c {
                 .collect();
             let (d_logits, loss, h) = policy_gradient_loss(
                 &logits,
-                &batch.actions,
+                &actions,
                 &advantages,
                 self.config.entropy_coef,
                 self.actions,
@@ -178,31 +333,33 @@ impl Agent for A2c {
                 (policy_loss, value_loss, entropy) = (loss, c * mse, h);
             }
         }
+        self.scalars.add(&[policy_loss, value_loss]);
         Ok(UpdateReport {
-            episodes: batch.episodes.len() as u64,
-            env_steps: n as u64,
-            train_return: batch.mean_return(),
+            extra_env_steps: 0,
             policy_gradient: first_gradient.expect("at least one iteration"),
             entropy,
-            scalars: vec![policy_loss, value_loss],
         })
     }
+}
 
-    fn policy(&self) -> &DenseMlp {
-        self.policy.dense()
-    }
-
+impl Trainable for A2c {
     fn scalar_names(&self) -> &'static [&'static str] {
         SCALARS
+    }
+
+    fn take_scalars(&mut self) -> Vec<f64> {
+        self.scalars.take(SCALARS.len())
     }
 
     fn save(&self, ckpt: &mut Checkpoint) {
         self.policy.save("policy", ckpt);
         self.critic.save("critic", ckpt);
+        self.scalars.save("a2c.scalars", ckpt);
     }
 
     fn load(&mut self, ckpt: &Checkpoint) -> Result<(), TrainError> {
         self.policy.load("policy", ckpt)?;
-        self.critic.load("critic", ckpt)
+        self.critic.load("critic", ckpt)?;
+        self.scalars.load("a2c.scalars", ckpt)
     }
 }

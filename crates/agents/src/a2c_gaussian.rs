@@ -7,17 +7,16 @@
 //! the box for the environment, while the log-likelihood uses the unclipped a. Loss,
 //! GAE and critic are those of [`crate::a2c`].
 
-use probrl_envs::{Action, Env, Space};
 use probrl_estimators::Rng;
-use probrl_nn::{DenseMlp, FlatOptimizer, FlatOptimizerKind};
+use probrl_nn::{FlatOptimizer, FlatOptimizerKind};
 
-use crate::a2c::{critic_step, normalised_gae};
-use crate::agent::{Agent, UpdateContext, UpdateReport};
-use crate::collect::collect_episodes;
-use crate::config::Config;
-use crate::episode::{EnvMaker, Episode, Stream, rng_for};
+use crate::a2c::{A2cConfig, critic_step, normalised_gae};
+use crate::episode::{Stream, rng_for};
 use crate::error::TrainError;
 use crate::networks::{Actor, Learner};
+use crate::offpolicy::ScalarMeans;
+use crate::onpolicy::{OnPolicyAgent, Rollout, UpdateContext, UpdateReport};
+use crate::step_run::Trainable;
 use probrl_run::Checkpoint;
 
 /// The Gaussian-policy A2C agent.
@@ -26,77 +25,37 @@ pub struct A2cGaussian {
     log_std: Vec<f32>,
     log_std_optimizer: FlatOptimizer,
     critic: Learner,
-    config: Config,
-    low: Vec<f64>,
-    high: Vec<f64>,
+    config: A2cConfig,
+    dims: usize,
+    actor: Actor,
+    scalars: ScalarMeans,
 }
 
 const HALF_LOG_2PI: f64 = 0.918_938_533_204_672_7;
 
 impl A2cGaussian {
-    /// The agent for the environment `envs` makes (a Box action space).
-    pub fn new(envs: &EnvMaker, config: &Config, seed: u64) -> Result<Self, TrainError> {
-        let env = envs()?;
-        let Space::Box { low, high, .. } = env.action_space().clone() else {
-            return Err(TrainError::Unsupported(format!(
-                "the Gaussian A2C needs a Box action space, the environment has {}",
-                env.action_space()
-            )));
-        };
-        let dims = low.len();
-        let inputs = env.observation_space().flat_dim();
+    /// The agent for `inputs`-dimensional observations and a Box action space of
+    /// `bounds` (low, high), networks initialised from the run seed.
+    pub fn new(config: &A2cConfig, inputs: usize, bounds: (Vec<f64>, Vec<f64>), seed: u64) -> Self {
+        let dims = bounds.0.len();
         let mut rng = rng_for(seed, Stream::Init, 0, 0, 0);
-        let kind = FlatOptimizerKind::from_name(&config.optimizer).map_err(TrainError::Config)?;
-        Ok(Self {
-            policy: Learner::new(inputs, dims, config.learning_rate, config, &mut rng)?,
+        let spec = config.net_spec();
+        let kind = FlatOptimizerKind::from(config.optimizer);
+        Self {
+            policy: Learner::build(inputs, dims, config.learning_rate, &spec, &mut rng),
             log_std: vec![0.0; dims],
             log_std_optimizer: FlatOptimizer::new(kind, config.learning_rate as f32, None, dims),
-            critic: Learner::new(inputs, 1, config.critic_learning_rate, config, &mut rng)?,
+            critic: Learner::build(inputs, 1, config.critic_learning_rate, &spec, &mut rng),
             config: config.clone(),
-            low,
-            high,
-        })
+            dims,
+            actor: Actor::default(),
+            scalars: ScalarMeans::default(),
+        }
     }
 
-    /// One episode: a = μ(s) + σ·ε, the clipped a sent to the environment; the episode's
-    /// `logits` hold μ and `continuous_actions` the unclipped a.
-    fn run_episode(
-        &self,
-        env: &mut dyn Env,
-        reset_seed: u64,
-        rng: &mut Rng,
-    ) -> Result<Episode, TrainError> {
-        let dims = self.low.len();
-        let mut actor = Actor::default();
-        let (obs, _) = env.reset(Some(reset_seed))?;
-        let mut obs = obs.to_vec();
-        let mut episode = Episode {
-            obs_dim: obs.len(),
-            ..Default::default()
-        };
-        let mut clipped = vec![0.0; dims];
-        loop {
-            let mean = actor.logits(self.policy.dense(), &obs)?;
-            episode.obs.extend_from_slice(&obs);
-            episode.logits.extend_from_slice(mean);
-            for k in 0..dims {
-                let a = mean[k] + (self.log_std[k] as f64).exp() * rng.normal();
-                episode.continuous_actions.push(a);
-                clipped[k] = a.clamp(self.low[k], self.high[k]);
-            }
-            let t = env.step(Action::Continuous(&clipped))?;
-            if !t.reward.is_finite() {
-                return Err(TrainError::NonFinite(format!("reward {}", t.reward)));
-            }
-            episode.rewards.push(t.reward);
-            obs.clear();
-            obs.extend_from_slice(t.obs);
-            if t.terminated || t.truncated {
-                episode.terminated = t.terminated;
-                episode.final_obs = obs;
-                return Ok(episode);
-            }
-        }
+    /// The policy mean μ(obs).
+    pub fn mean(&mut self, obs: &[f64]) -> Result<Vec<f64>, TrainError> {
+        Ok(self.actor.logits(self.policy.dense(), obs)?.to_vec())
     }
 }
 
@@ -106,25 +65,41 @@ const SCALARS: &[&str] = &[
     "charts/action_std",
 ];
 
-impl Agent for A2cGaussian {
-    fn update(&mut self, ctx: &UpdateContext<'_>) -> Result<UpdateReport, TrainError> {
-        let episodes = collect_episodes(ctx, self.config.batch_steps, |env, reset_seed, rng| {
-            self.run_episode(env, reset_seed, rng)
-        })?;
-        let n: usize = episodes.iter().map(Episode::len).sum();
-        let dims = self.low.len();
-        let obs: Vec<f64> = episodes
-            .iter()
-            .flat_map(|e| e.obs.iter().copied())
-            .collect();
-        let actions: Vec<f64> = episodes
-            .iter()
-            .flat_map(|e| e.continuous_actions.iter().copied())
-            .collect();
+impl OnPolicyAgent for A2cGaussian {
+    fn record_width(&self) -> usize {
+        0
+    }
+
+    /// a = μ(s) + σ·ε (μ when deterministic); the loop clips it to the box.
+    fn act(
+        &mut self,
+        obs: &[f64],
+        deterministic: bool,
+        rng: &mut Rng,
+        action: &mut [f64],
+        _record: &mut [f64],
+    ) -> Result<(), TrainError> {
+        let mean = self.actor.logits(self.policy.dense(), obs)?;
+        for k in 0..self.dims {
+            action[k] = if deterministic {
+                mean[k]
+            } else {
+                mean[k] + (self.log_std[k] as f64).exp() * rng.normal()
+            };
+        }
+        Ok(())
+    }
+
+    fn train(
+        &mut self,
+        batch: &Rollout,
+        _ctx: &UpdateContext<'_>,
+    ) -> Result<UpdateReport, TrainError> {
+        let (n, dims) = (batch.len, self.dims);
+        let (obs, actions) = (&batch.obs, &batch.actions);
         let (advantages, targets) = normalised_gae(
             &mut self.critic,
-            &episodes,
-            &obs,
+            batch,
             self.config.gamma,
             self.config.gae_lambda,
         );
@@ -133,7 +108,7 @@ impl Agent for A2cGaussian {
         for iteration in 0..self.config.update_iterations {
             let means: Vec<f64> = self
                 .policy
-                .forward(&obs, n)
+                .forward(obs, n)
                 .iter()
                 .map(|&v| v as f64)
                 .collect();
@@ -166,7 +141,7 @@ impl Agent for A2cGaussian {
             self.log_std_optimizer
                 .step(&mut self.log_std, &mut std_gradient);
             let c = self.config.value_coef;
-            let mse = critic_step(&mut self.critic, &obs, &targets, c)?;
+            let mse = critic_step(&mut self.critic, obs, &targets, c)?;
             if iteration == 0 {
                 (policy_loss, value_loss) = (loss, c * mse);
             }
@@ -177,30 +152,22 @@ impl Agent for A2cGaussian {
             .map(|&l| l as f64 + HALF_LOG_2PI + 0.5)
             .sum();
         let mean_std = self.log_std.iter().map(|&l| (l as f64).exp()).sum::<f64>() / dims as f64;
+        self.scalars.add(&[policy_loss, value_loss, mean_std]);
         Ok(UpdateReport {
-            episodes: episodes.len() as u64,
-            env_steps: n as u64,
-            train_return: episodes.iter().map(Episode::total_reward).sum::<f64>()
-                / episodes.len() as f64,
+            extra_env_steps: 0,
             policy_gradient: first_gradient.expect("at least one iteration"),
             entropy,
-            scalars: vec![policy_loss, value_loss, mean_std],
         })
     }
+}
 
-    fn policy(&self) -> &DenseMlp {
-        self.policy.dense()
-    }
-
+impl Trainable for A2cGaussian {
     fn scalar_names(&self) -> &'static [&'static str] {
         SCALARS
     }
 
-    fn evaluate(&self, envs: &EnvMaker, reset_seed: u64, rng: &mut Rng) -> Result<f64, TrainError> {
-        let mut env = envs()?;
-        Ok(self
-            .run_episode(env.as_mut(), reset_seed, rng)?
-            .total_reward())
+    fn take_scalars(&mut self) -> Vec<f64> {
+        self.scalars.take(SCALARS.len())
     }
 
     fn save(&self, ckpt: &mut Checkpoint) {
@@ -211,11 +178,13 @@ impl Agent for A2cGaussian {
         ckpt.put_u64("log_std.optimizer.step", step);
         ckpt.put_tensor("log_std.optimizer.first", first);
         ckpt.put_tensor("log_std.optimizer.second", second);
+        self.scalars.save("a2c.scalars", ckpt);
     }
 
     fn load(&mut self, ckpt: &Checkpoint) -> Result<(), TrainError> {
         self.policy.load("policy", ckpt)?;
         self.critic.load("critic", ckpt)?;
+        self.scalars.load("a2c.scalars", ckpt)?;
         let log_std = ckpt.tensor("log_std")?;
         if log_std.len() != self.log_std.len() {
             return Err(TrainError::Config(

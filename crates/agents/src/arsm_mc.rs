@@ -14,19 +14,99 @@
 
 use rayon::prelude::*;
 
-use probrl_estimators::{ArsSample, ArsmSample};
-use probrl_nn::DenseMlp;
-
-use crate::agent::{Agent, UpdateContext, UpdateReport};
-use crate::config::Config;
-use crate::episode::{
-    EnvMaker, Stream, discrete_actions, env_seed, rng_for, rollout_return, run_episode,
-};
-use crate::error::TrainError;
-use crate::networks::{Learner, entropy_and_gradient};
-use crate::registry::{AlgorithmEntry, Kind};
-use probrl_estimators::categorical::log_softmax_into;
+use probrl_estimators::swap::DirichletNoise;
+use probrl_estimators::{ArsSample, ArsmSample, Rng};
 use probrl_run::Checkpoint;
+
+use crate::algo_config;
+use crate::episode::{Stream, discrete_actions, rng_for, rollout_return};
+use crate::episodic::{self, EnvShape, EpisodicConfig, Init, Optimizer, Protocol};
+use crate::error::TrainError;
+use crate::networks::{
+    Actor, HiddenActivation, Learner, NetSpec, Sampler, categorical_act, entropy_and_gradient,
+};
+use crate::offpolicy::ScalarMeans;
+use crate::onpolicy::{OnPolicyAgent, Rollout, UpdateContext, UpdateReport};
+use crate::registry::{AlgorithmEntry, RunRequest, Summary};
+use crate::step_run::Trainable;
+use probrl_estimators::categorical::log_softmax_into;
+
+crate::algo_config! {
+    /// ARSM-MC's and ARS-MC's hyperparameters. Defaults: the dissertation's [D]
+    /// (§2.4.4) or the authors' code [C] (github.com/ARM-gradient/ARSM, rl/RL_ARSM.py).
+    pub struct ArsmMcConfig {
+        /// Discount factor γ of the rollouts' returns. [D] 0.99
+        pub gamma: f64 = 0.99,
+        /// Hidden layer widths of the policy. [D] 2×10
+        pub hidden: Vec<usize> = vec![10, 10],
+        /// Hidden activation: "relu" or "tanh". [D] relu
+        pub activation: HiddenActivation = HiddenActivation::Relu,
+        /// Initialisation: "pytorch" (uniform ±1/√fan_in) or "authors" (N(0, 0.3²), biases 0.1). [C] authors
+        pub init: Init = Init::Authors,
+        /// Optimiser: "adam" or "rmsprop". [D] grid {Adam, RMSProp}; [C] Adam
+        pub optimizer: Optimizer = Optimizer::Adam,
+        /// Policy learning rate. [D] grid {1, 3, 10, 30}e-3; [C] 0.03
+        pub learning_rate: f64 = 0.03,
+        /// Entropy bonus coefficient (0 disables). [C] 0
+        pub entropy_coef: f64 = 0.0,
+        /// Global gradient-norm clipping (0 = none). [P] 0
+        pub max_grad_norm: f64 = 0.0,
+        /// Maximum state–pseudo-action rollouts per update, S_max. [D] 16 / 64 / 1024 for CartPole / Acrobot / LunarLander
+        pub max_rollouts: usize = 16,
+        /// Re-draw the policy while an update's gradient is exactly zero during the first this many episodes (a bad initialisation learns nothing). [C] 25
+        pub reinit_zero_gradient_episodes: u64 = 25,
+        /// Training episodes (one per update). [P] 1500
+        pub episodes: u64 = 1500,
+        /// Evaluate every this many steps with deterministic episodes (0: one sampled episode after every update, Fig 2.3). [D] 0
+        pub eval_every: u64 = 0,
+        /// Deterministic episodes per evaluation when eval_every > 0. [P] 10
+        pub eval_episodes: u64 = 10,
+        /// Checkpoint every this many updates (steps when eval_every > 0). [P] 100
+        pub checkpoint_every: u64 = 100,
+        /// Stop once the environment's solved criterion is met. [P] false
+        pub stop_when_solved: bool = false,
+    }
+
+    check(self) {
+        algo_config::in_unit_interval("gamma", self.gamma)?;
+        algo_config::hidden_widths(&self.hidden)?;
+        algo_config::positive("learning_rate", self.learning_rate)?;
+        algo_config::non_negative("entropy_coef", self.entropy_coef)?;
+        algo_config::non_negative("max_grad_norm", self.max_grad_norm)?;
+        algo_config::at_least_one(&[("max_rollouts", self.max_rollouts as u64)])?;
+        self.protocol().check()
+    }
+}
+
+impl EpisodicConfig for ArsmMcConfig {
+    fn protocol(&self) -> Protocol {
+        Protocol {
+            episodes: self.episodes,
+            batch_steps: 0,
+            n_steps: 0,
+            eval_every: self.eval_every,
+            eval_episodes: self.eval_episodes,
+            checkpoint_every: self.checkpoint_every,
+            stop_when_solved: self.stop_when_solved,
+        }
+    }
+}
+
+impl ArsmMcConfig {
+    fn net_spec(&self) -> NetSpec {
+        episodic::net_spec(
+            &self.hidden,
+            self.activation,
+            self.init,
+            self.optimizer,
+            self.max_grad_norm,
+        )
+    }
+}
+
+/// Per-environment config files, `configs/arsm-mc/<env>.toml` (ARS-MC reads the same).
+const BUILT_IN: &[(&str, &str)] = crate::built_in_configs!("arsm-mc":
+    "CartPole-v1", "CartPole-v0", "Acrobot-v1", "LunarLander-v3");
 
 /// Which swap estimator turns the rollouts into a gradient.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -66,59 +146,82 @@ impl StepSample {
 pub struct ArsmMc {
     variant: Variant,
     policy: Learner,
-    gamma: f64,
-    entropy_coef: f64,
-    max_rollouts: usize,
+    config: ArsmMcConfig,
     actions: usize,
     inputs: usize,
-    config: Config,
+    actor: Actor,
+    scalars: ScalarMeans,
 }
 
 impl ArsmMc {
-    /// The agent for the environment `envs` makes with a policy initialised from the run seed.
+    /// The agent for `inputs`-dimensional observations and `actions` categories, its
+    /// policy initialised from the run seed.
     pub fn new(
         variant: Variant,
-        envs: &EnvMaker,
-        config: &Config,
+        config: &ArsmMcConfig,
+        inputs: usize,
+        actions: usize,
         seed: u64,
-    ) -> Result<Self, TrainError> {
-        let env = envs()?;
-        let name = match variant {
-            Variant::Arsm => "arsm-mc",
-            Variant::Ars => "ars-mc",
-        };
-        let actions = discrete_actions(env.action_space(), name)?;
-        let inputs = env.observation_space().flat_dim();
+    ) -> Self {
         let mut rng = rng_for(seed, Stream::Init, 0, 0, 0);
-        Ok(Self {
+        Self {
             variant,
-            policy: Learner::new(inputs, actions, config.learning_rate, config, &mut rng)?,
-            gamma: config.gamma,
-            entropy_coef: config.entropy_coef,
-            max_rollouts: config.max_rollouts,
+            policy: Learner::build(
+                inputs,
+                actions,
+                config.learning_rate,
+                &config.net_spec(),
+                &mut rng,
+            ),
+            config: config.clone(),
             actions,
             inputs,
-            config: config.clone(),
-        })
+            actor: Actor::default(),
+            scalars: ScalarMeans::default(),
+        }
     }
+
+    /// The policy's logits at `obs`.
+    pub fn logits(&mut self, obs: &[f64]) -> Result<Vec<f64>, TrainError> {
+        Ok(self.actor.logits(self.policy.dense(), obs)?.to_vec())
+    }
+}
+
+fn run(request: &RunRequest, variant: Variant, name: &str) -> Result<Summary, TrainError> {
+    episodic::run_request(
+        request,
+        BUILT_IN,
+        |config: &ArsmMcConfig, env: &EnvShape, seed| {
+            let actions = discrete_actions(&env.action_space, name)?;
+            Ok(Box::new(ArsmMc::new(
+                variant,
+                config,
+                env.obs_dim,
+                actions,
+                seed,
+            )))
+        },
+    )
 }
 
 /// The registry's entry for `probrl train arsm-mc`.
 pub const ENTRY_ARSM: AlgorithmEntry = AlgorithmEntry {
     name: "arsm-mc",
     about: "ARSM policy gradient with Monte-Carlo pseudo-action rollouts (Algorithm 4; Discrete actions)",
-    kind: Kind::Episodic(|envs, config, seed| {
-        Ok(Box::new(ArsmMc::new(Variant::Arsm, envs, config, seed)?))
-    }),
+    describe: algo_config::describe::<ArsmMcConfig>,
+    built_in: BUILT_IN,
+    validate: algo_config::validate::<ArsmMcConfig>,
+    run: |request| run(request, Variant::Arsm, "arsm-mc"),
 };
 
 /// The registry's entry for `probrl train ars-mc`.
 pub const ENTRY_ARS: AlgorithmEntry = AlgorithmEntry {
     name: "ars-mc",
     about: "ARS-MC: one random reference category per step (eq. 2.11; Discrete actions)",
-    kind: Kind::Episodic(|envs, config, seed| {
-        Ok(Box::new(ArsmMc::new(Variant::Ars, envs, config, seed)?))
-    }),
+    describe: algo_config::describe::<ArsmMcConfig>,
+    built_in: BUILT_IN,
+    validate: algo_config::validate::<ArsmMcConfig>,
+    run: |request| run(request, Variant::Ars, "ars-mc"),
 };
 
 /// Scalars ARSM-MC reports per update, in CSV order.
@@ -129,24 +232,48 @@ const SCALARS: &[&str] = &[
     "arsm/pseudo_action_proportion",
 ];
 
-impl Agent for ArsmMc {
-    fn update(&mut self, ctx: &UpdateContext<'_>) -> Result<UpdateReport, TrainError> {
-        let episode_index = ctx.episodes_so_far;
-        let mut env = (ctx.envs)()?;
-        // Line 60: the true trajectory, with a snapshot of every state.
-        let mut rng = rng_for(ctx.seed, Stream::Train, episode_index, 0, 0);
-        let reset_seed = env_seed(ctx.seed, Stream::Train, episode_index);
-        let episode = run_episode(
-            env.as_mut(),
-            self.policy.dense(),
-            reset_seed,
-            &mut rng,
-            true,
-        )?;
-        let horizon = episode.len();
-        let c = self.actions;
-        let returns = episode.returns_to_go(self.gamma);
+impl OnPolicyAgent for ArsmMc {
+    fn record_width(&self) -> usize {
+        2 * self.actions
+    }
 
+    fn needs_snapshots(&self) -> bool {
+        true
+    }
+
+    /// Line 60: a_t = argmin_i ln ϖ_ti − φ_ti, ϖ_t ~ Dir(1_C); records φ_t and the noise.
+    fn act(
+        &mut self,
+        obs: &[f64],
+        deterministic: bool,
+        rng: &mut Rng,
+        action: &mut [f64],
+        record: &mut [f64],
+    ) -> Result<(), TrainError> {
+        let net = self.policy.dense();
+        let sampler = Sampler::Dirichlet;
+        categorical_act(
+            &mut self.actor,
+            net,
+            obs,
+            deterministic,
+            sampler,
+            rng,
+            action,
+            record,
+        )
+    }
+
+    fn train(
+        &mut self,
+        episode: &Rollout,
+        ctx: &UpdateContext<'_>,
+    ) -> Result<UpdateReport, TrainError> {
+        let episode_index = ctx.first_episode;
+        let horizon = episode.len;
+        let c = self.actions;
+        let returns = episode.returns_to_go(self.config.gamma);
+        let logits_of = |t: usize| &episode.records[t * 2 * c..t * 2 * c + c];
         // Lines 61–75: the rollout set H within the budget S_max.
         let mut update_rng = rng_for(ctx.seed, Stream::Update, episode_index, 0, 0);
         let mut order: Vec<usize> = (0..horizon).collect();
@@ -156,8 +283,11 @@ impl Agent for ArsmMc {
         let (mut proportion_sum, mut visited) = (0.0, 0usize);
         for &t in &order {
             visited += 1;
-            let logits = &episode.logits[t * c..(t + 1) * c];
-            let noise = &episode.noise[t];
+            let logits = logits_of(t);
+            let noise = &DirichletNoise::from_exponentials(
+                &episode.records[t * 2 * c + c..(t + 1) * 2 * c],
+                c,
+            );
             let sample = match self.variant {
                 Variant::Arsm => {
                     let s = ArsmSample::from_noise(logits, c, noise)
@@ -174,7 +304,7 @@ impl Agent for ArsmMc {
                 }
             };
             let pseudo = sample.pseudo_actions();
-            if budget_used + pseudo.len() > self.max_rollouts {
+            if budget_used + pseudo.len() > self.config.max_rollouts {
                 break;
             }
             budget_used += pseudo.len();
@@ -199,7 +329,7 @@ impl Agent for ArsmMc {
                     &episode.snapshots[t],
                     a,
                     net,
-                    self.gamma,
+                    self.config.gamma,
                     &mut rng,
                 )
             })
@@ -226,16 +356,12 @@ impl Agent for ArsmMc {
         let (mut probs, mut log_probs) = (Vec::new(), Vec::new());
         let mut entropy_sum = 0.0;
         for t in 0..horizon {
-            log_softmax_into(
-                &episode.logits[t * c..(t + 1) * c],
-                &mut probs,
-                &mut log_probs,
-            );
+            log_softmax_into(logits_of(t), &mut probs, &mut log_probs);
             // Loss −α·H: its derivative is −α·∂H/∂φ.
             entropy_sum += entropy_and_gradient(
                 &probs,
                 &log_probs,
-                -self.entropy_coef,
+                -self.config.entropy_coef,
                 &mut d_logits[t * c..(t + 1) * c],
             );
         }
@@ -255,50 +381,48 @@ impl Agent for ArsmMc {
         {
             // The authors' remedy for an initialisation that learns nothing: a new one.
             let mut rng = rng_for(ctx.seed, Stream::Init, episode_index + 1, 0, 0);
-            self.policy = Learner::new(
-                self.inputs,
-                c,
-                self.config.learning_rate,
-                &self.config,
-                &mut rng,
-            )?;
+            let spec = self.config.net_spec();
+            self.policy =
+                Learner::build(self.inputs, c, self.config.learning_rate, &spec, &mut rng);
         } else {
             self.policy.apply(gradient.clone());
         }
 
         let unique = jobs.len();
+        self.scalars.add(&[
+            rollout_set.len() as f64,
+            unique as f64,
+            rollout_steps as f64,
+            if self.variant == Variant::Arsm {
+                proportion_sum / visited.max(1) as f64
+            } else {
+                f64::NAN
+            },
+        ]);
         Ok(UpdateReport {
-            episodes: 1,
-            env_steps: horizon as u64 + rollout_steps,
-            train_return: episode.total_reward(),
+            extra_env_steps: rollout_steps,
             policy_gradient: gradient,
             entropy: entropy_sum / horizon as f64,
-            scalars: vec![
-                rollout_set.len() as f64,
-                unique as f64,
-                rollout_steps as f64,
-                if self.variant == Variant::Arsm {
-                    proportion_sum / visited.max(1) as f64
-                } else {
-                    f64::NAN
-                },
-            ],
         })
     }
+}
 
-    fn policy(&self) -> &DenseMlp {
-        self.policy.dense()
-    }
-
+impl Trainable for ArsmMc {
     fn scalar_names(&self) -> &'static [&'static str] {
         SCALARS
     }
 
+    fn take_scalars(&mut self) -> Vec<f64> {
+        self.scalars.take(SCALARS.len())
+    }
+
     fn save(&self, ckpt: &mut Checkpoint) {
         self.policy.save("policy", ckpt);
+        self.scalars.save("arsm.scalars", ckpt);
     }
 
     fn load(&mut self, ckpt: &Checkpoint) -> Result<(), TrainError> {
-        self.policy.load("policy", ckpt)
+        self.policy.load("policy", ckpt)?;
+        self.scalars.load("arsm.scalars", ckpt)
     }
 }

@@ -1,5 +1,5 @@
-//! Episodes under a categorical policy, the seeds that make them reproducible, and
-//! Monte-Carlo rollouts from environment snapshots.
+//! The seeds that make runs reproducible, environment makers, and Monte-Carlo
+//! rollouts from environment snapshots under a categorical policy.
 //!
 //! Every random stream is derived from the run's seed and a counter (the episode, the
 //! update, the rollout), never from a shared generator: a run resumed from a checkpoint
@@ -13,7 +13,7 @@ use probrl_estimators::swap::DirichletNoise;
 use probrl_nn::DenseMlp;
 
 use crate::error::TrainError;
-use crate::networks::{Actor, dirichlet_action};
+use crate::networks::Actor;
 
 /// Makes fresh copies of the environment a run trains on (the registry's, or any
 /// other [`Env`] — tests use tiny MDPs).
@@ -79,158 +79,6 @@ pub fn discrete_actions(space: &Space, algo: &str) -> Result<usize, TrainError> 
     }
 }
 
-/// One episode under the policy.
-#[derive(Clone, Default)]
-pub struct Episode {
-    /// Observation dimension.
-    pub obs_dim: usize,
-    /// Observations s_0 … s_{T−1}, `T × obs_dim`.
-    pub obs: Vec<f64>,
-    /// Logits φ_t, `T × C`.
-    pub logits: Vec<f64>,
-    /// Actions a_t.
-    pub actions: Vec<usize>,
-    /// The Dirichlet noise that drew each action ([`Sampler::Dirichlet`]).
-    pub noise: Vec<DirichletNoise>,
-    /// The relaxed samples z_t = ln π_t + Gumbel noise whose argmax is a_t, `T × C`
-    /// ([`Sampler::Gumbel`]).
-    pub relaxed: Vec<f64>,
-    /// Continuous actions, `T × K` (Gaussian policies; empty for categorical ones).
-    pub continuous_actions: Vec<f64>,
-    /// Rewards r_t.
-    pub rewards: Vec<f64>,
-    /// The environment's snapshot before each step (only when asked for).
-    pub snapshots: Vec<Snapshot>,
-    /// The episode ended in a terminal state (not a time limit).
-    pub terminated: bool,
-    /// The observation after the last step (for bootstrapping a truncated episode).
-    pub final_obs: Vec<f64>,
-}
-
-impl Episode {
-    /// Number of steps T.
-    pub fn len(&self) -> usize {
-        self.rewards.len()
-    }
-
-    /// Whether the episode has no step.
-    pub fn is_empty(&self) -> bool {
-        self.rewards.is_empty()
-    }
-
-    /// The undiscounted return.
-    pub fn total_reward(&self) -> f64 {
-        self.rewards.iter().sum()
-    }
-
-    /// Discounted returns-to-go G_t = Σ_{t' ≥ t} γ^{t'−t} r_{t'}.
-    pub fn returns_to_go(&self, gamma: f64) -> Vec<f64> {
-        let mut out = vec![0.0; self.len()];
-        let mut g = 0.0;
-        for t in (0..self.len()).rev() {
-            g = self.rewards[t] + gamma * g;
-            out[t] = g;
-        }
-        out
-    }
-}
-
-/// How an episode draws its actions from Cat(softmax(φ)) — the same distribution,
-/// different noise kept for the estimator.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Sampler {
-    /// a = argmin ln ϖ − φ, ϖ ~ Dir(1) (ARSM's augmentation).
-    Dirichlet,
-    /// a = argmax z, z = ln softmax(φ) + Gumbel (RELAX's relaxation).
-    Gumbel,
-}
-
-/// Runs one episode of `env` (reset with `reset_seed`) under the policy `net`, drawing
-/// each action as argmin ln ϖ − φ with ϖ ~ Dir(1) from `rng`; keeps a snapshot before
-/// every step when `snapshots` is set. Returns an error on non-finite logits or
-/// rewards.
-pub fn run_episode(
-    env: &mut dyn Env,
-    net: &DenseMlp,
-    reset_seed: u64,
-    rng: &mut Rng,
-    snapshots: bool,
-) -> Result<Episode, TrainError> {
-    run_episode_with(env, net, reset_seed, rng, snapshots, Sampler::Dirichlet)
-}
-
-/// [`run_episode`] with a choice of [`Sampler`].
-pub fn run_episode_with(
-    env: &mut dyn Env,
-    net: &DenseMlp,
-    reset_seed: u64,
-    rng: &mut Rng,
-    snapshots: bool,
-    sampler: Sampler,
-) -> Result<Episode, TrainError> {
-    let mut actor = Actor::default();
-    let (obs, _) = env.reset(Some(reset_seed))?;
-    let mut obs = obs.to_vec();
-    let mut episode = Episode {
-        obs_dim: obs.len(),
-        ..Default::default()
-    };
-    loop {
-        let logits = actor.logits(net, &obs)?;
-        let action = match sampler {
-            Sampler::Dirichlet => {
-                let (action, noise) = dirichlet_action(logits, rng);
-                episode.noise.push(noise);
-                action
-            }
-            Sampler::Gumbel => {
-                let max = logits.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-                let log_z = max + logits.iter().map(|l| (l - max).exp()).sum::<f64>().ln();
-                let start = episode.relaxed.len();
-                episode
-                    .relaxed
-                    .extend(logits.iter().map(|l| l - log_z + rng.gumbel()));
-                probrl_estimators::categorical::argmax(&episode.relaxed[start..])
-            }
-        };
-        episode.obs.extend_from_slice(&obs);
-        episode.logits.extend_from_slice(logits);
-        episode.actions.push(action);
-        if snapshots {
-            episode.snapshots.push(env.snapshot());
-        }
-        let t = env.step(Action::Discrete(action))?;
-        if !t.reward.is_finite() {
-            return Err(TrainError::NonFinite(format!(
-                "reward {} at step {}",
-                t.reward,
-                episode.len()
-            )));
-        }
-        episode.rewards.push(t.reward);
-        obs.clear();
-        obs.extend_from_slice(t.obs);
-        if t.terminated || t.truncated {
-            episode.terminated = t.terminated;
-            episode.final_obs = obs;
-            return Ok(episode);
-        }
-    }
-}
-
-/// The undiscounted return of one episode of the policy on a fresh environment reset with
-/// `reset_seed` (the dissertation's evaluation: the updated policy on a new random
-/// environment, actions sampled from it).
-pub fn evaluate(
-    envs: &EnvMaker,
-    net: &DenseMlp,
-    reset_seed: u64,
-    rng: &mut Rng,
-) -> Result<f64, TrainError> {
-    let mut env = envs()?;
-    Ok(run_episode(env.as_mut(), net, reset_seed, rng, false)?.total_reward())
-}
-
 /// Q̂(s, a): restores `snapshot` into a fresh environment, takes `action`, then follows the
 /// policy until the episode ends; returns the discounted return and the steps taken.
 pub fn rollout_return(
@@ -262,6 +110,6 @@ pub fn rollout_return(
         }
         let obs = t.obs.to_vec();
         let logits = actor.logits(net, &obs)?;
-        action = dirichlet_action(logits, rng).0;
+        action = DirichletNoise::draw(1, logits.len(), rng).actions(logits)[0];
     }
 }

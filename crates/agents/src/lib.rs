@@ -2,30 +2,29 @@
 //!
 //! * The [`registry`]: every algorithm by name (`probrl train ALGO`), each its own
 //!   file with one `ENTRY`.
-//! * Episode-based agents of Ch. 2 on the episodic loop ([`trainer`], [`agent`]):
-//!   [`arsm_mc`] (ARSM-MC and ARS-MC, Algorithm 4), [`a2c`] (App. B.2.2) and
-//!   [`a2c_gaussian`] for Box actions, [`reinforce`], [`relax_pg`] (RELAX), configured
-//!   by the shared [`config::Config`].
-//! * Off-policy agents on the step-based loop ([`offpolicy`]): [`sac`] and [`td3`],
-//!   each with its own config struct ([`algo_config!`]).
+//! * On-policy agents on the on-policy loop ([`onpolicy`]): [`ppo`], and the Ch. 2
+//!   agents — [`arsm_mc`] (ARSM-MC and ARS-MC, Algorithm 4), [`a2c`] (App. B.2.2)
+//!   with [`a2c_gaussian`] for Box actions, [`reinforce`], [`relax_pg`] (RELAX) —
+//!   with the dissertation's protocol ([`episodic`]: whole episodes, an evaluation
+//!   after every update).
+//! * Off-policy agents on the off-policy loop ([`offpolicy`]): [`sac`] and [`td3`].
+//! * Every algorithm has its own config struct ([`algo_config!`]).
 //! * Shared parts, each once: [`replay`] (the replay buffer), [`env_slots`]
 //!   (persistent environments restored by action replay), [`distributions`] (the
 //!   squashed Gaussian), [`networks`] (learners, twin critics, `polyak_update`),
-//!   [`episode`] (seeded episodes, snapshot rollouts), [`metrics`] (the episodic
-//!   loop's trackers). Run directories, checkpoints, metrics files and progress
+//!   [`episode`] (seeded streams, snapshot rollouts), [`metrics`] (the per-update
+//!   trackers). Run directories, checkpoints, metrics files and progress
 //!   output are [`probrl_run`]'s.
 
 pub mod a2c;
 pub mod a2c_gaussian;
-pub mod agent;
 pub mod algo_config;
 pub mod arsm_mc;
-pub mod collect;
-pub mod config;
 pub mod distributional;
 pub mod distributions;
 pub mod env_slots;
 pub mod episode;
+pub mod episodic;
 pub mod error;
 pub mod metrics;
 pub mod networks;
@@ -40,11 +39,7 @@ pub mod replay;
 pub mod sac;
 pub mod step_run;
 pub mod td3;
-pub mod trainer;
 
-pub use agent::Agent;
-pub use config::Config;
 pub use error::TrainError;
 pub use probrl_run::progress::Progress;
 pub use registry::{ALGORITHMS, RunRequest, Summary};
-pub use trainer::{TrainOptions, train};

@@ -3,11 +3,11 @@
 
 use probrl_estimators::Rng;
 use probrl_estimators::categorical::log_softmax_into;
+use probrl_estimators::swap::DirichletNoise;
 use probrl_nn::{
     DenseActivation, DenseMlp, FlatOptimizer, FlatOptimizerKind, Net, NetBackend, NetCache,
 };
 
-use crate::config::Config;
 use crate::error::TrainError;
 use probrl_run::Checkpoint;
 
@@ -22,27 +22,6 @@ pub struct Learner {
 }
 
 impl Learner {
-    /// A `inputs → hidden → outputs` network initialised from `rng` as `config.init`
-    /// says, with `config.optimizer` at `learning_rate`.
-    pub fn new(
-        inputs: usize,
-        outputs: usize,
-        learning_rate: f64,
-        config: &Config,
-        rng: &mut Rng,
-    ) -> Result<Self, TrainError> {
-        let spec = NetSpec {
-            hidden: config.hidden.clone(),
-            activation: config.activation.parse().map_err(TrainError::Config)?,
-            authors_init: config.init == "authors",
-            optimizer: FlatOptimizerKind::from_name(&config.optimizer)
-                .map_err(TrainError::Config)?,
-            max_grad_norm: config.max_grad_norm,
-            backend: NetBackend::Dense,
-        };
-        Ok(Self::build(inputs, outputs, learning_rate, &spec, rng))
-    }
-
     /// A `inputs → spec.hidden → outputs` network and its optimiser.
     pub fn build(
         inputs: usize,
@@ -76,14 +55,14 @@ impl Learner {
     }
 
     /// The network as a [`DenseMlp`]: the Ch. 2 agents' networks, which
-    /// [`Learner::new`] always builds on the dense backend.
+    /// [`crate::episodic::SmallNets::spec`] always puts on the dense backend.
     ///
     /// # Panics
     /// If the network was built on another backend.
     pub fn dense(&self) -> &DenseMlp {
         match &self.net {
             Net::Dense(net) => net,
-            Net::Burn(_) => panic!("a Ch. 2 agent's network is dense (Learner::new)"),
+            Net::Burn(_) => panic!("a Ch. 2 agent's network is dense"),
         }
     }
 
@@ -343,15 +322,56 @@ pub fn entropy_and_gradient(probs: &[f64], log_probs: &[f64], scale: f64, grad: 
     entropy
 }
 
-/// Samples a ~ Cat(softmax(φ)) the ARSM way: ϖ ~ Dir(1_C), a = argmin ln ϖ − φ.
-/// Returns the action and the noise (for the ARSM swaps).
-pub fn dirichlet_action(
-    logits: &[f64],
+/// How a categorical policy draws a ~ Cat(softmax(φ)) — the same distribution,
+/// different noise kept for the estimator.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Sampler {
+    /// a = argmin ln ϖ − φ, ϖ ~ Dir(1) (ARSM's augmentation); keeps the C Exp(1)
+    /// draws e (ϖ = e / Σe, see [`DirichletNoise::from_exponentials`]).
+    Dirichlet,
+    /// a = argmax z, z = ln softmax(φ) + Gumbel noise (RELAX's relaxation); keeps z.
+    Gumbel,
+}
+
+/// A categorical policy's action at `obs`: logits φ of `net`, then a drawn by
+/// `sampler` from `rng` (argmax φ when `deterministic`). `record` (2C values) gets φ
+/// and the noise; `action[0]` the index.
+#[allow(clippy::too_many_arguments)]
+pub fn categorical_act(
+    actor: &mut Actor,
+    net: &DenseMlp,
+    obs: &[f64],
+    deterministic: bool,
+    sampler: Sampler,
     rng: &mut Rng,
-) -> (usize, probrl_estimators::swap::DirichletNoise) {
-    let noise = probrl_estimators::swap::DirichletNoise::draw(1, logits.len(), rng);
-    let action = noise.actions(logits)[0];
-    (action, noise)
+    action: &mut [f64],
+    record: &mut [f64],
+) -> Result<(), TrainError> {
+    let logits = actor.logits(net, obs)?;
+    let c = logits.len();
+    let (recorded, noise) = record.split_at_mut(c);
+    recorded.copy_from_slice(logits);
+    let index = if deterministic {
+        noise.fill(0.0);
+        probrl_estimators::categorical::argmax(logits)
+    } else {
+        match sampler {
+            Sampler::Dirichlet => {
+                noise.iter_mut().for_each(|e| *e = rng.exponential());
+                DirichletNoise::from_exponentials(noise, c).actions(logits)[0]
+            }
+            Sampler::Gumbel => {
+                let max = logits.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+                let log_z = max + logits.iter().map(|l| (l - max).exp()).sum::<f64>().ln();
+                for (z, l) in noise.iter_mut().zip(logits) {
+                    *z = l - log_z + rng.gumbel();
+                }
+                probrl_estimators::categorical::argmax(noise)
+            }
+        }
+    };
+    action[0] = index as f64;
+    Ok(())
 }
 
 /// The score-function policy loss L = −mean_t(log π(a_t|s_t)·A_t) − α·mean_t H(π(·|s_t))

@@ -198,6 +198,12 @@ pub fn run_request<C: AlgoConfig>(
     settings: impl Fn(&C) -> LoopSettings,
     make: impl Fn(&C, usize, usize, u64, &NetBackend) -> Box<dyn OffPolicyAgent>,
 ) -> Result<Summary, TrainError> {
+    if request.episodes.is_some() {
+        return Err(TrainError::Config(format!(
+            "{} counts its budget in environment steps: use --total-steps, not --episodes",
+            request.algo
+        )));
+    }
     let config: C = request.resolve_config(built_in)?;
     let backend = request.backend()?;
     let env = registry_maker(&request.env_id)?()?;
@@ -223,6 +229,7 @@ pub fn train_off_policy(
     let threshold = spec(&run.env_id)?.reward_threshold;
     let mut slots = EnvSlots::new(&maker, settings.n_envs, run.seed)?;
     let scale = ActionScale::of(slots.action_space(), &run.algo)?;
+    let bounds = crate::onpolicy::ActionBounds::of(slots.action_space())?;
     let mut eval_env = maker()?;
     let extra_dims = agent.extra_dims();
     let extra_width: usize = extra_dims.iter().sum();
@@ -328,6 +335,7 @@ pub fn train_off_policy(
         if due {
             let (mean, std) = evaluate_policy(
                 eval_env.as_mut(),
+                &bounds,
                 run.seed,
                 c.rows,
                 settings.eval_episodes,

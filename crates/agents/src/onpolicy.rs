@@ -1,96 +1,843 @@
-//! The on-policy loop of PPO — Stable-Baselines3's `OnPolicyAlgorithm.learn`:
+//! The on-policy loop — Stable-Baselines3's `OnPolicyAlgorithm.learn` — that PPO and
+//! the Ch. 2 agents (ARSM-MC, ARS-MC, A2C, REINFORCE, RELAX) share:
 //!
-//! 1. collect `n_steps` steps from each of `n_envs` persistent environment copies
-//!    with the current stochastic policy, keeping log π(a|s) and V(s); a time-limit
-//!    truncation adds γ·V(s_T) to the last reward (the episode did not really end);
-//! 2. GAE(γ, λ) advantages and returns A_t + V(s_t) (Schulman et al. 2016, eq. 16);
-//! 3. the agent trains on the rollout (epochs of minibatches);
-//! 4. at the first rollout boundary after every `eval_every` steps, deterministic
-//!    evaluation episodes on a separate copy give one row of `metrics.csv`, then a
-//!    checkpoint every `checkpoint_every` steps (networks, optimisers, normalisation
-//!    statistics, environment replay state, counters) and at the end.
+//! 1. collect a [`Rollout`] with the current stochastic policy, by one of two
+//!    [`Collection`]s: `n_steps` steps from each of `n_envs` persistent environment
+//!    copies (SB3), or whole episodes, each reset with a seed derived from its index,
+//!    until they hold `min_steps` steps (the dissertation's Ch. 2 protocol);
+//! 2. the agent trains on it ([`OnPolicyAgent::train`]) — its own advantages (GAE,
+//!    returns-to-go, pseudo-action rollouts), epochs or a single step;
+//! 3. evaluate by one of two [`Evaluation`]s — deterministic episodes on a separate
+//!    copy every `every` steps, or (Ch. 2) one episode with sampled actions after every
+//!    update with the mean of the last 100 and Gymnasium's solved criterion — and
+//!    write a row of `metrics.csv`;
+//! 4. checkpoint (networks, optimisers, normalisation statistics, environment replay
+//!    state, counters, trackers) so that a resumed run equals an uninterrupted one.
 //!
 //! Observation and reward normalisation (`VecNormalize`) are options of the loop.
 
 use std::time::Instant;
 
-use probrl_envs::Space;
 use probrl_envs::registry::spec;
+use probrl_envs::{Action, Env, Snapshot, Space};
 use probrl_estimators::Rng;
 use probrl_run::Checkpoint;
 use probrl_run::progress::Reporter;
 use probrl_run::run_dir::{self, RunDir};
 
 use crate::env_slots::EnvSlots;
-use crate::episode::{EnvMaker, Stream, registry_maker, rng_for};
+use crate::episode::{EnvMaker, Stream, env_seed, registry_maker, rng_for};
 use crate::error::TrainError;
+use crate::metrics::Trackers;
 use crate::normalize::Normalizer;
 use crate::registry::Summary;
 use crate::step_run::{Counters, StepRun, Trainable, columns, evaluate_policy, open_run_dir};
 
+/// How the loop collects a rollout.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Collection {
+    /// `n_steps` steps of each of `n_envs` persistent copies, time-major; a copy whose
+    /// episode ends is reset at once (copy i's episode j from a seed of (run, i, j)).
+    Steps {
+        /// Environment copies stepped together.
+        n_envs: usize,
+        /// Steps of each copy per rollout.
+        n_steps: usize,
+    },
+    /// Whole episodes on one copy until they hold at least `min_steps` steps (at least
+    /// one episode); episode k is reset with `env_seed(run, Train, k)` and draws its
+    /// actions from `rng_for(run, Train, k)` — the Ch. 2 protocol.
+    Episodes {
+        /// Minimum steps per rollout (0: one episode).
+        min_steps: usize,
+    },
+}
+
+/// How and when the loop evaluates.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Evaluation {
+    /// `episodes` deterministic episodes on a separate copy at the first rollout
+    /// boundary after every `every` environment steps; one metrics row each.
+    Periodic {
+        /// Environment steps between evaluations.
+        every: u64,
+        /// Episodes per evaluation.
+        episodes: u64,
+    },
+    /// After every update, one episode of the updated policy with sampled actions on a
+    /// fresh reset (the dissertation's Fig 2.3 protocol); one metrics row per update
+    /// with the mean of the last 100 such returns, the policy's entropy and the
+    /// policy-gradient variance; solved when that mean reaches Gymnasium's threshold.
+    EveryUpdate,
+}
+
 /// The loop's settings, part of every on-policy algorithm's config.
 #[derive(Clone, Debug, PartialEq)]
 pub struct OnPolicySettings {
-    /// Environment steps of the run (all copies together).
+    /// Environment steps of the run (all copies together, pseudo-action rollouts
+    /// included).
     pub total_steps: u64,
-    /// Environment copies stepped together.
-    pub n_envs: usize,
-    /// Steps of each copy per rollout.
-    pub n_steps: usize,
-    /// Discount γ.
+    /// Training episodes of the run (`u64::MAX`: no limit).
+    pub max_episodes: u64,
+    /// How rollouts are collected.
+    pub collection: Collection,
+    /// Discount γ of the reward normalisation's running return.
     pub gamma: f64,
-    /// GAE λ.
-    pub gae_lambda: f64,
     /// Normalise observations by running statistics.
     pub normalize_obs: bool,
     /// Normalise rewards by the running standard deviation of the discounted return.
     pub normalize_reward: bool,
-    /// Evaluate every this many environment steps (at a rollout boundary).
-    pub eval_every: u64,
-    /// Deterministic episodes per evaluation.
-    pub eval_episodes: u64,
-    /// Checkpoint at the first evaluation this many steps after the last one.
+    /// How the loop evaluates.
+    pub evaluation: Evaluation,
+    /// Checkpoint every this many environment steps (at an evaluation), or — under
+    /// [`Evaluation::EveryUpdate`] — every this many updates; and at the end.
     pub checkpoint_every: u64,
+    /// Stop once solved (under [`Evaluation::EveryUpdate`]).
+    pub stop_when_solved: bool,
 }
 
-/// One rollout, time-major (`step · n_envs + copy`), ready for training.
+/// One rollout, time-major (`step · n_envs + copy`), as the agent saw it.
 #[derive(Clone, Debug, Default)]
 pub struct Rollout {
     /// Transitions.
     pub len: usize,
+    /// Environment copies interleaved (1 for [`Collection::Episodes`]).
+    pub n_envs: usize,
     /// Observation dimension.
     pub obs_dim: usize,
-    /// Action dimension.
+    /// Action dimension (1 for a discrete action, its index).
     pub act_dim: usize,
+    /// Values per step in `records`.
+    pub record_width: usize,
     /// (Normalised) observations, `len × obs_dim`.
-    pub obs: Vec<f32>,
+    pub obs: Vec<f64>,
     /// The actions drawn (before clipping to the bounds), `len × act_dim`.
-    pub actions: Vec<f32>,
-    /// log π(a|s) when drawn.
-    pub log_probs: Vec<f32>,
-    /// V(s) when drawn.
-    pub values: Vec<f32>,
-    /// GAE advantages.
-    pub advantages: Vec<f32>,
-    /// Value targets A + V.
-    pub returns: Vec<f32>,
+    pub actions: Vec<f64>,
+    /// What [`OnPolicyAgent::act`] recorded per step, `len × record_width`.
+    pub records: Vec<f64>,
+    /// (Normalised) rewards.
+    pub rewards: Vec<f64>,
+    /// The episode reached a terminal state at this step.
+    pub terminated: Vec<bool>,
+    /// The episode hit its time limit at this step.
+    pub truncated: Vec<bool>,
+    /// For every step at which an episode ended: (step, s_T as the agent sees it).
+    pub final_obs: Vec<(usize, Vec<f64>)>,
+    /// Each copy's observation after the rollout, `n_envs × obs_dim`.
+    pub last_obs: Vec<f64>,
+    /// The environment's snapshot before each step (when the agent asks for them).
+    pub snapshots: Vec<Snapshot>,
+    /// Undiscounted returns of the episodes that ended in the rollout.
+    pub episode_returns: Vec<f64>,
+}
+
+/// A stretch of one copy's steps in a single-copy rollout: an episode, or the
+/// unfinished one at its end.
+#[derive(Clone, Copy, Debug)]
+pub struct Segment<'a> {
+    /// First step.
+    pub start: usize,
+    /// Steps.
+    pub len: usize,
+    /// It ended in a terminal state (no bootstrap).
+    pub terminated: bool,
+    /// The observation after its last step.
+    pub final_obs: &'a [f64],
+}
+
+impl Rollout {
+    /// Whether an episode ended at step `k`.
+    pub fn done(&self, k: usize) -> bool {
+        self.terminated[k] || self.truncated[k]
+    }
+
+    /// The episodes of a single-copy rollout, in order (the last one unfinished when
+    /// the rollout stopped inside it).
+    pub fn segments(&self) -> Vec<Segment<'_>> {
+        assert_eq!(self.n_envs, 1, "segments of a single-copy rollout");
+        let mut out = Vec::new();
+        let mut start = 0;
+        for (k, obs) in &self.final_obs {
+            out.push(Segment {
+                start,
+                len: k + 1 - start,
+                terminated: self.terminated[*k],
+                final_obs: obs,
+            });
+            start = k + 1;
+        }
+        if start < self.len {
+            out.push(Segment {
+                start,
+                len: self.len - start,
+                terminated: false,
+                final_obs: &self.last_obs,
+            });
+        }
+        out
+    }
+
+    /// Discounted returns-to-go G_t = Σ_{t' ≥ t} γ^{t'−t} r_{t'} within each episode of
+    /// a single-copy rollout (an unfinished episode's end counts as 0).
+    pub fn returns_to_go(&self, gamma: f64) -> Vec<f64> {
+        let mut out = vec![0.0; self.len];
+        for s in self.segments() {
+            let mut g = 0.0;
+            for t in (s.start..s.start + s.len).rev() {
+                g = self.rewards[t] + gamma * g;
+                out[t] = g;
+            }
+        }
+        out
+    }
+}
+
+/// What an agent may need beyond the rollout for one update.
+pub struct UpdateContext<'a> {
+    /// Makes copies of the environment (ARSM-MC's pseudo-action rollouts).
+    pub envs: &'a EnvMaker,
+    /// The run's seed.
+    pub seed: u64,
+    /// Index of this update (0-based).
+    pub update: u64,
+    /// Training episodes begun before this rollout (the index of its first episode
+    /// under [`Collection::Episodes`]).
+    pub first_episode: u64,
+}
+
+/// What one update reports to the loop.
+#[derive(Clone, Debug, Default)]
+pub struct UpdateReport {
+    /// Environment steps the update itself took (pseudo-action rollouts).
+    pub extra_env_steps: u64,
+    /// The policy-gradient estimate it applied (∂loss/∂θ), for the variance tracker.
+    pub policy_gradient: Vec<f32>,
+    /// Mean policy entropy over the rollout's states.
+    pub entropy: f64,
 }
 
 /// What an on-policy algorithm supplies to [`train_on_policy`].
 pub trait OnPolicyAgent: Trainable {
-    /// Draws an action at `obs` in the environment's units (the mode when
-    /// `deterministic`) into `action`; returns (log π(a|s), V(s)).
+    /// Values per step that [`OnPolicyAgent::act`] records (logits, noise, log π, V…).
+    fn record_width(&self) -> usize;
+    /// Whether training needs the environment's snapshot before every step.
+    fn needs_snapshots(&self) -> bool {
+        false
+    }
+    /// Draws an action at `obs` (the mode when `deterministic`) into `action` — in the
+    /// environment's units before clipping, a discrete action as its index — and fills
+    /// `record`.
     fn act(
         &mut self,
         obs: &[f64],
         deterministic: bool,
         rng: &mut Rng,
-        action: &mut [f32],
-    ) -> Result<(f32, f32), TrainError>;
-    /// V(obs).
-    fn value(&mut self, obs: &[f64]) -> Result<f32, TrainError>;
-    /// Trains on one rollout, with `rng` for minibatch order.
-    fn train(&mut self, rollout: &Rollout, rng: &mut Rng) -> Result<(), TrainError>;
+        action: &mut [f64],
+        record: &mut [f64],
+    ) -> Result<(), TrainError>;
+    /// Trains on one rollout.
+    fn train(
+        &mut self,
+        rollout: &Rollout,
+        ctx: &UpdateContext<'_>,
+    ) -> Result<UpdateReport, TrainError>;
+}
+
+/// An environment's action space as the loop sends actions to it.
+#[derive(Clone, Debug)]
+pub enum ActionBounds {
+    /// `Discrete(n)`: the action is its index.
+    Discrete(usize),
+    /// `Box`: actions are clipped to the bounds.
+    Box {
+        /// Lower bounds.
+        low: Vec<f64>,
+        /// Upper bounds.
+        high: Vec<f64>,
+    },
+}
+
+impl ActionBounds {
+    /// The bounds of `space`, or an error naming it.
+    pub fn of(space: &Space) -> Result<Self, TrainError> {
+        match space {
+            Space::Discrete { n } => Ok(Self::Discrete(*n)),
+            Space::Box { low, high, .. } => Ok(Self::Box {
+                low: low.clone(),
+                high: high.clone(),
+            }),
+            other => Err(TrainError::Unsupported(format!(
+                "action space {other} is not supported by the on-policy loop"
+            ))),
+        }
+    }
+
+    /// Values per action (1 for a discrete one).
+    pub fn dim(&self) -> usize {
+        match self {
+            Self::Discrete(_) => 1,
+            Self::Box { low, .. } => low.len(),
+        }
+    }
+
+    /// `action` in the environment's units (clipped to a box) into `out`.
+    pub fn to_env(&self, action: &[f64], out: &mut Vec<f64>) {
+        out.clear();
+        match self {
+            Self::Discrete(_) => out.push(action[0]),
+            Self::Box { low, high } => out.extend(
+                action
+                    .iter()
+                    .zip(low)
+                    .zip(high)
+                    .map(|((&x, &lo), &hi)| x.clamp(lo, hi)),
+            ),
+        }
+    }
+
+    /// The [`Action`] of an action in the environment's units.
+    pub fn action<'a>(&self, env_action: &'a [f64]) -> Action<'a> {
+        match self {
+            Self::Discrete(_) => Action::Discrete(env_action[0] as usize),
+            Self::Box { .. } => Action::Continuous(env_action),
+        }
+    }
+}
+
+/// What [`play_episode`] asks of its caller.
+pub enum EpisodeEvent<'a> {
+    /// Choose the action at `obs` into `env_action`, in the environment's units.
+    Act {
+        /// The observation.
+        obs: &'a [f64],
+        /// The episode's random stream.
+        rng: &'a mut Rng,
+        /// Where the action goes.
+        env_action: &'a mut Vec<f64>,
+    },
+    /// The environment just before the step (for snapshots).
+    BeforeStep(&'a dyn Env),
+    /// What the step gave.
+    Stepped {
+        /// The reward.
+        reward: f64,
+        /// A terminal state was reached.
+        terminated: bool,
+        /// The time limit was hit.
+        truncated: bool,
+        /// s′.
+        next_obs: &'a [f64],
+    },
+}
+
+/// Plays one episode on `env` reset with `reset_seed`, asking `on` for every action
+/// and telling it every step; returns the undiscounted return. Every episode of the
+/// loops — collection, evaluation — runs here.
+pub fn play_episode(
+    env: &mut dyn Env,
+    bounds: &ActionBounds,
+    reset_seed: u64,
+    rng: &mut Rng,
+    mut on: impl FnMut(EpisodeEvent<'_>) -> Result<(), TrainError>,
+) -> Result<f64, TrainError> {
+    let (obs, _) = env.reset(Some(reset_seed))?;
+    let mut obs = obs.to_vec();
+    let mut env_action = Vec::new();
+    let mut total = 0.0;
+    loop {
+        on(EpisodeEvent::Act {
+            obs: &obs,
+            rng,
+            env_action: &mut env_action,
+        })?;
+        on(EpisodeEvent::BeforeStep(&*env))?;
+        let t = env.step(bounds.action(&env_action))?;
+        if !t.reward.is_finite() {
+            return Err(TrainError::NonFinite(format!("reward {}", t.reward)));
+        }
+        total += t.reward;
+        let (terminated, truncated) = (t.terminated, t.truncated);
+        on(EpisodeEvent::Stepped {
+            reward: t.reward,
+            terminated,
+            truncated,
+            next_obs: t.obs,
+        })?;
+        if terminated || truncated {
+            return Ok(total);
+        }
+        obs.clear();
+        obs.extend_from_slice(t.obs);
+    }
+}
+
+/// Where rollouts come from: persistent copies, or one copy for whole episodes.
+enum Source {
+    Slots(EnvSlots),
+    Episodes(Box<dyn Env>),
+}
+
+/// Trains `agent` with `settings` on the registered environment `run.env_id`.
+pub fn train_on_policy(
+    run: &StepRun,
+    settings: &OnPolicySettings,
+    agent: Box<dyn OnPolicyAgent>,
+) -> Result<Summary, TrainError> {
+    let maker = registry_maker(&run.env_id)?;
+    let threshold = spec(&run.env_id)?.reward_threshold;
+    train_on_policy_with(run, settings, agent, &maker, threshold)
+}
+
+/// [`train_on_policy`] on the environments `maker` makes, solved at `threshold`.
+pub fn train_on_policy_with(
+    run: &StepRun,
+    settings: &OnPolicySettings,
+    mut agent: Box<dyn OnPolicyAgent>,
+    maker: &EnvMaker,
+    threshold: Option<f64>,
+) -> Result<Summary, TrainError> {
+    let mut source = match settings.collection {
+        Collection::Steps { n_envs, .. } => Source::Slots(EnvSlots::new(maker, n_envs, run.seed)?),
+        Collection::Episodes { .. } => Source::Episodes(maker()?),
+    };
+    let n = match settings.collection {
+        Collection::Steps { n_envs, .. } => n_envs,
+        Collection::Episodes { .. } => 1,
+    };
+    let mut eval_env = maker()?;
+    let bounds = ActionBounds::of(eval_env.action_space())?;
+    let d = eval_env.observation_space().flat_dim();
+    let a = bounds.dim();
+    let mut norm = Normalizer::new(
+        settings.normalize_obs,
+        settings.normalize_reward,
+        d,
+        n,
+        settings.gamma,
+    );
+    let per_update = settings.evaluation == Evaluation::EveryUpdate;
+    let columns = if per_update {
+        update_columns(agent.scalar_names())
+    } else {
+        columns("updates", agent.scalar_names())
+    };
+    let (mut dir, ckpt) = open_run_dir(run, &columns)?;
+    let mut c = Counters {
+        final_eval: f64::NAN,
+        best_eval: f64::NEG_INFINITY,
+        ..Counters::default()
+    };
+    let mut trackers = Trackers::default();
+    let mut solved_at: Option<(u64, f64)> = None;
+    match &ckpt {
+        Some(ckpt) => {
+            agent.load(ckpt)?;
+            if let Source::Slots(slots) = &mut source {
+                slots.load(ckpt)?;
+            }
+            norm.load(ckpt)?;
+            trackers.load(ckpt)?;
+            c = Counters::load(ckpt)?;
+            if let Ok(u) = ckpt.u64("run.solved_updates") {
+                solved_at = Some((u, ckpt.f64s("run.solved_wall_secs")?[0]));
+            }
+        }
+        None => {
+            if let Source::Slots(slots) = &source {
+                observe_all(slots, &mut norm);
+            }
+        }
+    }
+    let total = run.total_steps.unwrap_or(settings.total_steps);
+    let max_episodes = run.episodes.unwrap_or(settings.max_episodes);
+    let start = Instant::now();
+    let wall = |c: &Counters| c.wall_secs_before + start.elapsed().as_secs_f64();
+    let title = format!("{} {} seed {}", run.algo, run.env_id, run.seed);
+    let mut reporter = if max_episodes < u64::MAX {
+        Reporter::new(run.progress, title, "episodes", max_episodes, c.episodes)
+    } else {
+        Reporter::new(run.progress, title, "steps", total, c.env_steps)
+    };
+    let save = |dir: &mut RunDir,
+                agent: &dyn OnPolicyAgent,
+                source: &Source,
+                norm: &Normalizer,
+                (c, trackers, solved_at): (&Counters, &Trackers, Option<(u64, f64)>),
+                wall: f64|
+     -> Result<(), TrainError> {
+        dir.flush()?;
+        let mut ckpt = Checkpoint::default();
+        agent.save(&mut ckpt);
+        if let Source::Slots(slots) = source {
+            slots.save(&mut ckpt);
+        }
+        norm.save(&mut ckpt);
+        trackers.save(&mut ckpt);
+        c.save(&mut ckpt, wall);
+        if let Some((u, w)) = solved_at {
+            ckpt.put_u64("run.solved_updates", u);
+            ckpt.put_f64s("run.solved_wall_secs", &[w]);
+        }
+        Ok(ckpt.save_atomic(&dir.path().join(run_dir::CHECKPOINT))?)
+    };
+    let mut last_row = (c.env_steps, Instant::now());
+    let mut saved_at = None;
+    let done = |c: &Counters, solved: bool| {
+        c.env_steps >= total
+            || c.episodes >= max_episodes
+            || run.max_wall_secs.is_some_and(|t| wall(c) >= t)
+            || (settings.stop_when_solved && solved)
+    };
+    while !done(&c, solved_at.is_some()) {
+        // 1. One rollout.
+        let first_episode = c.episodes;
+        let mut rollout = Rollout {
+            n_envs: n,
+            obs_dim: d,
+            act_dim: a,
+            record_width: agent.record_width(),
+            ..Rollout::default()
+        };
+        match (&mut source, settings.collection) {
+            (Source::Slots(slots), Collection::Steps { n_steps, .. }) => collect_steps(
+                slots,
+                &bounds,
+                agent.as_mut(),
+                &mut norm,
+                run.seed,
+                n_steps,
+                &mut c,
+                &mut rollout,
+            )?,
+            (Source::Episodes(env), Collection::Episodes { min_steps }) => collect_episodes(
+                env.as_mut(),
+                &bounds,
+                agent.as_mut(),
+                &mut norm,
+                run.seed,
+                min_steps,
+                &mut c,
+                &mut rollout,
+            )?,
+            _ => unreachable!("the source follows the collection"),
+        }
+        // 2. Train.
+        let ctx = UpdateContext {
+            envs: maker,
+            seed: run.seed,
+            update: c.gradient_steps,
+            first_episode,
+        };
+        let report = agent.train(&rollout, &ctx)?;
+        c.gradient_steps += 1;
+        c.env_steps += report.extra_env_steps;
+        // 3. Evaluate and log; 4. checkpoint.
+        let mut action = vec![0.0; a];
+        let mut record = vec![0.0; agent.record_width()];
+        if per_update {
+            let update = c.gradient_steps - 1;
+            let mut rng = rng_for(run.seed, Stream::Eval, update, 0, 0);
+            let eval_return = play_episode(
+                eval_env.as_mut(),
+                &bounds,
+                env_seed(run.seed, Stream::Eval, update),
+                &mut rng,
+                |event| {
+                    if let EpisodeEvent::Act {
+                        obs,
+                        rng,
+                        env_action,
+                    } = event
+                    {
+                        agent.act(&norm.obs(obs), false, rng, &mut action, &mut record)?;
+                        bounds.to_env(&action, env_action);
+                    }
+                    Ok(())
+                },
+            )?;
+            trackers.eval_returns.push(eval_return);
+            c.final_eval = eval_return;
+            c.best_eval = c.best_eval.max(eval_return);
+            let mean_100 = trackers.eval_returns.mean();
+            let (variance, log_variance) = trackers.variance.update(&report.policy_gradient);
+            if solved_at.is_none()
+                && threshold.is_some_and(|t| trackers.eval_returns.is_full() && mean_100 >= t)
+            {
+                solved_at = Some((c.gradient_steps, wall(&c)));
+            }
+            c.rows += 1;
+            let mut values = vec![
+                c.gradient_steps as f64,
+                c.episodes as f64,
+                c.env_steps as f64,
+                c.take_train_return(),
+                eval_return,
+                mean_100,
+                report.entropy,
+                variance,
+                log_variance,
+            ];
+            values.extend(agent.take_scalars());
+            let now = Instant::now();
+            let sps = (c.env_steps - last_row.0) as f64
+                / now.duration_since(last_row.1).as_secs_f64().max(1e-9);
+            last_row = (c.env_steps, now);
+            dir.log(c.rows, &values, &columns, wall(&c), sps)?;
+            if c.gradient_steps.is_multiple_of(settings.checkpoint_every) {
+                c.last_checkpoint = c.env_steps;
+                let state = (&c, &trackers, solved_at);
+                save(&mut dir, agent.as_ref(), &source, &norm, state, wall(&c))?;
+                saved_at = Some(c.gradient_steps);
+            }
+            reporter.update(c.episodes, || {
+                format!(
+                    "mean return (100) {mean_100:.1}, steps {}, {:.0} s",
+                    c.env_steps,
+                    wall(&c)
+                )
+            });
+        } else if let Evaluation::Periodic { every, episodes } = settings.evaluation {
+            let since = c.env_steps % every;
+            if since < rollout.len as u64 + report.extra_env_steps || c.env_steps >= total {
+                let (mean, std) = evaluate_policy(
+                    eval_env.as_mut(),
+                    &bounds,
+                    run.seed,
+                    c.rows,
+                    episodes,
+                    |obs, rng, env_action| {
+                        agent.act(&norm.obs(obs), true, rng, &mut action, &mut record)?;
+                        bounds.to_env(&action, env_action);
+                        Ok(())
+                    },
+                )?;
+                let scalars = agent.take_scalars();
+                let sps = c.log_evaluation(
+                    &mut dir,
+                    &columns,
+                    (mean, std),
+                    scalars,
+                    wall(&c),
+                    &mut last_row,
+                )?;
+                if c.checkpoint_due(settings.checkpoint_every, total) {
+                    let state = (&c, &trackers, solved_at);
+                    save(&mut dir, agent.as_ref(), &source, &norm, state, wall(&c))?;
+                    saved_at = Some(c.gradient_steps);
+                }
+                reporter.update(c.env_steps, || {
+                    format!("eval return {mean:.1} ± {std:.1}, {sps:.0} steps/s")
+                });
+            }
+        }
+    }
+    if saved_at != Some(c.gradient_steps) {
+        c.last_checkpoint = c.env_steps;
+        let state = (&c, &trackers, solved_at);
+        save(&mut dir, agent.as_ref(), &source, &norm, state, wall(&c))?;
+    }
+    reporter.finish();
+    let mut summary = c.summary(run, threshold, wall(&c));
+    if per_update {
+        summary.solved = solved_at.is_some();
+        summary.solved_updates = solved_at.map(|s| s.0);
+        summary.solved_wall_secs = solved_at.map(|s| s.1);
+        summary.final_mean_return_100 = trackers.eval_returns.mean();
+    }
+    Ok(summary)
+}
+
+/// The columns of a per-update (Ch. 2) `metrics.csv`.
+fn update_columns(scalars: &[&str]) -> Vec<String> {
+    [
+        "update",
+        "episodes",
+        "env_steps",
+        "charts/train_return",
+        "charts/eval_return",
+        "charts/eval_return_mean_100",
+        "charts/entropy",
+        "charts/grad_variance",
+        "charts/grad_log_variance",
+    ]
+    .iter()
+    .chain(scalars)
+    .map(|s| s.to_string())
+    .collect()
+}
+
+fn observe_all(slots: &EnvSlots, norm: &mut Normalizer) {
+    let rows: Vec<f64> = (0..slots.len())
+        .flat_map(|i| slots.obs(i).to_vec())
+        .collect();
+    norm.observe(&rows);
+}
+
+/// Appends one step to the rollout.
+fn push_step(
+    rollout: &mut Rollout,
+    obs: &[f64],
+    action: &[f64],
+    record: &[f64],
+    (reward, terminated, truncated): (f64, bool, bool),
+) {
+    rollout.obs.extend_from_slice(obs);
+    rollout.actions.extend_from_slice(action);
+    rollout.records.extend_from_slice(record);
+    rollout.rewards.push(reward);
+    rollout.terminated.push(terminated);
+    rollout.truncated.push(truncated);
+    rollout.len += 1;
+}
+
+/// [`Collection::Steps`]: `n_steps` steps of every copy; step k of copy i draws from
+/// `rng_for(run, Train, env steps before it, i)`.
+#[allow(clippy::too_many_arguments)]
+fn collect_steps(
+    slots: &mut EnvSlots,
+    bounds: &ActionBounds,
+    agent: &mut dyn OnPolicyAgent,
+    norm: &mut Normalizer,
+    seed: u64,
+    n_steps: usize,
+    c: &mut Counters,
+    rollout: &mut Rollout,
+) -> Result<(), TrainError> {
+    let n = slots.len();
+    let (mut action, mut record) = (vec![0.0; bounds.dim()], vec![0.0; agent.record_width()]);
+    let mut env_action = Vec::new();
+    for _ in 0..n_steps {
+        for i in 0..n {
+            let obs = norm.obs(slots.obs(i));
+            let mut rng = rng_for(seed, Stream::Train, c.env_steps, i as u64, 0);
+            agent.act(&obs, false, &mut rng, &mut action, &mut record)?;
+            bounds.to_env(&action, &mut env_action);
+            let step = slots.step(i, &env_action)?;
+            let done = step.terminated || step.truncated;
+            let reward = norm.reward(i, step.reward, done);
+            if done {
+                rollout
+                    .final_obs
+                    .push((rollout.len, norm.obs(&step.next_obs)));
+            }
+            let flags = (reward, step.terminated, step.truncated);
+            push_step(rollout, &obs, &action, &record, flags);
+            if let Some((ret, _)) = step.finished {
+                c.episode_done(ret);
+                rollout.episode_returns.push(ret);
+            }
+        }
+        observe_all(slots, norm);
+        c.env_steps += n as u64;
+    }
+    rollout.last_obs = (0..n).flat_map(|i| norm.obs(slots.obs(i))).collect();
+    Ok(())
+}
+
+/// [`Collection::Episodes`]: whole episodes until `min_steps` (at least one).
+#[allow(clippy::too_many_arguments)]
+fn collect_episodes(
+    env: &mut dyn Env,
+    bounds: &ActionBounds,
+    agent: &mut dyn OnPolicyAgent,
+    norm: &mut Normalizer,
+    seed: u64,
+    min_steps: usize,
+    c: &mut Counters,
+    rollout: &mut Rollout,
+) -> Result<(), TrainError> {
+    let snapshots = agent.needs_snapshots();
+    let (mut action, mut record) = (vec![0.0; bounds.dim()], vec![0.0; agent.record_width()]);
+    let mut obs = Vec::new();
+    while rollout.episode_returns.is_empty() || rollout.len < min_steps {
+        let (index, before) = (c.episodes, rollout.len);
+        let mut rng = rng_for(seed, Stream::Train, index, 0, 0);
+        let ret = play_episode(
+            env,
+            bounds,
+            env_seed(seed, Stream::Train, index),
+            &mut rng,
+            |event| {
+                match event {
+                    EpisodeEvent::Act {
+                        obs: raw,
+                        rng,
+                        env_action,
+                    } => {
+                        norm.observe(raw);
+                        obs = norm.obs(raw);
+                        agent.act(&obs, false, rng, &mut action, &mut record)?;
+                        bounds.to_env(&action, env_action);
+                    }
+                    EpisodeEvent::BeforeStep(env) => {
+                        if snapshots {
+                            rollout.snapshots.push(env.snapshot());
+                        }
+                    }
+                    EpisodeEvent::Stepped {
+                        reward,
+                        terminated,
+                        truncated,
+                        next_obs,
+                    } => {
+                        let done = terminated || truncated;
+                        let reward = norm.reward(0, reward, done);
+                        if done {
+                            rollout.final_obs.push((rollout.len, norm.obs(next_obs)));
+                        }
+                        let flags = (reward, terminated, truncated);
+                        push_step(rollout, &obs, &action, &record, flags);
+                    }
+                }
+                Ok(())
+            },
+        )?;
+        c.env_steps += (rollout.len - before) as u64;
+        c.episode_done(ret);
+        rollout.episode_returns.push(ret);
+    }
+    rollout.last_obs = rollout
+        .final_obs
+        .last()
+        .map(|f| f.1.clone())
+        .unwrap_or_default();
+    Ok(())
+}
+
+/// Whole episodes `first_episode, …` of `env` under `agent` until they hold at least
+/// `min_steps` steps, seeded exactly as [`Collection::Episodes`] seeds them (no
+/// normalisation) — to drive an agent outside the loop (tests, custom loops).
+pub fn episode_rollout(
+    env: &mut dyn Env,
+    agent: &mut dyn OnPolicyAgent,
+    seed: u64,
+    first_episode: u64,
+    min_steps: usize,
+) -> Result<Rollout, TrainError> {
+    let bounds = ActionBounds::of(env.action_space())?;
+    let mut rollout = Rollout {
+        n_envs: 1,
+        obs_dim: env.observation_space().flat_dim(),
+        act_dim: bounds.dim(),
+        record_width: agent.record_width(),
+        ..Rollout::default()
+    };
+    let mut norm = Normalizer::new(false, false, rollout.obs_dim, 1, 1.0);
+    let mut c = Counters {
+        episodes: first_episode,
+        ..Counters::default()
+    };
+    collect_episodes(
+        env,
+        &bounds,
+        agent,
+        &mut norm,
+        seed,
+        min_steps,
+        &mut c,
+        &mut rollout,
+    )?;
+    Ok(rollout)
 }
 
 /// GAE(γ, λ) over a time-major rollout of `n_envs` copies: `dones[k]` marks a step
@@ -127,185 +874,6 @@ pub fn gae(
     (advantages, returns)
 }
 
-fn box_bounds(space: &Space, algo: &str) -> Result<(Vec<f64>, Vec<f64>), TrainError> {
-    match space {
-        Space::Box { low, high, .. } => Ok((low.clone(), high.clone())),
-        other => Err(TrainError::Unsupported(format!(
-            "{algo} here needs a continuous (Box) action space, the environment has {other}"
-        ))),
-    }
-}
-
-/// Trains `agent` with `settings` on the registered environment `run.env_id`.
-pub fn train_on_policy(
-    run: &StepRun,
-    settings: &OnPolicySettings,
-    mut agent: Box<dyn OnPolicyAgent>,
-) -> Result<Summary, TrainError> {
-    let maker: EnvMaker = registry_maker(&run.env_id)?;
-    let threshold = spec(&run.env_id)?.reward_threshold;
-    let mut slots = EnvSlots::new(&maker, settings.n_envs, run.seed)?;
-    let (low, high) = box_bounds(slots.action_space(), &run.algo)?;
-    let (d, a, n) = (slots.obs_dim(), low.len(), settings.n_envs);
-    let mut eval_env = maker()?;
-    let mut norm = Normalizer::new(
-        settings.normalize_obs,
-        settings.normalize_reward,
-        d,
-        n,
-        settings.gamma,
-    );
-    let columns = columns("updates", agent.scalar_names());
-    let (mut dir, ckpt) = open_run_dir(run, &columns)?;
-    let mut c = Counters {
-        final_eval: f64::NAN,
-        best_eval: f64::NEG_INFINITY,
-        ..Counters::default()
-    };
-    let observe_all = |slots: &EnvSlots, norm: &mut Normalizer| {
-        let rows: Vec<f64> = (0..slots.len())
-            .flat_map(|i| slots.obs(i).to_vec())
-            .collect();
-        norm.observe(&rows);
-    };
-    match &ckpt {
-        Some(ckpt) => {
-            agent.load(ckpt)?;
-            slots.load(ckpt)?;
-            norm.load(ckpt)?;
-            c = Counters::load(ckpt)?;
-        }
-        None => observe_all(&slots, &mut norm),
-    }
-    let total = run.total_steps.unwrap_or(settings.total_steps);
-    let start = Instant::now();
-    let wall = |c: &Counters| c.wall_secs_before + start.elapsed().as_secs_f64();
-    let mut reporter = Reporter::new(
-        run.progress,
-        format!("{} {} seed {}", run.algo, run.env_id, run.seed),
-        "steps",
-        total,
-        c.env_steps,
-    );
-    let clip = |action: &[f32], out: &mut Vec<f64>| {
-        out.clear();
-        out.extend(
-            action
-                .iter()
-                .zip(&low)
-                .zip(&high)
-                .map(|((&x, &lo), &hi)| f64::from(x).clamp(lo, hi)),
-        );
-    };
-    let (mut action, mut env_action) = (vec![0.0f32; a], Vec::new());
-    let mut last_row = (c.env_steps, Instant::now());
-    let save = |dir: &mut RunDir,
-                agent: &dyn OnPolicyAgent,
-                slots: &EnvSlots,
-                norm: &Normalizer,
-                c: &Counters,
-                wall: f64|
-     -> Result<(), TrainError> {
-        dir.flush()?;
-        let mut ckpt = Checkpoint::default();
-        agent.save(&mut ckpt);
-        slots.save(&mut ckpt);
-        norm.save(&mut ckpt);
-        c.save(&mut ckpt, wall);
-        Ok(ckpt.save_atomic(&dir.path().join(run_dir::CHECKPOINT))?)
-    };
-    let len = settings.n_steps * n;
-    let gamma = settings.gamma as f32;
-    while c.env_steps < total && !run.max_wall_secs.is_some_and(|t| wall(&c) >= t) {
-        // 1. One rollout.
-        let mut rollout = Rollout {
-            len,
-            obs_dim: d,
-            act_dim: a,
-            ..Rollout::default()
-        };
-        let (mut rewards, mut dones) = (Vec::with_capacity(len), Vec::with_capacity(len));
-        for _ in 0..settings.n_steps {
-            for i in 0..n {
-                let obs = norm.obs(slots.obs(i));
-                let mut rng = rng_for(run.seed, Stream::Train, c.env_steps, i as u64, 0);
-                let (log_prob, value) = agent.act(&obs, false, &mut rng, &mut action)?;
-                clip(&action, &mut env_action);
-                let step = slots.step(i, &env_action)?;
-                let done = step.terminated || step.truncated;
-                let mut reward = norm.reward(i, step.reward, done) as f32;
-                if step.truncated && !step.terminated {
-                    reward += gamma * agent.value(&norm.obs(&step.next_obs))?;
-                }
-                rollout.obs.extend(obs.iter().map(|&v| v as f32));
-                rollout.actions.extend_from_slice(&action);
-                rollout.log_probs.push(log_prob);
-                rollout.values.push(value);
-                rewards.push(reward);
-                dones.push(done);
-                if let Some((ret, _)) = step.finished {
-                    c.episode_done(ret);
-                }
-            }
-            observe_all(&slots, &mut norm);
-            c.env_steps += n as u64;
-        }
-        // 2. GAE.
-        let last_values = (0..n)
-            .map(|i| agent.value(&norm.obs(slots.obs(i))))
-            .collect::<Result<Vec<f32>, TrainError>>()?;
-        (rollout.advantages, rollout.returns) = gae(
-            &rewards,
-            &rollout.values,
-            &dones,
-            &last_values,
-            n,
-            gamma,
-            settings.gae_lambda as f32,
-        );
-        // 3. Train.
-        let mut rng = rng_for(run.seed, Stream::Update, c.gradient_steps, 0, 0);
-        agent.train(&rollout, &mut rng)?;
-        c.gradient_steps += 1;
-        // 4. Evaluate, log, checkpoint.
-        let since = c.env_steps % settings.eval_every;
-        if since < len as u64 || c.env_steps >= total {
-            let (mean, std) = evaluate_policy(
-                eval_env.as_mut(),
-                run.seed,
-                c.rows,
-                settings.eval_episodes,
-                |obs, rng, env_action| {
-                    agent.act(&norm.obs(obs), true, rng, &mut action)?;
-                    clip(&action, env_action);
-                    Ok(())
-                },
-            )?;
-            let scalars = agent.take_scalars();
-            let sps = c.log_evaluation(
-                &mut dir,
-                &columns,
-                (mean, std),
-                scalars,
-                wall(&c),
-                &mut last_row,
-            )?;
-            if c.checkpoint_due(settings.checkpoint_every, total) {
-                save(&mut dir, agent.as_ref(), &slots, &norm, &c, wall(&c))?;
-            }
-            reporter.update(c.env_steps, || {
-                format!("eval return {mean:.1} ± {std:.1}, {sps:.0} steps/s")
-            });
-        }
-    }
-    if c.last_checkpoint != c.env_steps {
-        c.last_checkpoint = c.env_steps;
-        save(&mut dir, agent.as_ref(), &slots, &norm, &c, wall(&c))?;
-    }
-    reporter.finish();
-    Ok(c.summary(run, threshold, wall(&c)))
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -331,5 +899,26 @@ mod tests {
             assert!((adv[k] - want).abs() < 1e-6, "{k}: {} vs {want}", adv[k]);
             assert!((ret[k] - (want + values[k])).abs() < 1e-6);
         }
+    }
+
+    #[test]
+    fn segments_and_returns_to_go_follow_the_episode_ends() {
+        let rollout = Rollout {
+            len: 5,
+            n_envs: 1,
+            rewards: vec![1.0, 2.0, 3.0, 4.0, 5.0],
+            terminated: vec![false, true, false, false, false],
+            truncated: vec![false, false, false, false, false],
+            final_obs: vec![(1, vec![9.0])],
+            last_obs: vec![7.0],
+            ..Rollout::default()
+        };
+        let s = rollout.segments();
+        assert_eq!(s.len(), 2);
+        assert_eq!((s[0].start, s[0].len, s[0].terminated), (0, 2, true));
+        assert_eq!((s[1].start, s[1].len, s[1].terminated), (2, 3, false));
+        assert_eq!(s[1].final_obs, &[7.0]);
+        let g = rollout.returns_to_go(0.5);
+        assert_eq!(g, vec![2.0, 2.0, 3.0 + 0.5 * (4.0 + 2.5), 4.0 + 2.5, 5.0]);
     }
 }

@@ -21,8 +21,11 @@ use crate::episode::{Stream, registry_maker, rng_for};
 use crate::error::TrainError;
 use crate::networks::HiddenActivation;
 use crate::offpolicy::ScalarMeans;
-use crate::onpolicy::{OnPolicyAgent, OnPolicySettings, Rollout, train_on_policy};
-use crate::registry::{AlgorithmEntry, Kind, RunRequest, Summary};
+use crate::onpolicy::{
+    Collection, Evaluation, OnPolicyAgent, OnPolicySettings, Rollout, UpdateContext, UpdateReport,
+    gae, train_on_policy,
+};
+use crate::registry::{AlgorithmEntry, RunRequest, Summary};
 use crate::step_run::Trainable;
 
 crate::algo_config! {
@@ -105,15 +108,20 @@ impl PpoConfig {
     pub fn settings(&self) -> OnPolicySettings {
         OnPolicySettings {
             total_steps: self.total_steps,
-            n_envs: self.n_envs,
-            n_steps: self.n_steps,
+            max_episodes: u64::MAX,
+            collection: Collection::Steps {
+                n_envs: self.n_envs,
+                n_steps: self.n_steps,
+            },
             gamma: self.gamma,
-            gae_lambda: self.gae_lambda,
             normalize_obs: self.normalize_obs,
             normalize_reward: self.normalize_reward,
-            eval_every: self.eval_every,
-            eval_episodes: self.eval_episodes,
+            evaluation: Evaluation::Periodic {
+                every: self.eval_every,
+                episodes: self.eval_episodes,
+            },
             checkpoint_every: self.checkpoint_every,
+            stop_when_solved: false,
         }
     }
 }
@@ -126,12 +134,10 @@ const BUILT_IN: &[(&str, &str)] = crate::built_in_configs!("ppo": continuous_con
 pub const ENTRY: AlgorithmEntry = AlgorithmEntry {
     name: "ppo",
     about: "proximal policy optimisation, clipped surrogate, GAE, minibatch epochs (Box actions)",
-    kind: Kind::Steps {
-        describe: algo_config::describe::<PpoConfig>,
-        built_in: BUILT_IN,
-        validate: algo_config::validate::<PpoConfig>,
-        run,
-    },
+    describe: algo_config::describe::<PpoConfig>,
+    built_in: BUILT_IN,
+    validate: algo_config::validate::<PpoConfig>,
+    run,
 };
 
 fn run(request: &RunRequest) -> Result<Summary, TrainError> {
@@ -162,6 +168,26 @@ const SCALARS: &[&str] = &[
 ];
 
 const HALF_LN_2PI: f64 = 0.918_938_533_204_672_8;
+
+/// A rollout as PPO trains on it: `f32` inputs with log π(a|s), V(s), GAE advantages
+/// and returns, time-major.
+#[derive(Clone, Debug, Default)]
+pub struct PpoBatch {
+    /// Transitions.
+    pub len: usize,
+    /// (Normalised) observations, `len × obs_dim`.
+    pub obs: Vec<f32>,
+    /// The actions drawn (before clipping to the bounds), `len × act_dim`.
+    pub actions: Vec<f32>,
+    /// log π(a|s) when drawn.
+    pub log_probs: Vec<f32>,
+    /// V(s) when drawn.
+    pub values: Vec<f32>,
+    /// GAE advantages.
+    pub advantages: Vec<f32>,
+    /// Value targets A + V.
+    pub returns: Vec<f32>,
+}
 
 /// The PPO agent.
 pub struct Ppo {
@@ -289,7 +315,7 @@ impl Ppo {
     /// parameters and its gradient — for training and for the finite-difference tests.
     fn minibatch(
         &self,
-        rollout: &Rollout,
+        rollout: &PpoBatch,
         idx: &[usize],
     ) -> Result<(f64, MinibatchStep), TrainError> {
         let (d, a, m) = (self.obs_dim, self.act_dim, idx.len());
@@ -388,7 +414,7 @@ impl Ppo {
     /// ∂L/∂[policy, log σ, value].
     pub fn loss_and_gradient(
         &self,
-        rollout: &Rollout,
+        rollout: &PpoBatch,
         idx: &[usize],
     ) -> Result<(f64, Vec<f32>), TrainError> {
         let (loss, step) = self.minibatch(rollout, idx)?;
@@ -420,37 +446,24 @@ impl Ppo {
     }
 }
 
-impl OnPolicyAgent for Ppo {
-    fn act(
-        &mut self,
-        obs: &[f64],
-        deterministic: bool,
-        rng: &mut Rng,
-        action: &mut [f32],
-    ) -> Result<(f32, f32), TrainError> {
+impl Ppo {
+    /// The policy mean at `obs` (in `self.out`), checked finite.
+    fn mean(&mut self, obs: &[f64]) -> Result<(), TrainError> {
         self.obs32.clear();
         self.obs32.extend(obs.iter().map(|&v| v as f32));
         self.out.resize(self.act_dim, 0.0);
         self.policy
             .forward_one(&self.obs32, &mut self.out, &mut self.scratch);
-        if let Some(i) = self.out.iter().position(|v| !v.is_finite()) {
-            return Err(TrainError::NonFinite(format!(
+        match self.out.iter().position(|v| !v.is_finite()) {
+            Some(i) => Err(TrainError::NonFinite(format!(
                 "policy mean [{i}] = {}",
                 self.out[i]
-            )));
+            ))),
+            None => Ok(()),
         }
-        for ((a, &mu), &log_std) in action.iter_mut().zip(&self.out).zip(&self.log_std) {
-            *a = if deterministic {
-                mu
-            } else {
-                mu + (f64::from(log_std).exp() * rng.normal()) as f32
-            };
-        }
-        let mu = self.out.clone();
-        let log_prob = self.log_prob(&mu, action, None, None) as f32;
-        Ok((log_prob, self.value(obs)?))
     }
 
+    /// V(obs).
     fn value(&mut self, obs: &[f64]) -> Result<f32, TrainError> {
         self.obs32.clear();
         self.obs32.extend(obs.iter().map(|&v| v as f32));
@@ -463,12 +476,96 @@ impl OnPolicyAgent for Ppo {
         Ok(v[0])
     }
 
-    fn train(&mut self, rollout: &Rollout, rng: &mut Rng) -> Result<(), TrainError> {
-        let mut order: Vec<usize> = (0..rollout.len).collect();
+    /// The rollout in `f32` with GAE advantages; a time-limit truncation adds γ·V(s_T)
+    /// to the last reward (the episode did not really end).
+    pub fn batch(&mut self, rollout: &Rollout) -> Result<PpoBatch, TrainError> {
+        let gamma = self.config.gamma as f32;
+        let mut rewards: Vec<f32> = rollout.rewards.iter().map(|&r| r as f32).collect();
+        for (k, obs) in &rollout.final_obs {
+            if rollout.truncated[*k] && !rollout.terminated[*k] {
+                rewards[*k] += gamma * self.value(obs)?;
+            }
+        }
+        let d = rollout.obs_dim;
+        let last_values = rollout
+            .last_obs
+            .chunks_exact(d)
+            .map(|obs| self.value(obs))
+            .collect::<Result<Vec<f32>, TrainError>>()?;
+        let dones: Vec<bool> = (0..rollout.len).map(|k| rollout.done(k)).collect();
+        let record = |i: usize| -> Vec<f32> {
+            rollout
+                .records
+                .chunks_exact(2)
+                .map(|r| r[i] as f32)
+                .collect()
+        };
+        let (log_probs, values) = (record(0), record(1));
+        let (advantages, returns) = gae(
+            &rewards,
+            &values,
+            &dones,
+            &last_values,
+            rollout.n_envs,
+            gamma,
+            self.config.gae_lambda as f32,
+        );
+        Ok(PpoBatch {
+            len: rollout.len,
+            obs: rollout.obs.iter().map(|&v| v as f32).collect(),
+            actions: rollout.actions.iter().map(|&v| v as f32).collect(),
+            log_probs,
+            values,
+            advantages,
+            returns,
+        })
+    }
+}
+
+impl OnPolicyAgent for Ppo {
+    fn record_width(&self) -> usize {
+        2
+    }
+
+    /// Records (log π(a|s), V(s)).
+    fn act(
+        &mut self,
+        obs: &[f64],
+        deterministic: bool,
+        rng: &mut Rng,
+        action: &mut [f64],
+        record: &mut [f64],
+    ) -> Result<(), TrainError> {
+        self.mean(obs)?;
+        let mut drawn = vec![0.0f32; self.act_dim];
+        for ((a, &mu), &log_std) in drawn.iter_mut().zip(&self.out).zip(&self.log_std) {
+            *a = if deterministic {
+                mu
+            } else {
+                mu + (f64::from(log_std).exp() * rng.normal()) as f32
+            };
+        }
+        let mu = self.out.clone();
+        record[0] = f64::from(self.log_prob(&mu, &drawn, None, None) as f32);
+        record[1] = f64::from(self.value(obs)?);
+        for (a, &x) in action.iter_mut().zip(&drawn) {
+            *a = f64::from(x);
+        }
+        Ok(())
+    }
+
+    fn train(
+        &mut self,
+        rollout: &Rollout,
+        ctx: &UpdateContext<'_>,
+    ) -> Result<UpdateReport, TrainError> {
+        let batch = self.batch(rollout)?;
+        let mut rng = rng_for(ctx.seed, Stream::Update, ctx.update, 0, 0);
+        let mut order: Vec<usize> = (0..batch.len).collect();
         for _ in 0..self.config.n_epochs {
             rng.shuffle(&mut order);
             for idx in order.chunks(self.config.batch_size) {
-                let (_, step) = self.minibatch(rollout, idx)?;
+                let (_, step) = self.minibatch(&batch, idx)?;
                 self.apply(step.gradient);
                 let std = self
                     .log_std
@@ -478,10 +575,10 @@ impl OnPolicyAgent for Ppo {
                     / self.act_dim as f64;
                 let [p, v, e, kl, cf] = step.stats;
                 self.scalars
-                    .add(&[p, v, e, kl, cf, explained_variance(rollout), std]);
+                    .add(&[p, v, e, kl, cf, explained_variance(&batch), std]);
             }
         }
-        Ok(())
+        Ok(UpdateReport::default())
     }
 }
 
@@ -530,7 +627,7 @@ impl Trainable for Ppo {
 }
 
 /// 1 − Var(R − V)/Var(R) over the rollout (SB3's `explained_variance`).
-fn explained_variance(rollout: &Rollout) -> f64 {
+fn explained_variance(rollout: &PpoBatch) -> f64 {
     let n = rollout.len as f64;
     let mean = |xs: &mut dyn Iterator<Item = f64>| xs.sum::<f64>() / n;
     let r_mean = mean(&mut rollout.returns.iter().map(|&r| f64::from(r)));

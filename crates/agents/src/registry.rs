@@ -9,12 +9,9 @@ use probrl_run::progress::Progress;
 
 use probrl_nn::NetBackend;
 
-use crate::agent::MakeAgent;
 use crate::algo_config::{self, AlgoConfig};
-use crate::config::Config;
 use crate::error::TrainError;
 use crate::step_run::StepRun;
-use crate::trainer::{TrainOptions, train};
 
 /// Every implemented algorithm, in the order `probrl train --help` lists them.
 pub const ALGORITHMS: &[AlgorithmEntry] = &[
@@ -28,86 +25,32 @@ pub const ALGORITHMS: &[AlgorithmEntry] = &[
     crate::ppo::ENTRY,
 ];
 
-/// One algorithm.
+/// One algorithm: its name, its config and how it runs.
 #[derive(Clone, Copy)]
 pub struct AlgorithmEntry {
     /// The command-line name.
     pub name: &'static str,
     /// One line for `--help`.
     pub about: &'static str,
-    /// How it runs.
-    pub kind: Kind,
-}
-
-/// How an algorithm runs.
-#[derive(Clone, Copy)]
-pub enum Kind {
-    /// An episode-based agent of Ch. 2 on [`crate::trainer`], configured by the shared
-    /// [`Config`].
-    Episodic(MakeAgent),
-    /// An algorithm with its own config struct and a step-based loop.
-    Steps {
-        /// Every config key with its default and documentation.
-        describe: fn() -> String,
-        /// Its per-environment config files (environment or task name, TOML text).
-        built_in: &'static [(&'static str, &'static str)],
-        /// Parses and checks a config text (for the built-in files' test).
-        validate: fn(&str) -> Result<(), TrainError>,
-        /// Resolves the config and runs.
-        run: fn(&RunRequest) -> Result<Summary, TrainError>,
-    },
+    /// Every config key with its default and documentation.
+    pub describe: fn() -> String,
+    /// Its per-environment config files (environment or task name, TOML text).
+    pub built_in: &'static [(&'static str, &'static str)],
+    /// Parses and checks a config text (for the built-in files' test).
+    pub validate: fn(&str) -> Result<(), TrainError>,
+    /// Resolves the config and runs.
+    pub run: fn(&RunRequest) -> Result<Summary, TrainError>,
 }
 
 impl AlgorithmEntry {
     /// Every config key with its default and documentation.
     pub fn describe_config(&self) -> String {
-        match self.kind {
-            Kind::Episodic(_) => algo_config::describe::<Config>(),
-            Kind::Steps { describe, .. } => describe(),
-        }
+        (self.describe)()
     }
 
     /// Runs `request` (whose `algo` is this entry's name).
     pub fn run(&self, request: &RunRequest) -> Result<Summary, TrainError> {
-        match self.kind {
-            Kind::Episodic(_) => {
-                if request.device != "cpu" {
-                    return Err(TrainError::Config(format!(
-                        "{} runs its small networks on the CPU only (--device cpu), not `{}`",
-                        self.name, request.device
-                    )));
-                }
-                let mut config = match &request.config_text {
-                    Some(text) => Config::from_toml(text, &request.overrides)?,
-                    None => Config::built_in(self.name, &request.env_id)?
-                        .with_overrides(&request.overrides)?,
-                };
-                if request.stop_when_solved {
-                    config.stop_when_solved = true;
-                }
-                train(&TrainOptions {
-                    algo: self.name.to_string(),
-                    env_id: request.env_id.clone(),
-                    config,
-                    seed: request.seed,
-                    out: request.out.clone(),
-                    max_wall_secs: request.max_wall_secs,
-                    total_steps: request.total_steps,
-                    episodes: request.episodes,
-                    resume: request.resume,
-                    progress: request.progress,
-                })
-            }
-            Kind::Steps { run, .. } => {
-                if request.episodes.is_some() {
-                    return Err(TrainError::Config(format!(
-                        "{} counts its budget in environment steps: use --total-steps, not --episodes",
-                        self.name
-                    )));
-                }
-                run(request)
-            }
-        }
+        (self.run)(request)
     }
 }
 
@@ -195,6 +138,7 @@ impl RunRequest {
             resume: self.resume,
             progress: self.progress,
             device: self.device.clone(),
+            episodes: self.episodes,
         }
     }
 }
@@ -264,24 +208,19 @@ mod tests {
             |id: &str| matches!(spec(id), Ok(_) | Err(probrl_envs::EnvError::Unavailable(_)));
         let mut files = 0;
         for entry in ALGORITHMS {
-            if let Kind::Steps {
-                built_in, validate, ..
-            } = entry.kind
-            {
-                for (env, text) in built_in {
-                    validate(text)
-                        .unwrap_or_else(|e| panic!("configs/{}/{env}.toml: {e}", entry.name));
-                    let known = registered(env) || registered(&format!("{env}-v4"));
-                    assert!(
-                        known,
-                        "configs/{}/{env}.toml names no registered environment",
-                        entry.name
-                    );
-                    files += 1;
-                }
+            for (env, text) in entry.built_in {
+                (entry.validate)(text)
+                    .unwrap_or_else(|e| panic!("configs/{}/{env}.toml: {e}", entry.name));
+                let known = registered(env) || registered(&format!("{env}-v4"));
+                assert!(
+                    known,
+                    "configs/{}/{env}.toml names no registered environment",
+                    entry.name
+                );
+                files += 1;
             }
         }
-        assert!(files >= 27, "{files} built-in files");
+        assert!(files >= 27 + 5 * 4, "{files} built-in files");
     }
 
     #[test]

@@ -1,72 +1,184 @@
 //! REINFORCE (Williams 1992) with or without a learned state-value baseline:
-//! ∇J ≈ mean_t ∇ log π(a_t|s_t)·(G_t − b(s_t)), G_t the discounted return-to-go.
+//! ∇J ≈ mean_t ∇ log π(a_t|s_t)·(G_t − b(s_t)), G_t the discounted return-to-go of
+//! whole episodes.
 
-use probrl_nn::DenseMlp;
+use probrl_estimators::Rng;
+use probrl_run::Checkpoint;
 
 use crate::a2c::critic_step;
-use crate::agent::{Agent, UpdateContext, UpdateReport};
-use crate::collect::Batch;
-use crate::config::Config;
-use crate::episode::{EnvMaker, Stream, discrete_actions, rng_for};
+use crate::algo_config;
+use crate::episode::{Stream, discrete_actions, rng_for};
+use crate::episodic::{self, EnvShape, EpisodicConfig, Init, Optimizer, Protocol};
 use crate::error::TrainError;
-use crate::networks::{Learner, policy_gradient_loss};
-use crate::registry::{AlgorithmEntry, Kind};
-use probrl_run::Checkpoint;
+use crate::networks::{
+    Actor, HiddenActivation, Learner, Sampler, categorical_act, policy_gradient_loss,
+};
+use crate::offpolicy::ScalarMeans;
+use crate::onpolicy::{OnPolicyAgent, Rollout, UpdateContext, UpdateReport};
+use crate::registry::{AlgorithmEntry, RunRequest, Summary};
+use crate::step_run::Trainable;
+
+crate::algo_config! {
+    /// REINFORCE's hyperparameters: those of the dissertation's A2C baseline [D]
+    /// (§2.4.4) where they apply, probrl's [P] otherwise.
+    pub struct ReinforceConfig {
+        /// Discount factor γ. [D] 0.99
+        pub gamma: f64 = 0.99,
+        /// Hidden layer widths of the policy and of the baseline. [D] 2×10
+        pub hidden: Vec<usize> = vec![10, 10],
+        /// Hidden activation: "relu" or "tanh". [D] relu
+        pub activation: HiddenActivation = HiddenActivation::Relu,
+        /// Initialisation: "pytorch" (uniform ±1/√fan_in) or "authors" (N(0, 0.3²), biases 0.1). [P] pytorch
+        pub init: Init = Init::Pytorch,
+        /// Optimiser: "adam" or "rmsprop". [D] grid {Adam, RMSProp}
+        pub optimizer: Optimizer = Optimizer::Adam,
+        /// Policy learning rate. [D] grid {1, 3, 10, 30}e-3
+        pub learning_rate: f64 = 0.01,
+        /// Baseline learning rate. [P] 0.01
+        pub critic_learning_rate: f64 = 0.01,
+        /// Entropy bonus coefficient α (0 disables). [P] 0; Fig 2.3's files: [D] 0.01
+        pub entropy_coef: f64 = 0.0,
+        /// Learn a state-value baseline b(s). [P] true
+        pub baseline: bool = true,
+        /// Minimum steps per batch of whole episodes (0: one episode per update). [P] 0
+        pub batch_steps: usize = 0,
+        /// Global gradient-norm clipping (0 = none). [P] 0
+        pub max_grad_norm: f64 = 0.0,
+        /// Training episodes of the run. [P] 1500
+        pub episodes: u64 = 1500,
+        /// Evaluate every this many steps with deterministic episodes (0: one sampled episode after every update, Fig 2.3). [D] 0
+        pub eval_every: u64 = 0,
+        /// Deterministic episodes per evaluation when eval_every > 0. [P] 10
+        pub eval_episodes: u64 = 10,
+        /// Checkpoint every this many updates (steps when eval_every > 0). [P] 100
+        pub checkpoint_every: u64 = 100,
+        /// Stop once the environment's solved criterion is met. [P] false
+        pub stop_when_solved: bool = false,
+    }
+
+    check(self) {
+        algo_config::in_unit_interval("gamma", self.gamma)?;
+        algo_config::hidden_widths(&self.hidden)?;
+        algo_config::positive("learning_rate", self.learning_rate)?;
+        algo_config::positive("critic_learning_rate", self.critic_learning_rate)?;
+        algo_config::non_negative("entropy_coef", self.entropy_coef)?;
+        algo_config::non_negative("max_grad_norm", self.max_grad_norm)?;
+        self.protocol().check()
+    }
+}
+
+impl EpisodicConfig for ReinforceConfig {
+    fn protocol(&self) -> Protocol {
+        Protocol {
+            episodes: self.episodes,
+            batch_steps: self.batch_steps,
+            n_steps: 0,
+            eval_every: self.eval_every,
+            eval_episodes: self.eval_episodes,
+            checkpoint_every: self.checkpoint_every,
+            stop_when_solved: self.stop_when_solved,
+        }
+    }
+}
+
+/// Per-environment config files, `configs/reinforce/<env>.toml`.
+const BUILT_IN: &[(&str, &str)] = crate::built_in_configs!("reinforce":
+    "CartPole-v1", "CartPole-v0", "Acrobot-v1", "LunarLander-v3");
 
 /// The registry's entry for `probrl train reinforce`.
 pub const ENTRY: AlgorithmEntry = AlgorithmEntry {
     name: "reinforce",
     about: "REINFORCE with an optional learned baseline (Discrete actions)",
-    kind: Kind::Episodic(|envs, config, seed| Ok(Box::new(Reinforce::new(envs, config, seed)?))),
+    describe: algo_config::describe::<ReinforceConfig>,
+    built_in: BUILT_IN,
+    validate: algo_config::validate::<ReinforceConfig>,
+    run,
 };
+
+fn run(request: &RunRequest) -> Result<Summary, TrainError> {
+    episodic::run_request(
+        request,
+        BUILT_IN,
+        |config: &ReinforceConfig, env: &EnvShape, seed| {
+            let actions = discrete_actions(&env.action_space, "reinforce")?;
+            Ok(Box::new(Reinforce::new(config, env.obs_dim, actions, seed)))
+        },
+    )
+}
 
 /// The REINFORCE agent.
 pub struct Reinforce {
     policy: Learner,
     baseline: Option<Learner>,
-    config: Config,
+    config: ReinforceConfig,
     actions: usize,
+    actor: Actor,
+    scalars: ScalarMeans,
 }
 
 impl Reinforce {
-    /// The agent for the environment `envs` makes; `config.baseline` adds the critic.
-    pub fn new(envs: &EnvMaker, config: &Config, seed: u64) -> Result<Self, TrainError> {
-        let env = envs()?;
-        let actions = discrete_actions(env.action_space(), "reinforce")?;
-        let inputs = env.observation_space().flat_dim();
+    /// The agent for `inputs`-dimensional observations and `actions` categories;
+    /// `config.baseline` adds the critic.
+    pub fn new(config: &ReinforceConfig, inputs: usize, actions: usize, seed: u64) -> Self {
         let mut rng = rng_for(seed, Stream::Init, 0, 0, 0);
-        let policy = Learner::new(inputs, actions, config.learning_rate, config, &mut rng)?;
-        let baseline = if config.baseline {
-            Some(Learner::new(
-                inputs,
-                1,
-                config.critic_learning_rate,
-                config,
-                &mut rng,
-            )?)
-        } else {
-            None
-        };
-        Ok(Self {
+        let spec = episodic::net_spec(
+            &config.hidden,
+            config.activation,
+            config.init,
+            config.optimizer,
+            config.max_grad_norm,
+        );
+        let policy = Learner::build(inputs, actions, config.learning_rate, &spec, &mut rng);
+        let baseline = config
+            .baseline
+            .then(|| Learner::build(inputs, 1, config.critic_learning_rate, &spec, &mut rng));
+        Self {
             policy,
             baseline,
             config: config.clone(),
             actions,
-        })
+            actor: Actor::default(),
+            scalars: ScalarMeans::default(),
+        }
     }
 }
 
 const SCALARS: &[&str] = &["losses/policy_loss", "losses/value_loss"];
 
-impl Agent for Reinforce {
-    fn update(&mut self, ctx: &UpdateContext<'_>) -> Result<UpdateReport, TrainError> {
-        let batch = Batch::collect(ctx, self.policy.dense(), self.config.batch_steps)?;
-        let n = batch.steps();
-        let returns: Vec<f64> = batch
-            .episodes
-            .iter()
-            .flat_map(|e| e.returns_to_go(self.config.gamma))
-            .collect();
+impl OnPolicyAgent for Reinforce {
+    fn record_width(&self) -> usize {
+        2 * self.actions
+    }
+
+    fn act(
+        &mut self,
+        obs: &[f64],
+        deterministic: bool,
+        rng: &mut Rng,
+        action: &mut [f64],
+        record: &mut [f64],
+    ) -> Result<(), TrainError> {
+        let net = self.policy.dense();
+        let sampler = Sampler::Dirichlet;
+        categorical_act(
+            &mut self.actor,
+            net,
+            obs,
+            deterministic,
+            sampler,
+            rng,
+            action,
+            record,
+        )
+    }
+
+    fn train(
+        &mut self,
+        batch: &Rollout,
+        _ctx: &UpdateContext<'_>,
+    ) -> Result<UpdateReport, TrainError> {
+        let (n, c) = (batch.len, self.actions);
+        let returns = batch.returns_to_go(self.config.gamma);
         let (advantages, value_loss) = match &mut self.baseline {
             None => (returns.clone(), f64::NAN),
             Some(critic) => {
@@ -79,32 +191,33 @@ impl Agent for Reinforce {
                 (returns.iter().zip(&v).map(|(g, v)| g - v).collect(), mse)
             }
         };
-        let (d_logits, loss, entropy) = policy_gradient_loss(
-            &batch.logits,
-            &batch.actions,
-            &advantages,
-            self.config.entropy_coef,
-            self.actions,
-        );
+        let logits: Vec<f64> = batch
+            .records
+            .chunks_exact(2 * c)
+            .flat_map(|r| r[..c].iter().copied())
+            .collect();
+        let actions: Vec<usize> = batch.actions.iter().map(|&a| a as usize).collect();
+        let (d_logits, loss, entropy) =
+            policy_gradient_loss(&logits, &actions, &advantages, self.config.entropy_coef, c);
         self.policy.forward(&batch.obs, n);
         let gradient = self.policy.gradient(&d_logits)?;
         self.policy.apply(gradient.clone());
+        self.scalars.add(&[loss, value_loss]);
         Ok(UpdateReport {
-            episodes: batch.episodes.len() as u64,
-            env_steps: n as u64,
-            train_return: batch.mean_return(),
+            extra_env_steps: 0,
             policy_gradient: gradient,
             entropy,
-            scalars: vec![loss, value_loss],
         })
     }
+}
 
-    fn policy(&self) -> &DenseMlp {
-        self.policy.dense()
-    }
-
+impl Trainable for Reinforce {
     fn scalar_names(&self) -> &'static [&'static str] {
         SCALARS
+    }
+
+    fn take_scalars(&mut self) -> Vec<f64> {
+        self.scalars.take(SCALARS.len())
     }
 
     fn save(&self, ckpt: &mut Checkpoint) {
@@ -112,6 +225,7 @@ impl Agent for Reinforce {
         if let Some(b) = &self.baseline {
             b.save("baseline", ckpt);
         }
+        self.scalars.save("reinforce.scalars", ckpt);
     }
 
     fn load(&mut self, ckpt: &Checkpoint) -> Result<(), TrainError> {
@@ -119,6 +233,6 @@ impl Agent for Reinforce {
         if let Some(b) = &mut self.baseline {
             b.load("baseline", ckpt)?;
         }
-        Ok(())
+        self.scalars.load("reinforce.scalars", ckpt)
     }
 }

@@ -14,57 +14,149 @@
 //! policy network), using the exact forward-over-reverse derivatives of
 //! [`DenseMlp::tangent_gradient`](probrl_nn::DenseMlp::tangent_gradient).
 
+use probrl_estimators::Rng;
+use probrl_estimators::categorical::log_softmax_into;
 use probrl_estimators::relax::{self, RelaxRows};
 use probrl_nn::{DenseCache, DenseMlp};
-
-use crate::agent::{Agent, UpdateContext, UpdateReport};
-use crate::collect::normalise;
-use crate::config::Config;
-use crate::episode::{
-    EnvMaker, Sampler, Stream, discrete_actions, env_seed, rng_for, run_episode_with,
-};
-use crate::error::TrainError;
-use crate::networks::{Learner, entropy_and_gradient};
-use crate::registry::{AlgorithmEntry, Kind};
-use probrl_estimators::categorical::log_softmax_into;
 use probrl_run::Checkpoint;
+
+use crate::a2c::normalise;
+use crate::algo_config;
+use crate::episode::{Stream, discrete_actions, rng_for};
+use crate::episodic::{self, EnvShape, EpisodicConfig, Init, Optimizer, Protocol};
+use crate::error::TrainError;
+use crate::networks::{
+    Actor, HiddenActivation, Learner, Sampler, categorical_act, entropy_and_gradient,
+};
+use crate::offpolicy::ScalarMeans;
+use crate::onpolicy::{OnPolicyAgent, Rollout, UpdateContext, UpdateReport};
+use crate::registry::{AlgorithmEntry, RunRequest, Summary};
+use crate::step_run::Trainable;
+
+crate::algo_config! {
+    /// RELAX's hyperparameters: the dissertation's A2C baseline's [D] (§2.4.4, App.
+    /// B.2.2) where they apply, probrl's [P] otherwise.
+    pub struct RelaxPgConfig {
+        /// Discount factor γ. [D] 0.99
+        pub gamma: f64 = 0.99,
+        /// Hidden layer widths of the policy and of the control variate. [D] 2×10
+        pub hidden: Vec<usize> = vec![10, 10],
+        /// Hidden activation: "relu" or "tanh". [D] relu
+        pub activation: HiddenActivation = HiddenActivation::Relu,
+        /// Initialisation: "pytorch" (uniform ±1/√fan_in) or "authors" (N(0, 0.3²), biases 0.1). [P] pytorch
+        pub init: Init = Init::Pytorch,
+        /// Optimiser: "adam" or "rmsprop". [D] grid {Adam, RMSProp}
+        pub optimizer: Optimizer = Optimizer::Adam,
+        /// Policy learning rate. [D] grid {1, 3, 10, 30}e-3
+        pub learning_rate: f64 = 0.01,
+        /// Control-variate learning rate. [P] 0.01
+        pub critic_learning_rate: f64 = 0.01,
+        /// Entropy bonus coefficient α (0 disables). [P] 0; Fig 2.3's files: [D] 0.01
+        pub entropy_coef: f64 = 0.0,
+        /// Standardise each episode's returns-to-go (off: exactly unbiased). [D] App. B.2.2's "normalised advantage"
+        pub normalise_advantage: bool = true,
+        /// Global gradient-norm clipping (0 = none). [P] 0
+        pub max_grad_norm: f64 = 0.0,
+        /// Training episodes (one per update). [P] 1500
+        pub episodes: u64 = 1500,
+        /// Evaluate every this many steps with deterministic episodes (0: one sampled episode after every update, Fig 2.3). [D] 0
+        pub eval_every: u64 = 0,
+        /// Deterministic episodes per evaluation when eval_every > 0. [P] 10
+        pub eval_episodes: u64 = 10,
+        /// Checkpoint every this many updates (steps when eval_every > 0). [P] 100
+        pub checkpoint_every: u64 = 100,
+        /// Stop once the environment's solved criterion is met. [P] false
+        pub stop_when_solved: bool = false,
+    }
+
+    check(self) {
+        algo_config::in_unit_interval("gamma", self.gamma)?;
+        algo_config::hidden_widths(&self.hidden)?;
+        algo_config::positive("learning_rate", self.learning_rate)?;
+        algo_config::positive("critic_learning_rate", self.critic_learning_rate)?;
+        algo_config::non_negative("entropy_coef", self.entropy_coef)?;
+        algo_config::non_negative("max_grad_norm", self.max_grad_norm)?;
+        self.protocol().check()
+    }
+}
+
+impl EpisodicConfig for RelaxPgConfig {
+    fn protocol(&self) -> Protocol {
+        Protocol {
+            episodes: self.episodes,
+            batch_steps: 0,
+            n_steps: 0,
+            eval_every: self.eval_every,
+            eval_episodes: self.eval_episodes,
+            checkpoint_every: self.checkpoint_every,
+            stop_when_solved: self.stop_when_solved,
+        }
+    }
+}
+
+/// Per-environment config files, `configs/relax/<env>.toml`.
+const BUILT_IN: &[(&str, &str)] = crate::built_in_configs!("relax":
+    "CartPole-v1", "CartPole-v0", "Acrobot-v1", "LunarLander-v3");
 
 /// The registry's entry for `probrl train relax`.
 pub const ENTRY: AlgorithmEntry = AlgorithmEntry {
     name: "relax",
     about: "RELAX policy gradient with a learned control variate (Discrete actions)",
-    kind: Kind::Episodic(|envs, config, seed| Ok(Box::new(RelaxPg::new(envs, config, seed)?))),
+    describe: algo_config::describe::<RelaxPgConfig>,
+    built_in: BUILT_IN,
+    validate: algo_config::validate::<RelaxPgConfig>,
+    run,
 };
+
+fn run(request: &RunRequest) -> Result<Summary, TrainError> {
+    episodic::run_request(
+        request,
+        BUILT_IN,
+        |config: &RelaxPgConfig, env: &EnvShape, seed| {
+            let actions = discrete_actions(&env.action_space, "relax")?;
+            Ok(Box::new(RelaxPg::new(config, env.obs_dim, actions, seed)))
+        },
+    )
+}
 
 /// The RELAX agent: a policy and a control variate c_ψ(s, z).
 pub struct RelaxPg {
     policy: Learner,
     control: Learner,
-    config: Config,
+    config: RelaxPgConfig,
     actions: usize,
     obs_dim: usize,
+    actor: Actor,
+    scalars: ScalarMeans,
 }
 
 impl RelaxPg {
-    /// The agent for the environment `envs` makes, networks initialised from the seed.
-    pub fn new(envs: &EnvMaker, config: &Config, seed: u64) -> Result<Self, TrainError> {
-        let env = envs()?;
-        let actions = discrete_actions(env.action_space(), "relax")?;
-        let obs_dim = env.observation_space().flat_dim();
+    /// The agent for `obs_dim`-dimensional observations and `actions` categories,
+    /// networks initialised from the seed (policy, then control variate).
+    pub fn new(config: &RelaxPgConfig, obs_dim: usize, actions: usize, seed: u64) -> Self {
         let mut rng = rng_for(seed, Stream::Init, 0, 0, 0);
-        Ok(Self {
-            policy: Learner::new(obs_dim, actions, config.learning_rate, config, &mut rng)?,
-            control: Learner::new(
-                obs_dim + actions,
-                1,
-                config.critic_learning_rate,
-                config,
-                &mut rng,
-            )?,
+        let spec = episodic::net_spec(
+            &config.hidden,
+            config.activation,
+            config.init,
+            config.optimizer,
+            config.max_grad_norm,
+        );
+        let lr = config.critic_learning_rate;
+        Self {
+            policy: Learner::build(obs_dim, actions, config.learning_rate, &spec, &mut rng),
+            control: Learner::build(obs_dim + actions, 1, lr, &spec, &mut rng),
             config: config.clone(),
             actions,
             obs_dim,
-        })
+            actor: Actor::default(),
+            scalars: ScalarMeans::default(),
+        }
+    }
+
+    /// The policy's logits at `obs`.
+    pub fn logits(&mut self, obs: &[f64]) -> Result<Vec<f64>, TrainError> {
+        Ok(self.actor.logits(self.policy.dense(), obs)?.to_vec())
     }
 
     /// Rows [s_t, z_t] for the control variate.
@@ -99,20 +191,48 @@ impl RelaxPg {
 
 const SCALARS: &[&str] = &["relax/control_variate", "relax/logit_gradient_sq"];
 
-impl Agent for RelaxPg {
-    fn update(&mut self, ctx: &UpdateContext<'_>) -> Result<UpdateReport, TrainError> {
-        let index = ctx.episodes_so_far;
-        let mut env = (ctx.envs)()?;
-        let mut rng = rng_for(ctx.seed, Stream::Train, index, 0, 0);
-        let episode = run_episode_with(
-            env.as_mut(),
-            self.policy.dense(),
-            env_seed(ctx.seed, Stream::Train, index),
-            &mut rng,
-            false,
-            Sampler::Gumbel,
-        )?;
-        let (horizon, c, d) = (episode.len(), self.actions, self.obs_dim);
+impl OnPolicyAgent for RelaxPg {
+    fn record_width(&self) -> usize {
+        2 * self.actions
+    }
+
+    /// a_t = argmax z_t, z_t = ln p_t + Gumbel noise; records φ_t and z_t.
+    fn act(
+        &mut self,
+        obs: &[f64],
+        deterministic: bool,
+        rng: &mut Rng,
+        action: &mut [f64],
+        record: &mut [f64],
+    ) -> Result<(), TrainError> {
+        let net = self.policy.dense();
+        let sampler = Sampler::Gumbel;
+        categorical_act(
+            &mut self.actor,
+            net,
+            obs,
+            deterministic,
+            sampler,
+            rng,
+            action,
+            record,
+        )
+    }
+
+    fn train(
+        &mut self,
+        episode: &Rollout,
+        ctx: &UpdateContext<'_>,
+    ) -> Result<UpdateReport, TrainError> {
+        let index = ctx.first_episode;
+        let (horizon, c, d) = (episode.len, self.actions, self.obs_dim);
+        let logits_of = |t: usize| &episode.records[t * 2 * c..t * 2 * c + c];
+        let relaxed: Vec<f64> = episode
+            .records
+            .chunks_exact(2 * c)
+            .flat_map(|r| r[c..].iter().copied())
+            .collect();
+        let actions: Vec<usize> = episode.actions.iter().map(|&a| a as usize).collect();
         let mut advantages = episode.returns_to_go(self.config.gamma);
         if self.config.normalise_advantage && horizon > 1 {
             normalise(&mut advantages);
@@ -125,16 +245,16 @@ impl Agent for RelaxPg {
         let mut z_tilde = vec![0.0; horizon * c];
         let mut kappa = vec![0.0; horizon * c];
         let (mut p, mut log_p) = (Vec::new(), Vec::new());
-        for t in 0..horizon {
+        for (t, &action) in actions.iter().enumerate() {
             let row = t * c..(t + 1) * c;
-            log_softmax_into(&episode.logits[row.clone()], &mut p, &mut log_p);
+            log_softmax_into(logits_of(t), &mut p, &mut log_p);
             probs[row.clone()].copy_from_slice(&p);
             log_probs[row.clone()].copy_from_slice(&log_p);
             let e: Vec<f64> = (0..c).map(|_| update_rng.exponential()).collect();
             let (zt, k) = (&mut z_tilde[row.clone()], &mut kappa[row]);
-            relax::conditional_sample(&p, episode.actions[t], &e, zt, k);
+            relax::conditional_sample(&p, action, &e, zt, k);
         }
-        let x = self.inputs(&episode.obs, &episode.relaxed, horizon);
+        let x = self.inputs(&episode.obs, &relaxed, horizon);
         let x_tilde = self.inputs(&episode.obs, &z_tilde, horizon);
         let (_, grad_z) = self.control_and_gradient(&x, horizon);
         let (c_tilde, grad_zt) = self.control_and_gradient(&x_tilde, horizon);
@@ -149,7 +269,7 @@ impl Agent for RelaxPg {
             let (row, z_part) = (t * c..(t + 1) * c, t * (d + c) + d..(t + 1) * (d + c));
             let rows = RelaxRows {
                 probs: &probs[row.clone()],
-                actions: &[episode.actions[t]],
+                actions: &[actions[t]],
                 kappa: &kappa[row.clone()],
                 categories: c,
             };
@@ -212,34 +332,36 @@ impl Agent for RelaxPg {
         }
         self.control.apply(control_grad);
 
+        self.scalars.add(&[
+            c_tilde.iter().sum::<f64>() * inv_t,
+            g.iter().map(|v| v * v).sum::<f64>() * inv_t,
+        ]);
         Ok(UpdateReport {
-            episodes: 1,
-            env_steps: horizon as u64,
-            train_return: episode.total_reward(),
+            extra_env_steps: 0,
             policy_gradient: gradient,
             entropy: entropy * inv_t,
-            scalars: vec![
-                c_tilde.iter().sum::<f64>() * inv_t,
-                g.iter().map(|v| v * v).sum::<f64>() * inv_t,
-            ],
         })
     }
+}
 
-    fn policy(&self) -> &DenseMlp {
-        self.policy.dense()
-    }
-
+impl Trainable for RelaxPg {
     fn scalar_names(&self) -> &'static [&'static str] {
         SCALARS
+    }
+
+    fn take_scalars(&mut self) -> Vec<f64> {
+        self.scalars.take(SCALARS.len())
     }
 
     fn save(&self, ckpt: &mut Checkpoint) {
         self.policy.save("policy", ckpt);
         self.control.save("control_variate", ckpt);
+        self.scalars.save("relax.scalars", ckpt);
     }
 
     fn load(&mut self, ckpt: &Checkpoint) -> Result<(), TrainError> {
         self.policy.load("policy", ckpt)?;
-        self.control.load("control_variate", ckpt)
+        self.control.load("control_variate", ckpt)?;
+        self.scalars.load("relax.scalars", ckpt)
     }
 }

@@ -29,7 +29,7 @@ use crate::networks::{
 };
 use crate::offpolicy::{LoopSettings, OffPolicyAgent, ScalarMeans, run_request};
 use crate::registry::Summary;
-use crate::registry::{AlgorithmEntry, Kind, RunRequest};
+use crate::registry::{AlgorithmEntry, RunRequest};
 use crate::replay::Minibatch;
 use crate::step_run::Trainable;
 
@@ -115,12 +115,10 @@ const BUILT_IN: &[(&str, &str)] = crate::built_in_configs!("sac": continuous_con
 pub const ENTRY: AlgorithmEntry = AlgorithmEntry {
     name: "sac",
     about: "soft actor-critic: squashed Gaussian, twin Q, learned α (Box actions)",
-    kind: Kind::Steps {
-        describe: algo_config::describe::<SacConfig>,
-        built_in: BUILT_IN,
-        validate: algo_config::validate::<SacConfig>,
-        run,
-    },
+    describe: algo_config::describe::<SacConfig>,
+    built_in: BUILT_IN,
+    validate: algo_config::validate::<SacConfig>,
+    run,
 };
 
 fn run(request: &RunRequest) -> Result<Summary, TrainError> {

@@ -23,6 +23,7 @@ pub trait Trainable: Send {
 use crate::env_slots::episode_seed;
 use crate::episode::{Stream, rng_for};
 use crate::error::TrainError;
+use crate::onpolicy::{ActionBounds, EpisodeEvent, play_episode};
 use crate::registry::Summary;
 
 /// A step-based run: which algorithm on which environment, where, for how long.
@@ -49,6 +50,8 @@ pub struct StepRun {
     pub progress: Progress,
     /// Where the networks run (see [`crate::registry::RunRequest::device`]).
     pub device: String,
+    /// Training episodes (instead of the config's; episode-counting algorithms).
+    pub episodes: Option<u64>,
 }
 
 impl StepRun {
@@ -161,29 +164,30 @@ pub fn open_run_dir(
 /// environment's units.
 pub fn evaluate_policy(
     env: &mut dyn probrl_envs::Env,
+    bounds: &ActionBounds,
     seed: u64,
     index: u64,
     episodes: u64,
     mut act: impl FnMut(&[f64], &mut Rng, &mut Vec<f64>) -> Result<(), TrainError>,
 ) -> Result<(f64, f64), TrainError> {
     let mut returns = Vec::with_capacity(episodes as usize);
-    let mut env_action = Vec::new();
     for e in 0..episodes {
         let mut rng = rng_for(seed, Stream::Eval, index, e, 0);
-        let (obs, _) = env.reset(Some(episode_seed(seed, Stream::Eval, index, e)))?;
-        let mut obs = obs.to_vec();
-        let mut total = 0.0;
-        loop {
-            act(&obs, &mut rng, &mut env_action)?;
-            let t = env.step(probrl_envs::Action::Continuous(&env_action))?;
-            total += t.reward;
-            if t.terminated || t.truncated {
-                break;
-            }
-            obs.clear();
-            obs.extend_from_slice(t.obs);
-        }
-        returns.push(total);
+        let reset_seed = episode_seed(seed, Stream::Eval, index, e);
+        returns.push(play_episode(
+            env,
+            bounds,
+            reset_seed,
+            &mut rng,
+            |event| match event {
+                EpisodeEvent::Act {
+                    obs,
+                    rng,
+                    env_action,
+                } => act(obs, rng, env_action),
+                _ => Ok(()),
+            },
+        )?);
     }
     let n = returns.len() as f64;
     let mean = returns.iter().sum::<f64>() / n;

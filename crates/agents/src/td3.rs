@@ -24,7 +24,7 @@ use crate::networks::{
     twin_critic_gradients, twin_min,
 };
 use crate::offpolicy::{LoopSettings, OffPolicyAgent, ScalarMeans, run_request};
-use crate::registry::{AlgorithmEntry, Kind, RunRequest, Summary};
+use crate::registry::{AlgorithmEntry, RunRequest, Summary};
 use crate::replay::Minibatch;
 use crate::step_run::Trainable;
 
@@ -109,12 +109,10 @@ const BUILT_IN: &[(&str, &str)] = crate::built_in_configs!("td3": continuous_con
 pub const ENTRY: AlgorithmEntry = AlgorithmEntry {
     name: "td3",
     about: "twin delayed DDPG: deterministic actor, clipped double Q, target smoothing (Box actions)",
-    kind: Kind::Steps {
-        describe: algo_config::describe::<Td3Config>,
-        built_in: BUILT_IN,
-        validate: algo_config::validate::<Td3Config>,
-        run,
-    },
+    describe: algo_config::describe::<Td3Config>,
+    built_in: BUILT_IN,
+    validate: algo_config::validate::<Td3Config>,
+    run,
 };
 
 fn run(request: &RunRequest) -> Result<Summary, TrainError> {

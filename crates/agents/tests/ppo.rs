@@ -4,7 +4,7 @@
 
 use std::path::Path;
 
-use probrl_agents::onpolicy::Rollout;
+use probrl_agents::ppo::PpoBatch;
 use probrl_agents::ppo::{Ppo, PpoConfig, PpoParams};
 use probrl_agents::registry::{RunRequest, run};
 use probrl_estimators::Rng;
@@ -33,10 +33,8 @@ fn minibatch_gradient_matches_finite_differences() {
             .map(|_| (s * rng.normal()) as f32)
             .collect::<Vec<f32>>()
     };
-    let rollout = Rollout {
+    let rollout = PpoBatch {
         len: n,
-        obs_dim: d,
-        act_dim: a,
         obs: v(n * d, 1.0),
         actions: v(n * a, 1.0),
         log_probs: v(n, 0.3).iter().map(|x| x - 2.5).collect(),

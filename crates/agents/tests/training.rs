@@ -4,12 +4,14 @@
 
 use std::sync::Arc;
 
-use probrl_agents::agent::{Agent, UpdateContext};
-use probrl_agents::arsm_mc::{ArsmMc, Variant};
+use probrl_agents::a2c::A2cConfig;
+use probrl_agents::a2c_gaussian::A2cGaussian;
+use probrl_agents::arsm_mc::{ArsmMc, ArsmMcConfig, Variant};
 use probrl_agents::episode::EnvMaker;
-use probrl_agents::networks::Actor;
-use probrl_agents::relax_pg::RelaxPg;
-use probrl_agents::{Config, Progress, TrainOptions, train};
+use probrl_agents::onpolicy::{OnPolicyAgent, UpdateContext, episode_rollout};
+use probrl_agents::registry::{RunRequest, Summary, run};
+use probrl_agents::relax_pg::{RelaxPg, RelaxPgConfig};
+use probrl_agents::{Progress, TrainError};
 use probrl_envs::{Action, Env, EnvError, Info, Snapshot, Space, Transition};
 use probrl_estimators::true_gradient;
 
@@ -88,20 +90,23 @@ impl Env for OneStateMdp {
 /// The mean and standard error of the negated output-bias gradient over `trials`
 /// updates of an agent whose policy does not move (learning rate 1e-30).
 fn bias_gradient_stats(
-    agent: &mut dyn Agent,
+    agent: &mut dyn OnPolicyAgent,
     envs: &EnvMaker,
     c: usize,
     trials: u64,
 ) -> (Vec<f64>, Vec<f64>) {
     let (mut sum, mut sum_sq) = (vec![0.0; c], vec![0.0; c]);
+    let mut env = envs().unwrap();
     for trial in 0..trials {
+        let seed = 1000 + trial;
+        let rollout = episode_rollout(env.as_mut(), agent, seed, 0, 0).unwrap();
         let ctx = UpdateContext {
             envs,
-            seed: 1000 + trial,
+            seed,
             update: 0,
-            episodes_so_far: 0,
+            first_episode: 0,
         };
-        let report = agent.update(&ctx).unwrap();
+        let report = agent.train(&rollout, &ctx).unwrap();
         // The output layer's bias comes last; ∂loss/∂bias = −(the logit gradient summed over t).
         let bias = &report.policy_gradient[report.policy_gradient.len() - c..];
         for k in 0..c {
@@ -121,18 +126,15 @@ fn bias_gradient_stats(
 #[test]
 fn relax_policy_gradient_is_unbiased_on_a_one_state_mdp() {
     let envs: EnvMaker = Arc::new(|| Ok(Box::new(OneStateMdp::new()) as Box<dyn Env>));
-    let config = Config {
+    let config = RelaxPgConfig {
         learning_rate: 1e-30,
         critic_learning_rate: 0.01,
         normalise_advantage: false,
         gamma: 0.9,
-        ..Config::default()
+        ..RelaxPgConfig::default()
     };
-    let mut agent = RelaxPg::new(&envs, &config, 7).unwrap();
-    let logits = Actor::default()
-        .logits(agent.policy(), &[0.5, -1.0])
-        .unwrap()
-        .to_vec();
+    let mut agent = RelaxPg::new(&config, 2, REWARDS.len(), 7);
+    let logits = agent.logits(&[0.5, -1.0]).unwrap();
     // RELAX averages over the steps: E = (1/T) Σ_t ∇_φ E[Q_t] = ∇_φ E_π[r].
     let expected = true_gradient(&logits, &REWARDS).unwrap();
     // The control variate keeps learning between trials: unbiased for every ψ.
@@ -152,18 +154,16 @@ fn relax_policy_gradient_is_unbiased_on_a_one_state_mdp() {
 fn arsm_and_ars_mc_policy_gradients_are_unbiased_on_a_one_state_mdp() {
     let envs: EnvMaker = Arc::new(|| Ok(Box::new(OneStateMdp::new()) as Box<dyn Env>));
     // A learning rate far below f32 resolution: the policy stays put across trials.
-    let config = Config {
+    let config = ArsmMcConfig {
         learning_rate: 1e-30,
         max_rollouts: 1000,
         gamma: 0.9,
-        ..Config::default()
+        reinit_zero_gradient_episodes: 0,
+        ..ArsmMcConfig::default()
     };
     for variant in [Variant::Arsm, Variant::Ars] {
-        let mut agent = ArsmMc::new(variant, &envs, &config, 7).unwrap();
-        let logits = Actor::default()
-            .logits(agent.policy(), &[0.5, -1.0])
-            .unwrap()
-            .to_vec();
+        let mut agent = ArsmMc::new(variant, &config, 2, REWARDS.len(), 7);
+        let logits = agent.logits(&[0.5, -1.0]).unwrap();
         let c = logits.len();
         let expected: Vec<f64> = true_gradient(&logits, &REWARDS)
             .unwrap()
@@ -185,22 +185,26 @@ fn arsm_and_ars_mc_policy_gradients_are_unbiased_on_a_one_state_mdp() {
     }
 }
 
-fn options(algo: &str, out: &std::path::Path, episodes: u64) -> TrainOptions {
-    TrainOptions {
+fn request(algo: &str, out: &std::path::Path, episodes: u64) -> RunRequest {
+    RunRequest {
         algo: algo.into(),
         env_id: "CartPole-v1".into(),
-        config: Config {
-            checkpoint_every: 7,
-            ..Config::built_in(algo, "CartPole-v1").unwrap()
-        },
+        config_text: None,
+        overrides: vec!["checkpoint_every=7".into()],
         seed: 3,
         out: out.to_path_buf(),
         max_wall_secs: None,
         total_steps: None,
         episodes: Some(episodes),
+        stop_when_solved: false,
         resume: false,
         progress: Progress::Quiet,
+        device: "cpu".into(),
     }
+}
+
+fn train(request: &RunRequest) -> Result<Summary, TrainError> {
+    run(request)
 }
 
 fn metrics(dir: &std::path::Path) -> String {
@@ -218,7 +222,7 @@ fn metrics_are_identical_with_one_and_two_threads() {
                 .num_threads(threads)
                 .build()
                 .unwrap();
-            pool.install(|| train(&options(algo, &out, 40)).unwrap());
+            pool.install(|| train(&request(algo, &out, 40)).unwrap());
             outputs.push(metrics(&out));
         }
         assert_eq!(
@@ -235,18 +239,18 @@ fn metrics_are_identical_with_one_and_two_threads() {
 
 #[test]
 fn a_resumed_run_equals_an_uninterrupted_one() {
-    for algo in ["arsm-mc", "reinforce"] {
+    for algo in ["arsm-mc", "reinforce", "a2c"] {
         let dir = tempfile::tempdir().unwrap();
         let whole = dir.path().join("whole");
-        train(&options(algo, &whole, 30)).unwrap();
+        train(&request(algo, &whole, 30)).unwrap();
         // Interrupted: 14 episodes (checkpoints at 7 and at the end, 14), then
         // rows written after the checkpoint at 14 as if killed before the next one.
         let part = dir.path().join("part");
-        train(&options(algo, &part, 14)).unwrap();
+        train(&request(algo, &part, 14)).unwrap();
         let mut stale = metrics(&part);
         stale.push_str("15,15,999,1,1,1,1,1,1\n");
         std::fs::write(part.join("metrics.csv"), stale).unwrap();
-        let mut resumed = options(algo, &part, 30);
+        let mut resumed = request(algo, &part, 30);
         resumed.resume = true;
         let summary = train(&resumed).unwrap();
         assert_eq!(summary.episodes, 30);
@@ -256,9 +260,9 @@ fn a_resumed_run_equals_an_uninterrupted_one() {
             "{algo}: resumed run differs"
         );
         // Resuming with another config, or starting over an existing run, is refused.
-        let mut other = options(algo, &part, 30);
+        let mut other = request(algo, &part, 30);
         other.resume = true;
-        other.config.learning_rate *= 2.0;
+        other.overrides.push("learning_rate=0.5".into());
         assert!(
             train(&other)
                 .unwrap_err()
@@ -266,7 +270,7 @@ fn a_resumed_run_equals_an_uninterrupted_one() {
                 .contains("config differs")
         );
         assert!(
-            train(&options(algo, &part, 30))
+            train(&request(algo, &part, 30))
                 .unwrap_err()
                 .to_string()
                 .contains("--resume")
@@ -275,11 +279,42 @@ fn a_resumed_run_equals_an_uninterrupted_one() {
 }
 
 #[test]
+fn a2c_on_persistent_rollouts_resumes_bit_for_bit() {
+    // Ch. 3's setting: T-step rollouts from a persistent environment, periodic
+    // deterministic evaluation; interrupted mid-episode and resumed.
+    let dir = tempfile::tempdir().unwrap();
+    let with = |out: &std::path::Path, steps: u64| RunRequest {
+        overrides: vec![
+            "n_steps=64".into(),
+            "eval_every=256".into(),
+            "eval_episodes=2".into(),
+            "checkpoint_every=256".into(),
+        ],
+        episodes: None,
+        total_steps: Some(steps),
+        ..request("a2c", out, 0)
+    };
+    let whole = dir.path().join("whole");
+    let summary = train(&with(&whole, 1024)).unwrap();
+    assert_eq!(summary.env_steps, 1024);
+    assert_eq!(summary.updates, 16);
+    let part = dir.path().join("part");
+    train(&with(&part, 512)).unwrap();
+    let mut resumed = with(&part, 1024);
+    resumed.resume = true;
+    train(&resumed).unwrap();
+    let m = metrics(&whole);
+    assert_eq!(m.lines().count(), 5, "{m}");
+    assert!(m.starts_with("env_steps,episodes,updates,charts/eval_return"));
+    assert_eq!(metrics(&part), m, "resumed run differs");
+}
+
+#[test]
 fn discrete_only_algorithms_refuse_box_action_spaces() {
     let dir = tempfile::tempdir().unwrap();
-    let mut opts = options("arsm-mc", &dir.path().join("x"), 5);
-    opts.env_id = "Pendulum-v1".into();
-    let e = train(&opts).unwrap_err().to_string();
+    let mut r = request("arsm-mc", &dir.path().join("x"), 5);
+    r.env_id = "Pendulum-v1".into();
+    let e = train(&r).unwrap_err().to_string();
     assert!(e.contains("Discrete action space"), "{e}");
 }
 
@@ -333,40 +368,34 @@ impl Env for ContinuousBandit {
 
 #[test]
 fn gaussian_a2c_moves_its_mean_to_the_best_action() {
-    let envs: EnvMaker = Arc::new(|| {
-        Ok(Box::new(ContinuousBandit {
-            obs: vec![1.0],
-            info: Info::default(),
-            obs_space: Space::uniform_box(0.0, 2.0, 1),
-            action_space: Space::uniform_box(-1.0, 1.0, 1),
-        }) as Box<dyn Env>)
-    });
-    let config = Config {
+    let mut env = ContinuousBandit {
+        obs: vec![1.0],
+        info: Info::default(),
+        obs_space: Space::uniform_box(0.0, 2.0, 1),
+        action_space: Space::uniform_box(-1.0, 1.0, 1),
+    };
+    let envs: EnvMaker = Arc::new(|| Err(EnvError::InvalidAction("unused".into())));
+    let config = A2cConfig {
         learning_rate: 0.01,
         critic_learning_rate: 0.01,
         update_iterations: 1,
         batch_steps: 32,
         entropy_coef: 0.0,
-        ..Config::default()
+        ..A2cConfig::default()
     };
-    let probrl_agents::registry::Kind::Episodic(make) =
-        probrl_agents::registry::find("a2c").unwrap().kind
-    else {
-        panic!("a2c is episodic")
-    };
-    let mut agent = make(&envs, &config, 3).unwrap();
-    let mean = |agent: &dyn Agent| Actor::default().logits(agent.policy(), &[1.0]).unwrap()[0];
-    let before = mean(agent.as_ref());
+    let mut agent = A2cGaussian::new(&config, 1, (vec![-1.0], vec![1.0]), 3);
+    let before = agent.mean(&[1.0]).unwrap()[0];
     for update in 0..400 {
+        let rollout = episode_rollout(&mut env, &mut agent, 5, update * 32, 32).unwrap();
         let ctx = UpdateContext {
             envs: &envs,
             seed: 5,
             update,
-            episodes_so_far: update * 32,
+            first_episode: update * 32,
         };
-        agent.update(&ctx).unwrap();
+        agent.train(&rollout, &ctx).unwrap();
     }
-    let after = mean(agent.as_ref());
+    let after = agent.mean(&[1.0]).unwrap()[0];
     assert!(
         (after - 0.5).abs() < 0.1,
         "mean moved from {before:.3} to {after:.3}, not to 0.5"

@@ -29,13 +29,20 @@ pub struct DirichletNoise {
 impl DirichletNoise {
     /// Draws `dims` independent Dir(1_C) vectors.
     pub fn draw(dims: usize, categories: usize, rng: &mut Rng) -> Self {
-        let mut log_gamma = Vec::with_capacity(dims * categories);
-        let mut probs = Vec::with_capacity(dims * categories);
-        for _ in 0..dims {
+        let exponentials: Vec<f64> = (0..dims * categories).map(|_| rng.exponential()).collect();
+        Self::from_exponentials(&exponentials, categories)
+    }
+
+    /// The noise of Exp(1) draws e (rows of `categories`): π = e / Σe, as
+    /// [`DirichletNoise::draw`] makes it — to keep a draw as `C` numbers and rebuild it
+    /// bit for bit.
+    pub fn from_exponentials(exponentials: &[f64], categories: usize) -> Self {
+        let mut log_gamma = Vec::with_capacity(exponentials.len());
+        let mut probs = Vec::with_capacity(exponentials.len());
+        for row in exponentials.chunks_exact(categories) {
             let start = probs.len();
             let mut sum = 0.0;
-            for _ in 0..categories {
-                let e = rng.exponential();
+            for &e in row {
                 sum += e;
                 probs.push(e);
                 log_gamma.push(e.ln());

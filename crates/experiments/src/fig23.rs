@@ -9,7 +9,8 @@ use std::path::{Path, PathBuf};
 
 use rayon::prelude::*;
 
-use probrl_agents::{Config, Progress, Summary, TrainOptions, train};
+use probrl_agents::registry::{RunRequest, run};
+use probrl_agents::{Progress, Summary};
 
 use crate::plot::{Panel, Series, draw_grid};
 use crate::{ExperimentError, write_atomic};
@@ -380,19 +381,20 @@ pub fn reproduce(
         .map(|(algo, env, episodes, seed)| {
             let dir = out.join("runs").join(format!("{algo}-{env}-seed{seed}"));
             crate::remove_run_dir(&dir)?;
-            let config =
-                Config::built_in(algo, env).map_err(|e| ExperimentError::Config(e.to_string()))?;
-            let summary = train(&TrainOptions {
+            let summary = run(&RunRequest {
                 algo: algo.clone(),
                 env_id: env.clone(),
-                config,
+                config_text: None,
+                overrides: Vec::new(),
                 seed: *seed,
                 out: dir,
                 max_wall_secs: None,
                 total_steps: None,
                 episodes: Some(*episodes),
+                stop_when_solved: false,
                 resume: false,
                 progress: Progress::Quiet,
+                device: "cpu".into(),
             })
             .map_err(|e| ExperimentError::Config(format!("{algo} {env} seed {seed}: {e}")))?;
             if !quiet {

@@ -1,0 +1,163 @@
+//! What the Ch. 2 agents (ARSM-MC, ARS-MC, A2C, REINFORCE, RELAX) share on the
+//! on-policy loop: the typed choices of their small networks, the dissertation's
+//! protocol as [`OnPolicySettings`], and the run function of their registry entries.
+
+use probrl_nn::{DenseActivation, FlatOptimizerKind, NetBackend};
+
+use crate::algo_config::{self, AlgoConfig};
+use crate::episode::registry_maker;
+use crate::error::TrainError;
+use crate::networks::{HiddenActivation, NetSpec};
+use crate::onpolicy::{Collection, Evaluation, OnPolicyAgent, OnPolicySettings, train_on_policy};
+use crate::registry::{RunRequest, Summary};
+
+/// A network initialisation as a config value.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Init {
+    /// PyTorch's uniform ±1/√fan_in.
+    Pytorch,
+    /// Weights N(0, 0.3²), biases 0.1, as the ARSM authors' TensorFlow code.
+    Authors,
+}
+
+/// An optimiser as a config value.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Optimizer {
+    /// Adam (β = 0.9, 0.999).
+    Adam,
+    /// RMSProp.
+    Rmsprop,
+}
+
+impl From<Optimizer> for FlatOptimizerKind {
+    fn from(o: Optimizer) -> Self {
+        let name = match o {
+            Optimizer::Adam => "adam",
+            Optimizer::Rmsprop => "rmsprop",
+        };
+        FlatOptimizerKind::from_name(name).expect("a known optimiser")
+    }
+}
+
+/// The small dense networks of a Ch. 2 agent: hidden widths, activation,
+/// initialisation, optimiser and gradient clipping.
+pub fn net_spec(
+    hidden: &[usize],
+    activation: HiddenActivation,
+    init: Init,
+    optimizer: Optimizer,
+    max_grad_norm: f64,
+) -> NetSpec {
+    NetSpec {
+        hidden: hidden.to_vec(),
+        activation: DenseActivation::from(activation),
+        authors_init: init == Init::Authors,
+        optimizer: optimizer.into(),
+        max_grad_norm,
+        backend: NetBackend::Dense,
+    }
+}
+
+/// The protocol part of a Ch. 2 config.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Protocol {
+    /// Training episodes of the run.
+    pub episodes: u64,
+    /// Minimum steps per update (0: one episode).
+    pub batch_steps: usize,
+    /// Steps per rollout from a persistent environment instead of whole episodes (0:
+    /// whole episodes).
+    pub n_steps: usize,
+    /// Evaluate every this many steps with deterministic episodes (0: one sampled
+    /// episode after every update, the Fig 2.3 protocol).
+    pub eval_every: u64,
+    /// Deterministic episodes per evaluation when `eval_every > 0`.
+    pub eval_episodes: u64,
+    /// Checkpoint every this many updates (steps when `eval_every > 0`).
+    pub checkpoint_every: u64,
+    /// Stop once solved.
+    pub stop_when_solved: bool,
+}
+
+impl Protocol {
+    /// The loop settings of this protocol.
+    pub fn settings(&self) -> OnPolicySettings {
+        OnPolicySettings {
+            total_steps: u64::MAX,
+            max_episodes: self.episodes,
+            collection: if self.n_steps > 0 {
+                Collection::Steps {
+                    n_envs: 1,
+                    n_steps: self.n_steps,
+                }
+            } else {
+                Collection::Episodes {
+                    min_steps: self.batch_steps,
+                }
+            },
+            gamma: 0.99,
+            normalize_obs: false,
+            normalize_reward: false,
+            evaluation: if self.eval_every > 0 {
+                Evaluation::Periodic {
+                    every: self.eval_every,
+                    episodes: self.eval_episodes,
+                }
+            } else {
+                Evaluation::EveryUpdate
+            },
+            checkpoint_every: self.checkpoint_every,
+            stop_when_solved: self.stop_when_solved,
+        }
+    }
+
+    /// Rejects counts of zero where one is needed.
+    pub fn check(&self) -> Result<(), TrainError> {
+        algo_config::at_least_one(&[
+            ("checkpoint_every", self.checkpoint_every),
+            ("eval_episodes", self.eval_episodes),
+        ])
+    }
+}
+
+/// A Ch. 2 algorithm's config: its protocol.
+pub trait EpisodicConfig: AlgoConfig {
+    /// The protocol part.
+    fn protocol(&self) -> Protocol;
+}
+
+/// The environment's observation dimension and action space for a Ch. 2 agent.
+pub struct EnvShape {
+    /// Flat observation dimension.
+    pub obs_dim: usize,
+    /// The action space.
+    pub action_space: probrl_envs::Space,
+}
+
+/// Resolves a Ch. 2 algorithm's config for `request` (its `--config`, else its
+/// built-in file, else its defaults), builds the agent with `make` and trains it.
+pub fn run_request<C: EpisodicConfig>(
+    request: &RunRequest,
+    built_in: &[(&str, &str)],
+    make: impl Fn(&C, &EnvShape, u64) -> Result<Box<dyn OnPolicyAgent>, TrainError>,
+) -> Result<Summary, TrainError> {
+    if request.device != "cpu" {
+        return Err(TrainError::Config(format!(
+            "{} runs its small networks on the CPU only (--device cpu), not `{}`",
+            request.algo, request.device
+        )));
+    }
+    let config: C = request.resolve_config(built_in)?;
+    let env = registry_maker(&request.env_id)?()?;
+    let shape = EnvShape {
+        obs_dim: env.observation_space().flat_dim(),
+        action_space: env.action_space().clone(),
+    };
+    let agent = make(&config, &shape, request.seed)?;
+    let mut settings = config.protocol().settings();
+    settings.stop_when_solved |= request.stop_when_solved;
+    let run = request.step_run(algo_config::to_toml(&config));
+    train_on_policy(&run, &settings, agent)
+}
