@@ -26,6 +26,7 @@ pub mod env_slots;
 pub mod episode;
 pub mod episodic;
 pub mod error;
+pub mod idac;
 pub mod metrics;
 pub mod networks;
 pub mod normalize;

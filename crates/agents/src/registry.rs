@@ -22,6 +22,7 @@ pub const ALGORITHMS: &[AlgorithmEntry] = &[
     crate::relax_pg::ENTRY,
     crate::sac::ENTRY,
     crate::td3::ENTRY,
+    crate::idac::ENTRY,
     crate::ppo::ENTRY,
 ];
 

@@ -26,6 +26,18 @@ const SMALL_OFF_POLICY: &[&str] = &[
     "eval_episodes=1",
 ];
 
+/// IDAC's golden run: the small off-policy run with few samples per state.
+const SMALL_IDAC: &[&str] = &[
+    "hidden=[32, 32]",
+    "learning_starts=100",
+    "batch_size=32",
+    "eval_every=200",
+    "eval_episodes=1",
+    "critic_samples=8",
+    "policy_actions=4",
+    "entropy_samples=3",
+];
+
 /// (algorithm, environment, budget, config overrides).
 const CASES: &[(&str, &str, Budget, &[&str])] = &[
     ("arsm-mc", "CartPole-v1", Budget::Episodes(6), &[]),
@@ -45,6 +57,7 @@ const CASES: &[(&str, &str, Budget, &[&str])] = &[
     ("relax", "Acrobot-v1", Budget::Episodes(2), &[]),
     ("sac", "Pendulum-v1", Budget::Steps(600), SMALL_OFF_POLICY),
     ("td3", "Pendulum-v1", Budget::Steps(600), SMALL_OFF_POLICY),
+    ("idac", "Pendulum-v1", Budget::Steps(600), SMALL_IDAC),
     (
         "ppo",
         "Pendulum-v1",
