@@ -84,6 +84,16 @@ impl SquashedGaussian {
         out
     }
 
+    /// a = tanh(u) for raw outputs `u` without a Gaussian around them (deterministic and
+    /// implicit actors): no log-densities, and [`SquashedGaussian::backward`] does not
+    /// apply.
+    pub fn tanh_of(u: &[f32]) -> Self {
+        Self {
+            actions: u.iter().map(|u| u.tanh()).collect(),
+            ..Self::default()
+        }
+    }
+
     /// The deterministic action tanh(μ) of each row of `params`.
     pub fn mode(params: &[f32], dims: usize) -> Vec<f32> {
         params

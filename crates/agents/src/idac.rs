@@ -52,12 +52,50 @@ pub enum Variant {
     /// SAC with J actions per state in its policy loss: Gaussian actor, twin scalar Q
     /// critics (MSE, clipped double Q, soft targets).
     SacJ,
+    /// A deterministic actor a = tanh(μ(s)) (Gaussian exploration noise) with one
+    /// generator critic: SDPG (Singh et al. 2020) in this framework.
+    Sdpg,
+    /// SDPG with twin generator critics.
+    SdpgTwin,
+    /// An implicit actor a = tanh(T(s, ξ)): stochastic, but without a density, so
+    /// without an entropy term.
+    IdacImplicit,
+}
+
+/// The policy family of a [`Variant`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Policy {
+    SemiImplicit,
+    Gaussian,
+    Deterministic,
+    Implicit,
+}
+
+impl Policy {
+    /// The actor outputs (μ, log σ) of a Gaussian (else one value per action).
+    fn gaussian(self) -> bool {
+        matches!(self, Self::SemiImplicit | Self::Gaussian)
+    }
+
+    /// The actor takes ξ beside s.
+    fn takes_xi(self) -> bool {
+        matches!(self, Self::SemiImplicit | Self::Implicit)
+    }
 }
 
 impl Variant {
-    /// The actor takes ξ beside s (semi-implicit).
+    fn policy(self) -> Policy {
+        match self {
+            Self::Idac | Self::IdacSingle => Policy::SemiImplicit,
+            Self::IdacGaussian | Self::SacJ => Policy::Gaussian,
+            Self::Sdpg | Self::SdpgTwin => Policy::Deterministic,
+            Self::IdacImplicit => Policy::Implicit,
+        }
+    }
+
+    /// The actor takes ξ beside s (semi-implicit or implicit).
     fn semi_implicit(self) -> bool {
-        matches!(self, Self::Idac | Self::IdacSingle)
+        self.policy().takes_xi()
     }
 
     /// The critics are generators G(s, a, ε) (else scalar Q(s, a)).
@@ -67,7 +105,7 @@ impl Variant {
 
     /// Two critics.
     fn twin(self) -> bool {
-        !matches!(self, Self::IdacSingle)
+        !matches!(self, Self::IdacSingle | Self::Sdpg)
     }
 }
 
@@ -76,7 +114,7 @@ crate::algo_config! {
     /// where the authors' TensorFlow code (zhougroup/IDAC) differs, its value is said
     /// as [C].
     pub struct IdacConfig {
-        /// Which update: "idac", "idac-gaussian", "idac-single" or "sac-j" (Table 4.2). [D] idac
+        /// Which update (Table 4.2): "idac", "idac-gaussian", "idac-single", "idac-implicit", "sac-j", "sdpg" or "sdpg-twin". [D] idac
         pub variant: Variant = Variant::Idac,
         /// Discount factor γ. [D] Table C.1
         pub gamma: f64 = 0.99,
@@ -96,6 +134,8 @@ crate::algo_config! {
         pub entropy_samples: usize = 21,
         /// Huber threshold κ of the quantile loss. [D] 1
         pub kappa: f64 = 1.0,
+        /// Standard deviation of the Gaussian exploration noise of the deterministic actor (sdpg variants). [P: TD3] 0.1
+        pub exploration_noise: f64 = 0.1,
         /// Replay buffer capacity. [D] 10⁶
         pub buffer_size: usize = 1_000_000,
         /// Minibatch size M. [D] 256
@@ -130,6 +170,7 @@ crate::algo_config! {
         algo_config::positive("learning_rate", self.learning_rate)?;
         algo_config::positive("alpha", self.alpha)?;
         algo_config::positive("kappa", self.kappa)?;
+        algo_config::non_negative("exploration_noise", self.exploration_noise)?;
         if !self.target_entropy_scale.is_finite() {
             return Err(TrainError::Config("target_entropy_scale must be finite".into()));
         }
@@ -177,6 +218,21 @@ pub const ENTRY: AlgorithmEntry = AlgorithmEntry {
     built_in: BUILT_IN,
     validate: algo_config::validate::<IdacConfig>,
     run,
+};
+
+/// The registry's entry for `probrl train sdpg`: IDAC's update with `variant = "sdpg"`
+/// (a later `--set variant=sdpg-twin` wins).
+pub const ENTRY_SDPG: AlgorithmEntry = AlgorithmEntry {
+    name: "sdpg",
+    about: "sample-based distributional policy gradient: deterministic actor, generator critic (IDAC's sdpg variant)",
+    describe: algo_config::describe::<IdacConfig>,
+    built_in: BUILT_IN,
+    validate: algo_config::validate::<IdacConfig>,
+    run: |request| {
+        let mut request = request.clone();
+        request.overrides.insert(0, "variant=sdpg".into());
+        run(&request)
+    },
 };
 
 fn run(request: &RunRequest) -> Result<Summary, TrainError> {
@@ -374,7 +430,12 @@ impl Idac {
         let mut rng = rng_for(seed, Stream::Init, 0, 0, 0);
         let spec = NetSpec::relu_adam(&config.hidden, backend);
         let lr = config.learning_rate;
-        let actor = Learner::build(obs_dim + xi_dim, 2 * act_dim, lr, &spec, &mut rng);
+        let outputs = if v.policy().gaussian() {
+            2 * act_dim
+        } else {
+            act_dim
+        };
+        let actor = Learner::build(obs_dim + xi_dim, outputs, lr, &spec, &mut rng);
         let twins = if v.twin() { 2 } else { 1 };
         let critics: Vec<Learner> = (0..twins)
             .map(|_| Learner::build(obs_dim + act_dim + eps_dim, 1, lr, &spec, &mut rng))
@@ -391,7 +452,7 @@ impl Idac {
             } else {
                 1
             },
-            entropy_samples: if v.semi_implicit() {
+            entropy_samples: if v.policy() == Policy::SemiImplicit {
                 config.entropy_samples
             } else {
                 0
@@ -415,6 +476,17 @@ impl Idac {
             IdacParams::Actor => self.actor.net.params_mut(),
             IdacParams::Critic(z) => self.critics[z].net.params_mut(),
             IdacParams::LogAlpha => &mut self.log_alpha,
+        }
+    }
+
+    /// Actions from actor outputs: squashed-Gaussian samples with noise `e` (and their
+    /// log-densities), or a = tanh(output) for the deterministic and implicit actors
+    /// (log-densities empty).
+    fn squash(&self, out: &[f32], e: &[f32]) -> SquashedGaussian {
+        if self.config.variant.policy().gaussian() {
+            SquashedGaussian::sample(out, e, self.act_dim)
+        } else {
+            SquashedGaussian::tanh_of(out)
         }
     }
 
@@ -458,7 +530,7 @@ impl Idac {
         );
         let mut cache = NetCache::default();
         self.actor.net.forward(&x, m, &mut cache);
-        let next = SquashedGaussian::sample(cache.output(), &noise.e_next, a);
+        let next = self.squash(cache.output(), &noise.e_next);
         let alpha = self.log_alpha[0].exp();
         let gamma = self.config.gamma as f32;
         let soft = !self.config.variant.generator();
@@ -585,7 +657,7 @@ impl Idac {
             n,
         );
         let own = self.actor.forward_f32(&x, n).to_vec();
-        let semi = self.config.variant.semi_implicit();
+        let semi = self.config.variant.policy() == Policy::SemiImplicit;
         // The mixture components: the J own ones and the L shared ones per state.
         let (own_components, shared) = if semi {
             let mut cache = NetCache::default();
@@ -615,7 +687,7 @@ impl Idac {
         } else {
             (Vec::new(), Vec::new())
         };
-        let pi = SquashedGaussian::sample(&own, &noise.e_actions, a);
+        let pi = self.squash(&own, &noise.e_actions);
         // Q term: mean over the twins (generators) or their minimum (scalar critics).
         let xc = rows3(
             (&batch.obs, d, j),
@@ -656,8 +728,14 @@ impl Idac {
             }
         }
         // Entropy term and the gradient into the actor's outputs.
-        let mut log_pi = vec![0.0f64; n];
-        let d_out = if semi {
+        let policy = self.config.variant.policy();
+        let mut log_pi = vec![0.0f64; if policy.gaussian() { n } else { 0 }];
+        let d_out = if !policy.gaussian() {
+            // a = tanh(output): no density, no entropy term.
+            (0..n * a)
+                .map(|k| d_actions[k] * (1.0 - pi.actions[k] * pi.actions[k]))
+                .collect()
+        } else if policy == Policy::SemiImplicit {
             let mut d_out = vec![0.0f32; n * 2 * a];
             for r in 0..n {
                 let i = r / j;
@@ -692,7 +770,8 @@ impl Idac {
             let d_log = vec![(alpha * inv_n) as f32; n];
             pi.backward(&d_actions, &d_log)
         };
-        let loss = (0..n).map(|r| -q_term[r] + alpha * log_pi[r]).sum::<f64>() * inv_n;
+        let entropy_term = |r: usize| log_pi.get(r).map_or(0.0, |l| alpha * l);
+        let loss = (0..n).map(|r| -q_term[r] + entropy_term(r)).sum::<f64>() * inv_n;
         Ok((loss, self.actor.gradient(&d_out)?, log_pi))
     }
 
@@ -724,8 +803,11 @@ impl Idac {
             .collect()
     }
 
-    /// ∂J(η)/∂η = mean(−log π̂ − H̄).
+    /// ∂J(η)/∂η = mean(−log π̂ − H̄) (0 for an actor without a density).
     fn alpha_gradient(&self, log_pi: &[f64]) -> f32 {
+        if log_pi.is_empty() {
+            return 0.0;
+        }
         let h = f64::from(self.target_entropy);
         (log_pi.iter().map(|l| -l - h).sum::<f64>() / log_pi.len() as f64) as f32
     }
@@ -748,7 +830,7 @@ impl Idac {
         losses.actor = actor_loss;
         losses.alpha = f64::from(self.log_alpha[0]) * f64::from(alpha_grad);
         losses.entropy = -log_pi.iter().sum::<f64>() / log_pi.len() as f64;
-        if self.config.learn_alpha {
+        if self.config.learn_alpha && !log_pi.is_empty() {
             let mut g = [alpha_grad];
             self.alpha_optimizer.step(&mut self.log_alpha, &mut g);
         }
@@ -785,7 +867,7 @@ impl OffPolicyAgent for Idac {
         standard_normals(rng, self.xi_dim, &mut xi);
         self.obs32.extend_from_slice(&xi);
         extras[..self.xi_dim].copy_from_slice(&xi);
-        self.actor_out.resize(2 * self.act_dim, 0.0);
+        self.actor_out.resize(self.actor.net.outputs(), 0.0);
         self.actor
             .net
             .forward_one(&self.obs32, &mut self.actor_out, &mut self.scratch);
@@ -795,7 +877,19 @@ impl OffPolicyAgent for Idac {
                 self.actor_out[i]
             )));
         }
-        if deterministic {
+        let policy = self.config.variant.policy();
+        if !policy.gaussian() {
+            // tanh(T(s, ξ)) or tanh(μ(s)), the latter with exploration noise.
+            for (a, u) in action.iter_mut().zip(&self.actor_out) {
+                *a = u.tanh();
+            }
+            if policy == Policy::Deterministic && !deterministic {
+                let sd = self.config.exploration_noise;
+                for a in action.iter_mut() {
+                    *a = (f64::from(*a) + sd * rng.normal()).clamp(-1.0, 1.0) as f32;
+                }
+            }
+        } else if deterministic {
             action.copy_from_slice(&SquashedGaussian::mode(&self.actor_out, self.act_dim));
         } else {
             let mut e = Vec::new();

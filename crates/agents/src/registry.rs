@@ -23,6 +23,7 @@ pub const ALGORITHMS: &[AlgorithmEntry] = &[
     crate::sac::ENTRY,
     crate::td3::ENTRY,
     crate::idac::ENTRY,
+    crate::idac::ENTRY_SDPG,
     crate::ppo::ENTRY,
 ];
 

@@ -1,6 +1,6 @@
 //! IDAC: its hand-written gradients against finite differences (the critics' quantile
 //! Huber loss, the actor's loss with eq. 4.16's stop-gradient, η's loss) for every
-//! variant, the entropy bound of Lemma 6, identical metrics on 1 and 2 threads, and a
+//! variant of Table 4.2, the entropy bound of Lemma 6, identical metrics on 1 and 2 threads, and a
 //! resumed run equal to an uninterrupted one.
 
 use std::path::Path;
@@ -11,7 +11,7 @@ use probrl_estimators::Rng;
 use probrl_nn::NetBackend;
 
 mod common;
-use common::{in_pool, metrics, random_batch, step_request};
+use common::{assert_gradients_close, in_pool, metrics, random_batch, step_request};
 
 fn small(variant: Variant) -> IdacConfig {
     IdacConfig {
@@ -108,6 +108,11 @@ fn gradients_match_finite_differences_for_every_variant() {
         );
         // η: J(η) = η·mean(−log π̂ − H̄) is linear in η.
         let (_, _, log_pi) = idac.actor_loss_and_gradient(&batch, &noise, None).unwrap();
+        if log_pi.is_empty() {
+            // No density (deterministic, implicit): no entropy term, no η step.
+            assert_eq!(alpha_grad, 0.0, "{variant:?}");
+            continue;
+        }
         let want = log_pi.iter().map(|l| -l + a as f64).sum::<f64>() / log_pi.len() as f64;
         assert!((f64::from(alpha_grad) - want).abs() < 1e-5 * (1.0 + want.abs()));
     }
@@ -212,4 +217,28 @@ fn bad_settings_are_clear_errors() {
     let mut r = request(&tmp.path().join("z"), 10, false);
     r.env_id = "CartPole-v1".into();
     assert!(run(&r).is_err());
+}
+
+#[test]
+fn the_burn_backend_gives_the_dense_gradients() {
+    // The GPU path (--device cuda) runs this same update on Burn; its CPU backend must
+    // agree with the dense networks to f32 rounding.
+    let (d, a, m) = (3, 2, 6);
+    let burn = NetBackend::from_name("burn-cpu").unwrap();
+    for variant in [Variant::Idac, Variant::SdpgTwin] {
+        let config = small(variant);
+        let mut rng = Rng::new(2);
+        let batch = random_batch(&mut rng, m, d, a);
+        let mut dense = Idac::new(&config, d, a, 4, &NetBackend::Dense);
+        let noise = dense.draw_noise(m, &mut rng);
+        let mut on_burn = Idac::new(&config, d, a, 4, &burn);
+        let want = dense.gradients(&batch, &noise).unwrap();
+        let got = on_burn.gradients(&batch, &noise).unwrap();
+        let all = |g: &probrl_agents::idac::StepGradients| {
+            let mut v = g.critics.clone();
+            v.push(g.actor.clone());
+            v
+        };
+        assert_gradients_close(&all(&want), &all(&got));
+    }
 }
