@@ -534,22 +534,24 @@ impl Idac {
         let alpha = self.log_alpha[0].exp();
         let gamma = self.config.gamma as f32;
         let soft = !self.config.variant.generator();
-        let values: Vec<Vec<f32>> = self
-            .targets
-            .iter()
-            .enumerate()
-            .map(|(z, net)| {
-                let x = rows3(
-                    (&batch.next_obs, d, k),
-                    (&next.actions, a, k),
-                    (&noise.eps_next[z], self.eps_dim),
-                    m * k,
-                );
-                let mut cache = NetCache::default();
-                net.forward(&x, m * k, &mut cache);
-                cache.output().to_vec()
-            })
-            .collect();
+        let eval = |z: usize| {
+            let x = rows3(
+                (&batch.next_obs, d, k),
+                (&next.actions, a, k),
+                (&noise.eps_next[z], self.eps_dim),
+                m * k,
+            );
+            let mut cache = NetCache::default();
+            self.targets[z].forward(&x, m * k, &mut cache);
+            cache.output().to_vec()
+        };
+        // The two delayed generators side by side.
+        let values: Vec<Vec<f32>> = if self.targets.len() == 2 {
+            let (first, second) = rayon::join(|| eval(0), || eval(1));
+            vec![first, second]
+        } else {
+            vec![eval(0)]
+        };
         let mut out = Vec::with_capacity(m * k);
         for i in 0..m {
             let live = gamma * (1.0 - batch.terminated[i]);
@@ -695,11 +697,19 @@ impl Idac {
             (&noise.eps_actions, self.eps_dim),
             n,
         );
-        let values: Vec<Vec<f32>> = self
-            .critics
-            .iter_mut()
-            .map(|c| c.forward_f32(&xc, n).to_vec())
-            .collect();
+        let values: Vec<Vec<f32>> = match self.critics.as_mut_slice() {
+            [c1, c2] => {
+                let (v1, v2) = rayon::join(
+                    || c1.forward_f32(&xc, n).to_vec(),
+                    || c2.forward_f32(&xc, n).to_vec(),
+                );
+                vec![v1, v2]
+            }
+            critics => critics
+                .iter_mut()
+                .map(|c| c.forward_f32(&xc, n).to_vec())
+                .collect(),
+        };
         let twins = values.len();
         let inv_n = 1.0 / n as f64;
         let mut d_values: Vec<Vec<f32>> = vec![vec![0.0; n]; twins];
@@ -717,10 +727,19 @@ impl Idac {
             }
         }
         let width = d + a + self.eps_dim;
+        // Each critic's cache still holds its pass at xc; both backward side by side.
+        let grads: Vec<Vec<f32>> = match self.critics.as_mut_slice() {
+            [c1, c2] => {
+                let (g1, g2) = rayon::join(
+                    || c1.input_gradient(&d_values[0]),
+                    || c2.input_gradient(&d_values[1]),
+                );
+                vec![g1, g2]
+            }
+            critics => vec![critics[0].input_gradient(&d_values[0])],
+        };
         let mut d_actions = vec![0.0f32; n * a];
-        // Each critic's cache still holds its pass at xc.
-        for (z, critic) in self.critics.iter_mut().enumerate() {
-            let g = critic.input_gradient(&d_values[z]);
+        for g in &grads {
             for r in 0..n {
                 for i in 0..a {
                     d_actions[r * a + i] += g[r * width + d + i];
@@ -736,31 +755,39 @@ impl Idac {
                 .map(|k| d_actions[k] * (1.0 - pi.actions[k] * pi.actions[k]))
                 .collect()
         } else if policy == Policy::SemiImplicit {
+            use rayon::prelude::*;
+            // Row by row (independent, so the thread count changes nothing).
             let mut d_out = vec![0.0f32; n * 2 * a];
-            for r in 0..n {
-                let i = r / j;
-                let row = &own[r * 2 * a..(r + 1) * 2 * a];
-                let mut u = vec![0.0f64; a];
-                let mut sigma_e = vec![0.0f64; a];
-                for k in 0..a {
-                    let log_std = f64::from(row[a + k].clamp(LOG_STD_MIN, LOG_STD_MAX));
-                    sigma_e[k] = log_std.exp() * f64::from(noise.e_actions[r * a + k]);
-                    u[k] = f64::from(row[k]) + sigma_e[k];
-                }
-                let mut parts: Vec<&[f32]> = vec![&own_components[r * 2 * a..(r + 1) * 2 * a]];
-                parts.extend((0..l).map(|c| &shared[(i * l + c) * 2 * a..(i * l + c + 1) * 2 * a]));
-                let (lp, grad_u) = mixture_log_density(&u, &parts);
-                log_pi[r] = lp;
-                for k in 0..a {
-                    let t = u[k].tanh();
-                    // ∂L/∂u = ∂L/∂a·(1 − a²) + α/n · ∂ log π̂/∂u.
-                    let g =
-                        f64::from(d_actions[r * a + k]) * (1.0 - t * t) + alpha * inv_n * grad_u[k];
-                    d_out[r * 2 * a + k] = g as f32;
-                    let inside = (LOG_STD_MIN..=LOG_STD_MAX).contains(&row[a + k]);
-                    d_out[r * 2 * a + a + k] = if inside { (g * sigma_e[k]) as f32 } else { 0.0 };
-                }
-            }
+            d_out
+                .par_chunks_mut(2 * a)
+                .zip(log_pi.par_iter_mut())
+                .enumerate()
+                .for_each(|(r, (d_row, log_pi_r))| {
+                    let i = r / j;
+                    let row = &own[r * 2 * a..(r + 1) * 2 * a];
+                    let mut u = vec![0.0f64; a];
+                    let mut sigma_e = vec![0.0f64; a];
+                    for k in 0..a {
+                        let log_std = f64::from(row[a + k].clamp(LOG_STD_MIN, LOG_STD_MAX));
+                        sigma_e[k] = log_std.exp() * f64::from(noise.e_actions[r * a + k]);
+                        u[k] = f64::from(row[k]) + sigma_e[k];
+                    }
+                    let mut parts: Vec<&[f32]> = vec![&own_components[r * 2 * a..(r + 1) * 2 * a]];
+                    parts.extend(
+                        (0..l).map(|c| &shared[(i * l + c) * 2 * a..(i * l + c + 1) * 2 * a]),
+                    );
+                    let (lp, grad_u) = mixture_log_density(&u, &parts);
+                    *log_pi_r = lp;
+                    for k in 0..a {
+                        let t = u[k].tanh();
+                        // ∂L/∂u = ∂L/∂a·(1 − a²) + α/n · ∂ log π̂/∂u.
+                        let g = f64::from(d_actions[r * a + k]) * (1.0 - t * t)
+                            + alpha * inv_n * grad_u[k];
+                        d_row[k] = g as f32;
+                        let inside = (LOG_STD_MIN..=LOG_STD_MAX).contains(&row[a + k]);
+                        d_row[a + k] = if inside { (g * sigma_e[k]) as f32 } else { 0.0 };
+                    }
+                });
             d_out
         } else {
             log_pi

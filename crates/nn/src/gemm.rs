@@ -3,8 +3,8 @@
 //!
 //! The dense networks of [`crate::dense`] call [`matmul`] for products large enough to
 //! profit from blocked SIMD kernels (VAE-sized layers); below that a plain loop wins.
-//! `gemm` splits work between threads over output blocks only and always sums the
-//! inner dimension in the same order, so results do not depend on the thread count
+//! Large products are split between threads by blocks of output rows, each summed over
+//! the inner dimension in the same order, so results do not depend on the thread count
 //! (checked by a test below).
 
 /// A read-only strided view of a `rows × cols` matrix: element (r, c) is
@@ -103,7 +103,12 @@ pub fn matmul(dst: &mut [f32], accumulate: bool, lhs: MatRef<'_>, rhs: MatRef<'_
     matmul_split(dst, accumulate, lhs, rhs, threads);
 }
 
-/// [`matmul`] on checked views, split over `threads` tasks (on the current rayon pool).
+/// [`matmul`] on checked views, split over `threads` tasks (on the current rayon pool):
+/// `dst`'s rows in contiguous blocks, one single-threaded product each. (gemm's own
+/// `Parallelism::Rayon` was slower on two threads than on one for every shape of the
+/// agents, measured with `examples/gemm_rate.rs`; a row block is the same product on
+/// fewer rows, summed over the inner dimension in the same order, so the split changes
+/// no bit — the test below compares against one thread.)
 fn matmul_split(
     dst: &mut [f32],
     accumulate: bool,
@@ -112,15 +117,51 @@ fn matmul_split(
     threads: usize,
 ) {
     let (m, k, n) = (lhs.rows, lhs.cols, rhs.cols);
-    let parallelism = if threads > 1 && m * n * k >= PARALLEL_WORK {
-        gemm::Parallelism::Rayon(threads)
-    } else {
-        gemm::Parallelism::None
-    };
+    if threads < 2 || m * n * k < PARALLEL_WORK || m < 2 * ROW_BLOCK {
+        return matmul_serial(dst, accumulate, lhs, rhs);
+    }
+    // Blocks of whole ROW_BLOCK-row groups, as even as possible.
+    let groups = m.div_ceil(ROW_BLOCK);
+    let tasks = threads.min(groups);
+    let mut blocks = Vec::with_capacity(tasks);
+    let (mut rest, mut first_row) = (&mut dst[..], 0);
+    for t in 0..tasks {
+        let rows = if t + 1 == tasks {
+            m - first_row
+        } else {
+            (groups * (t + 1) / tasks) * ROW_BLOCK - first_row
+        };
+        let (block, tail) = rest.split_at_mut(rows * n);
+        blocks.push((first_row, rows, block));
+        rest = tail;
+        first_row += rows;
+    }
+    rayon::scope(|scope| {
+        for (r0, rows, block) in blocks {
+            scope.spawn(move |_| {
+                let view = MatRef {
+                    data: &lhs.data[r0 * lhs.row_stride..],
+                    rows,
+                    ..lhs
+                };
+                matmul_serial(block, accumulate, view, rhs);
+            });
+        }
+    });
+}
+
+/// Rows per block of a split product (a multiple of every kernel's row tile).
+const ROW_BLOCK: usize = 64;
+
+/// One single-threaded gemm call on checked views.
+fn matmul_serial(dst: &mut [f32], accumulate: bool, lhs: MatRef<'_>, rhs: MatRef<'_>) {
+    let (m, k, n) = (lhs.rows, lhs.cols, rhs.cols);
+    lhs.check();
     // SAFETY: every index gemm reads or writes is (r·rs + c·cs) for r < rows, c < cols
-    // of one of the three views; `check` and the asserts above bound the largest such
-    // index by the slice's length, all strides are non-negative, and `dst` is a unique
-    // borrow that cannot alias the shared `lhs`/`rhs` slices.
+    // of one of the three views; `check` and the asserts of `matmul` bound the largest
+    // such index by the slice's length, all strides are non-negative, and `dst` is a
+    // unique borrow (a disjoint row block of the caller's) that cannot alias the shared
+    // `lhs`/`rhs` slices.
     #[allow(unsafe_code)]
     unsafe {
         gemm::gemm(
@@ -142,7 +183,7 @@ fn matmul_split(
             false,
             false,
             false,
-            parallelism,
+            gemm::Parallelism::None,
         );
     }
 }
@@ -210,18 +251,41 @@ mod tests {
 
     #[test]
     fn thread_count_does_not_change_results() {
-        let (m, k, n) = (512, 300, 400);
-        let a = values(m * k, 4);
-        let b = values(k * n, 5);
-        let run = |threads: usize| {
-            let mut dst = vec![0.0; m * n];
-            let (lhs, rhs) = (MatRef::row_major(&a, m, k), MatRef::row_major(&b, k, n));
-            matmul_split(&mut dst, false, lhs, rhs, threads);
-            dst
-        };
-        let one = run(1);
-        assert_eq!(one, run(2));
-        assert_eq!(one, run(3));
+        // The agents' shapes: a 2×256 layer over IDAC's 256·51 rows (forward, weight
+        // gradient Xᵀ·D, input gradient D·Wᵀ), a batch-256 layer, and odd sizes.
+        for (m, k, n, transposed) in [
+            (512, 300, 400, false),
+            (13_056, 256, 256, false),
+            (256, 13_056, 256, true),
+            (13_056, 256, 256, true),
+            (256, 256, 256, false),
+            (1000, 23, 256, false),
+            (259, 256, 12, true),
+        ] {
+            let a = values(m * k, 4);
+            let b = values(k * n, 5);
+            let run = |threads: usize, accumulate: bool| {
+                let mut dst = values(m * n, 6);
+                let lhs = if transposed {
+                    MatRef::row_major(&a, k, m).t()
+                } else {
+                    MatRef::row_major(&a, m, k)
+                };
+                matmul_split(
+                    &mut dst,
+                    accumulate,
+                    lhs,
+                    MatRef::row_major(&b, k, n),
+                    threads,
+                );
+                dst
+            };
+            for accumulate in [false, true] {
+                let one = run(1, accumulate);
+                assert!(one == run(2, accumulate), "{m}×{k}×{n} on 2 threads");
+                assert!(one == run(3, accumulate), "{m}×{k}×{n} on 3 threads");
+            }
+        }
     }
 
     #[test]

@@ -1,0 +1,182 @@
+#!/usr/bin/env python3
+"""IDAC updates per second, in one run on this machine: a PyTorch implementation of the
+same IDAC update (Algorithm 7 of the dissertation, written here from its equations for
+this benchmark: twin generator critics with the quantile Huber loss against the sorted
+twin-minimum targets, the semi-implicit actor with Lemma 6's entropy bound and eq.
+4.16's stop-gradient, the learned temperature, Polyak targets), on one torch thread,
+against probrl's `idac` and `sac` on 1 and 2 threads.
+
+Shapes: HalfCheetah-v5 (17 observations, 6 actions), minibatch M = 256, J = K = 51,
+L = 21, noise dimension 5, 2×256 ReLU networks, Adam. The PyTorch update runs on random
+minibatches (the update's cost does not depend on the data); probrl's is timed inside
+`probrl train idac --env HalfCheetah-v5` over `--timed` updates after `--timed` random
+steps (one environment step per update, a few percent of the time).
+
+    .venv-sb3/bin/python scripts/bench_idac.py [--timed 100] [--torch-updates 30]
+
+Prints a markdown table and, as its last line, one JSON object.
+"""
+
+import argparse
+import copy
+import json
+import math
+import os
+import pathlib
+import subprocess
+import tempfile
+import time
+
+ROOT = pathlib.Path(__file__).resolve().parent.parent
+PROBRL = ROOT / "target" / "release" / "probrl"
+OBS, ACT, NOISE, M, J, K, L = 17, 6, 5, 256, 51, 51, 21
+
+
+def torch_rate(updates, seed):
+    import torch
+    import torch.nn as nn
+    import torch.nn.functional as F
+
+    torch.set_num_threads(1)
+    torch.manual_seed(seed)
+
+    def mlp(inputs, outputs):
+        return nn.Sequential(nn.Linear(inputs, 256), nn.ReLU(), nn.Linear(256, 256), nn.ReLU(),
+                             nn.Linear(256, outputs))
+
+    actor = mlp(OBS + NOISE, 2 * ACT)
+    critics = [mlp(OBS + ACT + NOISE, 1) for _ in range(2)]
+    targets = [copy.deepcopy(c) for c in critics]
+    for t in targets:
+        t.requires_grad_(False)
+    opt_actor = torch.optim.Adam(actor.parameters(), lr=3e-4)
+    opt_critic = torch.optim.Adam([p for c in critics for p in c.parameters()], lr=3e-4)
+    log_alpha = torch.zeros(1, requires_grad=True)
+    opt_alpha = torch.optim.Adam([log_alpha], lr=3e-4)
+    taus = (torch.arange(K, dtype=torch.float32) + 0.5) / K
+    gamma, tau, target_entropy = 0.99, 0.005, -float(ACT)
+    half_ln_2pi = 0.5 * math.log(2 * math.pi)
+
+    def squash(out, e):
+        mu, log_std = out.chunk(2, -1)
+        log_std = log_std.clamp(-20.0, 2.0)
+        u = mu + log_std.exp() * e
+        return u, torch.tanh(u), mu, log_std
+
+    def tile(x, n):
+        return x.unsqueeze(1).expand(x.shape[0], n, x.shape[1])
+
+    def quantile_huber(x, y):
+        # x: (M, K) generator samples, y: (M, K) sorted targets; κ = 1, τ_k on sorted x.
+        x_sorted = x.sort(dim=1).values
+        u = y.unsqueeze(1) - x_sorted.unsqueeze(2)
+        huber = torch.where(u.abs() <= 1.0, 0.5 * u * u, u.abs() - 0.5)
+        weight = (taus.view(1, K, 1) - (u < 0).float()).abs()
+        return (weight * huber).mean(dim=(1, 2)).mean()
+
+    def update(s, a, r, s2, d):
+        with torch.no_grad():
+            _, a2, _, _ = squash(actor(torch.cat([s2, torch.randn(M, NOISE)], 1)), torch.randn(M, ACT))
+            ys = []
+            for z in range(2):
+                inp = torch.cat([tile(s2, K), tile(a2, K), torch.randn(M, K, NOISE)], -1)
+                g = targets[z](inp).squeeze(-1)
+                ys.append((r.unsqueeze(1) + gamma * (1 - d).unsqueeze(1) * g).sort(dim=1).values)
+            y = torch.minimum(ys[0], ys[1])
+        critic_loss = 0.0
+        for z in range(2):
+            inp = torch.cat([tile(s, K), tile(a, K), torch.randn(M, K, NOISE)], -1)
+            critic_loss = critic_loss + quantile_huber(critics[z](inp).squeeze(-1), y)
+        opt_critic.zero_grad()
+        critic_loss.backward()
+        opt_critic.step()
+        # Actor: J actions per state, L shared ξ, gradient through the actions only.
+        for c in critics:
+            c.requires_grad_(False)
+        alpha = log_alpha.exp().detach()
+        out = actor(torch.cat([tile(s, J), torch.randn(M, J, NOISE)], -1))
+        u, a_pi, mu0, log_std0 = squash(out, torch.randn(M, J, ACT))
+        with torch.no_grad():
+            out_l = actor(torch.cat([tile(s, L), torch.randn(M, L, NOISE)], -1))
+        mu = torch.cat([mu0.detach().unsqueeze(2), out_l[..., :ACT].unsqueeze(1).expand(M, J, L, ACT)], 2)
+        ls = torch.cat([log_std0.detach().unsqueeze(2),
+                        out_l[..., ACT:].clamp(-20.0, 2.0).unsqueeze(1).expand(M, J, L, ACT)], 2)
+        log_n = (-0.5 * ((u.unsqueeze(2) - mu) / ls.exp()) ** 2 - ls - half_ln_2pi).sum(-1)
+        jacobian = (2.0 * (math.log(2.0) - u - F.softplus(-2.0 * u))).sum(-1)
+        log_mix = torch.logsumexp(log_n, 2) - math.log(L + 1) - jacobian
+        inp = torch.cat([tile(s, J), a_pi, torch.randn(M, J, NOISE)], -1)
+        q = 0.5 * (critics[0](inp) + critics[1](inp)).squeeze(-1)
+        actor_loss = (-q + alpha * log_mix).mean()
+        opt_actor.zero_grad()
+        actor_loss.backward()
+        opt_actor.step()
+        for c in critics:
+            c.requires_grad_(True)
+        alpha_loss = (log_alpha * (-log_mix.detach() - target_entropy)).mean()
+        opt_alpha.zero_grad()
+        alpha_loss.backward()
+        opt_alpha.step()
+        with torch.no_grad():
+            for t, c in zip(targets, critics):
+                for pt, p in zip(t.parameters(), c.parameters()):
+                    pt.mul_(1 - tau).add_(p, alpha=tau)
+
+    def batch():
+        return (torch.randn(M, OBS), torch.rand(M, ACT) * 2 - 1, torch.randn(M), torch.randn(M, OBS),
+                (torch.rand(M) < 0.01).float())
+
+    for _ in range(3):
+        update(*batch())
+    data = [batch() for _ in range(updates)]
+    start = time.perf_counter()
+    for b in data:
+        update(*b)
+    return updates / (time.perf_counter() - start)
+
+
+def probrl_rate(algo, steps, seed, threads, extra=()):
+    with tempfile.TemporaryDirectory() as tmp:
+        out = pathlib.Path(tmp) / "run"
+        config = pathlib.Path(tmp) / "defaults.toml"
+        config.write_text("# the algorithm's defaults\n")
+        cmd = [str(PROBRL), "train", algo, "--env", "HalfCheetah-v5", "--seed", str(seed), "--out", str(out),
+               "--config", str(config), "--quiet", "--total-steps", str(2 * steps),
+               "--set", f"learning_starts={steps}", "--set", f"eval_every={steps}",
+               "--set", "eval_episodes=1", "--set", "checkpoint_every=1000000000",
+               "--set", f"buffer_size={2 * steps}", *extra]
+        subprocess.run(cmd, check=True, capture_output=True, env={**os.environ, "RAYON_NUM_THREADS": str(threads)})
+        rows = [line.split(",") for line in (out / "timing.csv").read_text().splitlines()[1:]]
+        walls = {int(r[0]): float(r[1]) for r in rows}
+        return steps / (walls[max(walls)] - walls[min(walls)])
+
+
+def main():
+    p = argparse.ArgumentParser()
+    p.add_argument("--timed", type=int, default=100, help="probrl IDAC updates timed")
+    p.add_argument("--sac-timed", type=int, default=1000, help="probrl SAC updates timed")
+    p.add_argument("--torch-updates", type=int, default=30)
+    p.add_argument("--seed", type=int, default=0)
+    args = p.parse_args()
+    if not PROBRL.exists():
+        raise SystemExit(f"{PROBRL} is missing: run ./setup.sh")
+    r = {
+        "pytorch_idac": torch_rate(args.torch_updates, args.seed),
+        "probrl_idac_1_thread": probrl_rate("idac", args.timed, args.seed, 1),
+        "probrl_idac_2_threads": probrl_rate("idac", args.timed, args.seed, 2),
+        "probrl_sac_1_thread": probrl_rate("sac", args.sac_timed, args.seed, 1),
+        "probrl_sac_2_threads": probrl_rate("sac", args.sac_timed, args.seed, 2),
+    }
+    print("| | PyTorch IDAC (1 thread) | probrl IDAC 1 thread | probrl IDAC 2 threads | probrl SAC 1 thread | probrl SAC 2 threads |")
+    print("|---|---:|---:|---:|---:|---:|")
+    print(f"| updates/s | {r['pytorch_idac']:.2f} | {r['probrl_idac_1_thread']:.2f} | {r['probrl_idac_2_threads']:.2f} | "
+          f"{r['probrl_sac_1_thread']:.1f} | {r['probrl_sac_2_threads']:.1f} |")
+    print()
+    print(f"probrl IDAC / PyTorch IDAC: {r['probrl_idac_1_thread'] / r['pytorch_idac']:.2f}× (1 thread), "
+          f"{r['probrl_idac_2_threads'] / r['pytorch_idac']:.2f}× (2 threads); "
+          f"IDAC update cost / SAC's (probrl): {r['probrl_sac_1_thread'] / r['probrl_idac_1_thread']:.1f}× (1 thread), "
+          f"{r['probrl_sac_2_threads'] / r['probrl_idac_2_threads']:.1f}× (2 threads)")
+    print(json.dumps({"M": M, "J": J, "K": K, "L": L, **r}))
+
+
+if __name__ == "__main__":
+    main()
