@@ -173,6 +173,14 @@ const TARGETS: &[(&str, &str)] = &[
         "table2.2",
         "the stochastic categorical network on MNIST (§2.4.3)",
     ),
+    (
+        "table4.1",
+        "IDAC against SAC, TD3 and PPO, with Fig 4.1's curves (§4.3.1)",
+    ),
+    (
+        "table4.2",
+        "IDAC's ablations (Table 4.2), with Fig 4.3's curves (§4.3.2)",
+    ),
 ];
 
 /// The targets for `probrl reproduce --help`.
@@ -219,6 +227,24 @@ pub fn reproduce(args: ReproduceArgs) -> Result<()> {
             println!(
                 "{}",
                 serde_json::json!({ "report": report.display().to_string() })
+            );
+            Ok(())
+        }
+        table @ ("table4.1" | "table4.2") => {
+            let out = args
+                .out
+                .unwrap_or_else(|| PathBuf::from(format!("runs/{table}")));
+            let target = if table == "table4.1" {
+                probrl_experiments::table4::Target::Table41
+            } else {
+                probrl_experiments::table4::Target::Table42
+            };
+            let (report, rows) = probrl_experiments::table4::reproduce(
+                target, budget, args.seeds, &out, args.quiet,
+            )?;
+            println!(
+                "{}",
+                serde_json::json!({ "report": report.display().to_string(), "results": rows })
             );
             Ok(())
         }

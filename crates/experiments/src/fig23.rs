@@ -225,6 +225,52 @@ fn plot_step_runs(runs: &[&RunMetrics], out: &Path) -> Result<Vec<PathBuf>, Expe
     write_figure(out, "learning_curves", 1, panels.len(), &panels)
 }
 
+/// Learning curves of labelled groups of step-based runs (Fig 4.1, Fig 4.3): one panel
+/// per environment, one line per label — the mean over its runs of the evaluation
+/// return, smoothed by a trailing moving average of `smooth` evaluations, ± one
+/// standard deviation. `groups` holds (environment, label, run directories). Writes
+/// `<out>/<name>.png` and `.svg`.
+pub fn plot_labelled(
+    groups: &[(String, String, Vec<PathBuf>)],
+    out: &Path,
+    name: &str,
+    smooth: usize,
+) -> Result<Vec<PathBuf>, ExperimentError> {
+    let mut by_env: BTreeMap<&str, Vec<Series>> = BTreeMap::new();
+    for (env, label, dirs) in groups {
+        let mut runs: Vec<RunMetrics> = dirs
+            .iter()
+            .map(|d| RunMetrics::load(d))
+            .collect::<Result<_, _>>()?;
+        for r in &mut runs {
+            let Some(i) = r.columns.iter().position(|c| c == "charts/eval_return") else {
+                continue;
+            };
+            let raw: Vec<f64> = r.rows.iter().map(|row| row[i]).collect();
+            for (t, row) in r.rows.iter_mut().enumerate() {
+                let from = (t + 1).saturating_sub(smooth.max(1));
+                row[i] = raw[from..=t].iter().sum::<f64>() / (t + 1 - from) as f64;
+            }
+        }
+        let refs: Vec<&RunMetrics> = runs.iter().collect();
+        by_env.entry(env).or_default().push(Series {
+            label: format!("{label} ({} seeds)", runs.len()),
+            ..step_band(&refs, "charts/eval_return")
+        });
+    }
+    let panels: Vec<Panel> = by_env
+        .into_iter()
+        .map(|(env, series)| Panel {
+            title: env.to_string(),
+            y_label: "evaluation return".into(),
+            x_label: "environment steps".into(),
+            series,
+            ..Default::default()
+        })
+        .collect();
+    write_figure(out, name, 1, panels.len(), &panels)
+}
+
 /// Draws the runs' curves: episodic runs (the Ch. 2 agents) as Fig 2.3
 /// (`fig2.3.png/.svg`), step-based runs as learning curves over environment steps
 /// (`learning_curves.png/.svg`); returns the files written.

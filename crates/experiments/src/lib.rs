@@ -15,6 +15,7 @@ pub mod plot;
 pub mod scn;
 pub mod table21;
 pub mod table22;
+pub mod table4;
 pub mod toy;
 pub mod vae;
 
