@@ -869,6 +869,81 @@ impl Idac {
     }
 }
 
+impl Idac {
+    /// `n` actions of the policy at `obs` (`n × A`, in [−1, 1]), each with its own ξ
+    /// and Gaussian noise (the deterministic actor's n copies of tanh μ(s)) — the
+    /// samples of Fig 4.2's density plots.
+    pub fn sample_actions(&self, obs: &[f64], n: usize, rng: &mut Rng) -> Vec<f32> {
+        let obs32: Vec<f32> = obs.iter().map(|&v| v as f32).collect();
+        let mut xi = Vec::new();
+        standard_normals(rng, n * self.xi_dim, &mut xi);
+        let mut e = Vec::new();
+        standard_normals(rng, n * self.act_dim, &mut e);
+        let x = rows3((&obs32, obs32.len(), n), (&[], 0, 1), (&xi, self.xi_dim), n);
+        let mut cache = NetCache::default();
+        self.actor.net.forward(&x, n, &mut cache);
+        self.squash(cache.output(), &e).actions
+    }
+
+    /// `n` samples G(s, a, ε) of critic `z` — of its delayed copy when `delayed` — at
+    /// one (s, a), ε ~ N(0, I) (Fig 4.2c).
+    pub fn generator_samples(
+        &self,
+        obs: &[f64],
+        action: &[f32],
+        n: usize,
+        (z, delayed): (usize, bool),
+        rng: &mut Rng,
+    ) -> Vec<f32> {
+        let obs32: Vec<f32> = obs.iter().map(|&v| v as f32).collect();
+        let mut eps = Vec::new();
+        standard_normals(rng, n * self.eps_dim, &mut eps);
+        let x = rows3(
+            (&obs32, obs32.len(), n),
+            (action, action.len(), n),
+            (&eps, self.eps_dim),
+            n,
+        );
+        let net = if delayed {
+            &self.targets[z]
+        } else {
+            &self.critics[z].net
+        };
+        let mut cache = NetCache::default();
+        net.forward(&x, n, &mut cache);
+        cache.output().to_vec()
+    }
+
+    /// The agent saved in the run directory `dir` by `probrl train idac|sdpg`: its
+    /// config (`config.toml`), the environment's dimensions (`run.json`) and the last
+    /// checkpoint. Returns the agent and the environment id.
+    pub fn load_run(dir: &std::path::Path) -> Result<(Self, String), TrainError> {
+        let read = |name: &str| {
+            let path = dir.join(name);
+            std::fs::read_to_string(&path).map_err(|e| TrainError::io(&path, e))
+        };
+        let config: IdacConfig = algo_config::parse(&read(probrl_run::run_dir::CONFIG)?, &[])?;
+        let run: serde_json::Value = serde_json::from_str(&read(probrl_run::run_dir::RUN)?)
+            .map_err(|e| TrainError::Config(format!("{}: run.json: {e}", dir.display())))?;
+        let env_id = run["env"]
+            .as_str()
+            .ok_or_else(|| TrainError::Config(format!("{}: run.json has no env", dir.display())))?
+            .to_string();
+        let env = probrl_envs::make(&env_id)?;
+        let act_dim = match env.action_space() {
+            probrl_envs::Space::Box { low, .. } => low.len(),
+            other => return Err(TrainError::Unsupported(format!("idac on {other}"))),
+        };
+        let seed = run["seed"].as_u64().unwrap_or(0);
+        let obs_dim = env.observation_space().flat_dim();
+        let mut agent = Self::new(&config, obs_dim, act_dim, seed, &NetBackend::Dense);
+        agent.load(&Checkpoint::load(
+            &dir.join(probrl_run::run_dir::CHECKPOINT),
+        )?)?;
+        Ok((agent, env_id))
+    }
+}
+
 impl OffPolicyAgent for Idac {
     fn extra_dims(&self) -> Vec<usize> {
         if self.xi_dim > 0 {

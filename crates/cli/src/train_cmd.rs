@@ -181,6 +181,12 @@ const TARGETS: &[(&str, &str)] = &[
         "table4.2",
         "IDAC's ablations (Table 4.2), with Fig 4.3's curves (§4.3.2)",
     ),
+    ("fig4.1", "the learning curves of Table 4.1 (runs table4.1)"),
+    (
+        "fig4.2",
+        "semi-implicit vs Gaussian actions and generator matching (§4.3.1)",
+    ),
+    ("fig4.3", "the learning curves of Table 4.2 (runs table4.2)"),
 ];
 
 /// The targets for `probrl reproduce --help`.
@@ -230,7 +236,18 @@ pub fn reproduce(args: ReproduceArgs) -> Result<()> {
             );
             Ok(())
         }
-        table @ ("table4.1" | "table4.2") => {
+        "fig4.2" => {
+            let out = args.out.unwrap_or_else(|| PathBuf::from("runs/fig4.2"));
+            let (_, headline) = probrl_experiments::fig42::reproduce(budget, &out, args.quiet)?;
+            println!("{headline}");
+            Ok(())
+        }
+        name @ ("table4.1" | "table4.2" | "fig4.1" | "fig4.3") => {
+            let table = match name {
+                "fig4.1" => "table4.1",
+                "fig4.3" => "table4.2",
+                other => other,
+            };
             let out = args
                 .out
                 .unwrap_or_else(|| PathBuf::from(format!("runs/{table}")));

@@ -8,6 +8,7 @@
 pub mod bench;
 pub mod estimator;
 pub mod fig23;
+pub mod fig42;
 pub mod grad;
 pub mod mnist;
 pub mod mnist_download;

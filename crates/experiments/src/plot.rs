@@ -47,6 +47,8 @@ pub struct Panel {
     pub reference: Option<f64>,
     /// The lines.
     pub series: Vec<Series>,
+    /// Draw each series' points as dots (a scatter plot) instead of a line.
+    pub scatter: bool,
 }
 
 const PALETTE: [RGBColor; 10] = [
@@ -237,6 +239,16 @@ fn draw_panel<DB: DrawingBackend>(
     }
     for (i, (label, pts)) in lines.into_iter().enumerate() {
         let color = PALETTE[i % PALETTE.len()];
+        if panel.scatter {
+            chart
+                .draw_series(
+                    pts.into_iter()
+                        .map(|p| Circle::new(p, 1, color.mix(0.5).filled())),
+                )?
+                .label(label)
+                .legend(move |(x, y)| Circle::new((x + 7, y), 3, color.filled()));
+            continue;
+        }
         chart
             .draw_series(LineSeries::new(pts, color.stroke_width(1)))?
             .label(label)

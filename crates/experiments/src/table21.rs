@@ -276,6 +276,7 @@ fn plot(columns: &[Column], out: &Path) -> Result<(), ExperimentError> {
             log_y,
             reference: None,
             series,
+            scatter: false,
         });
     }
     draw_grid(&out.join("curves.png"), 2, 3, &panels)?;

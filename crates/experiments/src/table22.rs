@@ -99,6 +99,7 @@ pub fn reproduce(
             log_y: false,
             reference: None,
             series,
+            scatter: false,
         });
     }
     draw_grid(&out.join("curves.png"), 1, 2, &panels)?;

@@ -376,8 +376,14 @@ fn report(target: Target, plan: &Plan, outcomes: &[Outcome], figure: &str, total
     let _ = writeln!(s, "# {title}\n");
     let _ = writeln!(
         s,
-        "Produced by `probrl reproduce {} `; {} runs in {:.0} s of wall time. Budget — {}.\n",
+        "Produced by `probrl reproduce {} --budget {}`; {} runs in {:.0} s of wall time on \
+         this machine's threads. Budget — {}.\n",
         target.name(),
+        if plan.steps < 1_000_000 {
+            "quick"
+        } else {
+            "paper"
+        },
         outcomes.iter().map(|o| o.seeds).sum::<usize>(),
         total,
         plan.description

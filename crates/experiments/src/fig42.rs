@@ -1,0 +1,338 @@
+//! Fig 4.2: what the semi-implicit actor and the generator critics look like — (a, b)
+//! 1,000 actions sampled at one state from the Gaussian (IDAC-Gaussian) and the
+//! semi-implicit (IDAC) actor after 10⁴ steps, action dimensions 1 and 4; (c) 10,000
+//! samples of the delayed generator G_ω̃(s, a, ε) against the Bellman targets
+//! r + γG_ω̃(s′, a′, ε′) early (2,000 steps) and late (10⁴ steps). The report puts
+//! numbers on the pictures: each actor's marginal skewness and the correlation of the
+//! two dimensions, and the 1-Wasserstein distance between the generator's samples and
+//! its targets early and late.
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use rayon::prelude::*;
+
+use probrl_agents::Progress;
+use probrl_agents::idac::Idac;
+use probrl_agents::registry::{RunRequest, run};
+use probrl_envs::Action;
+use probrl_estimators::Rng;
+
+use crate::fig23::Budget;
+use crate::plot::{Panel, Series, draw_grid};
+use crate::{ExperimentError, remove_run_dir, write_atomic};
+
+/// Steps of the "late" runs (the dissertation's 10⁴) and of the "early" one.
+const LATE: u64 = 10_000;
+const EARLY: u64 = 2_000;
+
+fn overrides(budget: Budget, variant: &str) -> Vec<String> {
+    let mut o = vec![
+        format!("variant={variant}"),
+        // Train from step 1,000 so that 10⁴ steps hold 9,000 updates.
+        "learning_starts=1000".into(),
+        "eval_every=1000".into(),
+        "eval_episodes=1".into(),
+    ];
+    if budget == Budget::Quick {
+        o.extend(
+            [
+                "hidden=[64, 64]",
+                "critic_samples=16",
+                "policy_actions=16",
+                "entropy_samples=8",
+            ]
+            .iter()
+            .map(|s| s.to_string()),
+        );
+    }
+    o
+}
+
+/// Mean, standard deviation and skewness of `x`.
+fn moments(x: &[f64]) -> (f64, f64, f64) {
+    let n = x.len() as f64;
+    let mean = x.iter().sum::<f64>() / n;
+    let var = x.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n;
+    let sd = var.sqrt();
+    let skew = x.iter().map(|v| ((v - mean) / sd).powi(3)).sum::<f64>() / n;
+    (mean, sd, skew)
+}
+
+fn correlation(x: &[f64], y: &[f64]) -> f64 {
+    let (mx, sx, _) = moments(x);
+    let (my, sy, _) = moments(y);
+    x.iter()
+        .zip(y)
+        .map(|(a, b)| (a - mx) * (b - my))
+        .sum::<f64>()
+        / (x.len() as f64 * sx * sy)
+}
+
+/// The 1-Wasserstein distance between two equal-sized empirical distributions.
+fn wasserstein(a: &[f64], b: &[f64]) -> f64 {
+    let sorted = |v: &[f64]| {
+        let mut v = v.to_vec();
+        v.sort_by(f64::total_cmp);
+        v
+    };
+    let (a, b) = (sorted(a), sorted(b));
+    a.iter().zip(&b).map(|(x, y)| (x - y).abs()).sum::<f64>() / a.len() as f64
+}
+
+/// A density histogram of `x` over `bins` bins as a line series.
+fn histogram(label: &str, x: &[f64], lo: f64, hi: f64, bins: usize) -> Series {
+    let width = (hi - lo) / bins as f64;
+    let mut counts = vec![0usize; bins];
+    for &v in x {
+        let b = (((v - lo) / width).floor().max(0.0) as usize).min(bins - 1);
+        counts[b] += 1;
+    }
+    let n = x.len() as f64;
+    Series {
+        label: label.into(),
+        points: counts
+            .iter()
+            .enumerate()
+            .map(|(b, &c)| (lo + (b as f64 + 0.5) * width, c as f64 / (n * width)))
+            .collect(),
+        band: Vec::new(),
+    }
+}
+
+/// The state of Fig 4.2: the first observation of the environment reset with seed 0.
+fn state(env_id: &str) -> Result<Vec<f64>, ExperimentError> {
+    let mut env = probrl_envs::make(env_id).map_err(probrl_agents::TrainError::from)?;
+    let (obs, _) = env
+        .reset(Some(0))
+        .map_err(probrl_agents::TrainError::from)?;
+    Ok(obs.to_vec())
+}
+
+/// (G samples at (s, a), targets r + γG(s′, a′, ε′)) of critic 1's delayed copy, for
+/// a = a sample of the policy at s, one environment step from the reset state.
+fn matching(agent: &Idac, env_id: &str, n: usize) -> Result<(Vec<f64>, Vec<f64>), ExperimentError> {
+    let train =
+        |e: probrl_envs::EnvError| ExperimentError::from(probrl_agents::TrainError::from(e));
+    let mut env = probrl_envs::make(env_id).map_err(train)?;
+    let (obs, _) = env.reset(Some(0)).map_err(train)?;
+    let s = obs.to_vec();
+    let mut rng = Rng::new(11);
+    let a = agent.sample_actions(&s, 1, &mut rng);
+    let (low, high) = match env.action_space() {
+        probrl_envs::Space::Box { low, high, .. } => (low.clone(), high.clone()),
+        _ => unreachable!("IDAC ran on a Box space"),
+    };
+    let env_action: Vec<f64> = a
+        .iter()
+        .zip(low.iter().zip(&high))
+        .map(|(&x, (lo, hi))| lo + 0.5 * (f64::from(x) + 1.0) * (hi - lo))
+        .collect();
+    let t = env.step(Action::Continuous(&env_action)).map_err(train)?;
+    let (r, done, s2) = (t.reward, t.terminated, t.obs.to_vec());
+    let a2 = agent.sample_actions(&s2, 1, &mut rng);
+    let x: Vec<f64> = agent
+        .generator_samples(&s, &a, n, (0, true), &mut rng)
+        .iter()
+        .map(|&v| f64::from(v))
+        .collect();
+    let live = if done { 0.0 } else { 0.99 };
+    let y: Vec<f64> = agent
+        .generator_samples(&s2, &a2, n, (0, true), &mut rng)
+        .iter()
+        .map(|&v| r + live * f64::from(v))
+        .collect();
+    Ok((x, y))
+}
+
+/// Trains the three runs of Fig 4.2 into `out/runs`, draws `fig4.2.png/.svg` and
+/// writes `report.md`; returns the report's path and its headline numbers.
+pub fn reproduce(
+    budget: Budget,
+    out: &Path,
+    quiet: bool,
+) -> Result<(PathBuf, serde_json::Value), ExperimentError> {
+    let env = match budget {
+        // BipedalWalker has the 4 action dimensions the figure needs and is cheap.
+        Budget::Quick => "BipedalWalker-v3",
+        Budget::Paper => "HalfCheetah-v5",
+    };
+    let jobs = [
+        ("idac", LATE, "idac-late"),
+        ("idac-gaussian", LATE, "gaussian-late"),
+        ("idac", EARLY, "idac-early"),
+    ];
+    let started = std::time::Instant::now();
+    let results: Vec<Result<PathBuf, ExperimentError>> = jobs
+        .par_iter()
+        .map(|&(variant, steps, name)| {
+            let dir = out.join("runs").join(name);
+            remove_run_dir(&dir)?;
+            run(&RunRequest {
+                algo: "idac".into(),
+                env_id: env.into(),
+                config_text: None,
+                overrides: overrides(budget, variant),
+                seed: 0,
+                out: dir.clone(),
+                max_wall_secs: None,
+                total_steps: Some(steps),
+                episodes: None,
+                stop_when_solved: false,
+                resume: false,
+                progress: Progress::Quiet,
+                device: "cpu".into(),
+            })?;
+            if !quiet {
+                eprintln!("fig4.2 {name}: {steps} steps on {env}");
+            }
+            Ok(dir)
+        })
+        .collect();
+    let dirs: Vec<PathBuf> = results.into_iter().collect::<Result<_, _>>()?;
+    let load = |d: &Path| Idac::load_run(d).map(|(a, _)| a);
+    let (sia, gaussian, early) = (load(&dirs[0])?, load(&dirs[1])?, load(&dirs[2])?);
+    let s = state(env)?;
+    let mut rng = Rng::new(7);
+    let dims = |actions: Vec<f32>, adim: usize| -> (Vec<f64>, Vec<f64>) {
+        let pick = |k: usize| {
+            actions
+                .chunks_exact(adim)
+                .map(|r| f64::from(r[k]))
+                .collect()
+        };
+        (pick(0), pick(3))
+    };
+    let adim = sia.sample_actions(&s, 1, &mut rng).len();
+    let (g1, g4) = dims(gaussian.sample_actions(&s, 1000, &mut rng), adim);
+    let (s1, s4) = dims(sia.sample_actions(&s, 1000, &mut rng), adim);
+    let (x_early, y_early) = matching(&early, env, 10_000)?;
+    let (x_late, y_late) = matching(&sia, env, 10_000)?;
+    let scatter = |title: &str, a: &[f64], b: &[f64]| Panel {
+        title: title.into(),
+        x_label: "action dimension 1".into(),
+        y_label: "action dimension 4".into(),
+        series: vec![Series {
+            label: "1,000 actions".into(),
+            points: a.iter().copied().zip(b.iter().copied()).collect(),
+            band: Vec::new(),
+        }],
+        scatter: true,
+        ..Default::default()
+    };
+    let hist_panel = |title: &str, x: &[f64], y: &[f64]| {
+        let all = x.iter().chain(y);
+        let lo = all.clone().copied().fold(f64::INFINITY, f64::min);
+        let hi = all
+            .copied()
+            .fold(f64::NEG_INFINITY, f64::max)
+            .max(lo + 1e-6);
+        Panel {
+            title: title.into(),
+            x_label: "return sample".into(),
+            y_label: "density".into(),
+            series: vec![
+                histogram("G(s, a, ε)", x, lo, hi, 60),
+                histogram("r + γ G(s′, a′, ε′)", y, lo, hi, 60),
+            ],
+            ..Default::default()
+        }
+    };
+    let panels = vec![
+        scatter("(a) Gaussian actor", &g1, &g4),
+        scatter("(b) semi-implicit actor", &s1, &s4),
+        hist_panel(&format!("(c) generator, {EARLY} steps"), &x_early, &y_early),
+        hist_panel(&format!("(c) generator, {LATE} steps"), &x_late, &y_late),
+    ];
+    std::fs::create_dir_all(out).map_err(|source| ExperimentError::Io {
+        path: out.display().to_string(),
+        source,
+    })?;
+    for ext in ["png", "svg"] {
+        draw_grid(&out.join(format!("fig4.2.{ext}")), 2, 2, &panels)?;
+    }
+    let (w_early, w_late) = (
+        wasserstein(&x_early, &y_early),
+        wasserstein(&x_late, &y_late),
+    );
+    let stats = |a: &[f64], b: &[f64]| {
+        let (m1, sd1, k1) = moments(a);
+        let (m4, sd4, k4) = moments(b);
+        (m1, sd1, k1, m4, sd4, k4, correlation(a, b))
+    };
+    let mut r = String::new();
+    let _ = writeln!(
+        r,
+        "# Fig 4.2: the semi-implicit actor and the generator critics\n"
+    );
+    let _ = writeln!(
+        r,
+        "Produced by `probrl reproduce fig4.2 --budget {}` in {:.0} s: IDAC and IDAC-Gaussian \
+         on {env}, seed 0, {LATE} steps (training from step 1,000{}), and IDAC stopped at \
+         {EARLY} steps; the state is the first observation after `reset(seed=0)`. Plot: \
+         `fig4.2.png` / `.svg`.\n",
+        if budget == Budget::Quick {
+            "quick"
+        } else {
+            "paper"
+        },
+        started.elapsed().as_secs_f64(),
+        if budget == Budget::Quick {
+            "; 2×64 networks, J = K = 16, L = 8"
+        } else {
+            "; Table C.1"
+        }
+    );
+    let _ = writeln!(
+        r,
+        "| actor | mean a₁ | sd a₁ | skewness a₁ | mean a₄ | sd a₄ | skewness a₄ | corr(a₁, a₄) |"
+    );
+    let _ = writeln!(r, "|---|---:|---:|---:|---:|---:|---:|---:|");
+    for (name, (m1, sd1, k1, m4, sd4, k4, c)) in [
+        ("Gaussian (IDAC-Gaussian)", stats(&g1, &g4)),
+        ("semi-implicit (IDAC)", stats(&s1, &s4)),
+    ] {
+        let _ = writeln!(
+            r,
+            "| {name} | {m1:.3} | {sd1:.3} | {k1:.2} | {m4:.3} | {sd4:.3} | {k4:.2} | {c:.3} |"
+        );
+    }
+    let _ = writeln!(
+        r,
+        "\nA diagonal Gaussian squashed by tanh can skew each marginal but cannot correlate \
+         two dimensions beyond what the squashing of independent coordinates gives; the \
+         semi-implicit actor's mixture over ξ can.\n"
+    );
+    let _ = writeln!(
+        r,
+        "Distributional matching of critic 1's delayed generator (10,000 samples each): \
+         W₁(G, r + γG′) = {w_early:.4} at {EARLY} steps and {w_late:.4} at {LATE} steps."
+    );
+    let path = out.join("report.md");
+    write_atomic(&path, r.as_bytes())?;
+    let headline = serde_json::json!({
+        "report": path.display().to_string(),
+        "wasserstein_early": w_early,
+        "wasserstein_late": w_late,
+        "corr_gaussian": correlation(&g1, &g4),
+        "corr_semi_implicit": correlation(&s1, &s4),
+    });
+    Ok((path, headline))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn statistics_on_known_samples() {
+        assert!((wasserstein(&[0.0, 1.0, 2.0], &[2.0, 1.0, 0.0])).abs() < 1e-12);
+        assert!((wasserstein(&[0.0, 1.0], &[1.0, 2.0]) - 1.0).abs() < 1e-12);
+        let x: Vec<f64> = (0..1000).map(|i| i as f64).collect();
+        let y: Vec<f64> = x.iter().map(|v| -2.0 * v).collect();
+        assert!((correlation(&x, &y) + 1.0).abs() < 1e-9);
+        assert!(moments(&x).2.abs() < 1e-9);
+        let h = histogram("h", &[0.1, 0.2, 0.9], 0.0, 1.0, 2);
+        assert_eq!(h.points, vec![(0.25, 4.0 / 3.0), (0.75, 2.0 / 3.0)]);
+    }
+}
