@@ -11,7 +11,7 @@ use probrl_run::Checkpoint;
 
 use crate::algo_config;
 use crate::episode::{Stream, discrete_actions, rng_for};
-use crate::episodic::{self, EnvShape, EpisodicConfig, Init, Optimizer, Protocol};
+use crate::episodic::{self, EnvShape, Init, Optimizer};
 use crate::error::TrainError;
 use crate::networks::{
     Actor, HiddenActivation, Learner, NetSpec, Sampler, categorical_act, policy_gradient_loss,
@@ -21,7 +21,7 @@ use crate::onpolicy::{OnPolicyAgent, Rollout, UpdateContext, UpdateReport};
 use crate::registry::{AlgorithmEntry, RunRequest, Summary};
 use crate::step_run::Trainable;
 
-crate::algo_config! {
+crate::episodic_config! {
     /// A2C's hyperparameters (categorical or diagonal-Gaussian policy). Defaults: the
     /// dissertation's [D] (§2.4.4, App. B.2.2) or probrl's [P].
     pub struct A2cConfig {
@@ -53,45 +53,22 @@ crate::algo_config! {
         pub n_steps: usize = 0,
         /// Global gradient-norm clipping (0 = none). [P] 0
         pub max_grad_norm: f64 = 0.0,
-        /// Training episodes of the run. [P] 1500
-        pub episodes: u64 = 1500,
-        /// Evaluate every this many steps with deterministic episodes (0: one sampled episode after every update, Fig 2.3). [D] 0
-        pub eval_every: u64 = 0,
-        /// Deterministic episodes per evaluation when eval_every > 0. [P] 10
-        pub eval_episodes: u64 = 10,
-        /// Checkpoint every this many updates (steps when eval_every > 0). [P] 100
-        pub checkpoint_every: u64 = 100,
-        /// Stop once the environment's solved criterion is met. [P] false
-        pub stop_when_solved: bool = false,
     }
 
+    batch(batch_steps: self.batch_steps, n_steps: self.n_steps)
+
     check(self) {
-        algo_config::in_unit_interval("gamma", self.gamma)?;
-        algo_config::hidden_widths(&self.hidden)?;
-        algo_config::positive("learning_rate", self.learning_rate)?;
-        algo_config::positive("critic_learning_rate", self.critic_learning_rate)?;
-        algo_config::non_negative("entropy_coef", self.entropy_coef)?;
-        algo_config::non_negative("value_coef", self.value_coef)?;
-        algo_config::non_negative("max_grad_norm", self.max_grad_norm)?;
+        episodic::check_common(
+            self.gamma,
+            &self.hidden,
+            &[("learning_rate", self.learning_rate), ("critic_learning_rate", self.critic_learning_rate)],
+            &[("entropy_coef", self.entropy_coef), ("value_coef", self.value_coef), ("max_grad_norm", self.max_grad_norm)],
+        )?;
         if !(0.0..=1.0).contains(&self.gae_lambda) {
             return Err(TrainError::Config(format!("gae_lambda = {} is not in [0, 1]", self.gae_lambda)));
         }
         algo_config::at_least_one(&[("update_iterations", self.update_iterations as u64)])?;
-        self.protocol().check()
-    }
-}
-
-impl EpisodicConfig for A2cConfig {
-    fn protocol(&self) -> Protocol {
-        Protocol {
-            episodes: self.episodes,
-            batch_steps: self.batch_steps,
-            n_steps: self.n_steps,
-            eval_every: self.eval_every,
-            eval_episodes: self.eval_episodes,
-            checkpoint_every: self.checkpoint_every,
-            stop_when_solved: self.stop_when_solved,
-        }
+        Ok(())
     }
 }
 

@@ -20,7 +20,7 @@ use probrl_run::Checkpoint;
 
 use crate::algo_config;
 use crate::episode::{Stream, discrete_actions, rng_for, rollout_return};
-use crate::episodic::{self, EnvShape, EpisodicConfig, Init, Optimizer, Protocol};
+use crate::episodic::{self, EnvShape, Init, Optimizer};
 use crate::error::TrainError;
 use crate::networks::{
     Actor, HiddenActivation, Learner, NetSpec, Sampler, categorical_act, entropy_and_gradient,
@@ -31,7 +31,7 @@ use crate::registry::{AlgorithmEntry, RunRequest, Summary};
 use crate::step_run::Trainable;
 use probrl_estimators::categorical::log_softmax_into;
 
-crate::algo_config! {
+crate::episodic_config! {
     /// ARSM-MC's and ARS-MC's hyperparameters. Defaults: the dissertation's [D]
     /// (§2.4.4) or the authors' code [C] (github.com/ARM-gradient/ARSM, rl/RL_ARSM.py).
     pub struct ArsmMcConfig {
@@ -55,40 +55,19 @@ crate::algo_config! {
         pub max_rollouts: usize = 16,
         /// Re-draw the policy while an update's gradient is exactly zero during the first this many episodes (a bad initialisation learns nothing). [C] 25
         pub reinit_zero_gradient_episodes: u64 = 25,
-        /// Training episodes (one per update). [P] 1500
-        pub episodes: u64 = 1500,
-        /// Evaluate every this many steps with deterministic episodes (0: one sampled episode after every update, Fig 2.3). [D] 0
-        pub eval_every: u64 = 0,
-        /// Deterministic episodes per evaluation when eval_every > 0. [P] 10
-        pub eval_episodes: u64 = 10,
-        /// Checkpoint every this many updates (steps when eval_every > 0). [P] 100
-        pub checkpoint_every: u64 = 100,
-        /// Stop once the environment's solved criterion is met. [P] false
-        pub stop_when_solved: bool = false,
     }
+
+    batch(batch_steps: 0, n_steps: 0)
 
     check(self) {
-        algo_config::in_unit_interval("gamma", self.gamma)?;
-        algo_config::hidden_widths(&self.hidden)?;
-        algo_config::positive("learning_rate", self.learning_rate)?;
-        algo_config::non_negative("entropy_coef", self.entropy_coef)?;
-        algo_config::non_negative("max_grad_norm", self.max_grad_norm)?;
+        episodic::check_common(
+            self.gamma,
+            &self.hidden,
+            &[("learning_rate", self.learning_rate)],
+            &[("entropy_coef", self.entropy_coef), ("max_grad_norm", self.max_grad_norm)],
+        )?;
         algo_config::at_least_one(&[("max_rollouts", self.max_rollouts as u64)])?;
-        self.protocol().check()
-    }
-}
-
-impl EpisodicConfig for ArsmMcConfig {
-    fn protocol(&self) -> Protocol {
-        Protocol {
-            episodes: self.episodes,
-            batch_steps: 0,
-            n_steps: 0,
-            eval_every: self.eval_every,
-            eval_episodes: self.eval_episodes,
-            checkpoint_every: self.checkpoint_every,
-            stop_when_solved: self.stop_when_solved,
-        }
+        Ok(())
     }
 }
 

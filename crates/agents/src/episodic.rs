@@ -128,6 +128,76 @@ pub trait EpisodicConfig: AlgoConfig {
     fn protocol(&self) -> Protocol;
 }
 
+/// Declares a Ch. 2 algorithm's config with [`algo_config!`](crate::algo_config): its
+/// own fields, then the protocol fields every Ch. 2 algorithm shares (`episodes`,
+/// `eval_every`, `eval_episodes`, `checkpoint_every`, `stop_when_solved`), and its
+/// [`EpisodicConfig`] with the given batch expressions (`0` or a field of `self`);
+/// `check` runs after the protocol's own checks.
+#[macro_export]
+macro_rules! episodic_config {
+    (
+        $(#[$meta:meta])*
+        pub struct $name:ident { $($fields:tt)* }
+        batch(batch_steps: $batch:expr, n_steps: $steps:expr)
+        check($self_:ident) $check:block
+    ) => {
+        $crate::algo_config! {
+            $(#[$meta])*
+            pub struct $name {
+                $($fields)*
+                /// Training episodes of the run. [P] 1500
+                pub episodes: u64 = 1500,
+                /// Evaluate every this many steps with deterministic episodes (0: one sampled episode after every update, Fig 2.3). [D] 0
+                pub eval_every: u64 = 0,
+                /// Deterministic episodes per evaluation when eval_every > 0. [P] 10
+                pub eval_episodes: u64 = 10,
+                /// Checkpoint every this many updates (steps when eval_every > 0). [P] 100
+                pub checkpoint_every: u64 = 100,
+                /// Stop once the environment's solved criterion is met. [P] false
+                pub stop_when_solved: bool = false,
+            }
+
+            check($self_) {
+                $crate::episodic::EpisodicConfig::protocol($self_).check()?;
+                $check
+            }
+        }
+
+        impl $crate::episodic::EpisodicConfig for $name {
+            fn protocol(&$self_) -> $crate::episodic::Protocol {
+                $crate::episodic::Protocol {
+                    episodes: $self_.episodes,
+                    batch_steps: $batch,
+                    n_steps: $steps,
+                    eval_every: $self_.eval_every,
+                    eval_episodes: $self_.eval_episodes,
+                    checkpoint_every: $self_.checkpoint_every,
+                    stop_when_solved: $self_.stop_when_solved,
+                }
+            }
+        }
+    };
+}
+
+/// The checks every Ch. 2 config shares: γ, hidden widths, the learning rate(s) and
+/// the non-negative coefficients.
+pub fn check_common(
+    gamma: f64,
+    hidden: &[usize],
+    learning_rates: &[(&str, f64)],
+    coefficients: &[(&str, f64)],
+) -> Result<(), TrainError> {
+    algo_config::in_unit_interval("gamma", gamma)?;
+    algo_config::hidden_widths(hidden)?;
+    for (name, lr) in learning_rates {
+        algo_config::positive(name, *lr)?;
+    }
+    for (name, c) in coefficients {
+        algo_config::non_negative(name, *c)?;
+    }
+    Ok(())
+}
+
 /// The environment's observation dimension and action space for a Ch. 2 agent.
 pub struct EnvShape {
     /// Flat observation dimension.

@@ -8,7 +8,7 @@ use probrl_run::Checkpoint;
 use crate::a2c::critic_step;
 use crate::algo_config;
 use crate::episode::{Stream, discrete_actions, rng_for};
-use crate::episodic::{self, EnvShape, EpisodicConfig, Init, Optimizer, Protocol};
+use crate::episodic::{self, EnvShape, Init, Optimizer};
 use crate::error::TrainError;
 use crate::networks::{
     Actor, HiddenActivation, Learner, Sampler, categorical_act, policy_gradient_loss,
@@ -18,7 +18,7 @@ use crate::onpolicy::{OnPolicyAgent, Rollout, UpdateContext, UpdateReport};
 use crate::registry::{AlgorithmEntry, RunRequest, Summary};
 use crate::step_run::Trainable;
 
-crate::algo_config! {
+crate::episodic_config! {
     /// REINFORCE's hyperparameters: those of the dissertation's A2C baseline [D]
     /// (§2.4.4) where they apply, probrl's [P] otherwise.
     pub struct ReinforceConfig {
@@ -44,40 +44,18 @@ crate::algo_config! {
         pub batch_steps: usize = 0,
         /// Global gradient-norm clipping (0 = none). [P] 0
         pub max_grad_norm: f64 = 0.0,
-        /// Training episodes of the run. [P] 1500
-        pub episodes: u64 = 1500,
-        /// Evaluate every this many steps with deterministic episodes (0: one sampled episode after every update, Fig 2.3). [D] 0
-        pub eval_every: u64 = 0,
-        /// Deterministic episodes per evaluation when eval_every > 0. [P] 10
-        pub eval_episodes: u64 = 10,
-        /// Checkpoint every this many updates (steps when eval_every > 0). [P] 100
-        pub checkpoint_every: u64 = 100,
-        /// Stop once the environment's solved criterion is met. [P] false
-        pub stop_when_solved: bool = false,
     }
+
+    batch(batch_steps: self.batch_steps, n_steps: 0)
 
     check(self) {
-        algo_config::in_unit_interval("gamma", self.gamma)?;
-        algo_config::hidden_widths(&self.hidden)?;
-        algo_config::positive("learning_rate", self.learning_rate)?;
-        algo_config::positive("critic_learning_rate", self.critic_learning_rate)?;
-        algo_config::non_negative("entropy_coef", self.entropy_coef)?;
-        algo_config::non_negative("max_grad_norm", self.max_grad_norm)?;
-        self.protocol().check()
-    }
-}
-
-impl EpisodicConfig for ReinforceConfig {
-    fn protocol(&self) -> Protocol {
-        Protocol {
-            episodes: self.episodes,
-            batch_steps: self.batch_steps,
-            n_steps: 0,
-            eval_every: self.eval_every,
-            eval_episodes: self.eval_episodes,
-            checkpoint_every: self.checkpoint_every,
-            stop_when_solved: self.stop_when_solved,
-        }
+        episodic::check_common(
+            self.gamma,
+            &self.hidden,
+            &[("learning_rate", self.learning_rate), ("critic_learning_rate", self.critic_learning_rate)],
+            &[("entropy_coef", self.entropy_coef), ("max_grad_norm", self.max_grad_norm)],
+        )?;
+        Ok(())
     }
 }
 
