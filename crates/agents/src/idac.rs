@@ -32,7 +32,7 @@ use crate::distributions::{LOG_STD_MAX, LOG_STD_MIN, SquashedGaussian, standard_
 use crate::episode::{Stream, rng_for};
 use crate::error::TrainError;
 use crate::networks::{Learner, NetSpec, polyak_update};
-use crate::offpolicy::{LoopSettings, OffPolicyAgent, ScalarMeans, run_request};
+use crate::offpolicy::{OffPolicyAgent, ScalarMeans, run_request};
 use crate::registry::{AlgorithmEntry, RunRequest, Summary};
 use crate::replay::Minibatch;
 use crate::step_run::Trainable;
@@ -109,7 +109,7 @@ impl Variant {
     }
 }
 
-crate::algo_config! {
+crate::offpolicy_config! {
     /// IDAC's hyperparameters. Defaults: Table C.1 and §4.3 of the dissertation [D];
     /// where the authors' TensorFlow code (zhougroup/IDAC) differs, its value is said
     /// as [C].
@@ -136,33 +136,19 @@ crate::algo_config! {
         pub kappa: f64 = 1.0,
         /// Standard deviation of the Gaussian exploration noise of the deterministic actor (sdpg variants). [P: TD3] 0.1
         pub exploration_noise: f64 = 0.1,
-        /// Replay buffer capacity. [D] 10⁶
-        pub buffer_size: usize = 1_000_000,
-        /// Minibatch size M. [D] 256
-        pub batch_size: usize = 256,
-        /// Uniformly random actions and no training for this many steps. [P] 10,000 as SAC
-        pub learning_starts: u64 = 10_000,
-        /// Train every this many steps of each environment copy. [D] 1
-        pub train_freq: u64 = 1,
-        /// Gradient steps each time it trains. [D] 1
-        pub gradient_steps: u64 = 1,
         /// Initial temperature α = e^η. [P] 1 as SAC
         pub alpha: f64 = 1.0,
         /// Learn η by eq. 4.17 (else keep α fixed). [D]
         pub learn_alpha: bool = true,
         /// Target entropy H̄ = −scale·dim(A). [D] scale 1
         pub target_entropy_scale: f64 = 1.0,
-        /// Environment steps of the run. [D] 10⁶
-        pub total_steps: u64 = 1_000_000,
-        /// Training copies of the environment. [P] 1
-        pub n_envs: usize = 1,
-        /// Evaluate every this many environment steps. [D] §4.3.1: 2,000
-        pub eval_every: u64 = 2_000,
-        /// Episodes per evaluation, action tanh(μ(s, ξ)) with a fresh ξ. [D] 5; [C] 6
-        pub eval_episodes: u64 = 5,
-        /// Checkpoint at the first evaluation this many steps after the last one. [P]
-        pub checkpoint_every: u64 = 50_000,
     }
+
+    loop(
+        learning_starts: 10_000 => "Uniformly random actions and no training for this many steps. [P] 10,000 as SAC",
+        eval_every: 2_000 => "Evaluate every this many environment steps. [D] §4.3.1: 2,000",
+        eval_episodes: 5 => "Episodes per evaluation, action tanh(μ(s, ξ)) with a fresh ξ. [D] 5; [C] 6",
+    )
 
     check(self) {
         algo_config::in_unit_interval("gamma", self.gamma)?;
@@ -185,25 +171,7 @@ crate::algo_config! {
                 self.variant
             )));
         }
-        crate::offpolicy::check_loop(&self.loop_settings())
-    }
-}
-
-impl IdacConfig {
-    /// The loop's share of the config.
-    pub fn loop_settings(&self) -> LoopSettings {
-        LoopSettings {
-            total_steps: self.total_steps,
-            learning_starts: self.learning_starts,
-            train_freq: self.train_freq,
-            gradient_steps: self.gradient_steps,
-            batch_size: self.batch_size,
-            buffer_size: self.buffer_size,
-            n_envs: self.n_envs,
-            eval_every: self.eval_every,
-            eval_episodes: self.eval_episodes,
-            checkpoint_every: self.checkpoint_every,
-        }
+        Ok::<(), TrainError>(())
     }
 }
 

@@ -59,6 +59,76 @@ pub struct LoopSettings {
     pub checkpoint_every: u64,
 }
 
+/// Declares an off-policy algorithm's config with [`algo_config!`](crate::algo_config):
+/// its own fields, then the loop's (`buffer_size`, `batch_size`, `learning_starts`,
+/// `train_freq`, `gradient_steps`, `total_steps`, `n_envs`, `eval_every`,
+/// `eval_episodes`, `checkpoint_every`; the three that differ between algorithms with
+/// their default and doc line given), and `loop_settings()`; `check` runs before the
+/// loop's checks.
+#[macro_export]
+macro_rules! offpolicy_config {
+    (
+        $(#[$meta:meta])*
+        pub struct $name:ident { $($fields:tt)* }
+        loop(
+            learning_starts: $starts:expr => $starts_doc:literal,
+            eval_every: $every:expr => $every_doc:literal,
+            eval_episodes: $episodes:expr => $episodes_doc:literal $(,)?
+        )
+        check($self_:ident) $check:block
+    ) => {
+        $crate::algo_config! {
+            $(#[$meta])*
+            pub struct $name {
+                $($fields)*
+                /// Replay buffer capacity. [D] 10⁶
+                pub buffer_size: usize = 1_000_000,
+                /// Minibatch size. [D] 256
+                pub batch_size: usize = 256,
+                #[doc = $starts_doc]
+                pub learning_starts: u64 = $starts,
+                /// Train every this many steps of each environment copy. [D] 1
+                pub train_freq: u64 = 1,
+                /// Gradient steps each time it trains. [D] 1
+                pub gradient_steps: u64 = 1,
+                /// Environment steps of the run. [D] 10⁶ for MuJoCo
+                pub total_steps: u64 = 1_000_000,
+                /// Training copies of the environment. [P: SB3] 1
+                pub n_envs: usize = 1,
+                #[doc = $every_doc]
+                pub eval_every: u64 = $every,
+                #[doc = $episodes_doc]
+                pub eval_episodes: u64 = $episodes,
+                /// Checkpoint at the first evaluation this many steps after the last one. [P]
+                pub checkpoint_every: u64 = 50_000,
+            }
+
+            check($self_) {
+                $check?;
+                $crate::offpolicy::check_loop(&$self_.loop_settings())
+            }
+        }
+
+        impl $name {
+            /// The loop's share of the config.
+            pub fn loop_settings(&self) -> $crate::offpolicy::LoopSettings {
+                $crate::offpolicy::LoopSettings {
+                    total_steps: self.total_steps,
+                    learning_starts: self.learning_starts,
+                    train_freq: self.train_freq,
+                    gradient_steps: self.gradient_steps,
+                    batch_size: self.batch_size,
+                    buffer_size: self.buffer_size,
+                    n_envs: self.n_envs,
+                    eval_every: self.eval_every,
+                    eval_episodes: self.eval_episodes,
+                    checkpoint_every: self.checkpoint_every,
+                }
+            }
+        }
+    };
+}
+
 /// Rejects loop settings that cannot run.
 pub fn check_loop(s: &LoopSettings) -> Result<(), TrainError> {
     crate::algo_config::at_least_one(&[

@@ -27,13 +27,13 @@ use crate::networks::{
     Learner, NetSpec, TwinCriticStep, apply_twin, concat_rows, polyak_update,
     twin_critic_gradients, twin_min,
 };
-use crate::offpolicy::{LoopSettings, OffPolicyAgent, ScalarMeans, run_request};
+use crate::offpolicy::{OffPolicyAgent, ScalarMeans, run_request};
 use crate::registry::Summary;
 use crate::registry::{AlgorithmEntry, RunRequest};
 use crate::replay::Minibatch;
 use crate::step_run::Trainable;
 
-crate::algo_config! {
+crate::offpolicy_config! {
     /// SAC's hyperparameters. Defaults: Table C.1 of the dissertation [D] where it
     /// fixes them, else Stable-Baselines3 / rl-zoo's [P: SB3] choices for MuJoCo.
     pub struct SacConfig {
@@ -45,16 +45,6 @@ crate::algo_config! {
         pub learning_rate: f64 = 3e-4,
         /// Hidden layer widths (ReLU) of the actor and of each critic. [D] 2×256
         pub hidden: Vec<usize> = vec![256, 256],
-        /// Replay buffer capacity. [D] 10⁶
-        pub buffer_size: usize = 1_000_000,
-        /// Minibatch size. [D] 256
-        pub batch_size: usize = 256,
-        /// Uniformly random actions and no training for this many steps. [P: rl-zoo] 10,000
-        pub learning_starts: u64 = 10_000,
-        /// Train every this many steps of each environment copy. [D] 1
-        pub train_freq: u64 = 1,
-        /// Gradient steps each time it trains. [D] 1
-        pub gradient_steps: u64 = 1,
         /// Update the target critics every this many gradient steps. [P: SB3] 1
         pub target_update_interval: u64 = 1,
         /// Initial entropy coefficient α. [P: SB3] "auto" starts at 1
@@ -63,17 +53,13 @@ crate::algo_config! {
         pub learn_alpha: bool = true,
         /// Target entropy H̄ = −scale·dim(A). [D] scale 1
         pub target_entropy_scale: f64 = 1.0,
-        /// Environment steps of the run. [D] 10⁶ for MuJoCo
-        pub total_steps: u64 = 1_000_000,
-        /// Training copies of the environment. [P: SB3] 1
-        pub n_envs: usize = 1,
-        /// Evaluate every this many environment steps. [P] 5,000
-        pub eval_every: u64 = 5_000,
-        /// Deterministic episodes per evaluation. [P] 10
-        pub eval_episodes: u64 = 10,
-        /// Checkpoint at the first evaluation this many steps after the last one. [P]
-        pub checkpoint_every: u64 = 50_000,
     }
+
+    loop(
+        learning_starts: 10_000 => "Uniformly random actions and no training for this many steps. [P: rl-zoo] 10,000",
+        eval_every: 5_000 => "Evaluate every this many environment steps. [P] 5,000",
+        eval_episodes: 10 => "Deterministic episodes per evaluation. [P] 10",
+    )
 
     check(self) {
         algo_config::in_unit_interval("gamma", self.gamma)?;
@@ -85,25 +71,7 @@ crate::algo_config! {
         }
         algo_config::hidden_widths(&self.hidden)?;
         algo_config::at_least_one(&[("target_update_interval", self.target_update_interval)])?;
-        crate::offpolicy::check_loop(&self.loop_settings())
-    }
-}
-
-impl SacConfig {
-    /// The loop's share of the config.
-    pub fn loop_settings(&self) -> LoopSettings {
-        LoopSettings {
-            total_steps: self.total_steps,
-            learning_starts: self.learning_starts,
-            train_freq: self.train_freq,
-            gradient_steps: self.gradient_steps,
-            batch_size: self.batch_size,
-            buffer_size: self.buffer_size,
-            n_envs: self.n_envs,
-            eval_every: self.eval_every,
-            eval_episodes: self.eval_episodes,
-            checkpoint_every: self.checkpoint_every,
-        }
+        Ok::<(), TrainError>(())
     }
 }
 

@@ -23,12 +23,12 @@ use crate::networks::{
     Learner, NetSpec, TwinCriticStep, apply_twin, concat_rows, polyak_update,
     twin_critic_gradients, twin_min,
 };
-use crate::offpolicy::{LoopSettings, OffPolicyAgent, ScalarMeans, run_request};
+use crate::offpolicy::{OffPolicyAgent, ScalarMeans, run_request};
 use crate::registry::{AlgorithmEntry, RunRequest, Summary};
 use crate::replay::Minibatch;
 use crate::step_run::Trainable;
 
-crate::algo_config! {
+crate::offpolicy_config! {
     /// TD3's hyperparameters. Defaults: the dissertation's Table C.1 [D] where it
     /// fixes them, else Fujimoto et al.'s / Stable-Baselines3's [P: SB3].
     pub struct Td3Config {
@@ -40,16 +40,6 @@ crate::algo_config! {
         pub learning_rate: f64 = 1e-3,
         /// Hidden layer widths (ReLU) of the actor and of each critic. [D] 2×256
         pub hidden: Vec<usize> = vec![256, 256],
-        /// Replay buffer capacity. [D] 10⁶
-        pub buffer_size: usize = 1_000_000,
-        /// Minibatch size. [D] 256
-        pub batch_size: usize = 256,
-        /// Uniformly random actions and no training for this many steps. [P: rl-zoo] 10,000
-        pub learning_starts: u64 = 10_000,
-        /// Train every this many steps of each environment copy. [D] 1
-        pub train_freq: u64 = 1,
-        /// Gradient steps each time it trains. [D] 1
-        pub gradient_steps: u64 = 1,
         /// Update the actor and the targets every this many gradient steps. [P: SB3] 2
         pub policy_delay: u64 = 2,
         /// Standard deviation σ of the exploration noise (in [−1, 1] action units). [P: rl-zoo] 0.1
@@ -58,17 +48,13 @@ crate::algo_config! {
         pub target_policy_noise: f64 = 0.2,
         /// Clip c of the target policy smoothing noise. [P: SB3] 0.5
         pub target_noise_clip: f64 = 0.5,
-        /// Environment steps of the run. [D] 10⁶ for MuJoCo
-        pub total_steps: u64 = 1_000_000,
-        /// Training copies of the environment. [P: SB3] 1
-        pub n_envs: usize = 1,
-        /// Evaluate every this many environment steps. [P] 5,000
-        pub eval_every: u64 = 5_000,
-        /// Deterministic episodes per evaluation. [P] 10
-        pub eval_episodes: u64 = 10,
-        /// Checkpoint at the first evaluation this many steps after the last one. [P]
-        pub checkpoint_every: u64 = 50_000,
     }
+
+    loop(
+        learning_starts: 10_000 => "Uniformly random actions and no training for this many steps. [P: rl-zoo] 10,000",
+        eval_every: 5_000 => "Evaluate every this many environment steps. [P] 5,000",
+        eval_episodes: 10 => "Deterministic episodes per evaluation. [P] 10",
+    )
 
     check(self) {
         algo_config::in_unit_interval("gamma", self.gamma)?;
@@ -79,25 +65,7 @@ crate::algo_config! {
         algo_config::non_negative("target_noise_clip", self.target_noise_clip)?;
         algo_config::at_least_one(&[("policy_delay", self.policy_delay)])?;
         algo_config::hidden_widths(&self.hidden)?;
-        crate::offpolicy::check_loop(&self.loop_settings())
-    }
-}
-
-impl Td3Config {
-    /// The loop's share of the config.
-    pub fn loop_settings(&self) -> LoopSettings {
-        LoopSettings {
-            total_steps: self.total_steps,
-            learning_starts: self.learning_starts,
-            train_freq: self.train_freq,
-            gradient_steps: self.gradient_steps,
-            batch_size: self.batch_size,
-            buffer_size: self.buffer_size,
-            n_envs: self.n_envs,
-            eval_every: self.eval_every,
-            eval_episodes: self.eval_episodes,
-            checkpoint_every: self.checkpoint_every,
-        }
+        Ok::<(), TrainError>(())
     }
 }
 
