@@ -882,6 +882,11 @@ impl Idac {
         cache.output().to_vec()
     }
 
+    /// (observation, action) dimensions.
+    pub fn dims(&self) -> (usize, usize) {
+        (self.obs_dim, self.act_dim)
+    }
+
     /// The agent saved in the run directory `dir` by `probrl train idac|sdpg`: its
     /// config (`config.toml`), the environment's dimensions (`run.json`) and the last
     /// checkpoint. Returns the agent and the environment id.

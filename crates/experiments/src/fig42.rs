@@ -13,9 +13,10 @@ use std::path::{Path, PathBuf};
 use rayon::prelude::*;
 
 use probrl_agents::Progress;
-use probrl_agents::idac::Idac;
+use probrl_agents::idac::{Idac, IdacConfig};
+use probrl_agents::offpolicy::OffPolicyAgent;
 use probrl_agents::registry::{RunRequest, run};
-use probrl_envs::Action;
+use probrl_agents::replay::{Minibatch, ReplayBuffer};
 use probrl_estimators::Rng;
 
 use crate::fig23::Budget;
@@ -100,36 +101,41 @@ fn histogram(label: &str, x: &[f64], lo: f64, hi: f64, bins: usize) -> Series {
     }
 }
 
-/// The state of Fig 4.2: the first observation of the environment reset with seed 0.
-fn state(env_id: &str) -> Result<Vec<f64>, ExperimentError> {
-    let mut env = probrl_envs::make(env_id).map_err(probrl_agents::TrainError::from)?;
-    let (obs, _) = env
-        .reset(Some(0))
-        .map_err(probrl_agents::TrainError::from)?;
-    Ok(obs.to_vec())
+/// A transition (s, a, r, s′, terminated) drawn with a fixed seed from the replay buffer
+/// saved in the run directory `dir` — a state of the kind the critics trained on.
+fn replay_transition(
+    dir: &Path,
+    agent: &Idac,
+) -> Result<(Vec<f64>, Vec<f32>, f64, Vec<f64>, bool), ExperimentError> {
+    let text =
+        std::fs::read_to_string(dir.join(probrl_run::run_dir::CONFIG)).map_err(|source| {
+            ExperimentError::Io {
+                path: dir.display().to_string(),
+                source,
+            }
+        })?;
+    let config: IdacConfig = probrl_agents::algo_config::parse(&text, &[])?;
+    let ckpt = probrl_run::Checkpoint::load(&dir.join(probrl_run::run_dir::CHECKPOINT))?;
+    let (obs_dim, act_dim) = agent.dims();
+    let mut buffer = ReplayBuffer::new(config.buffer_size, obs_dim, act_dim, &agent.extra_dims());
+    buffer.load("replay", &ckpt)?;
+    let mut batch = Minibatch::default();
+    buffer.sample_into(1, &mut Rng::new(3), &mut batch);
+    let wide = |v: &[f32]| v.iter().map(|&x| f64::from(x)).collect::<Vec<f64>>();
+    Ok((
+        wide(&batch.obs),
+        batch.actions.clone(),
+        f64::from(batch.rewards[0]),
+        wide(&batch.next_obs),
+        batch.terminated[0] > 0.5,
+    ))
 }
 
-/// (G samples at (s, a), targets r + γG(s′, a′, ε′)) of critic 1's delayed copy, for
-/// a = a sample of the policy at s, one environment step from the reset state.
-fn matching(agent: &Idac, env_id: &str, n: usize) -> Result<(Vec<f64>, Vec<f64>), ExperimentError> {
-    let train =
-        |e: probrl_envs::EnvError| ExperimentError::from(probrl_agents::TrainError::from(e));
-    let mut env = probrl_envs::make(env_id).map_err(train)?;
-    let (obs, _) = env.reset(Some(0)).map_err(train)?;
-    let s = obs.to_vec();
+/// (G samples at (s, a), targets r + γG(s′, a′, ε′)) of critic 1's delayed copy at a
+/// transition of the run's replay buffer, a′ a sample of the policy at s′.
+fn matching(agent: &Idac, dir: &Path, n: usize) -> Result<(Vec<f64>, Vec<f64>), ExperimentError> {
+    let (s, a, r, s2, done) = replay_transition(dir, agent)?;
     let mut rng = Rng::new(11);
-    let a = agent.sample_actions(&s, 1, &mut rng);
-    let (low, high) = match env.action_space() {
-        probrl_envs::Space::Box { low, high, .. } => (low.clone(), high.clone()),
-        _ => unreachable!("IDAC ran on a Box space"),
-    };
-    let env_action: Vec<f64> = a
-        .iter()
-        .zip(low.iter().zip(&high))
-        .map(|(&x, (lo, hi))| lo + 0.5 * (f64::from(x) + 1.0) * (hi - lo))
-        .collect();
-    let t = env.step(Action::Continuous(&env_action)).map_err(train)?;
-    let (r, done, s2) = (t.reward, t.terminated, t.obs.to_vec());
     let a2 = agent.sample_actions(&s2, 1, &mut rng);
     let x: Vec<f64> = agent
         .generator_samples(&s, &a, n, (0, true), &mut rng)
@@ -192,7 +198,8 @@ pub fn reproduce(
     let dirs: Vec<PathBuf> = results.into_iter().collect::<Result<_, _>>()?;
     let load = |d: &Path| Idac::load_run(d).map(|(a, _)| a);
     let (sia, gaussian, early) = (load(&dirs[0])?, load(&dirs[1])?, load(&dirs[2])?);
-    let s = state(env)?;
+    // The state of the action plots: the late IDAC run's replayed transition.
+    let s = replay_transition(&dirs[0], &sia)?.0;
     let mut rng = Rng::new(7);
     let dims = |actions: Vec<f32>, adim: usize| -> (Vec<f64>, Vec<f64>) {
         let pick = |k: usize| {
@@ -206,8 +213,8 @@ pub fn reproduce(
     let adim = sia.sample_actions(&s, 1, &mut rng).len();
     let (g1, g4) = dims(gaussian.sample_actions(&s, 1000, &mut rng), adim);
     let (s1, s4) = dims(sia.sample_actions(&s, 1000, &mut rng), adim);
-    let (x_early, y_early) = matching(&early, env, 10_000)?;
-    let (x_late, y_late) = matching(&sia, env, 10_000)?;
+    let (x_early, y_early) = matching(&early, &dirs[2], 10_000)?;
+    let (x_late, y_late) = matching(&sia, &dirs[0], 10_000)?;
     let scatter = |title: &str, a: &[f64], b: &[f64]| Panel {
         title: title.into(),
         x_label: "action dimension 1".into(),
@@ -255,6 +262,8 @@ pub fn reproduce(
         wasserstein(&x_early, &y_early),
         wasserstein(&x_late, &y_late),
     );
+    // Relative to the targets' spread: the returns' scale grows as the policy improves.
+    let (r_early, r_late) = (w_early / moments(&y_early).1, w_late / moments(&y_late).1);
     let stats = |a: &[f64], b: &[f64]| {
         let (m1, sd1, k1) = moments(a);
         let (m4, sd4, k4) = moments(b);
@@ -269,8 +278,9 @@ pub fn reproduce(
         r,
         "Produced by `probrl reproduce fig4.2 --budget {}` in {:.0} s: IDAC and IDAC-Gaussian \
          on {env}, seed 0, {LATE} steps (training from step 1,000{}), and IDAC stopped at \
-         {EARLY} steps; the state is the first observation after `reset(seed=0)`. Plot: \
-         `fig4.2.png` / `.svg`.\n",
+         {EARLY} steps; the state s (and the transition (s, a, r, s′) of panel c) is drawn \
+         with a fixed seed from each run's saved replay buffer. Plot: `fig4.2.png` / \
+         `.svg`.\n",
         if budget == Budget::Quick {
             "quick"
         } else {
@@ -306,7 +316,8 @@ pub fn reproduce(
     let _ = writeln!(
         r,
         "Distributional matching of critic 1's delayed generator (10,000 samples each): \
-         W₁(G, r + γG′) = {w_early:.4} at {EARLY} steps and {w_late:.4} at {LATE} steps."
+         W₁(G, r + γG′) = {w_early:.4} ({r_early:.2} target standard deviations) at {EARLY} \
+         steps and {w_late:.4} ({r_late:.2}) at {LATE} steps."
     );
     let path = out.join("report.md");
     write_atomic(&path, r.as_bytes())?;
@@ -314,6 +325,8 @@ pub fn reproduce(
         "report": path.display().to_string(),
         "wasserstein_early": w_early,
         "wasserstein_late": w_late,
+        "relative_wasserstein_early": r_early,
+        "relative_wasserstein_late": r_late,
         "corr_gaussian": correlation(&g1, &g4),
         "corr_semi_implicit": correlation(&s1, &s4),
     });
