@@ -101,12 +101,18 @@ fn histogram(label: &str, x: &[f64], lo: f64, hi: f64, bins: usize) -> Series {
     }
 }
 
-/// A transition (s, a, r, s′, terminated) drawn with a fixed seed from the replay buffer
-/// saved in the run directory `dir` — a state of the kind the critics trained on.
-fn replay_transition(
-    dir: &Path,
-    agent: &Idac,
-) -> Result<(Vec<f64>, Vec<f32>, f64, Vec<f64>, bool), ExperimentError> {
+/// One stored transition (s, a, r, s′, terminated).
+struct Transition {
+    obs: Vec<f64>,
+    action: Vec<f32>,
+    reward: f64,
+    next_obs: Vec<f64>,
+    terminated: bool,
+}
+
+/// A transition drawn with a fixed seed from the replay buffer saved in the run
+/// directory `dir` — a state of the kind the critics trained on.
+fn replay_transition(dir: &Path, agent: &Idac) -> Result<Transition, ExperimentError> {
     let text =
         std::fs::read_to_string(dir.join(probrl_run::run_dir::CONFIG)).map_err(|source| {
             ExperimentError::Io {
@@ -122,19 +128,25 @@ fn replay_transition(
     let mut batch = Minibatch::default();
     buffer.sample_into(1, &mut Rng::new(3), &mut batch);
     let wide = |v: &[f32]| v.iter().map(|&x| f64::from(x)).collect::<Vec<f64>>();
-    Ok((
-        wide(&batch.obs),
-        batch.actions.clone(),
-        f64::from(batch.rewards[0]),
-        wide(&batch.next_obs),
-        batch.terminated[0] > 0.5,
-    ))
+    Ok(Transition {
+        obs: wide(&batch.obs),
+        action: batch.actions.clone(),
+        reward: f64::from(batch.rewards[0]),
+        next_obs: wide(&batch.next_obs),
+        terminated: batch.terminated[0] > 0.5,
+    })
 }
 
 /// (G samples at (s, a), targets r + γG(s′, a′, ε′)) of critic 1's delayed copy at a
 /// transition of the run's replay buffer, a′ a sample of the policy at s′.
 fn matching(agent: &Idac, dir: &Path, n: usize) -> Result<(Vec<f64>, Vec<f64>), ExperimentError> {
-    let (s, a, r, s2, done) = replay_transition(dir, agent)?;
+    let Transition {
+        obs: s,
+        action: a,
+        reward: r,
+        next_obs: s2,
+        terminated: done,
+    } = replay_transition(dir, agent)?;
     let mut rng = Rng::new(11);
     let a2 = agent.sample_actions(&s2, 1, &mut rng);
     let x: Vec<f64> = agent
@@ -199,7 +211,7 @@ pub fn reproduce(
     let load = |d: &Path| Idac::load_run(d).map(|(a, _)| a);
     let (sia, gaussian, early) = (load(&dirs[0])?, load(&dirs[1])?, load(&dirs[2])?);
     // The state of the action plots: the late IDAC run's replayed transition.
-    let s = replay_transition(&dirs[0], &sia)?.0;
+    let s = replay_transition(&dirs[0], &sia)?.obs;
     let mut rng = Rng::new(7);
     let dims = |actions: Vec<f32>, adim: usize| -> (Vec<f64>, Vec<f64>) {
         let pick = |k: usize| {
