@@ -309,6 +309,33 @@ impl ArsmSample {
     }
 }
 
+impl ArsmSample {
+    /// Whether dimension `k` is shut down: no swap (c, j) changes its value, so
+    /// Theorem 5 (Ch. 3, CARSM's sparse ARSM) sets its gradient to zero.
+    pub fn is_shut_down(&self, k: usize) -> bool {
+        self.distinct_per_dim[k] == 0
+    }
+
+    /// The sparse ARSM gradient of Theorem 5 (Ch. 3): [`ArsmSample::gradient`] with
+    /// g_kc = 0 for every c of a dimension k that no swap changes
+    /// ([`ArsmSample::is_shut_down`]) — still unbiased, with that dimension's noise
+    /// removed (and its ∂φ_k/∂θ never needed).
+    pub fn sparse_gradient(
+        &self,
+        true_reward: f64,
+        pseudo_rewards: &[f64],
+    ) -> Result<Vec<f64>, EstimatorError> {
+        let mut grad = self.gradient(true_reward, pseudo_rewards)?;
+        let c = self.categories;
+        for k in 0..self.dims() {
+            if self.is_shut_down(k) {
+                grad[k * c..(k + 1) * c].fill(0.0);
+            }
+        }
+        Ok(grad)
+    }
+}
+
 /// One ARS draw (eq. 2.8 / A.12): one random reference category j_k per dimension.
 #[derive(Clone, Debug)]
 pub struct ArsSample {

@@ -215,6 +215,53 @@ fn multivariate_estimators_are_unbiased_against_enumeration() {
     }
 }
 
+#[test]
+fn sparse_arsm_of_theorem_5_is_unbiased_and_shuts_dimensions_down() {
+    // CARSM's estimator: K = 3, C = 4 (peaked logits so that dimensions often have no
+    // changing swap), against enumeration of all 64 action vectors.
+    let (dims, c) = (3usize, 4usize);
+    let mut rng = Rng::new(37);
+    let logits: Vec<f64> = (0..dims * c).map(|_| 1.5 * rng.normal()).collect();
+    let table: Vec<f64> = (0..c.pow(dims as u32))
+        .map(|_| rng.normal() * 2.0)
+        .collect();
+    let f = |z: &[usize]| table_reward(z, c, &table);
+    let truth = true_gradient_multivariate(&logits, c, f).unwrap();
+    let n = 60_000;
+    let (mut sparse, mut dense) = (Moments::new(dims * c), Moments::new(dims * c));
+    let mut shut = 0usize;
+    for _ in 0..n {
+        let arsm = ArsmSample::draw(&logits, c, &mut rng).unwrap();
+        let fp: Vec<f64> = arsm.actions().pseudo_actions().map(f).collect();
+        let f0 = f(arsm.actions().true_action());
+        let g = arsm.sparse_gradient(f0, &fp).unwrap();
+        for k in 0..dims {
+            if arsm.is_shut_down(k) {
+                shut += 1;
+                assert!(g[k * c..(k + 1) * c].iter().all(|&v| v == 0.0));
+            }
+        }
+        sparse.push(&g);
+        dense.push(&arsm.gradient(f0, &fp).unwrap());
+    }
+    assert!(
+        shut > n / 20,
+        "dimension shutdown must be exercised: {shut} of {}",
+        n * dims
+    );
+    let z = sparse.max_z(&truth);
+    assert!(z < Z, "sparse ARSM: {z:.2} standard errors off");
+    // The shutdown removes noise: no component's variance grows.
+    for i in 0..dims * c {
+        assert!(
+            sparse.standard_error(i) <= dense.standard_error(i) * 1.001,
+            "component {i}: sparse se {} > dense {}",
+            sparse.standard_error(i),
+            dense.standard_error(i)
+        );
+    }
+}
+
 /// Two stacked layers: z1 ~ Π_k Cat(σ(θ1_k)) (K=2, C=3); z2 ~ Π_k Cat(σ(W onehot(z1) + b)_k)
 /// (K=2, C=3); reward from a random table over (z1, z2).
 struct TwoLayer {
