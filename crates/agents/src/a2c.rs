@@ -101,26 +101,22 @@ pub const ENTRY: AlgorithmEntry = AlgorithmEntry {
 };
 
 fn run(request: &RunRequest) -> Result<Summary, TrainError> {
-    episodic::run_request(
-        request,
-        BUILT_IN,
-        |config: &A2cConfig, env: &EnvShape, seed| {
-            Ok(match &env.action_space {
-                Space::Box { low, high, .. } => Box::new(crate::a2c_gaussian::A2cGaussian::new(
-                    config,
-                    env.obs_dim,
-                    (low.clone(), high.clone()),
-                    seed,
-                )),
-                space => Box::new(A2c::new(
-                    config,
-                    env.obs_dim,
-                    discrete_actions(space, "a2c")?,
-                    seed,
-                )),
-            })
-        },
-    )
+    episodic::run_request(request, |config: &A2cConfig, env: &EnvShape, seed| {
+        Ok(match &env.action_space {
+            Space::Box { low, high, .. } => Box::new(crate::a2c_gaussian::A2cGaussian::new(
+                config,
+                env.obs_dim,
+                (low.clone(), high.clone()),
+                seed,
+            )),
+            space => Box::new(A2c::new(
+                config,
+                env.obs_dim,
+                discrete_actions(space, "a2c")?,
+                seed,
+            )),
+        })
+    })
 }
 
 /// The A2C agent.

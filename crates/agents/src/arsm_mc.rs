@@ -167,20 +167,16 @@ impl ArsmMc {
 }
 
 fn run(request: &RunRequest, variant: Variant, name: &str) -> Result<Summary, TrainError> {
-    episodic::run_request(
-        request,
-        BUILT_IN,
-        |config: &ArsmMcConfig, env: &EnvShape, seed| {
-            let actions = discrete_actions(&env.action_space, name)?;
-            Ok(Box::new(ArsmMc::new(
-                variant,
-                config,
-                env.obs_dim,
-                actions,
-                seed,
-            )))
-        },
-    )
+    episodic::run_request(request, |config: &ArsmMcConfig, env: &EnvShape, seed| {
+        let actions = discrete_actions(&env.action_space, name)?;
+        Ok(Box::new(ArsmMc::new(
+            variant,
+            config,
+            env.obs_dim,
+            actions,
+            seed,
+        )))
+    })
 }
 
 /// The registry's entry for `probrl train arsm-mc`.

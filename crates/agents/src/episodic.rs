@@ -210,7 +210,6 @@ pub struct EnvShape {
 /// built-in file, else its defaults), builds the agent with `make` and trains it.
 pub fn run_request<C: EpisodicConfig>(
     request: &RunRequest,
-    built_in: &[(&str, &str)],
     make: impl Fn(&C, &EnvShape, u64) -> Result<Box<dyn OnPolicyAgent>, TrainError>,
 ) -> Result<Summary, TrainError> {
     if request.device != "cpu" {
@@ -219,7 +218,7 @@ pub fn run_request<C: EpisodicConfig>(
             request.algo, request.device
         )));
     }
-    let config: C = request.resolve_config(built_in)?;
+    let config: C = request.resolve_config()?;
     let env = registry_maker(&request.env_id)?()?;
     let shape = EnvShape {
         obs_dim: env.observation_space().flat_dim(),

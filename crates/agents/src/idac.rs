@@ -206,7 +206,6 @@ pub const ENTRY_SDPG: AlgorithmEntry = AlgorithmEntry {
 fn run(request: &RunRequest) -> Result<Summary, TrainError> {
     run_request(
         request,
-        BUILT_IN,
         IdacConfig::loop_settings,
         |config: &IdacConfig, obs_dim, act_dim, seed, backend| {
             Box::new(Idac::new(config, obs_dim, act_dim, seed, backend))

@@ -264,7 +264,6 @@ impl ActionScale {
 /// environment's observation and Box action dimensions and trains it.
 pub fn run_request<C: AlgoConfig>(
     request: &RunRequest,
-    built_in: &[(&str, &str)],
     settings: impl Fn(&C) -> LoopSettings,
     make: impl Fn(&C, usize, usize, u64, &NetBackend) -> Box<dyn OffPolicyAgent>,
 ) -> Result<Summary, TrainError> {
@@ -274,7 +273,7 @@ pub fn run_request<C: AlgoConfig>(
             request.algo
         )));
     }
-    let config: C = request.resolve_config(built_in)?;
+    let config: C = request.resolve_config()?;
     let backend = request.backend()?;
     let env = registry_maker(&request.env_id)?()?;
     let scale = ActionScale::of(env.action_space(), &request.algo)?;

@@ -141,7 +141,7 @@ pub const ENTRY: AlgorithmEntry = AlgorithmEntry {
 };
 
 fn run(request: &RunRequest) -> Result<Summary, TrainError> {
-    let config: PpoConfig = request.resolve_config(BUILT_IN)?;
+    let config: PpoConfig = request.resolve_config()?;
     let env = registry_maker(&request.env_id)?()?;
     let obs_dim = env.observation_space().flat_dim();
     let act_dim = match env.action_space() {

@@ -112,15 +112,12 @@ impl RunRequest {
         NetBackend::from_name(&self.device).map_err(|e| TrainError::Config(e.to_string()))
     }
 
-    /// The config of a step-based algorithm: `--config`, else its built-in file for the
-    /// environment, else its defaults — then the overrides.
-    pub fn resolve_config<C: AlgoConfig>(
-        &self,
-        built_in: &[(&str, &str)],
-    ) -> Result<C, TrainError> {
+    /// The config of the requested algorithm: `--config`, else its built-in file for the
+    /// environment (its registry entry's), else its defaults — then the overrides.
+    pub fn resolve_config<C: AlgoConfig>(&self) -> Result<C, TrainError> {
         match &self.config_text {
             Some(text) => algo_config::parse(text, &self.overrides),
-            None => match built_in_text(built_in, &self.env_id) {
+            None => match built_in_text(find(&self.algo)?.built_in, &self.env_id) {
                 Some(text) => algo_config::parse(text, &self.overrides),
                 None => algo_config::with_overrides(&C::default(), &self.overrides),
             },

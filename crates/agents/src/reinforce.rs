@@ -74,14 +74,10 @@ pub const ENTRY: AlgorithmEntry = AlgorithmEntry {
 };
 
 fn run(request: &RunRequest) -> Result<Summary, TrainError> {
-    episodic::run_request(
-        request,
-        BUILT_IN,
-        |config: &ReinforceConfig, env: &EnvShape, seed| {
-            let actions = discrete_actions(&env.action_space, "reinforce")?;
-            Ok(Box::new(Reinforce::new(config, env.obs_dim, actions, seed)))
-        },
-    )
+    episodic::run_request(request, |config: &ReinforceConfig, env: &EnvShape, seed| {
+        let actions = discrete_actions(&env.action_space, "reinforce")?;
+        Ok(Box::new(Reinforce::new(config, env.obs_dim, actions, seed)))
+    })
 }
 
 /// The REINFORCE agent.

@@ -87,14 +87,10 @@ pub const ENTRY: AlgorithmEntry = AlgorithmEntry {
 };
 
 fn run(request: &RunRequest) -> Result<Summary, TrainError> {
-    episodic::run_request(
-        request,
-        BUILT_IN,
-        |config: &RelaxPgConfig, env: &EnvShape, seed| {
-            let actions = discrete_actions(&env.action_space, "relax")?;
-            Ok(Box::new(RelaxPg::new(config, env.obs_dim, actions, seed)))
-        },
-    )
+    episodic::run_request(request, |config: &RelaxPgConfig, env: &EnvShape, seed| {
+        let actions = discrete_actions(&env.action_space, "relax")?;
+        Ok(Box::new(RelaxPg::new(config, env.obs_dim, actions, seed)))
+    })
 }
 
 /// The RELAX agent: a policy and a control variate c_ψ(s, z).

@@ -92,7 +92,6 @@ pub const ENTRY: AlgorithmEntry = AlgorithmEntry {
 fn run(request: &RunRequest) -> Result<Summary, TrainError> {
     run_request(
         request,
-        BUILT_IN,
         SacConfig::loop_settings,
         |config: &SacConfig, obs_dim, act_dim, seed, backend| {
             Box::new(Sac::new(config, obs_dim, act_dim, seed, backend))

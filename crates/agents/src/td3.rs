@@ -86,7 +86,6 @@ pub const ENTRY: AlgorithmEntry = AlgorithmEntry {
 fn run(request: &RunRequest) -> Result<Summary, TrainError> {
     run_request(
         request,
-        BUILT_IN,
         Td3Config::loop_settings,
         |config: &Td3Config, obs_dim, act_dim, seed, backend| {
             Box::new(Td3::new(config, obs_dim, act_dim, seed, backend))
