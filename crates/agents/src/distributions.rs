@@ -16,7 +16,8 @@ pub const LOG_STD_MIN: f32 = -20.0;
 /// Upper clamp of log σ (Stable-Baselines3's `LOG_STD_MAX`).
 pub const LOG_STD_MAX: f32 = 2.0;
 
-const HALF_LN_2PI: f64 = 0.918_938_533_204_672_8;
+/// ln(2π)/2, the Gaussian log-density's constant.
+pub const HALF_LN_2PI: f64 = 0.918_938_533_204_672_8;
 
 fn softplus(x: f64) -> f64 {
     if x > 0.0 {
@@ -24,6 +25,12 @@ fn softplus(x: f64) -> f64 {
     } else {
         x.exp().ln_1p()
     }
+}
+
+/// log(1 − tanh² u) in the stable form 2(ln 2 − u − softplus(−2u)): the change of
+/// variables of a tanh-squashed action.
+pub fn log_one_minus_tanh2(u: f64) -> f64 {
+    2.0 * (std::f64::consts::LN_2 - u - softplus(-2.0 * u))
 }
 
 /// `n` standard normals as `f32` into `out`.
@@ -74,7 +81,7 @@ impl SquashedGaussian {
                 let std = f64::from(log_std).exp();
                 let e = f64::from(eps[i]);
                 let u = f64::from(mu[i]) + std * e;
-                let log_one_minus_a2 = 2.0 * (std::f64::consts::LN_2 - u - softplus(-2.0 * u));
+                let log_one_minus_a2 = log_one_minus_tanh2(u);
                 log_prob += -0.5 * e * e - f64::from(log_std) - HALF_LN_2PI - log_one_minus_a2;
                 out.actions.push(u.tanh() as f32);
                 out.sigma_eps.push((std * e) as f32);

@@ -28,7 +28,9 @@ use probrl_run::Checkpoint;
 
 use crate::algo_config;
 use crate::distributional::{quantile_huber_loss, sorted_twin_min};
-use crate::distributions::{LOG_STD_MAX, LOG_STD_MIN, SquashedGaussian, standard_normals};
+use crate::distributions::{
+    HALF_LN_2PI, LOG_STD_MAX, LOG_STD_MIN, SquashedGaussian, log_one_minus_tanh2, standard_normals,
+};
 use crate::episode::{Stream, rng_for};
 use crate::error::TrainError;
 use crate::networks::{Learner, NetSpec, polyak_update};
@@ -326,19 +328,6 @@ fn rows3(
     out
 }
 
-/// The stable log(1 − tanh² u) = 2(ln 2 − u − softplus(−2u)).
-fn log_one_minus_tanh2(u: f64) -> f64 {
-    let x = -2.0 * u;
-    let softplus = if x > 0.0 {
-        x + (-x).exp().ln_1p()
-    } else {
-        x.exp().ln_1p()
-    };
-    2.0 * (std::f64::consts::LN_2 - u - softplus)
-}
-
-const HALF_LN_2PI: f64 = 0.918_938_533_204_672_8;
-
 /// The semi-implicit log-density estimate of Lemma 6 for one action u (pre-tanh, a =
 /// tanh u) against the mixture components (μ_c, log σ_c), c = 0…L (rows of `params`,
 /// each μ then raw log σ): log((1/(L+1)) Σ_c N(u; μ_c, σ_c)) − Σ log(1 − a²). Returns it
@@ -627,35 +616,31 @@ impl Idac {
         );
         let own = self.actor.forward_f32(&x, n).to_vec();
         let semi = self.config.variant.policy() == Policy::SemiImplicit;
-        // The mixture components: the J own ones and the L shared ones per state.
-        let (own_components, shared) = if semi {
+        // The mixture components: the J own ones and the L shared ones per state, from
+        // the held parameters when given.
+        let held = components.map(|p| {
+            let mut net = self.actor.net.clone();
+            net.params_mut().copy_from_slice(p);
+            net
+        });
+        let component_net = held.as_ref().unwrap_or(&self.actor.net);
+        let forward = |x: &[f32], rows: usize| {
             let mut cache = NetCache::default();
-            let held = |cache: &mut NetCache, x: &[f32], rows: usize| -> Vec<f32> {
-                match components {
-                    Some(p) => {
-                        let mut net = self.actor.net.clone();
-                        net.params_mut().copy_from_slice(p);
-                        net.forward(x, rows, cache);
-                    }
-                    None => self.actor.net.forward(x, rows, cache),
-                }
-                cache.output().to_vec()
-            };
-            let own_c = if components.is_some() {
-                held(&mut cache, &x, n)
-            } else {
-                own.clone()
-            };
+            component_net.forward(x, rows, &mut cache);
+            cache.output().to_vec()
+        };
+        let (held_own, shared) = if semi {
             let xs = rows3(
                 (&batch.obs, d, l.max(1)),
                 (&[], 0, 1),
                 (&noise.xi_entropy, self.xi_dim),
                 m * l,
             );
-            (own_c, held(&mut cache, &xs, m * l))
+            (held.is_some().then(|| forward(&x, n)), forward(&xs, m * l))
         } else {
-            (Vec::new(), Vec::new())
+            (None, Vec::new())
         };
+        let own_components: &[f32] = held_own.as_deref().unwrap_or(&own);
         let pi = self.squash(&own, &noise.e_actions);
         // Q term: mean over the twins (generators) or their minimum (scalar critics).
         let xc = rows3(
@@ -789,12 +774,14 @@ impl Idac {
     }
 
     /// The critics' losses at the current parameters against fixed targets `y`.
-    pub fn critic_losses(&mut self, batch: &Minibatch, noise: &StepNoise, y: &[f32]) -> Vec<f64> {
-        self.critic_gradients(batch, noise, y)
-            .expect("finite gradients")
-            .into_iter()
-            .map(|c| c.0)
-            .collect()
+    pub fn critic_losses(
+        &mut self,
+        batch: &Minibatch,
+        noise: &StepNoise,
+        y: &[f32],
+    ) -> Result<Vec<f64>, TrainError> {
+        let critics = self.critic_gradients(batch, noise, y)?;
+        Ok(critics.into_iter().map(|c| c.0).collect())
     }
 
     /// ∂J(η)/∂η = mean(−log π̂ − H̄) (0 for an actor without a density).

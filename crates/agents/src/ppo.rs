@@ -17,6 +17,7 @@ use probrl_nn::{
 use probrl_run::Checkpoint;
 
 use crate::algo_config;
+use crate::distributions::HALF_LN_2PI;
 use crate::episode::{Stream, registry_maker, rng_for};
 use crate::error::TrainError;
 use crate::networks::HiddenActivation;
@@ -166,8 +167,6 @@ const SCALARS: &[&str] = &[
     "losses/explained_variance",
     "losses/std",
 ];
-
-const HALF_LN_2PI: f64 = 0.918_938_533_204_672_8;
 
 /// A rollout as PPO trains on it: `f32` inputs with log π(a|s), V(s), GAE advantages
 /// and returns, time-major.

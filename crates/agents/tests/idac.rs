@@ -81,7 +81,7 @@ fn gradients_match_finite_differences_for_every_variant() {
                 g,
                 |p| {
                     idac.params_mut(IdacParams::Critic(z)).copy_from_slice(p);
-                    let l = idac.critic_losses(&batch, &noise, &y)[z];
+                    let l = idac.critic_losses(&batch, &noise, &y).unwrap()[z];
                     idac.params_mut(IdacParams::Critic(z))
                         .copy_from_slice(&theta);
                     l
