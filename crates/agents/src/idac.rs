@@ -33,13 +33,11 @@ use crate::distributions::{
 };
 use crate::episode::{Stream, rng_for};
 use crate::error::TrainError;
-use crate::networks::{Learner, NetSpec, polyak_update};
+use crate::networks::{Learner, NetSpec, Temperature, polyak_update};
 use crate::offpolicy::{OffPolicyAgent, ScalarMeans, run_request};
 use crate::registry::{AlgorithmEntry, RunRequest, Summary};
 use crate::replay::Minibatch;
 use crate::step_run::Trainable;
-use probrl_nn::FlatOptimizer;
-use probrl_nn::FlatOptimizerKind;
 
 /// Which ablation of Table 4.2 the update runs.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -263,9 +261,7 @@ pub struct Idac {
     actor: Learner,
     critics: Vec<Learner>,
     targets: Vec<Net>,
-    log_alpha: [f32; 1],
-    alpha_optimizer: FlatOptimizer,
-    target_entropy: f32,
+    temperature: Temperature,
     scalars: ScalarMeans,
     scratch: [Vec<f32>; 2],
     obs32: Vec<f32>,
@@ -416,9 +412,13 @@ impl Idac {
             actor,
             critics,
             targets,
-            log_alpha: [(config.alpha as f32).ln()],
-            alpha_optimizer: FlatOptimizer::new(FlatOptimizerKind::ADAM, lr as f32, None, 1),
-            target_entropy: -(config.target_entropy_scale * act_dim as f64) as f32,
+            temperature: Temperature::new(
+                config.alpha,
+                lr,
+                config.target_entropy_scale,
+                act_dim,
+                config.learn_alpha,
+            ),
             scalars: ScalarMeans::default(),
             scratch: [Vec::new(), Vec::new()],
             obs32: Vec::new(),
@@ -431,7 +431,7 @@ impl Idac {
         match which {
             IdacParams::Actor => self.actor.net.params_mut(),
             IdacParams::Critic(z) => self.critics[z].net.params_mut(),
-            IdacParams::LogAlpha => &mut self.log_alpha,
+            IdacParams::LogAlpha => self.temperature.log_alpha_mut(),
         }
     }
 
@@ -487,7 +487,7 @@ impl Idac {
         let mut cache = NetCache::default();
         self.actor.net.forward(&x, m, &mut cache);
         let next = self.squash(cache.output(), &noise.e_next);
-        let alpha = self.log_alpha[0].exp();
+        let alpha = self.temperature.alpha();
         let gamma = self.config.gamma as f32;
         let soft = !self.config.variant.generator();
         let eval = |z: usize| {
@@ -606,7 +606,7 @@ impl Idac {
     ) -> Result<(f64, Vec<f32>, Vec<f64>), TrainError> {
         let (m, d, a) = (batch.len, self.obs_dim, self.act_dim);
         let (j, l) = (self.config.policy_actions, self.entropy_samples);
-        let (n, alpha) = (m * j, f64::from(self.log_alpha[0].exp()));
+        let (n, alpha) = (m * j, f64::from(self.temperature.alpha()));
         // The actor at (s_i, ξ_ij) for the J actions (kept for the backward pass).
         let x = rows3(
             (&batch.obs, d, j),
@@ -789,7 +789,7 @@ impl Idac {
         if log_pi.is_empty() {
             return 0.0;
         }
-        let h = f64::from(self.target_entropy);
+        let h = f64::from(self.temperature.target_entropy());
         (log_pi.iter().map(|l| -l - h).sum::<f64>() / log_pi.len() as f64) as f32
     }
 
@@ -809,11 +809,11 @@ impl Idac {
         self.actor.apply(g);
         let alpha_grad = self.alpha_gradient(&log_pi);
         losses.actor = actor_loss;
-        losses.alpha = f64::from(self.log_alpha[0]) * f64::from(alpha_grad);
+        losses.alpha = f64::from(self.temperature.log_alpha()) * f64::from(alpha_grad);
         losses.entropy = -log_pi.iter().sum::<f64>() / log_pi.len() as f64;
-        if self.config.learn_alpha && !log_pi.is_empty() {
-            let mut g = [alpha_grad];
-            self.alpha_optimizer.step(&mut self.log_alpha, &mut g);
+        // An actor without a density has no entropy term: η stays.
+        if !log_pi.is_empty() {
+            self.temperature.step(alpha_grad);
         }
         let tau = self.config.tau as f32;
         for (target, critic) in self.targets.iter_mut().zip(&self.critics) {
@@ -964,7 +964,7 @@ impl OffPolicyAgent for Idac {
 
     fn train_step(&mut self, batch: &Minibatch, rng: &mut Rng) -> Result<(), TrainError> {
         let noise = self.draw_noise(batch.len, rng);
-        let alpha = f64::from(self.log_alpha[0].exp());
+        let alpha = f64::from(self.temperature.alpha());
         let l = self.step(batch, &noise)?;
         let second = l.critics.get(1).copied().unwrap_or(f64::NAN);
         self.scalars.add(&[
@@ -995,11 +995,7 @@ impl Trainable for Idac {
             c.save(&format!("critic{}", z + 1), ckpt);
             ckpt.put_tensor(&format!("target{}.params", z + 1), t.params());
         }
-        ckpt.put_tensor("log_alpha", &self.log_alpha);
-        let (step, first, second) = self.alpha_optimizer.state();
-        ckpt.put_u64("log_alpha.optimizer.step", step);
-        ckpt.put_tensor("log_alpha.optimizer.first", first);
-        ckpt.put_tensor("log_alpha.optimizer.second", second);
+        self.temperature.save(ckpt);
         self.scalars.save("idac.scalars", ckpt);
     }
 
@@ -1011,18 +1007,7 @@ impl Trainable for Idac {
             t.set_params(ckpt.tensor(&format!("target{}.params", z + 1))?)
                 .map_err(bad)?;
         }
-        let log_alpha = ckpt.tensor("log_alpha")?;
-        if log_alpha.len() != 1 {
-            return Err(bad("log_alpha is not one value".into()));
-        }
-        self.log_alpha = [log_alpha[0]];
-        self.alpha_optimizer
-            .set_state(
-                ckpt.u64("log_alpha.optimizer.step")?,
-                ckpt.tensor("log_alpha.optimizer.first")?,
-                ckpt.tensor("log_alpha.optimizer.second")?,
-            )
-            .map_err(bad)?;
+        self.temperature.load(ckpt)?;
         self.scalars.load("idac.scalars", ckpt)
     }
 }

@@ -196,6 +196,89 @@ impl NetSpec {
     }
 }
 
+/// A learned temperature α = e^η of the maximum-entropy objective (SAC's eq. 18, IDAC's
+/// eq. 4.17): η, its Adam state and the target entropy H̄ = −scale·dim(A).
+#[derive(Clone, Debug)]
+pub struct Temperature {
+    log_alpha: [f32; 1],
+    optimizer: FlatOptimizer,
+    target_entropy: f32,
+    learn: bool,
+}
+
+impl Temperature {
+    /// α starting at `alpha`, Adam at `learning_rate`, H̄ = −`target_entropy_scale`·`act_dim`;
+    /// kept fixed unless `learn`.
+    pub fn new(
+        alpha: f64,
+        learning_rate: f64,
+        target_entropy_scale: f64,
+        act_dim: usize,
+        learn: bool,
+    ) -> Self {
+        Self {
+            log_alpha: [(alpha as f32).ln()],
+            optimizer: FlatOptimizer::new(FlatOptimizerKind::ADAM, learning_rate as f32, None, 1),
+            target_entropy: -(target_entropy_scale * act_dim as f64) as f32,
+            learn,
+        }
+    }
+
+    /// α = e^η.
+    pub fn alpha(&self) -> f32 {
+        self.log_alpha[0].exp()
+    }
+
+    /// η = log α.
+    pub fn log_alpha(&self) -> f32 {
+        self.log_alpha[0]
+    }
+
+    /// η, mutable (for the finite-difference tests).
+    pub fn log_alpha_mut(&mut self) -> &mut [f32] {
+        &mut self.log_alpha
+    }
+
+    /// The target entropy H̄.
+    pub fn target_entropy(&self) -> f32 {
+        self.target_entropy
+    }
+
+    /// One Adam step along ∂J/∂η (none when α is fixed).
+    pub fn step(&mut self, gradient: f32) {
+        if self.learn {
+            let mut g = [gradient];
+            self.optimizer.step(&mut self.log_alpha, &mut g);
+        }
+    }
+
+    /// Adds η and its optimiser state to a checkpoint.
+    pub fn save(&self, ckpt: &mut Checkpoint) {
+        ckpt.put_tensor("log_alpha", &self.log_alpha);
+        let (step, first, second) = self.optimizer.state();
+        ckpt.put_u64("log_alpha.optimizer.step", step);
+        ckpt.put_tensor("log_alpha.optimizer.first", first);
+        ckpt.put_tensor("log_alpha.optimizer.second", second);
+    }
+
+    /// Restores what [`Temperature::save`] wrote.
+    pub fn load(&mut self, ckpt: &Checkpoint) -> Result<(), TrainError> {
+        let bad = |m: String| TrainError::Config(format!("checkpoint: {m}"));
+        let log_alpha = ckpt.tensor("log_alpha")?;
+        if log_alpha.len() != 1 {
+            return Err(bad("log_alpha is not one value".into()));
+        }
+        self.log_alpha = [log_alpha[0]];
+        self.optimizer
+            .set_state(
+                ckpt.u64("log_alpha.optimizer.step")?,
+                ckpt.tensor("log_alpha.optimizer.first")?,
+                ckpt.tensor("log_alpha.optimizer.second")?,
+            )
+            .map_err(bad)
+    }
+}
+
 /// Soft target update θ′ ← (1 − τ)·θ′ + τ·θ, computed as PyTorch's
 /// `target.mul_(1 − τ).add_(θ, alpha=τ)` (Stable-Baselines3's `polyak_update`).
 pub fn polyak_update(target: &mut [f32], online: &[f32], tau: f32) {

@@ -16,7 +16,7 @@
 //! against finite differences of these losses.
 
 use probrl_estimators::Rng;
-use probrl_nn::{FlatOptimizer, FlatOptimizerKind, Net, NetBackend, NetCache};
+use probrl_nn::{Net, NetBackend, NetCache};
 use probrl_run::Checkpoint;
 
 use crate::algo_config;
@@ -24,7 +24,7 @@ use crate::distributions::{SquashedGaussian, standard_normals};
 use crate::episode::{Stream, rng_for};
 use crate::error::TrainError;
 use crate::networks::{
-    Learner, NetSpec, TwinCriticStep, apply_twin, concat_rows, polyak_update,
+    Learner, NetSpec, Temperature, TwinCriticStep, apply_twin, concat_rows, polyak_update,
     twin_critic_gradients, twin_min,
 };
 use crate::offpolicy::{OffPolicyAgent, ScalarMeans, run_request};
@@ -117,9 +117,7 @@ pub struct Sac {
     actor: Learner,
     critics: [Learner; 2],
     targets: [Net; 2],
-    log_alpha: [f32; 1],
-    alpha_optimizer: FlatOptimizer,
-    target_entropy: f32,
+    temperature: Temperature,
     gradient_steps: u64,
     scalars: ScalarMeans,
     // Scratch kept between steps (no allocation in the hot loop beyond gradients).
@@ -158,9 +156,13 @@ impl Sac {
             actor,
             critics,
             targets,
-            log_alpha: [(config.alpha as f32).ln()],
-            alpha_optimizer: FlatOptimizer::new(FlatOptimizerKind::ADAM, lr as f32, None, 1),
-            target_entropy: -(config.target_entropy_scale * act_dim as f64) as f32,
+            temperature: Temperature::new(
+                config.alpha,
+                lr,
+                config.target_entropy_scale,
+                act_dim,
+                config.learn_alpha,
+            ),
             gradient_steps: 0,
             scalars: ScalarMeans::default(),
             scratch: [Vec::new(), Vec::new()],
@@ -177,7 +179,7 @@ impl Sac {
     /// descends, for the finite-difference tests.
     pub fn losses(&self, batch: &Minibatch, eps_pi: &[f32], eps_next: &[f32]) -> (f64, f64, f64) {
         let (b, d, a) = (batch.len, self.obs_dim, self.act_dim);
-        let alpha = self.log_alpha[0].exp();
+        let alpha = self.temperature.alpha();
         let mut cache = NetCache::default();
         let pi = {
             self.actor.net.forward(&batch.obs, b, &mut cache);
@@ -217,10 +219,10 @@ impl Sac {
             .map(|r| f64::from(alpha * pi.log_probs[r] - q_min[r]))
             .sum::<f64>()
             / b as f64;
-        let alpha_loss = -f64::from(self.log_alpha[0])
+        let alpha_loss = -f64::from(self.temperature.log_alpha())
             * pi.log_probs
                 .iter()
-                .map(|l| f64::from(l + self.target_entropy))
+                .map(|l| f64::from(l + self.temperature.target_entropy()))
                 .sum::<f64>()
             / b as f64;
         (critic_loss, actor_loss, alpha_loss)
@@ -238,7 +240,7 @@ impl Sac {
     ) -> Result<[Vec<f32>; 4], TrainError> {
         let (alpha_grad, y, pi) = self.alpha_and_targets(batch, eps_pi, eps_next);
         let [c1, c2] = self.critic_gradients(batch, &y)?.gradients;
-        let alpha = self.log_alpha[0].exp();
+        let alpha = self.temperature.alpha();
         let (actor, _) = self.actor_gradient(batch, &pi, alpha)?;
         Ok([c1, c2, actor, vec![alpha_grad]])
     }
@@ -265,10 +267,10 @@ impl Sac {
         let alpha_grad = -pi
             .log_probs
             .iter()
-            .map(|l| f64::from(l + self.target_entropy))
+            .map(|l| f64::from(l + self.temperature.target_entropy()))
             .sum::<f64>() as f32
             / b as f32;
-        let alpha = self.log_alpha[0].exp();
+        let alpha = self.temperature.alpha();
         concat_rows(&batch.next_obs, d, &next.actions, a, &mut self.x);
         let target_min = twin_min(&self.targets[0], &self.targets[1], &self.x, b);
         let gamma = self.config.gamma as f32;
@@ -342,7 +344,7 @@ impl Sac {
             SacParams::Actor => self.actor.net.params_mut(),
             SacParams::Critic1 => self.critics[0].net.params_mut(),
             SacParams::Critic2 => self.critics[1].net.params_mut(),
-            SacParams::LogAlpha => &mut self.log_alpha,
+            SacParams::LogAlpha => self.temperature.log_alpha_mut(),
         }
     }
 }
@@ -402,15 +404,12 @@ impl OffPolicyAgent for Sac {
         let (mut eps_pi, mut eps_next) = (Vec::new(), Vec::new());
         standard_normals(rng, n, &mut eps_pi);
         standard_normals(rng, n, &mut eps_next);
-        let alpha = self.log_alpha[0].exp();
+        let alpha = self.temperature.alpha();
         // Steps 1–3 (α's step uses log π of step 1; y uses the α before it).
         let (alpha_grad, y, pi) = self.alpha_and_targets(batch, &eps_pi, &eps_next);
         // J(α) = log α · ∂J/∂log α (the derivative does not depend on α).
-        let alpha_loss = f64::from(self.log_alpha[0]) * f64::from(alpha_grad);
-        if self.config.learn_alpha {
-            let mut g = [alpha_grad];
-            self.alpha_optimizer.step(&mut self.log_alpha, &mut g);
-        }
+        let alpha_loss = f64::from(self.temperature.log_alpha()) * f64::from(alpha_grad);
+        self.temperature.step(alpha_grad);
         // Step 4.
         let critic = self.critic_gradients(batch, &y)?;
         let ([mse1, mse2], q_mean) = (critic.mse, critic.q1_mean);
@@ -462,11 +461,7 @@ impl Trainable for Sac {
         self.critics[1].save("critic2", ckpt);
         ckpt.put_tensor("target1.params", self.targets[0].params());
         ckpt.put_tensor("target2.params", self.targets[1].params());
-        ckpt.put_tensor("log_alpha", &self.log_alpha);
-        let (step, first, second) = self.alpha_optimizer.state();
-        ckpt.put_u64("log_alpha.optimizer.step", step);
-        ckpt.put_tensor("log_alpha.optimizer.first", first);
-        ckpt.put_tensor("log_alpha.optimizer.second", second);
+        self.temperature.save(ckpt);
         ckpt.put_u64("sac.gradient_steps", self.gradient_steps);
         self.scalars.save("sac.scalars", ckpt);
     }
@@ -482,18 +477,7 @@ impl Trainable for Sac {
         self.targets[1]
             .set_params(ckpt.tensor("target2.params")?)
             .map_err(bad)?;
-        let log_alpha = ckpt.tensor("log_alpha")?;
-        if log_alpha.len() != 1 {
-            return Err(bad("log_alpha is not one value".into()));
-        }
-        self.log_alpha = [log_alpha[0]];
-        self.alpha_optimizer
-            .set_state(
-                ckpt.u64("log_alpha.optimizer.step")?,
-                ckpt.tensor("log_alpha.optimizer.first")?,
-                ckpt.tensor("log_alpha.optimizer.second")?,
-            )
-            .map_err(bad)?;
+        self.temperature.load(ckpt)?;
         self.gradient_steps = ckpt.u64("sac.gradient_steps")?;
         self.scalars.load("sac.scalars", ckpt)
     }
