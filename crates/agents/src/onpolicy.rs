@@ -482,6 +482,8 @@ pub fn train_on_policy_with(
     };
     let mut last_row = (c.env_steps, Instant::now());
     let mut saved_at = None;
+    // The evaluations' action buffers.
+    let (mut action, mut record) = (vec![0.0; a], vec![0.0; agent.record_width()]);
     let done = |c: &Counters, solved: bool| {
         c.env_steps >= total
             || c.episodes >= max_episodes
@@ -532,8 +534,6 @@ pub fn train_on_policy_with(
         c.gradient_steps += 1;
         c.env_steps += report.extra_env_steps;
         // 3. Evaluate and log; 4. checkpoint.
-        let mut action = vec![0.0; a];
-        let mut record = vec![0.0; agent.record_width()];
         if per_update {
             let update = c.gradient_steps - 1;
             let mut rng = rng_for(run.seed, Stream::Eval, update, 0, 0);
@@ -556,8 +556,7 @@ pub fn train_on_policy_with(
                 },
             )?;
             trackers.eval_returns.push(eval_return);
-            c.final_eval = eval_return;
-            c.best_eval = c.best_eval.max(eval_return);
+            c.record_evaluation(eval_return);
             let mean_100 = trackers.eval_returns.mean();
             let (variance, log_variance) = trackers.variance.update(&report.policy_gradient);
             if solved_at.is_none()
@@ -565,7 +564,6 @@ pub fn train_on_policy_with(
             {
                 solved_at = Some((c.gradient_steps, wall(&c)));
             }
-            c.rows += 1;
             let mut values = vec![
                 c.gradient_steps as f64,
                 c.episodes as f64,
@@ -578,11 +576,7 @@ pub fn train_on_policy_with(
                 log_variance,
             ];
             values.extend(agent.take_scalars());
-            let now = Instant::now();
-            let sps = (c.env_steps - last_row.0) as f64
-                / now.duration_since(last_row.1).as_secs_f64().max(1e-9);
-            last_row = (c.env_steps, now);
-            dir.log(c.rows, &values, &columns, wall(&c), sps)?;
+            c.write_row(&mut dir, &columns, &values, wall(&c), &mut last_row)?;
             if c.gradient_steps.is_multiple_of(settings.checkpoint_every) {
                 c.last_checkpoint = c.env_steps;
                 let state = (&c, &trackers, solved_at);

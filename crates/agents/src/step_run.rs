@@ -225,9 +225,7 @@ impl Counters {
         wall_secs: f64,
         clock: &mut (u64, std::time::Instant),
     ) -> Result<f64, TrainError> {
-        self.rows += 1;
-        self.final_eval = mean;
-        self.best_eval = self.best_eval.max(mean);
+        self.record_evaluation(mean);
         let mut values = vec![
             self.env_steps as f64,
             self.episodes as f64,
@@ -237,13 +235,34 @@ impl Counters {
             self.take_train_return(),
         ];
         values.extend(scalars);
+        let sps = self.write_row(dir, columns, &values, wall_secs, clock)?;
+        // Rows are minutes apart: make each visible at once (`tail -f metrics.csv`).
+        dir.flush()?;
+        Ok(sps)
+    }
+
+    /// Counts an evaluation's mean return as the last and (if so) the best.
+    pub(crate) fn record_evaluation(&mut self, mean: f64) {
+        self.final_eval = mean;
+        self.best_eval = self.best_eval.max(mean);
+    }
+
+    /// Writes the next metrics row; `clock` holds the steps and time of the previous
+    /// row. Returns the steps per second since then.
+    pub(crate) fn write_row(
+        &mut self,
+        dir: &mut RunDir,
+        columns: &[String],
+        values: &[f64],
+        wall_secs: f64,
+        clock: &mut (u64, std::time::Instant),
+    ) -> Result<f64, TrainError> {
+        self.rows += 1;
         let now = std::time::Instant::now();
         let sps =
             (self.env_steps - clock.0) as f64 / now.duration_since(clock.1).as_secs_f64().max(1e-9);
         *clock = (self.env_steps, now);
-        dir.log(self.rows, &values, columns, wall_secs, sps)?;
-        // Rows are minutes apart: make each visible at once (`tail -f metrics.csv`).
-        dir.flush()?;
+        dir.log(self.rows, values, columns, wall_secs, sps)?;
         Ok(sps)
     }
 
