@@ -139,28 +139,28 @@ fn replay_transition(dir: &Path, agent: &Idac) -> Result<Transition, ExperimentE
 
 /// (G samples at (s, a), targets r + γG(s′, a′, ε′)) of critic 1's delayed copy at a
 /// transition of the run's replay buffer, a′ a sample of the policy at s′.
-fn matching(agent: &Idac, dir: &Path, n: usize) -> Result<(Vec<f64>, Vec<f64>), ExperimentError> {
+fn matching(agent: &Idac, t: &Transition, n: usize) -> (Vec<f64>, Vec<f64>) {
     let Transition {
         obs: s,
         action: a,
         reward: r,
         next_obs: s2,
         terminated: done,
-    } = replay_transition(dir, agent)?;
+    } = t;
     let mut rng = Rng::new(11);
-    let a2 = agent.sample_actions(&s2, 1, &mut rng);
+    let a2 = agent.sample_actions(s2, 1, &mut rng);
     let x: Vec<f64> = agent
-        .generator_samples(&s, &a, n, (0, true), &mut rng)
+        .generator_samples(s, a, n, (0, true), &mut rng)
         .iter()
         .map(|&v| f64::from(v))
         .collect();
-    let live = if done { 0.0 } else { 0.99 };
+    let live = if *done { 0.0 } else { 0.99 };
     let y: Vec<f64> = agent
-        .generator_samples(&s2, &a2, n, (0, true), &mut rng)
+        .generator_samples(s2, &a2, n, (0, true), &mut rng)
         .iter()
         .map(|&v| r + live * f64::from(v))
         .collect();
-    Ok((x, y))
+    (x, y)
 }
 
 /// Trains the three runs of Fig 4.2 into `out/runs`, draws `fig4.2.png/.svg` and
@@ -211,7 +211,8 @@ pub fn reproduce(
     let load = |d: &Path| Idac::load_run(d).map(|(a, _)| a);
     let (sia, gaussian, early) = (load(&dirs[0])?, load(&dirs[1])?, load(&dirs[2])?);
     // The state of the action plots: the late IDAC run's replayed transition.
-    let s = replay_transition(&dirs[0], &sia)?.obs;
+    let late = replay_transition(&dirs[0], &sia)?;
+    let s = late.obs.clone();
     let mut rng = Rng::new(7);
     let dims = |actions: Vec<f32>, adim: usize| -> (Vec<f64>, Vec<f64>) {
         let pick = |k: usize| {
@@ -225,8 +226,8 @@ pub fn reproduce(
     let adim = sia.sample_actions(&s, 1, &mut rng).len();
     let (g1, g4) = dims(gaussian.sample_actions(&s, 1000, &mut rng), adim);
     let (s1, s4) = dims(sia.sample_actions(&s, 1000, &mut rng), adim);
-    let (x_early, y_early) = matching(&early, &dirs[2], 10_000)?;
-    let (x_late, y_late) = matching(&sia, &dirs[0], 10_000)?;
+    let (x_early, y_early) = matching(&early, &replay_transition(&dirs[2], &early)?, 10_000);
+    let (x_late, y_late) = matching(&sia, &late, 10_000);
     let scatter = |title: &str, a: &[f64], b: &[f64]| Panel {
         title: title.into(),
         x_label: "action dimension 1".into(),
