@@ -63,8 +63,10 @@ pub fn net_spec(
 /// The protocol part of a Ch. 2 config.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Protocol {
-    /// Training episodes of the run.
+    /// Training episodes of the run (0: no limit).
     pub episodes: u64,
+    /// Environment steps of the run (0: no limit); the run ends at the first limit.
+    pub total_steps: u64,
     /// Minimum steps per update (0: one episode).
     pub batch_steps: usize,
     /// Steps per rollout from a persistent environment instead of whole episodes (0:
@@ -85,8 +87,8 @@ impl Protocol {
     /// The loop settings of this protocol.
     pub fn settings(&self) -> OnPolicySettings {
         OnPolicySettings {
-            total_steps: u64::MAX,
-            max_episodes: self.episodes,
+            total_steps: if self.total_steps == 0 { u64::MAX } else { self.total_steps },
+            max_episodes: if self.episodes == 0 { u64::MAX } else { self.episodes },
             collection: if self.n_steps > 0 {
                 Collection::Steps {
                     n_envs: 1,
@@ -118,7 +120,13 @@ impl Protocol {
         algo_config::at_least_one(&[
             ("checkpoint_every", self.checkpoint_every),
             ("eval_episodes", self.eval_episodes),
-        ])
+        ])?;
+        if self.episodes == 0 && self.total_steps == 0 {
+            return Err(TrainError::Config(
+                "episodes = 0 and total_steps = 0: the run would never end; set either".into(),
+            ));
+        }
+        Ok(())
     }
 }
 
@@ -130,7 +138,7 @@ pub trait EpisodicConfig: AlgoConfig {
 
 /// Declares a Ch. 2 algorithm's config with [`algo_config!`](crate::algo_config): its
 /// own fields, then the protocol fields every Ch. 2 algorithm shares (`episodes`,
-/// `eval_every`, `eval_episodes`, `checkpoint_every`, `stop_when_solved`), and its
+/// `total_steps`, `eval_every`, `eval_episodes`, `checkpoint_every`, `stop_when_solved`), and its
 /// [`EpisodicConfig`] with the given batch expressions (`0` or a field of `self`);
 /// `check` runs after the protocol's own checks.
 #[macro_export]
@@ -145,8 +153,10 @@ macro_rules! episodic_config {
             $(#[$meta])*
             pub struct $name {
                 $($fields)*
-                /// Training episodes of the run. [P] 1500
+                /// Training episodes of the run (0: no limit). [P] 1500
                 pub episodes: u64 = 1500,
+                /// Environment steps of the run (0: no limit; the run ends at the first limit reached). [P] 0
+                pub total_steps: u64 = 0,
                 /// Evaluate every this many steps with deterministic episodes (0: one sampled episode after every update, Fig 2.3). [D] 0
                 pub eval_every: u64 = 0,
                 /// Deterministic episodes per evaluation when eval_every > 0. [P] 10
@@ -167,6 +177,7 @@ macro_rules! episodic_config {
             fn protocol(&$self_) -> $crate::episodic::Protocol {
                 $crate::episodic::Protocol {
                     episodes: $self_.episodes,
+                    total_steps: $self_.total_steps,
                     batch_steps: $batch,
                     n_steps: $steps,
                     eval_every: $self_.eval_every,

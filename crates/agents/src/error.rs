@@ -29,6 +29,9 @@ pub enum TrainError {
     /// NaN or infinity in logits, returns or gradients.
     #[error("non-finite value: {0} (the last good checkpoint is kept)")]
     NonFinite(String),
+    /// An estimator rejected its input (non-finite logits or values, wrong shapes).
+    #[error("estimator: {0}")]
+    Estimator(#[from] probrl_estimators::EstimatorError),
     /// A run directory or checkpoint problem.
     #[error(transparent)]
     Run(#[from] RunError),

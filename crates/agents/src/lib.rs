@@ -7,6 +7,8 @@
 //!   with [`a2c_gaussian`] for Box actions, [`reinforce`], [`relax_pg`] (RELAX) —
 //!   with the dissertation's protocol ([`episodic`]: whole episodes, an evaluation
 //!   after every update).
+//! * [`carsm`] (CARSM, Ch. 3: critic-scored sparse multidimensional ARSM with a
+//!   replay buffer and target networks) on the on-policy loop's T-step rollouts.
 //! * Off-policy agents on the off-policy loop ([`offpolicy`]): [`sac`] and [`td3`].
 //! * Every algorithm has its own config struct ([`algo_config!`]).
 //! * Shared parts, each once: [`replay`] (the replay buffer), [`env_slots`]
@@ -20,6 +22,7 @@ pub mod a2c;
 pub mod a2c_gaussian;
 pub mod algo_config;
 pub mod arsm_mc;
+pub mod carsm;
 pub mod distributional;
 pub mod distributions;
 pub mod env_slots;

@@ -118,6 +118,16 @@ impl Learner {
         self.optimizer.step(self.net.params_mut(), &mut grad);
     }
 
+    /// Sets the optimiser's learning rate (a schedule's next value).
+    pub fn set_learning_rate(&mut self, learning_rate: f64) {
+        self.optimizer.set_learning_rate(learning_rate as f32);
+    }
+
+    /// Re-creates the optimiser (step count and moments back to zero).
+    pub fn reset_optimizer(&mut self) {
+        self.optimizer.reset();
+    }
+
     /// Adds the parameters and optimiser state under `prefix` to a checkpoint.
     pub fn save(&self, prefix: &str, ckpt: &mut Checkpoint) {
         let (step, first, second) = self.optimizer.state();

@@ -20,6 +20,7 @@ pub const ALGORITHMS: &[AlgorithmEntry] = &[
     crate::a2c::ENTRY,
     crate::reinforce::ENTRY,
     crate::relax_pg::ENTRY,
+    crate::carsm::ENTRY,
     crate::sac::ENTRY,
     crate::td3::ENTRY,
     crate::idac::ENTRY,

@@ -205,6 +205,7 @@ pub(crate) fn columns(updates: &str, scalars: &[&str]) -> Vec<String> {
         "charts/eval_return",
         "charts/eval_return_std",
         "charts/train_return",
+        "charts/train_return_100",
     ]
     .iter()
     .chain(scalars)
@@ -233,6 +234,7 @@ impl Counters {
             mean,
             std,
             self.take_train_return(),
+            self.recent_mean(),
         ];
         values.extend(scalars);
         let sps = self.write_row(dir, columns, &values, wall_secs, clock)?;
@@ -298,13 +300,19 @@ impl Counters {
         mean
     }
 
-    /// The summary of a run that ends with these counters.
-    pub(crate) fn summary(&self, run: &StepRun, threshold: Option<f64>, wall_secs: f64) -> Summary {
-        let recent_mean = if self.recent.is_empty() {
+    /// The mean return of the last 100 training episodes (NaN before the first): the
+    /// moving average the dissertation's Ch. 3 curves plot.
+    pub(crate) fn recent_mean(&self) -> f64 {
+        if self.recent.is_empty() {
             f64::NAN
         } else {
             self.recent.iter().sum::<f64>() / self.recent.len() as f64
-        };
+        }
+    }
+
+    /// The summary of a run that ends with these counters.
+    pub(crate) fn summary(&self, run: &StepRun, threshold: Option<f64>, wall_secs: f64) -> Summary {
+        let recent_mean = self.recent_mean();
         Summary {
             algo: run.algo.clone(),
             env: run.env_id.clone(),

@@ -42,4 +42,4 @@ pub use env::{Env, EnvError, Info, Snapshot, Transition};
 pub use registry::{EnvSpec, make, make_unwrapped, registry};
 pub use space::{Action, Dtype, Space};
 pub use vector::{VecEnv, available_threads};
-pub use wrappers::{DiscretizeActions, TimeLimit};
+pub use wrappers::{DiscretizeActions, TimeLimit, bin_values};

@@ -74,6 +74,18 @@ impl Env for TimeLimit {
     }
 }
 
+/// The `categories` values of [`DiscretizeActions`]'s bins on [low, high]: bin i is
+/// low + (high − low)·(u_i + 1)/2 with u_i = (2i − C + 1)/(C − 1) on [−1, 1] (§3.4).
+/// Agents that act on a Box space with a discrete policy send these values.
+pub fn bin_values(low: f64, high: f64, categories: usize) -> Vec<f64> {
+    (0..categories)
+        .map(|i| {
+            let unit = (2.0 * i as f64 - categories as f64 + 1.0) / (categories as f64 - 1.0);
+            low + (high - low) * (unit + 1.0) / 2.0
+        })
+        .collect()
+}
+
 /// Turns a bounded `Box` action space with K dimensions into `MultiDiscrete([C; K])`:
 /// category i of a dimension with bounds [l, h] is l + (h − l)·i/(C − 1), which for
 /// [−1, 1] is the set {(−C+1)/(C−1), (−C+3)/(C−1), …, 1} of §3.4. With K = 1 a
@@ -110,16 +122,7 @@ impl DiscretizeActions {
         let grid: Vec<Vec<f64>> = low
             .iter()
             .zip(&high)
-            .map(|(&l, &h)| {
-                (0..categories)
-                    .map(|i| {
-                        // Written as ((2i − C + 1)/(C − 1)) on [−1, 1], then mapped.
-                        let unit =
-                            (2.0 * i as f64 - categories as f64 + 1.0) / (categories as f64 - 1.0);
-                        l + (h - l) * (unit + 1.0) / 2.0
-                    })
-                    .collect()
-            })
+            .map(|(&l, &h)| bin_values(l, h, categories))
             .collect();
         let dims = low.len();
         Ok(Self {

@@ -802,6 +802,18 @@ impl FlatOptimizer {
         self.learning_rate
     }
 
+    /// Sets the learning rate (a schedule's next value).
+    pub fn set_learning_rate(&mut self, learning_rate: f32) {
+        self.learning_rate = learning_rate;
+    }
+
+    /// Forgets the step count and the moments, as a freshly created optimiser.
+    pub fn reset(&mut self) {
+        self.step = 0;
+        self.first.fill(0.0);
+        self.second.fill(0.0);
+    }
+
     /// One descent step on `params` along `grad` (∂loss/∂params). `grad` is clipped in
     /// place when a maximum norm is set (its norm is computed only then).
     pub fn step(&mut self, params: &mut [f32], grad: &mut [f32]) {

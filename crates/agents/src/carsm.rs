@@ -1,0 +1,897 @@
+//! CARSM — critic-ARSM policy gradient for a K-dimensional C-way categorical action
+//! (Ch. 3, Theorem 5, Algorithms 5–6, App. B.2.2).
+//!
+//! Each update, on T on-policy steps of one persistent environment:
+//!
+//! 1. **Collect** (Alg. 5): φ_t = T_θ(s_t) (K × C logits), ϖ_tk ~ Dir(1_C) per
+//!    dimension, a_tk = argmin_i ln ϖ_tki − φ_tki; every transition also goes to the
+//!    replay buffer.
+//! 2. **Critic** (§3.3): on-policy targets y_t = Σ_{t′≥t} γ^{t′−t} r_{t′} (bootstrapped
+//!    with V′ where the rollout cuts an episode), L = T off-policy targets
+//!    y_ℓ = r_ℓ + γ(1 − d_ℓ)·E_{ã~π′(·|s′_ℓ)} Q′(s′_ℓ, ã) (eq. 3.5 with the target
+//!    networks; the expectation exact when C^K is small, else Monte Carlo), then
+//!    `critic_steps` full-batch steps on the squared Bellman error.
+//! 3. **Policy** (Alg. 6, Theorem 5): the sparse multidimensional ARSM gradient
+//!    g_tkc from the critic's values of the unique pseudo actions
+//!    ([`ArsmSample::sparse_gradient`]), and one step on
+//!    −(1/TKC) Σ g_tkc φ_tkc − λ (1/TK) Σ H(π_tk) (the entropy bonus of §3.3).
+//! 4. **Targets**: ω′ ← τω + (1 − τ)ω′ and θ′ ← τθ + (1 − τ)θ′; λ anneals.
+//!
+//! Box action spaces are discretised into C bins per dimension with the values of
+//! [`probrl_envs::DiscretizeActions`] (§3.4); the critic sees those values, a native
+//! `Discrete` action as its one-hot code.
+
+use probrl_envs::{Space, bin_values};
+use probrl_estimators::Rng;
+use probrl_estimators::arsm::ArsmSample;
+use probrl_estimators::categorical::{argmax, log_softmax_into};
+use probrl_estimators::swap::DirichletNoise;
+use probrl_nn::{Net, NetCache};
+use probrl_run::Checkpoint;
+use rayon::prelude::*;
+
+use crate::algo_config;
+use crate::episode::{Stream, rng_for};
+use crate::episodic::{self, EnvShape, Init, Optimizer};
+use crate::error::TrainError;
+use crate::networks::{
+    Actor, HiddenActivation, Learner, NetSpec, entropy_and_gradient, polyak_update,
+};
+use crate::offpolicy::ScalarMeans;
+use crate::onpolicy::{OnPolicyAgent, Rollout, UpdateContext, UpdateReport};
+use crate::registry::{AlgorithmEntry, RunRequest, Summary};
+use crate::replay::{Minibatch, ReplayBuffer};
+use crate::step_run::Trainable;
+
+/// Which convention the soft target update follows.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TargetUpdate {
+    /// ω′ ← τω + (1 − τ)ω′ (§3.3, Lillicrap et al.).
+    Dissertation,
+    /// ω′ ← (1 − τ)ω + τω′, as the authors' code updates them (with τ = 0.01 the
+    /// targets are almost the online networks).
+    Authors,
+}
+
+/// The value F of the swaps that leave the true action unchanged.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TrueActionValue {
+    /// The on-policy target y_t (Alg. 6 initialises F^t with y_t).
+    Return,
+    /// The critic's Q_ω(s_t, a_t), like every pseudo action.
+    Critic,
+}
+
+/// How the entropy coefficient λ anneals.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum EntropySchedule {
+    /// λ_u = λ_0 · entropy_decay^u after u updates ("decrease α exponentially").
+    Exponential,
+    /// The authors' code: λ ← λ·(1 − 0.5·t/N) every update (t steps so far of N), a
+    /// compounding decay.
+    Authors,
+}
+
+crate::episodic_config! {
+    /// CARSM's hyperparameters. Defaults: the dissertation's [D] (§3.3, App. B.2.2),
+    /// the authors' code [C], or probrl's [P].
+    pub struct CarsmConfig {
+        /// Discount factor γ. [D] 0.99
+        pub gamma: f64 = 0.99,
+        /// Hidden layer widths of the policy and of the critic. [D] 2×64
+        pub hidden: Vec<usize> = vec![64, 64],
+        /// Hidden activation: "relu" or "tanh". [D] tanh
+        pub activation: HiddenActivation = HiddenActivation::Tanh,
+        /// Initialisation: "pytorch" (uniform ±1/√fan_in) or "authors" (N(0, 0.3²), biases 0.1). [P] pytorch
+        pub init: Init = Init::Pytorch,
+        /// Optimiser: "adam" or "rmsprop". [C] adam
+        pub optimizer: Optimizer = Optimizer::Adam,
+        /// Policy learning rate β_policy. [D] grid {1, 3}e-2
+        pub learning_rate: f64 = 0.01,
+        /// Critic learning rate β_critic. [D] grid {1, 3}e-2
+        pub critic_learning_rate: f64 = 0.01,
+        /// Decay both learning rates linearly to 0 over total_steps. [C] true; [P] false
+        pub linear_lr_decay: bool = false,
+        /// Re-create both optimisers (Adam state to zero) every update. [C] true; [P] false
+        pub reset_optimizers: bool = false,
+        /// Critic steps per policy step, n_critic (full batch of L + T rows). [D] grid {50, 150}
+        pub critic_steps: usize = 50,
+        /// Initial entropy coefficient λ_0. [D] 0.01
+        pub entropy_coef: f64 = 0.01,
+        /// How λ anneals: "exponential" or "authors". [D] exponential
+        pub entropy_schedule: EntropySchedule = EntropySchedule::Exponential,
+        /// λ's factor per update under the exponential schedule. [P] 0.99 (the rate is not stated)
+        pub entropy_decay: f64 = 0.99,
+        /// Soft target-update coefficient τ. [D] 0.01
+        pub tau: f64 = 0.01,
+        /// Target-update convention: "dissertation" (τ·online + (1 − τ)·target) or "authors". [D] dissertation
+        pub target_update: TargetUpdate = TargetUpdate::Dissertation,
+        /// Steps per update T (from one persistent environment). [D] 2048
+        pub n_steps: usize = 2048,
+        /// Off-policy targets per update L (0: L = T). [D] L = T
+        pub off_policy_samples: usize = 0,
+        /// Replay buffer capacity. [C] 1e5
+        pub replay_size: usize = 100_000,
+        /// Samples of ã ~ π′ for E Q′(s′, ã) (exact enumeration when C^K is not larger). [C] 100
+        pub target_samples: usize = 100,
+        /// Value of the swaps that keep the true action: "return" (y_t, Alg. 6) or "critic". [D] return
+        pub true_action_value: TrueActionValue = TrueActionValue::Return,
+        /// Bins per dimension C of a Box action space (§3.4; ignored for Discrete). [D] 11
+        pub categories: usize = 11,
+        /// Global gradient-norm clipping of both networks (0 = none). [C] 0
+        pub max_grad_norm: f64 = 0.0,
+    }
+
+    batch(batch_steps: 0, n_steps: self.n_steps)
+
+    check(self) {
+        episodic::check_common(
+            self.gamma,
+            &self.hidden,
+            &[("learning_rate", self.learning_rate), ("critic_learning_rate", self.critic_learning_rate)],
+            &[("entropy_coef", self.entropy_coef), ("max_grad_norm", self.max_grad_norm)],
+        )?;
+        algo_config::in_unit_interval("tau", self.tau)?;
+        algo_config::in_unit_interval("entropy_decay", self.entropy_decay)?;
+        algo_config::at_least_one(&[
+            ("critic_steps", self.critic_steps as u64),
+            ("n_steps", self.n_steps as u64),
+            ("replay_size", self.replay_size as u64),
+            ("target_samples", self.target_samples as u64),
+        ])?;
+        if self.categories < 2 {
+            return Err(TrainError::Config(format!("categories = {} (need at least 2 bins)", self.categories)));
+        }
+        let schedules = self.linear_lr_decay || self.entropy_schedule == EntropySchedule::Authors;
+        if schedules && self.total_steps == 0 {
+            return Err(TrainError::Config(
+                "linear_lr_decay and entropy_schedule = \"authors\" decay over total_steps: set total_steps".into(),
+            ));
+        }
+        Ok(())
+    }
+}
+
+impl CarsmConfig {
+    /// The policy's and the critic's network settings.
+    pub fn net_spec(&self) -> NetSpec {
+        episodic::net_spec(
+            &self.hidden,
+            self.activation,
+            self.init,
+            self.optimizer,
+            self.max_grad_norm,
+        )
+    }
+}
+
+/// Per-environment config files, `configs/carsm/<env>.toml`.
+const BUILT_IN: &[(&str, &str)] = crate::built_in_configs!("carsm":
+    "CartPole-v1", "Acrobot-v1", "LunarLander-v3", "CartPoleContinuous-v0",
+    "HalfCheetah", "Hopper", "Reacher", "Swimmer", "Walker2d", "LunarLanderContinuous-v3");
+
+/// The registry's entry for `probrl train carsm`.
+pub const ENTRY: AlgorithmEntry = AlgorithmEntry {
+    name: "carsm",
+    about: "critic-ARSM policy gradient for K-dimensional C-way discrete actions (Ch. 3)",
+    describe: algo_config::describe::<CarsmConfig>,
+    built_in: BUILT_IN,
+    validate: algo_config::validate::<CarsmConfig>,
+    run,
+};
+
+fn run(request: &RunRequest) -> Result<Summary, TrainError> {
+    episodic::run_request(request, |config: &CarsmConfig, env: &EnvShape, seed| {
+        Ok(Box::new(Carsm::new(config, env, seed)?))
+    })
+}
+
+/// A K × C categorical action and how it reaches the environment and the critic.
+#[derive(Clone, Debug)]
+pub struct ActionGrid {
+    /// Dimensions K.
+    pub dims: usize,
+    /// Categories per dimension C.
+    pub categories: usize,
+    /// Each dimension's bin values for a Box space; `None` for a native `Discrete`
+    /// action (sent as its index, seen by the critic as one-hot).
+    pub values: Option<Vec<Vec<f64>>>,
+}
+
+impl ActionGrid {
+    /// The grid of `space`: `Discrete(n)` as K = 1, C = n; a bounded Box as K bins of
+    /// `categories` each.
+    pub fn of(space: &Space, categories: usize) -> Result<Self, TrainError> {
+        match space {
+            Space::Discrete { n } => Ok(Self {
+                dims: 1,
+                categories: *n,
+                values: None,
+            }),
+            Space::Box { low, high, .. } => {
+                if low.iter().chain(high).any(|v| !v.is_finite()) {
+                    return Err(TrainError::Unsupported(
+                        "a discrete policy needs finite Box action bounds".into(),
+                    ));
+                }
+                Ok(Self {
+                    dims: low.len(),
+                    categories,
+                    values: Some(
+                        low.iter()
+                            .zip(high)
+                            .map(|(&l, &h)| bin_values(l, h, categories))
+                            .collect(),
+                    ),
+                })
+            }
+            other => Err(TrainError::Unsupported(format!(
+                "a categorical policy needs a Discrete or Box action space, not {other}"
+            ))),
+        }
+    }
+
+    /// Values per action in the critic's input.
+    pub fn critic_width(&self) -> usize {
+        match self.values {
+            Some(_) => self.dims,
+            None => self.categories,
+        }
+    }
+
+    /// Appends the critic's encoding of the action `bins` to `out`.
+    pub fn encode(&self, bins: &[usize], out: &mut Vec<f32>) {
+        match &self.values {
+            Some(values) => out.extend(bins.iter().zip(values).map(|(&i, v)| v[i] as f32)),
+            None => out.extend((0..self.categories).map(|c| f32::from(u8::from(c == bins[0])))),
+        }
+    }
+
+    /// The action `bins` in the environment's units into `action`.
+    pub fn to_env(&self, bins: &[usize], action: &mut [f64]) {
+        match &self.values {
+            Some(values) => {
+                for ((a, &i), v) in action.iter_mut().zip(bins).zip(values) {
+                    *a = v[i];
+                }
+            }
+            None => action[0] = bins[0] as f64,
+        }
+    }
+
+    /// The number of joint actions C^K (saturating).
+    pub fn joint_actions(&self) -> usize {
+        (0..self.dims).fold(1usize, |n, _| n.saturating_mul(self.categories))
+    }
+}
+
+/// The critic, its target, the target policy and the replay buffer: everything that
+/// turns a rollout into CARSM's logit gradient g (T × K × C). CARSM-TRPO uses it
+/// with TRPO's step instead of Adam's.
+pub struct CriticArsm {
+    /// Q_ω(s, a) on s ⊕ a.
+    pub critic: Learner,
+    target_critic: Net,
+    target_policy: Net,
+    replay: ReplayBuffer,
+    grid: ActionGrid,
+    obs_dim: usize,
+    cache: NetCache,
+    minibatch: Minibatch,
+}
+
+/// What [`CriticArsm::logit_gradient`] measured.
+#[derive(Clone, Debug, Default)]
+pub struct GradientStats {
+    /// Mean unique pseudo actions per state that differ from the true one.
+    pub unique_pseudo_actions: f64,
+    /// Share of (state, dimension) pairs shut down (g_tk· = 0, Theorem 5).
+    pub shut_down_share: f64,
+}
+
+impl CriticArsm {
+    /// The critic and targets for `obs_dim` observations and `grid` actions; the
+    /// critic from `rng`, the target policy a copy of `policy`.
+    pub fn new(
+        config: &CarsmConfig,
+        obs_dim: usize,
+        grid: ActionGrid,
+        policy: &Net,
+        rng: &mut Rng,
+    ) -> Self {
+        let spec = config.net_spec();
+        let critic = Learner::build(
+            obs_dim + grid.critic_width(),
+            1,
+            config.critic_learning_rate,
+            &spec,
+            rng,
+        );
+        Self {
+            target_critic: critic.net.clone(),
+            critic,
+            target_policy: policy.clone(),
+            replay: ReplayBuffer::new(config.replay_size, obs_dim, grid.critic_width(), &[]),
+            grid,
+            obs_dim,
+            cache: NetCache::default(),
+            minibatch: Minibatch::default(),
+        }
+    }
+
+    /// The action grid.
+    pub fn grid(&self) -> &ActionGrid {
+        &self.grid
+    }
+
+    /// Q(s_i, a_i) of `net` over `rows` inputs (s ⊕ a, `rows × (obs + width)`), in
+    /// chunks that bound the activations' memory.
+    fn values(net: &Net, cache: &mut NetCache, inputs: &[f32], rows: usize) -> Vec<f64> {
+        const CHUNK: usize = 1 << 15;
+        let width = inputs.len() / rows.max(1);
+        let mut out = Vec::with_capacity(rows);
+        for start in (0..rows).step_by(CHUNK) {
+            let n = CHUNK.min(rows - start);
+            net.forward(&inputs[start * width..(start + n) * width], n, cache);
+            out.extend(cache.output().iter().map(|&q| q as f64));
+        }
+        out
+    }
+
+    /// V′(s) = E_{ã~π′(·|s)} Q′(s, ã) at `n` observations (f32 rows): by enumeration
+    /// when C^K ≤ `samples`, else the mean over `samples` draws of ã ~ π′ from `rng`.
+    pub fn target_values(&mut self, obs: &[f32], n: usize, samples: usize, rng: &mut Rng) -> Vec<f64> {
+        let (k_dims, c) = (self.grid.dims, self.grid.categories);
+        self.target_policy.forward(obs, n, &mut self.cache);
+        let logits: Vec<f64> = self.cache.output().iter().map(|&v| v as f64).collect();
+        let joint = self.grid.joint_actions();
+        let exact = joint <= samples;
+        let per_state = if exact { joint } else { samples };
+        let width = self.obs_dim + self.grid.critic_width();
+        let mut inputs = Vec::with_capacity(n * per_state * width);
+        let mut weights = Vec::with_capacity(n * per_state);
+        let (mut probs, mut log_probs) = (Vec::new(), Vec::new());
+        let mut p = vec![0.0; k_dims * c];
+        let mut bins = vec![0usize; k_dims];
+        for i in 0..n {
+            for k in 0..k_dims {
+                let row = &logits[(i * k_dims + k) * c..(i * k_dims + k + 1) * c];
+                log_softmax_into(row, &mut probs, &mut log_probs);
+                p[k * c..(k + 1) * c].copy_from_slice(&probs);
+            }
+            let s = &obs[i * self.obs_dim..(i + 1) * self.obs_dim];
+            for m in 0..per_state {
+                let weight = if exact {
+                    // Joint action m in base C, dimension 0 first.
+                    let (mut rest, mut w) = (m, 1.0);
+                    for (k, b) in bins.iter_mut().enumerate() {
+                        *b = rest % c;
+                        rest /= c;
+                        w *= p[k * c + *b];
+                    }
+                    w
+                } else {
+                    for (k, b) in bins.iter_mut().enumerate() {
+                        *b = sample_index(&p[k * c..(k + 1) * c], rng.uniform());
+                    }
+                    1.0 / samples as f64
+                };
+                inputs.extend_from_slice(s);
+                self.grid.encode(&bins, &mut inputs);
+                weights.push(weight);
+            }
+        }
+        let q = Self::values(&self.target_critic, &mut self.cache, &inputs, n * per_state);
+        q.chunks(per_state)
+            .zip(weights.chunks(per_state))
+            .map(|(q, w)| q.iter().zip(w).map(|(q, w)| q * w).sum())
+            .collect()
+    }
+
+    /// Stores the rollout's transitions (Alg. 5) and returns the on-policy targets
+    /// y_t: discounted returns within each episode, bootstrapped with V′ where the
+    /// rollout or a time limit cut one.
+    pub fn store_and_targets(
+        &mut self,
+        rollout: &Rollout,
+        bins: &[usize],
+        gamma: f64,
+        samples: usize,
+        rng: &mut Rng,
+    ) -> Vec<f64> {
+        let (k_dims, d) = (self.grid.dims, self.obs_dim);
+        let segments = rollout.segments();
+        let mut action = Vec::with_capacity(self.grid.critic_width());
+        for s in &segments {
+            for t in s.start..s.start + s.len {
+                let next = if t + 1 < s.start + s.len {
+                    &rollout.obs[(t + 1) * d..(t + 2) * d]
+                } else {
+                    s.final_obs
+                };
+                action.clear();
+                self.grid.encode(&bins[t * k_dims..(t + 1) * k_dims], &mut action);
+                let terminal = t + 1 == s.start + s.len && s.terminated;
+                self.replay.push(
+                    &rollout.obs[t * d..(t + 1) * d],
+                    &action,
+                    rollout.rewards[t],
+                    next,
+                    terminal,
+                    &[],
+                );
+            }
+        }
+        let cut: Vec<f32> = segments
+            .iter()
+            .flat_map(|s| s.final_obs.iter().map(|&v| v as f32))
+            .collect();
+        let bootstrap = self.target_values(&cut, segments.len(), samples, rng);
+        let mut targets = vec![0.0; rollout.len];
+        for (s, v) in segments.iter().zip(bootstrap) {
+            let mut g = if s.terminated { 0.0 } else { v };
+            for t in (s.start..s.start + s.len).rev() {
+                g = rollout.rewards[t] + gamma * g;
+                targets[t] = g;
+            }
+        }
+        targets
+    }
+
+    /// `steps` full-batch critic steps on Σ_ℓ (y_ℓ^off − Q(s_ℓ, a_ℓ))² + Σ_t
+    /// (y_t^on − Q(s_t, a_t))² (as a mean), with L off-policy rows from the replay
+    /// buffer; returns the loss before the first step and after the last.
+    #[allow(clippy::too_many_arguments)]
+    pub fn train_critic(
+        &mut self,
+        rollout: &Rollout,
+        bins: &[usize],
+        on_targets: &[f64],
+        off_samples: usize,
+        config: &CarsmConfig,
+        rng: &mut Rng,
+    ) -> Result<(f64, f64), TrainError> {
+        let (k_dims, d) = (self.grid.dims, self.obs_dim);
+        let mut mb = std::mem::take(&mut self.minibatch);
+        self.replay.sample_into(off_samples, rng, &mut mb);
+        let next_values = self.target_values(&mb.next_obs, mb.len, config.target_samples, rng);
+        let width = d + self.grid.critic_width();
+        let rows = mb.len + rollout.len;
+        let mut inputs = Vec::with_capacity(rows * width);
+        let mut targets = Vec::with_capacity(rows);
+        for i in 0..mb.len {
+            inputs.extend_from_slice(&mb.obs[i * d..(i + 1) * d]);
+            let a = self.grid.critic_width();
+            inputs.extend_from_slice(&mb.actions[i * a..(i + 1) * a]);
+            let done = f64::from(mb.terminated[i]);
+            targets.push(mb.rewards[i] as f64 + config.gamma * (1.0 - done) * next_values[i]);
+        }
+        self.minibatch = mb;
+        for t in 0..rollout.len {
+            inputs.extend(rollout.obs[t * d..(t + 1) * d].iter().map(|&v| v as f32));
+            self.grid.encode(&bins[t * k_dims..(t + 1) * k_dims], &mut inputs);
+            targets.push(on_targets[t]);
+        }
+        let (mut first, mut last) = (f64::NAN, f64::NAN);
+        for step in 0..config.critic_steps {
+            let q = self.critic.forward_f32(&inputs, rows);
+            let mut loss = 0.0;
+            let d_q: Vec<f32> = q
+                .iter()
+                .zip(&targets)
+                .map(|(&q, &y)| {
+                    let e = q as f64 - y;
+                    loss += e * e;
+                    (2.0 * e / rows as f64) as f32
+                })
+                .collect();
+            loss /= rows as f64;
+            if step == 0 {
+                first = loss;
+            }
+            last = loss;
+            let gradient = self.critic.gradient(&d_q)?;
+            self.critic.apply(gradient);
+        }
+        Ok((first, last))
+    }
+
+    /// CARSM's gradient of E[Q] with respect to the `T × K × C` logits φ (Alg. 6):
+    /// per state the sparse ARSM draw from the recorded noise, the critic's values of
+    /// its unique pseudo actions (one batch over all states), and g_tkc (zero for a
+    /// shut-down dimension); F of the unchanged swaps is `true_values[t]`, or the
+    /// critic's Q(s_t, a_t) when `true_values` is `None`.
+    pub fn logit_gradient(
+        &mut self,
+        obs: &[f64],
+        logits: &[f64],
+        exponentials: &[f64],
+        true_values: Option<&[f64]>,
+    ) -> Result<(Vec<f64>, GradientStats), TrainError> {
+        let (k_dims, c, d) = (self.grid.dims, self.grid.categories, self.obs_dim);
+        let kc = k_dims * c;
+        let n = logits.len() / kc;
+        let samples: Vec<ArsmSample> = (0..n)
+            .into_par_iter()
+            .map(|t| {
+                let noise =
+                    DirichletNoise::from_exponentials(&exponentials[t * kc..(t + 1) * kc], c);
+                ArsmSample::from_noise(&logits[t * kc..(t + 1) * kc], c, &noise)
+            })
+            .collect::<Result<_, _>>()?;
+        // One critic batch: (the true action when the critic scores it, then) each
+        // state's unique pseudo actions.
+        let width = d + self.grid.critic_width();
+        let with_true = true_values.is_none();
+        let rows: usize = samples
+            .iter()
+            .map(|s| s.actions().len() + usize::from(with_true))
+            .sum();
+        let mut inputs = Vec::with_capacity(rows * width);
+        for (t, s) in samples.iter().enumerate() {
+            let state = &obs[t * d..(t + 1) * d];
+            let actions = s.actions();
+            let pseudo = with_true
+                .then_some(actions.true_action())
+                .into_iter()
+                .chain(actions.pseudo_actions());
+            for a in pseudo {
+                inputs.extend(state.iter().map(|&v| v as f32));
+                self.grid.encode(a, &mut inputs);
+            }
+        }
+        let q = Self::values(&self.critic.net, &mut self.cache, &inputs, rows);
+        let mut gradient = Vec::with_capacity(n * kc);
+        let (mut offset, mut pseudo_total, mut shut) = (0, 0usize, 0usize);
+        for (t, s) in samples.iter().enumerate() {
+            let m = s.actions().len();
+            let true_value = match true_values {
+                Some(v) => v[t],
+                None => {
+                    offset += 1;
+                    q[offset - 1]
+                }
+            };
+            gradient.extend(s.sparse_gradient(true_value, &q[offset..offset + m])?);
+            offset += m;
+            pseudo_total += m;
+            shut += (0..k_dims).filter(|&k| s.is_shut_down(k)).count();
+        }
+        let stats = GradientStats {
+            unique_pseudo_actions: pseudo_total as f64 / n.max(1) as f64,
+            shut_down_share: shut as f64 / (n * k_dims).max(1) as f64,
+        };
+        Ok((gradient, stats))
+    }
+
+    /// The soft target updates of the critic and the target policy.
+    pub fn update_targets(&mut self, policy: &Net, config: &CarsmConfig) {
+        let tau = match config.target_update {
+            TargetUpdate::Dissertation => config.tau,
+            TargetUpdate::Authors => 1.0 - config.tau,
+        } as f32;
+        polyak_update(self.target_critic.params_mut(), self.critic.net.params(), tau);
+        polyak_update(self.target_policy.params_mut(), policy.params(), tau);
+    }
+
+    /// Adds the critic, the targets and the replay buffer to a checkpoint.
+    pub fn save(&self, ckpt: &mut Checkpoint) {
+        self.critic.save("critic", ckpt);
+        ckpt.put_tensor("target_critic.params", self.target_critic.params());
+        ckpt.put_tensor("target_policy.params", self.target_policy.params());
+        self.replay.save("replay", ckpt);
+    }
+
+    /// Restores what [`CriticArsm::save`] wrote.
+    pub fn load(&mut self, ckpt: &Checkpoint) -> Result<(), TrainError> {
+        let bad = |m: String| TrainError::Config(format!("checkpoint: {m}"));
+        self.critic.load("critic", ckpt)?;
+        self.target_critic
+            .set_params(ckpt.tensor("target_critic.params")?)
+            .map_err(bad)?;
+        self.target_policy
+            .set_params(ckpt.tensor("target_policy.params")?)
+            .map_err(bad)?;
+        self.replay.load("replay", ckpt)
+    }
+}
+
+/// The category whose cumulative probability first exceeds `u` ∈ [0, 1).
+fn sample_index(probs: &[f64], u: f64) -> usize {
+    let mut cumulative = 0.0;
+    for (i, p) in probs.iter().enumerate() {
+        cumulative += p;
+        if u < cumulative {
+            return i;
+        }
+    }
+    probs.len() - 1
+}
+
+/// The record of one step: logits φ (K·C), the Exp(1) draws behind ϖ (K·C), the bins
+/// (K).
+struct RecordLayout {
+    kc: usize,
+    dims: usize,
+}
+
+impl RecordLayout {
+    fn width(&self) -> usize {
+        2 * self.kc + self.dims
+    }
+
+    /// (logits, exponentials, bins) of a rollout, each flattened over its steps.
+    fn split(&self, rollout: &Rollout) -> (Vec<f64>, Vec<f64>, Vec<usize>) {
+        let w = self.width();
+        let mut logits = Vec::with_capacity(rollout.len * self.kc);
+        let mut exps = Vec::with_capacity(rollout.len * self.kc);
+        let mut bins = Vec::with_capacity(rollout.len * self.dims);
+        for r in rollout.records.chunks_exact(w) {
+            logits.extend_from_slice(&r[..self.kc]);
+            exps.extend_from_slice(&r[self.kc..2 * self.kc]);
+            bins.extend(r[2 * self.kc..].iter().map(|&b| b as usize));
+        }
+        (logits, exps, bins)
+    }
+}
+
+/// Scalars CARSM logs per update.
+const SCALARS: &[&str] = &[
+    "losses/policy_loss",
+    "losses/critic_loss_before",
+    "losses/critic_loss",
+    "charts/entropy_coef",
+    "charts/unique_pseudo_actions",
+    "charts/shut_down_share",
+];
+
+/// The CARSM agent.
+pub struct Carsm {
+    policy: Learner,
+    core: CriticArsm,
+    config: CarsmConfig,
+    layout: RecordLayout,
+    actor: Actor,
+    scalars: ScalarMeans,
+    /// The entropy coefficient λ of the next update.
+    entropy_coef: f64,
+    bins: Vec<usize>,
+}
+
+impl Carsm {
+    /// The agent for `env`, networks initialised from the run seed (policy, then
+    /// critic).
+    pub fn new(config: &CarsmConfig, env: &EnvShape, seed: u64) -> Result<Self, TrainError> {
+        let grid = ActionGrid::of(&env.action_space, config.categories)?;
+        let mut rng = rng_for(seed, Stream::Init, 0, 0, 0);
+        let spec = config.net_spec();
+        let kc = grid.dims * grid.categories;
+        let policy = Learner::build(env.obs_dim, kc, config.learning_rate, &spec, &mut rng);
+        let dims = grid.dims;
+        let core = CriticArsm::new(config, env.obs_dim, grid, &policy.net, &mut rng);
+        Ok(Self {
+            policy,
+            core,
+            config: config.clone(),
+            layout: RecordLayout { kc, dims },
+            actor: Actor::default(),
+            scalars: ScalarMeans::default(),
+            entropy_coef: config.entropy_coef,
+            bins: vec![0; dims],
+        })
+    }
+
+    /// The policy's loss derivative with respect to its `T × K × C` logits, given g:
+    /// ∂/∂φ of −(1/TKC) Σ g φ − λ (1/TK) Σ H(π_tk). Returns (derivative, loss, mean
+    /// entropy per dimension).
+    pub fn policy_loss(
+        logits: &[f64],
+        g: &[f64],
+        dims: usize,
+        categories: usize,
+        entropy_coef: f64,
+    ) -> (Vec<f32>, f64, f64) {
+        let rows = logits.len() / categories;
+        let n = rows / dims;
+        let inv_tkc = 1.0 / (n * dims * categories) as f64;
+        let inv_tk = 1.0 / rows as f64;
+        let (mut probs, mut log_probs) = (Vec::new(), Vec::new());
+        let mut d = vec![0.0f64; logits.len()];
+        let (mut loss, mut entropy) = (0.0, 0.0);
+        for r in 0..rows {
+            let range = r * categories..(r + 1) * categories;
+            let (phi, g, d) = (&logits[range.clone()], &g[range.clone()], &mut d[range]);
+            for ((d, &g), &phi) in d.iter_mut().zip(g).zip(phi) {
+                *d = -g * inv_tkc;
+                loss -= g * phi * inv_tkc;
+            }
+            log_softmax_into(phi, &mut probs, &mut log_probs);
+            let h = entropy_and_gradient(&probs, &log_probs, -entropy_coef * inv_tk, d);
+            loss -= entropy_coef * inv_tk * h;
+            entropy += h;
+        }
+        (
+            d.iter().map(|&v| v as f32).collect(),
+            loss,
+            entropy * inv_tk,
+        )
+    }
+}
+
+impl OnPolicyAgent for Carsm {
+    fn record_width(&self) -> usize {
+        self.layout.width()
+    }
+
+    fn act(
+        &mut self,
+        obs: &[f64],
+        deterministic: bool,
+        rng: &mut Rng,
+        action: &mut [f64],
+        record: &mut [f64],
+    ) -> Result<(), TrainError> {
+        let (kc, grid) = (self.layout.kc, self.core.grid());
+        let c = grid.categories;
+        let logits = self.actor.logits(self.policy.dense(), obs)?;
+        let (recorded, rest) = record.split_at_mut(kc);
+        let (exps, bins_out) = rest.split_at_mut(kc);
+        recorded.copy_from_slice(logits);
+        if deterministic {
+            exps.fill(0.0);
+            for (k, b) in self.bins.iter_mut().enumerate() {
+                *b = argmax(&logits[k * c..(k + 1) * c]);
+            }
+        } else {
+            // Alg. 5: ϖ_tk ~ Dir(1_C), a_tk = argmin ln ϖ − φ.
+            exps.iter_mut().for_each(|e| *e = rng.exponential());
+            let actions = DirichletNoise::from_exponentials(exps, c).actions(logits);
+            self.bins.copy_from_slice(&actions);
+        }
+        for (out, &b) in bins_out.iter_mut().zip(&self.bins) {
+            *out = b as f64;
+        }
+        grid.to_env(&self.bins, action);
+        Ok(())
+    }
+
+    fn train(
+        &mut self,
+        rollout: &Rollout,
+        ctx: &UpdateContext<'_>,
+    ) -> Result<UpdateReport, TrainError> {
+        let config = &self.config;
+        let (logits, exps, bins) = self.layout.split(rollout);
+        let mut rng = rng_for(ctx.seed, Stream::Update, ctx.update, 0, 0);
+        // Schedules of the authors' code (options).
+        let done_steps = ctx.update * config.n_steps as u64;
+        if config.linear_lr_decay {
+            let frac = 1.0 - done_steps as f64 / config.total_steps as f64;
+            self.policy.set_learning_rate(config.learning_rate * frac.max(0.0));
+            self.core
+                .critic
+                .set_learning_rate(config.critic_learning_rate * frac.max(0.0));
+        }
+        if config.reset_optimizers {
+            self.policy.reset_optimizer();
+            self.core.critic.reset_optimizer();
+        }
+        // 2. The critic on on- and off-policy targets.
+        let on_targets =
+            self.core
+                .store_and_targets(rollout, &bins, config.gamma, config.target_samples, &mut rng);
+        let off = if config.off_policy_samples == 0 {
+            rollout.len
+        } else {
+            config.off_policy_samples
+        };
+        let (critic_before, critic_after) =
+            self.core
+                .train_critic(rollout, &bins, &on_targets, off, config, &mut rng)?;
+        // 3. The CARSM gradient (Alg. 6) and one policy step.
+        let true_values = match config.true_action_value {
+            TrueActionValue::Return => Some(on_targets.as_slice()),
+            TrueActionValue::Critic => None,
+        };
+        let (g, stats) = self
+            .core
+            .logit_gradient(&rollout.obs, &logits, &exps, true_values)?;
+        let current: Vec<f64> = self
+            .policy
+            .forward(&rollout.obs, rollout.len)
+            .iter()
+            .map(|&v| v as f64)
+            .collect();
+        let grid = self.core.grid();
+        let (d_logits, policy_loss, entropy) = Self::policy_loss(
+            &current,
+            &g,
+            grid.dims,
+            grid.categories,
+            self.entropy_coef,
+        );
+        let gradient = self.policy.gradient(&d_logits)?;
+        self.policy.apply(gradient.clone());
+        // 4. Targets and λ.
+        self.core.update_targets(&self.policy.net, config);
+        self.scalars.add(&[
+            policy_loss,
+            critic_before,
+            critic_after,
+            self.entropy_coef,
+            stats.unique_pseudo_actions,
+            stats.shut_down_share,
+        ]);
+        self.entropy_coef *= match config.entropy_schedule {
+            EntropySchedule::Exponential => config.entropy_decay,
+            EntropySchedule::Authors => {
+                1.0 - 0.5 * (done_steps as f64 / config.total_steps as f64).min(1.0)
+            }
+        };
+        Ok(UpdateReport {
+            extra_env_steps: 0,
+            policy_gradient: gradient,
+            entropy,
+        })
+    }
+}
+
+impl Trainable for Carsm {
+    fn scalar_names(&self) -> &'static [&'static str] {
+        SCALARS
+    }
+
+    fn take_scalars(&mut self) -> Vec<f64> {
+        self.scalars.take(SCALARS.len())
+    }
+
+    fn save(&self, ckpt: &mut Checkpoint) {
+        self.policy.save("policy", ckpt);
+        self.core.save(ckpt);
+        ckpt.put_f64s("carsm.entropy_coef", &[self.entropy_coef]);
+        self.scalars.save("carsm.scalars", ckpt);
+    }
+
+    fn load(&mut self, ckpt: &Checkpoint) -> Result<(), TrainError> {
+        self.policy.load("policy", ckpt)?;
+        self.core.load(ckpt)?;
+        self.entropy_coef = ckpt.f64s("carsm.entropy_coef")?[0];
+        self.scalars.load("carsm.scalars", ckpt)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn policy_loss_matches_finite_differences() {
+        let logits = [0.3, -0.2, 1.0, 0.5, 0.1, -1.0, 0.7, 0.0, -0.4, 0.2, 0.9, -0.3];
+        let g = [0.5, -1.0, 0.5, 0.0, 0.0, 0.0, 1.2, -0.4, -0.8, 0.3, 0.3, -0.6];
+        // T = 2 states, K = 2 dimensions, C = 3.
+        let (d, loss, _) = Carsm::policy_loss(&logits, &g, 2, 3, 0.05);
+        let h = 1e-6;
+        for i in 0..logits.len() {
+            let mut plus = logits;
+            plus[i] += h;
+            let fd = (Carsm::policy_loss(&plus, &g, 2, 3, 0.05).1 - loss) / h;
+            assert!((fd - d[i] as f64).abs() < 1e-5, "{i}: {fd} vs {}", d[i]);
+        }
+    }
+
+    #[test]
+    fn grid_encodes_box_values_and_discrete_one_hot() {
+        let grid = ActionGrid::of(&Space::uniform_box(-1.0, 1.0, 2), 3).unwrap();
+        assert_eq!(grid.joint_actions(), 9);
+        let mut out = Vec::new();
+        grid.encode(&[0, 2], &mut out);
+        assert_eq!(out, vec![-1.0, 1.0]);
+        let discrete = ActionGrid::of(&Space::Discrete { n: 4 }, 11).unwrap();
+        out.clear();
+        discrete.encode(&[2], &mut out);
+        assert_eq!(out, vec![0.0, 0.0, 1.0, 0.0]);
+    }
+}
