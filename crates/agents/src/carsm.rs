@@ -343,7 +343,13 @@ impl CriticArsm {
 
     /// V′(s) = E_{ã~π′(·|s)} Q′(s, ã) at `n` observations (f32 rows): by enumeration
     /// when C^K ≤ `samples`, else the mean over `samples` draws of ã ~ π′ from `rng`.
-    pub fn target_values(&mut self, obs: &[f32], n: usize, samples: usize, rng: &mut Rng) -> Vec<f64> {
+    pub fn target_values(
+        &mut self,
+        obs: &[f32],
+        n: usize,
+        samples: usize,
+        rng: &mut Rng,
+    ) -> Vec<f64> {
         let (k_dims, c) = (self.grid.dims, self.grid.categories);
         self.target_policy.forward(obs, n, &mut self.cache);
         let logits: Vec<f64> = self.cache.output().iter().map(|&v| v as f64).collect();
@@ -413,7 +419,8 @@ impl CriticArsm {
                     s.final_obs
                 };
                 action.clear();
-                self.grid.encode(&bins[t * k_dims..(t + 1) * k_dims], &mut action);
+                self.grid
+                    .encode(&bins[t * k_dims..(t + 1) * k_dims], &mut action);
                 let terminal = t + 1 == s.start + s.len && s.terminated;
                 self.replay.push(
                     &rollout.obs[t * d..(t + 1) * d],
@@ -472,7 +479,8 @@ impl CriticArsm {
         self.minibatch = mb;
         for t in 0..rollout.len {
             inputs.extend(rollout.obs[t * d..(t + 1) * d].iter().map(|&v| v as f32));
-            self.grid.encode(&bins[t * k_dims..(t + 1) * k_dims], &mut inputs);
+            self.grid
+                .encode(&bins[t * k_dims..(t + 1) * k_dims], &mut inputs);
             targets.push(on_targets[t]);
         }
         let (mut first, mut last) = (f64::NAN, f64::NAN);
@@ -573,7 +581,11 @@ impl CriticArsm {
             TargetUpdate::Dissertation => config.tau,
             TargetUpdate::Authors => 1.0 - config.tau,
         } as f32;
-        polyak_update(self.target_critic.params_mut(), self.critic.net.params(), tau);
+        polyak_update(
+            self.target_critic.params_mut(),
+            self.critic.net.params(),
+            tau,
+        );
         polyak_update(self.target_policy.params_mut(), policy.params(), tau);
     }
 
@@ -770,7 +782,8 @@ impl OnPolicyAgent for Carsm {
         let done_steps = ctx.update * config.n_steps as u64;
         if config.linear_lr_decay {
             let frac = 1.0 - done_steps as f64 / config.total_steps as f64;
-            self.policy.set_learning_rate(config.learning_rate * frac.max(0.0));
+            self.policy
+                .set_learning_rate(config.learning_rate * frac.max(0.0));
             self.core
                 .critic
                 .set_learning_rate(config.critic_learning_rate * frac.max(0.0));
@@ -780,9 +793,13 @@ impl OnPolicyAgent for Carsm {
             self.core.critic.reset_optimizer();
         }
         // 2. The critic on on- and off-policy targets.
-        let on_targets =
-            self.core
-                .store_and_targets(rollout, &bins, config.gamma, config.target_samples, &mut rng);
+        let on_targets = self.core.store_and_targets(
+            rollout,
+            &bins,
+            config.gamma,
+            config.target_samples,
+            &mut rng,
+        );
         let off = if config.off_policy_samples == 0 {
             rollout.len
         } else {
@@ -806,13 +823,8 @@ impl OnPolicyAgent for Carsm {
             .map(|&v| v as f64)
             .collect();
         let grid = self.core.grid();
-        let (d_logits, policy_loss, entropy) = Self::policy_loss(
-            &current,
-            &g,
-            grid.dims,
-            grid.categories,
-            self.entropy_coef,
-        );
+        let (d_logits, policy_loss, entropy) =
+            Self::policy_loss(&current, &g, grid.dims, grid.categories, self.entropy_coef);
         let gradient = self.policy.gradient(&d_logits)?;
         self.policy.apply(gradient.clone());
         // 4. Targets and λ.
@@ -869,8 +881,12 @@ mod tests {
 
     #[test]
     fn policy_loss_matches_finite_differences() {
-        let logits = [0.3, -0.2, 1.0, 0.5, 0.1, -1.0, 0.7, 0.0, -0.4, 0.2, 0.9, -0.3];
-        let g = [0.5, -1.0, 0.5, 0.0, 0.0, 0.0, 1.2, -0.4, -0.8, 0.3, 0.3, -0.6];
+        let logits = [
+            0.3, -0.2, 1.0, 0.5, 0.1, -1.0, 0.7, 0.0, -0.4, 0.2, 0.9, -0.3,
+        ];
+        let g = [
+            0.5, -1.0, 0.5, 0.0, 0.0, 0.0, 1.2, -0.4, -0.8, 0.3, 0.3, -0.6,
+        ];
         // T = 2 states, K = 2 dimensions, C = 3.
         let (d, loss, _) = Carsm::policy_loss(&logits, &g, 2, 3, 0.05);
         let h = 1e-6;

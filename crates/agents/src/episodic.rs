@@ -87,8 +87,16 @@ impl Protocol {
     /// The loop settings of this protocol.
     pub fn settings(&self) -> OnPolicySettings {
         OnPolicySettings {
-            total_steps: if self.total_steps == 0 { u64::MAX } else { self.total_steps },
-            max_episodes: if self.episodes == 0 { u64::MAX } else { self.episodes },
+            total_steps: if self.total_steps == 0 {
+                u64::MAX
+            } else {
+                self.total_steps
+            },
+            max_episodes: if self.episodes == 0 {
+                u64::MAX
+            } else {
+                self.episodes
+            },
             collection: if self.n_steps > 0 {
                 Collection::Steps {
                     n_envs: 1,

@@ -55,6 +55,24 @@ const CASES: &[(&str, &str, Budget, &[&str])] = &[
     ("reinforce", "CartPole-v1", Budget::Episodes(8), &[]),
     ("relax", "CartPole-v1", Budget::Episodes(8), &[]),
     ("relax", "Acrobot-v1", Budget::Episodes(2), &[]),
+    (
+        "carsm",
+        "CartPole-v1",
+        Budget::Steps(768),
+        &["n_steps=256", "critic_steps=5", "eval_every=256"],
+    ),
+    // Discretised Box actions, K = 2 (Monte Carlo expectation: 11² > 100).
+    (
+        "carsm",
+        "LunarLanderContinuous-v3",
+        Budget::Steps(512),
+        &[
+            "n_steps=256",
+            "critic_steps=3",
+            "eval_every=256",
+            "hidden=[16, 16]",
+        ],
+    ),
     ("sac", "Pendulum-v1", Budget::Steps(600), SMALL_OFF_POLICY),
     ("td3", "Pendulum-v1", Budget::Steps(600), SMALL_OFF_POLICY),
     ("idac", "Pendulum-v1", Budget::Steps(600), SMALL_IDAC),

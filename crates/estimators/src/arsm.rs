@@ -522,6 +522,35 @@ mod tests {
     }
 
     #[test]
+    fn large_action_space_equals_dense_definition() {
+        // CARSM's CartPole with C = 1,001 (K = 1): the swap enumeration against all
+        // C(C−1)/2 pairs of the definition, for flat and for peaked logits.
+        let c = 1001;
+        let mut rng = Rng::new(21);
+        for scale in [0.0, 0.5, 4.0] {
+            let logits: Vec<f64> = (0..c).map(|_| scale * rng.normal()).collect();
+            let rewards: Vec<f64> = (0..c).map(|_| rng.normal()).collect();
+            let noise = DirichletNoise::draw(1, c, &mut rng);
+            let s = ArsmSample::from_noise(&logits, c, &noise).unwrap();
+            let fz = rewards[s.actions().true_action()[0]];
+            let fp: Vec<f64> = s
+                .actions()
+                .pseudo_actions()
+                .map(|a| rewards[a[0]])
+                .collect();
+            let g = s.sparse_gradient(fz, &fp).unwrap();
+            let d = arsm_gradient_dense(&logits, &noise, |a| rewards[a]);
+            for (a, b) in g.iter().zip(&d) {
+                assert!((a - b).abs() < 1e-10, "scale {scale}: {a} vs {b}");
+            }
+            assert!(
+                s.actions().len() < c,
+                "at most C − 1 distinct pseudo actions"
+            );
+        }
+    }
+
+    #[test]
     fn multivariate_with_one_dim_equals_univariate_path() {
         let mut rng = Rng::new(4);
         let logits = [0.5, -0.2, 1.5, 0.0, -1.0];
