@@ -469,12 +469,12 @@ impl CriticArsm {
         let rows = mb.len + rollout.len;
         let mut inputs = Vec::with_capacity(rows * width);
         let mut targets = Vec::with_capacity(rows);
-        for i in 0..mb.len {
+        let a = self.grid.critic_width();
+        for (i, next_value) in next_values.iter().enumerate() {
             inputs.extend_from_slice(&mb.obs[i * d..(i + 1) * d]);
-            let a = self.grid.critic_width();
             inputs.extend_from_slice(&mb.actions[i * a..(i + 1) * a]);
             let done = f64::from(mb.terminated[i]);
-            targets.push(mb.rewards[i] as f64 + config.gamma * (1.0 - done) * next_values[i]);
+            targets.push(mb.rewards[i] as f64 + config.gamma * (1.0 - done) * next_value);
         }
         self.minibatch = mb;
         for t in 0..rollout.len {
