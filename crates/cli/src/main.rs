@@ -34,6 +34,8 @@ enum Command {
     Toy(ToyArgs),
     /// Seconds per ARSM toy iteration, fast swap step against the naive O(C²) one.
     Bench(BenchArgs),
+    /// Seconds per CARSM update (Ch. 3) on synthetic data of a task's shapes.
+    BenchCarsm(BenchCarsmArgs),
     /// Environments: list, replay, rollout, bench.
     #[command(subcommand)]
     Env(env_cmd::EnvCommand),
@@ -158,6 +160,56 @@ struct BenchArgs {
     /// Print one JSON object as the last line.
     #[arg(long)]
     json: bool,
+}
+
+#[derive(clap::Args)]
+struct BenchCarsmArgs {
+    /// Observation dimension (HalfCheetah: 17, CartPole: 4).
+    #[arg(long, default_value_t = 17)]
+    obs_dim: usize,
+    /// Action dimensions K (HalfCheetah: 6, CartPole: 1).
+    #[arg(long, default_value_t = 6)]
+    dims: usize,
+    /// Categories per dimension C.
+    #[arg(long, default_value_t = 11)]
+    categories: usize,
+    /// Steps per update T.
+    #[arg(long, default_value_t = 2048)]
+    steps: usize,
+    /// Episode length (a time limit cuts episodes).
+    #[arg(long, default_value_t = 1000)]
+    episode_len: usize,
+    /// Timed updates (after one untimed).
+    #[arg(long, default_value_t = 3)]
+    updates: usize,
+    /// Random seed.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+}
+
+fn bench_carsm_command(args: BenchCarsmArgs) -> Result<()> {
+    if args.dims == 0
+        || args.categories < 2
+        || args.steps == 0
+        || args.updates == 0
+        || args.episode_len == 0
+    {
+        bail!(
+            "--dims, --steps, --updates and --episode-len must be positive and --categories at least 2"
+        );
+    }
+    let result =
+        probrl_experiments::bench_carsm::run(&probrl_experiments::bench_carsm::CarsmBenchConfig {
+            obs_dim: args.obs_dim,
+            dims: args.dims,
+            categories: args.categories,
+            steps: args.steps,
+            episode_len: args.episode_len,
+            updates: args.updates,
+            seed: args.seed,
+        })?;
+    println!("{}", serde_json::to_string(&result)?);
+    Ok(())
 }
 
 fn parse_list<T: std::str::FromStr>(what: &str, text: &str) -> Result<Vec<T>>
@@ -354,6 +406,7 @@ fn main() -> ExitCode {
         Command::Grad(args) => grad_command(args),
         Command::Toy(args) => toy_command(args),
         Command::Bench(args) => bench_command(args),
+        Command::BenchCarsm(args) => bench_carsm_command(args),
         Command::Env(command) => env_cmd::run(command),
         Command::Train(args) => train_cmd::run(args),
         Command::Vae(args) => vae_cmd::run(args),

@@ -8,6 +8,7 @@
 //! figure code.
 
 pub mod bench;
+pub mod bench_carsm;
 pub mod estimator;
 pub mod fig23;
 pub mod fig42;

@@ -40,7 +40,7 @@ impl DenseActivation {
     fn apply(self, x: f32) -> f32 {
         match self {
             Self::Relu => x.max(0.0),
-            Self::Tanh => x.tanh(),
+            Self::Tanh => crate::fastmath::tanh(x),
             Self::LeakyRelu(alpha) => {
                 if x > 0.0 {
                     x
@@ -51,13 +51,21 @@ impl DenseActivation {
         }
     }
 
+    /// [`DenseActivation::apply`] on every element (tanh with vector instructions).
+    fn apply_slice(self, values: &mut [f32]) {
+        match self {
+            Self::Tanh => crate::fastmath::tanh_in_place(values),
+            _ => values.iter_mut().for_each(|v| *v = self.apply(*v)),
+        }
+    }
+
     /// The derivative at pre-activation x.
     #[inline]
     fn slope(self, x: f32) -> f32 {
         match self {
             Self::Relu => f32::from(x > 0.0),
             Self::Tanh => {
-                let y = x.tanh();
+                let y = crate::fastmath::tanh(x);
                 1.0 - y * y
             }
             Self::LeakyRelu(alpha) => {
@@ -76,7 +84,7 @@ impl DenseActivation {
         match self {
             Self::Relu | Self::LeakyRelu(_) => 0.0,
             Self::Tanh => {
-                let y = x.tanh();
+                let y = crate::fastmath::tanh(x);
                 -2.0 * y * (1.0 - y * y)
             }
         }
@@ -322,9 +330,7 @@ impl DenseMlp {
                 }
             }
             if l < last {
-                for y in b.iter_mut() {
-                    *y = self.activation.apply(*y);
-                }
+                self.activation.apply_slice(b);
             }
             std::mem::swap(a, b);
         }
@@ -382,10 +388,10 @@ impl DenseMlp {
             for y in output.chunks_exact_mut(n_out) {
                 for (yo, &b) in y.iter_mut().zip(bias) {
                     *yo += b;
-                    if hidden {
-                        *yo = self.activation.apply(*yo);
-                    }
                 }
+            }
+            if hidden {
+                self.activation.apply_slice(output);
             }
             return;
         }
@@ -399,11 +405,9 @@ impl DenseMlp {
                     *yo += xi * wij;
                 }
             }
-            if hidden {
-                for yo in y.iter_mut() {
-                    *yo = self.activation.apply(*yo);
-                }
-            }
+        }
+        if hidden {
+            self.activation.apply_slice(output);
         }
     }
 
@@ -439,11 +443,9 @@ impl DenseMlp {
                     *yo += w;
                 }
             }
-            if hidden {
-                for yo in y.iter_mut() {
-                    *yo = self.activation.apply(*yo);
-                }
-            }
+        }
+        if hidden {
+            self.activation.apply_slice(a);
         }
         for l in 1..self.sizes.len() - 1 {
             self.layer_forward(l, a, batch, b);

@@ -12,6 +12,7 @@ pub mod burn_dense;
 pub mod dense;
 pub mod device;
 pub mod error;
+pub mod fastmath;
 pub mod gemm;
 pub mod net;
 pub mod relax;
