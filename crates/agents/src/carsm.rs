@@ -35,7 +35,8 @@ use crate::episode::{Stream, rng_for};
 use crate::episodic::{self, EnvShape, Init, Optimizer};
 use crate::error::TrainError;
 use crate::networks::{
-    Actor, HiddenActivation, Learner, NetSpec, entropy_and_gradient, polyak_update,
+    Actor, HiddenActivation, Learner, NetSpec, chunked_gradient, chunked_outputs,
+    entropy_and_gradient, polyak_update,
 };
 use crate::offpolicy::ScalarMeans;
 use crate::onpolicy::{OnPolicyAgent, Rollout, UpdateContext, UpdateReport};
@@ -327,18 +328,12 @@ impl CriticArsm {
         &self.grid
     }
 
-    /// Q(s_i, a_i) of `net` over `rows` inputs (s ⊕ a, `rows × (obs + width)`), in
-    /// chunks that bound the activations' memory.
-    fn values(net: &Net, cache: &mut NetCache, inputs: &[f32], rows: usize) -> Vec<f64> {
-        const CHUNK: usize = 1 << 15;
-        let width = inputs.len() / rows.max(1);
-        let mut out = Vec::with_capacity(rows);
-        for start in (0..rows).step_by(CHUNK) {
-            let n = CHUNK.min(rows - start);
-            net.forward(&inputs[start * width..(start + n) * width], n, cache);
-            out.extend(cache.output().iter().map(|&q| q as f64));
-        }
-        out
+    /// Q(s_i, a_i) of `net` over `rows` inputs (s ⊕ a, `rows × (obs + width)`).
+    fn values(net: &Net, inputs: &[f32], rows: usize) -> Vec<f64> {
+        chunked_outputs(net, inputs, rows)
+            .into_iter()
+            .map(f64::from)
+            .collect()
     }
 
     /// V′(s) = E_{ã~π′(·|s)} Q′(s, ã) at `n` observations (f32 rows): by enumeration
@@ -390,7 +385,7 @@ impl CriticArsm {
                 weights.push(weight);
             }
         }
-        let q = Self::values(&self.target_critic, &mut self.cache, &inputs, n * per_state);
+        let q = Self::values(&self.target_critic, &inputs, n * per_state);
         q.chunks(per_state)
             .zip(weights.chunks(per_state))
             .map(|(q, w)| q.iter().zip(w).map(|(q, w)| q * w).sum())
@@ -484,24 +479,27 @@ impl CriticArsm {
             targets.push(on_targets[t]);
         }
         let (mut first, mut last) = (f64::NAN, f64::NAN);
+        let scale = 2.0 / rows as f64;
         for step in 0..config.critic_steps {
-            let q = self.critic.forward_f32(&inputs, rows);
-            let mut loss = 0.0;
-            let d_q: Vec<f32> = q
-                .iter()
-                .zip(&targets)
-                .map(|(&q, &y)| {
-                    let e = q as f64 - y;
-                    loss += e * e;
-                    (2.0 * e / rows as f64) as f32
-                })
-                .collect();
-            loss /= rows as f64;
+            let (gradient, loss) =
+                chunked_gradient(&self.critic.net, &inputs, rows, |start, q: &[f32]| {
+                    let mut loss = 0.0;
+                    let d_q = q
+                        .iter()
+                        .zip(&targets[start..])
+                        .map(|(&q, &y)| {
+                            let e = q as f64 - y;
+                            loss += e * e;
+                            (scale * e) as f32
+                        })
+                        .collect();
+                    (d_q, loss)
+                })?;
+            let loss = loss / rows as f64;
             if step == 0 {
                 first = loss;
             }
             last = loss;
-            let gradient = self.critic.gradient(&d_q)?;
             self.critic.apply(gradient);
         }
         Ok((first, last))
@@ -551,7 +549,7 @@ impl CriticArsm {
                 self.grid.encode(a, &mut inputs);
             }
         }
-        let q = Self::values(&self.critic.net, &mut self.cache, &inputs, rows);
+        let q = Self::values(&self.critic.net, &inputs, rows);
         let mut gradient = Vec::with_capacity(n * kc);
         let (mut offset, mut pseudo_total, mut shut) = (0, 0usize, 0usize);
         for (t, s) in samples.iter().enumerate() {

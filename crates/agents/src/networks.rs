@@ -154,6 +154,68 @@ impl Learner {
     }
 }
 
+/// Rows per chunk of [`chunked_outputs`] and [`chunked_gradient`]: a fixed number, so
+/// that the chunks — and the bits — do not depend on the thread count.
+pub const ROW_CHUNK: usize = 2048;
+
+/// `net`'s outputs over `rows` inputs (`rows × inputs`, f32), computed in chunks of
+/// [`ROW_CHUNK`] rows on the rayon pool; the same bits for any thread count.
+pub fn chunked_outputs(net: &Net, inputs: &[f32], rows: usize) -> Vec<f32> {
+    use rayon::prelude::*;
+    if rows == 0 {
+        return Vec::new();
+    }
+    let width = inputs.len() / rows;
+    let parts: Vec<Vec<f32>> = inputs
+        .par_chunks(ROW_CHUNK * width)
+        .map(|chunk| {
+            let mut cache = NetCache::default();
+            net.forward(chunk, chunk.len() / width, &mut cache);
+            cache.output().to_vec()
+        })
+        .collect();
+    parts.concat()
+}
+
+/// ∂loss/∂params of a loss that sums over rows, over `rows` inputs in chunks of
+/// [`ROW_CHUNK`] on the rayon pool: `d_loss(first_row, outputs)` gives a chunk's
+/// ∂loss/∂outputs and its part of the loss; the chunks' gradients and losses are
+/// added in order, so the bits do not depend on the thread count.
+pub fn chunked_gradient(
+    net: &Net,
+    inputs: &[f32],
+    rows: usize,
+    d_loss: impl Fn(usize, &[f32]) -> (Vec<f32>, f64) + Sync,
+) -> Result<(Vec<f32>, f64), TrainError> {
+    use rayon::prelude::*;
+    let width = inputs.len() / rows.max(1);
+    let parts: Vec<(Vec<f32>, f64)> = inputs
+        .par_chunks(ROW_CHUNK * width.max(1))
+        .enumerate()
+        .map(|(i, chunk)| {
+            let mut cache = NetCache::default();
+            net.forward(chunk, chunk.len() / width, &mut cache);
+            let (d_out, loss) = d_loss(i * ROW_CHUNK, cache.output());
+            let mut grad = vec![0.0; net.params().len()];
+            net.backward(&mut cache, &d_out, &mut grad);
+            (grad, loss)
+        })
+        .collect();
+    let mut total = vec![0.0; net.params().len()];
+    let mut loss = 0.0;
+    for (grad, l) in parts {
+        total.iter_mut().zip(&grad).for_each(|(t, g)| *t += g);
+        loss += l;
+    }
+    if let Some(i) = total.iter().position(|v| !v.is_finite()) {
+        return Err(TrainError::NonFinite(format!(
+            "gradient [{i}] = {}",
+            total[i]
+        )));
+    }
+    Ok((total, loss))
+}
+
 /// A hidden-layer activation as a config value: `"relu"` or `"tanh"`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "snake_case")]

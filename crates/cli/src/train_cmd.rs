@@ -157,6 +157,9 @@ pub struct ReproduceArgs {
     /// MNIST directory for table2.1/2.2 (default: $PROBRL_DATA_DIR).
     #[arg(long)]
     data_dir: Option<PathBuf>,
+    /// fig3.1: trials per policy and setting (both budgets run the dissertation's N).
+    #[arg(long, default_value_t = 100)]
+    trials: usize,
 }
 
 /// The reproduce targets, for `probrl reproduce --help`.
@@ -172,6 +175,10 @@ const TARGETS: &[(&str, &str)] = &[
     (
         "table2.2",
         "the stochastic categorical network on MNIST (§2.4.3)",
+    ),
+    (
+        "fig3.1",
+        "Gaussian vs discrete policy on App. B.2.1's bimodal bandit, 100 trials (§3.4.1)",
     ),
     (
         "table4.1",
@@ -234,6 +241,18 @@ pub fn reproduce(args: ReproduceArgs) -> Result<()> {
                 "{}",
                 serde_json::json!({ "report": report.display().to_string() })
             );
+            Ok(())
+        }
+        "fig3.1" => {
+            let out = args.out.unwrap_or_else(|| PathBuf::from("runs/fig3.1"));
+            let config = probrl_experiments::fig31::Fig31Config {
+                trials: args.trials,
+                ..Default::default()
+            };
+            let (results, report) =
+                probrl_experiments::fig31::reproduce(&config, &out, args.quiet)?;
+            eprintln!("wrote {}", report.display());
+            println!("{}", probrl_experiments::fig31::headline(&results));
             Ok(())
         }
         "fig4.2" => {

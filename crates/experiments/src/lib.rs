@@ -11,6 +11,7 @@ pub mod bench;
 pub mod bench_carsm;
 pub mod estimator;
 pub mod fig23;
+pub mod fig31;
 pub mod fig42;
 pub mod grad;
 pub mod mnist;

@@ -266,3 +266,126 @@ fn draw_panel<DB: DrawingBackend>(
     }
     Ok(())
 }
+
+/// One heatmap of a grid: `values[row][col]`, row 0 at the bottom, spanning
+/// `x_range` × `y_range`, coloured from white (the minimum) to dark blue (the maximum).
+#[derive(Clone, Debug, Default)]
+pub struct Heatmap {
+    /// Caption above the chart.
+    pub title: String,
+    /// Label of the x axis.
+    pub x_label: String,
+    /// Label of the y axis.
+    pub y_label: String,
+    /// (first, last) x of the columns.
+    pub x_range: (f64, f64),
+    /// (first, last) y of the rows.
+    pub y_range: (f64, f64),
+    /// Cell values, rows × columns.
+    pub values: Vec<Vec<f64>>,
+}
+
+/// Draws `maps` row-major in a `rows × cols` grid to `path` (PNG or SVG by extension).
+pub fn draw_heatmaps(
+    path: &Path,
+    rows: usize,
+    cols: usize,
+    maps: &[Heatmap],
+) -> Result<(), ExperimentError> {
+    register_font();
+    let size = ((cols as u32) * 400, (rows as u32) * 280);
+    let err = |e: String| ExperimentError::Plot {
+        path: path.display().to_string(),
+        message: e,
+    };
+    match path.extension().and_then(|e| e.to_str()) {
+        Some("png") => {
+            let root = BitMapBackend::new(path, size).into_drawing_area();
+            draw_heatmaps_on(&root, rows, cols, maps).map_err(err)?;
+            root.present().map_err(|e| err(e.to_string()))
+        }
+        Some("svg") => {
+            let root = SVGBackend::new(path, size).into_drawing_area();
+            draw_heatmaps_on(&root, rows, cols, maps).map_err(err)?;
+            root.present().map_err(|e| err(e.to_string()))
+        }
+        _ => Err(err("plot files must end in .png or .svg".into())),
+    }
+}
+
+fn draw_heatmaps_on<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    rows: usize,
+    cols: usize,
+    maps: &[Heatmap],
+) -> Result<(), String> {
+    root.fill(&WHITE).map_err(|e| e.to_string())?;
+    for (area, map) in root.split_evenly((rows, cols)).iter().zip(maps) {
+        draw_heatmap(area, map).map_err(|e| e.to_string())?;
+    }
+    Ok(())
+}
+
+fn draw_heatmap<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    map: &Heatmap,
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+    let n_rows = map.values.len().max(1);
+    let n_cols = map.values.first().map_or(1, |r| r.len().max(1));
+    let (x0, x1) = map.x_range;
+    let (y0, y1) = map.y_range;
+    let dx = if n_cols > 1 {
+        (x1 - x0) / (n_cols - 1) as f64
+    } else {
+        1.0
+    };
+    let dy = if n_rows > 1 {
+        (y1 - y0) / (n_rows - 1) as f64
+    } else {
+        1.0
+    };
+    let mut chart = ChartBuilder::on(area)
+        .caption(&map.title, ("sans-serif", 15))
+        .margin(8)
+        .x_label_area_size(30)
+        .y_label_area_size(44)
+        .build_cartesian_2d(x0 - dx / 2.0..x1 + dx / 2.0, y0 - dy / 2.0..y1 + dy / 2.0)?;
+    chart
+        .configure_mesh()
+        .disable_mesh()
+        .x_desc(&map.x_label)
+        .y_desc(&map.y_label)
+        .x_labels(5)
+        .y_labels(5)
+        .x_label_formatter(&|x| format_tick(*x))
+        .y_label_formatter(&|y| format_tick(*y))
+        .label_style(("sans-serif", 11))
+        .draw()?;
+    let (lo, hi) = map
+        .values
+        .iter()
+        .flatten()
+        .filter(|v| v.is_finite())
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| {
+            (a.min(v), b.max(v))
+        });
+    let span = if hi > lo { hi - lo } else { 1.0 };
+    chart.draw_series(map.values.iter().enumerate().flat_map(|(r, row)| {
+        row.iter().enumerate().map(move |(c, &v)| {
+            let t = if v.is_finite() {
+                ((v - lo) / span).clamp(0.0, 1.0)
+            } else {
+                0.0
+            };
+            // White → dark blue.
+            let mix = |white: f64, dark: f64| (white + (dark - white) * t).round() as u8;
+            let color = RGBColor(mix(255.0, 8.0), mix(255.0, 48.0), mix(255.0, 107.0));
+            let (x, y) = (x0 + c as f64 * dx, y0 + r as f64 * dy);
+            Rectangle::new(
+                [(x - dx / 2.0, y - dy / 2.0), (x + dx / 2.0, y + dy / 2.0)],
+                color.filled(),
+            )
+        })
+    }))?;
+    Ok(())
+}
