@@ -26,7 +26,7 @@ use probrl_estimators::Rng;
 use probrl_estimators::arsm::ArsmSample;
 use probrl_estimators::categorical::{argmax, log_softmax_into};
 use probrl_estimators::swap::DirichletNoise;
-use probrl_nn::{Net, NetCache};
+use probrl_nn::{DenseMlp, Net, NetCache};
 use probrl_run::Checkpoint;
 use rayon::prelude::*;
 
@@ -167,6 +167,45 @@ impl CarsmConfig {
             self.max_grad_norm,
         )
     }
+
+    /// The critic's settings.
+    pub fn critic_settings(&self) -> CriticSettings {
+        CriticSettings {
+            gamma: self.gamma,
+            spec: self.net_spec(),
+            learning_rate: self.critic_learning_rate,
+            steps: self.critic_steps,
+            tau: self.tau,
+            target_update: self.target_update,
+            off_policy_samples: self.off_policy_samples,
+            replay_size: self.replay_size,
+            target_samples: self.target_samples,
+        }
+    }
+}
+
+/// How [`CriticArsm`] trains its critic and targets (from CARSM's or CARSM-TRPO's
+/// config).
+#[derive(Clone, Debug)]
+pub struct CriticSettings {
+    /// Discount γ.
+    pub gamma: f64,
+    /// The critic's network settings.
+    pub spec: NetSpec,
+    /// Critic learning rate.
+    pub learning_rate: f64,
+    /// Critic steps per update.
+    pub steps: usize,
+    /// Soft target-update coefficient τ.
+    pub tau: f64,
+    /// Target-update convention.
+    pub target_update: TargetUpdate,
+    /// Off-policy rows L per update (0: L = T).
+    pub off_policy_samples: usize,
+    /// Replay buffer capacity.
+    pub replay_size: usize,
+    /// Draws of ã ~ π′ for V′ (exact enumeration when C^K is not larger).
+    pub target_samples: usize,
 }
 
 /// Per-environment config files, `configs/carsm/<env>.toml`.
@@ -297,25 +336,24 @@ impl CriticArsm {
     /// The critic and targets for `obs_dim` observations and `grid` actions; the
     /// critic from `rng`, the target policy a copy of `policy`.
     pub fn new(
-        config: &CarsmConfig,
+        settings: &CriticSettings,
         obs_dim: usize,
         grid: ActionGrid,
         policy: &Net,
         rng: &mut Rng,
     ) -> Self {
-        let spec = config.net_spec();
         let critic = Learner::build(
             obs_dim + grid.critic_width(),
             1,
-            config.critic_learning_rate,
-            &spec,
+            settings.learning_rate,
+            &settings.spec,
             rng,
         );
         Self {
             target_critic: critic.net.clone(),
             critic,
             target_policy: policy.clone(),
-            replay: ReplayBuffer::new(config.replay_size, obs_dim, grid.critic_width(), &[]),
+            replay: ReplayBuffer::new(settings.replay_size, obs_dim, grid.critic_width(), &[]),
             grid,
             obs_dim,
             cache: NetCache::default(),
@@ -452,14 +490,18 @@ impl CriticArsm {
         rollout: &Rollout,
         bins: &[usize],
         on_targets: &[f64],
-        off_samples: usize,
-        config: &CarsmConfig,
+        settings: &CriticSettings,
         rng: &mut Rng,
     ) -> Result<(f64, f64), TrainError> {
         let (k_dims, d) = (self.grid.dims, self.obs_dim);
         let mut mb = std::mem::take(&mut self.minibatch);
+        let off_samples = if settings.off_policy_samples == 0 {
+            rollout.len
+        } else {
+            settings.off_policy_samples
+        };
         self.replay.sample_into(off_samples, rng, &mut mb);
-        let next_values = self.target_values(&mb.next_obs, mb.len, config.target_samples, rng);
+        let next_values = self.target_values(&mb.next_obs, mb.len, settings.target_samples, rng);
         let width = d + self.grid.critic_width();
         let rows = mb.len + rollout.len;
         let mut inputs = Vec::with_capacity(rows * width);
@@ -469,7 +511,7 @@ impl CriticArsm {
             inputs.extend_from_slice(&mb.obs[i * d..(i + 1) * d]);
             inputs.extend_from_slice(&mb.actions[i * a..(i + 1) * a]);
             let done = f64::from(mb.terminated[i]);
-            targets.push(mb.rewards[i] as f64 + config.gamma * (1.0 - done) * next_value);
+            targets.push(mb.rewards[i] as f64 + settings.gamma * (1.0 - done) * next_value);
         }
         self.minibatch = mb;
         for t in 0..rollout.len {
@@ -480,7 +522,7 @@ impl CriticArsm {
         }
         let (mut first, mut last) = (f64::NAN, f64::NAN);
         let scale = 2.0 / rows as f64;
-        for step in 0..config.critic_steps {
+        for step in 0..settings.steps {
             let (gradient, loss) =
                 chunked_gradient(&self.critic.net, &inputs, rows, |start, q: &[f32]| {
                     let mut loss = 0.0;
@@ -574,10 +616,10 @@ impl CriticArsm {
     }
 
     /// The soft target updates of the critic and the target policy.
-    pub fn update_targets(&mut self, policy: &Net, config: &CarsmConfig) {
-        let tau = match config.target_update {
-            TargetUpdate::Dissertation => config.tau,
-            TargetUpdate::Authors => 1.0 - config.tau,
+    pub fn update_targets(&mut self, policy: &Net, settings: &CriticSettings) {
+        let tau = match settings.target_update {
+            TargetUpdate::Dissertation => settings.tau,
+            TargetUpdate::Authors => 1.0 - settings.tau,
         } as f32;
         polyak_update(
             self.target_critic.params_mut(),
@@ -621,28 +663,79 @@ fn sample_index(probs: &[f64], u: f64) -> usize {
     probs.len() - 1
 }
 
-/// The record of one step: logits φ (K·C), the Exp(1) draws behind ϖ (K·C), the bins
-/// (K).
-struct RecordLayout {
-    kc: usize,
-    dims: usize,
+/// A K × C categorical policy's acting (Alg. 5) and what it records per step: the
+/// logits φ (K·C), the Exp(1) draws behind ϖ (K·C), the bins (K). CARSM and TRPO's
+/// discrete policies act through it.
+#[derive(Clone, Debug)]
+pub struct GridPolicy {
+    /// The action grid.
+    pub grid: ActionGrid,
+    actor: Actor,
+    bins: Vec<usize>,
 }
 
-impl RecordLayout {
-    fn width(&self) -> usize {
-        2 * self.kc + self.dims
+impl GridPolicy {
+    /// Acting on `grid`.
+    pub fn new(grid: ActionGrid) -> Self {
+        Self {
+            bins: vec![0; grid.dims],
+            grid,
+            actor: Actor::default(),
+        }
+    }
+
+    fn kc(&self) -> usize {
+        self.grid.dims * self.grid.categories
+    }
+
+    /// Values recorded per step.
+    pub fn record_width(&self) -> usize {
+        2 * self.kc() + self.grid.dims
+    }
+
+    /// φ = net(obs); ϖ_k ~ Dir(1_C), a_k = argmin ln ϖ_k − φ_k (the most likely bins
+    /// when `deterministic`); the action in the environment's units into `action`.
+    pub fn act(
+        &mut self,
+        net: &DenseMlp,
+        obs: &[f64],
+        deterministic: bool,
+        rng: &mut Rng,
+        action: &mut [f64],
+        record: &mut [f64],
+    ) -> Result<(), TrainError> {
+        let (kc, c) = (self.kc(), self.grid.categories);
+        let logits = self.actor.logits(net, obs)?;
+        let (recorded, rest) = record.split_at_mut(kc);
+        let (exps, bins_out) = rest.split_at_mut(kc);
+        recorded.copy_from_slice(logits);
+        if deterministic {
+            exps.fill(0.0);
+            for (k, b) in self.bins.iter_mut().enumerate() {
+                *b = argmax(&logits[k * c..(k + 1) * c]);
+            }
+        } else {
+            exps.iter_mut().for_each(|e| *e = rng.exponential());
+            let actions = DirichletNoise::from_exponentials(exps, c).actions(logits);
+            self.bins.copy_from_slice(&actions);
+        }
+        for (out, &b) in bins_out.iter_mut().zip(&self.bins) {
+            *out = b as f64;
+        }
+        self.grid.to_env(&self.bins, action);
+        Ok(())
     }
 
     /// (logits, exponentials, bins) of a rollout, each flattened over its steps.
-    fn split(&self, rollout: &Rollout) -> (Vec<f64>, Vec<f64>, Vec<usize>) {
-        let w = self.width();
-        let mut logits = Vec::with_capacity(rollout.len * self.kc);
-        let mut exps = Vec::with_capacity(rollout.len * self.kc);
-        let mut bins = Vec::with_capacity(rollout.len * self.dims);
+    pub fn split(&self, rollout: &Rollout) -> (Vec<f64>, Vec<f64>, Vec<usize>) {
+        let (w, kc, dims) = (self.record_width(), self.kc(), self.grid.dims);
+        let mut logits = Vec::with_capacity(rollout.len * kc);
+        let mut exps = Vec::with_capacity(rollout.len * kc);
+        let mut bins = Vec::with_capacity(rollout.len * dims);
         for r in rollout.records.chunks_exact(w) {
-            logits.extend_from_slice(&r[..self.kc]);
-            exps.extend_from_slice(&r[self.kc..2 * self.kc]);
-            bins.extend(r[2 * self.kc..].iter().map(|&b| b as usize));
+            logits.extend_from_slice(&r[..kc]);
+            exps.extend_from_slice(&r[kc..2 * kc]);
+            bins.extend(r[2 * kc..].iter().map(|&b| b as usize));
         }
         (logits, exps, bins)
     }
@@ -663,12 +756,10 @@ pub struct Carsm {
     policy: Learner,
     core: CriticArsm,
     config: CarsmConfig,
-    layout: RecordLayout,
-    actor: Actor,
+    acting: GridPolicy,
     scalars: ScalarMeans,
     /// The entropy coefficient λ of the next update.
     entropy_coef: f64,
-    bins: Vec<usize>,
 }
 
 impl Carsm {
@@ -680,17 +771,20 @@ impl Carsm {
         let spec = config.net_spec();
         let kc = grid.dims * grid.categories;
         let policy = Learner::build(env.obs_dim, kc, config.learning_rate, &spec, &mut rng);
-        let dims = grid.dims;
-        let core = CriticArsm::new(config, env.obs_dim, grid, &policy.net, &mut rng);
+        let core = CriticArsm::new(
+            &config.critic_settings(),
+            env.obs_dim,
+            grid.clone(),
+            &policy.net,
+            &mut rng,
+        );
         Ok(Self {
             policy,
             core,
             config: config.clone(),
-            layout: RecordLayout { kc, dims },
-            actor: Actor::default(),
+            acting: GridPolicy::new(grid),
             scalars: ScalarMeans::default(),
             entropy_coef: config.entropy_coef,
-            bins: vec![0; dims],
         })
     }
 
@@ -733,9 +827,10 @@ impl Carsm {
 
 impl OnPolicyAgent for Carsm {
     fn record_width(&self) -> usize {
-        self.layout.width()
+        self.acting.record_width()
     }
 
+    /// Alg. 5: ϖ_tk ~ Dir(1_C), a_tk = argmin ln ϖ − φ.
     fn act(
         &mut self,
         obs: &[f64],
@@ -744,28 +839,8 @@ impl OnPolicyAgent for Carsm {
         action: &mut [f64],
         record: &mut [f64],
     ) -> Result<(), TrainError> {
-        let (kc, grid) = (self.layout.kc, self.core.grid());
-        let c = grid.categories;
-        let logits = self.actor.logits(self.policy.dense(), obs)?;
-        let (recorded, rest) = record.split_at_mut(kc);
-        let (exps, bins_out) = rest.split_at_mut(kc);
-        recorded.copy_from_slice(logits);
-        if deterministic {
-            exps.fill(0.0);
-            for (k, b) in self.bins.iter_mut().enumerate() {
-                *b = argmax(&logits[k * c..(k + 1) * c]);
-            }
-        } else {
-            // Alg. 5: ϖ_tk ~ Dir(1_C), a_tk = argmin ln ϖ − φ.
-            exps.iter_mut().for_each(|e| *e = rng.exponential());
-            let actions = DirichletNoise::from_exponentials(exps, c).actions(logits);
-            self.bins.copy_from_slice(&actions);
-        }
-        for (out, &b) in bins_out.iter_mut().zip(&self.bins) {
-            *out = b as f64;
-        }
-        grid.to_env(&self.bins, action);
-        Ok(())
+        self.acting
+            .act(self.policy.dense(), obs, deterministic, rng, action, record)
     }
 
     fn train(
@@ -774,7 +849,7 @@ impl OnPolicyAgent for Carsm {
         ctx: &UpdateContext<'_>,
     ) -> Result<UpdateReport, TrainError> {
         let config = &self.config;
-        let (logits, exps, bins) = self.layout.split(rollout);
+        let (logits, exps, bins) = self.acting.split(rollout);
         let mut rng = rng_for(ctx.seed, Stream::Update, ctx.update, 0, 0);
         // Schedules of the authors' code (options).
         let done_steps = ctx.update * config.n_steps as u64;
@@ -798,14 +873,10 @@ impl OnPolicyAgent for Carsm {
             config.target_samples,
             &mut rng,
         );
-        let off = if config.off_policy_samples == 0 {
-            rollout.len
-        } else {
-            config.off_policy_samples
-        };
+        let settings = config.critic_settings();
         let (critic_before, critic_after) =
             self.core
-                .train_critic(rollout, &bins, &on_targets, off, config, &mut rng)?;
+                .train_critic(rollout, &bins, &on_targets, &settings, &mut rng)?;
         // 3. The CARSM gradient (Alg. 6) and one policy step.
         let true_values = match config.true_action_value {
             TrueActionValue::Return => Some(on_targets.as_slice()),
@@ -826,7 +897,7 @@ impl OnPolicyAgent for Carsm {
         let gradient = self.policy.gradient(&d_logits)?;
         self.policy.apply(gradient.clone());
         // 4. Targets and λ.
-        self.core.update_targets(&self.policy.net, config);
+        self.core.update_targets(&self.policy.net, &settings);
         self.scalars.add(&[
             policy_loss,
             critic_before,

@@ -15,7 +15,8 @@
 //!   λ∇_φH.
 //!
 //! A trial reaches the global optimum when its final policy's mode (μ, or the most
-//! likely action) is nearer a*_left than a*_right. The two policies' counts are
+//! likely action) is within [`CONVERGED`] of a*_left (and the Gaussian's σ below it);
+//! the report also counts the trials that converged to the other peak. The two policies' counts are
 //! compared by the two-sample test of proportions with Yates' continuity correction
 //! (R's `prop.test`, which gives the dissertation's p = 0.001056 for 88/100 against
 //! 100/100). The constants and the noise's standard deviations (2 and 1) are those of
@@ -47,7 +48,13 @@ pub struct Bandit {
     pub total_samples: usize,
 }
 
-/// App. B.2.1's two settings: m = −0.8 (N = 10⁶) and m = 0 (N = 5·10⁵).
+/// App. B.2.1's two settings, both with peaks 10.25 (left) and 10 (right):
+/// c₁ = 40/(1 − m)², c₂ = 41/(1 + m)²; m = −0.8 (N = 10⁶) and m = 0 (N = 5·10⁵).
+///
+/// For m = 0 the text writes c₁ = 40/0.5², c₂ = 41/0.5², which would make the peaks
+/// 40 and 41 although it says the setting "maintains the same peak values"; the
+/// authors' `toy.py` computes c₁ = 10/((1 − m)²/4) and c₂ = 10.25/((1 + m)²/4), 40 and
+/// 41 at m = 0. With the text's values the Gaussian's σ step overshoots and diverges.
 pub const BANDITS: [Bandit; 2] = [
     Bandit {
         m: -0.8,
@@ -57,11 +64,15 @@ pub const BANDITS: [Bandit; 2] = [
     },
     Bandit {
         m: 0.0,
-        c1: 40.0 / (0.5 * 0.5),
-        c2: 41.0 / (0.5 * 0.5),
+        c1: 40.0,
+        c2: 41.0,
         total_samples: 500_000,
     },
 ];
+
+/// A final mode this close to a peak (and, for the Gaussian, σ below it) counts as
+/// converged there.
+pub const CONVERGED: f64 = 0.05;
 
 /// The dissertation's counts of trials reaching the global optimum (of 100), Gaussian
 /// then discrete, per bandit.
@@ -168,8 +179,10 @@ const GAUSSIAN_GRID: usize = 101;
 struct Trial {
     /// μ, or the most likely action.
     mode: f64,
-    /// The policy's density (Gaussian, clipped at 3 as the authors draw it) or
-    /// probabilities on the grid, averaged over blocks of iterations (`columns ×
+    /// σ (0 for the discrete policy).
+    spread: f64,
+    /// The policy's probability of each grid cell (Gaussian: 101 cells of width
+    /// 0.02; discrete: its actions), averaged over blocks of iterations (`columns ×
     /// grid`).
     heat: Vec<f64>,
     /// Whether the mode was nearer the global optimum, per heat column.
@@ -193,12 +206,15 @@ fn gaussian_trial(bandit: &Bandit, config: &Fig31Config, rng: &mut Rng) -> Trial
     let (mut mu, mut sigma) = (bandit.m, 1.0f64);
     for it in 0..iterations {
         let col = block_of(it, iterations, columns);
-        let norm = 1.0 / (sigma * (2.0 * std::f64::consts::PI).sqrt());
+        // The probability of each grid cell [a − Δ/2, a + Δ/2] (a density sampled at
+        // the grid points misses a policy narrower than the cells).
+        let half = 1.0 / (GAUSSIAN_GRID - 1) as f64;
+        let cdf = |x: f64| 0.5 * erfc(-(x - mu) / (sigma * std::f64::consts::SQRT_2));
         for (h, &a) in heat[col * GAUSSIAN_GRID..].iter_mut().zip(&grid) {
-            *h += (norm * (-0.5 * ((a - mu) / sigma).powi(2)).exp()).min(3.0);
+            *h += cdf(a + half) - cdf(a - half);
         }
         counts[col] += 1;
-        global[col] = (mu - left).abs() < (mu - right).abs();
+        global[col] = (mu - left).abs() < CONVERGED && sigma < CONVERGED;
         let drawn = it * config.batch;
         let lambda =
             config.entropy_start * (1.0 - drawn as f64 / bandit.total_samples as f64).powi(2);
@@ -217,6 +233,7 @@ fn gaussian_trial(bandit: &Bandit, config: &Fig31Config, rng: &mut Rng) -> Trial
     normalise_blocks(&mut heat, &counts, GAUSSIAN_GRID);
     Trial {
         mode: mu,
+        spread: sigma,
         heat,
         global_over_time: global,
     }
@@ -249,7 +266,7 @@ fn discrete_trial(
         }
         counts[col] += 1;
         let mode = actions[argmax(&phi)];
-        global[col] = (mode - left).abs() < (mode - right).abs();
+        global[col] = (mode - left).abs() < CONVERGED;
         let drawn = it * config.batch;
         let lambda =
             config.entropy_start * (1.0 - drawn as f64 / bandit.total_samples as f64).powi(2);
@@ -298,6 +315,7 @@ fn discrete_trial(
     normalise_blocks(&mut heat, &counts, c);
     Ok(Trial {
         mode: actions[argmax(&phi)],
+        spread: 0.0,
         heat,
         global_over_time: global,
     })
@@ -320,6 +338,10 @@ pub struct BanditResult {
     pub gaussian_global: usize,
     /// Discrete trials that reached the global optimum.
     pub discrete_global: usize,
+    /// Gaussian trials that converged to the other (local) peak.
+    pub gaussian_local: usize,
+    /// Discrete trials that converged to the other (local) peak.
+    pub discrete_local: usize,
     /// The test of proportions' two-sided p-value (Yates-corrected).
     pub p_value: f64,
     /// Mean final mode of each policy.
@@ -399,12 +421,13 @@ pub fn reproduce(
         let gaussian = run(0)?;
         let discrete = run(1)?;
         let (left, right) = bandit.optima();
-        let reached = |trials: &[Trial]| {
+        let at = |trials: &[Trial], peak: f64| {
             trials
                 .iter()
-                .filter(|t| (t.mode - left).abs() < (t.mode - right).abs())
+                .filter(|t| (t.mode - peak).abs() < CONVERGED && t.spread < CONVERGED)
                 .count()
         };
+        let reached = |trials: &[Trial]| at(trials, left);
         let mean_mode =
             |trials: &[Trial]| trials.iter().map(|t| t.mode).sum::<f64>() / trials.len() as f64;
         let (g, d) = (reached(&gaussian), reached(&discrete));
@@ -413,6 +436,8 @@ pub fn reproduce(
             trials: config.trials,
             gaussian_global: g,
             discrete_global: d,
+            gaussian_local: at(&gaussian, right),
+            discrete_local: at(&discrete, right),
             p_value: proportion_test(g, d, config.trials),
             gaussian_mean_mode: mean_mode(&gaussian),
             discrete_mean_mode: mean_mode(&discrete),
@@ -496,16 +521,25 @@ pub fn markdown(config: &Fig31Config, results: &[BanditResult]) -> String {
     let mut s =
         String::from("# Fig 3.1 / B.1 — Gaussian against discrete policy on a bimodal bandit\n\n");
     s.push_str(&format!(
-        "Produced by `probrl reproduce fig3.1 --trials {}`. {} trials per policy and setting; each \
-         iteration draws {} actions and takes one step of size {}; entropy bonus λ = {}·(1 − n/N)². \
-         The Gaussian policy (from μ = m, σ = 1) follows the reparameterisation gradient, the discrete \
-         one ({} actions, from φ = 0) {}. A trial counts as reaching the global optimum when its final \
-         mode (μ, or the most likely action) is nearer a*_left = (m − 1)/2 than a*_right = (m + 1)/2. \
-         p: two-sample test of proportions with Yates' correction.\n\n",
-        config.trials, config.trials, config.batch, config.learning_rate, config.entropy_start,
-        config.categories, estimator
+        "Produced by `probrl reproduce fig3.1 --trials {trials}`. {trials} trials per policy and \
+         setting; each iteration draws {batch} actions and takes one step of size {lr}; entropy \
+         bonus λ = {lambda}·(1 − n/N)² after n of N actions. The Gaussian policy (from μ = m, σ = 1) \
+         follows the reparameterisation gradient of the noise-free reward, the discrete one \
+         ({categories} actions, from φ = 0) {estimator}. A trial reaches the global optimum when its \
+         final mode (μ, or the most likely action) is within {CONVERGED} of a*_left = (m − 1)/2 \
+         (and the Gaussian's σ below {CONVERGED}); \"local\" counts the trials that converged to \
+         a*_right = (m + 1)/2 instead. p: two-sample test of proportions with Yates' correction.\n\n",
+        trials = config.trials,
+        batch = config.batch,
+        lr = config.learning_rate,
+        lambda = config.entropy_start,
+        categories = config.categories,
     ));
-    s.push_str("| m | N | peaks E r (left, right) | Gaussian at global | discrete at global | p-value | dissertation: Gaussian, discrete | wall s |\n|---|---|---|---|---|---|---|---|\n");
+    s.push_str(
+        "| m | N | peaks E r (left, right) | Gaussian: global / local | discrete: global / local \
+         | p-value | dissertation (global): Gaussian, discrete | wall s |\n\
+         |---|---|---|---|---|---|---|---|\n",
+    );
     for (r, (dg, dd)) in results.iter().zip(DISSERTATION_GLOBAL) {
         let (pl, pr) = r.bandit.peak_values();
         let dissertation_p = if r.bandit.m == 0.0 {
@@ -514,26 +548,29 @@ pub fn markdown(config: &Fig31Config, results: &[BanditResult]) -> String {
             ""
         };
         s.push_str(&format!(
-            "| {} | {} | {:.2}, {:.2} | {}/{} | {}/{} | {:.3e} | {dg}/100, {dd}/100{dissertation_p} | {:.0} |\n",
+            "| {} | {} | {pl:.2}, {pr:.2} | {} / {} of {n} | {} / {} of {n} | {:.3e} | \
+             {dg}/100, {dd}/100{dissertation_p} | {:.0} |\n",
             r.bandit.m,
             r.bandit.total_samples,
-            pl,
-            pr,
             r.gaussian_global,
-            r.trials,
+            r.gaussian_local,
             r.discrete_global,
-            r.trials,
+            r.discrete_local,
             r.p_value,
-            r.wall_secs
+            r.wall_secs,
+            n = r.trials,
         ));
     }
     s.push_str(
-        "\n![heatmaps](fig3.1.png)\n\nThe heatmaps average each trial's policy over the trials (the \
-         Gaussian's density clipped at 3, as the authors draw it; the discrete policy's \
-         probabilities), iterations averaged in blocks.\n\n![share of trials at the global \
-         peak](global.png)\n\nNote: at m = 0 the stated constants c₁ = 40/0.5², c₂ = 41/0.5² give \
-         peaks of 41 and 40, not the 10.25 and 10 of m = −0.8 that App. B.2.1 says they keep; the \
-         left peak is still the global one.\n",
+        "\n![heatmaps](fig3.1.png)\n\nThe heatmaps average each trial's policy over the trials: \
+         the probability of each action (discrete) or of each of 101 cells of width 0.02 around \
+         the grid points (Gaussian; the authors plot its density at the points, clipped at 3, \
+         which loses a policy narrower than the cells), iterations averaged in blocks.\n\n\
+         ![share of trials at the global peak](global.png)\n\nNote: for m = 0 App. B.2.1 writes \
+         c₁ = 40/0.5², c₂ = 41/0.5², which would give peaks of 40 and 41 although it says the \
+         setting keeps the peak values; we use c₁ = 40/(1 − m)², c₂ = 41/(1 + m)² (peaks 10 and \
+         10.25 in both settings), as the authors' `toy.py` computes them. With the text's values \
+         the Gaussian's σ diverges.\n",
     );
     s
 }
@@ -568,6 +605,8 @@ mod tests {
         assert!((left + 0.9).abs() < 1e-12 && (right - 0.1).abs() < 1e-12);
         let (pl, pr) = b.peak_values();
         assert!((pl - 10.25).abs() < 1e-9 && (pr - 10.0).abs() < 1e-9);
+        let (pl0, pr0) = BANDITS[1].peak_values();
+        assert!((pl0 - 10.25).abs() < 1e-9 && (pr0 - 10.0).abs() < 1e-9);
         assert!((b.mean_reward(left) - pl).abs() < 1e-9);
         assert!(b.reward_slope(left).abs() < 1e-9 && b.reward_slope(right).abs() < 1e-9);
         // The slope is the derivative of the mean.

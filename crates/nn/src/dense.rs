@@ -544,6 +544,66 @@ impl DenseMlp {
     }
 }
 
+/// `out += a·w` for `a` `batch × n_in` and `w` `n_in × n_out`, row-major (gemm for
+/// large products, as the forward pass).
+fn add_product(out: &mut [f32], a: &[f32], w: &[f32], batch: usize, n_in: usize, n_out: usize) {
+    if batch * n_in * n_out >= GEMM_WORK {
+        gemm::matmul(
+            out,
+            true,
+            MatRef::row_major(a, batch, n_in),
+            MatRef::row_major(w, n_in, n_out),
+        );
+        return;
+    }
+    for (r, row) in out.chunks_exact_mut(n_out).enumerate() {
+        for (i, &ai) in a[r * n_in..(r + 1) * n_in].iter().enumerate() {
+            for (o, &wij) in row.iter_mut().zip(&w[i * n_out..(i + 1) * n_out]) {
+                *o += ai * wij;
+            }
+        }
+    }
+}
+
+impl DenseMlp {
+    /// The directional derivative of the last forward pass's outputs along a
+    /// parameter direction `v` (`params().len()`): J·v with J = ∂y/∂θ, `batch ×
+    /// outputs` — forward-mode, exact (TRPO's Fisher-vector products Jᵀ M J v need it).
+    pub fn param_jvp(&self, cache: &DenseCache, v: &[f32]) -> Vec<f32> {
+        assert_eq!(v.len(), self.params.len(), "direction length");
+        let batch = cache.batch;
+        let depth = self.sizes.len();
+        // Tangent of layer l's input (zero for the network's input).
+        let mut tangent = vec![0.0f32; batch * self.sizes[0]];
+        let mut offset = 0;
+        for l in 0..depth - 1 {
+            let (n_in, n_out) = (self.sizes[l], self.sizes[l + 1]);
+            let weights = &self.params[offset..offset + n_in * n_out];
+            let d_weights = &v[offset..offset + n_in * n_out];
+            let d_bias = &v[offset + n_in * n_out..offset + n_in * n_out + n_out];
+            offset += n_in * n_out + n_out;
+            let input = &cache.layers[l];
+            // ż = ȧ·W + a·Ẇ + ḃ.
+            let mut next = vec![0.0f32; batch * n_out];
+            for row in next.chunks_exact_mut(n_out) {
+                row.copy_from_slice(d_bias);
+            }
+            if l > 0 {
+                add_product(&mut next, &tangent, weights, batch, n_in, n_out);
+            }
+            add_product(&mut next, input, d_weights, batch, n_in, n_out);
+            if l + 2 < depth {
+                // ȧ′ = act′(z) ż, the slope from the layer's output.
+                for (t, &y) in next.iter_mut().zip(&cache.layers[l + 1]) {
+                    *t *= self.activation.slope_from_output(y);
+                }
+            }
+            tangent = next;
+        }
+        tangent
+    }
+}
+
 impl DenseMlp {
     /// ∂(Σ_o d_output[r, o]·y[r, o])/∂x[r] for every row r of the last forward pass:
     /// the gradient with respect to the inputs (`batch × inputs`).
@@ -900,6 +960,46 @@ mod tests {
             .zip(weights)
             .map(|(&y, &w)| (y as f64).powi(2) * w as f64 + y as f64)
             .sum()
+    }
+
+    #[test]
+    fn param_jvp_matches_central_differences() {
+        // Small batches (plain loops) and a large one (gemm), tanh and ReLU.
+        for (batch, activation) in [
+            (3, DenseActivation::Tanh),
+            (600, DenseActivation::Tanh),
+            (5, DenseActivation::Relu),
+        ] {
+            let mut rng = Rng::new(5);
+            let net = DenseMlp::new(&[6, 16, 12, 4], activation, &mut rng);
+            let x: Vec<f32> = (0..batch * 6).map(|_| rng.normal() as f32).collect();
+            let v: Vec<f32> = (0..net.params().len())
+                .map(|_| rng.normal() as f32)
+                .collect();
+            let mut cache = DenseCache::default();
+            net.forward(&x, batch, &mut cache);
+            let jv = net.param_jvp(&cache, &v);
+            let h = 1e-3f32;
+            let at = |sign: f32| {
+                let mut moved = net.clone();
+                for (p, d) in moved.params_mut().iter_mut().zip(&v) {
+                    *p += sign * h * d;
+                }
+                let mut c = DenseCache::default();
+                moved.forward(&x, batch, &mut c);
+                c.output().to_vec()
+            };
+            let (plus, minus) = (at(1.0), at(-1.0));
+            let scale = jv.iter().map(|v| v.abs()).fold(0.0f32, f32::max);
+            for i in 0..jv.len() {
+                let fd = (plus[i] - minus[i]) / (2.0 * h);
+                assert!(
+                    (fd - jv[i]).abs() < 2e-2 * scale.max(1.0),
+                    "batch {batch} [{i}]: {fd} vs {}",
+                    jv[i]
+                );
+            }
+        }
     }
 
     #[test]

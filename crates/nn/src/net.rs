@@ -201,6 +201,19 @@ impl Net {
         }
     }
 
+    /// J·v, the derivative of the outputs of the pass in `cache` along the parameter
+    /// direction `v` (`batch × outputs`; forward mode, exact).
+    ///
+    /// # Panics
+    /// On the Burn backend, which has no forward mode (the agents that need it run on
+    /// the dense one).
+    pub fn param_jvp(&self, cache: &NetCache, v: &[f32]) -> Vec<f32> {
+        match (self, cache) {
+            (Self::Dense(n), NetCache::Dense(c)) => n.param_jvp(c, v),
+            _ => panic!("param_jvp needs a dense network and its forward pass"),
+        }
+    }
+
     /// ∂(Σ d_output ⊙ y)/∂x of the pass in `cache` (`batch × inputs`).
     ///
     /// # Panics
