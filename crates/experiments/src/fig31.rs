@@ -202,7 +202,7 @@ fn gaussian_trial(bandit: &Bandit, config: &Fig31Config, rng: &mut Rng) -> Trial
     let mut heat = vec![0.0; columns * GAUSSIAN_GRID];
     let mut counts = vec![0usize; columns];
     let mut global = vec![false; columns];
-    let (left, right) = bandit.optima();
+    let (left, _) = bandit.optima();
     let (mut mu, mut sigma) = (bandit.m, 1.0f64);
     for it in 0..iterations {
         let col = block_of(it, iterations, columns);
@@ -253,7 +253,7 @@ fn discrete_trial(
     let mut heat = vec![0.0; columns * c];
     let mut counts = vec![0usize; columns];
     let mut global = vec![false; columns];
-    let (left, right) = bandit.optima();
+    let (left, _) = bandit.optima();
     let mut phi = vec![0.0; c];
     let (mut probs, mut log_probs) = (Vec::new(), Vec::new());
     let mut grad = vec![0.0; c];
