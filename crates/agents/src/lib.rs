@@ -8,7 +8,8 @@
 //!   with the dissertation's protocol ([`episodic`]: whole episodes, an evaluation
 //!   after every update).
 //! * [`carsm`] (CARSM, Ch. 3: critic-scored sparse multidimensional ARSM with a
-//!   replay buffer and target networks) on the on-policy loop's T-step rollouts.
+//!   replay buffer and target networks) on the on-policy loop's T-step rollouts, and
+//!   [`trpo`] (TRPO with exact Fisher-vector products, and CARSM-TRPO).
 //! * Off-policy agents on the off-policy loop ([`offpolicy`]): [`sac`] and [`td3`].
 //! * Every algorithm has its own config struct ([`algo_config!`]).
 //! * Shared parts, each once: [`replay`] (the replay buffer), [`env_slots`]
@@ -43,6 +44,7 @@ pub mod replay;
 pub mod sac;
 pub mod step_run;
 pub mod td3;
+pub mod trpo;
 
 pub use error::TrainError;
 pub use probrl_run::progress::Progress;

@@ -21,6 +21,8 @@ pub const ALGORITHMS: &[AlgorithmEntry] = &[
     crate::reinforce::ENTRY,
     crate::relax_pg::ENTRY,
     crate::carsm::ENTRY,
+    crate::trpo::ENTRY,
+    crate::trpo::ENTRY_CARSM,
     crate::sac::ENTRY,
     crate::td3::ENTRY,
     crate::idac::ENTRY,

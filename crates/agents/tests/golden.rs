@@ -73,6 +73,23 @@ const CASES: &[(&str, &str, Budget, &[&str])] = &[
             "hidden=[16, 16]",
         ],
     ),
+    (
+        "trpo",
+        "Pendulum-v1",
+        Budget::Steps(768),
+        &["n_steps=256", "eval_every=256", "hidden=[16, 16]"],
+    ),
+    (
+        "carsm-trpo",
+        "CartPole-v1",
+        Budget::Steps(768),
+        &[
+            "n_steps=256",
+            "eval_every=256",
+            "hidden=[16, 16]",
+            "critic_steps=5",
+        ],
+    ),
     ("sac", "Pendulum-v1", Budget::Steps(600), SMALL_OFF_POLICY),
     ("td3", "Pendulum-v1", Budget::Steps(600), SMALL_OFF_POLICY),
     ("idac", "Pendulum-v1", Budget::Steps(600), SMALL_IDAC),
