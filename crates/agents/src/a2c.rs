@@ -10,12 +10,11 @@ use probrl_estimators::Rng;
 use probrl_run::Checkpoint;
 
 use crate::algo_config;
-use crate::episode::{Stream, discrete_actions, rng_for};
+use crate::carsm::{ActionGrid, GridPolicy, PolicyKind};
+use crate::episode::{Stream, rng_for};
 use crate::episodic::{self, EnvShape, Init, Optimizer};
 use crate::error::TrainError;
-use crate::networks::{
-    Actor, HiddenActivation, Learner, NetSpec, Sampler, categorical_act, policy_gradient_loss,
-};
+use crate::networks::{HiddenActivation, Learner, NetSpec, policy_gradient_loss};
 use crate::offpolicy::ScalarMeans;
 use crate::onpolicy::{OnPolicyAgent, Rollout, UpdateContext, UpdateReport};
 use crate::registry::{AlgorithmEntry, RunRequest, Summary};
@@ -53,6 +52,10 @@ crate::episodic_config! {
         pub n_steps: usize = 0,
         /// Global gradient-norm clipping (0 = none). [P] 0
         pub max_grad_norm: f64 = 0.0,
+        /// Policy on a Box action space: "gaussian" or "discrete" (Ch. 3's discrete A2C). [P] gaussian
+        pub policy: PolicyKind = PolicyKind::Gaussian,
+        /// Bins per dimension C of a discretised Box space (policy = "discrete"). [D] 11
+        pub categories: usize = 11,
     }
 
     batch(batch_steps: self.batch_steps, n_steps: self.n_steps)
@@ -68,6 +71,9 @@ crate::episodic_config! {
             return Err(TrainError::Config(format!("gae_lambda = {} is not in [0, 1]", self.gae_lambda)));
         }
         algo_config::at_least_one(&[("update_iterations", self.update_iterations as u64)])?;
+        if self.categories < 2 {
+            return Err(TrainError::Config(format!("categories = {} (need at least 2 bins)", self.categories)));
+        }
         Ok(())
     }
 }
@@ -93,7 +99,7 @@ const BUILT_IN: &[(&str, &str)] = crate::built_in_configs!("a2c":
 /// actions, diagonal Gaussian for Box actions).
 pub const ENTRY: AlgorithmEntry = AlgorithmEntry {
     name: "a2c",
-    about: "advantage actor-critic, the dissertation's baseline (Discrete or Box actions)",
+    about: "advantage actor-critic, the dissertation's baseline (Discrete; Box: Gaussian or discretised)",
     describe: algo_config::describe::<A2cConfig>,
     built_in: BUILT_IN,
     validate: algo_config::validate::<A2cConfig>,
@@ -103,44 +109,46 @@ pub const ENTRY: AlgorithmEntry = AlgorithmEntry {
 fn run(request: &RunRequest) -> Result<Summary, TrainError> {
     episodic::run_request(request, |config: &A2cConfig, env: &EnvShape, seed| {
         Ok(match &env.action_space {
-            Space::Box { low, high, .. } => Box::new(crate::a2c_gaussian::A2cGaussian::new(
-                config,
-                env.obs_dim,
-                (low.clone(), high.clone()),
-                seed,
-            )),
+            Space::Box { low, high, .. } if config.policy == PolicyKind::Gaussian => {
+                Box::new(crate::a2c_gaussian::A2cGaussian::new(
+                    config,
+                    env.obs_dim,
+                    (low.clone(), high.clone()),
+                    seed,
+                ))
+            }
             space => Box::new(A2c::new(
                 config,
                 env.obs_dim,
-                discrete_actions(space, "a2c")?,
+                ActionGrid::of(space, config.categories)?,
                 seed,
             )),
         })
     })
 }
 
-/// The A2C agent.
+/// The A2C agent with a categorical policy over K × C actions (K = 1 for a Discrete
+/// space; the bins of a discretised Box otherwise).
 pub struct A2c {
     policy: Learner,
     critic: Learner,
     config: A2cConfig,
-    actions: usize,
-    actor: Actor,
+    acting: GridPolicy,
     scalars: ScalarMeans,
 }
 
 impl A2c {
-    /// The agent for `inputs`-dimensional observations and `actions` categories,
+    /// The agent for `inputs`-dimensional observations and the actions of `grid`,
     /// networks initialised from the run seed (policy, then critic).
-    pub fn new(config: &A2cConfig, inputs: usize, actions: usize, seed: u64) -> Self {
+    pub fn new(config: &A2cConfig, inputs: usize, grid: ActionGrid, seed: u64) -> Self {
         let mut rng = rng_for(seed, Stream::Init, 0, 0, 0);
         let spec = config.net_spec();
+        let outputs = grid.dims * grid.categories;
         Self {
-            policy: Learner::build(inputs, actions, config.learning_rate, &spec, &mut rng),
+            policy: Learner::build(inputs, outputs, config.learning_rate, &spec, &mut rng),
             critic: Learner::build(inputs, 1, config.critic_learning_rate, &spec, &mut rng),
             config: config.clone(),
-            actions,
-            actor: Actor::default(),
+            acting: GridPolicy::new(grid),
             scalars: ScalarMeans::default(),
         }
     }
@@ -241,7 +249,7 @@ const SCALARS: &[&str] = &["losses/policy_loss", "losses/value_loss"];
 
 impl OnPolicyAgent for A2c {
     fn record_width(&self) -> usize {
-        2 * self.actions
+        self.acting.record_width()
     }
 
     fn act(
@@ -252,18 +260,8 @@ impl OnPolicyAgent for A2c {
         action: &mut [f64],
         record: &mut [f64],
     ) -> Result<(), TrainError> {
-        let net = self.policy.dense();
-        let sampler = Sampler::Dirichlet;
-        categorical_act(
-            &mut self.actor,
-            net,
-            obs,
-            deterministic,
-            sampler,
-            rng,
-            action,
-            record,
-        )
+        self.acting
+            .act(self.policy.dense(), obs, deterministic, rng, action, record)
     }
 
     fn train(
@@ -278,7 +276,14 @@ impl OnPolicyAgent for A2c {
             self.config.gamma,
             self.config.gae_lambda,
         );
-        let actions: Vec<usize> = batch.actions.iter().map(|&a| a as usize).collect();
+        // Every dimension's row of C logits is one categorical; a step's advantage
+        // applies to each of its K dimensions (the loss averages over them).
+        let (_, _, bins) = self.acting.split(batch);
+        let dims = self.acting.grid.dims;
+        let row_advantages: Vec<f64> = advantages
+            .iter()
+            .flat_map(|&a| std::iter::repeat_n(a, dims))
+            .collect();
         let (mut first_gradient, mut policy_loss, mut value_loss, mut entropy) =
             (None, 0.0, 0.0, 0.0);
         for iteration in 0..self.config.update_iterations {
@@ -290,10 +295,10 @@ impl OnPolicyAgent for A2c {
                 .collect();
             let (d_logits, loss, h) = policy_gradient_loss(
                 &logits,
-                &actions,
-                &advantages,
+                &bins,
+                &row_advantages,
                 self.config.entropy_coef,
-                self.actions,
+                self.acting.grid.categories,
             );
             let gradient = self.policy.gradient(&d_logits)?;
             if iteration == 0 {
@@ -303,7 +308,7 @@ impl OnPolicyAgent for A2c {
             let c = self.config.value_coef;
             let mse = critic_step(&mut self.critic, &batch.obs, &targets, c)?;
             if iteration == 0 {
-                (policy_loss, value_loss, entropy) = (loss, c * mse, h);
+                (policy_loss, value_loss, entropy) = (loss, c * mse, h * dims as f64);
             }
         }
         self.scalars.add(&[policy_loss, value_loss]);

@@ -229,6 +229,17 @@ fn run(request: &RunRequest) -> Result<Summary, TrainError> {
     })
 }
 
+/// The policy family of an agent that can act on a Box action space either way
+/// (A2C, TRPO).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PolicyKind {
+    /// A diagonal Gaussian with a state-independent log σ.
+    Gaussian,
+    /// `categories` bins per dimension (a Discrete space is always categorical).
+    Discrete,
+}
+
 /// A K × C categorical action and how it reaches the environment and the critic.
 #[derive(Clone, Debug)]
 pub struct ActionGrid {

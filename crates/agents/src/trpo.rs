@@ -24,6 +24,7 @@ use probrl_run::Checkpoint;
 
 use crate::a2c::{critic_step, normalised_gae};
 use crate::algo_config;
+pub use crate::carsm::PolicyKind;
 use crate::carsm::{ActionGrid, Carsm, CriticArsm, CriticSettings, GridPolicy, TargetUpdate};
 use crate::distributions::HALF_LN_2PI;
 use crate::episode::{Stream, rng_for};
@@ -34,16 +35,6 @@ use crate::offpolicy::ScalarMeans;
 use crate::onpolicy::{OnPolicyAgent, Rollout, UpdateContext, UpdateReport};
 use crate::registry::{AlgorithmEntry, RunRequest, Summary};
 use crate::step_run::Trainable;
-
-/// The policy family of TRPO on a Box action space.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum PolicyKind {
-    /// A diagonal Gaussian with a state-independent log σ.
-    Gaussian,
-    /// `categories` bins per dimension (a Discrete space is always categorical).
-    Discrete,
-}
 
 /// Which policy-gradient estimate TRPO's step is built on.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
