@@ -128,13 +128,7 @@ impl Protocol {
         algo_config::at_least_one(&[
             ("checkpoint_every", self.checkpoint_every),
             ("eval_episodes", self.eval_episodes),
-        ])?;
-        if self.episodes == 0 && self.total_steps == 0 {
-            return Err(TrainError::Config(
-                "episodes = 0 and total_steps = 0: the run would never end; set either".into(),
-            ));
-        }
-        Ok(())
+        ])
     }
 }
 
@@ -246,6 +240,14 @@ pub fn run_request<C: EpisodicConfig>(
     let agent = make(&config, &shape, request.seed)?;
     let mut settings = config.protocol().settings();
     settings.stop_when_solved |= request.stop_when_solved;
+    let unbounded = settings.max_episodes == u64::MAX && settings.total_steps == u64::MAX;
+    if unbounded && request.episodes.is_none() && request.total_steps.is_none() {
+        return Err(TrainError::Config(
+            "episodes = 0 and total_steps = 0: the run would never end; set either (or pass \
+             --episodes / --total-steps)"
+                .into(),
+        ));
+    }
     let run = request.step_run(algo_config::to_toml(&config));
     train_on_policy(&run, &settings, agent)
 }

@@ -181,6 +181,22 @@ const TARGETS: &[(&str, &str)] = &[
         "Gaussian vs discrete policy on App. B.2.1's bimodal bandit, 100 trials (§3.4.1)",
     ),
     (
+        "fig3.2",
+        "CARSM vs ARSM-MC, A2C, RELAX (per episode; Fig B.2 per step); continuous CartPole, C up to 1,001 (§3.4.2-3.4.3)",
+    ),
+    (
+        "figB.2",
+        "the runs of fig3.2 per environment step, rollouts included (App. B.2.3)",
+    ),
+    (
+        "fig3.3",
+        "CARSM vs A2C (Gaussian and discrete) on six discretised control tasks, C = 11 (§3.4.4)",
+    ),
+    (
+        "fig3.4",
+        "CARSM-TRPO vs TRPO (Gaussian and discrete) on the same tasks (§3.4.5)",
+    ),
+    (
         "table4.1",
         "IDAC against SAC, TD3 and PPO, with Fig 4.1's curves (§4.3.1)",
     ),
@@ -253,6 +269,21 @@ pub fn reproduce(args: ReproduceArgs) -> Result<()> {
                 probrl_experiments::fig31::reproduce(&config, &out, args.quiet)?;
             eprintln!("wrote {}", report.display());
             println!("{}", probrl_experiments::fig31::headline(&results));
+            Ok(())
+        }
+        name @ ("fig3.2" | "figB.2" | "fig3.3" | "fig3.4") => {
+            use probrl_experiments::ch3::{self, Figure};
+            let figure = match name {
+                "fig3.3" => Figure::Fig33,
+                "fig3.4" => Figure::Fig34,
+                _ => Figure::Fig32,
+            };
+            let out = args
+                .out
+                .unwrap_or_else(|| PathBuf::from(format!("runs/{}", figure.name())));
+            let (report, curves) = ch3::reproduce(figure, budget, args.seeds, &out, args.quiet)?;
+            eprintln!("wrote {}", report.display());
+            println!("{}", ch3::headline(figure, &curves));
             Ok(())
         }
         "fig4.2" => {

@@ -16,7 +16,7 @@ use crate::plot::{Panel, Series, draw_grid};
 use crate::{ExperimentError, write_atomic};
 
 /// One run directory's metrics.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, Default)]
 pub struct RunMetrics {
     /// Algorithm.
     pub algo: String,

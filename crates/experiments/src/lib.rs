@@ -9,11 +9,13 @@
 
 pub mod bench;
 pub mod bench_carsm;
+pub mod ch3;
 pub mod estimator;
 pub mod fig23;
 pub mod fig31;
 pub mod fig42;
 pub mod grad;
+pub mod grid;
 pub mod mnist;
 pub mod mnist_download;
 pub mod plot;

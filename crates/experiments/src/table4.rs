@@ -9,13 +9,9 @@ use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
-use rayon::prelude::*;
-
-use probrl_agents::Progress;
-use probrl_agents::registry::{RunRequest, run};
-
 use crate::fig23::{Budget, RunMetrics, plot_labelled};
-use crate::{ExperimentError, remove_run_dir, write_atomic};
+use crate::grid::{Job, run_jobs};
+use crate::{ExperimentError, write_atomic};
 
 /// Which of Chapter 4's results.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -94,16 +90,6 @@ const TABLE_41: &[(&str, [(f64, f64); 4])] = &[
         ],
     ),
 ];
-
-/// One run of the grid.
-#[derive(Clone, Debug)]
-struct Job {
-    label: &'static str,
-    algo: &'static str,
-    overrides: Vec<String>,
-    env: &'static str,
-    seed: u64,
-}
 
 /// (label, algorithm, extra overrides) of each row.
 type Row = (&'static str, &'static str, &'static [&'static str]);
@@ -261,58 +247,20 @@ pub fn reproduce(
                 let mut overrides = (plan.common)(algo);
                 overrides.extend(extra.iter().map(|s| s.to_string()));
                 jobs.push(Job {
-                    label,
-                    algo,
-                    overrides,
-                    env,
+                    label: label.into(),
+                    algo: algo.into(),
+                    env: env.into(),
                     seed,
+                    overrides,
+                    total_steps: Some(plan.steps),
+                    episodes: None,
                 });
             }
         }
     }
     let started = std::time::Instant::now();
-    let dir_of = |j: &Job| {
-        out.join("runs")
-            .join(format!("{}-{}-seed{}", j.label, j.env, j.seed))
-    };
-    let walls: Vec<Result<f64, ExperimentError>> = jobs
-        .par_iter()
-        .map(|j| {
-            let dir = dir_of(j);
-            remove_run_dir(&dir)?;
-            let summary = run(&RunRequest {
-                algo: j.algo.into(),
-                env_id: j.env.into(),
-                config_text: None,
-                overrides: j.overrides.clone(),
-                seed: j.seed,
-                out: dir,
-                max_wall_secs: None,
-                total_steps: Some(plan.steps),
-                episodes: None,
-                stop_when_solved: false,
-                resume: false,
-                progress: Progress::Quiet,
-                device: "cpu".into(),
-            })
-            .map_err(|e| {
-                ExperimentError::Config(format!("{} {} seed {}: {e}", j.label, j.env, j.seed))
-            })?;
-            if !quiet {
-                eprintln!(
-                    "{} {} seed {}: {:.0} s, best {:.1}, last {:.1}",
-                    j.label,
-                    j.env,
-                    j.seed,
-                    summary.wall_secs,
-                    summary.best_eval_return,
-                    summary.final_eval_return
-                );
-            }
-            Ok(summary.wall_secs)
-        })
-        .collect();
-    let walls: Vec<f64> = walls.into_iter().collect::<Result<_, _>>()?;
+    let summaries = run_jobs(&jobs, out, quiet)?;
+    let walls: Vec<f64> = summaries.iter().map(|s| s.wall_secs).collect();
     let total = started.elapsed().as_secs_f64();
     // Group the runs by (environment, label), in the table's order.
     let mut groups: BTreeMap<(usize, usize), (Vec<PathBuf>, Vec<f64>)> = BTreeMap::new();
@@ -327,7 +275,7 @@ pub fn reproduce(
             .position(|x| x.0 == j.label)
             .expect("planned row");
         let g = groups.entry((e, r)).or_default();
-        g.0.push(dir_of(j));
+        g.0.push(j.dir(out));
         g.1.push(*wall);
     }
     let mut outcomes = Vec::new();

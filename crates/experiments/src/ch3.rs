@@ -1,0 +1,612 @@
+//! Chapter 3's learning-curve comparisons as commands (§3.4.2–3.4.5, App. B.2):
+//!
+//! * **Fig 3.2 top / B.2** — CARSM, ARSM-MC (rollout caps 16 / 64 / 1,024), A2C and
+//!   RELAX on CartPole-v1, Acrobot-v1 and LunarLander-v3, per episode (Fig 3.2) and
+//!   per environment step, rollouts included (Fig B.2), from the same runs;
+//! * **Fig 3.2 bottom** — CARSM against discrete A2C on CartPoleContinuous-v0 with
+//!   C ∈ {101, 501, 1001} actions;
+//! * **Fig 3.3** — A2C (Gaussian), A2C (discrete), CARSM on HalfCheetah, Hopper,
+//!   Reacher, Swimmer, Walker2d and LunarLanderContinuous with C = 11;
+//! * **Fig 3.4** — TRPO (Gaussian), TRPO (discrete), CARSM-TRPO on the same tasks.
+//!
+//! Every run is an ordinary `probrl train` run directory. Curves are what the
+//! dissertation plots: the mean return of the last 100 training episodes, mean ± one
+//! standard deviation over seeds (interpolated onto a common axis, since seeds finish
+//! episodes at different steps).
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use crate::fig23::{Budget, RunMetrics};
+use crate::grid::{Job, run_jobs};
+use crate::plot::{self, Panel, Series};
+use crate::{ExperimentError, write_atomic};
+
+/// Which of Chapter 3's figures.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Figure {
+    /// Fig 3.2 (top and bottom) and Fig B.2.
+    Fig32,
+    /// Fig 3.3.
+    Fig33,
+    /// Fig 3.4.
+    Fig34,
+}
+
+impl Figure {
+    /// The target's name (`probrl reproduce NAME`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Fig32 => "fig3.2",
+            Self::Fig33 => "fig3.3",
+            Self::Fig34 => "fig3.4",
+        }
+    }
+}
+
+/// One curve of a panel: a label, an algorithm and its overrides.
+#[derive(Clone, Debug)]
+struct Arm {
+    label: String,
+    algo: &'static str,
+    overrides: Vec<String>,
+}
+
+fn arm(label: &str, algo: &'static str, overrides: Vec<String>) -> Arm {
+    Arm {
+        label: label.into(),
+        algo,
+        overrides,
+    }
+}
+
+/// `base` then `extra` as owned overrides.
+fn with(base: &[&str], extra: &[&str]) -> Vec<String> {
+    base.iter().chain(extra).map(|s| s.to_string()).collect()
+}
+
+/// One panel: an environment, its arms and budget.
+#[derive(Clone, Debug)]
+struct PanelPlan {
+    title: String,
+    env: &'static str,
+    arms: Vec<Arm>,
+    steps: u64,
+    episodes: Option<u64>,
+}
+
+/// Settings every Ch. 3 run shares: a metrics row (and one deterministic evaluation)
+/// per 2,048 steps, no episode limit of the config's own.
+const COMMON: &[&str] = &[
+    "eval_every=2048",
+    "eval_episodes=1",
+    "checkpoint_every=1000000000",
+];
+
+/// App. B.2.2's A2C: T = 2,048-step rollouts, v_iter = 10 gradient steps, learning
+/// rate 3·10⁻⁴ (the grid {3, 30}·10⁻⁵), normalised GAE, 2×64 tanh networks, α = 0.01.
+const A2C_CH3: &[&str] = &[
+    "n_steps=2048",
+    "update_iterations=10",
+    "learning_rate=3e-4",
+    "critic_learning_rate=3e-4",
+    "hidden=[64, 64]",
+    "activation=\"tanh\"",
+    "entropy_coef=0.01",
+    "episodes=0",
+    "total_steps=0",
+];
+
+/// The MuJoCo and Box2D tasks of Fig 3.3 and 3.4.
+const CONTROL_TASKS: &[&str] = &[
+    "HalfCheetah-v5",
+    "Hopper-v5",
+    "Reacher-v5",
+    "Swimmer-v5",
+    "Walker2d-v5",
+    "LunarLanderContinuous-v3",
+];
+
+fn plan(figure: Figure, budget: Budget) -> (Vec<PanelPlan>, String) {
+    let quick = budget == Budget::Quick;
+    match figure {
+        Figure::Fig32 => {
+            let mut panels = Vec::new();
+            for (env, rollouts, quick_episodes, paper_episodes) in [
+                ("CartPole-v1", 16, 300, 1500),
+                ("Acrobot-v1", 64, 100, 1000),
+                ("LunarLander-v3", 1024, 100, 3000),
+            ] {
+                let cap = format!("max_rollouts={rollouts}");
+                let episodes = if quick {
+                    quick_episodes
+                } else {
+                    paper_episodes
+                };
+                panels.push(PanelPlan {
+                    title: format!("{env} (Fig 3.2 top)"),
+                    env,
+                    arms: vec![
+                        arm(
+                            "CARSM",
+                            "carsm",
+                            with(&["episodes=0", "total_steps=0"], &[]),
+                        ),
+                        arm("ARSM-MC", "arsm-mc", with(&[&cap], &["episodes=0"])),
+                        arm("A2C", "a2c", with(A2C_CH3, &[])),
+                        arm("RELAX", "relax", with(&["episodes=0"], &[])),
+                    ],
+                    steps: if quick { 200_000 } else { 5_000_000 },
+                    episodes: Some(episodes),
+                });
+            }
+            for c in [101, 501, 1001] {
+                let categories = format!("categories={c}");
+                panels.push(PanelPlan {
+                    title: format!("CartPoleContinuous-v0, C = {c} (Fig 3.2 bottom)"),
+                    env: "CartPoleContinuous-v0",
+                    arms: vec![
+                        arm(
+                            "CARSM",
+                            "carsm",
+                            with(&[&categories], &["episodes=0", "total_steps=0"]),
+                        ),
+                        arm(
+                            "A2C",
+                            "a2c",
+                            with(A2C_CH3, &[&categories, "policy=\"discrete\""]),
+                        ),
+                    ],
+                    steps: if quick { 60_000 } else { 1_000_000 },
+                    episodes: None,
+                });
+            }
+            let budget_text = if quick {
+                "quick: 2 seeds; CartPole-v1 300 episodes, Acrobot-v1 and LunarLander-v3 100 \
+                 episodes (each run also stops at 200,000 steps, rollouts included); \
+                 CartPoleContinuous-v0 60,000 steps"
+            } else {
+                "paper: 5 seeds; CartPole-v1 1,500 episodes, Acrobot-v1 1,000, LunarLander-v3 \
+                 3,000 (and at most 5·10⁶ steps); CartPoleContinuous-v0 10⁶ steps"
+            };
+            (panels, budget_text.into())
+        }
+        Figure::Fig33 | Figure::Fig34 => {
+            let arms = if figure == Figure::Fig33 {
+                vec![
+                    arm("A2C (Gaussian)", "a2c", with(A2C_CH3, &[])),
+                    arm(
+                        "A2C (discrete)",
+                        "a2c",
+                        with(A2C_CH3, &["policy=\"discrete\"", "categories=11"]),
+                    ),
+                    arm(
+                        "CARSM",
+                        "carsm",
+                        with(&["episodes=0", "total_steps=0"], &[]),
+                    ),
+                ]
+            } else {
+                vec![
+                    arm(
+                        "TRPO (Gaussian)",
+                        "trpo",
+                        with(&["policy=\"gaussian\""], &[]),
+                    ),
+                    arm(
+                        "TRPO (discrete)",
+                        "trpo",
+                        with(&["policy=\"discrete\""], &[]),
+                    ),
+                    arm("CARSM-TRPO", "carsm-trpo", Vec::new()),
+                ]
+            };
+            let steps = if quick { 100_000 } else { 1_000_000 };
+            let panels = CONTROL_TASKS
+                .iter()
+                .map(|&env| PanelPlan {
+                    title: env.into(),
+                    env,
+                    arms: arms.clone(),
+                    steps,
+                    episodes: None,
+                })
+                .collect();
+            let text = if quick {
+                "quick: 2 seeds, 10⁵ steps per run"
+            } else {
+                "paper: 5 seeds, 10⁶ steps per run"
+            };
+            (panels, text.into())
+        }
+    }
+}
+
+/// One curve's outcome.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct Curve {
+    /// The panel.
+    pub panel: String,
+    /// Environment.
+    pub env: String,
+    /// The arm.
+    pub label: String,
+    /// Seeds.
+    pub seeds: usize,
+    /// Mean over seeds of the final mean return of the last 100 training episodes.
+    pub final_return: f64,
+    /// Its standard deviation over seeds.
+    pub final_std: f64,
+    /// Mean over seeds of the best such moving average during training.
+    pub best_return: f64,
+    /// Mean training episodes and environment steps per run.
+    pub episodes: f64,
+    /// Mean environment steps per run (rollouts included).
+    pub env_steps: f64,
+    /// Wall seconds of the slowest seed.
+    pub wall_secs: f64,
+}
+
+/// The mean ± std over runs of `y` interpolated (linearly, held flat past a run's
+/// end) at `points` values of `x` from 0 to the smallest final x.
+fn interpolated_band(runs: &[RunMetrics], x: &str, y: &str, points: usize) -> Series {
+    let curves: Vec<(Vec<f64>, Vec<f64>)> = runs
+        .iter()
+        .filter_map(|r| {
+            let (xs, ys) = (r.column(x)?, r.column(y)?);
+            let pairs: Vec<(f64, f64)> = xs
+                .into_iter()
+                .zip(ys)
+                .filter(|(a, b)| a.is_finite() && b.is_finite())
+                .collect();
+            (!pairs.is_empty()).then(|| pairs.into_iter().unzip())
+        })
+        .collect();
+    let mut series = Series::default();
+    let Some(end) = curves
+        .iter()
+        .map(|(xs, _)| *xs.last().expect("non-empty"))
+        .reduce(f64::min)
+    else {
+        return series;
+    };
+    let start = curves
+        .iter()
+        .map(|(xs, _)| xs[0])
+        .fold(f64::NEG_INFINITY, f64::max);
+    for i in 0..points {
+        let at = start + (end - start) * i as f64 / (points - 1).max(1) as f64;
+        let values: Vec<f64> = curves
+            .iter()
+            .map(|(xs, ys)| {
+                let j = xs.partition_point(|&v| v < at);
+                if j == 0 {
+                    ys[0]
+                } else if j >= xs.len() {
+                    ys[ys.len() - 1]
+                } else {
+                    let w = (at - xs[j - 1]) / (xs[j] - xs[j - 1]).max(1e-12);
+                    ys[j - 1] + w * (ys[j] - ys[j - 1])
+                }
+            })
+            .collect();
+        let n = values.len() as f64;
+        let mean = values.iter().sum::<f64>() / n;
+        let sd = (values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n).sqrt();
+        series.points.push((at, mean));
+        series.band.push((at, mean - sd, mean + sd));
+    }
+    series
+}
+
+const RETURN_100: &str = "charts/train_return_100";
+
+/// Runs `figure`'s grid at `budget` into `out/runs`, then writes the curves and
+/// `report.md`; returns the report's path and the curves' outcomes.
+pub fn reproduce(
+    figure: Figure,
+    budget: Budget,
+    seeds: Option<u64>,
+    out: &Path,
+    quiet: bool,
+) -> Result<(PathBuf, Vec<Curve>), ExperimentError> {
+    let (panels, budget_text) = plan(figure, budget);
+    let seeds = seeds.unwrap_or(if budget == Budget::Quick { 2 } else { 5 });
+    let mut jobs = Vec::new();
+    let mut owners = Vec::new();
+    for (p, panel) in panels.iter().enumerate() {
+        for (a, arm) in panel.arms.iter().enumerate() {
+            for seed in 0..seeds {
+                let mut overrides: Vec<String> = COMMON.iter().map(|s| s.to_string()).collect();
+                overrides.extend(arm.overrides.iter().cloned());
+                jobs.push(Job {
+                    // Fig 3.2's CartPoleContinuous panels differ by C: keep them apart.
+                    label: format!("{}-p{p}", arm.label),
+                    algo: arm.algo.into(),
+                    env: panel.env.into(),
+                    seed,
+                    overrides,
+                    total_steps: Some(panel.steps),
+                    episodes: panel.episodes,
+                });
+                owners.push((p, a));
+            }
+        }
+    }
+    let started = std::time::Instant::now();
+    let summaries = run_jobs(&jobs, out, quiet)?;
+    let total = started.elapsed().as_secs_f64();
+    let mut curves = Vec::new();
+    let mut by_episode = Vec::new();
+    let mut by_step = Vec::new();
+    for (p, panel) in panels.iter().enumerate() {
+        let (mut episode_series, mut step_series) = (Vec::new(), Vec::new());
+        for (a, arm) in panel.arms.iter().enumerate() {
+            let members: Vec<usize> = (0..jobs.len()).filter(|&i| owners[i] == (p, a)).collect();
+            let runs: Vec<RunMetrics> = members
+                .iter()
+                .map(|&i| RunMetrics::load(&jobs[i].dir(out)))
+                .collect::<Result<_, _>>()?;
+            let finals: Vec<f64> = runs
+                .iter()
+                .map(|r| {
+                    r.column(RETURN_100)
+                        .and_then(|c| c.last().copied())
+                        .unwrap_or(f64::NAN)
+                })
+                .collect();
+            let bests: Vec<f64> = runs
+                .iter()
+                .map(|r| {
+                    r.column(RETURN_100)
+                        .unwrap_or_default()
+                        .into_iter()
+                        .filter(|v| v.is_finite())
+                        .fold(f64::NEG_INFINITY, f64::max)
+                })
+                .collect();
+            let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+            let (m, sd) = (mean(&finals), {
+                let m = mean(&finals);
+                (finals.iter().map(|v| (v - m).powi(2)).sum::<f64>() / finals.len() as f64).sqrt()
+            });
+            let member_summaries: Vec<_> = members.iter().map(|&i| &summaries[i]).collect();
+            curves.push(Curve {
+                panel: panel.title.clone(),
+                env: panel.env.into(),
+                label: arm.label.clone(),
+                seeds: runs.len(),
+                final_return: m,
+                final_std: sd,
+                best_return: mean(&bests),
+                episodes: mean(
+                    &member_summaries
+                        .iter()
+                        .map(|s| s.episodes as f64)
+                        .collect::<Vec<_>>(),
+                ),
+                env_steps: mean(
+                    &member_summaries
+                        .iter()
+                        .map(|s| s.env_steps as f64)
+                        .collect::<Vec<_>>(),
+                ),
+                wall_secs: member_summaries
+                    .iter()
+                    .map(|s| s.wall_secs)
+                    .fold(0.0, f64::max),
+            });
+            let label = format!("{} ({} seeds)", arm.label, runs.len());
+            episode_series.push(Series {
+                label: label.clone(),
+                ..interpolated_band(&runs, "episodes", RETURN_100, 100)
+            });
+            step_series.push(Series {
+                label,
+                ..interpolated_band(&runs, "env_steps", RETURN_100, 100)
+            });
+        }
+        let y_label = "mean return, last 100 training episodes".to_string();
+        by_episode.push(Panel {
+            title: panel.title.clone(),
+            y_label: y_label.clone(),
+            x_label: "training episodes".into(),
+            series: episode_series,
+            ..Panel::default()
+        });
+        by_step.push(Panel {
+            title: panel.title.clone(),
+            y_label,
+            x_label: "environment steps".into(),
+            series: step_series,
+            ..Panel::default()
+        });
+    }
+    let cols = 3;
+    let rows = by_step.len().div_ceil(cols);
+    let name = figure.name();
+    let mut figures: Vec<String> = Vec::new();
+    if figure == Figure::Fig32 {
+        // Fig 3.2 top per episode; Fig B.2 the same runs per step; Fig 3.2 bottom.
+        plot::draw_grid(&out.join("fig3.2-top.png"), 1, 3, &by_episode[..3])?;
+        plot::draw_grid(&out.join("figB.2.png"), 1, 3, &by_step[..3])?;
+        plot::draw_grid(&out.join("fig3.2-bottom.png"), 1, 3, &by_step[3..])?;
+        figures.extend(["fig3.2-top.png", "figB.2.png", "fig3.2-bottom.png"].map(String::from));
+    } else {
+        plot::draw_grid(&out.join(format!("{name}.png")), rows, cols, &by_step)?;
+        plot::draw_grid(&out.join(format!("{name}.svg")), rows, cols, &by_step)?;
+        figures.push(format!("{name}.png"));
+    }
+    let report = report(
+        figure,
+        budget,
+        &budget_text,
+        seeds,
+        &curves,
+        &figures,
+        total,
+    );
+    let path = out.join("report.md");
+    write_atomic(&path, report.as_bytes())?;
+    Ok((path, curves))
+}
+
+/// What the dissertation says each figure shows.
+fn claims(figure: Figure) -> &'static str {
+    match figure {
+        Figure::Fig32 => {
+            "Dissertation (§3.4.2–3.4.3): per episode, ARSM-MC does better than CARSM on \
+             CartPole and LunarLander and CARSM does best on Acrobot, both ahead of A2C and \
+             RELAX (Fig 3.2 top); per step, rollouts counted, CARSM beats ARSM-MC by a large \
+             margin on Acrobot and LunarLander (Fig B.2); on continuous CartPole CARSM \
+             outperforms A2C by a large margin for C = 101, 501 and 1,001, with larger \
+             variation as C grows (Fig 3.2 bottom)."
+        }
+        Figure::Fig33 => {
+            "Dissertation (§3.4.4): CARSM outperforms A2C (Gaussian and discrete) and RELAX \
+             by a large margin on every task except HalfCheetah; discrete and Gaussian \
+             policies behave differently on Reacher."
+        }
+        Figure::Fig34 => {
+            "Dissertation (§3.4.5): Gaussian TRPO fails to find a good solution on \
+             HalfCheetah and Reacher and is similar to discrete TRPO elsewhere; CARSM-TRPO \
+             improves on discrete TRPO on three tasks and matches it on the others."
+        }
+    }
+}
+
+fn report(
+    figure: Figure,
+    budget: Budget,
+    budget_text: &str,
+    seeds: u64,
+    curves: &[Curve],
+    figures: &[String],
+    total: f64,
+) -> String {
+    let mut s = String::new();
+    let title = match figure {
+        Figure::Fig32 => "Fig 3.2 / B.2: CARSM against ARSM-MC, A2C and RELAX; large action spaces",
+        Figure::Fig33 => "Fig 3.3: CARSM against A2C on discretised continuous control",
+        Figure::Fig34 => "Fig 3.4: CARSM-TRPO against TRPO",
+    };
+    let budget_name = match budget {
+        Budget::Quick => "quick",
+        Budget::Paper => "paper",
+    };
+    let _ = writeln!(s, "# {title}\n");
+    let _ = writeln!(
+        s,
+        "Produced by `probrl reproduce {} --budget {budget_name}`; {} runs in {total:.0} s of wall \
+         time. Budget — {budget_text} ({seeds} seeds). Statistic: the mean return of the last 100 \
+         training episodes at the end of the run, mean ± std over seeds; curves show it over \
+         training (mean ± 1 std over seeds).\n",
+        figure.name(),
+        curves.iter().map(|c| c.seeds).sum::<usize>(),
+    );
+    let _ = writeln!(
+        s,
+        "| panel | algorithm | seeds | final mean return (100 episodes) | best moving average | episodes | env steps | wall s (slowest) |"
+    );
+    let _ = writeln!(s, "|---|---|---:|---:|---:|---:|---:|---:|");
+    for c in curves {
+        let _ = writeln!(
+            s,
+            "| {} | {} | {} | {:.1} ± {:.1} | {:.1} | {:.0} | {:.0} | {:.0} |",
+            c.panel,
+            c.label,
+            c.seeds,
+            c.final_return,
+            c.final_std,
+            c.best_return,
+            c.episodes,
+            c.env_steps,
+            c.wall_secs
+        );
+    }
+    let _ = writeln!(s, "\nOrdering by final mean return, per panel:\n");
+    let mut panels: Vec<&str> = curves.iter().map(|c| c.panel.as_str()).collect();
+    panels.dedup();
+    for panel in panels {
+        let mut rows: Vec<&Curve> = curves.iter().filter(|c| c.panel == panel).collect();
+        rows.sort_by(|a, b| b.final_return.total_cmp(&a.final_return));
+        let order: Vec<String> = rows
+            .iter()
+            .map(|c| format!("{} ({:.1})", c.label, c.final_return))
+            .collect();
+        let _ = writeln!(s, "- {panel}: {}", order.join(" ≻ "));
+    }
+    let _ = writeln!(s, "\n{}\n", claims(figure));
+    for f in figures {
+        let _ = writeln!(s, "![{f}]({f})\n");
+    }
+    if figure == Figure::Fig33 {
+        let _ = writeln!(
+            s,
+            "RELAX is not in this figure yet: probrl's RELAX agent is univariate (one \
+             categorical action), and Fig 3.3's tasks need its K-dimensional form."
+        );
+    }
+    s
+}
+
+/// The headline JSON object of a Ch. 3 target.
+pub fn headline(figure: Figure, curves: &[Curve]) -> serde_json::Value {
+    serde_json::json!({
+        "target": figure.name(),
+        "results": curves.iter().map(|c| serde_json::json!({
+            "panel": c.panel, "algorithm": c.label, "final_return": c.final_return,
+            "final_std": c.final_std, "seeds": c.seeds,
+        })).collect::<Vec<_>>(),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use probrl_agents::registry::find;
+
+    #[test]
+    fn plans_name_registered_algorithms_environments_and_keys() {
+        for figure in [Figure::Fig32, Figure::Fig33, Figure::Fig34] {
+            for budget in [Budget::Quick, Budget::Paper] {
+                let (panels, _) = plan(figure, budget);
+                for p in &panels {
+                    let known = matches!(
+                        probrl_envs::registry::spec(p.env),
+                        Ok(_) | Err(probrl_envs::EnvError::Unavailable(_))
+                    );
+                    assert!(known, "{}", p.env);
+                    for a in &p.arms {
+                        let entry = find(a.algo).unwrap();
+                        // The overrides, as a config file, parse and pass its checks.
+                        let text: Vec<String> = COMMON
+                            .iter()
+                            .map(|s| s.to_string())
+                            .chain(a.overrides.iter().cloned())
+                            .collect();
+                        (entry.validate)(&text.join("\n"))
+                            .unwrap_or_else(|e| panic!("{} on {}: {e}", a.algo, p.env));
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn interpolation_averages_runs_on_a_common_axis() {
+        let run = |xs: &[f64], ys: &[f64]| RunMetrics {
+            columns: vec!["episodes".into(), RETURN_100.into()],
+            rows: xs.iter().zip(ys).map(|(&x, &y)| vec![x, y]).collect(),
+            ..RunMetrics::default()
+        };
+        let runs = [
+            run(&[0.0, 10.0], &[0.0, 10.0]),
+            run(&[0.0, 5.0, 20.0], &[2.0, 2.0, 2.0]),
+        ];
+        let s = interpolated_band(&runs, "episodes", RETURN_100, 3);
+        // Common axis 0..10; at 5: (5 + 2)/2.
+        assert_eq!(s.points.len(), 3);
+        assert!((s.points[1].0 - 5.0).abs() < 1e-12 && (s.points[1].1 - 3.5).abs() < 1e-12);
+    }
+}
