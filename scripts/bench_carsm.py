@@ -18,7 +18,7 @@ observations, K = 1, C = 1,001), T = 2,048, on synthetic data (standard-normal
 observations and rewards, actions drawn by the policy, episodes cut every 1,000 / 200
 steps), as `probrl bench-carsm` generates them.
 
-    .venv-sb3/bin/python scripts/bench_carsm.py [--updates 3] [--torch-threads 1 2]
+    .venv-sb3/bin/python scripts/bench_carsm.py [--updates 3] [--large-updates 1] [--torch-threads 1 2]
 
 Prints a markdown table and, as its last line, one JSON object.
 """
@@ -226,6 +226,8 @@ def probrl_secs(obs_dim, k_dims, c, episode_len, updates, threads, seed):
 def main():
     p = argparse.ArgumentParser()
     p.add_argument("--updates", type=int, default=3)
+    p.add_argument("--large-updates", type=int, default=1,
+                   help="timed PyTorch updates for C = 1,001 (about two minutes each on one thread)")
     p.add_argument("--torch-threads", type=int, nargs="+", default=[1, 2])
     p.add_argument("--seed", type=int, default=0)
     args = p.parse_args()
@@ -238,7 +240,8 @@ def main():
     print("| task | PyTorch (threads) s/update | probrl 1 thread | probrl 2 threads | best probrl / best PyTorch |")
     print("|---|---|---|---|---|")
     for name, obs_dim, k_dims, c, ep in TASKS:
-        torch_secs = {th: torch_update_secs(obs_dim, k_dims, c, ep, args.updates, th, args.seed)
+        torch_updates = args.large_updates if c > 100 else args.updates
+        torch_secs = {th: torch_update_secs(obs_dim, k_dims, c, ep, torch_updates, th, args.seed)
                       for th in args.torch_threads}
         ours = {th: probrl_secs(obs_dim, k_dims, c, ep, args.updates, th, args.seed) for th in (1, 2)}
         best_torch = min(torch_secs.values())

@@ -4,6 +4,8 @@
 
 use std::sync::Arc;
 
+mod common;
+
 use probrl_agents::a2c::A2cConfig;
 use probrl_agents::a2c_gaussian::A2cGaussian;
 use probrl_agents::arsm_mc::{ArsmMc, ArsmMcConfig, Variant};
@@ -318,62 +320,9 @@ fn discrete_only_algorithms_refuse_box_action_spaces() {
     assert!(e.contains("Discrete action space"), "{e}");
 }
 
-/// A one-step continuous bandit: reward −(a − 0.5)², a ∈ [−1, 1].
-#[derive(Clone)]
-struct ContinuousBandit {
-    obs: Vec<f64>,
-    info: Info,
-    obs_space: Space,
-    action_space: Space,
-}
-
-impl Env for ContinuousBandit {
-    fn observation_space(&self) -> &Space {
-        &self.obs_space
-    }
-    fn action_space(&self) -> &Space {
-        &self.action_space
-    }
-    fn reset(&mut self, _seed: Option<u64>) -> Result<(&[f64], &Info), EnvError> {
-        Ok((&self.obs, &self.info))
-    }
-    fn step(&mut self, action: Action<'_>) -> Result<Transition<'_>, EnvError> {
-        let Action::Continuous(a) = action else {
-            return Err(EnvError::InvalidAction("continuous only".into()));
-        };
-        Ok(Transition {
-            obs: &self.obs,
-            reward: -(a[0] - 0.5).powi(2),
-            terminated: true,
-            truncated: false,
-            info: &self.info,
-        })
-    }
-    fn observation(&self) -> &[f64] {
-        &self.obs
-    }
-    fn snapshot(&self) -> Snapshot {
-        Snapshot::new(())
-    }
-    fn restore(&mut self, _snapshot: &Snapshot) -> Result<(), EnvError> {
-        Ok(())
-    }
-    fn state(&self) -> Vec<f64> {
-        Vec::new()
-    }
-    fn set_state(&mut self, _state: &[f64]) -> Result<(), EnvError> {
-        Ok(())
-    }
-}
-
 #[test]
 fn gaussian_a2c_moves_its_mean_to_the_best_action() {
-    let mut env = ContinuousBandit {
-        obs: vec![1.0],
-        info: Info::default(),
-        obs_space: Space::uniform_box(0.0, 2.0, 1),
-        action_space: Space::uniform_box(-1.0, 1.0, 1),
-    };
+    let mut env = common::ContinuousBandit::new(1);
     let envs: EnvMaker = Arc::new(|| Err(EnvError::InvalidAction("unused".into())));
     let config = A2cConfig {
         learning_rate: 0.01,

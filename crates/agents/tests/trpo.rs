@@ -2,7 +2,8 @@
 //! times v (and the KL's curvature), every accepted step keeps the mean KL within
 //! δ, and runs give identical metrics on 1 and 2 threads and after a resume.
 
-use probrl_agents::Progress;
+mod common;
+
 use probrl_agents::episodic::EnvShape;
 use probrl_agents::registry::{RunRequest, run};
 use probrl_agents::trpo::{PolicyKind, Trpo, TrpoConfig};
@@ -76,35 +77,23 @@ fn fisher_vector_products_equal_the_explicit_fisher_matrix() {
     }
 }
 
+/// A small run of `algo` on `env` with 256-step updates.
 fn request(algo: &str, env: &str, out: &std::path::Path, steps: u64) -> RunRequest {
-    RunRequest {
-        algo: algo.into(),
-        env_id: env.into(),
-        config_text: None,
-        overrides: [
+    common::step_request(
+        algo,
+        env,
+        &[
             "n_steps=256",
             "eval_every=256",
             "checkpoint_every=512",
             "hidden=[16, 16]",
             "critic_steps=5",
-        ]
-        .iter()
-        .map(|s| s.to_string())
-        .collect(),
-        seed: 6,
-        out: out.to_path_buf(),
-        max_wall_secs: None,
-        total_steps: Some(steps),
-        episodes: None,
-        stop_when_solved: false,
-        resume: false,
-        progress: Progress::Quiet,
-        device: "cpu".into(),
-    }
-}
-
-fn metrics(dir: &std::path::Path) -> String {
-    std::fs::read_to_string(dir.join("metrics.csv")).unwrap()
+        ],
+        6,
+        out,
+        steps,
+        false,
+    )
 }
 
 fn column(csv: &str, name: &str) -> Vec<f64> {
@@ -135,7 +124,7 @@ fn every_step_keeps_the_kl_bound_and_runs_are_reproducible() {
                 .build()
                 .unwrap();
             pool.install(|| run(&request(algo, env, &out, 1024)).unwrap());
-            outputs.push(metrics(&out));
+            outputs.push(common::metrics(&out));
         }
         assert_eq!(outputs[0], outputs[1], "{algo} {env}: 1 vs 2 threads");
         let kl = column(&outputs[0], "charts/kl");
@@ -156,7 +145,7 @@ fn every_step_keeps_the_kl_bound_and_runs_are_reproducible() {
         resumed.resume = true;
         run(&resumed).unwrap();
         assert_eq!(
-            metrics(&part),
+            common::metrics(&part),
             outputs[0],
             "{algo} {env}: resumed run differs"
         );

@@ -112,17 +112,12 @@ fn plan(figure: Figure, budget: Budget) -> (Vec<PanelPlan>, String) {
     match figure {
         Figure::Fig32 => {
             let mut panels = Vec::new();
-            for (env, rollouts, quick_episodes, paper_episodes) in [
-                ("CartPole-v1", 16, 300, 1500),
-                ("Acrobot-v1", 64, 100, 1000),
-                ("LunarLander-v3", 1024, 100, 3000),
+            for (env, rollouts) in [
+                ("CartPole-v1", 16),
+                ("Acrobot-v1", 64),
+                ("LunarLander-v3", 1024),
             ] {
                 let cap = format!("max_rollouts={rollouts}");
-                let episodes = if quick {
-                    quick_episodes
-                } else {
-                    paper_episodes
-                };
                 panels.push(PanelPlan {
                     title: format!("{env} (Fig 3.2 top)"),
                     env,
@@ -136,8 +131,8 @@ fn plan(figure: Figure, budget: Budget) -> (Vec<PanelPlan>, String) {
                         arm("A2C", "a2c", with(A2C_CH3, &[])),
                         arm("RELAX", "relax", with(&["episodes=0"], &[])),
                     ],
-                    steps: if quick { 200_000 } else { 5_000_000 },
-                    episodes: Some(episodes),
+                    steps: if quick { 300_000 } else { 2_000_000 },
+                    episodes: None,
                 });
             }
             for c in [101, 501, 1001] {
@@ -157,17 +152,17 @@ fn plan(figure: Figure, budget: Budget) -> (Vec<PanelPlan>, String) {
                             with(A2C_CH3, &[&categories, "policy=\"discrete\""]),
                         ),
                     ],
-                    steps: if quick { 60_000 } else { 1_000_000 },
+                    steps: if quick { 200_000 } else { 1_000_000 },
                     episodes: None,
                 });
             }
             let budget_text = if quick {
-                "quick: 2 seeds; CartPole-v1 300 episodes, Acrobot-v1 and LunarLander-v3 100 \
-                 episodes (each run also stops at 200,000 steps, rollouts included); \
-                 CartPoleContinuous-v0 60,000 steps"
+                "quick: 300,000 environment steps per run on CartPole-v1, Acrobot-v1 and \
+                 LunarLander-v3 (ARSM-MC's rollouts included; Fig 3.2 top plots these runs per \
+                 episode, Fig B.2 per step), 200,000 on CartPoleContinuous-v0"
             } else {
-                "paper: 5 seeds; CartPole-v1 1,500 episodes, Acrobot-v1 1,000, LunarLander-v3 \
-                 3,000 (and at most 5·10⁶ steps); CartPoleContinuous-v0 10⁶ steps"
+                "paper: 2·10⁶ environment steps per run on CartPole-v1, Acrobot-v1 and \
+                 LunarLander-v3 (rollouts included), 10⁶ on CartPoleContinuous-v0"
             };
             (panels, budget_text.into())
         }
@@ -201,7 +196,7 @@ fn plan(figure: Figure, budget: Budget) -> (Vec<PanelPlan>, String) {
                     arm("CARSM-TRPO", "carsm-trpo", Vec::new()),
                 ]
             };
-            let steps = if quick { 100_000 } else { 1_000_000 };
+            let steps = if quick { 200_000 } else { 1_000_000 };
             let panels = CONTROL_TASKS
                 .iter()
                 .map(|&env| PanelPlan {
@@ -213,9 +208,9 @@ fn plan(figure: Figure, budget: Budget) -> (Vec<PanelPlan>, String) {
                 })
                 .collect();
             let text = if quick {
-                "quick: 2 seeds, 10⁵ steps per run"
+                "quick: 2·10⁵ steps per run"
             } else {
-                "paper: 5 seeds, 10⁶ steps per run"
+                "paper: 10⁶ steps per run"
             };
             (panels, text.into())
         }
@@ -498,7 +493,7 @@ fn report(
     let _ = writeln!(
         s,
         "Produced by `probrl reproduce {} --budget {budget_name}`; {} runs in {total:.0} s of wall \
-         time. Budget — {budget_text} ({seeds} seeds). Statistic: the mean return of the last 100 \
+         time. Budget — {budget_text}; {seeds} seeds. Statistic: the mean return of the last 100 \
          training episodes at the end of the run, mean ± std over seeds; curves show it over \
          training (mean ± 1 std over seeds).\n",
         figure.name(),

@@ -64,6 +64,53 @@ const PALETTE: [RGBColor; 10] = [
     RGBColor(188, 189, 34),
 ];
 
+/// Something drawn onto a whole figure, on either backend.
+trait Figure {
+    /// Pixel size.
+    fn size(&self) -> (u32, u32);
+    /// Draws onto `root`.
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<(), String>;
+}
+
+/// Writes `figure` to `path`, PNG or SVG by its extension.
+fn render(path: &Path, figure: &impl Figure) -> Result<(), ExperimentError> {
+    register_font();
+    let err = |e: String| ExperimentError::Plot {
+        path: path.display().to_string(),
+        message: e,
+    };
+    match path.extension().and_then(|e| e.to_str()) {
+        Some("png") => {
+            let root = BitMapBackend::new(path, figure.size()).into_drawing_area();
+            figure.draw(&root).map_err(err)?;
+            root.present().map_err(|e| err(e.to_string()))
+        }
+        Some("svg") => {
+            let root = SVGBackend::new(path, figure.size()).into_drawing_area();
+            figure.draw(&root).map_err(err)?;
+            root.present().map_err(|e| err(e.to_string()))
+        }
+        _ => Err(err("plot files must end in .png or .svg".into())),
+    }
+}
+
+/// A grid of line-chart panels.
+struct PanelGrid<'a> {
+    rows: usize,
+    cols: usize,
+    panels: &'a [Panel],
+}
+
+impl Figure for PanelGrid<'_> {
+    fn size(&self) -> (u32, u32) {
+        ((self.cols as u32) * 360, (self.rows as u32) * 260)
+    }
+
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<(), String> {
+        draw_on(root, self.rows, self.cols, self.panels)
+    }
+}
+
 /// Draws `panels` row-major in a `rows × cols` grid to `path` (PNG or SVG by extension).
 pub fn draw_grid(
     path: &Path,
@@ -71,25 +118,7 @@ pub fn draw_grid(
     cols: usize,
     panels: &[Panel],
 ) -> Result<(), ExperimentError> {
-    register_font();
-    let size = ((cols as u32) * 360, (rows as u32) * 260);
-    let err = |e: String| ExperimentError::Plot {
-        path: path.display().to_string(),
-        message: e,
-    };
-    match path.extension().and_then(|e| e.to_str()) {
-        Some("png") => {
-            let root = BitMapBackend::new(path, size).into_drawing_area();
-            draw_on(&root, rows, cols, panels).map_err(err)?;
-            root.present().map_err(|e| err(e.to_string()))
-        }
-        Some("svg") => {
-            let root = SVGBackend::new(path, size).into_drawing_area();
-            draw_on(&root, rows, cols, panels).map_err(err)?;
-            root.present().map_err(|e| err(e.to_string()))
-        }
-        _ => Err(err("plot files must end in .png or .svg".into())),
-    }
+    render(path, &PanelGrid { rows, cols, panels })
 }
 
 fn draw_on<DB: DrawingBackend>(
@@ -285,6 +314,23 @@ pub struct Heatmap {
     pub values: Vec<Vec<f64>>,
 }
 
+/// A grid of heatmaps.
+struct HeatmapGrid<'a> {
+    rows: usize,
+    cols: usize,
+    maps: &'a [Heatmap],
+}
+
+impl Figure for HeatmapGrid<'_> {
+    fn size(&self) -> (u32, u32) {
+        ((self.cols as u32) * 400, (self.rows as u32) * 280)
+    }
+
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<(), String> {
+        draw_heatmaps_on(root, self.rows, self.cols, self.maps)
+    }
+}
+
 /// Draws `maps` row-major in a `rows × cols` grid to `path` (PNG or SVG by extension).
 pub fn draw_heatmaps(
     path: &Path,
@@ -292,25 +338,7 @@ pub fn draw_heatmaps(
     cols: usize,
     maps: &[Heatmap],
 ) -> Result<(), ExperimentError> {
-    register_font();
-    let size = ((cols as u32) * 400, (rows as u32) * 280);
-    let err = |e: String| ExperimentError::Plot {
-        path: path.display().to_string(),
-        message: e,
-    };
-    match path.extension().and_then(|e| e.to_str()) {
-        Some("png") => {
-            let root = BitMapBackend::new(path, size).into_drawing_area();
-            draw_heatmaps_on(&root, rows, cols, maps).map_err(err)?;
-            root.present().map_err(|e| err(e.to_string()))
-        }
-        Some("svg") => {
-            let root = SVGBackend::new(path, size).into_drawing_area();
-            draw_heatmaps_on(&root, rows, cols, maps).map_err(err)?;
-            root.present().map_err(|e| err(e.to_string()))
-        }
-        _ => Err(err("plot files must end in .png or .svg".into())),
-    }
+    render(path, &HeatmapGrid { rows, cols, maps })
 }
 
 fn draw_heatmaps_on<DB: DrawingBackend>(

@@ -6,6 +6,7 @@ use std::path::Path;
 use probrl_agents::Progress;
 use probrl_agents::registry::RunRequest;
 use probrl_agents::replay::Minibatch;
+use probrl_envs::{Action, Env, EnvError, Info, Snapshot, Space, Transition};
 use probrl_estimators::Rng;
 
 /// A quiet step-budget run of `algo` on `env` with these overrides.
@@ -80,5 +81,66 @@ pub fn assert_gradients_close(want: &[Vec<f32>], got: &[Vec<f32>]) {
                 "gradient {k}[{i}]: dense {x}, other backend {y}"
             );
         }
+    }
+}
+
+/// A one-step bandit on [−1, 1]^dims with one constant observation: reward
+/// −Σ_k (a_k − 0.5)², best at a = (0.5, …, 0.5).
+#[derive(Clone)]
+pub struct ContinuousBandit {
+    obs: Vec<f64>,
+    info: Info,
+    obs_space: Space,
+    action_space: Space,
+}
+
+impl ContinuousBandit {
+    /// The bandit with `dims` action dimensions; the observation is [1].
+    pub fn new(dims: usize) -> Self {
+        Self {
+            obs: vec![1.0],
+            info: Info::default(),
+            obs_space: Space::uniform_box(0.0, 2.0, 1),
+            action_space: Space::uniform_box(-1.0, 1.0, dims),
+        }
+    }
+}
+
+impl Env for ContinuousBandit {
+    fn observation_space(&self) -> &Space {
+        &self.obs_space
+    }
+    fn action_space(&self) -> &Space {
+        &self.action_space
+    }
+    fn reset(&mut self, _seed: Option<u64>) -> Result<(&[f64], &Info), EnvError> {
+        Ok((&self.obs, &self.info))
+    }
+    fn step(&mut self, action: Action<'_>) -> Result<Transition<'_>, EnvError> {
+        let Action::Continuous(a) = action else {
+            return Err(EnvError::InvalidAction("continuous only".into()));
+        };
+        Ok(Transition {
+            obs: &self.obs,
+            reward: -a.iter().map(|x| (x - 0.5).powi(2)).sum::<f64>(),
+            terminated: true,
+            truncated: false,
+            info: &self.info,
+        })
+    }
+    fn observation(&self) -> &[f64] {
+        &self.obs
+    }
+    fn snapshot(&self) -> Snapshot {
+        Snapshot::new(())
+    }
+    fn restore(&mut self, _snapshot: &Snapshot) -> Result<(), EnvError> {
+        Ok(())
+    }
+    fn state(&self) -> Vec<f64> {
+        Vec::new()
+    }
+    fn set_state(&mut self, _state: &[f64]) -> Result<(), EnvError> {
+        Ok(())
     }
 }
