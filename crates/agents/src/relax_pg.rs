@@ -1,5 +1,7 @@
 //! The RELAX policy gradient for discrete actions (Grathwohl et al. 2018, §3.3), the
-//! third method of Fig 2.3.
+//! third method of Fig 2.3, and for K × C categorical actions (a discretised Box, as
+//! Fig 3.3 runs it): each dimension is its own categorical, z_t ∈ R^{K×C} and the
+//! control variate c_ψ(s, z) sees all K of them.
 //!
 //! Per step, with p_t = π(·|s_t): z_t = ln p_t + Gumbel noise, a_t = argmax z_t, and
 //! z̃_t ~ p(z | a_t) by the conditional Gumbel construction (z̃_b = −ln(−ln v_b),
@@ -15,19 +17,18 @@
 //! [`DenseMlp::tangent_gradient`](probrl_nn::DenseMlp::tangent_gradient).
 
 use probrl_estimators::Rng;
-use probrl_estimators::categorical::log_softmax_into;
+use probrl_estimators::categorical::{argmax, log_softmax_into};
 use probrl_estimators::relax::{self, RelaxRows};
 use probrl_nn::{DenseCache, DenseMlp};
 use probrl_run::Checkpoint;
 
 use crate::a2c::normalise;
 use crate::algo_config;
-use crate::episode::{Stream, discrete_actions, rng_for};
+use crate::carsm::ActionGrid;
+use crate::episode::{Stream, rng_for};
 use crate::episodic::{self, EnvShape, Init, Optimizer};
 use crate::error::TrainError;
-use crate::networks::{
-    Actor, HiddenActivation, Learner, Sampler, categorical_act, entropy_and_gradient,
-};
+use crate::networks::{Actor, HiddenActivation, Learner, entropy_and_gradient};
 use crate::offpolicy::ScalarMeans;
 use crate::onpolicy::{OnPolicyAgent, Rollout, UpdateContext, UpdateReport};
 use crate::registry::{AlgorithmEntry, RunRequest, Summary};
@@ -57,6 +58,8 @@ crate::episodic_config! {
         pub normalise_advantage: bool = true,
         /// Global gradient-norm clipping (0 = none). [P] 0
         pub max_grad_norm: f64 = 0.0,
+        /// Bins per dimension C of a discretised Box action space. [D] 11
+        pub categories: usize = 11,
     }
 
     batch(batch_steps: 0, n_steps: 0)
@@ -68,6 +71,9 @@ crate::episodic_config! {
             &[("learning_rate", self.learning_rate), ("critic_learning_rate", self.critic_learning_rate)],
             &[("entropy_coef", self.entropy_coef), ("max_grad_norm", self.max_grad_norm)],
         )?;
+        if self.categories < 2 {
+            return Err(TrainError::Config(format!("categories = {} (need at least 2 bins)", self.categories)));
+        }
         Ok(())
     }
 }
@@ -79,7 +85,7 @@ const BUILT_IN: &[(&str, &str)] = crate::built_in_configs!("relax":
 /// The registry's entry for `probrl train relax`.
 pub const ENTRY: AlgorithmEntry = AlgorithmEntry {
     name: "relax",
-    about: "RELAX policy gradient with a learned control variate (Discrete actions)",
+    about: "RELAX policy gradient with a learned control variate (Discrete or discretised Box actions)",
     describe: algo_config::describe::<RelaxPgConfig>,
     built_in: BUILT_IN,
     validate: algo_config::validate::<RelaxPgConfig>,
@@ -88,8 +94,8 @@ pub const ENTRY: AlgorithmEntry = AlgorithmEntry {
 
 fn run(request: &RunRequest) -> Result<Summary, TrainError> {
     episodic::run_request(request, |config: &RelaxPgConfig, env: &EnvShape, seed| {
-        let actions = discrete_actions(&env.action_space, "relax")?;
-        Ok(Box::new(RelaxPg::new(config, env.obs_dim, actions, seed)))
+        let grid = ActionGrid::of(&env.action_space, config.categories)?;
+        Ok(Box::new(RelaxPg::new(config, env.obs_dim, grid, seed)))
     })
 }
 
@@ -98,16 +104,19 @@ pub struct RelaxPg {
     policy: Learner,
     control: Learner,
     config: RelaxPgConfig,
-    actions: usize,
+    grid: ActionGrid,
+    /// K·C, the logits (and relaxed z) per step.
+    width: usize,
     obs_dim: usize,
     actor: Actor,
+    bins: Vec<usize>,
     scalars: ScalarMeans,
 }
 
 impl RelaxPg {
-    /// The agent for `obs_dim`-dimensional observations and `actions` categories,
+    /// The agent for `obs_dim`-dimensional observations and the actions of `grid`,
     /// networks initialised from the seed (policy, then control variate).
-    pub fn new(config: &RelaxPgConfig, obs_dim: usize, actions: usize, seed: u64) -> Self {
+    pub fn new(config: &RelaxPgConfig, obs_dim: usize, grid: ActionGrid, seed: u64) -> Self {
         let mut rng = rng_for(seed, Stream::Init, 0, 0, 0);
         let spec = episodic::net_spec(
             &config.hidden,
@@ -117,11 +126,14 @@ impl RelaxPg {
             config.max_grad_norm,
         );
         let lr = config.critic_learning_rate;
+        let width = grid.dims * grid.categories;
         Self {
-            policy: Learner::build(obs_dim, actions, config.learning_rate, &spec, &mut rng),
-            control: Learner::build(obs_dim + actions, 1, lr, &spec, &mut rng),
+            policy: Learner::build(obs_dim, width, config.learning_rate, &spec, &mut rng),
+            control: Learner::build(obs_dim + width, 1, lr, &spec, &mut rng),
             config: config.clone(),
-            actions,
+            bins: vec![0; grid.dims],
+            grid,
+            width,
             obs_dim,
             actor: Actor::default(),
             scalars: ScalarMeans::default(),
@@ -135,7 +147,7 @@ impl RelaxPg {
 
     /// Rows [s_t, z_t] for the control variate.
     fn inputs(&self, obs: &[f64], z: &[f64], horizon: usize) -> Vec<f32> {
-        let (d, c) = (self.obs_dim, self.actions);
+        let (d, c) = (self.obs_dim, self.width);
         let mut x = Vec::with_capacity(horizon * (d + c));
         for t in 0..horizon {
             x.extend(obs[t * d..(t + 1) * d].iter().map(|&v| v as f32));
@@ -151,7 +163,7 @@ impl RelaxPg {
         net.forward(x, horizon, &mut cache);
         let values = cache.output().iter().map(|&v| v as f64).collect();
         let gx = net.input_gradient(&cache, &vec![1.0; horizon]);
-        let (d, c) = (self.obs_dim, self.actions);
+        let (d, c) = (self.obs_dim, self.width);
         let gz = (0..horizon)
             .flat_map(|t| {
                 gx[t * (d + c) + d..(t + 1) * (d + c)]
@@ -167,10 +179,11 @@ const SCALARS: &[&str] = &["relax/control_variate", "relax/logit_gradient_sq"];
 
 impl OnPolicyAgent for RelaxPg {
     fn record_width(&self) -> usize {
-        2 * self.actions
+        2 * self.width
     }
 
-    /// a_t = argmax z_t, z_t = ln p_t + Gumbel noise; records φ_t and z_t.
+    /// Per dimension a_tk = argmax z_tk, z_tk = ln p_tk + Gumbel noise (the most
+    /// likely bin when deterministic); records φ_t and z_t.
     fn act(
         &mut self,
         obs: &[f64],
@@ -179,18 +192,29 @@ impl OnPolicyAgent for RelaxPg {
         action: &mut [f64],
         record: &mut [f64],
     ) -> Result<(), TrainError> {
-        let net = self.policy.dense();
-        let sampler = Sampler::Gumbel;
-        categorical_act(
-            &mut self.actor,
-            net,
-            obs,
-            deterministic,
-            sampler,
-            rng,
-            action,
-            record,
-        )
+        let c = self.grid.categories;
+        let logits = self.actor.logits(self.policy.dense(), obs)?;
+        let (recorded, relaxed) = record.split_at_mut(self.width);
+        recorded.copy_from_slice(logits);
+        for (k, bin) in self.bins.iter_mut().enumerate() {
+            let (phi, z) = (
+                &logits[k * c..(k + 1) * c],
+                &mut relaxed[k * c..(k + 1) * c],
+            );
+            if deterministic {
+                z.fill(0.0);
+                *bin = argmax(phi);
+            } else {
+                let max = phi.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+                let log_z = max + phi.iter().map(|l| (l - max).exp()).sum::<f64>().ln();
+                for (zi, l) in z.iter_mut().zip(phi) {
+                    *zi = l - log_z + rng.gumbel();
+                }
+                *bin = argmax(z);
+            }
+        }
+        self.grid.to_env(&self.bins, action);
+        Ok(())
     }
 
     fn train(
@@ -199,14 +223,16 @@ impl OnPolicyAgent for RelaxPg {
         ctx: &UpdateContext<'_>,
     ) -> Result<UpdateReport, TrainError> {
         let index = ctx.first_episode;
-        let (horizon, c, d) = (episode.len, self.actions, self.obs_dim);
-        let logits_of = |t: usize| &episode.records[t * 2 * c..t * 2 * c + c];
+        // Per step K rows of C categories; `c` is the step's width K·C.
+        let (horizon, c, d) = (episode.len, self.width, self.obs_dim);
+        let (dims, categories) = (self.grid.dims, self.grid.categories);
         let relaxed: Vec<f64> = episode
             .records
             .chunks_exact(2 * c)
             .flat_map(|r| r[c..].iter().copied())
             .collect();
-        let actions: Vec<usize> = episode.actions.iter().map(|&a| a as usize).collect();
+        // a_tk = argmax z_tk, as drawn.
+        let actions: Vec<usize> = relaxed.chunks_exact(categories).map(argmax).collect();
         let mut advantages = episode.returns_to_go(self.config.gamma);
         if self.config.normalise_advantage && horizon > 1 {
             normalise(&mut advantages);
@@ -219,14 +245,16 @@ impl OnPolicyAgent for RelaxPg {
         let mut z_tilde = vec![0.0; horizon * c];
         let mut kappa = vec![0.0; horizon * c];
         let (mut p, mut log_p) = (Vec::new(), Vec::new());
-        for (t, &action) in actions.iter().enumerate() {
-            let row = t * c..(t + 1) * c;
-            log_softmax_into(logits_of(t), &mut p, &mut log_p);
+        for (r, &action) in actions.iter().enumerate() {
+            let (t, k) = (r / dims, r % dims);
+            let row = r * categories..(r + 1) * categories;
+            let logits = &episode.records[t * 2 * c + k * categories..][..categories];
+            log_softmax_into(logits, &mut p, &mut log_p);
             probs[row.clone()].copy_from_slice(&p);
             log_probs[row.clone()].copy_from_slice(&log_p);
-            let e: Vec<f64> = (0..c).map(|_| update_rng.exponential()).collect();
-            let (zt, k) = (&mut z_tilde[row.clone()], &mut kappa[row]);
-            relax::conditional_sample(&p, action, &e, zt, k);
+            let e: Vec<f64> = (0..categories).map(|_| update_rng.exponential()).collect();
+            let (zt, kap) = (&mut z_tilde[row.clone()], &mut kappa[row]);
+            relax::conditional_sample(&p, action, &e, zt, kap);
         }
         let x = self.inputs(&episode.obs, &relaxed, horizon);
         let x_tilde = self.inputs(&episode.obs, &z_tilde, horizon);
@@ -243,9 +271,9 @@ impl OnPolicyAgent for RelaxPg {
             let (row, z_part) = (t * c..(t + 1) * c, t * (d + c) + d..(t + 1) * (d + c));
             let rows = RelaxRows {
                 probs: &probs[row.clone()],
-                actions: &[actions[t]],
+                actions: &actions[t * dims..(t + 1) * dims],
                 kappa: &kappa[row.clone()],
-                categories: c,
+                categories,
             };
             let advantage = advantages[t] - c_tilde[t];
             let (gz, gzt) = (&grad_z[row.clone()], &grad_zt[row.clone()]);
@@ -264,8 +292,8 @@ impl OnPolicyAgent for RelaxPg {
         let inv_t = 1.0 / horizon as f64;
         let mut d_logits: Vec<f64> = g.iter().map(|v| -v * inv_t).collect();
         let mut entropy = 0.0;
-        for t in 0..horizon {
-            let row = t * c..(t + 1) * c;
+        for r in 0..horizon * dims {
+            let row = r * categories..(r + 1) * categories;
             entropy += entropy_and_gradient(
                 &probs[row.clone()],
                 &log_probs[row.clone()],

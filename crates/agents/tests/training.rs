@@ -9,6 +9,7 @@ mod common;
 use probrl_agents::a2c::A2cConfig;
 use probrl_agents::a2c_gaussian::A2cGaussian;
 use probrl_agents::arsm_mc::{ArsmMc, ArsmMcConfig, Variant};
+use probrl_agents::carsm::ActionGrid;
 use probrl_agents::episode::EnvMaker;
 use probrl_agents::onpolicy::{OnPolicyAgent, UpdateContext, episode_rollout};
 use probrl_agents::registry::{RunRequest, Summary, run};
@@ -135,7 +136,8 @@ fn relax_policy_gradient_is_unbiased_on_a_one_state_mdp() {
         gamma: 0.9,
         ..RelaxPgConfig::default()
     };
-    let mut agent = RelaxPg::new(&config, 2, REWARDS.len(), 7);
+    let grid = ActionGrid::of(&Space::Discrete { n: REWARDS.len() }, 2).unwrap();
+    let mut agent = RelaxPg::new(&config, 2, grid, 7);
     let logits = agent.logits(&[0.5, -1.0]).unwrap();
     // RELAX averages over the steps: E = (1/T) Σ_t ∇_φ E[Q_t] = ∇_φ E_π[r].
     let expected = true_gradient(&logits, &REWARDS).unwrap();
@@ -352,5 +354,53 @@ fn gaussian_a2c_moves_its_mean_to_the_best_action() {
     assert!(
         (before - 0.5).abs() > 0.2,
         "the test needs a start away from 0.5: {before}"
+    );
+}
+
+#[test]
+fn relax_on_a_discretised_box_finds_the_best_joint_action() {
+    // K = 2 dimensions of C = 5 bins {−1, −0.5, 0, 0.5, 1}; the best is (0.5, 0.5).
+    let mut env = common::ContinuousBandit::new(2);
+    let envs: EnvMaker = Arc::new(|| Err(EnvError::InvalidAction("unused".into())));
+    let config = RelaxPgConfig {
+        learning_rate: 0.05,
+        normalise_advantage: false,
+        ..RelaxPgConfig::default()
+    };
+    let grid = ActionGrid::of(env.action_space(), 5).unwrap();
+    let mut agent = RelaxPg::new(&config, 1, grid, 3);
+    let greedy = |agent: &mut RelaxPg| {
+        let (mut action, mut record) = (vec![0.0; 2], vec![0.0; agent.record_width()]);
+        agent
+            .act(
+                &[1.0],
+                true,
+                &mut probrl_estimators::Rng::new(0),
+                &mut action,
+                &mut record,
+            )
+            .unwrap();
+        action
+    };
+    let before = greedy(&mut agent);
+    for update in 0..1500 {
+        let rollout = episode_rollout(&mut env, &mut agent, 5, update, 1).unwrap();
+        let ctx = UpdateContext {
+            envs: &envs,
+            seed: 5,
+            update,
+            first_episode: update,
+        };
+        agent.train(&rollout, &ctx).unwrap();
+    }
+    let after = greedy(&mut agent);
+    assert_eq!(
+        after,
+        vec![0.5, 0.5],
+        "greedy action {before:?} → {after:?}"
+    );
+    assert_ne!(
+        before, after,
+        "the test needs a start away from the optimum"
     );
 }

@@ -60,6 +60,18 @@ fn arm(label: &str, algo: &'static str, overrides: Vec<String>) -> Arm {
     }
 }
 
+/// RELAX on Fig 3.3's tasks: per-episode updates, 2×64 tanh networks, App. B.2.2's
+/// learning-rate grid {3, 30}·10⁻⁵ (3·10⁻⁴), normalised advantages, α = 0.01, C = 11.
+const RELAX_CH3: &[&str] = &[
+    "hidden=[64, 64]",
+    "activation=\"tanh\"",
+    "learning_rate=3e-4",
+    "critic_learning_rate=3e-4",
+    "entropy_coef=0.01",
+    "categories=11",
+    "episodes=0",
+];
+
 /// `base` then `extra` as owned overrides.
 fn with(base: &[&str], extra: &[&str]) -> Vec<String> {
     base.iter().chain(extra).map(|s| s.to_string()).collect()
@@ -175,6 +187,7 @@ fn plan(figure: Figure, budget: Budget) -> (Vec<PanelPlan>, String) {
                         "a2c",
                         with(A2C_CH3, &["policy=\"discrete\"", "categories=11"]),
                     ),
+                    arm("RELAX", "relax", with(RELAX_CH3, &[])),
                     arm(
                         "CARSM",
                         "carsm",
@@ -482,7 +495,7 @@ fn report(
     let mut s = String::new();
     let title = match figure {
         Figure::Fig32 => "Fig 3.2 / B.2: CARSM against ARSM-MC, A2C and RELAX; large action spaces",
-        Figure::Fig33 => "Fig 3.3: CARSM against A2C on discretised continuous control",
+        Figure::Fig33 => "Fig 3.3: CARSM against A2C and RELAX on discretised continuous control",
         Figure::Fig34 => "Fig 3.4: CARSM-TRPO against TRPO",
     };
     let budget_name = match budget {
