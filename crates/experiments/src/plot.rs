@@ -64,50 +64,65 @@ const PALETTE: [RGBColor; 10] = [
     RGBColor(188, 189, 34),
 ];
 
-/// Something drawn onto a whole figure, on either backend.
-trait Figure {
-    /// Pixel size.
-    fn size(&self) -> (u32, u32);
-    /// Draws onto `root`.
-    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<(), String>;
+/// One chart of a grid: a line-chart [`Panel`] or a [`Heatmap`].
+trait Cell {
+    /// Pixels per chart.
+    const SIZE: (u32, u32);
+    /// Draws the chart onto its area of the figure.
+    fn draw<DB: DrawingBackend>(
+        &self,
+        area: &DrawingArea<DB, Shift>,
+    ) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>>;
 }
 
-/// Writes `figure` to `path`, PNG or SVG by its extension.
-fn render(path: &Path, figure: &impl Figure) -> Result<(), ExperimentError> {
+impl Cell for Panel {
+    const SIZE: (u32, u32) = (360, 260);
+    fn draw<DB: DrawingBackend>(
+        &self,
+        area: &DrawingArea<DB, Shift>,
+    ) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+        draw_panel(area, self)
+    }
+}
+
+/// Writes `cells` row-major in a `rows × cols` grid to `path`, PNG or SVG by its
+/// extension.
+fn render<C: Cell>(
+    path: &Path,
+    rows: usize,
+    cols: usize,
+    cells: &[C],
+) -> Result<(), ExperimentError> {
     register_font();
     let err = |e: String| ExperimentError::Plot {
         path: path.display().to_string(),
         message: e,
     };
+    let size = (cols as u32 * C::SIZE.0, rows as u32 * C::SIZE.1);
+    fn draw_all<DB: DrawingBackend, C: Cell>(
+        root: &DrawingArea<DB, Shift>,
+        rows: usize,
+        cols: usize,
+        cells: &[C],
+    ) -> Result<(), String> {
+        root.fill(&WHITE).map_err(|e| e.to_string())?;
+        for (area, cell) in root.split_evenly((rows, cols)).iter().zip(cells) {
+            cell.draw(area).map_err(|e| e.to_string())?;
+        }
+        Ok(())
+    }
     match path.extension().and_then(|e| e.to_str()) {
         Some("png") => {
-            let root = BitMapBackend::new(path, figure.size()).into_drawing_area();
-            figure.draw(&root).map_err(err)?;
+            let root = BitMapBackend::new(path, size).into_drawing_area();
+            draw_all(&root, rows, cols, cells).map_err(err)?;
             root.present().map_err(|e| err(e.to_string()))
         }
         Some("svg") => {
-            let root = SVGBackend::new(path, figure.size()).into_drawing_area();
-            figure.draw(&root).map_err(err)?;
+            let root = SVGBackend::new(path, size).into_drawing_area();
+            draw_all(&root, rows, cols, cells).map_err(err)?;
             root.present().map_err(|e| err(e.to_string()))
         }
         _ => Err(err("plot files must end in .png or .svg".into())),
-    }
-}
-
-/// A grid of line-chart panels.
-struct PanelGrid<'a> {
-    rows: usize,
-    cols: usize,
-    panels: &'a [Panel],
-}
-
-impl Figure for PanelGrid<'_> {
-    fn size(&self) -> (u32, u32) {
-        ((self.cols as u32) * 360, (self.rows as u32) * 260)
-    }
-
-    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<(), String> {
-        draw_on(root, self.rows, self.cols, self.panels)
     }
 }
 
@@ -118,21 +133,7 @@ pub fn draw_grid(
     cols: usize,
     panels: &[Panel],
 ) -> Result<(), ExperimentError> {
-    render(path, &PanelGrid { rows, cols, panels })
-}
-
-fn draw_on<DB: DrawingBackend>(
-    root: &DrawingArea<DB, Shift>,
-    rows: usize,
-    cols: usize,
-    panels: &[Panel],
-) -> Result<(), String> {
-    root.fill(&WHITE).map_err(|e| e.to_string())?;
-    let areas = root.split_evenly((rows, cols));
-    for (area, panel) in areas.iter().zip(panels) {
-        draw_panel(area, panel).map_err(|e| e.to_string())?;
-    }
-    Ok(())
+    render(path, rows, cols, panels)
 }
 
 /// Short tick labels: integers without decimals, small/large values in e-notation.
@@ -314,20 +315,13 @@ pub struct Heatmap {
     pub values: Vec<Vec<f64>>,
 }
 
-/// A grid of heatmaps.
-struct HeatmapGrid<'a> {
-    rows: usize,
-    cols: usize,
-    maps: &'a [Heatmap],
-}
-
-impl Figure for HeatmapGrid<'_> {
-    fn size(&self) -> (u32, u32) {
-        ((self.cols as u32) * 400, (self.rows as u32) * 280)
-    }
-
-    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<(), String> {
-        draw_heatmaps_on(root, self.rows, self.cols, self.maps)
+impl Cell for Heatmap {
+    const SIZE: (u32, u32) = (400, 280);
+    fn draw<DB: DrawingBackend>(
+        &self,
+        area: &DrawingArea<DB, Shift>,
+    ) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+        draw_heatmap(area, self)
     }
 }
 
@@ -338,20 +332,7 @@ pub fn draw_heatmaps(
     cols: usize,
     maps: &[Heatmap],
 ) -> Result<(), ExperimentError> {
-    render(path, &HeatmapGrid { rows, cols, maps })
-}
-
-fn draw_heatmaps_on<DB: DrawingBackend>(
-    root: &DrawingArea<DB, Shift>,
-    rows: usize,
-    cols: usize,
-    maps: &[Heatmap],
-) -> Result<(), String> {
-    root.fill(&WHITE).map_err(|e| e.to_string())?;
-    for (area, map) in root.split_evenly((rows, cols)).iter().zip(maps) {
-        draw_heatmap(area, map).map_err(|e| e.to_string())?;
-    }
-    Ok(())
+    render(path, rows, cols, maps)
 }
 
 fn draw_heatmap<DB: DrawingBackend>(
