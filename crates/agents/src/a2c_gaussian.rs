@@ -57,6 +57,11 @@ impl A2cGaussian {
     pub fn mean(&mut self, obs: &[f64]) -> Result<Vec<f64>, TrainError> {
         Ok(self.actor.logits(self.policy.dense(), obs)?.to_vec())
     }
+
+    /// The state-independent log σ.
+    pub fn log_std(&self) -> &[f32] {
+        &self.log_std
+    }
 }
 
 const SCALARS: &[&str] = &[

@@ -799,6 +799,16 @@ impl Carsm {
         })
     }
 
+    /// π(·|obs): K rows of C action probabilities (Fig 3.5 draws them over training).
+    pub fn action_probabilities(&mut self, obs: &[f64]) -> Result<Vec<f64>, TrainError> {
+        let c = self.acting.grid.categories;
+        let logits = self.acting.actor.logits(self.policy.dense(), obs)?.to_vec();
+        Ok(logits
+            .chunks_exact(c)
+            .flat_map(probrl_estimators::softmax)
+            .collect())
+    }
+
     /// The policy's loss derivative with respect to its `T × K × C` logits, given g:
     /// ∂/∂φ of −(1/TKC) Σ g φ − λ (1/TK) Σ H(π_tk). Returns (derivative, loss, mean
     /// entropy per dimension).

@@ -197,6 +197,10 @@ const TARGETS: &[(&str, &str)] = &[
         "CARSM-TRPO vs TRPO (Gaussian and discrete) on the same tasks (§3.4.5)",
     ),
     (
+        "fig3.5",
+        "a discrete (CARSM) and a Gaussian (A2C) policy at one Reacher state over training (§3.4.4)",
+    ),
+    (
         "table4.1",
         "IDAC against SAC, TD3 and PPO, with Fig 4.1's curves (§4.3.1)",
     ),
@@ -284,6 +288,21 @@ pub fn reproduce(args: ReproduceArgs) -> Result<()> {
             let (report, curves) = ch3::reproduce(figure, budget, args.seeds, &out, args.quiet)?;
             eprintln!("wrote {}", report.display());
             println!("{}", ch3::headline(figure, &curves));
+            Ok(())
+        }
+        "fig3.5" => {
+            let out = args.out.unwrap_or_else(|| PathBuf::from("runs/fig3.5"));
+            let (report, evolutions) =
+                probrl_experiments::fig35::reproduce(budget, "Reacher-v5", &out, args.quiet)?;
+            eprintln!("wrote {}", report.display());
+            let peaks: Vec<_> = evolutions
+                .iter()
+                .map(|e| serde_json::json!({ "policy": e.label, "steps": e.steps, "peak": e.peak }))
+                .collect();
+            println!(
+                "{}",
+                serde_json::json!({ "target": "fig3.5", "results": peaks })
+            );
             Ok(())
         }
         "fig4.2" => {

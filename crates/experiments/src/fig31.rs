@@ -369,7 +369,7 @@ pub fn proportion_test(x1: usize, x2: usize, n: usize) -> f64 {
 }
 
 /// The complementary error function (Numerical Recipes' `erfcc`, |ε| < 1.2·10⁻⁷).
-fn erfc(x: f64) -> f64 {
+pub(crate) fn erfc(x: f64) -> f64 {
     let z = x.abs();
     let t = 1.0 / (1.0 + 0.5 * z);
     let poly = -z * z - 1.265_512_23

@@ -13,6 +13,7 @@ pub mod ch3;
 pub mod estimator;
 pub mod fig23;
 pub mod fig31;
+pub mod fig35;
 pub mod fig42;
 pub mod grad;
 pub mod grid;
