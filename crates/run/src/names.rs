@@ -10,8 +10,10 @@ pub fn closest<'a>(
 ) -> Option<&'a str> {
     let mut best: Option<(f64, &str)> = None;
     for candidate in known {
+        // A name that starts a known one ranks with an exact match: `arsm` means
+        // `arsm-mc` before the one-typo `carsm`.
         let prefix = if !name.is_empty() && candidate.starts_with(name) {
-            1.0
+            2.0
         } else {
             0.0
         };
@@ -44,8 +46,9 @@ mod tests {
 
     #[test]
     fn prefixes_first_then_similarity() {
-        let known = ["arsm-mc", "ars-mc", "a2c"];
+        let known = ["arsm-mc", "ars-mc", "a2c", "carsm"];
         assert_eq!(closest("arsm", known, 0.75), Some("arsm-mc"));
+        assert_eq!(closest("carm", known, 0.75), Some("carsm"));
         assert_eq!(closest("a2", known, 0.75), Some("a2c"));
         assert_eq!(closest("zzzz", known, 0.75), None);
         assert_eq!(
