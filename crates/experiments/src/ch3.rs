@@ -193,6 +193,20 @@ fn plan(figure: Figure, budget: Budget) -> (Vec<PanelPlan>, String) {
                         "carsm",
                         with(&["episodes=0", "total_steps=0"], &[]),
                     ),
+                    // Alg. 6 scores the true action by the return y_t and the pseudo
+                    // actions by the critic; this arm scores all of them by the critic.
+                    arm(
+                        "CARSM (F = Q)",
+                        "carsm",
+                        with(
+                            &[
+                                "episodes=0",
+                                "total_steps=0",
+                                "true_action_value=\"critic\"",
+                            ],
+                            &[],
+                        ),
+                    ),
                 ]
             } else {
                 vec![
@@ -473,7 +487,11 @@ fn claims(figure: Figure) -> &'static str {
         Figure::Fig33 => {
             "Dissertation (§3.4.4): CARSM outperforms A2C (Gaussian and discrete) and RELAX \
              by a large margin on every task except HalfCheetah; discrete and Gaussian \
-             policies behave differently on Reacher."
+             policies behave differently on Reacher. \"CARSM (F = Q)\" is CARSM with \
+             `true_action_value = \"critic\"`: Alg. 6 fills the swaps that keep the true \
+             action with the return y_t and the others with the critic's Q, so a biased \
+             critic adds its bias to every pseudo action's difference; scoring all of them by \
+             Q cancels it."
         }
         Figure::Fig34 => {
             "Dissertation (§3.4.5): Gaussian TRPO fails to find a good solution on \
