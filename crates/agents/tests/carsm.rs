@@ -2,23 +2,17 @@
 //! two-dimensional discretised bandit, gives identical metrics for any thread count,
 //! and a resumed run equals an uninterrupted one.
 
-use std::sync::Arc;
-
 mod common;
 
 use probrl_agents::TrainError;
 use probrl_agents::carsm::{Carsm, CarsmConfig};
-use probrl_agents::episode::EnvMaker;
 use probrl_agents::episodic::EnvShape;
-use probrl_agents::onpolicy::{OnPolicyAgent, UpdateContext, episode_rollout};
 use probrl_agents::registry::{RunRequest, run};
-use probrl_envs::{Env, EnvError};
-use probrl_estimators::Rng;
+use probrl_envs::Env;
 
 #[test]
 fn carsm_finds_the_best_joint_action_of_a_discretised_bandit() {
     let mut env = common::ContinuousBandit::new(2);
-    let envs: EnvMaker = Arc::new(|| Err(EnvError::InvalidAction("unused".into())));
     // Bins {−1, −0.5, 0, 0.5, 1}; the best joint action is (0.5, 0.5).
     let config = CarsmConfig {
         categories: 5,
@@ -33,26 +27,9 @@ fn carsm_finds_the_best_joint_action_of_a_discretised_bandit() {
         action_space: env.action_space().clone(),
     };
     let mut agent = Carsm::new(&config, &shape, 11).unwrap();
-    let greedy = |agent: &mut Carsm| {
-        let (mut action, mut record) = (vec![0.0; 2], vec![0.0; agent.record_width()]);
-        let mut rng = Rng::new(0);
-        agent
-            .act(&[1.0], true, &mut rng, &mut action, &mut record)
-            .unwrap();
-        action
-    };
-    let before = greedy(&mut agent);
-    for update in 0..60 {
-        let rollout = episode_rollout(&mut env, &mut agent, 5, update * 64, 64).unwrap();
-        let ctx = UpdateContext {
-            envs: &envs,
-            seed: 5,
-            update,
-            first_episode: update * 64,
-        };
-        agent.train(&rollout, &ctx).unwrap();
-    }
-    let after = greedy(&mut agent);
+    let before = common::greedy_action(&mut agent, &[1.0], 2);
+    common::train_on_episodes(&mut agent, &mut env, 60, 64);
+    let after = common::greedy_action(&mut agent, &[1.0], 2);
     assert_eq!(
         after,
         vec![0.5, 0.5],

@@ -325,7 +325,6 @@ fn discrete_only_algorithms_refuse_box_action_spaces() {
 #[test]
 fn gaussian_a2c_moves_its_mean_to_the_best_action() {
     let mut env = common::ContinuousBandit::new(1);
-    let envs: EnvMaker = Arc::new(|| Err(EnvError::InvalidAction("unused".into())));
     let config = A2cConfig {
         learning_rate: 0.01,
         critic_learning_rate: 0.01,
@@ -336,16 +335,7 @@ fn gaussian_a2c_moves_its_mean_to_the_best_action() {
     };
     let mut agent = A2cGaussian::new(&config, 1, (vec![-1.0], vec![1.0]), 3);
     let before = agent.mean(&[1.0]).unwrap()[0];
-    for update in 0..400 {
-        let rollout = episode_rollout(&mut env, &mut agent, 5, update * 32, 32).unwrap();
-        let ctx = UpdateContext {
-            envs: &envs,
-            seed: 5,
-            update,
-            first_episode: update * 32,
-        };
-        agent.train(&rollout, &ctx).unwrap();
-    }
+    common::train_on_episodes(&mut agent, &mut env, 400, 32);
     let after = agent.mean(&[1.0]).unwrap()[0];
     assert!(
         (after - 0.5).abs() < 0.1,
@@ -361,7 +351,6 @@ fn gaussian_a2c_moves_its_mean_to_the_best_action() {
 fn relax_on_a_discretised_box_finds_the_best_joint_action() {
     // K = 2 dimensions of C = 5 bins {−1, −0.5, 0, 0.5, 1}; the best is (0.5, 0.5).
     let mut env = common::ContinuousBandit::new(2);
-    let envs: EnvMaker = Arc::new(|| Err(EnvError::InvalidAction("unused".into())));
     let config = RelaxPgConfig {
         learning_rate: 0.05,
         normalise_advantage: false,
@@ -369,31 +358,9 @@ fn relax_on_a_discretised_box_finds_the_best_joint_action() {
     };
     let grid = ActionGrid::of(env.action_space(), 5).unwrap();
     let mut agent = RelaxPg::new(&config, 1, grid, 3);
-    let greedy = |agent: &mut RelaxPg| {
-        let (mut action, mut record) = (vec![0.0; 2], vec![0.0; agent.record_width()]);
-        agent
-            .act(
-                &[1.0],
-                true,
-                &mut probrl_estimators::Rng::new(0),
-                &mut action,
-                &mut record,
-            )
-            .unwrap();
-        action
-    };
-    let before = greedy(&mut agent);
-    for update in 0..1500 {
-        let rollout = episode_rollout(&mut env, &mut agent, 5, update, 1).unwrap();
-        let ctx = UpdateContext {
-            envs: &envs,
-            seed: 5,
-            update,
-            first_episode: update,
-        };
-        agent.train(&rollout, &ctx).unwrap();
-    }
-    let after = greedy(&mut agent);
+    let before = common::greedy_action(&mut agent, &[1.0], 2);
+    common::train_on_episodes(&mut agent, &mut env, 1500, 1);
+    let after = common::greedy_action(&mut agent, &[1.0], 2);
     assert_eq!(
         after,
         vec![0.5, 0.5],

@@ -3,7 +3,11 @@
 
 use std::path::Path;
 
+use std::sync::Arc;
+
 use probrl_agents::Progress;
+use probrl_agents::episode::EnvMaker;
+use probrl_agents::onpolicy::{OnPolicyAgent, UpdateContext, episode_rollout};
 use probrl_agents::registry::RunRequest;
 use probrl_agents::replay::Minibatch;
 use probrl_envs::{Action, Env, EnvError, Info, Snapshot, Space, Transition};
@@ -143,4 +147,35 @@ impl Env for ContinuousBandit {
     fn set_state(&mut self, _state: &[f64]) -> Result<(), EnvError> {
         Ok(())
     }
+}
+
+/// `updates` on-policy updates of `agent` on whole episodes of `env` (at least
+/// `steps` steps each; episode k reset and drawn from seed 5's streams).
+pub fn train_on_episodes(
+    agent: &mut dyn OnPolicyAgent,
+    env: &mut dyn Env,
+    updates: u64,
+    steps: usize,
+) {
+    let envs: EnvMaker = Arc::new(|| Err(EnvError::InvalidAction("unused".into())));
+    let per_update = steps.max(1) as u64;
+    for update in 0..updates {
+        let rollout = episode_rollout(env, agent, 5, update * per_update, steps).unwrap();
+        let ctx = UpdateContext {
+            envs: &envs,
+            seed: 5,
+            update,
+            first_episode: update * per_update,
+        };
+        agent.train(&rollout, &ctx).unwrap();
+    }
+}
+
+/// The agent's deterministic action at `obs`, `dims` values.
+pub fn greedy_action(agent: &mut dyn OnPolicyAgent, obs: &[f64], dims: usize) -> Vec<f64> {
+    let (mut action, mut record) = (vec![0.0; dims], vec![0.0; agent.record_width()]);
+    agent
+        .act(obs, true, &mut Rng::new(0), &mut action, &mut record)
+        .unwrap();
+    action
 }
