@@ -25,7 +25,9 @@ use probrl_run::Checkpoint;
 use crate::a2c::{critic_step, normalised_gae};
 use crate::algo_config;
 pub use crate::carsm::PolicyKind;
-use crate::carsm::{ActionGrid, Carsm, CriticArsm, CriticSettings, GridPolicy, TargetUpdate};
+use crate::carsm::{
+    ActionGrid, Carsm, CriticArsm, CriticSettings, GridPolicy, TargetUpdate, TrueActionValue,
+};
 use crate::distributions::HALF_LN_2PI;
 use crate::episode::{Stream, rng_for};
 use crate::episodic::{self, EnvShape, Init, Optimizer};
@@ -100,6 +102,8 @@ crate::episodic_config! {
         pub replay_size: usize = 100_000,
         /// Draws of ã ~ π′ for E Q′ (gradient = carsm). [C] 100
         pub target_samples: usize = 100,
+        /// Value of the swaps that keep the true action: "return" (y_t, Alg. 6) or "critic" (gradient = carsm). [D] return
+        pub true_action_value: TrueActionValue = TrueActionValue::Return,
     }
 
     batch(batch_steps: 0, n_steps: self.n_steps)
@@ -742,8 +746,11 @@ impl OnPolicyAgent for Trpo {
                 );
                 let (_, loss) =
                     core.train_critic(rollout, bins, &on_targets, &settings, &mut rng)?;
-                let (g, stats) =
-                    core.logit_gradient(&rollout.obs, logits, exps, Some(&on_targets))?;
+                let true_values = match self.config.true_action_value {
+                    TrueActionValue::Return => Some(on_targets.as_slice()),
+                    TrueActionValue::Critic => None,
+                };
+                let (g, stats) = core.logit_gradient(&rollout.obs, logits, exps, true_values)?;
                 let (dims, c) = (core.grid().dims, core.grid().categories);
                 let Outputs::Categorical { log_probs } = &old else {
                     unreachable!("a categorical policy")
