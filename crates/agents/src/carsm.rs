@@ -334,6 +334,19 @@ pub struct CriticArsm {
     minibatch: Minibatch,
 }
 
+/// What [`CriticArsm::estimate`] gives an update.
+#[derive(Clone, Debug)]
+pub struct Estimate {
+    /// g_tkc, `T × K × C`.
+    pub g: Vec<f64>,
+    /// Pseudo-action counts and shut-down share.
+    pub stats: GradientStats,
+    /// The critic loss before its first step of the update.
+    pub critic_loss_before: f64,
+    /// The critic loss after its last step.
+    pub critic_loss: f64,
+}
+
 /// What [`CriticArsm::logit_gradient`] measured.
 #[derive(Clone, Debug, Default)]
 pub struct GradientStats {
@@ -448,8 +461,7 @@ impl CriticArsm {
         &mut self,
         rollout: &Rollout,
         bins: &[usize],
-        gamma: f64,
-        samples: usize,
+        settings: &CriticSettings,
         rng: &mut Rng,
     ) -> Vec<f64> {
         let (k_dims, d) = (self.grid.dims, self.obs_dim);
@@ -480,22 +492,13 @@ impl CriticArsm {
             .iter()
             .flat_map(|s| s.final_obs.iter().map(|&v| v as f32))
             .collect();
-        let bootstrap = self.target_values(&cut, segments.len(), samples, rng);
-        let mut targets = vec![0.0; rollout.len];
-        for (s, v) in segments.iter().zip(bootstrap) {
-            let mut g = if s.terminated { 0.0 } else { v };
-            for t in (s.start..s.start + s.len).rev() {
-                g = rollout.rewards[t] + gamma * g;
-                targets[t] = g;
-            }
-        }
-        targets
+        let bootstrap = self.target_values(&cut, segments.len(), settings.target_samples, rng);
+        rollout.discounted_returns(settings.gamma, &bootstrap)
     }
 
     /// `steps` full-batch critic steps on Σ_ℓ (y_ℓ^off − Q(s_ℓ, a_ℓ))² + Σ_t
     /// (y_t^on − Q(s_t, a_t))² (as a mean), with L off-policy rows from the replay
     /// buffer; returns the loss before the first step and after the last.
-    #[allow(clippy::too_many_arguments)]
     pub fn train_critic(
         &mut self,
         rollout: &Rollout,
@@ -556,6 +559,37 @@ impl CriticArsm {
             self.critic.apply(gradient);
         }
         Ok((first, last))
+    }
+
+    /// One update's critic work and CARSM's logit gradient, as CARSM and CARSM-TRPO
+    /// run it: store the rollout and its on-policy targets, train the critic on them
+    /// and on L replayed rows, then [`CriticArsm::logit_gradient`] on the rollout's
+    /// recorded logits and noise, F of the unchanged swaps per `true_action_value`.
+    #[allow(clippy::too_many_arguments)]
+    pub fn estimate(
+        &mut self,
+        rollout: &Rollout,
+        logits: &[f64],
+        exponentials: &[f64],
+        bins: &[usize],
+        settings: &CriticSettings,
+        true_action_value: TrueActionValue,
+        rng: &mut Rng,
+    ) -> Result<Estimate, TrainError> {
+        let on_targets = self.store_and_targets(rollout, bins, settings, rng);
+        let (critic_loss_before, critic_loss) =
+            self.train_critic(rollout, bins, &on_targets, settings, rng)?;
+        let true_values = match true_action_value {
+            TrueActionValue::Return => Some(on_targets.as_slice()),
+            TrueActionValue::Critic => None,
+        };
+        let (g, stats) = self.logit_gradient(&rollout.obs, logits, exponentials, true_values)?;
+        Ok(Estimate {
+            g,
+            stats,
+            critic_loss_before,
+            critic_loss,
+        })
     }
 
     /// CARSM's gradient of E[Q] with respect to the `T × K × C` logits φ (Alg. 6):
@@ -886,26 +920,18 @@ impl OnPolicyAgent for Carsm {
             self.policy.reset_optimizer();
             self.core.critic.reset_optimizer();
         }
-        // 2. The critic on on- and off-policy targets.
-        let on_targets = self.core.store_and_targets(
-            rollout,
-            &bins,
-            config.gamma,
-            config.target_samples,
-            &mut rng,
-        );
+        // 2. The critic on on- and off-policy targets; 3. the CARSM gradient (Alg. 6)
+        // and one policy step.
         let settings = config.critic_settings();
-        let (critic_before, critic_after) =
-            self.core
-                .train_critic(rollout, &bins, &on_targets, &settings, &mut rng)?;
-        // 3. The CARSM gradient (Alg. 6) and one policy step.
-        let true_values = match config.true_action_value {
-            TrueActionValue::Return => Some(on_targets.as_slice()),
-            TrueActionValue::Critic => None,
-        };
-        let (g, stats) = self
-            .core
-            .logit_gradient(&rollout.obs, &logits, &exps, true_values)?;
+        let estimate = self.core.estimate(
+            rollout,
+            &logits,
+            &exps,
+            &bins,
+            &settings,
+            config.true_action_value,
+            &mut rng,
+        )?;
         let current: Vec<f64> = self
             .policy
             .forward(&rollout.obs, rollout.len)
@@ -913,19 +939,24 @@ impl OnPolicyAgent for Carsm {
             .map(|&v| v as f64)
             .collect();
         let grid = self.core.grid();
-        let (d_logits, policy_loss, entropy) =
-            Self::policy_loss(&current, &g, grid.dims, grid.categories, self.entropy_coef);
+        let (d_logits, policy_loss, entropy) = Self::policy_loss(
+            &current,
+            &estimate.g,
+            grid.dims,
+            grid.categories,
+            self.entropy_coef,
+        );
         let gradient = self.policy.gradient(&d_logits)?;
         self.policy.apply(gradient.clone());
         // 4. Targets and λ.
         self.core.update_targets(&self.policy.net, &settings);
         self.scalars.add(&[
             policy_loss,
-            critic_before,
-            critic_after,
+            estimate.critic_loss_before,
+            estimate.critic_loss,
             self.entropy_coef,
-            stats.unique_pseudo_actions,
-            stats.shut_down_share,
+            estimate.stats.unique_pseudo_actions,
+            estimate.stats.shut_down_share,
         ]);
         self.entropy_coef *= match config.entropy_schedule {
             EntropySchedule::Exponential => config.entropy_decay,

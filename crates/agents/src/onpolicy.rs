@@ -180,9 +180,16 @@ impl Rollout {
     /// Discounted returns-to-go G_t = Σ_{t' ≥ t} γ^{t'−t} r_{t'} within each episode of
     /// a single-copy rollout (an unfinished episode's end counts as 0).
     pub fn returns_to_go(&self, gamma: f64) -> Vec<f64> {
+        self.discounted_returns(gamma, &vec![0.0; self.segments().len()])
+    }
+
+    /// Discounted returns within each episode of a single-copy rollout, each segment
+    /// that did not terminate bootstrapped from its value in `bootstrap` (one per
+    /// [`Rollout::segments`]).
+    pub fn discounted_returns(&self, gamma: f64, bootstrap: &[f64]) -> Vec<f64> {
         let mut out = vec![0.0; self.len];
-        for s in self.segments() {
-            let mut g = 0.0;
+        for (s, &v) in self.segments().iter().zip(bootstrap) {
+            let mut g = if s.terminated { 0.0 } else { v };
             for t in (s.start..s.start + s.len).rev() {
                 g = self.rewards[t] + gamma * g;
                 out[t] = g;

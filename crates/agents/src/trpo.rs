@@ -736,21 +736,16 @@ impl OnPolicyAgent for Trpo {
                 let Actions::Bins { bins, .. } = &actions else {
                     unreachable!("a categorical policy")
                 };
-                let settings = self.config.critic_settings();
-                let on_targets = core.store_and_targets(
+                let estimate = core.estimate(
                     rollout,
+                    logits,
+                    exps,
                     bins,
-                    self.config.gamma,
-                    self.config.target_samples,
+                    &self.config.critic_settings(),
+                    self.config.true_action_value,
                     &mut rng,
-                );
-                let (_, loss) =
-                    core.train_critic(rollout, bins, &on_targets, &settings, &mut rng)?;
-                let true_values = match self.config.true_action_value {
-                    TrueActionValue::Return => Some(on_targets.as_slice()),
-                    TrueActionValue::Critic => None,
-                };
-                let (g, stats) = core.logit_gradient(&rollout.obs, logits, exps, true_values)?;
+                )?;
+                let (g, stats, loss) = (estimate.g, estimate.stats, estimate.critic_loss);
                 let (dims, c) = (core.grid().dims, core.grid().categories);
                 let Outputs::Categorical { log_probs } = &old else {
                     unreachable!("a categorical policy")
