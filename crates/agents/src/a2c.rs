@@ -71,9 +71,7 @@ crate::episodic_config! {
             return Err(TrainError::Config(format!("gae_lambda = {} is not in [0, 1]", self.gae_lambda)));
         }
         algo_config::at_least_one(&[("update_iterations", self.update_iterations as u64)])?;
-        if self.categories < 2 {
-            return Err(TrainError::Config(format!("categories = {} (need at least 2 bins)", self.categories)));
-        }
+        algo_config::bins(self.categories)?;
         Ok(())
     }
 }

@@ -137,6 +137,17 @@ pub fn at_least_one(counts: &[(&str, u64)]) -> Result<(), TrainError> {
     }
 }
 
+/// `categories`, the bins per dimension of a discretised Box action space, must be
+/// at least 2.
+pub fn bins(categories: usize) -> Result<(), TrainError> {
+    if categories < 2 {
+        return Err(TrainError::Config(format!(
+            "categories = {categories} (need at least 2 bins)"
+        )));
+    }
+    Ok(())
+}
+
 /// Parses a TOML document over the defaults of `C` and applies `key=value` overrides
 /// (values in TOML syntax; bare words are strings), then validates.
 pub fn parse<C: AlgoConfig>(text: &str, overrides: &[String]) -> Result<C, TrainError> {

@@ -19,12 +19,11 @@ use probrl_estimators::{ArsSample, ArsmSample, Rng};
 use probrl_run::Checkpoint;
 
 use crate::algo_config;
+use crate::carsm::{ActionGrid, GridPolicy};
 use crate::episode::{Stream, discrete_actions, rng_for, rollout_return};
 use crate::episodic::{self, EnvShape, Init, Optimizer};
 use crate::error::TrainError;
-use crate::networks::{
-    Actor, HiddenActivation, Learner, NetSpec, Sampler, categorical_act, entropy_and_gradient,
-};
+use crate::networks::{HiddenActivation, Learner, NetSpec, entropy_and_gradient};
 use crate::offpolicy::ScalarMeans;
 use crate::onpolicy::{OnPolicyAgent, Rollout, UpdateContext, UpdateReport};
 use crate::registry::{AlgorithmEntry, RunRequest, Summary};
@@ -126,9 +125,8 @@ pub struct ArsmMc {
     variant: Variant,
     policy: Learner,
     config: ArsmMcConfig,
-    actions: usize,
     inputs: usize,
-    actor: Actor,
+    acting: GridPolicy,
     scalars: ScalarMeans,
 }
 
@@ -153,16 +151,15 @@ impl ArsmMc {
                 &mut rng,
             ),
             config: config.clone(),
-            actions,
             inputs,
-            actor: Actor::default(),
+            acting: GridPolicy::new(ActionGrid::discrete(actions)),
             scalars: ScalarMeans::default(),
         }
     }
 
     /// The policy's logits at `obs`.
     pub fn logits(&mut self, obs: &[f64]) -> Result<Vec<f64>, TrainError> {
-        Ok(self.actor.logits(self.policy.dense(), obs)?.to_vec())
+        Ok(self.acting.logits(self.policy.dense(), obs)?.to_vec())
     }
 }
 
@@ -209,7 +206,7 @@ const SCALARS: &[&str] = &[
 
 impl OnPolicyAgent for ArsmMc {
     fn record_width(&self) -> usize {
-        2 * self.actions
+        self.acting.record_width()
     }
 
     fn needs_snapshots(&self) -> bool {
@@ -225,18 +222,8 @@ impl OnPolicyAgent for ArsmMc {
         action: &mut [f64],
         record: &mut [f64],
     ) -> Result<(), TrainError> {
-        let net = self.policy.dense();
-        let sampler = Sampler::Dirichlet;
-        categorical_act(
-            &mut self.actor,
-            net,
-            obs,
-            deterministic,
-            sampler,
-            rng,
-            action,
-            record,
-        )
+        self.acting
+            .act(self.policy.dense(), obs, deterministic, rng, action, record)
     }
 
     fn train(
@@ -246,9 +233,10 @@ impl OnPolicyAgent for ArsmMc {
     ) -> Result<UpdateReport, TrainError> {
         let episode_index = ctx.first_episode;
         let horizon = episode.len;
-        let c = self.actions;
+        let c = self.acting.grid.categories;
         let returns = episode.returns_to_go(self.config.gamma);
-        let logits_of = |t: usize| &episode.records[t * 2 * c..t * 2 * c + c];
+        let (all_logits, exponentials, _) = self.acting.split(episode);
+        let logits_of = |t: usize| &all_logits[t * c..(t + 1) * c];
         // Lines 61–75: the rollout set H within the budget S_max.
         let mut update_rng = rng_for(ctx.seed, Stream::Update, episode_index, 0, 0);
         let mut order: Vec<usize> = (0..horizon).collect();
@@ -259,10 +247,7 @@ impl OnPolicyAgent for ArsmMc {
         for &t in &order {
             visited += 1;
             let logits = logits_of(t);
-            let noise = &DirichletNoise::from_exponentials(
-                &episode.records[t * 2 * c + c..(t + 1) * 2 * c],
-                c,
-            );
+            let noise = &DirichletNoise::from_exponentials(&exponentials[t * c..(t + 1) * c], c);
             let sample = match self.variant {
                 Variant::Arsm => {
                     let s = ArsmSample::from_noise(logits, c, noise)

@@ -143,9 +143,7 @@ crate::episodic_config! {
             ("replay_size", self.replay_size as u64),
             ("target_samples", self.target_samples as u64),
         ])?;
-        if self.categories < 2 {
-            return Err(TrainError::Config(format!("categories = {} (need at least 2 bins)", self.categories)));
-        }
+        algo_config::bins(self.categories)?;
         let schedules = self.linear_lr_decay || self.entropy_schedule == EntropySchedule::Authors;
         if schedules && self.total_steps == 0 {
             return Err(TrainError::Config(
@@ -253,15 +251,20 @@ pub struct ActionGrid {
 }
 
 impl ActionGrid {
+    /// One categorical of `n` actions (K = 1), sent as its index.
+    pub fn discrete(n: usize) -> Self {
+        Self {
+            dims: 1,
+            categories: n,
+            values: None,
+        }
+    }
+
     /// The grid of `space`: `Discrete(n)` as K = 1, C = n; a bounded Box as K bins of
     /// `categories` each.
     pub fn of(space: &Space, categories: usize) -> Result<Self, TrainError> {
         match space {
-            Space::Discrete { n } => Ok(Self {
-                dims: 1,
-                categories: *n,
-                values: None,
-            }),
+            Space::Discrete { n } => Ok(Self::discrete(*n)),
             Space::Box { low, high, .. } => {
                 if low.iter().chain(high).any(|v| !v.is_finite()) {
                     return Err(TrainError::Unsupported(
@@ -733,6 +736,11 @@ impl GridPolicy {
         self.grid.dims * self.grid.categories
     }
 
+    /// The policy's logits at `obs` (K·C values).
+    pub fn logits(&mut self, net: &DenseMlp, obs: &[f64]) -> Result<&[f64], TrainError> {
+        self.actor.logits(net, obs)
+    }
+
     /// Values recorded per step.
     pub fn record_width(&self) -> usize {
         2 * self.kc() + self.grid.dims
@@ -836,7 +844,7 @@ impl Carsm {
     /// π(·|obs): K rows of C action probabilities (Fig 3.5 draws them over training).
     pub fn action_probabilities(&mut self, obs: &[f64]) -> Result<Vec<f64>, TrainError> {
         let c = self.acting.grid.categories;
-        let logits = self.acting.actor.logits(self.policy.dense(), obs)?.to_vec();
+        let logits = self.acting.logits(self.policy.dense(), obs)?.to_vec();
         Ok(logits
             .chunks_exact(c)
             .flat_map(probrl_estimators::softmax)

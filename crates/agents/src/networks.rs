@@ -3,7 +3,6 @@
 
 use probrl_estimators::Rng;
 use probrl_estimators::categorical::log_softmax_into;
-use probrl_estimators::swap::DirichletNoise;
 use probrl_nn::{
     DenseActivation, DenseMlp, FlatOptimizer, FlatOptimizerKind, Net, NetBackend, NetCache,
 };
@@ -475,58 +474,6 @@ pub fn entropy_and_gradient(probs: &[f64], log_probs: &[f64], scale: f64, grad: 
         *g += scale * (-p * (l + entropy));
     }
     entropy
-}
-
-/// How a categorical policy draws a ~ Cat(softmax(φ)) — the same distribution,
-/// different noise kept for the estimator.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Sampler {
-    /// a = argmin ln ϖ − φ, ϖ ~ Dir(1) (ARSM's augmentation); keeps the C Exp(1)
-    /// draws e (ϖ = e / Σe, see [`DirichletNoise::from_exponentials`]).
-    Dirichlet,
-    /// a = argmax z, z = ln softmax(φ) + Gumbel noise (RELAX's relaxation); keeps z.
-    Gumbel,
-}
-
-/// A categorical policy's action at `obs`: logits φ of `net`, then a drawn by
-/// `sampler` from `rng` (argmax φ when `deterministic`). `record` (2C values) gets φ
-/// and the noise; `action[0]` the index.
-#[allow(clippy::too_many_arguments)]
-pub fn categorical_act(
-    actor: &mut Actor,
-    net: &DenseMlp,
-    obs: &[f64],
-    deterministic: bool,
-    sampler: Sampler,
-    rng: &mut Rng,
-    action: &mut [f64],
-    record: &mut [f64],
-) -> Result<(), TrainError> {
-    let logits = actor.logits(net, obs)?;
-    let c = logits.len();
-    let (recorded, noise) = record.split_at_mut(c);
-    recorded.copy_from_slice(logits);
-    let index = if deterministic {
-        noise.fill(0.0);
-        probrl_estimators::categorical::argmax(logits)
-    } else {
-        match sampler {
-            Sampler::Dirichlet => {
-                noise.iter_mut().for_each(|e| *e = rng.exponential());
-                DirichletNoise::from_exponentials(noise, c).actions(logits)[0]
-            }
-            Sampler::Gumbel => {
-                let max = logits.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-                let log_z = max + logits.iter().map(|l| (l - max).exp()).sum::<f64>().ln();
-                for (z, l) in noise.iter_mut().zip(logits) {
-                    *z = l - log_z + rng.gumbel();
-                }
-                probrl_estimators::categorical::argmax(noise)
-            }
-        }
-    };
-    action[0] = index as f64;
-    Ok(())
 }
 
 /// The score-function policy loss L = −mean_t(log π(a_t|s_t)·A_t) − α·mean_t H(π(·|s_t))

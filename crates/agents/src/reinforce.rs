@@ -7,12 +7,11 @@ use probrl_run::Checkpoint;
 
 use crate::a2c::critic_step;
 use crate::algo_config;
+use crate::carsm::{ActionGrid, GridPolicy};
 use crate::episode::{Stream, discrete_actions, rng_for};
 use crate::episodic::{self, EnvShape, Init, Optimizer};
 use crate::error::TrainError;
-use crate::networks::{
-    Actor, HiddenActivation, Learner, Sampler, categorical_act, policy_gradient_loss,
-};
+use crate::networks::{HiddenActivation, Learner, policy_gradient_loss};
 use crate::offpolicy::ScalarMeans;
 use crate::onpolicy::{OnPolicyAgent, Rollout, UpdateContext, UpdateReport};
 use crate::registry::{AlgorithmEntry, RunRequest, Summary};
@@ -85,8 +84,7 @@ pub struct Reinforce {
     policy: Learner,
     baseline: Option<Learner>,
     config: ReinforceConfig,
-    actions: usize,
-    actor: Actor,
+    acting: GridPolicy,
     scalars: ScalarMeans,
 }
 
@@ -110,8 +108,7 @@ impl Reinforce {
             policy,
             baseline,
             config: config.clone(),
-            actions,
-            actor: Actor::default(),
+            acting: GridPolicy::new(ActionGrid::discrete(actions)),
             scalars: ScalarMeans::default(),
         }
     }
@@ -121,7 +118,7 @@ const SCALARS: &[&str] = &["losses/policy_loss", "losses/value_loss"];
 
 impl OnPolicyAgent for Reinforce {
     fn record_width(&self) -> usize {
-        2 * self.actions
+        self.acting.record_width()
     }
 
     fn act(
@@ -132,18 +129,8 @@ impl OnPolicyAgent for Reinforce {
         action: &mut [f64],
         record: &mut [f64],
     ) -> Result<(), TrainError> {
-        let net = self.policy.dense();
-        let sampler = Sampler::Dirichlet;
-        categorical_act(
-            &mut self.actor,
-            net,
-            obs,
-            deterministic,
-            sampler,
-            rng,
-            action,
-            record,
-        )
+        self.acting
+            .act(self.policy.dense(), obs, deterministic, rng, action, record)
     }
 
     fn train(
@@ -151,7 +138,7 @@ impl OnPolicyAgent for Reinforce {
         batch: &Rollout,
         _ctx: &UpdateContext<'_>,
     ) -> Result<UpdateReport, TrainError> {
-        let (n, c) = (batch.len, self.actions);
+        let (n, c) = (batch.len, self.acting.grid.categories);
         let returns = batch.returns_to_go(self.config.gamma);
         let (advantages, value_loss) = match &mut self.baseline {
             None => (returns.clone(), f64::NAN),
@@ -165,12 +152,7 @@ impl OnPolicyAgent for Reinforce {
                 (returns.iter().zip(&v).map(|(g, v)| g - v).collect(), mse)
             }
         };
-        let logits: Vec<f64> = batch
-            .records
-            .chunks_exact(2 * c)
-            .flat_map(|r| r[..c].iter().copied())
-            .collect();
-        let actions: Vec<usize> = batch.actions.iter().map(|&a| a as usize).collect();
+        let (logits, _, actions) = self.acting.split(batch);
         let (d_logits, loss, entropy) =
             policy_gradient_loss(&logits, &actions, &advantages, self.config.entropy_coef, c);
         self.policy.forward(&batch.obs, n);

@@ -71,9 +71,7 @@ crate::episodic_config! {
             &[("learning_rate", self.learning_rate), ("critic_learning_rate", self.critic_learning_rate)],
             &[("entropy_coef", self.entropy_coef), ("max_grad_norm", self.max_grad_norm)],
         )?;
-        if self.categories < 2 {
-            return Err(TrainError::Config(format!("categories = {} (need at least 2 bins)", self.categories)));
-        }
+        algo_config::bins(self.categories)?;
         Ok(())
     }
 }

@@ -130,9 +130,7 @@ crate::episodic_config! {
             ("replay_size", self.replay_size as u64),
             ("target_samples", self.target_samples as u64),
         ])?;
-        if self.categories < 2 {
-            return Err(TrainError::Config(format!("categories = {} (need at least 2 bins)", self.categories)));
-        }
+        algo_config::bins(self.categories)?;
         if self.gradient == GradientKind::Carsm && self.policy == PolicyKind::Gaussian {
             return Err(TrainError::Config(
                 "gradient = \"carsm\" needs a categorical policy: set policy = \"discrete\"".into(),
