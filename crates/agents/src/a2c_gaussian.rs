@@ -13,7 +13,7 @@ use probrl_nn::{FlatOptimizer, FlatOptimizerKind};
 use crate::a2c::{A2cConfig, critic_step, normalised_gae};
 use crate::episode::{Stream, rng_for};
 use crate::error::TrainError;
-use crate::networks::{Actor, Learner};
+use crate::networks::{Actor, Learner, gaussian_act};
 use crate::offpolicy::ScalarMeans;
 use crate::onpolicy::{OnPolicyAgent, Rollout, UpdateContext, UpdateReport};
 use crate::step_run::Trainable;
@@ -84,15 +84,16 @@ impl OnPolicyAgent for A2cGaussian {
         action: &mut [f64],
         _record: &mut [f64],
     ) -> Result<(), TrainError> {
-        let mean = self.actor.logits(self.policy.dense(), obs)?;
-        for k in 0..self.dims {
-            action[k] = if deterministic {
-                mean[k]
-            } else {
-                mean[k] + (self.log_std[k] as f64).exp() * rng.normal()
-            };
-        }
-        Ok(())
+        let net = self.policy.dense();
+        gaussian_act(
+            &mut self.actor,
+            net,
+            &self.log_std,
+            obs,
+            deterministic,
+            rng,
+            action,
+        )
     }
 
     fn train(

@@ -466,6 +466,28 @@ impl Actor {
     }
 }
 
+/// A diagonal Gaussian policy's action at `obs`: μ = `net`(obs), a = μ + σ·ε with
+/// σ = e^{log_std} (a = μ when `deterministic`), into `action`.
+pub fn gaussian_act(
+    actor: &mut Actor,
+    net: &DenseMlp,
+    log_std: &[f32],
+    obs: &[f64],
+    deterministic: bool,
+    rng: &mut Rng,
+    action: &mut [f64],
+) -> Result<(), TrainError> {
+    let mean = actor.logits(net, obs)?;
+    for (k, a) in action.iter_mut().enumerate() {
+        *a = if deterministic {
+            mean[k]
+        } else {
+            mean[k] + (log_std[k] as f64).exp() * rng.normal()
+        };
+    }
+    Ok(())
+}
+
 /// Entropy H = −Σ p log p and its gradient ∂H/∂φ_c = −p_c (log p_c + H), added
 /// `scale`-weighted to `grad`.
 pub fn entropy_and_gradient(probs: &[f64], log_probs: &[f64], scale: f64, grad: &mut [f64]) -> f64 {

@@ -32,7 +32,9 @@ use crate::distributions::HALF_LN_2PI;
 use crate::episode::{Stream, rng_for};
 use crate::episodic::{self, EnvShape, Init, Optimizer};
 use crate::error::TrainError;
-use crate::networks::{Actor, HiddenActivation, Learner, NetSpec, entropy_and_gradient};
+use crate::networks::{
+    Actor, HiddenActivation, Learner, NetSpec, entropy_and_gradient, gaussian_act,
+};
 use crate::offpolicy::ScalarMeans;
 use crate::onpolicy::{OnPolicyAgent, Rollout, UpdateContext, UpdateReport};
 use crate::registry::{AlgorithmEntry, RunRequest, Summary};
@@ -674,17 +676,7 @@ impl OnPolicyAgent for Trpo {
                 net,
                 log_std,
                 actor,
-            } => {
-                let mean = actor.logits(net.dense(), obs)?;
-                for (k, a) in action.iter_mut().enumerate() {
-                    *a = if deterministic {
-                        mean[k]
-                    } else {
-                        mean[k] + (log_std[k] as f64).exp() * rng.normal()
-                    };
-                }
-                Ok(())
-            }
+            } => gaussian_act(actor, net.dense(), log_std, obs, deterministic, rng, action),
         }
     }
 
