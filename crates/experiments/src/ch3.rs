@@ -20,7 +20,7 @@ use std::path::{Path, PathBuf};
 use crate::fig23::{Budget, RunMetrics};
 use crate::grid::{Job, run_jobs};
 use crate::plot::{self, Panel, Series};
-use crate::{ExperimentError, write_atomic};
+use crate::{ExperimentError, mean_std, write_atomic};
 
 /// Which of Chapter 3's figures.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -312,9 +312,7 @@ fn interpolated_band(runs: &[RunMetrics], x: &str, y: &str, points: usize) -> Se
                 }
             })
             .collect();
-        let n = values.len() as f64;
-        let mean = values.iter().sum::<f64>() / n;
-        let sd = (values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n).sqrt();
+        let (mean, sd) = mean_std(&values);
         series.points.push((at, mean));
         series.band.push((at, mean - sd, mean + sd));
     }
@@ -387,11 +385,8 @@ pub fn reproduce(
                         .fold(f64::NEG_INFINITY, f64::max)
                 })
                 .collect();
-            let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
-            let (m, sd) = (mean(&finals), {
-                let m = mean(&finals);
-                (finals.iter().map(|v| (v - m).powi(2)).sum::<f64>() / finals.len() as f64).sqrt()
-            });
+            let mean = |v: &[f64]| mean_std(v).0;
+            let (m, sd) = mean_std(&finals);
             let member_summaries: Vec<_> = members.iter().map(|&i| &summaries[i]).collect();
             curves.push(Curve {
                 panel: panel.title.clone(),

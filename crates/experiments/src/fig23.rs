@@ -151,9 +151,7 @@ fn step_band(runs: &[&RunMetrics], column: &str) -> Series {
         if at.is_empty() {
             continue;
         }
-        let n = at.len() as f64;
-        let mean = at.iter().sum::<f64>() / n;
-        let sd = (at.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n).sqrt();
+        let (mean, sd) = crate::mean_std(&at);
         series.points.push((x, mean));
         series.band.push((x, mean - sd, mean + sd));
     }

@@ -98,6 +98,14 @@ pub fn remove_run_dir(dir: &std::path::Path) -> Result<(), ExperimentError> {
     Ok(())
 }
 
+/// The mean and the (population) standard deviation of `values`, as numpy's defaults.
+pub(crate) fn mean_std(values: &[f64]) -> (f64, f64) {
+    let n = values.len() as f64;
+    let mean = values.iter().sum::<f64>() / n;
+    let sd = (values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n).sqrt();
+    (mean, sd)
+}
+
 /// Writes `contents` to `path` atomically (temporary file, fsync, rename).
 pub fn write_atomic(path: &std::path::Path, contents: &[u8]) -> Result<(), ExperimentError> {
     Ok(probrl_run::atomic::write_atomic(path, contents)?)

@@ -11,7 +11,7 @@ use std::path::{Path, PathBuf};
 
 use crate::fig23::{Budget, RunMetrics, plot_labelled};
 use crate::grid::{Job, run_jobs};
-use crate::{ExperimentError, write_atomic};
+use crate::{ExperimentError, mean_std, write_atomic};
 
 /// Which of Chapter 4's results.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -215,15 +215,6 @@ pub struct Outcome {
     pub seeds: usize,
     /// Wall seconds of the slowest seed.
     pub wall_secs: f64,
-}
-
-fn mean_std(v: &[f64]) -> (f64, f64) {
-    let n = v.len() as f64;
-    let mean = v.iter().sum::<f64>() / n;
-    (
-        mean,
-        (v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n).sqrt(),
-    )
 }
 
 /// Runs `target`'s grid at `budget` into `out/runs`, then writes the curves and
