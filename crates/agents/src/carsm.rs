@@ -24,7 +24,7 @@
 use probrl_envs::{Space, bin_values};
 use probrl_estimators::Rng;
 use probrl_estimators::arsm::ArsmSample;
-use probrl_estimators::categorical::{argmax, log_softmax_into};
+use probrl_estimators::categorical::{argmax, log_softmax_into, sample_from_probs};
 use probrl_estimators::swap::DirichletNoise;
 use probrl_nn::{DenseMlp, Net, NetCache};
 use probrl_run::Checkpoint;
@@ -441,7 +441,7 @@ impl CriticArsm {
                     w
                 } else {
                     for (k, b) in bins.iter_mut().enumerate() {
-                        *b = sample_index(&p[k * c..(k + 1) * c], rng.uniform());
+                        *b = sample_from_probs(&p[k * c..(k + 1) * c], rng.uniform());
                     }
                     1.0 / samples as f64
                 };
@@ -697,18 +697,6 @@ impl CriticArsm {
             .map_err(bad)?;
         self.replay.load("replay", ckpt)
     }
-}
-
-/// The category whose cumulative probability first exceeds `u` ∈ [0, 1).
-fn sample_index(probs: &[f64], u: f64) -> usize {
-    let mut cumulative = 0.0;
-    for (i, p) in probs.iter().enumerate() {
-        cumulative += p;
-        if u < cumulative {
-            return i;
-        }
-    }
-    probs.len() - 1
 }
 
 /// A K × C categorical policy's acting (Alg. 5) and what it records per step: the

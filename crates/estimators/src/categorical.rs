@@ -35,6 +35,19 @@ pub fn log_softmax_into(logits: &[f64], probs: &mut Vec<f64>, log_probs: &mut Ve
     probs.extend(log_probs.iter().map(|&l| l.exp()));
 }
 
+/// The category of `probs` whose cumulative probability first exceeds `u` ∈ [0, 1)
+/// (inverse-CDF sampling; the last category if rounding leaves the sum below `u`).
+pub fn sample_from_probs(probs: &[f64], u: f64) -> usize {
+    let mut cumulative = 0.0;
+    for (i, p) in probs.iter().enumerate() {
+        cumulative += p;
+        if u < cumulative {
+            return i;
+        }
+    }
+    probs.len() - 1
+}
+
 /// Row-wise softmax of a `dims × categories` matrix.
 pub fn softmax_rows(logits: &[f64], categories: usize) -> Vec<f64> {
     let mut out = vec![0.0; logits.len()];

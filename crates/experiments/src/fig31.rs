@@ -27,7 +27,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use probrl_agents::episode::{Stream, rng_for};
-use probrl_estimators::categorical::{argmax, log_softmax_into};
+use probrl_estimators::categorical::{argmax, log_softmax_into, sample_from_probs};
 use probrl_estimators::{ArsmSample, Rng};
 use rayon::prelude::*;
 use serde::Serialize;
@@ -286,15 +286,7 @@ fn discrete_trial(
                     grad.iter_mut().zip(&g).for_each(|(s, g)| *s += g * inv);
                 }
                 DiscreteEstimator::Reinforce => {
-                    let u = rng.uniform();
-                    let mut cumulative = 0.0;
-                    let a = probs
-                        .iter()
-                        .position(|p| {
-                            cumulative += p;
-                            u < cumulative
-                        })
-                        .unwrap_or(c - 1);
+                    let a = sample_from_probs(&probs, rng.uniform());
                     let r = bandit.reward(actions[a], rng);
                     for (i, (s, p)) in grad.iter_mut().zip(&probs).enumerate() {
                         *s += inv * r * (f64::from(u8::from(i == a)) - p);
