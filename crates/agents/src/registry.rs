@@ -163,7 +163,7 @@ pub fn run(request: &RunRequest) -> Result<Summary, TrainError> {
 }
 
 /// The outcome of a run (also the last line `probrl train` prints, as JSON).
-#[derive(Clone, Debug, serde::Serialize)]
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
 pub struct Summary {
     /// Algorithm.
     pub algo: String,

@@ -144,7 +144,8 @@ pub struct ReproduceArgs {
     /// Seeds per algorithm and environment (default: 3 quick, 10 paper).
     #[arg(long)]
     seeds: Option<u64>,
-    /// Output directory (runs, plots, report.md).
+    /// Output directory (runs, plots, report.md). Runs of a grid target that finished
+    /// there before are kept, an interrupted one continues from its checkpoint.
     #[arg(long)]
     out: Option<PathBuf>,
     /// No per-run lines.
@@ -160,66 +161,15 @@ pub struct ReproduceArgs {
     /// fig3.1: trials per policy and setting (both budgets run the dissertation's N).
     #[arg(long, default_value_t = 100)]
     trials: usize,
+    /// fig2.3: only these environments (comma-separated IDs).
+    #[arg(long)]
+    envs: Option<String>,
 }
-
-/// The reproduce targets, for `probrl reproduce --help`.
-const TARGETS: &[(&str, &str)] = &[
-    (
-        "fig2.3",
-        "ARSM-MC vs A2C vs RELAX on CartPole, Acrobot, LunarLander (§2.4.4)",
-    ),
-    (
-        "table2.1",
-        "categorical VAEs on binarised MNIST, every estimator (§2.4.2)",
-    ),
-    (
-        "table2.2",
-        "the stochastic categorical network on MNIST (§2.4.3)",
-    ),
-    (
-        "fig3.1",
-        "Gaussian vs discrete policy on App. B.2.1's bimodal bandit, 100 trials (§3.4.1)",
-    ),
-    (
-        "fig3.2",
-        "CARSM vs ARSM-MC, A2C, RELAX (per episode; Fig B.2 per step); continuous CartPole, C up to 1,001 (§3.4.2-3.4.3)",
-    ),
-    (
-        "figB.2",
-        "the runs of fig3.2 per environment step, rollouts included (App. B.2.3)",
-    ),
-    (
-        "fig3.3",
-        "CARSM vs A2C (Gaussian and discrete) on six discretised control tasks, C = 11 (§3.4.4)",
-    ),
-    (
-        "fig3.4",
-        "CARSM-TRPO vs TRPO (Gaussian and discrete) on the same tasks (§3.4.5)",
-    ),
-    (
-        "fig3.5",
-        "a discrete (CARSM) and a Gaussian (A2C) policy at one Reacher state over training (§3.4.4)",
-    ),
-    (
-        "table4.1",
-        "IDAC against SAC, TD3 and PPO, with Fig 4.1's curves (§4.3.1)",
-    ),
-    (
-        "table4.2",
-        "IDAC's ablations (Table 4.2), with Fig 4.3's curves (§4.3.2)",
-    ),
-    ("fig4.1", "the learning curves of Table 4.1 (runs table4.1)"),
-    (
-        "fig4.2",
-        "semi-implicit vs Gaussian actions and generator matching (§4.3.1)",
-    ),
-    ("fig4.3", "the learning curves of Table 4.2 (runs table4.2)"),
-];
 
 /// The targets for `probrl reproduce --help`.
 pub fn targets_help() -> String {
     let mut text = String::from("Targets:\n");
-    for (name, about) in TARGETS {
+    for (name, about) in probrl_experiments::reproduce::TARGETS {
         text.push_str(&format!("  {name:<10} {about}\n"));
     }
     text
@@ -227,116 +177,22 @@ pub fn targets_help() -> String {
 
 /// Runs `probrl reproduce`.
 pub fn reproduce(args: ReproduceArgs) -> Result<()> {
-    let budget: probrl_experiments::fig23::Budget =
-        args.budget.parse().map_err(anyhow::Error::msg)?;
-    match args.what.as_str() {
-        "fig2.3" => {
-            let out = args.out.unwrap_or_else(|| PathBuf::from("runs/fig2.3"));
-            let report =
-                probrl_experiments::fig23::reproduce(budget, args.seeds, &out, args.quiet)?;
-            println!(
-                "{}",
-                serde_json::json!({ "report": report.display().to_string() })
-            );
-            Ok(())
-        }
-        table @ ("table2.1" | "table2.2") => {
-            let out = args
-                .out
-                .unwrap_or_else(|| PathBuf::from(format!("runs/{table}")));
-            let run = if table == "table2.1" {
-                probrl_experiments::table21::reproduce
-            } else {
-                probrl_experiments::table22::reproduce
-            };
-            let report = run(
-                budget,
-                args.seeds,
-                args.epochs,
-                args.data_dir.as_deref(),
-                &out,
-                args.quiet,
-            )?;
-            println!(
-                "{}",
-                serde_json::json!({ "report": report.display().to_string() })
-            );
-            Ok(())
-        }
-        "fig3.1" => {
-            let out = args.out.unwrap_or_else(|| PathBuf::from("runs/fig3.1"));
-            let config = probrl_experiments::fig31::Fig31Config {
-                trials: args.trials,
-                ..Default::default()
-            };
-            let (results, report) =
-                probrl_experiments::fig31::reproduce(&config, &out, args.quiet)?;
-            eprintln!("wrote {}", report.display());
-            println!("{}", probrl_experiments::fig31::headline(&results));
-            Ok(())
-        }
-        name @ ("fig3.2" | "figB.2" | "fig3.3" | "fig3.4") => {
-            use probrl_experiments::ch3::{self, Figure};
-            let figure = match name {
-                "fig3.3" => Figure::Fig33,
-                "fig3.4" => Figure::Fig34,
-                _ => Figure::Fig32,
-            };
-            let out = args
-                .out
-                .unwrap_or_else(|| PathBuf::from(format!("runs/{}", figure.name())));
-            let (report, curves) = ch3::reproduce(figure, budget, args.seeds, &out, args.quiet)?;
-            eprintln!("wrote {}", report.display());
-            println!("{}", ch3::headline(figure, &curves));
-            Ok(())
-        }
-        "fig3.5" => {
-            let out = args.out.unwrap_or_else(|| PathBuf::from("runs/fig3.5"));
-            let (report, evolutions) =
-                probrl_experiments::fig35::reproduce(budget, "Reacher-v5", &out, args.quiet)?;
-            eprintln!("wrote {}", report.display());
-            let peaks: Vec<_> = evolutions
-                .iter()
-                .map(|e| serde_json::json!({ "policy": e.label, "steps": e.steps, "peak": e.peak }))
-                .collect();
-            println!(
-                "{}",
-                serde_json::json!({ "target": "fig3.5", "results": peaks })
-            );
-            Ok(())
-        }
-        "fig4.2" => {
-            let out = args.out.unwrap_or_else(|| PathBuf::from("runs/fig4.2"));
-            let (_, headline) = probrl_experiments::fig42::reproduce(budget, &out, args.quiet)?;
-            println!("{headline}");
-            Ok(())
-        }
-        name @ ("table4.1" | "table4.2" | "fig4.1" | "fig4.3") => {
-            let table = match name {
-                "fig4.1" => "table4.1",
-                "fig4.3" => "table4.2",
-                other => other,
-            };
-            let out = args
-                .out
-                .unwrap_or_else(|| PathBuf::from(format!("runs/{table}")));
-            let target = if table == "table4.1" {
-                probrl_experiments::table4::Target::Table41
-            } else {
-                probrl_experiments::table4::Target::Table42
-            };
-            let (report, rows) = probrl_experiments::table4::reproduce(
-                target, budget, args.seeds, &out, args.quiet,
-            )?;
-            println!(
-                "{}",
-                serde_json::json!({ "report": report.display().to_string(), "results": rows })
-            );
-            Ok(())
-        }
-        other => anyhow::bail!(
-            "unknown result `{other}`; known: {}",
-            TARGETS.iter().map(|t| t.0).collect::<Vec<_>>().join(", ")
-        ),
-    }
+    use probrl_experiments::reproduce::{ReproduceOptions, reproduce};
+    let budget = args.budget.parse().map_err(anyhow::Error::msg)?;
+    let options = ReproduceOptions {
+        seeds: args.seeds,
+        out: args.out,
+        quiet: args.quiet,
+        epochs: args.epochs,
+        data_dir: args.data_dir,
+        trials: args.trials,
+        envs: args
+            .envs
+            .map(|e| e.split(',').map(|s| s.trim().to_string()).collect()),
+        ..ReproduceOptions::new(budget)
+    };
+    let outcome = reproduce(&args.what, &options)?;
+    eprintln!("wrote {}", outcome.report.display());
+    println!("{}", outcome.headline);
+    Ok(())
 }

@@ -321,17 +321,24 @@ fn interpolated_band(runs: &[RunMetrics], x: &str, y: &str, points: usize) -> Se
 
 const RETURN_100: &str = "charts/train_return_100";
 
-/// Runs `figure`'s grid at `budget` into `out/runs`, then writes the curves and
-/// `report.md`; returns the report's path and the curves' outcomes.
-pub fn reproduce(
+/// Seeds per arm: `seeds`, else 2 for the quick budget and 5 for the paper's.
+fn seed_count(budget: Budget, seeds: Option<u64>) -> u64 {
+    seeds.unwrap_or(if budget == Budget::Quick { 2 } else { 5 })
+}
+
+/// `figure`'s jobs at `budget` (every panel × arm × seed).
+pub fn jobs(figure: Figure, budget: Budget, seeds: Option<u64>) -> Vec<Job> {
+    grid_jobs(figure, budget, seeds).0
+}
+
+/// The jobs and the (panel, arm) each belongs to.
+fn grid_jobs(
     figure: Figure,
     budget: Budget,
     seeds: Option<u64>,
-    out: &Path,
-    quiet: bool,
-) -> Result<(PathBuf, Vec<Curve>), ExperimentError> {
-    let (panels, budget_text) = plan(figure, budget);
-    let seeds = seeds.unwrap_or(if budget == Budget::Quick { 2 } else { 5 });
+) -> (Vec<Job>, Vec<(usize, usize)>) {
+    let (panels, _) = plan(figure, budget);
+    let seeds = seed_count(budget, seeds);
     let mut jobs = Vec::new();
     let mut owners = Vec::new();
     for (p, panel) in panels.iter().enumerate() {
@@ -353,6 +360,21 @@ pub fn reproduce(
             }
         }
     }
+    (jobs, owners)
+}
+
+/// Runs `figure`'s grid at `budget` into `out/runs`, then writes the curves and
+/// `report.md`; returns the report's path and the curves' outcomes.
+pub fn reproduce(
+    figure: Figure,
+    budget: Budget,
+    seeds: Option<u64>,
+    out: &Path,
+    quiet: bool,
+) -> Result<(PathBuf, Vec<Curve>), ExperimentError> {
+    let (panels, budget_text) = plan(figure, budget);
+    let (jobs, owners) = grid_jobs(figure, budget, seeds);
+    let seeds = seed_count(budget, seeds);
     let started = std::time::Instant::now();
     let summaries = run_jobs(&jobs, out, quiet)?;
     let total = started.elapsed().as_secs_f64();

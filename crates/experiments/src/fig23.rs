@@ -7,11 +7,9 @@ use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
-use rayon::prelude::*;
+use probrl_agents::Summary;
 
-use probrl_agents::registry::{RunRequest, run};
-use probrl_agents::{Progress, Summary};
-
+use crate::grid::{Job, run_jobs};
 use crate::plot::{Panel, Series, draw_grid};
 use crate::{ExperimentError, write_atomic};
 
@@ -403,54 +401,53 @@ pub fn grid(budget: Budget, seeds: Option<u64>) -> Vec<(&'static str, u64, u64)>
 /// The algorithms of Fig 2.3.
 pub const ALGORITHMS: &[&str] = &["arsm-mc", "a2c", "relax"];
 
-/// Runs Fig 2.3's grid (algorithms × environments × seeds, runs in parallel), then
-/// writes the plots and `report.md` into `out`; returns the report's path.
-pub fn reproduce(
-    budget: Budget,
-    seeds: Option<u64>,
-    out: &Path,
-    quiet: bool,
-) -> Result<PathBuf, ExperimentError> {
+/// Fig 2.3's jobs for a budget (every algorithm × environment × seed), optionally
+/// only those of the environments in `envs`.
+pub fn jobs(budget: Budget, seeds: Option<u64>, envs: Option<&[String]>) -> Vec<Job> {
     let mut jobs = Vec::new();
     for (env, episodes, n_seeds) in grid(budget, seeds) {
+        if envs.is_some_and(|keep| !keep.iter().any(|e| e == env)) {
+            continue;
+        }
         for algo in ALGORITHMS {
             for seed in 0..n_seeds {
-                jobs.push((algo.to_string(), env.to_string(), episodes, seed));
+                jobs.push(Job {
+                    label: algo.to_string(),
+                    algo: algo.to_string(),
+                    env: env.to_string(),
+                    seed,
+                    overrides: Vec::new(),
+                    total_steps: None,
+                    episodes: Some(episodes),
+                });
             }
         }
     }
+    jobs
+}
+
+/// Runs Fig 2.3's grid (algorithms × environments × seeds, runs in parallel; finished
+/// runs are kept, see [`crate::grid`]), then writes the plots and `report.md` into
+/// `out`; returns the report's path. `envs` restricts it to some environments.
+pub fn reproduce(
+    budget: Budget,
+    seeds: Option<u64>,
+    envs: Option<&[String]>,
+    out: &Path,
+    quiet: bool,
+) -> Result<PathBuf, ExperimentError> {
+    if let Some(keep) = envs {
+        let known: Vec<&str> = grid(budget, seeds).iter().map(|g| g.0).collect();
+        if let Some(unknown) = keep.iter().find(|e| !known.contains(&e.as_str())) {
+            return Err(ExperimentError::Config(format!(
+                "fig2.3 has no environment `{unknown}`; its environments: {}",
+                known.join(", ")
+            )));
+        }
+    }
+    let jobs = jobs(budget, seeds, envs);
     let started = std::time::Instant::now();
-    let summaries: Vec<Result<Summary, ExperimentError>> = jobs
-        .par_iter()
-        .map(|(algo, env, episodes, seed)| {
-            let dir = out.join("runs").join(format!("{algo}-{env}-seed{seed}"));
-            crate::remove_run_dir(&dir)?;
-            let summary = run(&RunRequest {
-                algo: algo.clone(),
-                env_id: env.clone(),
-                config_text: None,
-                overrides: Vec::new(),
-                seed: *seed,
-                out: dir,
-                max_wall_secs: None,
-                total_steps: None,
-                episodes: Some(*episodes),
-                stop_when_solved: false,
-                resume: false,
-                progress: Progress::Quiet,
-                device: "cpu".into(),
-            })
-            .map_err(|e| ExperimentError::Config(format!("{algo} {env} seed {seed}: {e}")))?;
-            if !quiet {
-                eprintln!(
-                    "{algo} {env} seed {seed}: {:.1} s, mean return (100) {:.1}",
-                    summary.wall_secs, summary.final_mean_return_100
-                );
-            }
-            Ok(summary)
-        })
-        .collect();
-    let summaries: Vec<Summary> = summaries.into_iter().collect::<Result<_, _>>()?;
+    let summaries = run_jobs(&jobs, out, quiet)?;
     let total = started.elapsed().as_secs_f64();
     let dirs: Vec<PathBuf> = summaries.iter().map(|s| PathBuf::from(&s.out)).collect();
     plot_runs(&dirs, out)?;

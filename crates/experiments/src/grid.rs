@@ -2,18 +2,31 @@
 //! job gets its own run directory under `<out>/runs`, the jobs run in parallel on the
 //! rayon pool (each run's results do not depend on the thread count), and a failed
 //! job names itself in the error.
+//!
+//! A grid continues where it stopped: a finished job leaves `job.json` and
+//! `summary.json` in its directory and is not run again; an interrupted one resumes
+//! from its checkpoint (which gives the uninterrupted run's results); a directory
+//! from another job, or without a checkpoint, is started afresh. [`run_job`] runs one
+//! job the same way, for schedulers that hand jobs out one by one (`probrl.sweep`).
 
 use std::path::{Path, PathBuf};
 
 use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
 
 use probrl_agents::Progress;
 use probrl_agents::registry::{RunRequest, Summary, run};
+use probrl_run::run_dir::CHECKPOINT;
 
-use crate::{ExperimentError, remove_run_dir};
+use crate::{ExperimentError, remove_run_dir, write_atomic};
+
+/// The job a finished run directory holds.
+pub const JOB: &str = "job.json";
+/// The summary of a finished run.
+pub const SUMMARY: &str = "summary.json";
 
 /// One run of a grid.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Job {
     /// The row or curve it belongs to ("CARSM", "A2C (discrete)").
     pub label: String,
@@ -50,46 +63,77 @@ impl Job {
     }
 }
 
-/// Runs every job from scratch (an existing directory is replaced); returns their
-/// summaries in the jobs' order.
+/// Runs every job that has not finished yet (see the module docs); returns every
+/// job's summary in the jobs' order.
 pub fn run_jobs(jobs: &[Job], out: &Path, quiet: bool) -> Result<Vec<Summary>, ExperimentError> {
-    jobs.par_iter()
-        .map(|j| {
-            let dir = j.dir(out);
-            remove_run_dir(&dir)?;
-            let summary = run(&RunRequest {
-                algo: j.algo.clone(),
-                env_id: j.env.clone(),
-                config_text: None,
-                overrides: j.overrides.clone(),
-                seed: j.seed,
-                out: dir,
-                max_wall_secs: None,
-                total_steps: j.total_steps,
-                episodes: j.episodes,
-                stop_when_solved: false,
-                resume: false,
-                progress: Progress::Quiet,
-                device: "cpu".into(),
-            })
-            .map_err(|e| {
-                ExperimentError::Config(format!("{} {} seed {}: {e}", j.label, j.env, j.seed))
-            })?;
-            if !quiet {
-                eprintln!(
-                    "{} {} seed {}: {:.0} s, {} episodes, {} steps, best eval {:.1}, last 100 \
-                     training episodes {:.1}",
-                    j.label,
-                    j.env,
-                    j.seed,
-                    summary.wall_secs,
-                    summary.episodes,
-                    summary.env_steps,
-                    summary.best_eval_return,
-                    summary.final_mean_return_100
-                );
-            }
-            Ok(summary)
-        })
-        .collect()
+    jobs.par_iter().map(|j| run_job(j, out, quiet)).collect()
+}
+
+/// The summary of `job` if its directory under `out` holds it finished.
+pub fn finished(job: &Job, out: &Path) -> Option<Summary> {
+    let dir = job.dir(out);
+    let stored: Job = serde_json::from_slice(&std::fs::read(dir.join(JOB)).ok()?).ok()?;
+    if &stored != job {
+        return None;
+    }
+    serde_json::from_slice(&std::fs::read(dir.join(SUMMARY)).ok()?).ok()
+}
+
+/// Runs one job into its directory under `out` — nothing if it finished before, from
+/// its checkpoint if it was interrupted — and returns its summary.
+pub fn run_job(job: &Job, out: &Path, quiet: bool) -> Result<Summary, ExperimentError> {
+    if let Some(summary) = finished(job, out) {
+        return Ok(summary);
+    }
+    let dir = job.dir(out);
+    let io = |source| ExperimentError::Io {
+        path: dir.display().to_string(),
+        source,
+    };
+    let same_job = std::fs::read(dir.join(JOB))
+        .ok()
+        .and_then(|b| serde_json::from_slice::<Job>(&b).ok())
+        .is_some_and(|stored| &stored == job);
+    let resume = same_job && dir.join(CHECKPOINT).exists();
+    if !resume {
+        remove_run_dir(&dir)?;
+        std::fs::create_dir_all(&dir).map_err(io)?;
+        let text = serde_json::to_vec_pretty(job).expect("a job serialises");
+        write_atomic(&dir.join(JOB), &text)?;
+    }
+    let summary = run(&RunRequest {
+        algo: job.algo.clone(),
+        env_id: job.env.clone(),
+        config_text: None,
+        overrides: job.overrides.clone(),
+        seed: job.seed,
+        out: dir.clone(),
+        max_wall_secs: None,
+        total_steps: job.total_steps,
+        episodes: job.episodes,
+        stop_when_solved: false,
+        resume,
+        progress: Progress::Quiet,
+        device: "cpu".into(),
+    })
+    .map_err(|e| {
+        ExperimentError::Config(format!("{} {} seed {}: {e}", job.label, job.env, job.seed))
+    })?;
+    let text = serde_json::to_vec_pretty(&summary).expect("a summary serialises");
+    write_atomic(&dir.join(SUMMARY), &text)?;
+    if !quiet {
+        eprintln!(
+            "{} {} seed {}: {:.1} s, {} episodes, {} steps, best eval {:.1}, last 100 \
+             training episodes {:.1}",
+            job.label,
+            job.env,
+            job.seed,
+            summary.wall_secs,
+            summary.episodes,
+            summary.env_steps,
+            summary.best_eval_return,
+            summary.final_mean_return_100
+        );
+    }
+    Ok(summary)
 }

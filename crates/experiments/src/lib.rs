@@ -20,6 +20,7 @@ pub mod grid;
 pub mod mnist;
 pub mod mnist_download;
 pub mod plot;
+pub mod reproduce;
 pub mod scn;
 pub mod table21;
 pub mod table22;

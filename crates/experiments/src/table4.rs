@@ -217,15 +217,8 @@ pub struct Outcome {
     pub wall_secs: f64,
 }
 
-/// Runs `target`'s grid at `budget` into `out/runs`, then writes the curves and
-/// `report.md`; returns the report's path and its rows.
-pub fn reproduce(
-    target: Target,
-    budget: Budget,
-    seeds: Option<u64>,
-    out: &Path,
-    quiet: bool,
-) -> Result<(PathBuf, Vec<Outcome>), ExperimentError> {
+/// `target`'s jobs at `budget` (every environment × row × seed).
+pub fn jobs(target: Target, budget: Budget, seeds: Option<u64>) -> Vec<Job> {
     let plan = plan(target, budget, seeds);
     let rows = match target {
         Target::Table41 => TABLE_41_ROWS,
@@ -249,6 +242,24 @@ pub fn reproduce(
             }
         }
     }
+    jobs
+}
+
+/// Runs `target`'s grid at `budget` into `out/runs`, then writes the curves and
+/// `report.md`; returns the report's path and its rows.
+pub fn reproduce(
+    target: Target,
+    budget: Budget,
+    seeds: Option<u64>,
+    out: &Path,
+    quiet: bool,
+) -> Result<(PathBuf, Vec<Outcome>), ExperimentError> {
+    let plan = plan(target, budget, seeds);
+    let jobs = jobs(target, budget, seeds);
+    let rows = match target {
+        Target::Table41 => TABLE_41_ROWS,
+        Target::Table42 => TABLE_42_ROWS,
+    };
     let started = std::time::Instant::now();
     let summaries = run_jobs(&jobs, out, quiet)?;
     let walls: Vec<f64> = summaries.iter().map(|s| s.wall_secs).collect();

@@ -1,0 +1,180 @@
+//! `probrl train` and `probrl reproduce` in process, and the jobs of a reproduce grid
+//! one by one (for `probrl.sweep`). Results cross as JSON text, which the Python side
+//! parses into dicts.
+
+use std::path::PathBuf;
+
+use pyo3::prelude::*;
+
+use probrl_agents::Progress;
+use probrl_agents::registry::{self, RunRequest};
+use probrl_experiments::fig23::Budget;
+use probrl_experiments::grid::{self, Job};
+use probrl_experiments::reproduce::{self as targets, ReproduceOptions, TARGETS};
+
+use crate::estimators::value_error;
+
+fn json<T: serde::Serialize>(value: &T) -> PyResult<String> {
+    serde_json::to_string(value).map_err(value_error)
+}
+
+/// Every algorithm: (name, one-line description).
+#[pyfunction]
+fn algorithms() -> Vec<(&'static str, &'static str)> {
+    registry::ALGORITHMS
+        .iter()
+        .map(|a| (a.name, a.about))
+        .collect()
+}
+
+/// Every config key of `algo` with its default and documentation.
+#[pyfunction]
+fn describe_config(algo: &str) -> PyResult<String> {
+    Ok(registry::find(algo).map_err(value_error)?.describe_config())
+}
+
+/// One training run, as `probrl train`; returns its summary as JSON.
+#[pyfunction]
+#[allow(clippy::too_many_arguments)]
+#[pyo3(signature = (algo, env, config_text, overrides, seed, out, max_wall_secs, total_steps, episodes, stop_when_solved, resume, device, progress))]
+fn train(
+    py: Python<'_>,
+    algo: String,
+    env: String,
+    config_text: Option<String>,
+    overrides: Vec<String>,
+    seed: u64,
+    out: PathBuf,
+    max_wall_secs: Option<f64>,
+    total_steps: Option<u64>,
+    episodes: Option<u64>,
+    stop_when_solved: bool,
+    resume: bool,
+    device: String,
+    progress: bool,
+) -> PyResult<String> {
+    let entry = registry::find(&algo).map_err(value_error)?;
+    probrl_envs::registry::spec(&env)
+        .map_err(|e| pyo3::exceptions::PyKeyError::new_err(e.to_string()))?;
+    if let Some(t) = max_wall_secs
+        && !(t.is_finite() && t > 0.0)
+    {
+        return Err(value_error("max_wall_secs must be positive"));
+    }
+    let request = RunRequest {
+        algo,
+        env_id: env,
+        config_text,
+        overrides,
+        seed,
+        out,
+        max_wall_secs,
+        total_steps,
+        episodes,
+        stop_when_solved,
+        resume,
+        progress: if progress {
+            Progress::Auto
+        } else {
+            Progress::Quiet
+        },
+        device,
+    };
+    let summary = py.detach(|| entry.run(&request)).map_err(value_error)?;
+    json(&summary)
+}
+
+/// The reproduce targets: (name, one-line description).
+#[pyfunction]
+fn reproduce_targets() -> Vec<(&'static str, &'static str)> {
+    TARGETS.to_vec()
+}
+
+#[allow(clippy::too_many_arguments)]
+fn options(
+    budget: &str,
+    seeds: Option<u64>,
+    out: Option<PathBuf>,
+    quiet: bool,
+    epochs: Option<usize>,
+    data_dir: Option<PathBuf>,
+    trials: usize,
+    envs: Option<Vec<String>>,
+) -> PyResult<ReproduceOptions> {
+    let budget: Budget = budget.parse().map_err(value_error)?;
+    Ok(ReproduceOptions {
+        seeds,
+        out,
+        quiet,
+        epochs,
+        data_dir,
+        trials,
+        envs,
+        ..ReproduceOptions::new(budget)
+    })
+}
+
+/// `probrl reproduce TARGET`; returns (report path, headline JSON).
+#[pyfunction]
+#[allow(clippy::too_many_arguments)]
+#[pyo3(signature = (target, budget, seeds, out, quiet, epochs, data_dir, trials, envs))]
+fn reproduce(
+    py: Python<'_>,
+    target: &str,
+    budget: &str,
+    seeds: Option<u64>,
+    out: Option<PathBuf>,
+    quiet: bool,
+    epochs: Option<usize>,
+    data_dir: Option<PathBuf>,
+    trials: usize,
+    envs: Option<Vec<String>>,
+) -> PyResult<(PathBuf, String)> {
+    let options = options(budget, seeds, out, quiet, epochs, data_dir, trials, envs)?;
+    let outcome = py
+        .detach(|| targets::reproduce(target, &options))
+        .map_err(value_error)?;
+    Ok((outcome.report, outcome.headline.to_string()))
+}
+
+/// The jobs of a grid target as JSON texts, with its output directory; None for a
+/// target that is one process.
+#[pyfunction]
+#[pyo3(signature = (target, budget, seeds, out, envs))]
+fn plan(
+    target: &str,
+    budget: &str,
+    seeds: Option<u64>,
+    out: Option<PathBuf>,
+    envs: Option<Vec<String>>,
+) -> PyResult<(PathBuf, Option<Vec<String>>)> {
+    let options = options(budget, seeds, out, true, None, None, 100, envs)?;
+    let jobs = targets::plan(target, &options).map_err(value_error)?;
+    let jobs = jobs
+        .map(|jobs| jobs.iter().map(json).collect::<PyResult<Vec<_>>>())
+        .transpose()?;
+    Ok((targets::out_dir(target, &options), jobs))
+}
+
+/// Runs one job of [`plan`] into `out` (nothing if it finished before); returns its
+/// summary as JSON.
+#[pyfunction]
+fn run_job(py: Python<'_>, job: &str, out: PathBuf) -> PyResult<String> {
+    let job: Job = serde_json::from_str(job).map_err(|e| value_error(format!("not a job: {e}")))?;
+    let summary = py
+        .detach(|| grid::run_job(&job, &out, true))
+        .map_err(value_error)?;
+    json(&summary)
+}
+
+/// Registers the run functions.
+pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_function(wrap_pyfunction!(algorithms, m)?)?;
+    m.add_function(wrap_pyfunction!(describe_config, m)?)?;
+    m.add_function(wrap_pyfunction!(train, m)?)?;
+    m.add_function(wrap_pyfunction!(reproduce_targets, m)?)?;
+    m.add_function(wrap_pyfunction!(reproduce, m)?)?;
+    m.add_function(wrap_pyfunction!(plan, m)?)?;
+    m.add_function(wrap_pyfunction!(run_job, m)?)?;
+    Ok(())
+}
