@@ -142,10 +142,14 @@ class VectorEnv(gym.vector.VectorEnv):
 
     def step(self, actions) -> Tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, Dict[str, Any]]:
         space = self.single_action_space
+        native = np.asarray(actions)
+        if native.ndim == 0 or native.shape[0] != self.num_envs:
+            raise ValueError(f"{native.shape[0] if native.ndim else 1} actions for {self.num_envs} environments")
         if isinstance(space, spaces.Box):
-            native = np.ascontiguousarray(np.asarray(actions), dtype=np.float64).reshape(self.num_envs, -1)
+            if native.dtype.kind not in "fiu":
+                raise TypeError(f"Box actions must be real numbers, got dtype {native.dtype}")
+            native = np.ascontiguousarray(native, dtype=np.float64).reshape(self.num_envs, -1)
         else:
-            native = np.asarray(actions)
             if native.dtype.kind not in "iu":
                 raise TypeError(f"discrete actions must be integers, got dtype {native.dtype}")
             native = native.reshape(self.num_envs, -1).tolist()

@@ -1,0 +1,146 @@
+"""probrl.envs: every registered environment passes Gymnasium's env checker, seeded
+episodes equal Gymnasium's own, the vector env equals Gymnasium's SyncVectorEnv, and
+bad input raises clear errors."""
+
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import probrl  # noqa: F401  (registers probrl/…)
+from probrl.envs import env_ids
+
+IDS = sorted(env_ids())
+# Tasks whose dynamics are deterministic functions of f64 arithmetic that probrl and
+# Gymnasium perform in the same order: episodes agree bit for bit. Box2D's solver
+# (LunarLander, BipedalWalker) agrees exactly at reset and to ~1e-5 over steps (see
+# crates/envs/tests/box2d.rs), MuJoCo's as crates/envs/tests/mujoco.rs measures.
+EXACT = ["CartPole-v1", "Acrobot-v1", "MountainCar-v0", "MountainCarContinuous-v0", "Pendulum-v1"]
+# Box2D: (reset tolerance, tolerance over the first 10 steps), the bounds the Rust
+# conformance tests measured.
+BOX2D = {"LunarLander-v3": (0.0, 1e-4), "LunarLanderContinuous-v3": (0.0, 1e-4), "BipedalWalker-v3": (1e-6, 1e-2)}
+
+
+def test_the_native_environments_are_registered():
+    for env_id in ["CartPole-v1", "Acrobot-v1", "Pendulum-v1", "LunarLander-v3", "BipedalWalker-v3"]:
+        assert env_id in IDS
+        assert f"probrl/{env_id}" in gym.registry
+    spec = gym.spec("probrl/CartPole-v1")
+    assert spec.max_episode_steps == 500 and spec.reward_threshold == 475.0
+
+
+@pytest.mark.parametrize("env_id", IDS)
+def test_env_checker_passes(env_id):
+    env = gym.make(f"probrl/{env_id}")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # infinite Box bounds warn, as for Gymnasium's own
+        check_env(env.unwrapped, skip_render_check=True)
+    env.close()
+
+
+def rollout(env, seed, steps):
+    obs, _ = env.reset(seed=seed)
+    env.action_space.seed(seed)
+    out = [obs]
+    for _ in range(steps):
+        obs, reward, terminated, truncated, _ = env.step(env.action_space.sample())
+        out.append((obs, reward, terminated, truncated))
+        if terminated or truncated:
+            break
+    return out
+
+
+def same_spaces(a, b):
+    assert a.observation_space == b.observation_space
+    assert a.action_space == b.action_space
+
+
+@pytest.mark.parametrize("env_id", EXACT)
+def test_seeded_episodes_equal_gymnasium(env_id):
+    ours, theirs = gym.make(f"probrl/{env_id}"), gym.make(env_id)
+    same_spaces(ours, theirs)
+    for seed in (0, 1, 42):
+        a, b = rollout(ours, seed, 1000), rollout(theirs, seed, 1000)
+        assert len(a) == len(b)
+        assert np.array_equal(a[0], b[0]) and a[0].dtype == b[0].dtype
+        for (o1, r1, te1, tr1), (o2, r2, te2, tr2) in zip(a[1:], b[1:]):
+            assert np.array_equal(o1, o2) and r1 == r2 and te1 == te2 and tr1 == tr2
+
+
+@pytest.mark.parametrize("env_id", sorted(BOX2D))
+def test_box2d_episodes_track_gymnasium(env_id):
+    reset_tol, step_tol = BOX2D[env_id]
+    ours, theirs = gym.make(f"probrl/{env_id}"), gym.make(env_id)
+    same_spaces(ours, theirs)
+    a, b = rollout(ours, 3, 20), rollout(theirs, 3, 20)
+    assert np.allclose(a[0], b[0], rtol=0, atol=reset_tol)
+    for (o1, r1, *_), (o2, r2, *_) in zip(a[1:11], b[1:11]):
+        assert np.allclose(o1, o2, rtol=0, atol=step_tol)
+        assert abs(r1 - r2) <= 10 * step_tol * max(1.0, abs(r2))
+
+
+def vector_rollout(envs, seed, steps, rng):
+    obs, _ = envs.reset(seed=seed)
+    out = [obs]
+    for _ in range(steps):
+        actions = np.stack([envs.single_action_space.sample() for _ in range(envs.num_envs)])
+        obs, rewards, terminated, truncated, infos = envs.step(actions)
+        final = infos.get("_final_obs", np.zeros(envs.num_envs, bool))
+        finals = [infos["final_obs"][i] if final[i] else None for i in range(envs.num_envs)]
+        out.append((obs, rewards, terminated, truncated, finals))
+    return out
+
+
+@pytest.mark.parametrize("env_id", ["CartPole-v1", "Pendulum-v1"])
+def test_vector_env_equals_gymnasiums_sync_vector_env(env_id):
+    ours = gym.make_vec(f"probrl/{env_id}", num_envs=4, vectorization_mode="vector_entry_point")
+    theirs = gym.make_vec(env_id, num_envs=4, vectorization_mode="sync",
+                          vector_kwargs={"autoreset_mode": gym.vector.AutoresetMode.SAME_STEP})
+    assert ours.metadata["autoreset_mode"] == gym.vector.AutoresetMode.SAME_STEP
+    assert ours.single_observation_space == theirs.single_observation_space
+    assert ours.action_space == theirs.action_space
+    ours.single_action_space.seed(5)
+    theirs.single_action_space.seed(5)
+    a = vector_rollout(ours, 0, 300, None)
+    b = vector_rollout(theirs, 0, 300, None)
+    assert np.array_equal(a[0], b[0])
+    for x, y in zip(a[1:], b[1:]):
+        for u, v in zip(x[:4], y[:4]):
+            assert np.array_equal(u, v)
+        for u, v in zip(x[4], y[4]):
+            assert (u is None and v is None) or np.array_equal(u, v)
+
+
+def test_vector_env_takes_threads_and_a_time_limit():
+    envs = probrl.envs.VectorEnv("CartPole-v1", num_envs=3, threads=2, max_episode_steps=5)
+    envs.reset(seed=1)
+    for t in range(5):
+        _, _, terminated, truncated, _ = envs.step(np.ones(3, dtype=np.int64))
+    assert np.all(truncated | terminated)
+
+
+def test_bad_input_raises_clear_errors():
+    with pytest.raises(gym.error.Error):
+        gym.make("probrl/CartPol-v1")
+    with pytest.raises(KeyError, match="CartPole"):
+        probrl.envs.ProbrlEnv("CartPol-v1")
+    env = gym.make("probrl/CartPole-v1").unwrapped
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="outside Discrete"):
+        env.step(2)
+    with pytest.raises(TypeError, match="integer"):
+        env.step(0.5)
+    pend = gym.make("probrl/Pendulum-v1").unwrapped
+    pend.reset(seed=0)
+    with pytest.raises(ValueError, match="1"):
+        pend.step(np.zeros(3))
+    with pytest.raises(ValueError, match="render"):
+        gym.make("probrl/CartPole-v1", render_mode="human")
+    envs = probrl.envs.VectorEnv("CartPole-v1", num_envs=2)
+    envs.reset(seed=0)
+    with pytest.raises(ValueError, match="2 environments"):
+        envs.step(np.zeros(3, dtype=np.int64))
+    with pytest.raises(ValueError, match="at least 1"):
+        probrl.envs.VectorEnv("CartPole-v1", num_envs=0)
