@@ -49,6 +49,13 @@ ln -sf "$mujoco_lib/libmujoco.so.3.17.0" .venv/mujoco-lib/libmujoco.so.3.17.0
 
 echo "setup.sh: building probrl with the MuJoCo tasks (release; a clean build takes about 15 minutes on 2 cores)"
 cargo build --release --locked -p probrl-cli --features mujoco
+# The Python package `probrl` (python/) into .venv, with the MuJoCo tasks: the
+# release wheel shares the binary's build.
+echo "setup.sh: building the Python package probrl into .venv"
+.venv/bin/pip install -q "maturin>=1.9,<2"
+rm -rf target/wheels
+.venv/bin/maturin build --release --features mujoco --auditwheel skip --locked -m python/Cargo.toml --out target/wheels
+.venv/bin/pip install -q --force-reinstall --no-deps target/wheels/probrl-*.whl
 bin_dir="${CARGO_HOME:-$HOME/.cargo}/bin"
 mkdir -p "$bin_dir"
 install -m 755 target/release/probrl "$bin_dir/probrl"

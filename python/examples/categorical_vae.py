@@ -91,7 +91,7 @@ def train_step(model: CategoricalVAE, optimizer: torch.optim.Optimizer, x: torch
     optimizer.zero_grad()
     (f.mean() + decoder_f.mean()).backward()
     optimizer.step()
-    return float(f.mean())
+    return float(f.detach().mean())
 
 
 def load_mnist(directory: Path) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -198,19 +198,45 @@ pub struct ArsmDraw {
 
 #[pymethods]
 impl ArsmDraw {
-    /// Draws Dirichlet noise per row and dimension from `rng` (rows in order).
+    /// Draws Dirichlet noise per row and dimension from `rng` (rows in order, the
+    /// draws of `ArsmSample::draw`).
     #[new]
     fn new(logits: PyReadonlyArray3<'_, f64>, rng: &mut Generator) -> PyResult<Self> {
-        let mut batch = SwapBatch::new(batch_shape(&logits)?);
-        let c = batch.shape.2;
-        let mut samples = Vec::with_capacity(batch.shape.0);
-        for (row, l) in rows(&logits)?.enumerate() {
-            let s = ArsmSample::draw(l, c, &mut rng.rng)
-                .map_err(|e| value_error(format!("row {row}: {e}")))?;
-            batch.push(s.actions());
-            samples.push(s);
+        let (b, k, c) = batch_shape(&logits)?;
+        let exponentials: Vec<f64> = (0..b * k * c).map(|_| rng.rng.exponential()).collect();
+        let flat = logits
+            .as_slice()
+            .map_err(|_| value_error("logits must be C-contiguous"))?;
+        Self::build((b, k, c), flat, &exponentials)
+    }
+
+    /// The draws for given noise: Exp(1) values e (B, K, C), π = e / Σe per dimension
+    /// (what [`ArsmDraw::new`] draws), e.g. the noise that chose an RL action.
+    #[staticmethod]
+    fn from_exponentials(
+        logits: PyReadonlyArray3<'_, f64>,
+        exponentials: PyReadonlyArray3<'_, f64>,
+    ) -> PyResult<Self> {
+        let (b, k, c) = batch_shape(&logits)?;
+        if exponentials.shape() != [b, k, c] {
+            return Err(value_error(format!(
+                "exponentials of shape {:?}, expected ({b}, {k}, {c}) like the logits",
+                exponentials.shape()
+            )));
         }
-        Ok(Self { batch, samples })
+        let e = exponentials
+            .as_slice()
+            .map_err(|_| value_error("exponentials must be C-contiguous"))?;
+        if let Some(i) = e.iter().position(|v| !(v.is_finite() && *v > 0.0)) {
+            return Err(value_error(format!(
+                "exponentials must be positive and finite, got {} at flat index {i}",
+                e[i]
+            )));
+        }
+        let flat = logits
+            .as_slice()
+            .map_err(|_| value_error("logits must be C-contiguous"))?;
+        Self::build((b, k, c), flat, e)
     }
 
     /// The sampled actions z, (B, K).
@@ -273,6 +299,29 @@ impl ArsmDraw {
                     self.samples[row].gradient(fz, f)
                 }
             })
+    }
+}
+
+impl ArsmDraw {
+    /// The samples of every row from its logits and Exp(1) noise (both B × K × C,
+    /// flat). Rows are built one after another: building them on several threads was
+    /// slower for Table 2.1-sized batches (allocation-bound).
+    fn build(shape: (usize, usize, usize), logits: &[f64], exponentials: &[f64]) -> PyResult<Self> {
+        let (_, k, c) = shape;
+        let mut batch = SwapBatch::new(shape);
+        let mut samples = Vec::with_capacity(shape.0);
+        for (row, (l, e)) in logits
+            .chunks_exact(k * c)
+            .zip(exponentials.chunks_exact(k * c))
+            .enumerate()
+        {
+            let noise = probrl_estimators::DirichletNoise::from_exponentials(e, c);
+            let s = ArsmSample::from_noise(l, c, &noise)
+                .map_err(|e| value_error(format!("row {row}: {e}")))?;
+            batch.push(s.actions());
+            samples.push(s);
+        }
+        Ok(Self { batch, samples })
     }
 }
 

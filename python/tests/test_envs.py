@@ -81,6 +81,35 @@ def test_box2d_episodes_track_gymnasium(env_id):
         assert abs(r1 - r2) <= 10 * step_tol * max(1.0, abs(r2))
 
 
+MUJOCO = [i for i in IDS if i.split("-")[0] in {"Ant", "HalfCheetah", "Hopper", "Humanoid", "Reacher", "Swimmer", "Walker2d"}]
+
+
+@pytest.mark.parametrize("env_id", [i for i in MUJOCO if i.endswith("-v5")])
+def test_mujoco_episodes_equal_gymnasium_on_the_same_engine(env_id):
+    # MuJoCo 3.17.0 steps both: transitions, rewards and info agree bit for bit.
+    ours, theirs = gym.make(f"probrl/{env_id}"), gym.make(env_id)
+    same_spaces(ours, theirs)
+    for seed in (0, 7):
+        obs_a, info_a = ours.reset(seed=seed)
+        obs_b, info_b = theirs.reset(seed=seed)
+        assert np.array_equal(obs_a, obs_b) and obs_a.dtype == obs_b.dtype
+        ours.action_space.seed(seed)
+        for _ in range(200):
+            action = ours.action_space.sample()
+            a, b = ours.step(action), theirs.step(action)
+            assert np.array_equal(a[0], b[0]) and a[1:4] == b[1:4]
+            for key, value in b[4].items():
+                assert np.array_equal(a[4][key], value), key
+            if a[2] or a[3]:
+                break
+
+
+def test_mujoco_tasks_are_offered_when_built_with_them():
+    if not MUJOCO:
+        pytest.skip("this build of the package has no MuJoCo tasks (build with --features mujoco)")
+    assert {"HalfCheetah-v5", "Hopper-v5", "Walker2d-v5", "Ant-v5", "Humanoid-v5"} <= set(MUJOCO)
+
+
 def vector_rollout(envs, seed, steps, rng):
     obs, _ = envs.reset(seed=seed)
     out = [obs]

@@ -8,6 +8,7 @@
 //! with respect to the logits. Back-propagate it with the surrogate Σ g_kc φ_kc.
 
 use std::collections::HashMap;
+use std::hash::{BuildHasherDefault, Hasher};
 
 use crate::error::{EstimatorError, check_finite, check_logits};
 use crate::rng::Rng;
@@ -53,6 +54,40 @@ fn check_rewards(
     }
     check_finite("true reward", &[true_reward])?;
     check_finite("pseudo-action rewards", pseudo_rewards)
+}
+
+/// A fast non-cryptographic hasher (the Fx hash of rustc) for deduplicating pseudo
+/// actions: their keys are short integer lists, not attacker-controlled.
+#[derive(Default)]
+struct FxHasher(u64);
+
+impl FxHasher {
+    #[inline]
+    fn add(&mut self, word: u64) {
+        self.0 = (self.0.rotate_left(5) ^ word).wrapping_mul(0x517c_c1b7_2722_0a95);
+    }
+}
+
+impl Hasher for FxHasher {
+    fn write(&mut self, bytes: &[u8]) {
+        for chunk in bytes.chunks(8) {
+            let mut word = [0u8; 8];
+            word[..chunk.len()].copy_from_slice(chunk);
+            self.add(u64::from_le_bytes(word));
+        }
+    }
+    fn write_u32(&mut self, i: u32) {
+        self.add(u64::from(i));
+    }
+    fn write_u64(&mut self, i: u64) {
+        self.add(i);
+    }
+    fn write_usize(&mut self, i: usize) {
+        self.add(i as u64);
+    }
+    fn finish(&self) -> u64 {
+        self.0
+    }
 }
 
 /// The actions an estimator needs rewards for: the true action vector z and the
@@ -113,7 +148,7 @@ impl ActionSet {
 #[derive(Debug)]
 struct ActionSetBuilder {
     set: ActionSet,
-    index: HashMap<Vec<usize>, u32>,
+    index: HashMap<Vec<usize>, u32, BuildHasherDefault<FxHasher>>,
 }
 
 impl ActionSetBuilder {
@@ -124,7 +159,7 @@ impl ActionSetBuilder {
                 true_action,
                 pseudo: Vec::new(),
             },
-            index: HashMap::new(),
+            index: HashMap::default(),
         }
     }
 
@@ -139,6 +174,32 @@ impl ActionSetBuilder {
         self.index.insert(action.to_vec(), next);
         next
     }
+}
+
+/// Orders (swap, k, value) changes by swap and, within a swap, by dimension k. They
+/// arrive grouped by k in increasing order, so a stable sort by swap suffices: a
+/// counting sort over the C² swap indices when that is small beside the changes, else
+/// a comparison sort.
+fn sort_by_swap(changes: &mut Vec<(u64, u32, u32)>, categories: usize) {
+    let swaps = categories * categories;
+    if swaps > 8 * changes.len().max(64) {
+        changes.sort_unstable_by_key(|&(swap, k, _)| (swap, k));
+        return;
+    }
+    let mut start = vec![0u32; swaps + 1];
+    for &(swap, _, _) in changes.iter() {
+        start[swap as usize + 1] += 1;
+    }
+    for i in 1..=swaps {
+        start[i] += start[i - 1];
+    }
+    let mut sorted = vec![(0, 0, 0); changes.len()];
+    for &change in changes.iter() {
+        let slot = &mut start[change.0 as usize];
+        sorted[*slot as usize] = change;
+        *slot += 1;
+    }
+    *changes = sorted;
 }
 
 /// One ARSM draw: Dirichlet noise, the true action vector and its unique pseudo actions.
@@ -196,7 +257,9 @@ impl ArsmSample {
         } else {
             let mut true_action = Vec::with_capacity(dims);
             // Multivariate (Prop 7): the swap (c, j) acts on all K dimensions at once.
-            let mut changes: Vec<(u32, u32, u32, u32)> = Vec::new();
+            // Each changing (swap, dimension) as (swap index c·C + j, k, new value),
+            // sorted so that a swap's changes are contiguous and ordered by dimension.
+            let mut changes: Vec<(u64, u32, u32)> = Vec::new();
             for k in 0..dims {
                 let row = &logits[k * categories..(k + 1) * categories];
                 let ctx = SwapContext::new(noise.log_noise(k), row);
@@ -207,26 +270,47 @@ impl ArsmSample {
                         seen[p] = k as u32;
                         distinct += 1;
                     }
-                    changes.push((c as u32, j as u32, k as u32, p as u32));
+                    changes.push(((c * categories + j) as u64, k as u32, p as u32));
                 });
                 distinct_per_dim.push(distinct);
             }
-            changes.sort_unstable();
-            let mut unique = ActionSetBuilder::new(true_action);
-            let mut action = unique.set.true_action.clone();
-            for group in changes.chunk_by(|a, b| (a.0, a.1) == (b.0, b.1)) {
-                action.copy_from_slice(&unique.set.true_action);
-                for &(_, _, k, p) in group {
-                    action[k as usize] = p as usize;
-                }
-                let index = unique.insert(&action);
+            sort_by_swap(&mut changes, categories);
+            // A pseudo action is the true one with its swap's (dimension, value) changes
+            // applied, and every change alters its dimension: two swaps give the same
+            // action exactly when their change lists are equal, so those lists are the
+            // keys (a few pairs, not K values).
+            let diffs: Vec<(u32, u32)> = changes.iter().map(|&(_, k, p)| (k, p)).collect();
+            let mut index: HashMap<&[(u32, u32)], u32, BuildHasherDefault<FxHasher>> =
+                HashMap::with_capacity_and_hasher(
+                    changes.len().min(categories * categories / 2),
+                    Default::default(),
+                );
+            let mut pseudo = Vec::new();
+            let mut start = 0;
+            for group in changes.chunk_by(|a, b| a.0 == b.0) {
+                let diff = &diffs[start..start + group.len()];
+                start += group.len();
+                let next = index.len() as u32;
+                let i = *index.entry(diff).or_insert_with(|| {
+                    let first = pseudo.len();
+                    pseudo.extend_from_slice(&true_action);
+                    for &(k, p) in diff {
+                        pseudo[first + k as usize] = p as usize;
+                    }
+                    next
+                });
+                let swap = group[0].0;
                 swaps.push(Swap {
-                    c: group[0].0,
-                    j: group[0].1,
-                    pseudo: index,
+                    c: (swap / categories as u64) as u32,
+                    j: (swap % categories as u64) as u32,
+                    pseudo: i,
                 });
             }
-            unique.set
+            ActionSet {
+                dims,
+                true_action,
+                pseudo,
+            }
         };
         let inv_c = 1.0 / categories as f64;
         let weights = (0..dims)

@@ -11,7 +11,18 @@ with Deep Probabilistic Models*).
   process; :mod:`probrl.sweep` — reproduce grids as Ray Tune trials.
 """
 
-from . import _native, estimators
+try:
+    from . import _native
+except ImportError as _error:  # pragma: no cover - MuJoCo builds only
+    # A build with the MuJoCo tasks links libmujoco.so.3.17.0, which the `mujoco`
+    # package ships: loading that package first puts the library in the process.
+    if "libmujoco" not in str(_error):
+        raise
+    import mujoco as _mujoco  # noqa: F401
+
+    from . import _native
+
+from . import estimators
 from ._run import algorithms, reproduce, reproduce_targets, train
 
 __version__: str = _native.__version__

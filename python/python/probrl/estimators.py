@@ -42,6 +42,7 @@ __all__ = [
     "ScoreDraw",
     "RelaxedDraw",
     "arsm",
+    "arsm_from_noise",
     "ars",
     "ar",
     "reinforce",
@@ -225,6 +226,12 @@ class RelaxedDraw:
 def arsm(logits, rng) -> ArsmDraw:
     """ARSM draws for logits (B, K, C) from ``rng`` (a :class:`Generator` or a seed)."""
     return ArsmDraw(_native.ArsmDraw(_logits(logits), _generator(rng)))
+
+
+def arsm_from_noise(logits, exponentials) -> ArsmDraw:
+    """ARSM draws for given noise: Exp(1) values e (B, K, C), π = e / Σe per dimension —
+    what :func:`arsm` draws itself — e.g. the noise that chose an RL action (CARSM)."""
+    return ArsmDraw(_native.ArsmDraw.from_exponentials(_logits(logits), _real(exponentials, "exponentials")))
 
 
 def ars(logits, rng) -> ArsDraw:
