@@ -3,6 +3,7 @@ Tune trials give the numbers of the committed `probrl reproduce fig2.3 --budget 
 report, and a sweep started again continues instead of rerunning."""
 
 import json
+import os
 from pathlib import Path
 
 import pytest
@@ -55,6 +56,13 @@ def test_fig23_sweep_gives_the_reproduce_numbers_and_continues(cluster, tmp_path
     assert {p: p.stat().st_mtime_ns for p in finished if p != lost} == {p: s for p, s in stamps.items() if p != lost}
     after = json.loads(lost.read_text())
     assert after["final_mean_return_100"] == before["final_mean_return_100"]
+
+
+@pytest.mark.skipif(os.environ.get("PROBRL_SLOW") != "1", reason="the whole quick budget: ~11 min on 2 cores (PROBRL_SLOW=1)")
+def test_the_whole_fig23_quick_sweep_gives_the_committed_report(cluster, tmp_path):
+    result = probrl.sweep.sweep("fig2.3", "quick", out=tmp_path / "fig2.3")
+    assert table(result.report) == table(ROOT / "docs/results/fig2.3-quick/report.md")
+    assert len(result.runs) == 27
 
 
 def test_a_user_grid_selects_the_best_overrides(cluster, tmp_path):

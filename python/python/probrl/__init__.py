@@ -23,7 +23,7 @@ except ImportError as _error:  # pragma: no cover - MuJoCo builds only
     from . import _native
 
 from . import estimators
-from ._run import algorithms, reproduce, reproduce_targets, train
+from ._run import algorithms, describe_config, read_metrics, reproduce, reproduce_targets, train
 
 __version__: str = _native.__version__
 
@@ -38,6 +38,8 @@ __all__ = [
     "__version__",
     "estimators",
     "algorithms",
+    "describe_config",
+    "read_metrics",
     "train",
     "reproduce",
     "reproduce_targets",
