@@ -100,6 +100,7 @@ fn options(
     data_dir: Option<PathBuf>,
     trials: usize,
     envs: Option<Vec<String>>,
+    fresh: bool,
 ) -> PyResult<ReproduceOptions> {
     let budget: Budget = budget.parse().map_err(value_error)?;
     Ok(ReproduceOptions {
@@ -110,6 +111,7 @@ fn options(
         data_dir,
         trials,
         envs,
+        fresh,
         ..ReproduceOptions::new(budget)
     })
 }
@@ -117,7 +119,7 @@ fn options(
 /// `probrl reproduce TARGET`; returns (report path, headline JSON).
 #[pyfunction]
 #[allow(clippy::too_many_arguments)]
-#[pyo3(signature = (target, budget, seeds, out, quiet, epochs, data_dir, trials, envs))]
+#[pyo3(signature = (target, budget, seeds, out, quiet, epochs, data_dir, trials, envs, fresh = false))]
 fn reproduce(
     py: Python<'_>,
     target: &str,
@@ -129,8 +131,11 @@ fn reproduce(
     data_dir: Option<PathBuf>,
     trials: usize,
     envs: Option<Vec<String>>,
+    fresh: bool,
 ) -> PyResult<(PathBuf, String)> {
-    let options = options(budget, seeds, out, quiet, epochs, data_dir, trials, envs)?;
+    let options = options(
+        budget, seeds, out, quiet, epochs, data_dir, trials, envs, fresh,
+    )?;
     let outcome = py
         .detach(|| targets::reproduce(target, &options))
         .map_err(value_error)?;
@@ -148,7 +153,7 @@ fn plan(
     out: Option<PathBuf>,
     envs: Option<Vec<String>>,
 ) -> PyResult<(PathBuf, Option<Vec<String>>)> {
-    let options = options(budget, seeds, out, true, None, None, 100, envs)?;
+    let options = options(budget, seeds, out, true, None, None, 100, envs, false)?;
     let jobs = targets::plan(target, &options).map_err(value_error)?;
     let jobs = jobs
         .map(|jobs| jobs.iter().map(json).collect::<PyResult<Vec<_>>>())

@@ -164,6 +164,10 @@ pub struct ReproduceArgs {
     /// fig2.3: only these environments (comma-separated IDs).
     #[arg(long)]
     envs: Option<String>,
+    /// Rerun every run of a grid target instead of keeping the finished ones in --out
+    /// (for instance after changing the code).
+    #[arg(long)]
+    fresh: bool,
 }
 
 /// The targets for `probrl reproduce --help`.

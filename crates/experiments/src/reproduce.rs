@@ -82,6 +82,9 @@ pub struct ReproduceOptions {
     pub trials: usize,
     /// fig2.3: only these environments.
     pub envs: Option<Vec<String>>,
+    /// Start every run afresh instead of keeping the finished ones in `out/runs`
+    /// (after changing the code, say).
+    pub fresh: bool,
 }
 
 impl ReproduceOptions {
@@ -96,6 +99,7 @@ impl ReproduceOptions {
             data_dir: None,
             trials: 100,
             envs: None,
+            fresh: false,
         }
     }
 }
@@ -176,6 +180,9 @@ pub fn reproduce(target: &str, options: &ReproduceOptions) -> Result<Outcome, Ex
     check_target(target)?;
     check_envs(target, options)?;
     let out = out_dir(target, options);
+    if options.fresh {
+        crate::remove_run_dir(&out.join("runs"))?;
+    }
     let (budget, seeds, quiet) = (options.budget, options.seeds, options.quiet);
     let report_only = |report: &Path| serde_json::json!({ "report": report.display().to_string() });
     let outcome = match canonical(target) {

@@ -126,6 +126,7 @@ def reproduce(
     data_dir: Optional[str],
     trials: int,
     envs: Optional[List[str]],
+    fresh: bool = False,
 ) -> Tuple[str, str]: ...
 def plan(
     target: str, budget: str, seeds: Optional[int], out: Optional[str], envs: Optional[List[str]]

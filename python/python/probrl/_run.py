@@ -161,10 +161,12 @@ def reproduce(
     data_dir: Optional[PathLike] = None,
     trials: int = 100,
     envs: Optional[Sequence[str]] = None,
+    fresh: bool = False,
     progress: bool = False,
 ) -> ReproduceResult:
     """``probrl reproduce TARGET --budget BUDGET``: runs what has not run yet in ``out``
-    (default ``runs/<target>``) and writes the report."""
+    (default ``runs/<target>``; ``fresh=True`` reruns everything) and writes the
+    report."""
     report, headline = _native.reproduce(
         target,
         budget,
@@ -175,6 +177,7 @@ def reproduce(
         os.fspath(data_dir) if data_dir is not None else None,
         int(trials),
         list(envs) if envs is not None else None,
+        bool(fresh),
     )
     report = Path(report)
     return ReproduceResult(report=report, headline=json.loads(headline), runs=_grid_summaries(report.parent))
