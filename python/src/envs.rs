@@ -127,7 +127,6 @@ impl OwnedAction {
 #[pyclass(module = "probrl._native")]
 pub struct NativeEnv {
     env: Mutex<Box<dyn probrl_envs::Env>>,
-    observation_space: Space,
     action_space: Space,
 }
 
@@ -150,22 +149,9 @@ impl NativeEnv {
         }
         .map_err(env_error)?;
         Ok(Self {
-            observation_space: env.observation_space().clone(),
             action_space: env.action_space().clone(),
             env: Mutex::new(env),
         })
-    }
-
-    /// The observation space as a tuple (see `probrl.envs`).
-    #[getter]
-    fn observation_space<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyTuple>> {
-        describe_space(py, &self.observation_space)
-    }
-
-    /// The action space as a tuple.
-    #[getter]
-    fn action_space<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyTuple>> {
-        describe_space(py, &self.action_space)
     }
 
     /// Resets (seeding the environment's NumPy-exact generator when `seed` is given);
@@ -256,18 +242,6 @@ impl NativeVecEnv {
             envs: Mutex::new(envs),
             n,
         })
-    }
-
-    /// The observation space of one copy.
-    #[getter]
-    fn observation_space<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyTuple>> {
-        describe_space(py, &self.observation_space)
-    }
-
-    /// The action space of one copy.
-    #[getter]
-    fn action_space<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyTuple>> {
-        describe_space(py, &self.action_space)
     }
 
     /// Resets every copy (copy i with `seed + i`); returns the observations, (n, d).
@@ -373,6 +347,20 @@ impl NativeVecEnv {
     }
 }
 
+/// The (observation, action) spaces of environment `id` as tuples: ("discrete", n),
+/// ("box", low, high, dtype) or ("multi_discrete", nvec).
+#[pyfunction]
+pub fn spaces<'py>(
+    py: Python<'py>,
+    id: &str,
+) -> PyResult<(Bound<'py, PyTuple>, Bound<'py, PyTuple>)> {
+    let env = probrl_envs::make_unwrapped(id).map_err(env_error)?;
+    Ok((
+        describe_space(py, env.observation_space())?,
+        describe_space(py, env.action_space())?,
+    ))
+}
+
 /// Every registered environment this build can make: (id, max_episode_steps,
 /// reward_threshold, description).
 #[pyfunction]
@@ -396,5 +384,6 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<NativeEnv>()?;
     m.add_class::<NativeVecEnv>()?;
     m.add_function(wrap_pyfunction!(env_specs, m)?)?;
+    m.add_function(wrap_pyfunction!(spaces, m)?)?;
     Ok(())
 }

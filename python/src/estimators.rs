@@ -189,31 +189,40 @@ impl SwapBatch {
     }
 }
 
-/// ARSM draws (eq. 2.9 / A.13) for a (B, K, C) batch.
+/// The samples of a swap-estimator batch, one per row.
+enum SwapSamples {
+    /// ARSM (eq. 2.9 / A.13).
+    Arsm(Vec<ArsmSample>),
+    /// ARS (eq. 2.8 / A.12).
+    Ars(Vec<ArsSample>),
+}
+
+/// ARSM or ARS draws for a (B, K, C) batch: the true actions, the unique pseudo actions
+/// to evaluate, and the gradient from their rewards.
 #[pyclass(module = "probrl._native")]
-pub struct ArsmDraw {
+pub struct SwapDraw {
     batch: SwapBatch,
-    samples: Vec<ArsmSample>,
+    samples: SwapSamples,
 }
 
 #[pymethods]
-impl ArsmDraw {
-    /// Draws Dirichlet noise per row and dimension from `rng` (rows in order, the
-    /// draws of `ArsmSample::draw`).
-    #[new]
-    fn new(logits: PyReadonlyArray3<'_, f64>, rng: &mut Generator) -> PyResult<Self> {
+impl SwapDraw {
+    /// ARSM draws: Dirichlet noise per row and dimension from `rng` (rows in order,
+    /// the draws of `ArsmSample::draw`).
+    #[staticmethod]
+    fn arsm(logits: PyReadonlyArray3<'_, f64>, rng: &mut Generator) -> PyResult<Self> {
         let (b, k, c) = batch_shape(&logits)?;
         let exponentials: Vec<f64> = (0..b * k * c).map(|_| rng.rng.exponential()).collect();
         let flat = logits
             .as_slice()
             .map_err(|_| value_error("logits must be C-contiguous"))?;
-        Self::build((b, k, c), flat, &exponentials)
+        Self::build_arsm((b, k, c), flat, &exponentials)
     }
 
-    /// The draws for given noise: Exp(1) values e (B, K, C), π = e / Σe per dimension
-    /// (what [`ArsmDraw::new`] draws), e.g. the noise that chose an RL action.
+    /// ARSM draws for given noise: Exp(1) values e (B, K, C), π = e / Σe per dimension
+    /// (what [`SwapDraw::arsm`] draws), e.g. the noise that chose an RL action.
     #[staticmethod]
-    fn from_exponentials(
+    fn arsm_from_exponentials(
         logits: PyReadonlyArray3<'_, f64>,
         exponentials: PyReadonlyArray3<'_, f64>,
     ) -> PyResult<Self> {
@@ -236,7 +245,25 @@ impl ArsmDraw {
         let flat = logits
             .as_slice()
             .map_err(|_| value_error("logits must be C-contiguous"))?;
-        Self::build((b, k, c), flat, e)
+        Self::build_arsm((b, k, c), flat, e)
+    }
+
+    /// ARS draws: Dirichlet noise and reference categories per row from `rng`.
+    #[staticmethod]
+    fn ars(logits: PyReadonlyArray3<'_, f64>, rng: &mut Generator) -> PyResult<Self> {
+        let mut batch = SwapBatch::new(batch_shape(&logits)?);
+        let c = batch.shape.2;
+        let mut samples = Vec::with_capacity(batch.shape.0);
+        for (row, l) in rows(&logits)?.enumerate() {
+            let s = ArsSample::draw(l, c, &mut rng.rng)
+                .map_err(|e| value_error(format!("row {row}: {e}")))?;
+            batch.push(s.actions());
+            samples.push(s);
+        }
+        Ok(Self {
+            batch,
+            samples: SwapSamples::Ars(samples),
+        })
     }
 
     /// The sampled actions z, (B, K).
@@ -257,32 +284,56 @@ impl ArsmDraw {
         self.batch.offsets(py)
     }
 
-    /// Fig A.4's pseudo-action proportion of each row, (B,).
+    /// ARSM: Fig A.4's pseudo-action proportion of each row, (B,).
     #[getter]
-    fn pseudo_action_proportion<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
-        PyArray1::from_vec(
+    fn pseudo_action_proportion<'py>(
+        &self,
+        py: Python<'py>,
+    ) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let samples = self.arsm_samples("pseudo_action_proportion")?;
+        Ok(PyArray1::from_vec(
             py,
-            self.samples
+            samples
                 .iter()
                 .map(|s| s.pseudo_action_proportion())
                 .collect(),
-        )
+        ))
     }
 
-    /// Which dimensions no swap changes (Theorem 5 sets their gradient to 0), (B, K).
+    /// ARSM: which dimensions no swap changes (Theorem 5 sets their gradient to 0),
+    /// (B, K).
     #[getter]
-    fn shut_down<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<bool>> {
+    fn shut_down<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<bool>>> {
         let (b, k, _) = self.batch.shape;
         let flags: Vec<bool> = self
-            .samples
+            .arsm_samples("shut_down")?
             .iter()
             .flat_map(|s| (0..k).map(|d| s.is_shut_down(d)))
             .collect();
-        PyArray2::from_owned_array(py, Array2::from_shape_vec((b, k), flags).expect("B × K"))
+        Ok(PyArray2::from_owned_array(
+            py,
+            Array2::from_shape_vec((b, k), flags).expect("B × K"),
+        ))
     }
 
-    /// The ARSM gradient w.r.t. the logits, (B, K, C), from f(z) per row (B,) and f of
-    /// every pseudo action (N,); `sparse` zeroes shut-down dimensions (Theorem 5).
+    /// ARS: the reference categories j, (B, K).
+    #[getter]
+    fn reference<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<i64>>> {
+        let SwapSamples::Ars(samples) = &self.samples else {
+            return Err(value_error(
+                "ARSM draws have no reference categories (ARS has)",
+            ));
+        };
+        let (b, k, _) = self.batch.shape;
+        let r: Vec<usize> = samples
+            .iter()
+            .flat_map(|s| s.reference().iter().copied())
+            .collect();
+        Ok(usize_matrix(py, b, k, r))
+    }
+
+    /// The gradient w.r.t. the logits, (B, K, C), from f(z) per row (B,) and f of every
+    /// pseudo action (N,); `sparse` (ARSM only) zeroes shut-down dimensions (Theorem 5).
     #[pyo3(signature = (true_rewards, pseudo_rewards, sparse = false))]
     fn gradient<'py>(
         &self,
@@ -291,22 +342,39 @@ impl ArsmDraw {
         pseudo_rewards: PyReadonlyArray1<'_, f64>,
         sparse: bool,
     ) -> PyResult<Bound<'py, PyArray3<f64>>> {
-        self.batch
-            .gradient(py, true_rewards, pseudo_rewards, |row, fz, f| {
-                if sparse {
-                    self.samples[row].sparse_gradient(fz, f)
-                } else {
-                    self.samples[row].gradient(fz, f)
-                }
-            })
+        match &self.samples {
+            SwapSamples::Arsm(samples) => {
+                self.batch
+                    .gradient(py, true_rewards, pseudo_rewards, |row, fz, f| {
+                        if sparse {
+                            samples[row].sparse_gradient(fz, f)
+                        } else {
+                            samples[row].gradient(fz, f)
+                        }
+                    })
+            }
+            SwapSamples::Ars(_) if sparse => Err(value_error(
+                "the sparse gradient is ARSM's (Theorem 5), not ARS's",
+            )),
+            SwapSamples::Ars(samples) => {
+                self.batch
+                    .gradient(py, true_rewards, pseudo_rewards, |row, fz, f| {
+                        samples[row].gradient(fz, f)
+                    })
+            }
+        }
     }
 }
 
-impl ArsmDraw {
-    /// The samples of every row from its logits and Exp(1) noise (both B × K × C,
+impl SwapDraw {
+    /// ARSM samples of every row from its logits and Exp(1) noise (both B × K × C,
     /// flat). Rows are built one after another: building them on several threads was
     /// slower for Table 2.1-sized batches (allocation-bound).
-    fn build(shape: (usize, usize, usize), logits: &[f64], exponentials: &[f64]) -> PyResult<Self> {
+    fn build_arsm(
+        shape: (usize, usize, usize),
+        logits: &[f64],
+        exponentials: &[f64],
+    ) -> PyResult<Self> {
         let (_, k, c) = shape;
         let mut batch = SwapBatch::new(shape);
         let mut samples = Vec::with_capacity(shape.0);
@@ -321,75 +389,17 @@ impl ArsmDraw {
             batch.push(s.actions());
             samples.push(s);
         }
-        Ok(Self { batch, samples })
+        Ok(Self {
+            batch,
+            samples: SwapSamples::Arsm(samples),
+        })
     }
-}
 
-/// ARS draws (eq. 2.8 / A.12) for a (B, K, C) batch.
-#[pyclass(module = "probrl._native")]
-pub struct ArsDraw {
-    batch: SwapBatch,
-    samples: Vec<ArsSample>,
-}
-
-#[pymethods]
-impl ArsDraw {
-    /// Draws Dirichlet noise and reference categories per row from `rng`.
-    #[new]
-    fn new(logits: PyReadonlyArray3<'_, f64>, rng: &mut Generator) -> PyResult<Self> {
-        let mut batch = SwapBatch::new(batch_shape(&logits)?);
-        let c = batch.shape.2;
-        let mut samples = Vec::with_capacity(batch.shape.0);
-        for (row, l) in rows(&logits)?.enumerate() {
-            let s = ArsSample::draw(l, c, &mut rng.rng)
-                .map_err(|e| value_error(format!("row {row}: {e}")))?;
-            batch.push(s.actions());
-            samples.push(s);
+    fn arsm_samples(&self, what: &str) -> PyResult<&[ArsmSample]> {
+        match &self.samples {
+            SwapSamples::Arsm(samples) => Ok(samples),
+            SwapSamples::Ars(_) => Err(value_error(format!("ARS draws have no {what} (ARSM has)"))),
         }
-        Ok(Self { batch, samples })
-    }
-
-    /// The sampled actions z, (B, K).
-    #[getter]
-    fn true_actions<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<i64>> {
-        self.batch.true_actions(py)
-    }
-
-    /// Every row's unique pseudo actions that differ from z, concatenated, (N, K).
-    #[getter]
-    fn pseudo_actions<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<i64>> {
-        self.batch.pseudo_actions(py)
-    }
-
-    /// Row b's pseudo actions are `pseudo_actions[offsets[b]:offsets[b + 1]]`, (B + 1,).
-    #[getter]
-    fn offsets<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<i64>> {
-        self.batch.offsets(py)
-    }
-
-    /// The reference categories j, (B, K).
-    #[getter]
-    fn reference<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<i64>> {
-        let (b, k, _) = self.batch.shape;
-        let r: Vec<usize> = self
-            .samples
-            .iter()
-            .flat_map(|s| s.reference().iter().copied())
-            .collect();
-        usize_matrix(py, b, k, r)
-    }
-
-    /// The ARS gradient w.r.t. the logits, (B, K, C).
-    fn gradient<'py>(
-        &self,
-        py: Python<'py>,
-        true_rewards: PyReadonlyArray1<'_, f64>,
-        pseudo_rewards: PyReadonlyArray1<'_, f64>,
-    ) -> PyResult<Bound<'py, PyArray3<f64>>> {
-        self.batch
-            .gradient(py, true_rewards, pseudo_rewards, |row, fz, f| {
-                self.samples[row].gradient(fz, f)
-            })
     }
 }
 
@@ -691,8 +701,7 @@ pub fn monte_carlo(
 /// Registers the estimator classes and functions.
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<Generator>()?;
-    m.add_class::<ArsmDraw>()?;
-    m.add_class::<ArsDraw>()?;
+    m.add_class::<SwapDraw>()?;
     m.add_class::<ArDraw>()?;
     m.add_class::<ScoreDraw>()?;
     m.add_class::<RelaxedDraw>()?;

@@ -88,8 +88,9 @@ class ProbrlEnv(gym.Env):
         _mujoco_assets()
         self._env = _native.NativeEnv(env_id, False)
         self.env_id = env_id
-        self.observation_space = _space(self._env.observation_space)
-        self.action_space = _space(self._env.action_space)
+        observation, action = _native.spaces(env_id)
+        self.observation_space = _space(observation)
+        self.action_space = _space(action)
         self._obs_dtype = self.observation_space.dtype
         self.render_mode = None
 
@@ -125,8 +126,9 @@ class VectorEnv(gym.vector.VectorEnv):
         self._envs = _native.NativeVecEnv(env_id, int(num_envs), threads, max_episode_steps)
         self.env_id = env_id
         self.num_envs = int(num_envs)
-        self.single_observation_space = _space(self._envs.observation_space)
-        self.single_action_space = _space(self._envs.action_space)
+        observation, action = _native.spaces(env_id)
+        self.single_observation_space = _space(observation)
+        self.single_action_space = _space(action)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self._obs_dtype = self.single_observation_space.dtype

@@ -225,18 +225,18 @@ class RelaxedDraw:
 
 def arsm(logits, rng) -> ArsmDraw:
     """ARSM draws for logits (B, K, C) from ``rng`` (a :class:`Generator` or a seed)."""
-    return ArsmDraw(_native.ArsmDraw(_logits(logits), _generator(rng)))
+    return ArsmDraw(_native.SwapDraw.arsm(_logits(logits), _generator(rng)))
 
 
 def arsm_from_noise(logits, exponentials) -> ArsmDraw:
     """ARSM draws for given noise: Exp(1) values e (B, K, C), π = e / Σe per dimension —
     what :func:`arsm` draws itself — e.g. the noise that chose an RL action (CARSM)."""
-    return ArsmDraw(_native.ArsmDraw.from_exponentials(_logits(logits), _real(exponentials, "exponentials")))
+    return ArsmDraw(_native.SwapDraw.arsm_from_exponentials(_logits(logits), _real(exponentials, "exponentials")))
 
 
 def ars(logits, rng) -> ArsDraw:
     """ARS draws for logits (B, K, C)."""
-    return ArsDraw(_native.ArsDraw(_logits(logits), _generator(rng)))
+    return ArsDraw(_native.SwapDraw.ars(_logits(logits), _generator(rng)))
 
 
 def ar(logits, rng) -> ArDraw:
