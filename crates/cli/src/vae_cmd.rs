@@ -70,6 +70,10 @@ pub struct VaeArgs {
     /// Draws per data point for RLOO.
     #[arg(long, default_value_t = 2)]
     rloo_samples: usize,
+    /// Relaxed samples per data point for gumbel-softmax and st-gumbel-softmax (their
+    /// gradients averaged; §2.4.2's GS-25 is 25).
+    #[arg(long, default_value_t = 1)]
+    gumbel_samples: usize,
     #[command(flatten)]
     run: RunArgs,
 }
@@ -83,6 +87,7 @@ pub fn run(args: VaeArgs) -> Result<()> {
     config.learning_rate = args.lr;
     config.batch_size = args.batch_size;
     config.rloo_samples = args.rloo_samples;
+    config.gumbel_samples = args.gumbel_samples;
     config.kl = match args.kl.as_str() {
         "sampled" => KlMode::Sampled,
         "analytic" => KlMode::Analytic,

@@ -544,7 +544,10 @@ impl CategoricalVae {
     }
 
     /// Gumbel-Softmax and its straight-through variant on the one-layer VAE: the
-    /// reconstruction is differentiated through the relaxation, the KL exactly.
+    /// reconstruction is differentiated through the relaxation, the KL exactly. With
+    /// `gumbel_samples` = S > 1 each point draws S relaxed samples from its stream, one
+    /// after another, and the reconstruction gradient is their mean (S = 1 is the
+    /// single-sample estimator, bit for bit).
     fn relaxed_gradients(
         &self,
         config: &VaeConfig,
@@ -557,17 +560,24 @@ impl CategoricalVae {
         let width = k * c;
         let tau = config.temperature_at(step);
         let straight_through = config.estimator == VaeEstimator::StGumbelSoftmax;
+        let per_point = config.gumbel_samples;
+        let rows = n * per_point;
         let mut enc_cache = DenseCache::default();
         let logits = self.encode(images, n, &mut enc_cache);
         let samples: Vec<RelaxedSample> = (0..n)
             .into_par_iter()
             .map(|i| {
                 let mut rng = Rng::stream(step_seed, i as u64);
-                relaxed_sample(&logits[i * width..(i + 1) * width], c, tau, &mut rng)
+                (0..per_point)
+                    .map(|_| relaxed_sample(&logits[i * width..(i + 1) * width], c, tau, &mut rng))
+                    .collect::<Result<Vec<_>, _>>()
             })
-            .collect::<Result<_, _>>()?;
+            .collect::<Result<Vec<_>, _>>()?
+            .into_iter()
+            .flatten()
+            .collect();
         let hard: Vec<u8> = samples.iter().flat_map(|s| to_u8(&s.hard)).collect();
-        let owner: Vec<usize> = (0..n).collect();
+        let owner: Vec<usize> = (0..rows).map(|r| r / per_point).collect();
         let input: Vec<f32> = if straight_through {
             self.one_hot(&hard)
         } else {
@@ -577,8 +587,8 @@ impl CategoricalVae {
                 .collect()
         };
         let mut dec_cache = DenseCache::default();
-        self.decoder.forward(&input, n, &mut dec_cache);
-        let scale = 1.0 / n as f32;
+        self.decoder.forward(&input, rows, &mut dec_cache);
+        let scale = 1.0 / rows as f32;
         let d_logits = bernoulli_residual(dec_cache.output(), images, PIXELS, &owner, scale);
         let d_input = self.decoder.input_gradient(&dec_cache, &d_logits);
         let recon_hard = if straight_through {
@@ -590,21 +600,36 @@ impl CategoricalVae {
         self.decoder
             .backward(&mut dec_cache, &d_logits, &mut dec_grad);
 
-        let log_q = log_probs(&logits, &hard, c, k);
+        let row_logits: std::borrow::Cow<'_, [f64]> = if per_point == 1 {
+            std::borrow::Cow::Borrowed(&logits)
+        } else {
+            std::borrow::Cow::Owned(
+                owner
+                    .iter()
+                    .flat_map(|&i| logits[i * width..(i + 1) * width].iter().copied())
+                    .collect(),
+            )
+        };
+        let log_q = log_probs(&row_logits, &hard, c, k);
         let log_uniform = -(k as f64) * (c as f64).ln();
         let mut encoder_logit_grad = vec![0.0; n * width];
         encoder_logit_grad
             .par_chunks_mut(width)
             .enumerate()
             .try_for_each(|(i, out)| -> Result<(), EstimatorError> {
-                let dy: Vec<f64> = d_input[i * width..(i + 1) * width]
-                    .iter()
-                    .map(|&v| v as f64)
-                    .collect();
-                let g = relaxed_backward(&samples[i], c, &dy)?;
                 let kl = kl_uniform_gradient(&logits[i * width..(i + 1) * width], c);
-                for ((o, gv), kv) in out.iter_mut().zip(g).zip(kl) {
-                    *o = gv + kv / n as f64;
+                for (s, r) in (i * per_point..(i + 1) * per_point).enumerate() {
+                    let dy: Vec<f64> = d_input[r * width..(r + 1) * width]
+                        .iter()
+                        .map(|&v| v as f64)
+                        .collect();
+                    let g = relaxed_backward(&samples[r], c, &dy)?;
+                    for (o, gv) in out.iter_mut().zip(g) {
+                        *o = if s == 0 { gv } else { *o + gv };
+                    }
+                }
+                for (o, kv) in out.iter_mut().zip(kl) {
+                    *o += kv / n as f64;
                 }
                 Ok(())
             })?;
@@ -612,17 +637,17 @@ impl CategoricalVae {
         let mut enc_grad = vec![0.0; self.encoder.params().len()];
         self.encoder
             .backward(&mut enc_cache, &d_free, &mut enc_grad);
-        let neg_elbo = (0..n)
-            .map(|i| recon_hard[i] + log_q[i] - log_uniform)
+        let neg_elbo = (0..rows)
+            .map(|r| recon_hard[r] + log_q[r] - log_uniform)
             .sum::<f64>()
-            / n as f64;
+            / rows as f64;
         Ok(StepGradients {
             grads: vec![enc_grad, dec_grad],
             stats: StepStats {
                 neg_elbo,
                 entropy: mean_entropy(&logits, c),
                 pseudo_action_proportion: f64::NAN,
-                decoded_rows: n,
+                decoded_rows: rows,
                 pseudo_before_dedup: 0,
             },
         })

@@ -141,6 +141,10 @@ pub struct VaeConfig {
     pub kl: KlMode,
     /// Draws per data point for RLOO (≥ 2).
     pub rloo_samples: usize,
+    /// Relaxed samples per data point for Gumbel-Softmax and ST Gumbel-Softmax, their
+    /// gradients averaged (≥ 1; §2.4.2 ran 25 "to run as fast as ARSM").
+    #[serde(default = "default_gumbel_samples")]
+    pub gumbel_samples: usize,
     /// Initial Gumbel-Softmax temperature τ₀ (Jang et al.: 1.0).
     pub temperature: f64,
     /// Lowest temperature of the annealing schedule (0.5).
@@ -158,6 +162,10 @@ fn default_relax_hidden() -> usize {
     200
 }
 
+fn default_gumbel_samples() -> usize {
+    1
+}
+
 impl VaeConfig {
     /// The dissertation's settings for `estimator` with `layers` stochastic layers.
     pub fn paper(estimator: VaeEstimator, layers: usize) -> Self {
@@ -173,6 +181,7 @@ impl VaeConfig {
             seed: 0,
             kl: KlMode::Sampled,
             rloo_samples: 2,
+            gumbel_samples: 1,
             temperature: 1.0,
             min_temperature: 0.5,
             anneal_rate: 1e-5,
@@ -215,6 +224,23 @@ impl VaeConfig {
             return bad(format!(
                 "rloo_samples must be ≥ 2, got {}",
                 self.rloo_samples
+            ));
+        }
+        if self.gumbel_samples == 0 {
+            return bad("gumbel_samples must be ≥ 1".into());
+        }
+        if self.gumbel_samples > 1
+            && !(self.layers == 1
+                && matches!(
+                    self.estimator,
+                    VaeEstimator::GumbelSoftmax | VaeEstimator::StGumbelSoftmax
+                ))
+        {
+            return bad(format!(
+                "gumbel_samples = {} is for the one-layer Gumbel-Softmax estimators, not {} with {} layer(s)",
+                self.gumbel_samples,
+                self.estimator.name(),
+                self.layers
             ));
         }
         if !(self.temperature > 0.0 && self.min_temperature > 0.0) {

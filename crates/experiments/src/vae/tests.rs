@@ -11,6 +11,7 @@ fn tiny(estimator: VaeEstimator, kl: KlMode) -> VaeConfig {
         hidden: vec![5],
         kl,
         rloo_samples: 3,
+        gumbel_samples: 1,
         ..VaeConfig::paper(estimator, 1)
     }
 }
@@ -315,4 +316,80 @@ fn relax_control_variate_training_lowers_the_gradient_variance() {
     let after = spread(&model);
     assert!(after < 0.8 * before, "standard errors {before} → {after}");
     eprintln!("RELAX standard errors {before} → {after}");
+}
+
+#[test]
+fn gumbel_softmax_with_s_samples_keeps_the_mean_and_divides_the_variance() {
+    // The S-sample relaxed gradient averages S single-sample ones: the same expectation,
+    // 1/S of the variance (Monte Carlo over 400 step seeds; checked per parameter of
+    // the encoder's logit layer).
+    for estimator in [VaeEstimator::GumbelSoftmax, VaeEstimator::StGumbelSoftmax] {
+        let one = tiny(estimator, KlMode::Sampled);
+        let four = VaeConfig {
+            gumbel_samples: 4,
+            ..one.clone()
+        };
+        four.check().unwrap();
+        let model = CategoricalVae::new(&one, &mut Rng::new(5));
+        let x = images();
+        let moments = |config: &VaeConfig| {
+            let draws: Vec<Vec<f64>> = (0..400)
+                .map(|seed| {
+                    let step = model.gradients(config, &x, 0, seed).unwrap();
+                    assert_eq!(step.stats.decoded_rows, 2 * config.gumbel_samples);
+                    step.grads[0].iter().map(|&g| g as f64).collect()
+                })
+                .collect();
+            let p = draws[0].len();
+            let mean: Vec<f64> = (0..p)
+                .map(|j| draws.iter().map(|d| d[j]).sum::<f64>() / 400.0)
+                .collect();
+            let var: Vec<f64> = (0..p)
+                .map(|j| draws.iter().map(|d| (d[j] - mean[j]).powi(2)).sum::<f64>() / 399.0)
+                .collect();
+            (mean, var)
+        };
+        let (m1, v1) = moments(&one);
+        let (m4, v4) = moments(&four);
+        let (mut ratio_sum, mut counted) = (0.0, 0);
+        for j in 0..m1.len() {
+            if v1[j] > 1e-12 {
+                let se = ((v1[j] + v4[j]) / 400.0).sqrt();
+                assert!(
+                    (m1[j] - m4[j]).abs() < 5.0 * se,
+                    "{}: parameter {j}: means {} vs {}",
+                    estimator.name(),
+                    m1[j],
+                    m4[j]
+                );
+                ratio_sum += v4[j] / v1[j];
+                counted += 1;
+            }
+        }
+        let ratio = ratio_sum / counted as f64;
+        assert!(
+            (0.15..0.4).contains(&ratio),
+            "{}: variance ratio {ratio} (expected about 1/4)",
+            estimator.name()
+        );
+    }
+}
+
+#[test]
+fn gumbel_samples_are_refused_where_they_do_not_apply() {
+    let bad = VaeConfig {
+        gumbel_samples: 3,
+        ..tiny(VaeEstimator::Arsm, KlMode::Sampled)
+    };
+    assert!(
+        bad.check()
+            .unwrap_err()
+            .to_string()
+            .contains("gumbel_samples")
+    );
+    let zero = VaeConfig {
+        gumbel_samples: 0,
+        ..tiny(VaeEstimator::GumbelSoftmax, KlMode::Sampled)
+    };
+    assert!(zero.check().is_err());
 }
