@@ -47,6 +47,9 @@ enum Command {
     Vae(vae_cmd::VaeArgs),
     /// Train the stochastic categorical network x_u → x_l on MNIST (Table 2.2).
     Scn(vae_cmd::ScnArgs),
+    /// Every estimator's encoder-gradient variance and signal at a VAE checkpoint's
+    /// fixed parameters (a companion to Fig A.3).
+    VaeVariance(vae_cmd::VaeVarianceArgs),
     /// Datasets: download and verify MNIST.
     #[command(subcommand)]
     Data(vae_cmd::DataCommand),
@@ -412,6 +415,7 @@ fn main() -> ExitCode {
         Command::Vae(args) => vae_cmd::run(args),
         Command::Data(command) => vae_cmd::data(command),
         Command::Scn(args) => vae_cmd::scn(args),
+        Command::VaeVariance(args) => vae_cmd::variance(args),
         Command::Plot(args) => train_cmd::plot(args),
         Command::Reproduce(args) => train_cmd::reproduce(args),
     };

@@ -161,3 +161,87 @@ pub fn scn(args: ScnArgs) -> Result<()> {
     println!("{}", serde_json::to_string(&summary)?);
     Ok(())
 }
+
+/// Arguments of `probrl vae-variance`.
+#[derive(Args)]
+pub struct VaeVarianceArgs {
+    /// A `probrl vae` run directory (its config.toml and checkpoint).
+    run_dir: PathBuf,
+    /// Gradient draws per estimator at the checkpoint's parameters.
+    #[arg(long, default_value_t = 100)]
+    draws: usize,
+    /// Comma-separated estimators (default: every one the run's layers allow, RELAX
+    /// aside).
+    #[arg(long)]
+    estimators: Option<String>,
+    /// Draws per data point for RLOO (default: the run's).
+    #[arg(long)]
+    rloo_samples: Option<usize>,
+    /// Relaxed samples per data point for the Gumbel-Softmax estimators (default: 1).
+    #[arg(long)]
+    gumbel_samples: Option<usize>,
+    /// Seed of the draws.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Directory with the MNIST files (default: $PROBRL_DATA_DIR).
+    #[arg(long)]
+    data_dir: Option<PathBuf>,
+}
+
+/// Runs `probrl vae-variance`: a table, then the rows as one JSON object.
+pub fn variance(args: VaeVarianceArgs) -> Result<()> {
+    use probrl_experiments::vae::variance::fixed_parameter_variance;
+    let estimators = args
+        .estimators
+        .as_deref()
+        .map(|list| {
+            list.split(',')
+                .map(|s| VaeEstimator::from_name(s.trim()))
+                .collect::<Result<Vec<_>, _>>()
+        })
+        .transpose()?;
+    let (config, rows) = fixed_parameter_variance(
+        &args.run_dir,
+        estimators.as_deref(),
+        args.draws,
+        args.seed,
+        args.data_dir.as_deref(),
+        |c| {
+            if let Some(n) = args.rloo_samples {
+                c.rloo_samples = n;
+            }
+            if let Some(n) = args.gumbel_samples
+                && c.layers == 1
+                && matches!(
+                    c.estimator,
+                    VaeEstimator::GumbelSoftmax | VaeEstimator::StGumbelSoftmax
+                )
+            {
+                c.gumbel_samples = n;
+            }
+        },
+    )?;
+    println!(
+        "{} draws at the checkpoint of {} (trained with {}, {} layer(s)), one batch of {}:",
+        args.draws,
+        args.run_dir.display(),
+        config.estimator.name(),
+        config.layers,
+        config.batch_size
+    );
+    println!(
+        "{:<20} {:>14} {:>12} {:>16}",
+        "estimator", "ln variance", "ln signal", "decoder rows/pt"
+    );
+    for r in &rows {
+        println!(
+            "{:<20} {:>14.3} {:>12.3} {:>16.1}",
+            r.estimator, r.log_variance, r.log_signal, r.decoder_rows_per_point
+        );
+    }
+    println!(
+        "{}",
+        serde_json::json!({ "run": args.run_dir.display().to_string(), "draws": args.draws, "rows": rows })
+    );
+    Ok(())
+}

@@ -82,3 +82,45 @@ fn missing_data_is_a_clear_error() {
     let e = train_vae(&opts).unwrap_err().to_string();
     assert!(e.contains("missing"), "{e}");
 }
+
+#[test]
+fn fixed_parameter_variance_ranks_the_estimators_at_a_checkpoint() {
+    use probrl_experiments::vae::variance::fixed_parameter_variance;
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("arsm");
+    train_vae(&options(VaeEstimator::Arsm, 1, 1, &out)).unwrap();
+    let probe = [
+        VaeEstimator::Reinforce,
+        VaeEstimator::Arsm,
+        VaeEstimator::StGumbelSoftmax,
+    ];
+    let (_, rows) =
+        fixed_parameter_variance(&out, Some(&probe), 12, 3, Some(&mnist_dir()), |_| {}).unwrap();
+    let var = |name: &str| {
+        rows.iter()
+            .find(|r| r.estimator == name)
+            .unwrap()
+            .log_variance
+    };
+    // REINFORCE without a baseline is by far the noisiest; ARSM evaluates many decoder
+    // rows per point, the others one.
+    assert!(var("reinforce") > var("arsm") + 3.0, "{rows:?}");
+    assert!(rows.iter().all(|r| r.log_variance.is_finite()));
+    let arsm = rows.iter().find(|r| r.estimator == "arsm").unwrap();
+    assert!(arsm.decoder_rows_per_point > 5.0);
+    // Same seed, same numbers.
+    let (_, again) =
+        fixed_parameter_variance(&out, Some(&probe), 12, 3, Some(&mnist_dir()), |_| {}).unwrap();
+    assert_eq!(format!("{rows:?}"), format!("{again:?}"));
+    let err = fixed_parameter_variance(
+        &out,
+        Some(&[VaeEstimator::Relax]),
+        12,
+        3,
+        Some(&mnist_dir()),
+        |_| {},
+    )
+    .unwrap_err();
+    assert!(err.to_string().contains("relax"));
+    assert!(fixed_parameter_variance(&out, None, 1, 3, Some(&mnist_dir()), |_| {}).is_err());
+}

@@ -28,6 +28,7 @@ pub(crate) mod gradient;
 #[cfg(test)]
 mod tests;
 mod train;
+pub mod variance;
 
 use probrl_estimators::Rng;
 use probrl_nn::{DenseActivation, DenseCache, DenseMlp};
