@@ -51,7 +51,7 @@ impl RunArgs {
 #[derive(Args)]
 pub struct VaeArgs {
     /// Encoder gradient estimator: reinforce, rloo, relax, st-gumbel-softmax,
-    /// gumbel-softmax, ar, ars, arsm (two layers: arsm, st-gumbel-softmax).
+    /// gumbel-softmax, ar, ars, arsm, reinmax (two layers: arsm, st-gumbel-softmax).
     #[arg(long)]
     estimator: String,
     /// Stochastic layers: 1 or 2.
@@ -70,8 +70,8 @@ pub struct VaeArgs {
     /// Draws per data point for RLOO.
     #[arg(long, default_value_t = 2)]
     rloo_samples: usize,
-    /// Relaxed samples per data point for gumbel-softmax and st-gumbel-softmax (their
-    /// gradients averaged; §2.4.2's GS-25 is 25).
+    /// Relaxed samples per data point for gumbel-softmax, st-gumbel-softmax and reinmax
+    /// (their gradients averaged; §2.4.2's GS-25 is 25).
     #[arg(long, default_value_t = 1)]
     gumbel_samples: usize,
     #[command(flatten)]

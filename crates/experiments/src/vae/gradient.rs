@@ -3,7 +3,9 @@
 
 use probrl_estimators::arsm::{ArSample, ArsSample, ArsmSample};
 use probrl_estimators::categorical::softmax_rows;
-use probrl_estimators::gumbel::{RelaxedSample, relaxed_backward, relaxed_sample};
+use probrl_estimators::gumbel::{
+    RelaxedSample, reinmax_backward, relaxed_backward, relaxed_sample,
+};
 use probrl_estimators::reinforce::{reinforce_gradient, rloo_gradient};
 use probrl_estimators::relax;
 use probrl_estimators::{EstimatorError, Rng};
@@ -210,9 +212,10 @@ impl CategoricalVae {
         step_seed: u64,
     ) -> Result<StepGradients, ExperimentError> {
         match (config.estimator, &self.upper) {
-            (VaeEstimator::StGumbelSoftmax | VaeEstimator::GumbelSoftmax, None) => {
-                self.relaxed_gradients(config, images, step, step_seed)
-            }
+            (
+                VaeEstimator::StGumbelSoftmax | VaeEstimator::GumbelSoftmax | VaeEstimator::Reinmax,
+                None,
+            ) => self.relaxed_gradients(config, images, step, step_seed),
             (VaeEstimator::StGumbelSoftmax, Some(_)) => {
                 self.two_layer_straight_through(config, images, step, step_seed)
             }
@@ -559,7 +562,10 @@ impl CategoricalVae {
         let (k, c) = (self.latent_dims, self.categories);
         let width = k * c;
         let tau = config.temperature_at(step);
-        let straight_through = config.estimator == VaeEstimator::StGumbelSoftmax;
+        // ReinMax decodes the hard sample as straight-through does; only its backward
+        // pass differs.
+        let reinmax = config.estimator == VaeEstimator::Reinmax;
+        let straight_through = reinmax || config.estimator == VaeEstimator::StGumbelSoftmax;
         let per_point = config.gumbel_samples;
         let rows = n * per_point;
         let mut enc_cache = DenseCache::default();
@@ -623,7 +629,12 @@ impl CategoricalVae {
                         .iter()
                         .map(|&v| v as f64)
                         .collect();
-                    let g = relaxed_backward(&samples[r], c, &dy)?;
+                    let g = if reinmax {
+                        let phi = &logits[i * width..(i + 1) * width];
+                        reinmax_backward(phi, c, &samples[r].hard, tau, &dy)?
+                    } else {
+                        relaxed_backward(&samples[r], c, &dy)?
+                    };
                     for (o, gv) in out.iter_mut().zip(g) {
                         *o = if s == 0 { gv } else { *o + gv };
                     }

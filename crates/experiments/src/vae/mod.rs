@@ -64,11 +64,15 @@ pub enum VaeEstimator {
     /// Augment-REINFORCE-swap-merge (eq. 2.9, Prop 7; Prop 8 / Algorithm 3 for two
     /// layers).
     Arsm,
+    /// ReinMax (Liu et al. 2023): hard sample forward, the second-order
+    /// straight-through backward of their Algorithm 1 (τ from the Gumbel-Softmax
+    /// schedule).
+    Reinmax,
 }
 
 impl VaeEstimator {
-    /// Every estimator, in Table 2.1's order.
-    pub const ALL: [Self; 8] = [
+    /// Every estimator, in Table 2.1's order, then those the dissertation did not run.
+    pub const ALL: [Self; 9] = [
         Self::Reinforce,
         Self::Rloo,
         Self::Relax,
@@ -77,6 +81,7 @@ impl VaeEstimator {
         Self::Ar,
         Self::Ars,
         Self::Arsm,
+        Self::Reinmax,
     ];
 
     /// The command-line name.
@@ -90,6 +95,7 @@ impl VaeEstimator {
             Self::Ar => "ar",
             Self::Ars => "ars",
             Self::Arsm => "arsm",
+            Self::Reinmax => "reinmax",
         }
     }
 
@@ -234,11 +240,13 @@ impl VaeConfig {
             && !(self.layers == 1
                 && matches!(
                     self.estimator,
-                    VaeEstimator::GumbelSoftmax | VaeEstimator::StGumbelSoftmax
+                    VaeEstimator::GumbelSoftmax
+                        | VaeEstimator::StGumbelSoftmax
+                        | VaeEstimator::Reinmax
                 ))
         {
             return bad(format!(
-                "gumbel_samples = {} is for the one-layer Gumbel-Softmax estimators, not {} with {} layer(s)",
+                "gumbel_samples = {} is for the one-layer Gumbel-Softmax estimators and ReinMax, not {} with {} layer(s)",
                 self.gumbel_samples,
                 self.estimator.name(),
                 self.layers

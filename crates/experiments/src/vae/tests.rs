@@ -393,3 +393,38 @@ fn gumbel_samples_are_refused_where_they_do_not_apply() {
     };
     assert!(zero.check().is_err());
 }
+
+#[test]
+fn reinmax_points_along_the_exact_gradient_and_closer_than_straight_through() {
+    // ReinMax is biased but second-order accurate (Liu et al. 2023): on the tiny model
+    // its mean encoder gradient is well aligned with the exact one, and at least as
+    // close as ST Gumbel-Softmax's (both with τ = 1, the schedule's start).
+    let mut rng = Rng::new(7);
+    let base = tiny(VaeEstimator::Reinmax, KlMode::Sampled);
+    let mut model = CategoricalVae::new(&base, &mut rng);
+    for p in model.encoder.params_mut() {
+        *p *= 3.0;
+    }
+    let (enc_params, _) = checked_params(&model);
+    let exact = finite_differences(&model, 0, &enc_params);
+    let cosine = |estimator| {
+        let stats = gradient_stats(
+            &model,
+            &tiny(estimator, KlMode::Sampled),
+            0,
+            &enc_params,
+            4_000,
+        );
+        let mean: Vec<f64> = stats.iter().map(|s| s.0).collect();
+        let dot: f64 = mean.iter().zip(&exact).map(|(a, b)| a * b).sum();
+        let norm = |v: &[f64]| v.iter().map(|x| x * x).sum::<f64>().sqrt();
+        dot / (norm(&mean) * norm(&exact))
+    };
+    let reinmax = cosine(VaeEstimator::Reinmax);
+    let straight_through = cosine(VaeEstimator::StGumbelSoftmax);
+    assert!(reinmax > 0.9, "ReinMax cosine {reinmax}");
+    assert!(
+        reinmax >= straight_through - 0.02,
+        "ReinMax {reinmax} vs ST {straight_through}"
+    );
+}
