@@ -51,7 +51,8 @@ impl RunArgs {
 #[derive(Args)]
 pub struct VaeArgs {
     /// Encoder gradient estimator: reinforce, rloo, relax, st-gumbel-softmax,
-    /// gumbel-softmax, ar, ars, arsm, reinmax (two layers: arsm, st-gumbel-softmax).
+    /// gumbel-softmax, ar, ars, arsm, reinmax, gumbel-rao (two layers: arsm,
+    /// st-gumbel-softmax).
     #[arg(long)]
     estimator: String,
     /// Stochastic layers: 1 or 2.
@@ -70,10 +71,13 @@ pub struct VaeArgs {
     /// Draws per data point for RLOO.
     #[arg(long, default_value_t = 2)]
     rloo_samples: usize,
-    /// Relaxed samples per data point for gumbel-softmax, st-gumbel-softmax and reinmax
-    /// (their gradients averaged; §2.4.2's GS-25 is 25).
+    /// Relaxed samples per data point for gumbel-softmax, st-gumbel-softmax, reinmax and
+    /// gumbel-rao (their gradients averaged; §2.4.2's GS-25 is 25).
     #[arg(long, default_value_t = 1)]
     gumbel_samples: usize,
+    /// Conditional Gumbel draws per hard sample for gumbel-rao.
+    #[arg(long, default_value_t = 10)]
+    rao_samples: usize,
     #[command(flatten)]
     run: RunArgs,
 }
@@ -88,6 +92,7 @@ pub fn run(args: VaeArgs) -> Result<()> {
     config.batch_size = args.batch_size;
     config.rloo_samples = args.rloo_samples;
     config.gumbel_samples = args.gumbel_samples;
+    config.rao_samples = args.rao_samples;
     config.kl = match args.kl.as_str() {
         "sampled" => KlMode::Sampled,
         "analytic" => KlMode::Analytic,

@@ -201,6 +201,45 @@ impl Candidates {
     }
 }
 
+/// `m` relaxations softmax((φ + G)/τ) with the Gumbel noise G drawn conditional on
+/// argmax(φ + G) = `hard` (RELAX's construction, `relax::conditional_sample`), as
+/// Gumbel-Rao needs them.
+fn conditional_relaxations(
+    logits: &[f64],
+    categories: usize,
+    hard: &[usize],
+    tau: f64,
+    m: usize,
+    rng: &mut Rng,
+) -> Vec<RelaxedSample> {
+    let probs = probrl_estimators::categorical::softmax_rows(logits, categories);
+    let (mut e, mut z, mut kappa) = (
+        vec![0.0; categories],
+        vec![0.0; categories],
+        vec![0.0; categories],
+    );
+    (0..m)
+        .map(|_| {
+            let mut soft = vec![0.0; logits.len()];
+            for (k, &b) in hard.iter().enumerate() {
+                e.iter_mut().for_each(|v| *v = rng.exponential());
+                let p = &probs[k * categories..(k + 1) * categories];
+                probrl_estimators::relax::conditional_sample(p, b, &e, &mut z, &mut kappa);
+                z.iter_mut().for_each(|v| *v /= tau);
+                probrl_estimators::categorical::softmax_into(
+                    &z,
+                    &mut soft[k * categories..(k + 1) * categories],
+                );
+            }
+            RelaxedSample {
+                temperature: tau,
+                soft,
+                hard: hard.to_vec(),
+            }
+        })
+        .collect()
+}
+
 impl CategoricalVae {
     /// The gradients of one step on `images` (`n × 784`), drawing every random number
     /// from streams of `step_seed`; `step` sets the Gumbel-Softmax temperature.
@@ -213,7 +252,10 @@ impl CategoricalVae {
     ) -> Result<StepGradients, ExperimentError> {
         match (config.estimator, &self.upper) {
             (
-                VaeEstimator::StGumbelSoftmax | VaeEstimator::GumbelSoftmax | VaeEstimator::Reinmax,
+                VaeEstimator::StGumbelSoftmax
+                | VaeEstimator::GumbelSoftmax
+                | VaeEstimator::Reinmax
+                | VaeEstimator::GumbelRao,
                 None,
             ) => self.relaxed_gradients(config, images, step, step_seed),
             (VaeEstimator::StGumbelSoftmax, Some(_)) => {
@@ -565,23 +607,44 @@ impl CategoricalVae {
         // ReinMax decodes the hard sample as straight-through does; only its backward
         // pass differs.
         let reinmax = config.estimator == VaeEstimator::Reinmax;
-        let straight_through = reinmax || config.estimator == VaeEstimator::StGumbelSoftmax;
+        let rao = config.estimator == VaeEstimator::GumbelRao;
+        let straight_through = reinmax || rao || config.estimator == VaeEstimator::StGumbelSoftmax;
         let per_point = config.gumbel_samples;
         let rows = n * per_point;
         let mut enc_cache = DenseCache::default();
         let logits = self.encode(images, n, &mut enc_cache);
-        let samples: Vec<RelaxedSample> = (0..n)
+        // Per point and sample: the relaxed sample and, for Gumbel-Rao, the
+        // `rao_samples` relaxations conditional on its hard sample, drawn after it.
+        let drawn: Vec<(RelaxedSample, Vec<RelaxedSample>)> = (0..n)
             .into_par_iter()
             .map(|i| {
                 let mut rng = Rng::stream(step_seed, i as u64);
+                let phi = &logits[i * width..(i + 1) * width];
                 (0..per_point)
-                    .map(|_| relaxed_sample(&logits[i * width..(i + 1) * width], c, tau, &mut rng))
-                    .collect::<Result<Vec<_>, _>>()
+                    .map(|_| {
+                        let s = relaxed_sample(phi, c, tau, &mut rng)?;
+                        let conditional = if rao {
+                            conditional_relaxations(
+                                phi,
+                                c,
+                                &s.hard,
+                                tau,
+                                config.rao_samples,
+                                &mut rng,
+                            )
+                        } else {
+                            Vec::new()
+                        };
+                        Ok((s, conditional))
+                    })
+                    .collect::<Result<Vec<_>, EstimatorError>>()
             })
             .collect::<Result<Vec<_>, _>>()?
             .into_iter()
             .flatten()
             .collect();
+        let (samples, conditionals): (Vec<RelaxedSample>, Vec<Vec<RelaxedSample>>) =
+            drawn.into_iter().unzip();
         let hard: Vec<u8> = samples.iter().flat_map(|s| to_u8(&s.hard)).collect();
         let owner: Vec<usize> = (0..rows).map(|r| r / per_point).collect();
         let input: Vec<f32> = if straight_through {
@@ -632,6 +695,16 @@ impl CategoricalVae {
                     let g = if reinmax {
                         let phi = &logits[i * width..(i + 1) * width];
                         reinmax_backward(phi, c, &samples[r].hard, tau, &dy)?
+                    } else if rao {
+                        // E[∂softmax((φ + G)/τ)/∂φ | D] ∂f/∂D, by the conditional draws.
+                        let m = conditionals[r].len() as f64;
+                        let mut mean = vec![0.0; width];
+                        for y in &conditionals[r] {
+                            for (a, b) in mean.iter_mut().zip(relaxed_backward(y, c, &dy)?) {
+                                *a += b / m;
+                            }
+                        }
+                        mean
                     } else {
                         relaxed_backward(&samples[r], c, &dy)?
                     };

@@ -68,11 +68,15 @@ pub enum VaeEstimator {
     /// straight-through backward of their Algorithm 1 (τ from the Gumbel-Softmax
     /// schedule).
     Reinmax,
+    /// Gumbel-Rao (Paulus et al. 2021): straight-through Gumbel-Softmax with its
+    /// relaxation Rao-Blackwellised over `rao_samples` Gumbel draws conditional on the
+    /// hard sample.
+    GumbelRao,
 }
 
 impl VaeEstimator {
     /// Every estimator, in Table 2.1's order, then those the dissertation did not run.
-    pub const ALL: [Self; 9] = [
+    pub const ALL: [Self; 10] = [
         Self::Reinforce,
         Self::Rloo,
         Self::Relax,
@@ -82,6 +86,7 @@ impl VaeEstimator {
         Self::Ars,
         Self::Arsm,
         Self::Reinmax,
+        Self::GumbelRao,
     ];
 
     /// The command-line name.
@@ -96,6 +101,7 @@ impl VaeEstimator {
             Self::Ars => "ars",
             Self::Arsm => "arsm",
             Self::Reinmax => "reinmax",
+            Self::GumbelRao => "gumbel-rao",
         }
     }
 
@@ -152,6 +158,10 @@ pub struct VaeConfig {
     /// gradients averaged (≥ 1; §2.4.2 ran 25 "to run as fast as ARSM").
     #[serde(default = "default_gumbel_samples")]
     pub gumbel_samples: usize,
+    /// Conditional Gumbel draws per hard sample for Gumbel-Rao (≥ 1; Paulus et al.
+    /// report gains up to 10 and beyond).
+    #[serde(default = "default_rao_samples")]
+    pub rao_samples: usize,
     /// Initial Gumbel-Softmax temperature τ₀ (Jang et al.: 1.0).
     pub temperature: f64,
     /// Lowest temperature of the annealing schedule (0.5).
@@ -173,6 +183,10 @@ fn default_gumbel_samples() -> usize {
     1
 }
 
+fn default_rao_samples() -> usize {
+    10
+}
+
 impl VaeConfig {
     /// The dissertation's settings for `estimator` with `layers` stochastic layers.
     pub fn paper(estimator: VaeEstimator, layers: usize) -> Self {
@@ -189,6 +203,7 @@ impl VaeConfig {
             kl: KlMode::Sampled,
             rloo_samples: 2,
             gumbel_samples: 1,
+            rao_samples: 10,
             temperature: 1.0,
             min_temperature: 0.5,
             anneal_rate: 1e-5,
@@ -233,8 +248,8 @@ impl VaeConfig {
                 self.rloo_samples
             ));
         }
-        if self.gumbel_samples == 0 {
-            return bad("gumbel_samples must be ≥ 1".into());
+        if self.gumbel_samples == 0 || self.rao_samples == 0 {
+            return bad("gumbel_samples and rao_samples must be ≥ 1".into());
         }
         if self.gumbel_samples > 1
             && !(self.layers == 1
@@ -243,6 +258,7 @@ impl VaeConfig {
                     VaeEstimator::GumbelSoftmax
                         | VaeEstimator::StGumbelSoftmax
                         | VaeEstimator::Reinmax
+                        | VaeEstimator::GumbelRao
                 ))
         {
             return bad(format!(

@@ -428,3 +428,56 @@ fn reinmax_points_along_the_exact_gradient_and_closer_than_straight_through() {
         "ReinMax {reinmax} vs ST {straight_through}"
     );
 }
+
+#[test]
+fn gumbel_rao_keeps_straight_throughs_mean_with_less_variance() {
+    // Rao-Blackwellising the relaxation over Gumbel draws conditional on the hard
+    // sample leaves ST-GS's expectation unchanged and cannot raise its variance
+    // (Paulus et al. 2021, Thm 1): 400 step seeds, the encoder's parameters.
+    let st = tiny(VaeEstimator::StGumbelSoftmax, KlMode::Sampled);
+    let rao = VaeConfig {
+        rao_samples: 8,
+        ..tiny(VaeEstimator::GumbelRao, KlMode::Sampled)
+    };
+    rao.check().unwrap();
+    let mut model = CategoricalVae::new(&st, &mut Rng::new(5));
+    for p in model.encoder.params_mut() {
+        *p *= 3.0;
+    }
+    let x = images();
+    let moments = |config: &VaeConfig| {
+        let draws: Vec<Vec<f64>> = (0..400)
+            .map(|seed| {
+                let step = model.gradients(config, &x, 0, seed).unwrap();
+                assert_eq!(step.stats.decoded_rows, 2);
+                step.grads[0].iter().map(|&g| g as f64).collect()
+            })
+            .collect();
+        let p = draws[0].len();
+        let mean: Vec<f64> = (0..p)
+            .map(|j| draws.iter().map(|d| d[j]).sum::<f64>() / 400.0)
+            .collect();
+        let var: Vec<f64> = (0..p)
+            .map(|j| draws.iter().map(|d| (d[j] - mean[j]).powi(2)).sum::<f64>() / 399.0)
+            .collect();
+        (mean, var)
+    };
+    let (m_st, v_st) = moments(&st);
+    let (m_rao, v_rao) = moments(&rao);
+    let (mut ratio_sum, mut counted) = (0.0, 0);
+    for j in 0..m_st.len() {
+        if v_st[j] > 1e-12 {
+            let se = ((v_st[j] + v_rao[j]) / 400.0).sqrt();
+            assert!(
+                (m_st[j] - m_rao[j]).abs() < 5.0 * se,
+                "parameter {j}: ST {} vs Gumbel-Rao {}",
+                m_st[j],
+                m_rao[j]
+            );
+            ratio_sum += v_rao[j] / v_st[j];
+            counted += 1;
+        }
+    }
+    let ratio = ratio_sum / counted as f64;
+    assert!(ratio < 0.9, "variance ratio {ratio}");
+}
