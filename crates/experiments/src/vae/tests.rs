@@ -318,11 +318,61 @@ fn relax_control_variate_training_lowers_the_gradient_variance() {
     eprintln!("RELAX standard errors {before} → {after}");
 }
 
+/// Per-parameter mean and sample variance of the encoder's gradient over `draws` step
+/// seeds at fixed parameters, checking the decoder rows each step evaluates.
+fn encoder_moments(
+    model: &CategoricalVae,
+    config: &VaeConfig,
+    draws: u64,
+    rows_per_step: usize,
+) -> (Vec<f64>, Vec<f64>) {
+    let x = images();
+    let draws: Vec<Vec<f64>> = (0..draws)
+        .map(|seed| {
+            let step = model.gradients(config, &x, 0, seed).unwrap();
+            assert_eq!(step.stats.decoded_rows, rows_per_step);
+            step.grads[0].iter().map(|&g| g as f64).collect()
+        })
+        .collect();
+    let (p, n) = (draws[0].len(), draws.len() as f64);
+    let mean: Vec<f64> = (0..p)
+        .map(|j| draws.iter().map(|d| d[j]).sum::<f64>() / n)
+        .collect();
+    let var: Vec<f64> = (0..p)
+        .map(|j| draws.iter().map(|d| (d[j] - mean[j]).powi(2)).sum::<f64>() / (n - 1.0))
+        .collect();
+    (mean, var)
+}
+
+/// Checks two estimators' means agree within 5 standard errors per parameter (over
+/// `draws` each); returns the mean ratio of their variances, second over first.
+fn same_mean_variance_ratio(
+    a: &(Vec<f64>, Vec<f64>),
+    b: &(Vec<f64>, Vec<f64>),
+    draws: f64,
+    what: &str,
+) -> f64 {
+    let (mut ratio_sum, mut counted) = (0.0, 0);
+    for j in 0..a.0.len() {
+        if a.1[j] > 1e-12 {
+            let se = ((a.1[j] + b.1[j]) / draws).sqrt();
+            assert!(
+                (a.0[j] - b.0[j]).abs() < 5.0 * se,
+                "{what}: parameter {j}: means {} vs {}",
+                a.0[j],
+                b.0[j]
+            );
+            ratio_sum += b.1[j] / a.1[j];
+            counted += 1;
+        }
+    }
+    ratio_sum / counted as f64
+}
+
 #[test]
 fn gumbel_softmax_with_s_samples_keeps_the_mean_and_divides_the_variance() {
     // The S-sample relaxed gradient averages S single-sample ones: the same expectation,
-    // 1/S of the variance (Monte Carlo over 400 step seeds; checked per parameter of
-    // the encoder's logit layer).
+    // 1/S of the variance (Monte Carlo over 400 step seeds, the encoder's parameters).
     for estimator in [VaeEstimator::GumbelSoftmax, VaeEstimator::StGumbelSoftmax] {
         let one = tiny(estimator, KlMode::Sampled);
         let four = VaeConfig {
@@ -331,42 +381,12 @@ fn gumbel_softmax_with_s_samples_keeps_the_mean_and_divides_the_variance() {
         };
         four.check().unwrap();
         let model = CategoricalVae::new(&one, &mut Rng::new(5));
-        let x = images();
-        let moments = |config: &VaeConfig| {
-            let draws: Vec<Vec<f64>> = (0..400)
-                .map(|seed| {
-                    let step = model.gradients(config, &x, 0, seed).unwrap();
-                    assert_eq!(step.stats.decoded_rows, 2 * config.gumbel_samples);
-                    step.grads[0].iter().map(|&g| g as f64).collect()
-                })
-                .collect();
-            let p = draws[0].len();
-            let mean: Vec<f64> = (0..p)
-                .map(|j| draws.iter().map(|d| d[j]).sum::<f64>() / 400.0)
-                .collect();
-            let var: Vec<f64> = (0..p)
-                .map(|j| draws.iter().map(|d| (d[j] - mean[j]).powi(2)).sum::<f64>() / 399.0)
-                .collect();
-            (mean, var)
-        };
-        let (m1, v1) = moments(&one);
-        let (m4, v4) = moments(&four);
-        let (mut ratio_sum, mut counted) = (0.0, 0);
-        for j in 0..m1.len() {
-            if v1[j] > 1e-12 {
-                let se = ((v1[j] + v4[j]) / 400.0).sqrt();
-                assert!(
-                    (m1[j] - m4[j]).abs() < 5.0 * se,
-                    "{}: parameter {j}: means {} vs {}",
-                    estimator.name(),
-                    m1[j],
-                    m4[j]
-                );
-                ratio_sum += v4[j] / v1[j];
-                counted += 1;
-            }
-        }
-        let ratio = ratio_sum / counted as f64;
+        let ratio = same_mean_variance_ratio(
+            &encoder_moments(&model, &one, 400, 2),
+            &encoder_moments(&model, &four, 400, 8),
+            400.0,
+            estimator.name(),
+        );
         assert!(
             (0.15..0.4).contains(&ratio),
             "{}: variance ratio {ratio} (expected about 1/4)",
@@ -444,40 +464,11 @@ fn gumbel_rao_keeps_straight_throughs_mean_with_less_variance() {
     for p in model.encoder.params_mut() {
         *p *= 3.0;
     }
-    let x = images();
-    let moments = |config: &VaeConfig| {
-        let draws: Vec<Vec<f64>> = (0..400)
-            .map(|seed| {
-                let step = model.gradients(config, &x, 0, seed).unwrap();
-                assert_eq!(step.stats.decoded_rows, 2);
-                step.grads[0].iter().map(|&g| g as f64).collect()
-            })
-            .collect();
-        let p = draws[0].len();
-        let mean: Vec<f64> = (0..p)
-            .map(|j| draws.iter().map(|d| d[j]).sum::<f64>() / 400.0)
-            .collect();
-        let var: Vec<f64> = (0..p)
-            .map(|j| draws.iter().map(|d| (d[j] - mean[j]).powi(2)).sum::<f64>() / 399.0)
-            .collect();
-        (mean, var)
-    };
-    let (m_st, v_st) = moments(&st);
-    let (m_rao, v_rao) = moments(&rao);
-    let (mut ratio_sum, mut counted) = (0.0, 0);
-    for j in 0..m_st.len() {
-        if v_st[j] > 1e-12 {
-            let se = ((v_st[j] + v_rao[j]) / 400.0).sqrt();
-            assert!(
-                (m_st[j] - m_rao[j]).abs() < 5.0 * se,
-                "parameter {j}: ST {} vs Gumbel-Rao {}",
-                m_st[j],
-                m_rao[j]
-            );
-            ratio_sum += v_rao[j] / v_st[j];
-            counted += 1;
-        }
-    }
-    let ratio = ratio_sum / counted as f64;
+    let ratio = same_mean_variance_ratio(
+        &encoder_moments(&model, &st, 400, 2),
+        &encoder_moments(&model, &rao, 400, 2),
+        400.0,
+        "gumbel-rao",
+    );
     assert!(ratio < 0.9, "variance ratio {ratio}");
 }
