@@ -73,8 +73,16 @@ const RELAX_CH3: &[&str] = &[
 ];
 
 /// `base` then `extra` as owned overrides.
-fn with(base: &[&str], extra: &[&str]) -> Vec<String> {
-    base.iter().chain(extra).map(|s| s.to_string()).collect()
+pub(crate) fn with(base: &[&str], extra: &[&str]) -> Vec<String> {
+    overrides(&[base, extra])
+}
+
+/// The `key=value` overrides of `parts`, in order.
+pub(crate) fn overrides(parts: &[&[&str]]) -> Vec<String> {
+    parts
+        .iter()
+        .flat_map(|p| p.iter().map(|s| s.to_string()))
+        .collect()
 }
 
 /// One panel: an environment, its arms and budget.
@@ -89,7 +97,7 @@ struct PanelPlan {
 
 /// Settings every Ch. 3 run shares: a metrics row (and one deterministic evaluation)
 /// per 2,048 steps, no episode limit of the config's own.
-const COMMON: &[&str] = &[
+pub(crate) const COMMON: &[&str] = &[
     "eval_every=2048",
     "eval_episodes=1",
     "checkpoint_every=1000000000",
@@ -97,7 +105,7 @@ const COMMON: &[&str] = &[
 
 /// App. B.2.2's A2C: T = 2,048-step rollouts, v_iter = 10 gradient steps, learning
 /// rate 3·10⁻⁴ (the grid {3, 30}·10⁻⁵), normalised GAE, 2×64 tanh networks, α = 0.01.
-const A2C_CH3: &[&str] = &[
+pub(crate) const A2C_CH3: &[&str] = &[
     "n_steps=2048",
     "update_iterations=10",
     "learning_rate=3e-4",
@@ -108,6 +116,10 @@ const A2C_CH3: &[&str] = &[
     "episodes=0",
     "total_steps=0",
 ];
+
+/// CARSM's own settings are its config's defaults (Table B.1's); its runs only lift
+/// the episode and step limits.
+pub(crate) const CARSM_CH3: &[&str] = &["episodes=0", "total_steps=0"];
 
 /// The MuJoCo and Box2D tasks of Fig 3.3 and 3.4.
 const CONTROL_TASKS: &[&str] = &[
@@ -134,11 +146,7 @@ fn plan(figure: Figure, budget: Budget) -> (Vec<PanelPlan>, String) {
                     title: format!("{env} (Fig 3.2 top)"),
                     env,
                     arms: vec![
-                        arm(
-                            "CARSM",
-                            "carsm",
-                            with(&["episodes=0", "total_steps=0"], &[]),
-                        ),
+                        arm("CARSM", "carsm", with(CARSM_CH3, &[])),
                         arm("ARSM-MC", "arsm-mc", with(&[&cap], &["episodes=0"])),
                         arm("A2C", "a2c", with(A2C_CH3, &[])),
                         arm("RELAX", "relax", with(&["episodes=0"], &[])),
@@ -153,11 +161,7 @@ fn plan(figure: Figure, budget: Budget) -> (Vec<PanelPlan>, String) {
                     title: format!("CartPoleContinuous-v0, C = {c} (Fig 3.2 bottom)"),
                     env: "CartPoleContinuous-v0",
                     arms: vec![
-                        arm(
-                            "CARSM",
-                            "carsm",
-                            with(&[&categories], &["episodes=0", "total_steps=0"]),
-                        ),
+                        arm("CARSM", "carsm", with(&[&categories], CARSM_CH3)),
                         arm(
                             "A2C",
                             "a2c",
@@ -188,24 +192,13 @@ fn plan(figure: Figure, budget: Budget) -> (Vec<PanelPlan>, String) {
                         with(A2C_CH3, &["policy=\"discrete\"", "categories=11"]),
                     ),
                     arm("RELAX", "relax", with(RELAX_CH3, &[])),
-                    arm(
-                        "CARSM",
-                        "carsm",
-                        with(&["episodes=0", "total_steps=0"], &[]),
-                    ),
+                    arm("CARSM", "carsm", with(CARSM_CH3, &[])),
                     // Alg. 6 scores the true action by the return y_t and the pseudo
                     // actions by the critic; this arm scores all of them by the critic.
                     arm(
                         "CARSM (F = Q)",
                         "carsm",
-                        with(
-                            &[
-                                "episodes=0",
-                                "total_steps=0",
-                                "true_action_value=\"critic\"",
-                            ],
-                            &[],
-                        ),
+                        with(CARSM_CH3, &["true_action_value=\"critic\""]),
                     ),
                 ]
             } else {

@@ -23,6 +23,7 @@ use probrl_envs::make;
 use probrl_run::Checkpoint;
 use probrl_run::run_dir::{CHECKPOINT, CONFIG};
 
+use crate::ch3::{A2C_CH3, CARSM_CH3, COMMON, overrides};
 use crate::fig23::Budget;
 use crate::plot::{self, Heatmap};
 use crate::{ExperimentError, remove_run_dir, write_atomic};
@@ -182,30 +183,9 @@ pub fn reproduce(
             .0
             .to_vec()
     };
-    let common = [
-        "eval_every=2048",
-        "eval_episodes=1",
-        "checkpoint_every=1000000000",
-    ];
-    let a2c: Vec<String> = common
-        .iter()
-        .chain(&[
-            "n_steps=2048",
-            "update_iterations=10",
-            "learning_rate=3e-4",
-            "critic_learning_rate=3e-4",
-            "hidden=[64, 64]",
-            "activation=\"tanh\"",
-            "entropy_coef=0.01",
-            "episodes=0",
-        ])
-        .map(|s| s.to_string())
-        .collect();
-    let carsm: Vec<String> = common
-        .iter()
-        .chain(&["episodes=0", "total_steps=0", "categories=11"])
-        .map(|s| s.to_string())
-        .collect();
+    // Ch. 3's settings, as Fig 3.3's arms use them.
+    let a2c = overrides(&[COMMON, A2C_CH3]);
+    let carsm = overrides(&[COMMON, CARSM_CH3, &["categories=11"]]);
     let runs = out.join("runs");
     let evolutions = vec![
         evolve(
