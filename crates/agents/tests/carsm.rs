@@ -27,18 +27,7 @@ fn carsm_finds_the_best_joint_action_of_a_discretised_bandit() {
         action_space: env.action_space().clone(),
     };
     let mut agent = Carsm::new(&config, &shape, 11).unwrap();
-    let before = common::greedy_action(&mut agent, &[1.0], 2);
-    common::train_on_episodes(&mut agent, &mut env, 60, 64);
-    let after = common::greedy_action(&mut agent, &[1.0], 2);
-    assert_eq!(
-        after,
-        vec![0.5, 0.5],
-        "greedy action {before:?} → {after:?}"
-    );
-    assert_ne!(
-        before, after,
-        "the test needs a start away from the optimum"
-    );
+    common::assert_learns_greedy_action(&mut agent, &mut env, 60, 64, &[1.0], &[0.5, 0.5]);
 }
 
 /// The small CARSM run of these tests on CartPole-v1.

@@ -358,16 +358,5 @@ fn relax_on_a_discretised_box_finds_the_best_joint_action() {
     };
     let grid = ActionGrid::of(env.action_space(), 5).unwrap();
     let mut agent = RelaxPg::new(&config, 1, grid, 3);
-    let before = common::greedy_action(&mut agent, &[1.0], 2);
-    common::train_on_episodes(&mut agent, &mut env, 1500, 1);
-    let after = common::greedy_action(&mut agent, &[1.0], 2);
-    assert_eq!(
-        after,
-        vec![0.5, 0.5],
-        "greedy action {before:?} → {after:?}"
-    );
-    assert_ne!(
-        before, after,
-        "the test needs a start away from the optimum"
-    );
+    common::assert_learns_greedy_action(&mut agent, &mut env, 1500, 1, &[1.0], &[0.5, 0.5]);
 }

@@ -179,3 +179,23 @@ pub fn greedy_action(agent: &mut dyn OnPolicyAgent, obs: &[f64], dims: usize) ->
         .unwrap();
     action
 }
+
+/// Trains `agent` on `env` (as [`train_on_episodes`]) and asserts that its greedy
+/// action at `obs` moved from elsewhere to `want`.
+pub fn assert_learns_greedy_action(
+    agent: &mut dyn OnPolicyAgent,
+    env: &mut dyn Env,
+    updates: u64,
+    steps: usize,
+    obs: &[f64],
+    want: &[f64],
+) {
+    let before = greedy_action(agent, obs, want.len());
+    train_on_episodes(agent, env, updates, steps);
+    let after = greedy_action(agent, obs, want.len());
+    assert_eq!(after, want, "greedy action {before:?} → {after:?}");
+    assert_ne!(
+        before, after,
+        "the test needs a start away from the optimum"
+    );
+}
