@@ -144,11 +144,13 @@ class ReproduceResult:
     """For a grid target, the summary of every training run (records)."""
 
 
-def _grid_summaries(out: Path) -> List[Dict[str, object]]:
-    runs = []
-    for summary in sorted((out / "runs").glob("*/summary.json")):
-        runs.append(json.loads(summary.read_text()))
-    return runs
+def _grid_summaries(target: str, budget: str, seeds: Optional[int], out: Optional[str],
+                    envs: Optional[List[str]]) -> List[Dict[str, object]]:
+    """The summaries of this grid's jobs (none for a one-process target) — only its own:
+    the output directory may hold runs of other budgets or environments too."""
+    out_dir, jobs = _native.plan(target, budget, seeds, out, envs)
+    # The jobs have finished: run_job reads their summaries back.
+    return [json.loads(_native.run_job(job, out_dir)) for job in jobs or []]
 
 
 def reproduce(
@@ -167,17 +169,19 @@ def reproduce(
     """``probrl reproduce TARGET --budget BUDGET``: runs what has not run yet in ``out``
     (default ``runs/<target>``; ``fresh=True`` reruns everything) and writes the
     report."""
+    out = os.fspath(out) if out is not None else None
+    envs = list(envs) if envs is not None else None
     report, headline = _native.reproduce(
         target,
         budget,
         seeds,
-        os.fspath(out) if out is not None else None,
+        out,
         not progress,
         epochs,
         os.fspath(data_dir) if data_dir is not None else None,
         int(trials),
-        list(envs) if envs is not None else None,
+        envs,
         bool(fresh),
     )
-    report = Path(report)
-    return ReproduceResult(report=report, headline=json.loads(headline), runs=_grid_summaries(report.parent))
+    return ReproduceResult(report=Path(report), headline=json.loads(headline),
+                           runs=_grid_summaries(target, budget, seeds, out, envs))

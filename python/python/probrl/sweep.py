@@ -103,8 +103,8 @@ def sweep(
     """Runs reproduce target ``target`` as Ray Tune trials (local Ray with ``num_cpus``
     CPUs unless ``address`` names a cluster), then writes its report; returns what
     :func:`probrl.reproduce` returns."""
-    out_dir, jobs = _native.plan(target, budget, seeds, os.fspath(out) if out is not None else None,
-                                 list(envs) if envs is not None else None)
+    envs = list(envs) if envs is not None else None
+    out_dir, jobs = _native.plan(target, budget, seeds, os.fspath(out) if out is not None else None, envs)
     out_dir = Path(out_dir).resolve()
     out_dir.mkdir(parents=True, exist_ok=True)
     _init(address, num_cpus)
@@ -114,11 +114,9 @@ def sweep(
     else:
         trials = [{"job": job, **common} for job in jobs]
     _tune(trials, f"probrl-{target}-{budget}", out_dir / "tune", cpus_per_trial)
-    report, headline = _native.reproduce(
-        target, budget, seeds, str(out_dir), True, None, None, 100, list(envs) if envs is not None else None
-    )
-    report = Path(report)
-    return ReproduceResult(report=report, headline=json.loads(headline), runs=_grid_summaries(report.parent))
+    report, headline = _native.reproduce(target, budget, seeds, str(out_dir), True, None, None, 100, envs)
+    return ReproduceResult(report=Path(report), headline=json.loads(headline),
+                           runs=_grid_summaries(target, budget, seeds, str(out_dir), envs))
 
 
 def _label(algo: str, overrides: Mapping[str, Any]) -> str:
