@@ -69,31 +69,31 @@ pub fn run_jobs(jobs: &[Job], out: &Path, quiet: bool) -> Result<Vec<Summary>, E
     jobs.par_iter().map(|j| run_job(j, out, quiet)).collect()
 }
 
-/// The summary of `job` if its directory under `out` holds it finished.
-pub fn finished(job: &Job, out: &Path) -> Option<Summary> {
-    let dir = job.dir(out);
-    let stored: Job = serde_json::from_slice(&std::fs::read(dir.join(JOB)).ok()?).ok()?;
-    if &stored != job {
-        return None;
-    }
+/// Whether `dir` holds a run of `job` (its `job.json` says so).
+fn holds(dir: &Path, job: &Job) -> bool {
+    std::fs::read(dir.join(JOB))
+        .ok()
+        .and_then(|b| serde_json::from_slice::<Job>(&b).ok())
+        .is_some_and(|stored| &stored == job)
+}
+
+/// The summary a finished run left in `dir`.
+fn summary_in(dir: &Path) -> Option<Summary> {
     serde_json::from_slice(&std::fs::read(dir.join(SUMMARY)).ok()?).ok()
 }
 
 /// Runs one job into its directory under `out` — nothing if it finished before, from
 /// its checkpoint if it was interrupted — and returns its summary.
 pub fn run_job(job: &Job, out: &Path, quiet: bool) -> Result<Summary, ExperimentError> {
-    if let Some(summary) = finished(job, out) {
+    let dir = job.dir(out);
+    let same_job = holds(&dir, job);
+    if same_job && let Some(summary) = summary_in(&dir) {
         return Ok(summary);
     }
-    let dir = job.dir(out);
     let io = |source| ExperimentError::Io {
         path: dir.display().to_string(),
         source,
     };
-    let same_job = std::fs::read(dir.join(JOB))
-        .ok()
-        .and_then(|b| serde_json::from_slice::<Job>(&b).ok())
-        .is_some_and(|stored| &stored == job);
     let resume = same_job && dir.join(CHECKPOINT).exists();
     if !resume {
         remove_run_dir(&dir)?;
