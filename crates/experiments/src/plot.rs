@@ -43,12 +43,33 @@ pub struct Panel {
     pub x_label: String,
     /// Plot log10(y) instead of y (non-positive values are dropped).
     pub log_y: bool,
+    /// Plot log10(x) instead of x (non-positive values are dropped): for axes that
+    /// span decades, such as cumulative function evaluations or checkpoint epochs.
+    pub log_x: bool,
     /// A dashed horizontal reference line (e.g. the optimum).
     pub reference: Option<f64>,
-    /// The lines.
+    /// The lines. A series' colour is its index in this list, so panels that list the
+    /// same series in the same order colour them alike; an empty series draws nothing
+    /// and has no legend entry (but keeps its colour slot).
     pub series: Vec<Series>,
     /// Draw each series' points as dots (a scatter plot) instead of a line.
     pub scatter: bool,
+    /// Mark every point of a line with a dot (for lines through a few points).
+    pub markers: bool,
+    /// Where the legend goes.
+    pub legend: LegendCorner,
+}
+
+/// The legend's place in a panel.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum LegendCorner {
+    /// Middle of the right edge.
+    #[default]
+    MiddleRight,
+    /// Upper right corner.
+    UpperRight,
+    /// Lower right corner.
+    LowerRight,
 }
 
 const PALETTE: [RGBColor; 10] = [
@@ -155,13 +176,16 @@ fn draw_panel<DB: DrawingBackend>(
     area: &DrawingArea<DB, Shift>,
     panel: &Panel,
 ) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
-    let transform = |y: f64| {
-        if panel.log_y {
-            if y > 0.0 { Some(y.log10()) } else { None }
+    let log_or_not = |log: bool, v: f64| {
+        let v = if log {
+            if v > 0.0 { v.log10() } else { f64::NAN }
         } else {
-            Some(y)
-        }
+            v
+        };
+        v.is_finite().then_some(v)
     };
+    let transform = |y: f64| log_or_not(panel.log_y, y);
+    let transform_x = |x: f64| log_or_not(panel.log_x, x);
     let lines: Vec<(String, Vec<(f64, f64)>)> = panel
         .series
         .iter()
@@ -169,7 +193,7 @@ fn draw_panel<DB: DrawingBackend>(
             let pts = s
                 .points
                 .iter()
-                .filter_map(|&(x, y)| transform(y).filter(|v| v.is_finite()).map(|v| (x, v)))
+                .filter_map(|&(x, y)| Some((transform_x(x)?, transform(y)?)))
                 .collect();
             (s.label.clone(), pts)
         })
@@ -180,10 +204,7 @@ fn draw_panel<DB: DrawingBackend>(
         .map(|s| {
             s.band
                 .iter()
-                .filter_map(|&(x, lo, hi)| {
-                    let (lo, hi) = (transform(lo)?, transform(hi)?);
-                    (lo.is_finite() && hi.is_finite()).then_some((x, lo, hi))
-                })
+                .filter_map(|&(x, lo, hi)| Some((transform_x(x)?, transform(lo)?, transform(hi)?)))
                 .collect()
         })
         .collect();
@@ -224,11 +245,15 @@ fn draw_panel<DB: DrawingBackend>(
         0.5 * y0.abs().max(1e-3)
     };
     let (y0, y1) = (y0 - pad, y1 + pad);
-    let y_label = if panel.log_y {
-        format!("log10 {}", panel.y_label)
-    } else {
-        panel.y_label.clone()
+    let log_label = |log: bool, label: &str| {
+        if log {
+            format!("log10 {label}")
+        } else {
+            label.to_string()
+        }
     };
+    let y_label = log_label(panel.log_y, &panel.y_label);
+    let x_label = log_label(panel.log_x, &panel.x_label);
     let mut chart = ChartBuilder::on(area)
         .caption(&panel.title, ("sans-serif", 15))
         .margin(8)
@@ -237,7 +262,7 @@ fn draw_panel<DB: DrawingBackend>(
         .build_cartesian_2d(x0..x1, y0..y1)?;
     chart
         .configure_mesh()
-        .x_desc(&panel.x_label)
+        .x_desc(&x_label)
         .y_desc(&y_label)
         .x_labels(5)
         .y_labels(5)
@@ -267,8 +292,15 @@ fn draw_panel<DB: DrawingBackend>(
             )))?;
         }
     }
+    let shown = lines.iter().filter(|(_, pts)| !pts.is_empty()).count();
     for (i, (label, pts)) in lines.into_iter().enumerate() {
         let color = PALETTE[i % PALETTE.len()];
+        if pts.is_empty() {
+            continue;
+        }
+        if panel.markers {
+            chart.draw_series(pts.iter().map(|&p| Circle::new(p, 2, color.filled())))?;
+        }
         if panel.scatter {
             chart
                 .draw_series(
@@ -286,9 +318,15 @@ fn draw_panel<DB: DrawingBackend>(
                 PathElement::new(vec![(x, y), (x + 14, y)], color.stroke_width(2))
             });
     }
-    if panel.series.len() > 1 {
+    if shown > 1 {
+        let position = match panel.legend {
+            LegendCorner::MiddleRight => SeriesLabelPosition::MiddleRight,
+            LegendCorner::UpperRight => SeriesLabelPosition::UpperRight,
+            LegendCorner::LowerRight => SeriesLabelPosition::LowerRight,
+        };
         chart
             .configure_series_labels()
+            .position(position)
             .background_style(WHITE.mix(0.8))
             .border_style(BLACK.mix(0.3))
             .label_font(("sans-serif", 11))
@@ -397,4 +435,60 @@ fn draw_heatmap<DB: DrawingBackend>(
         })
     }))?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn svg_of(panel: Panel) -> String {
+        let dir = std::env::temp_dir().join(format!("probrl-plot-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join(format!("{}.svg", panel.title));
+        draw_grid(&path, 1, 1, &[panel]).unwrap();
+        std::fs::read_to_string(&path).unwrap()
+    }
+
+    fn series(label: &str, points: Vec<(f64, f64)>) -> Series {
+        Series {
+            label: label.into(),
+            points,
+            ..Default::default()
+        }
+    }
+
+    #[test]
+    fn an_empty_series_keeps_its_colour_slot_but_has_no_legend_entry() {
+        let svg = svg_of(Panel {
+            title: "slots".into(),
+            series: vec![
+                series("first-empty", vec![]),
+                series("second", vec![(1.0, 1.0), (2.0, 2.0)]),
+                series("third", vec![(1.0, 2.0), (2.0, 1.0)]),
+            ],
+            ..Default::default()
+        });
+        assert!(!svg.contains("first-empty"));
+        assert!(svg.contains("second") && svg.contains("third"));
+        // The second and third palette colours, not the first.
+        assert!(svg.contains("#D62728") && svg.contains("#2CA02C"));
+        assert!(!svg.contains("#1F77B4"));
+    }
+
+    #[test]
+    fn log_x_labels_the_axis_and_drops_non_positive_x() {
+        let svg = svg_of(Panel {
+            title: "logx".into(),
+            x_label: "evaluations".into(),
+            log_x: true,
+            series: vec![
+                series("only-nonpositive", vec![(0.0, 1.0), (-1.0, 2.0)]),
+                series("a", vec![(10.0, 1.0), (1000.0, 2.0)]),
+            ],
+            ..Default::default()
+        });
+        assert!(svg.contains("log10 evaluations"));
+        // The first series has no point left: no legend (one series shown).
+        assert!(!svg.contains("only-nonpositive") && !svg.contains(">a<"));
+    }
 }

@@ -5,7 +5,7 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use crate::fig23::{Budget, RunMetrics};
-use crate::plot::{Panel, Series, draw_grid};
+use crate::plot::{LegendCorner, Panel, Series, draw_grid};
 use crate::vae::variance::{VarianceRow, fixed_parameter_variance};
 use crate::vae::{
     Stored, VaeConfig, VaeEstimator, VaeSummary, resume_or_replace, stored, train_vae,
@@ -690,73 +690,74 @@ fn plot(
         for col in columns {
             let run = &col.runs[0];
             let metrics = RunMetrics::load(&run.dir)?;
-            let (Some(mut epochs), Some(mut values)) =
+            let mut points = Vec::new();
+            if let (Some(mut epochs), Some(mut values)) =
                 (metrics.column("epoch"), metrics.column(column))
-            else {
-                continue;
-            };
-            let curve = Curve::load(run)?;
-            epochs.truncate(curve.epochs.len());
-            values.truncate(curve.epochs.len());
-            let xs = match x_label {
-                "wall seconds" => curve.wall_secs,
-                "decoder evaluations per image" => curve.decoder_evals,
-                _ => epochs,
-            };
-            let points: Vec<(f64, f64)> = xs
-                .into_iter()
-                .zip(values)
-                .filter(|(x, y)| x.is_finite() && y.is_finite())
-                .collect();
-            if !points.is_empty() {
-                series.push(Series {
-                    label: col.entry.label.to_string(),
-                    points,
-                    band: Vec::new(),
-                });
+            {
+                let curve = Curve::load(run)?;
+                epochs.truncate(curve.epochs.len());
+                values.truncate(curve.epochs.len());
+                let xs = match x_label {
+                    "wall seconds" => curve.wall_secs,
+                    "decoder evaluations per image" => curve.decoder_evals,
+                    _ => epochs,
+                };
+                points = xs
+                    .into_iter()
+                    .zip(values)
+                    .filter(|(x, y)| x.is_finite() && y.is_finite())
+                    .collect();
             }
+            // Every column keeps its slot (an empty one draws nothing): one colour per
+            // column in every panel.
+            series.push(Series {
+                label: col.entry.label.to_string(),
+                points,
+                band: Vec::new(),
+            });
         }
         panels.push(Panel {
             title: title.to_string(),
             y_label: y_label.to_string(),
             x_label: x_label.to_string(),
-            log_y: false,
-            reference: None,
+            // ARSM decodes tens of rows per image where ST-GS decodes one.
+            log_x: x_label == "decoder evaluations per image",
             series,
-            scatter: false,
+            legend: LegendCorner::UpperRight,
+            ..Default::default()
         });
     }
-    // The fixed-parameter variance at the probed runs' snapshots.
-    let mut series = Vec::new();
+    // The fixed-parameter variance at each probed run's snapshots, one panel per run.
     for (label, rows) in along {
-        for estimator in PROBED {
-            let points: Vec<(f64, f64)> = rows
-                .iter()
-                .filter_map(|(epoch, rows)| {
-                    let row = rows.iter().find(|r| r.estimator == estimator.name())?;
-                    Some((*epoch as f64, row.log_variance))
-                })
-                .collect();
-            if !points.is_empty() {
-                series.push(Series {
-                    label: format!("{} (at {label}'s)", estimator.name()),
-                    points,
-                    band: Vec::new(),
-                });
-            }
-        }
+        let series = PROBED
+            .iter()
+            .map(|estimator| Series {
+                label: estimator.name().to_string(),
+                points: rows
+                    .iter()
+                    .filter_map(|(epoch, rows)| {
+                        let row = rows.iter().find(|r| r.estimator == estimator.name())?;
+                        Some((*epoch as f64, row.log_variance))
+                    })
+                    .collect(),
+                band: Vec::new(),
+            })
+            .collect();
+        panels.push(Panel {
+            title: format!("variance at fixed parameters ({label} run)"),
+            y_label: "mean ln variance per draw".to_string(),
+            x_label: "epoch of the checkpoint".to_string(),
+            log_x: true,
+            series,
+            markers: true,
+            legend: LegendCorner::LowerRight,
+            ..Default::default()
+        });
     }
-    panels.push(Panel {
-        title: "encoder gradient variance at fixed parameters".to_string(),
-        y_label: "mean ln variance per draw".to_string(),
-        x_label: "epoch of the checkpoint".to_string(),
-        log_y: false,
-        reference: None,
-        series,
-        scatter: true,
-    });
-    draw_grid(&out.join("curves.png"), 2, 4, &panels)?;
-    draw_grid(&out.join("curves.svg"), 2, 4, &panels)
+    let cols = 3;
+    let rows = panels.len().div_ceil(cols);
+    draw_grid(&out.join("curves.png"), rows, cols, &panels)?;
+    draw_grid(&out.join("curves.svg"), rows, cols, &panels)
 }
 
 /// Mean and sample standard deviation (NaN for one value).
@@ -1067,7 +1068,9 @@ fn report(
          variance is the mean over encoder parameters of the variance from moving first and \
          second moments (decay 0.999), read at each epoch's end. Decoder evaluations count the \
          true samples plus ARSM's unique pseudo vectors (forward passes; RLOO and Gumbel-Softmax \
-         with n samples decode n per point).\n\nRun directories (metrics.csv, timing.csv, \
+         with n samples decode n per point), on a log10 axis since they differ by tens; the \
+         last panels give the fixed-parameter variance of the section above against the \
+         checkpoint's epoch (log10), one panel per probed run.\n\nRun directories (metrics.csv, timing.csv, \
          TensorBoard events, the checkpoint and the snapshots along training) are under \
          `runs/`."
     );

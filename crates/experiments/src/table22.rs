@@ -153,10 +153,8 @@ pub fn reproduce(
             title: title.to_string(),
             y_label: "nats".into(),
             x_label: "epoch".into(),
-            log_y: false,
-            reference: None,
             series,
-            scatter: false,
+            ..Default::default()
         });
     }
     draw_grid(&out.join("curves.png"), 1, 2, &panels)?;
