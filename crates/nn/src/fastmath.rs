@@ -62,9 +62,164 @@ pub fn tanh_in_place(values: &mut [f32]) {
     values.iter_mut().for_each(|v| *v = tanh(*v));
 }
 
+/// `2^(i/32)` for i = 0..32: the `f64` nearest each (checked against 60-digit decimal
+/// arithmetic), less `i << 47` in its bits, so that adding `k << 47` to entry `k mod 32`
+/// gives the bits of `2^(k/32)` for any integer k.
+const EXP2_32NDS: [u64; 32] = [
+    0x3ff0000000000000,
+    0x3fefd9b0d3158574,
+    0x3fefb5586cf9890f,
+    0x3fef9301d0125b51,
+    0x3fef72b83c7d517b,
+    0x3fef54873168b9aa,
+    0x3fef387a6e756238,
+    0x3fef1e9df51fdee1,
+    0x3fef06fe0a31b715,
+    0x3feef1a7373aa9cb,
+    0x3feedea64c123422,
+    0x3feece086061892d,
+    0x3feebfdad5362a27,
+    0x3feeb42b569d4f82,
+    0x3feeab07dd485429,
+    0x3feea47eb03a5585,
+    0x3feea09e667f3bcd,
+    0x3fee9f75e8ec5f74,
+    0x3feea11473eb0187,
+    0x3feea589994cce13,
+    0x3feeace5422aa0db,
+    0x3feeb737b0cdc5e5,
+    0x3feec49182a3f090,
+    0x3feed503b23e255d,
+    0x3feee89f995ad3ad,
+    0x3feeff76f2fb5e47,
+    0x3fef199bdd85529c,
+    0x3fef3720dcef9069,
+    0x3fef5818dcfba487,
+    0x3fef7c97337b9b5f,
+    0x3fefa4afa2a490da,
+    0x3fefd0765b6e4540,
+];
+
+/// e^x in `f32` by the algorithm of glibc's `expf` (2.27 and later, as its FMA build
+/// runs it): in `f64`, x·32/ln 2 = k + r with |r| ≤ 1/2, e^x = 2^(k/32)·2^(r/32) with
+/// 2^(k/32) from [`EXP2_32NDS`] and 2^(r/32) from a cubic, rounded once to `f32`.
+/// Error below 0.502 ulp. It gives the same bits as `f32::exp` on x86-64 Linux with
+/// FMA (test), and the same bits on every machine: the fused multiply-adds are
+/// `mul_add` (hardware where the caller is built for it, else the exact software
+/// `fma`), where the system `expf` differs between its FMA and SSE2 builds. Unlike a
+/// libm call, a loop of it vectorises. No `errno`.
+#[inline(always)]
+pub fn exp(x: f32) -> f32 {
+    const INV_LN2_32: f64 = f64::from_bits(0x40471547652b82fe); // 32/ln 2
+    // Adding 1.5·2⁵² rounds to an integer held in the low mantissa bits.
+    const SHIFT: f64 = f64::from_bits(0x4338000000000000);
+    // 2^(r/32) ≈ ((C0·r + C1)·r² + (C2·r + 1)), a minimax cubic.
+    const C0: f64 = f64::from_bits(0x3ebc6af84b912394);
+    const C1: f64 = f64::from_bits(0x3f2ebfce50fac4f3);
+    const C2: f64 = f64::from_bits(0x3f962e42ff0c52d6);
+    const OVERFLOW: f32 = f32::from_bits(0x42b17217); // above: e^x rounds to +∞
+    const UNDERFLOW: f32 = f32::from_bits(0xc2cff1b4); // below: e^x rounds to 0
+    const TINY: f32 = f32::from_bits(0xc2ce8ecf); // below: the least subnormal
+    let xd = x.clamp(TINY, OVERFLOW) as f64;
+    let kd = INV_LN2_32.mul_add(xd, SHIFT);
+    let ki = kd.to_bits();
+    let kd = kd - SHIFT;
+    let r = INV_LN2_32.mul_add(xd, -kd);
+    let s = f64::from_bits(EXP2_32NDS[(ki & 31) as usize].wrapping_add(ki << 47));
+    let z = C0.mul_add(r, C1);
+    let r2 = r * r;
+    let y = C2.mul_add(r, 1.0);
+    let y = (z.mul_add(r2, y) * s) as f32;
+    if x > OVERFLOW {
+        f32::INFINITY
+    } else if x < UNDERFLOW {
+        0.0
+    } else if x < TINY {
+        f32::from_bits(1)
+    } else {
+        // NaN stays NaN through the clamp.
+        y
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The system `expf` is glibc's FMA build (the one [`exp`] follows).
+    fn glibc_fma_expf() -> bool {
+        cfg!(all(
+            target_os = "linux",
+            target_env = "gnu",
+            target_arch = "x86_64"
+        )) && std::is_x86_feature_detected!("fma")
+    }
+
+    /// [`exp`] against `f32::exp` for every `step`-th bit pattern (both signs).
+    fn exp_matches_the_system_expf(step: usize) {
+        let mut checked = 0u64;
+        for bits in (0..=u32::MAX).step_by(step) {
+            let x = f32::from_bits(bits);
+            let (ours, system) = (exp(x), x.exp());
+            if x.is_nan() {
+                assert!(ours.is_nan(), "exp(NaN {bits:#x}) = {ours}");
+            } else {
+                assert_eq!(
+                    ours.to_bits(),
+                    system.to_bits(),
+                    "exp({x:e}) bits {bits:#x}"
+                );
+            }
+            checked += 1;
+        }
+        assert!(checked > 0);
+    }
+
+    #[test]
+    fn exp_gives_the_bits_of_glibcs_expf_on_a_sample_of_all_floats() {
+        if glibc_fma_expf() {
+            exp_matches_the_system_expf(1009);
+        }
+    }
+
+    /// Every one of the 2³² inputs (4 minutes in a debug build): `cargo test
+    /// -p probrl-nn -- --ignored every_float`.
+    #[test]
+    #[ignore]
+    fn exp_gives_the_bits_of_glibcs_expf_for_every_float() {
+        assert!(glibc_fma_expf(), "needs x86-64 Linux glibc with FMA");
+        exp_matches_the_system_expf(1);
+    }
+
+    #[test]
+    fn exp_is_within_one_ulp_of_the_correctly_rounded_value() {
+        let mut worst = (0, 0.0f32);
+        let (lo, hi) = ((-104.0f32).to_bits(), 89.0f32.to_bits());
+        // Negative patterns run from -0 (0x8000_0000) up to -104; positive from 0 to 89.
+        let negative = (0x8000_0000u32..=lo).step_by(13);
+        for bits in negative.chain((0..=hi).step_by(13)) {
+            let x = f32::from_bits(bits);
+            let exact = (x as f64).exp() as f32;
+            let u = ulps(exp(x), exact);
+            if u > worst.0 {
+                worst = (u, x);
+            }
+        }
+        assert!(worst.0 <= 1, "{} ulp at {}", worst.0, worst.1);
+    }
+
+    #[test]
+    fn exp_edge_cases() {
+        assert!(exp(f32::NAN).is_nan());
+        assert_eq!(exp(f32::INFINITY), f32::INFINITY);
+        assert_eq!(exp(f32::NEG_INFINITY), 0.0);
+        assert_eq!(exp(0.0), 1.0);
+        assert_eq!(exp(-0.0), 1.0);
+        assert_eq!(exp(89.0), f32::INFINITY);
+        assert_eq!(exp(-104.0), 0.0);
+        assert_eq!(exp(-103.5), f32::from_bits(1));
+        assert_eq!(exp(1.0), std::f32::consts::E);
+    }
 
     fn ulps(a: f32, b: f32) -> u32 {
         let key = |v: f32| {

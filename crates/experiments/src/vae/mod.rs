@@ -31,7 +31,7 @@ mod train;
 pub mod variance;
 
 use probrl_estimators::Rng;
-use probrl_nn::{DenseActivation, DenseCache, DenseMlp};
+use probrl_nn::{DenseActivation, DenseCache, DenseMlp, fastmath};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
@@ -508,16 +508,46 @@ pub(crate) fn one_hot(codes: &[u8], categories: usize) -> Vec<f32> {
 /// softplus(t) = max(t, 0) + ln(1 + e^{−|t|}); the logarithms are merged as the log of
 /// a product over blocks of 32 pixels (each factor lies in (1, 2], so a block's product
 /// stays below 2³² and is exact to ~1e-14 in f64): one logarithm per block instead of
-/// one per pixel, which was a third of an ARSM step.
+/// one per pixel, which was a third of an ARSM step. e^{−|t|} is
+/// [`fastmath::exp`] (the bits of glibc's `expf`) so that the loop vectorises; eight
+/// blocks are multiplied side by side, each in its own order.
+#[multiversion::multiversion(targets("x86_64+avx512f", "x86_64+avx2+fma"))]
 pub(crate) fn neg_bernoulli_log_lik(logits: &[f32], x: &[f32]) -> f64 {
-    let mut total = 0.0f64;
-    for (l, xs) in logits.chunks(32).zip(x.chunks(32)) {
+    const BLOCK: usize = 32;
+    const LANES: usize = 8;
+    const GROUP: usize = BLOCK * LANES;
+    let n = logits.len().min(x.len());
+    let (mut total, mut start) = (0.0f64, 0);
+    let (mut positive, mut factor) = ([0.0f32; GROUP], [0.0f64; GROUP]);
+    while start + GROUP <= n {
+        let (l, xs) = (&logits[start..start + GROUP], &x[start..start + GROUP]);
+        for (i, (&lv, &xv)) in l.iter().zip(xs).enumerate() {
+            let t = if xv > 0.5 { -lv } else { lv };
+            positive[i] = t.max(0.0);
+            factor[i] = 1.0 + fastmath::exp(-t.abs()) as f64;
+        }
+        let (mut linear, mut product) = ([0.0f32; LANES], [1.0f64; LANES]);
+        for j in 0..BLOCK {
+            for b in 0..LANES {
+                linear[b] += positive[b * BLOCK + j];
+                product[b] *= factor[b * BLOCK + j];
+            }
+        }
+        for (linear, product) in linear.iter().zip(&product) {
+            total += *linear as f64 + product.ln();
+        }
+        start += GROUP;
+    }
+    for (l, xs) in logits[start..n]
+        .chunks(BLOCK)
+        .zip(x[start..n].chunks(BLOCK))
+    {
         let mut linear = 0.0f32;
         let mut product = 1.0f64;
         for (&lv, &xv) in l.iter().zip(xs) {
             let t = if xv > 0.5 { -lv } else { lv };
             linear += t.max(0.0);
-            product *= 1.0 + (-t.abs()).exp() as f64;
+            product *= 1.0 + fastmath::exp(-t.abs()) as f64;
         }
         total += linear as f64 + product.ln();
     }
