@@ -207,6 +207,9 @@ struct Column {
     /// the others).
     samples: usize,
     runs: Vec<Run>,
+    /// Every learning rate with runs (in the protocol's order) and their mean validation
+    /// −ELBO: the selection's evidence.
+    validation: Vec<(f64, f64)>,
 }
 
 impl Column {
@@ -427,6 +430,10 @@ pub fn reproduce(
                 .sum::<f64>()
                 / runs.len() as f64
         };
+        let validation: Vec<(f64, f64)> = by_rate
+            .iter()
+            .map(|(lr, runs)| (*lr, mean_valid(runs)))
+            .collect();
         let Some((lr, mut runs)) = by_rate
             .into_iter()
             .min_by(|a, b| mean_valid(&a.1).total_cmp(&mean_valid(&b.1)))
@@ -442,6 +449,7 @@ pub fn reproduce(
             entry: **entry,
             samples: runs[0].1,
             runs: runs.into_iter().map(|(r, _)| r).collect(),
+            validation,
         });
     }
     if columns.is_empty() {
@@ -911,9 +919,9 @@ fn report(
     );
     let _ = writeln!(
         r,
-        "| estimator | samples / point | train (ours) | test (ours) | seeds | train (dissertation) | test (dissertation) | lr | epochs | decoder evaluations per point | wall s |"
+        "| estimator | samples / point | train (ours) | test (ours) | seeds | train (dissertation) | test (dissertation) | lr | epochs | decoder evaluations per point | wall s | validation −ELBO by lr |"
     );
-    let _ = writeln!(r, "|---|---|---|---|---|---|---|---|---|---|---|");
+    let _ = writeln!(r, "|---|---|---|---|---|---|---|---|---|---|---|---|");
     let mut unfinished = false;
     for col in columns {
         let (paper_train, paper_test) = col
@@ -948,7 +956,7 @@ fn report(
             .collect();
         let _ = writeln!(
             r,
-            "| {} | {} | {} | {} | {} | {paper_train} | {paper_test} | {:e} | {} | {:.1} | {:.0} |",
+            "| {} | {} | {} | {} | {} | {paper_train} | {paper_test} | {:e} | {} | {:.1} | {:.0} | {} |",
             col.entry.label,
             if col.entry.samples == Samples::Own {
                 "own".to_string()
@@ -966,6 +974,11 @@ fn report(
                 .map(|r| total_wall_secs(&r.dir))
                 .sum::<f64>()
                 / col.runs.len() as f64,
+            col.validation
+                .iter()
+                .map(|(lr, v)| format!("{lr:e}: {v:.1}"))
+                .collect::<Vec<_>>()
+                .join("; "),
         );
     }
     if unfinished {
@@ -974,6 +987,19 @@ fn report(
             "\n\\* unfinished: the run's −ELBOs after the epochs it had finished when this report \
              was written (`--report-only`); `probrl reproduce table2.1` continues it from its \
              checkpoint."
+        );
+    }
+    let untried: Vec<&str> = columns
+        .iter()
+        .filter(|c| c.validation.len() < protocol.rates.len())
+        .map(|c| c.entry.label)
+        .collect();
+    if !untried.is_empty() {
+        let _ = writeln!(
+            r,
+            "\nNot every learning rate has a run yet for {}: their rate is the best of those \
+             run (the last column lists them), not yet the protocol's selection.",
+            untried.join(", ")
         );
     }
     let _ = writeln!(
@@ -1275,6 +1301,7 @@ mod tests {
                     dir,
                     finished: true,
                 }],
+                validation: Vec::new(),
             });
         }
         let curves: Vec<Curve> = columns
