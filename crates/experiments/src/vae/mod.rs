@@ -542,16 +542,22 @@ pub(crate) fn neg_bernoulli_log_lik(logits: &[f32], x: &[f32]) -> f64 {
         .chunks(BLOCK)
         .zip(x[start..n].chunks(BLOCK))
     {
-        let mut linear = 0.0f32;
-        let mut product = 1.0f64;
-        for (&lv, &xv) in l.iter().zip(xs) {
-            let t = if xv > 0.5 { -lv } else { lv };
-            linear += t.max(0.0);
-            product *= 1.0 + fastmath::exp(-t.abs()) as f64;
-        }
-        total += linear as f64 + product.ln();
+        total += block_neg_log_lik(l, xs);
     }
     total
+}
+
+/// One block's Σ max(t, 0) + ln Π (1 + e^{−|t|}), pixel by pixel.
+#[inline(always)]
+fn block_neg_log_lik(logits: &[f32], x: &[f32]) -> f64 {
+    let mut linear = 0.0f32;
+    let mut product = 1.0f64;
+    for (&lv, &xv) in logits.iter().zip(x) {
+        let t = if xv > 0.5 { -lv } else { lv };
+        linear += t.max(0.0);
+        product *= 1.0 + fastmath::exp(-t.abs()) as f64;
+    }
+    linear as f64 + product.ln()
 }
 
 /// z_k ~ Cat(σ(φ_k)) per row by the Gumbel-max trick.

@@ -188,17 +188,8 @@ fn fast_bernoulli_log_likelihood_matches_the_direct_sum() {
 fn bernoulli_log_likelihood_side_by_side_gives_the_bits_of_one_block_at_a_time() {
     // Every length the models use (784 pixels, the network's 392 halves) and the edges.
     let one_at_a_time = |logits: &[f32], x: &[f32]| {
-        let mut total = 0.0f64;
-        for (l, xs) in logits.chunks(32).zip(x.chunks(32)) {
-            let (mut linear, mut product) = (0.0f32, 1.0f64);
-            for (&lv, &xv) in l.iter().zip(xs) {
-                let t = if xv > 0.5 { -lv } else { lv };
-                linear += t.max(0.0);
-                product *= 1.0 + fastmath::exp(-t.abs()) as f64;
-            }
-            total += linear as f64 + product.ln();
-        }
-        total
+        (logits.chunks(32).zip(x.chunks(32)))
+            .fold(0.0f64, |total, (l, xs)| total + block_neg_log_lik(l, xs))
     };
     let mut rng = Rng::new(7);
     for n in [0, 1, 31, 32, 255, 256, 257, 392, 512, 784] {
