@@ -436,7 +436,9 @@ pub fn reproduce(
             .collect();
         let Some((lr, mut runs)) = by_rate
             .into_iter()
-            .min_by(|a, b| mean_valid(&a.1).total_cmp(&mean_valid(&b.1)))
+            .zip(&validation)
+            .min_by(|a, b| a.1.1.total_cmp(&b.1.1))
+            .map(|(rate, _)| rate)
         else {
             continue;
         };

@@ -193,18 +193,11 @@ mod tests {
 
     #[test]
     fn exp_is_within_one_ulp_of_the_correctly_rounded_value() {
-        let mut worst = (0, 0.0f32);
         let (lo, hi) = ((-104.0f32).to_bits(), 89.0f32.to_bits());
         // Negative patterns run from -0 (0x8000_0000) up to -104; positive from 0 to 89.
         let negative = (0x8000_0000u32..=lo).step_by(13);
-        for bits in negative.chain((0..=hi).step_by(13)) {
-            let x = f32::from_bits(bits);
-            let exact = (x as f64).exp() as f32;
-            let u = ulps(exp(x), exact);
-            if u > worst.0 {
-                worst = (u, x);
-            }
-        }
+        let inputs = negative.chain((0..=hi).step_by(13)).map(f32::from_bits);
+        let worst = worst_ulps(inputs, exp, f64::exp);
         assert!(worst.0 <= 1, "{} ulp at {}", worst.0, worst.1);
     }
 
@@ -229,20 +222,31 @@ mod tests {
         key(a).abs_diff(key(b))
     }
 
-    #[test]
-    fn tanh_is_within_a_few_ulp_of_the_correctly_rounded_value() {
+    /// The largest distance in ulp of `f` from `exact` (in f64, rounded) over `inputs`,
+    /// and where.
+    fn worst_ulps(
+        inputs: impl Iterator<Item = f32>,
+        f: fn(f32) -> f32,
+        exact: fn(f64) -> f64,
+    ) -> (u32, f32) {
         let mut worst = (0, 0.0f32);
-        // Every 17th f32 bit pattern in [0, 12] and its negation.
-        let (lo, hi) = (0u32, 12.0f32.to_bits());
-        for bits in (lo..hi).step_by(17) {
-            for x in [f32::from_bits(bits), -f32::from_bits(bits)] {
-                let exact = (x as f64).tanh() as f32;
-                let u = ulps(tanh(x), exact);
-                if u > worst.0 {
-                    worst = (u, x);
-                }
+        for x in inputs {
+            let u = ulps(f(x), exact(x as f64) as f32);
+            if u > worst.0 {
+                worst = (u, x);
             }
         }
+        worst
+    }
+
+    #[test]
+    fn tanh_is_within_a_few_ulp_of_the_correctly_rounded_value() {
+        // Every 17th f32 bit pattern in [0, 12] and its negation.
+        let (lo, hi) = (0u32, 12.0f32.to_bits());
+        let inputs = (lo..hi)
+            .step_by(17)
+            .flat_map(|bits| [f32::from_bits(bits), -f32::from_bits(bits)]);
+        let worst = worst_ulps(inputs, tanh, f64::tanh);
         assert!(worst.0 <= 4, "{} ulp at {}", worst.0, worst.1);
     }
 
