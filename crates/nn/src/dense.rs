@@ -13,6 +13,7 @@
 
 use probrl_estimators::Rng;
 
+use crate::adam::{self, AdamStep};
 use crate::gemm::{self, MatRef};
 
 /// Layers with at least this many multiply-adds per batch use blocked SIMD products
@@ -897,12 +898,15 @@ impl FlatOptimizer {
                 let correction2 = 1.0 - beta2.powi(t);
                 let step_size = lr / correction1;
                 let root2 = correction2.sqrt();
+                let adam = AdamStep {
+                    beta1,
+                    beta2,
+                    eps,
+                    step_size,
+                    root2,
+                };
                 let update = |p: &mut [f32], g: &[f32], m: &mut [f32], v: &mut [f32]| {
-                    for (((p, &g), m), v) in p.iter_mut().zip(g).zip(m).zip(v) {
-                        *m = beta1 * *m + (1.0 - beta1) * g;
-                        *v = beta2 * *v + (1.0 - beta2) * g * g;
-                        *p -= step_size * *m / (v.sqrt() / root2 + eps);
-                    }
+                    adam::update(&adam, p, g, m, v)
                 };
                 // Element-wise, so splitting across threads changes no result.
                 if params.len() >= PARALLEL_UPDATE {

@@ -8,6 +8,7 @@
 //! features of those names, see [`device`]); and the RELAX estimator with its learned
 //! control variate.
 
+mod adam;
 pub mod burn_dense;
 pub mod dense;
 pub mod device;
