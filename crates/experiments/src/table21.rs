@@ -118,33 +118,23 @@ pub struct Protocol {
     pub columns: Option<&'static [&'static str]>,
 }
 
-/// The budget's protocol. Quick is the dissertation's columns plus RLOO and plain
-/// Gumbel-Softmax (its committed report predates the others); medium is the decisive
-/// estimators of the issue "Chapter 2 at equal cost", 100 epochs, two learning rates,
-/// two seeds for ARSM and ST Gumbel-Softmax; paper is every column at the paper's
-/// 1,000 epochs and three learning rates.
+/// The budget's protocol. Quick is every column for 12 epochs at one rate and seed (a
+/// first look that ranks nothing slow); medium is the decisive estimators of the issue
+/// "Chapter 2 at equal cost", 100 epochs, two learning rates, two seeds for ARSM and ST
+/// Gumbel-Softmax; paper is every column at the paper's 1,000 epochs and three
+/// learning rates.
 pub fn protocol(budget: Budget) -> Protocol {
     match budget {
-        // One epoch of all ten columns takes 3.5 minutes on 2 cores (ARSM's share
-        // shrinks as its posterior sharpens).
+        // One epoch of the dissertation's ten columns takes 3.5 minutes on 2 cores
+        // (ARSM's share shrinks as its posterior sharpens); the five others add about
+        // as much again (the two equal-cost ones cost what ARSM does).
         Budget::Quick => Protocol {
             epochs: 12,
             rates: vec![5e-4],
             seeds: 1,
             spread_seeds: 1,
             spread: &[],
-            columns: Some(&[
-                "REINFORCE",
-                "RLOO",
-                "RELAX",
-                "ST Gumbel-S.",
-                "Gumbel-S.",
-                "AR",
-                "ARS",
-                "ARSM",
-                "Gumbel-S.-2layer",
-                "ARSM-2layer",
-            ]),
+            columns: None,
         },
         Budget::Medium => Protocol {
             epochs: 100,

@@ -285,14 +285,15 @@ mod tests {
 
     /// A reproducible mix of f32 bit patterns: zeros, subnormals, tiny, ordinary and
     /// large magnitudes, infinities, both signs.
-    fn patterns(count: usize, mut state: u64) -> Vec<f32> {
+    fn patterns(count: usize, mut state: u64, ordinary_only: bool) -> Vec<f32> {
         (0..count)
             .map(|_| {
                 state ^= state << 13;
                 state ^= state >> 7;
                 state ^= state << 17;
                 let sign_mantissa = (state as u32) & 0x807f_ffff;
-                let exponent = match (state >> 40) % 8 {
+                let kind = if ordinary_only { 4 } else { (state >> 40) % 8 };
+                let exponent = match kind {
                     0 => 0,                                 // zero or subnormal
                     1 => ((state >> 8) % 20) as u32 + 1,    // just above the subnormals
                     2 => ((state >> 16) % 80) as u32 + 40,  // tiny
@@ -329,15 +330,20 @@ mod tests {
         ];
         for (k, step) in steps.iter().enumerate() {
             let seed = 0x9e37_79b9_7f4a_7c15 + k as u64;
-            let grad = patterns(n, seed);
-            let mut params = patterns(n + 3, seed ^ 1);
-            params.truncate(n);
-            let first = patterns(n, seed ^ 2);
-            let second: Vec<f32> = patterns(n, seed ^ 3).iter().map(|v| v.abs()).collect();
-            // Ordinary values in some chunks, so that both paths run.
-            let mut ordinary_first = first.clone();
-            ordinary_first[..n / 2].iter_mut().for_each(|m| *m = 1e-3);
-            for first in [first, ordinary_first] {
+            // Mixed patterns everywhere (every chunk takes the f64 path), then ordinary
+            // values in the first half (those chunks take the plain vector path).
+            for ordinary_half in [false, true] {
+                let values = |seed: u64| {
+                    let mut v = patterns(n, seed, false);
+                    if ordinary_half {
+                        v[..n / 2].copy_from_slice(&patterns(n / 2, seed ^ 0xff, true));
+                    }
+                    v
+                };
+                let grad = values(seed);
+                let params = values(seed ^ 1);
+                let first = values(seed ^ 2);
+                let second: Vec<f32> = values(seed ^ 3).iter().map(|v| v.abs()).collect();
                 let (mut p1, mut m1, mut v1) = (params.clone(), first.clone(), second.clone());
                 let (mut p2, mut m2, mut v2) = (params.clone(), first.clone(), second.clone());
                 plain(step, &mut p1, &grad, &mut m1, &mut v1);
