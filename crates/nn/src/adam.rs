@@ -311,7 +311,8 @@ mod tests {
 
     #[test]
     fn every_path_gives_the_plain_expressions_bits() {
-        let n = 1 << 18;
+        // Not a multiple of the chunk, so that the scalar tail runs too.
+        let n = (1 << 18) - 5;
         let steps = [
             AdamStep {
                 beta1: 0.9,
@@ -347,22 +348,7 @@ mod tests {
                 let (mut p1, mut m1, mut v1) = (params.clone(), first.clone(), second.clone());
                 let (mut p2, mut m2, mut v2) = (params.clone(), first.clone(), second.clone());
                 plain(step, &mut p1, &grad, &mut m1, &mut v1);
-                // An odd length, so that the scalar tail runs too.
-                let len = n - 5;
-                update(
-                    step,
-                    &mut p2[..len],
-                    &grad[..len],
-                    &mut m2[..len],
-                    &mut v2[..len],
-                );
-                plain(
-                    step,
-                    &mut p2[len..],
-                    &grad[len..],
-                    &mut m2[len..],
-                    &mut v2[len..],
-                );
+                update(step, &mut p2, &grad, &mut m2, &mut v2);
                 for i in 0..n {
                     assert!(
                         same(p1[i], p2[i]) && same(m1[i], m2[i]) && same(v1[i], v2[i]),
