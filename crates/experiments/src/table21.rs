@@ -773,7 +773,10 @@ fn mean_sd(values: &[f64]) -> (f64, f64) {
 }
 
 fn with_spread((mean, sd): (f64, f64)) -> String {
-    if sd.is_nan() {
+    if mean.is_nan() {
+        // No epoch within the budget: nothing to read.
+        "—".to_string()
+    } else if sd.is_nan() {
         format!("{mean:.1}")
     } else {
         format!("{mean:.1} ± {sd:.1}")
@@ -1312,6 +1315,7 @@ mod tests {
             "{table}"
         );
         assert!(table.contains("ARSM had not finished an epoch"), "{table}");
+        assert!(!table.contains("NaN"), "{table}");
         assert!(table.contains("wall seconds"), "{table}");
 
         // The variance along training at the runs' snapshots (epochs 1 and 2), cached.
