@@ -13,7 +13,7 @@
 //! An `f32` operation is correctly rounded, and the `f64` result of the same operation
 //! on `f32` operands rounds to the same `f32` (products are exact; for sums, quotients
 //! and square roots 53 ≥ 2·24 + 2 bits make the double rounding innocuous), so the
-//! results are the plain loop's bits — tested on millions of inputs that include
+//! results are the plain loop's bits — tested on a million inputs that include
 //! subnormals, signed zeros and infinities (NaN payloads may differ). Other CPUs, and
 //! chunks without tiny values, run the plain expression.
 
