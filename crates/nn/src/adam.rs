@@ -6,8 +6,8 @@
 //! (almost) always zero — a dead ReLU unit's weights — decay through the subnormal range
 //! (the first moment for ~150 steps, the second for ~16,000), and a gradient below
 //! 2⁻⁶³ squares into it. Measured on a Xeon (Skylake-SP), an update over moments in that
-//! range ran 20–50× slower than over normal ones, and SAC on Pendulum-v1 spent a quarter
-//! of its step in the optimiser. On CPUs with AVX-512, chunks of 16 parameters holding a
+//! range ran 15–40× slower than over normal ones, and SAC on Pendulum-v1 spent a quarter
+//! of its step in the optimiser. On CPUs with AVX-512, chunks of 32 parameters holding a
 //! tiny value are computed in `f64`, where every `f32` subnormal is a normal number, and
 //! rounded to `f32`'s grid (normal or subnormal, ties to even) after every operation.
 //! An `f32` operation is correctly rounded, and the `f64` result of the same operation
@@ -125,7 +125,6 @@ mod avx512 {
         debug_assert!(
             n.is_multiple_of(LANES) && grad.len() == n && first.len() == n && second.len() == n
         );
-        let s = Consts::new(step);
         for i in (0..n).step_by(LANES) {
             // SAFETY: i + LANES ≤ n for all four slices (their common length is a
             // multiple of LANES); the loads and stores are unaligned ones.
@@ -147,7 +146,7 @@ mod avx512 {
                 let [p, _, m, v] = ptrs;
                 if tiny == 0 {
                     for (h, [pv, gv, mv, vv]) in chunk.into_iter().enumerate() {
-                        let (p2, m2, v2) = s.plain(pv, gv, mv, vv);
+                        let (p2, m2, v2) = step.plain_16(pv, gv, mv, vv);
                         _mm512_storeu_ps(p.add(16 * h), p2);
                         _mm512_storeu_ps(m.add(16 * h), m2);
                         _mm512_storeu_ps(v.add(16 * h), v2);
@@ -155,7 +154,7 @@ mod avx512 {
                 } else {
                     let [pw, gw, mw, vw] =
                         ptrs.map(|x| widen(std::array::from_fn(|k| _mm256_loadu_ps(x.add(8 * k)))));
-                    let (p2, m2, v2) = s.emulated(pw, gw, mw, vw);
+                    let (p2, m2, v2) = step.emulated(pw, gw, mw, vw);
                     for (x, wide) in [(p, p2), (m, m2), (v, v2)] {
                         for (k, values) in narrow(wide).into_iter().enumerate() {
                             _mm256_storeu_ps(x.add(8 * k), values);
@@ -174,41 +173,19 @@ mod avx512 {
             & _mm512_cmplt_epi32_mask(magnitude, _mm512_set1_epi32(bound_bits))
     }
 
-    /// The step's constants (`1 − β` rounded in `f32`, as the plain expression has it).
-    struct Consts {
-        beta1: f32,
-        beta2: f32,
-        one_minus_beta1: f32,
-        one_minus_beta2: f32,
-        eps: f32,
-        step_size: f32,
-        root2: f32,
-    }
-
-    impl Consts {
-        fn new(s: &AdamStep) -> Self {
-            Self {
-                beta1: s.beta1,
-                beta2: s.beta2,
-                one_minus_beta1: 1.0 - s.beta1,
-                one_minus_beta2: 1.0 - s.beta2,
-                eps: s.eps,
-                step_size: s.step_size,
-                root2: s.root2,
-            }
-        }
-
+    /// The vector forms of [`AdamStep::plain`] (`1 − β` rounded in `f32`, as there).
+    impl AdamStep {
         /// The plain expression on 16 lanes (the same IEEE operations in the same order).
         #[target_feature(enable = "avx512f")]
-        fn plain(&self, p: __m512, g: __m512, m: __m512, v: __m512) -> (__m512, __m512, __m512) {
+        fn plain_16(&self, p: __m512, g: __m512, m: __m512, v: __m512) -> (__m512, __m512, __m512) {
             let c = _mm512_set1_ps;
             let m = _mm512_add_ps(
                 _mm512_mul_ps(c(self.beta1), m),
-                _mm512_mul_ps(c(self.one_minus_beta1), g),
+                _mm512_mul_ps(c(1.0 - self.beta1), g),
             );
             let v = _mm512_add_ps(
                 _mm512_mul_ps(c(self.beta2), v),
-                _mm512_mul_ps(_mm512_mul_ps(c(self.one_minus_beta2), g), g),
+                _mm512_mul_ps(_mm512_mul_ps(c(1.0 - self.beta2), g), g),
             );
             let denominator =
                 _mm512_add_ps(_mm512_div_ps(_mm512_sqrt_ps(v), c(self.root2)), c(self.eps));
@@ -225,11 +202,11 @@ mod avx512 {
             let c = |x: f32| [_mm512_set1_pd(x as f64); GROUPS];
             let m = round(add(
                 round(mul(c(self.beta1), m)),
-                round(mul(c(self.one_minus_beta1), g)),
+                round(mul(c(1.0 - self.beta1), g)),
             ));
             let v = round(add(
                 round(mul(c(self.beta2), v)),
-                round(mul(round(mul(c(self.one_minus_beta2), g)), g)),
+                round(mul(round(mul(c(1.0 - self.beta2), g)), g)),
             ));
             let denominator = round(add(round(div(round(sqrt(v)), c(self.root2))), c(self.eps)));
             let p = round(sub(
