@@ -24,7 +24,9 @@
 use probrl_envs::{Space, bin_values};
 use probrl_estimators::Rng;
 use probrl_estimators::arsm::ArsmSample;
-use probrl_estimators::categorical::{argmax, log_softmax_into, sample_from_probs};
+use probrl_estimators::categorical::{
+    argmax, cumulative_into, log_softmax_into, sample_from_cumulative,
+};
 use probrl_estimators::swap::DirichletNoise;
 use probrl_nn::{DenseMlp, Net, NetCache};
 use probrl_run::Checkpoint;
@@ -35,7 +37,7 @@ use crate::episode::{Stream, rng_for};
 use crate::episodic::{self, EnvShape, Init, Optimizer};
 use crate::error::TrainError;
 use crate::networks::{
-    Actor, HiddenActivation, Learner, NetSpec, chunked_gradient, chunked_outputs,
+    Actor, HiddenActivation, Learner, NetSpec, chunked_gradient, chunked_outputs_with,
     entropy_and_gradient, polyak_update,
 };
 use crate::offpolicy::ScalarMeans;
@@ -393,16 +395,11 @@ impl CriticArsm {
         &self.grid
     }
 
-    /// Q(s_i, a_i) of `net` over `rows` inputs (s ⊕ a, `rows × (obs + width)`).
-    fn values(net: &Net, inputs: &[f32], rows: usize) -> Vec<f64> {
-        chunked_outputs(net, inputs, rows)
-            .into_iter()
-            .map(f64::from)
-            .collect()
-    }
-
     /// V′(s) = E_{ã~π′(·|s)} Q′(s, ã) at `n` observations (f32 rows): by enumeration
     /// when C^K ≤ `samples`, else the mean over `samples` draws of ã ~ π′ from `rng`.
+    ///
+    /// The draws are taken from `rng` first, in the order state, draw, dimension; the
+    /// critic's input rows are then built inside its parallel chunks.
     pub fn target_values(
         &mut self,
         obs: &[f32],
@@ -410,50 +407,80 @@ impl CriticArsm {
         samples: usize,
         rng: &mut Rng,
     ) -> Vec<f64> {
-        let (k_dims, c) = (self.grid.dims, self.grid.categories);
+        let (k_dims, c, d) = (self.grid.dims, self.grid.categories, self.obs_dim);
         self.target_policy.forward(obs, n, &mut self.cache);
-        let logits: Vec<f64> = self.cache.output().iter().map(|&v| v as f64).collect();
+        let logits = self.cache.output();
         let joint = self.grid.joint_actions();
         let exact = joint <= samples;
         let per_state = if exact { joint } else { samples };
-        let width = self.obs_dim + self.grid.critic_width();
-        let mut inputs = Vec::with_capacity(n * per_state * width);
-        let mut weights = Vec::with_capacity(n * per_state);
-        let (mut probs, mut log_probs) = (Vec::new(), Vec::new());
-        let mut p = vec![0.0; k_dims * c];
-        let mut bins = vec![0usize; k_dims];
-        for i in 0..n {
-            for k in 0..k_dims {
-                let row = &logits[(i * k_dims + k) * c..(i * k_dims + k + 1) * c];
-                log_softmax_into(row, &mut probs, &mut log_probs);
-                p[k * c..(k + 1) * c].copy_from_slice(&probs);
-            }
-            let s = &obs[i * self.obs_dim..(i + 1) * self.obs_dim];
-            for m in 0..per_state {
-                let weight = if exact {
-                    // Joint action m in base C, dimension 0 first.
-                    let (mut rest, mut w) = (m, 1.0);
-                    for (k, b) in bins.iter_mut().enumerate() {
-                        *b = rest % c;
-                        rest /= c;
-                        w *= p[k * c + *b];
+        // π′(·|s) per state and dimension, `n × K × C`: the probabilities to weight
+        // the enumerated actions, the cumulative sums to draw from.
+        let mut probs = vec![0.0; n * k_dims * c];
+        probs
+            .par_chunks_mut(c.max(1))
+            .zip(logits.par_chunks(c.max(1)))
+            .for_each_init(
+                || (Vec::new(), Vec::new()),
+                |(p, log_p), (out, row)| {
+                    let row: Vec<f64> = row.iter().map(|&v| v as f64).collect();
+                    log_softmax_into(&row, p, log_p);
+                    if exact {
+                        out.copy_from_slice(p);
+                    } else {
+                        cumulative_into(p, out);
                     }
-                    w
+                },
+            );
+        let uniforms: Vec<f64> = if exact {
+            Vec::new()
+        } else {
+            (0..n * samples * k_dims).map(|_| rng.uniform()).collect()
+        };
+        let grid = &self.grid;
+        // Row r scores joint action r mod per_state (enumerated in base C, dimension 0
+        // first) or draw r mod per_state of state r / per_state.
+        let bins_of = |r: usize, bins: &mut [usize]| {
+            let p = &probs[(r / per_state) * k_dims * c..];
+            let mut rest = r % per_state;
+            for (k, b) in bins.iter_mut().enumerate() {
+                *b = if exact {
+                    let b = rest % c;
+                    rest /= c;
+                    b
                 } else {
-                    for (k, b) in bins.iter_mut().enumerate() {
-                        *b = sample_from_probs(&p[k * c..(k + 1) * c], rng.uniform());
-                    }
-                    1.0 / samples as f64
+                    sample_from_cumulative(&p[k * c..(k + 1) * c], uniforms[r * k_dims + k])
                 };
-                inputs.extend_from_slice(s);
-                self.grid.encode(&bins, &mut inputs);
-                weights.push(weight);
             }
-        }
-        let q = Self::values(&self.target_critic, &inputs, n * per_state);
+        };
+        let q = chunked_outputs_with(&self.target_critic, n * per_state, |rows, out| {
+            let mut bins = vec![0usize; k_dims];
+            for r in rows {
+                let i = r / per_state;
+                out.extend_from_slice(&obs[i * d..(i + 1) * d]);
+                bins_of(r, &mut bins);
+                grid.encode(&bins, out);
+            }
+        });
+        let mut bins = vec![0usize; k_dims];
         q.chunks(per_state)
-            .zip(weights.chunks(per_state))
-            .map(|(q, w)| q.iter().zip(w).map(|(q, w)| q * w).sum())
+            .enumerate()
+            .map(|(i, q)| {
+                q.iter()
+                    .enumerate()
+                    .map(|(m, &q)| {
+                        let weight = if exact {
+                            bins_of(i * per_state + m, &mut bins);
+                            let p = &probs[i * k_dims * c..];
+                            bins.iter()
+                                .enumerate()
+                                .fold(1.0, |w, (k, &b)| w * p[k * c + b])
+                        } else {
+                            1.0 / samples as f64
+                        };
+                        q as f64 * weight
+                    })
+                    .sum()
+            })
             .collect()
     }
 
@@ -618,28 +645,36 @@ impl CriticArsm {
                 ArsmSample::from_noise(&logits[t * kc..(t + 1) * kc], c, &noise)
             })
             .collect::<Result<_, _>>()?;
-        // One critic batch: (the true action when the critic scores it, then) each
-        // state's unique pseudo actions.
-        let width = d + self.grid.critic_width();
-        let with_true = true_values.is_none();
-        let rows: usize = samples
-            .iter()
-            .map(|s| s.actions().len() + usize::from(with_true))
-            .sum();
-        let mut inputs = Vec::with_capacity(rows * width);
-        for (t, s) in samples.iter().enumerate() {
-            let state = &obs[t * d..(t + 1) * d];
-            let actions = s.actions();
-            let pseudo = with_true
-                .then_some(actions.true_action())
-                .into_iter()
-                .chain(actions.pseudo_actions());
-            for a in pseudo {
-                inputs.extend(state.iter().map(|&v| v as f32));
-                self.grid.encode(a, &mut inputs);
-            }
+        let with_true = usize::from(true_values.is_none());
+        // One critic batch; state t's rows start at starts[t]: its true action (when
+        // the critic scores it), then its unique pseudo actions.
+        let mut starts = Vec::with_capacity(n + 1);
+        starts.push(0);
+        for s in &samples {
+            starts.push(starts[starts.len() - 1] + with_true + s.actions().len());
         }
-        let q = Self::values(&self.critic.net, &inputs, rows);
+        let rows = starts[n];
+        let grid = &self.grid;
+        let q: Vec<f64> = chunked_outputs_with(&self.critic.net, rows, |range, out| {
+            let mut t = starts.partition_point(|&s| s <= range.start) - 1;
+            for r in range {
+                while starts[t + 1] <= r {
+                    t += 1;
+                }
+                let actions = samples[t].actions();
+                let i = r - starts[t];
+                let action = if i < with_true {
+                    actions.true_action()
+                } else {
+                    actions.pseudo_action(i - with_true)
+                };
+                out.extend(obs[t * d..(t + 1) * d].iter().map(|&v| v as f32));
+                grid.encode(action, out);
+            }
+        })
+        .into_iter()
+        .map(f64::from)
+        .collect();
         let mut gradient = Vec::with_capacity(n * kc);
         let (mut offset, mut pseudo_total, mut shut) = (0, 0usize, 0usize);
         for (t, s) in samples.iter().enumerate() {

@@ -157,23 +157,50 @@ impl Learner {
 /// that the chunks — and the bits — do not depend on the thread count.
 pub const ROW_CHUNK: usize = 2048;
 
+thread_local! {
+    /// Each pool thread's forward cache and input rows for the chunked passes, kept
+    /// between calls: a chunk then allocates no fresh activation buffers (which the
+    /// kernel would have to fault in and zero on every call).
+    static CHUNK_SCRATCH: std::cell::Cell<(NetCache, Vec<f32>)> =
+        std::cell::Cell::new((NetCache::default(), Vec::new()));
+}
+
 /// `net`'s outputs over `rows` inputs (`rows × inputs`, f32), computed in chunks of
 /// [`ROW_CHUNK`] rows on the rayon pool; the same bits for any thread count.
 pub fn chunked_outputs(net: &Net, inputs: &[f32], rows: usize) -> Vec<f32> {
+    let width = inputs.len() / rows.max(1);
+    chunked_outputs_with(net, rows, |range, out| {
+        out.extend_from_slice(&inputs[range.start * width..range.end * width]);
+    })
+}
+
+/// [`chunked_outputs`] over rows that `fill(rows, buffer)` appends to `buffer` (rows
+/// `rows.start..rows.end`, `inputs` values each) chunk by chunk, on the thread that
+/// runs the chunk: the whole input batch never exists at once, and building it runs
+/// in parallel. The chunks, and so the bits, are those of [`chunked_outputs`].
+pub fn chunked_outputs_with(
+    net: &Net,
+    rows: usize,
+    fill: impl Fn(std::ops::Range<usize>, &mut Vec<f32>) + Sync,
+) -> Vec<f32> {
     use rayon::prelude::*;
-    if rows == 0 {
-        return Vec::new();
-    }
-    let width = inputs.len() / rows;
-    let parts: Vec<Vec<f32>> = inputs
-        .par_chunks(ROW_CHUNK * width)
-        .map(|chunk| {
-            let mut cache = NetCache::default();
-            net.forward(chunk, chunk.len() / width, &mut cache);
-            cache.output().to_vec()
-        })
-        .collect();
-    parts.concat()
+    let outs = net.outputs();
+    let mut output = vec![0.0; rows * outs];
+    output
+        .par_chunks_mut(ROW_CHUNK * outs.max(1))
+        .enumerate()
+        .for_each(|(i, out)| {
+            // Taken, not borrowed: a `fill` that runs chunked passes itself still works.
+            let (mut cache, mut inputs) = CHUNK_SCRATCH.take();
+            let start = i * ROW_CHUNK;
+            let range = start..(start + ROW_CHUNK).min(rows);
+            inputs.clear();
+            fill(range.clone(), &mut inputs);
+            net.forward(&inputs, range.len(), &mut cache);
+            out.copy_from_slice(cache.output());
+            CHUNK_SCRATCH.set((cache, inputs));
+        });
+    output
 }
 
 /// ∂loss/∂params of a loss that sums over rows, over `rows` inputs in chunks of
@@ -192,11 +219,12 @@ pub fn chunked_gradient(
         .par_chunks(ROW_CHUNK * width.max(1))
         .enumerate()
         .map(|(i, chunk)| {
-            let mut cache = NetCache::default();
+            let (mut cache, inputs) = CHUNK_SCRATCH.take();
             net.forward(chunk, chunk.len() / width, &mut cache);
             let (d_out, loss) = d_loss(i * ROW_CHUNK, cache.output());
             let mut grad = vec![0.0; net.params().len()];
             net.backward(&mut cache, &d_out, &mut grad);
+            CHUNK_SCRATCH.set((cache, inputs));
             (grad, loss)
         })
         .collect();

@@ -48,6 +48,25 @@ pub fn sample_from_probs(probs: &[f64], u: f64) -> usize {
     probs.len() - 1
 }
 
+/// The running sums of `probs` (the cumulative distribution), as [`sample_from_probs`]
+/// forms them, for drawing many samples from one distribution with
+/// [`sample_from_cumulative`].
+pub fn cumulative_into(probs: &[f64], out: &mut [f64]) {
+    let mut cumulative = 0.0;
+    for (o, p) in out.iter_mut().zip(probs) {
+        cumulative += p;
+        *o = cumulative;
+    }
+}
+
+/// [`sample_from_probs`] from the distribution's [`cumulative_into`] sums: the same
+/// category for every `u` (NaN sums included), without re-adding the probabilities.
+pub fn sample_from_cumulative(cumulative: &[f64], u: f64) -> usize {
+    let below = |c: f64| u.partial_cmp(&c) == Some(std::cmp::Ordering::Less);
+    let passed = cumulative.iter().take_while(|&&c| !below(c)).count();
+    passed.min(cumulative.len().saturating_sub(1))
+}
+
 /// Row-wise softmax of a `dims × categories` matrix.
 pub fn softmax_rows(logits: &[f64], categories: usize) -> Vec<f64> {
     let mut out = vec![0.0; logits.len()];
@@ -187,6 +206,31 @@ pub fn argmax(values: &[f64]) -> usize {
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn sampling_from_the_cumulative_sums_equals_sample_from_probs() {
+        let mut rng = crate::Rng::new(11);
+        let nan = [0.2, f64::NAN, 0.3];
+        let zeros = [0.0, 0.5, 0.0, 0.5, 0.0];
+        let short = [0.3, 0.3, 0.3];
+        let random: Vec<f64> = {
+            let w: Vec<f64> = (0..11).map(|_| rng.uniform()).collect();
+            let total: f64 = w.iter().sum();
+            w.iter().map(|v| v / total).collect()
+        };
+        for probs in [&nan[..], &zeros, &short, &random, &[1.0]] {
+            let mut cumulative = vec![0.0; probs.len()];
+            super::cumulative_into(probs, &mut cumulative);
+            let us = (0..2000).map(|_| rng.uniform());
+            for u in us.chain([0.0, 0.5, 0.9, 0.999_999_9]) {
+                assert_eq!(
+                    super::sample_from_cumulative(&cumulative, u),
+                    super::sample_from_probs(probs, u),
+                    "{probs:?} at {u}"
+                );
+            }
+        }
+    }
+
     use super::*;
 
     #[test]

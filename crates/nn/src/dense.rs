@@ -60,6 +60,33 @@ impl DenseActivation {
         }
     }
 
+    /// `act(v + b)` for every row `v` of `values` and the bias `b` (one value per
+    /// column): the same bits as adding the bias, then [`DenseActivation::apply_slice`],
+    /// in one pass over the layer's output instead of two (rows narrower than a vector
+    /// take the two passes).
+    fn apply_rows_with_bias(self, values: &mut [f32], bias: &[f32]) {
+        if bias.len() < 16 {
+            for row in values.chunks_exact_mut(bias.len().max(1)) {
+                row.iter_mut().zip(bias).for_each(|(v, &b)| *v += b);
+            }
+            return self.apply_slice(values);
+        }
+        let width = bias.len();
+        match self {
+            Self::Tanh => crate::fastmath::tanh_rows_with_bias(values, bias),
+            Self::Relu => values.chunks_exact_mut(width).for_each(|row| {
+                row.iter_mut()
+                    .zip(bias)
+                    .for_each(|(v, &b)| *v = (*v + b).max(0.0))
+            }),
+            Self::LeakyRelu(_) => values.chunks_exact_mut(width).for_each(|row| {
+                row.iter_mut()
+                    .zip(bias)
+                    .for_each(|(v, &b)| *v = self.apply(*v + b))
+            }),
+        }
+    }
+
     /// The derivative at pre-activation x.
     #[inline]
     fn slope(self, x: f32) -> f32 {
@@ -386,13 +413,14 @@ impl DenseMlp {
                 MatRef::row_major(input, batch, n_in),
                 MatRef::row_major(weights, n_in, n_out),
             );
-            for y in output.chunks_exact_mut(n_out) {
-                for (yo, &b) in y.iter_mut().zip(bias) {
-                    *yo += b;
-                }
-            }
             if hidden {
-                self.activation.apply_slice(output);
+                self.activation.apply_rows_with_bias(output, bias);
+            } else {
+                for y in output.chunks_exact_mut(n_out) {
+                    for (yo, &b) in y.iter_mut().zip(bias) {
+                        *yo += b;
+                    }
+                }
             }
             return;
         }

@@ -62,6 +62,18 @@ pub fn tanh_in_place(values: &mut [f32]) {
     values.iter_mut().for_each(|v| *v = tanh(*v));
 }
 
+/// [`tanh`]`(v + b)` for every row `v` of `values` and the bias `b` (one value per
+/// column, `bias.len()` a divisor of `values.len()`): a dense layer's bias and
+/// activation in one pass; same build and bits as [`tanh_in_place`].
+#[multiversion::multiversion(targets("x86_64+avx512f", "x86_64+avx2"))]
+pub fn tanh_rows_with_bias(values: &mut [f32], bias: &[f32]) {
+    for row in values.chunks_exact_mut(bias.len().max(1)) {
+        row.iter_mut()
+            .zip(bias)
+            .for_each(|(v, &b)| *v = tanh(*v + b));
+    }
+}
+
 /// `2^(i/32)` for i = 0..32: the `f64` nearest each (checked against 60-digit decimal
 /// arithmetic), less `i << 47` in its bits, so that adding `k << 47` to entry `k mod 32`
 /// gives the bits of `2^(k/32)` for any integer k.
@@ -258,6 +270,20 @@ mod tests {
         assert_eq!(tanh(0.0).to_bits(), 0.0f32.to_bits());
         assert_eq!(tanh(-0.0).to_bits(), (-0.0f32).to_bits());
         assert_eq!(tanh(30.0), 1.0);
+    }
+
+    #[test]
+    fn the_fused_bias_loop_equals_an_add_then_one_call_per_element() {
+        let bias: Vec<f32> = (0..37).map(|i| (i as f32 - 18.0) * 0.11).collect();
+        let values: Vec<f32> = (0..37 * 50).map(|i| (i as f32 - 900.0) * 2.9e-3).collect();
+        let mut fused = values.clone();
+        tanh_rows_with_bias(&mut fused, &bias);
+        let expected: Vec<f32> = values
+            .iter()
+            .enumerate()
+            .map(|(i, &v)| tanh(v + bias[i % 37]))
+            .collect();
+        assert_eq!(fused, expected);
     }
 
     #[test]
