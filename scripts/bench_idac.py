@@ -3,8 +3,9 @@
 same IDAC update (Algorithm 7 of the dissertation, written here from its equations for
 this benchmark: twin generator critics with the quantile Huber loss against the sorted
 twin-minimum targets, the semi-implicit actor with Lemma 6's entropy bound and eq.
-4.16's stop-gradient, the learned temperature, Polyak targets), on one torch thread,
-against probrl's `idac` and `sac` on 1 and 2 threads.
+4.16's stop-gradient, the learned temperature, Polyak targets), on 1 and 2 torch
+threads, against probrl's `idac` and `sac` on 1 and 2 threads; the headline ratio is
+the best probrl rate over the best PyTorch rate.
 
 Shapes: HalfCheetah-v5 (17 observations, 6 actions), minibatch M = 256, J = K = 51,
 L = 21, noise dimension 5, 2×256 ReLU networks, Adam. The PyTorch update runs on random
@@ -12,7 +13,7 @@ minibatches (the update's cost does not depend on the data); probrl's is timed i
 `probrl train idac --env HalfCheetah-v5` over `--timed` updates after `--timed` random
 steps (one environment step per update, a few percent of the time).
 
-    .venv-sb3/bin/python scripts/bench_idac.py [--timed 100] [--torch-updates 30]
+    .venv-sb3/bin/python scripts/bench_idac.py [--timed 100] [--torch-updates 30] [--torch-threads 1 2]
 
 Prints a markdown table and, as its last line, one JSON object.
 """
@@ -24,6 +25,7 @@ import math
 import os
 import pathlib
 import subprocess
+import sys
 import tempfile
 import time
 
@@ -32,12 +34,12 @@ PROBRL = ROOT / "target" / "release" / "probrl"
 OBS, ACT, NOISE, M, J, K, L = 17, 6, 5, 256, 51, 51, 21
 
 
-def torch_rate(updates, seed):
+def torch_rate(updates, seed, threads=1):
     import torch
     import torch.nn as nn
     import torch.nn.functional as F
 
-    torch.set_num_threads(1)
+    torch.set_num_threads(threads)
     torch.manual_seed(seed)
 
     def mlp(inputs, outputs):
@@ -134,6 +136,13 @@ def torch_rate(updates, seed):
     return updates / (time.perf_counter() - start)
 
 
+def torch_rate_in_subprocess(updates, seed, threads):
+    code = (f"import sys; sys.path.insert(0, {str(ROOT / 'scripts')!r}); import bench_idac; "
+            f"print(bench_idac.torch_rate({updates}, {seed}, {threads}))")
+    out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True)
+    return float(out.stdout.strip().splitlines()[-1])
+
+
 def probrl_rate(algo, steps, seed, threads, extra=()):
     with tempfile.TemporaryDirectory() as tmp:
         out = pathlib.Path(tmp) / "run"
@@ -155,24 +164,32 @@ def main():
     p.add_argument("--timed", type=int, default=100, help="probrl IDAC updates timed")
     p.add_argument("--sac-timed", type=int, default=1000, help="probrl SAC updates timed")
     p.add_argument("--torch-updates", type=int, default=30)
+    p.add_argument("--torch-threads", type=int, nargs="+", default=[1, 2])
     p.add_argument("--seed", type=int, default=0)
     args = p.parse_args()
     if not PROBRL.exists():
         raise SystemExit(f"{PROBRL} is missing: run ./setup.sh")
-    r = {
-        "pytorch_idac": torch_rate(args.torch_updates, args.seed),
+    # Each torch thread count in its own process: torch fixes its pool on first use.
+    r = {f"pytorch_idac_{t}_thread{'s' if t > 1 else ''}": torch_rate_in_subprocess(args.torch_updates, args.seed, t)
+         for t in args.torch_threads}
+    r.update({
         "probrl_idac_1_thread": probrl_rate("idac", args.timed, args.seed, 1),
         "probrl_idac_2_threads": probrl_rate("idac", args.timed, args.seed, 2),
         "probrl_sac_1_thread": probrl_rate("sac", args.sac_timed, args.seed, 1),
         "probrl_sac_2_threads": probrl_rate("sac", args.sac_timed, args.seed, 2),
-    }
-    print("| | PyTorch IDAC (1 thread) | probrl IDAC 1 thread | probrl IDAC 2 threads | probrl SAC 1 thread | probrl SAC 2 threads |")
-    print("|---|---:|---:|---:|---:|---:|")
-    print(f"| updates/s | {r['pytorch_idac']:.2f} | {r['probrl_idac_1_thread']:.2f} | {r['probrl_idac_2_threads']:.2f} | "
+    })
+    torch_cols = [k for k in r if k.startswith("pytorch_idac")]
+    names = [f"PyTorch IDAC {k.split('_')[2]} thread{'s' if k.endswith('s') else ''}" for k in torch_cols]
+    print("| | " + " | ".join(names) + " | probrl IDAC 1 thread | probrl IDAC 2 threads | probrl SAC 1 thread | probrl SAC 2 threads |")
+    print("|---|" + "---:|" * (len(names) + 4))
+    print("| updates/s | " + " | ".join(f"{r[k]:.2f}" for k in torch_cols) +
+          f" | {r['probrl_idac_1_thread']:.2f} | {r['probrl_idac_2_threads']:.2f} | "
           f"{r['probrl_sac_1_thread']:.1f} | {r['probrl_sac_2_threads']:.1f} |")
     print()
-    print(f"probrl IDAC / PyTorch IDAC: {r['probrl_idac_1_thread'] / r['pytorch_idac']:.2f}× (1 thread), "
-          f"{r['probrl_idac_2_threads'] / r['pytorch_idac']:.2f}× (2 threads); "
+    best_torch = max(r[k] for k in torch_cols)
+    best_ours = max(r["probrl_idac_1_thread"], r["probrl_idac_2_threads"])
+    r["speedup"] = best_ours / best_torch
+    print(f"best probrl IDAC / best PyTorch IDAC: {r['speedup']:.2f}×; "
           f"IDAC update cost / SAC's (probrl): {r['probrl_sac_1_thread'] / r['probrl_idac_1_thread']:.1f}× (1 thread), "
           f"{r['probrl_sac_2_threads'] / r['probrl_idac_2_threads']:.1f}× (2 threads)")
     print(json.dumps({"M": M, "J": J, "K": K, "L": L, **r}))

@@ -35,9 +35,24 @@ pub fn log_one_minus_tanh2(u: f64) -> f64 {
 
 /// `n` standard normals as `f32` into `out`.
 pub fn standard_normals(rng: &mut probrl_estimators::Rng, n: usize, out: &mut Vec<f32>) {
+    use rayon::prelude::*;
     out.clear();
-    out.extend((0..n).map(|_| rng.normal() as f32));
+    if n < PARALLEL_ROWS {
+        out.extend((0..n).map(|_| rng.normal() as f32));
+        return;
+    }
+    // The words in draw order, then the transform (logarithm and cosine) in parallel.
+    let words: Vec<u64> = (0..2 * n).map(|_| rng.next_u64()).collect();
+    out.par_extend(
+        words
+            .par_chunks_exact(2)
+            .map(|w| probrl_rng::normal_from_bits(w[0], w[1]) as f32),
+    );
 }
+
+/// Batches from this many rows (or values) are processed on the rayon pool; row by
+/// row, so the results do not depend on it.
+const PARALLEL_ROWS: usize = 4096;
 
 /// Reparameterised samples of a batch of tanh-squashed diagonal Gaussians, kept for
 /// the backward pass.
@@ -66,29 +81,69 @@ impl SquashedGaussian {
         );
         let mut out = Self {
             dims,
-            actions: Vec::with_capacity(batch * dims),
-            log_probs: Vec::with_capacity(batch),
-            sigma_eps: Vec::with_capacity(batch * dims),
-            inside: Vec::with_capacity(batch * dims),
+            actions: vec![0.0; batch * dims],
+            log_probs: vec![0.0; batch],
+            sigma_eps: vec![0.0; batch * dims],
+            inside: vec![false; batch * dims],
         };
-        for (row, eps) in params.chunks_exact(2 * dims).zip(noise.chunks_exact(dims)) {
-            let (mu, raw) = row.split_at(dims);
-            let mut log_prob = 0.0f64;
-            for i in 0..dims {
-                let log_std = raw[i].clamp(LOG_STD_MIN, LOG_STD_MAX);
-                out.inside
-                    .push((LOG_STD_MIN..=LOG_STD_MAX).contains(&raw[i]));
-                let std = f64::from(log_std).exp();
-                let e = f64::from(eps[i]);
-                let u = f64::from(mu[i]) + std * e;
-                let log_one_minus_a2 = log_one_minus_tanh2(u);
-                log_prob += -0.5 * e * e - f64::from(log_std) - HALF_LN_2PI - log_one_minus_a2;
-                out.actions.push(u.tanh() as f32);
-                out.sigma_eps.push((std * e) as f32);
-            }
-            out.log_probs.push(log_prob as f32);
+        // Row by row (on the rayon pool for large batches): the same values either way.
+        let Self {
+            actions,
+            log_probs,
+            sigma_eps,
+            inside,
+            ..
+        } = &mut out;
+        if batch < PARALLEL_ROWS {
+            params
+                .chunks_exact(2 * dims)
+                .zip(noise.chunks_exact(dims))
+                .zip(actions.chunks_exact_mut(dims))
+                .zip(sigma_eps.chunks_exact_mut(dims))
+                .zip(inside.chunks_exact_mut(dims))
+                .zip(log_probs.iter_mut())
+                .for_each(|(((((row, eps), a), se), ins), lp)| {
+                    *lp = Self::sample_row(row, eps, a, se, ins)
+                });
+        } else {
+            use rayon::prelude::*;
+            params
+                .par_chunks_exact(2 * dims)
+                .zip(noise.par_chunks_exact(dims))
+                .zip(actions.par_chunks_exact_mut(dims))
+                .zip(sigma_eps.par_chunks_exact_mut(dims))
+                .zip(inside.par_chunks_exact_mut(dims))
+                .zip(log_probs.par_iter_mut())
+                .for_each(|(((((row, eps), a), se), ins), lp)| {
+                    *lp = Self::sample_row(row, eps, a, se, ins)
+                });
         }
         out
+    }
+
+    /// One row of [`SquashedGaussian::sample`]: writes its actions, σ·ε and clamp flags
+    /// and returns log π(a|s).
+    fn sample_row(
+        row: &[f32],
+        eps: &[f32],
+        actions: &mut [f32],
+        sigma_eps: &mut [f32],
+        inside: &mut [bool],
+    ) -> f32 {
+        let (mu, raw) = row.split_at(eps.len());
+        let mut log_prob = 0.0f64;
+        for i in 0..eps.len() {
+            let log_std = raw[i].clamp(LOG_STD_MIN, LOG_STD_MAX);
+            inside[i] = (LOG_STD_MIN..=LOG_STD_MAX).contains(&raw[i]);
+            let std = f64::from(log_std).exp();
+            let e = f64::from(eps[i]);
+            let u = f64::from(mu[i]) + std * e;
+            let log_one_minus_a2 = log_one_minus_tanh2(u);
+            log_prob += -0.5 * e * e - f64::from(log_std) - HALF_LN_2PI - log_one_minus_a2;
+            actions[i] = u.tanh() as f32;
+            sigma_eps[i] = (std * e) as f32;
+        }
+        log_prob as f32
     }
 
     /// a = tanh(u) for raw outputs `u` without a Gaussian around them (deterministic and

@@ -33,7 +33,7 @@ use crate::distributions::{
 };
 use crate::episode::{Stream, rng_for};
 use crate::error::TrainError;
-use crate::networks::{Learner, NetSpec, Temperature, polyak_update};
+use crate::networks::{Learner, NetSpec, Temperature, polyak_update, scratch_outputs};
 use crate::offpolicy::{OffPolicyAgent, ScalarMeans, run_request};
 use crate::registry::{AlgorithmEntry, RunRequest, Summary};
 use crate::replay::Minibatch;
@@ -484,9 +484,7 @@ impl Idac {
             (&noise.xi_next, self.xi_dim),
             m,
         );
-        let mut cache = NetCache::default();
-        self.actor.net.forward(&x, m, &mut cache);
-        let next = self.squash(cache.output(), &noise.e_next);
+        let next = self.squash(&scratch_outputs(&self.actor.net, &x, m), &noise.e_next);
         let alpha = self.temperature.alpha();
         let gamma = self.config.gamma as f32;
         let soft = !self.config.variant.generator();
@@ -497,9 +495,7 @@ impl Idac {
                 (&noise.eps_next[z], self.eps_dim),
                 m * k,
             );
-            let mut cache = NetCache::default();
-            self.targets[z].forward(&x, m * k, &mut cache);
-            cache.output().to_vec()
+            scratch_outputs(&self.targets[z], &x, m * k)
         };
         // The two delayed generators side by side.
         let values: Vec<Vec<f32>> = if self.targets.len() == 2 {
@@ -624,11 +620,7 @@ impl Idac {
             net
         });
         let component_net = held.as_ref().unwrap_or(&self.actor.net);
-        let forward = |x: &[f32], rows: usize| {
-            let mut cache = NetCache::default();
-            component_net.forward(x, rows, &mut cache);
-            cache.output().to_vec()
-        };
+        let forward = |x: &[f32], rows: usize| scratch_outputs(component_net, x, rows);
         let (held_own, shared) = if semi {
             let xs = rows3(
                 (&batch.obs, d, l.max(1)),

@@ -165,6 +165,16 @@ thread_local! {
         std::cell::Cell::new((NetCache::default(), Vec::new()));
 }
 
+/// `net`'s outputs over `rows` inputs (`rows × inputs`, f32) in one pass through this
+/// thread's scratch cache, for passes whose activations are not needed afterwards.
+pub fn scratch_outputs(net: &Net, inputs: &[f32], rows: usize) -> Vec<f32> {
+    let (mut cache, buffer) = CHUNK_SCRATCH.take();
+    net.forward(inputs, rows, &mut cache);
+    let out = cache.output().to_vec();
+    CHUNK_SCRATCH.set((cache, buffer));
+    out
+}
+
 /// `net`'s outputs over `rows` inputs (`rows × inputs`, f32), computed in chunks of
 /// [`ROW_CHUNK`] rows on the rayon pool; the same bits for any thread count.
 pub fn chunked_outputs(net: &Net, inputs: &[f32], rows: usize) -> Vec<f32> {

@@ -166,7 +166,9 @@ pub struct DenseCache {
     batch: usize,
     /// Per layer, its input activations (`batch × sizes[l]`); the last entry is the output.
     layers: Vec<Vec<f32>>,
-    scratch: Vec<f32>,
+    /// The backward pass's two δ buffers, kept at their largest size between calls:
+    /// a large batch then allocates and zeroes nothing.
+    deltas: [Vec<f32>; 2],
 }
 
 impl DenseCache {
@@ -490,7 +492,10 @@ impl DenseMlp {
         let depth = self.sizes.len();
         assert_eq!(d_output.len(), batch * self.outputs(), "d_output shape");
         assert_eq!(grad.len(), self.params.len(), "gradient length");
-        let mut delta = d_output.to_vec();
+        // δ of the current layer is delta[..batch × n_out]; the next goes to scratch.
+        let [mut delta, mut scratch] = std::mem::take(&mut cache.deltas);
+        grow(&mut delta, d_output.len());
+        delta[..d_output.len()].copy_from_slice(d_output);
         let mut offsets = Vec::with_capacity(depth - 1);
         let mut offset = 0;
         for w in self.sizes.windows(2) {
@@ -502,6 +507,7 @@ impl DenseMlp {
             let off = offsets[l];
             let input = &cache.layers[l];
             let big = batch * n_in * n_out >= GEMM_WORK;
+            let delta_l = &delta[..batch * n_out];
             {
                 let (gw, gb) = grad[off..off + n_in * n_out + n_out].split_at_mut(n_in * n_out);
                 if big {
@@ -510,16 +516,16 @@ impl DenseMlp {
                         gw,
                         true,
                         MatRef::row_major(input, batch, n_in).t(),
-                        MatRef::row_major(&delta, batch, n_out),
+                        MatRef::row_major(delta_l, batch, n_out),
                     );
-                    for d in delta.chunks_exact(n_out) {
+                    for d in delta_l.chunks_exact(n_out) {
                         for (g, &dv) in gb.iter_mut().zip(d) {
                             *g += dv;
                         }
                     }
                 }
                 for r in 0..if big { 0 } else { batch } {
-                    let d = &delta[r * n_out..(r + 1) * n_out];
+                    let d = &delta_l[r * n_out..(r + 1) * n_out];
                     for (g, &dv) in gb.iter_mut().zip(d) {
                         *g += dv;
                     }
@@ -537,39 +543,45 @@ impl DenseMlp {
             }
             // δ_{l−1} = (δ_l Wᵀ) ⊙ act'(input of layer l).
             let weights = &self.params[off..off + n_in * n_out];
-            let scratch = &mut cache.scratch;
-            if !big || scratch.len() != batch * n_in {
-                // The loop below writes only where the slope is non-zero; gemm writes all.
-                scratch.clear();
-                scratch.resize(batch * n_in, 0.0);
-            }
+            grow(&mut scratch, batch * n_in);
+            let next = &mut scratch[..batch * n_in];
             if big {
+                // gemm writes every entry.
                 gemm::matmul(
-                    scratch,
+                    next,
                     false,
-                    MatRef::row_major(&delta, batch, n_out),
+                    MatRef::row_major(delta_l, batch, n_out),
                     MatRef::row_major(weights, n_in, n_out).t(),
                 );
-                for (s, &y) in scratch.iter_mut().zip(input) {
+                for (s, &y) in next.iter_mut().zip(input) {
                     *s *= self.activation.slope_from_output(y);
                 }
-                std::mem::swap(&mut delta, scratch);
-                continue;
-            }
-            for r in 0..batch {
-                let d = &delta[r * n_out..(r + 1) * n_out];
-                for i in 0..n_in {
-                    let y = input[r * n_in + i];
-                    let slope = self.activation.slope_from_output(y);
-                    if slope != 0.0 {
-                        let row = &weights[i * n_out..(i + 1) * n_out];
-                        let s: f32 = row.iter().zip(d).map(|(w, dv)| w * dv).sum();
-                        scratch[r * n_in + i] = s * slope;
+            } else {
+                // Written only where the slope is non-zero.
+                next.fill(0.0);
+                for r in 0..batch {
+                    let d = &delta_l[r * n_out..(r + 1) * n_out];
+                    for i in 0..n_in {
+                        let y = input[r * n_in + i];
+                        let slope = self.activation.slope_from_output(y);
+                        if slope != 0.0 {
+                            let row = &weights[i * n_out..(i + 1) * n_out];
+                            let s: f32 = row.iter().zip(d).map(|(w, dv)| w * dv).sum();
+                            next[r * n_in + i] = s * slope;
+                        }
                     }
                 }
             }
-            std::mem::swap(&mut delta, scratch);
+            std::mem::swap(&mut delta, &mut scratch);
         }
+        cache.deltas = [delta, scratch];
+    }
+}
+
+/// Makes `buffer` at least `len` long (zeroing only what is new).
+fn grow(buffer: &mut Vec<f32>, len: usize) {
+    if buffer.len() < len {
+        buffer.resize(len, 0.0);
     }
 }
 

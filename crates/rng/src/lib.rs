@@ -27,6 +27,15 @@ fn splitmix64(x: &mut u64) -> u64 {
     z ^ (z >> 31)
 }
 
+/// [`Rng::normal`] from the two 64-bit words it draws, in order: for drawing the words
+/// of many normals first and transforming them in parallel, with the same values.
+#[inline]
+pub fn normal_from_bits(first: u64, second: u64) -> f64 {
+    let u1 = ((first >> 11) as f64 + 0.5) * (1.0 / (1u64 << 53) as f64);
+    let u2 = (second >> 11) as f64 * (1.0 / (1u64 << 53) as f64);
+    (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+}
+
 impl Rng {
     /// A generator determined by `seed`.
     pub fn new(seed: u64) -> Self {
@@ -109,9 +118,8 @@ impl Rng {
 
     /// Standard normal by the Box–Muller transform (one value per call).
     pub fn normal(&mut self) -> f64 {
-        let u1 = self.uniform_open();
-        let u2 = self.uniform();
-        (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+        let first = self.next_u64();
+        normal_from_bits(first, self.next_u64())
     }
 
     /// Uniform integer in `0..n` (unbiased, Lemire's method). `n` must be positive.
