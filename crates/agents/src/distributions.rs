@@ -11,6 +11,8 @@
 //! Under the reparameterisation (ε fixed) ∂ log π/∂u_i = 2a_i and ∂ log π/∂log σ_i
 //! = −1 + 2a_i σ_i ε_i.
 
+use rayon::prelude::*;
+
 /// Lower clamp of log σ (Stable-Baselines3's `LOG_STD_MIN`).
 pub const LOG_STD_MIN: f32 = -20.0;
 /// Upper clamp of log σ (Stable-Baselines3's `LOG_STD_MAX`).
@@ -35,7 +37,6 @@ pub fn log_one_minus_tanh2(u: f64) -> f64 {
 
 /// `n` standard normals as `f32` into `out`.
 pub fn standard_normals(rng: &mut probrl_estimators::Rng, n: usize, out: &mut Vec<f32>) {
-    use rayon::prelude::*;
     out.clear();
     if n < PARALLEL_ROWS {
         out.extend((0..n).map(|_| rng.normal() as f32));
@@ -86,7 +87,7 @@ impl SquashedGaussian {
             sigma_eps: vec![0.0; batch * dims],
             inside: vec![false; batch * dims],
         };
-        // Row by row (on the rayon pool for large batches): the same values either way.
+        // Row by row (split over the rayon pool for large batches): the same values.
         let Self {
             actions,
             log_probs,
@@ -94,30 +95,18 @@ impl SquashedGaussian {
             inside,
             ..
         } = &mut out;
-        if batch < PARALLEL_ROWS {
-            params
-                .chunks_exact(2 * dims)
-                .zip(noise.chunks_exact(dims))
-                .zip(actions.chunks_exact_mut(dims))
-                .zip(sigma_eps.chunks_exact_mut(dims))
-                .zip(inside.chunks_exact_mut(dims))
-                .zip(log_probs.iter_mut())
-                .for_each(|(((((row, eps), a), se), ins), lp)| {
-                    *lp = Self::sample_row(row, eps, a, se, ins)
-                });
-        } else {
-            use rayon::prelude::*;
-            params
-                .par_chunks_exact(2 * dims)
-                .zip(noise.par_chunks_exact(dims))
-                .zip(actions.par_chunks_exact_mut(dims))
-                .zip(sigma_eps.par_chunks_exact_mut(dims))
-                .zip(inside.par_chunks_exact_mut(dims))
-                .zip(log_probs.par_iter_mut())
-                .for_each(|(((((row, eps), a), se), ins), lp)| {
-                    *lp = Self::sample_row(row, eps, a, se, ins)
-                });
-        }
+        params
+            .par_chunks_exact(2 * dims)
+            .zip(noise.par_chunks_exact(dims))
+            .zip(actions.par_chunks_exact_mut(dims))
+            .zip(sigma_eps.par_chunks_exact_mut(dims))
+            .zip(inside.par_chunks_exact_mut(dims))
+            .zip(log_probs.par_iter_mut())
+            // Pieces below this run on the calling thread, unsplit (SAC's batches).
+            .with_min_len(PARALLEL_ROWS / 2)
+            .for_each(|(((((row, eps), a), se), ins), lp)| {
+                *lp = Self::sample_row(row, eps, a, se, ins)
+            });
         out
     }
 
