@@ -157,22 +157,56 @@ impl Learner {
 /// that the chunks — and the bits — do not depend on the thread count.
 pub const ROW_CHUNK: usize = 2048;
 
+/// Which pass a scratch cache last held: its rows and the network's shape.
+type PassKey = (usize, usize, usize, usize);
+
+/// Scratch caches kept per thread, most recently used last.
+const PASS_CACHES: usize = 4;
+
+/// A thread's scratch caches with the pass each last held, and its input-row buffer.
+type Scratch = (Vec<(PassKey, NetCache)>, Vec<f32>);
+
 thread_local! {
-    /// Each pool thread's forward cache and input rows for the chunked passes, kept
-    /// between calls: a chunk then allocates no fresh activation buffers (which the
-    /// kernel would have to fault in and zero on every call).
-    static CHUNK_SCRATCH: std::cell::Cell<(NetCache, Vec<f32>)> =
-        std::cell::Cell::new((NetCache::default(), Vec::new()));
+    /// Each thread's forward caches for passes whose activations are not kept, one per
+    /// recent (rows, network shape), and a buffer for input rows: a pass of a shape seen
+    /// before then allocates and zeroes nothing (a cache switched between batch sizes
+    /// would re-zero its activation buffers every time it grows).
+    static SCRATCH: std::cell::Cell<Scratch> =
+        const { std::cell::Cell::new((Vec::new(), Vec::new())) };
+}
+
+/// Runs `pass` with this thread's scratch cache for `rows` rows of `net` and its input
+/// buffer. Taken out of the thread-local, not borrowed: a pass that runs chunked passes
+/// itself still works.
+fn with_scratch<R>(
+    net: &Net,
+    rows: usize,
+    pass: impl FnOnce(&mut NetCache, &mut Vec<f32>) -> R,
+) -> R {
+    let key = (rows, net.inputs(), net.outputs(), net.params().len());
+    let (mut caches, mut buffer) = SCRATCH.take();
+    let mut cache = match caches.iter().position(|(k, _)| *k == key) {
+        Some(i) => caches.remove(i).1,
+        None => {
+            if caches.len() == PASS_CACHES {
+                caches.remove(0);
+            }
+            NetCache::default()
+        }
+    };
+    let out = pass(&mut cache, &mut buffer);
+    caches.push((key, cache));
+    SCRATCH.set((caches, buffer));
+    out
 }
 
 /// `net`'s outputs over `rows` inputs (`rows × inputs`, f32) in one pass through this
 /// thread's scratch cache, for passes whose activations are not needed afterwards.
 pub fn scratch_outputs(net: &Net, inputs: &[f32], rows: usize) -> Vec<f32> {
-    let (mut cache, buffer) = CHUNK_SCRATCH.take();
-    net.forward(inputs, rows, &mut cache);
-    let out = cache.output().to_vec();
-    CHUNK_SCRATCH.set((cache, buffer));
-    out
+    with_scratch(net, rows, |cache, _| {
+        net.forward(inputs, rows, cache);
+        cache.output().to_vec()
+    })
 }
 
 /// `net`'s outputs over `rows` inputs (`rows × inputs`, f32), computed in chunks of
@@ -200,15 +234,14 @@ pub fn chunked_outputs_with(
         .par_chunks_mut(ROW_CHUNK * outs.max(1))
         .enumerate()
         .for_each(|(i, out)| {
-            // Taken, not borrowed: a `fill` that runs chunked passes itself still works.
-            let (mut cache, mut inputs) = CHUNK_SCRATCH.take();
             let start = i * ROW_CHUNK;
             let range = start..(start + ROW_CHUNK).min(rows);
-            inputs.clear();
-            fill(range.clone(), &mut inputs);
-            net.forward(&inputs, range.len(), &mut cache);
-            out.copy_from_slice(cache.output());
-            CHUNK_SCRATCH.set((cache, inputs));
+            with_scratch(net, range.len(), |cache, inputs| {
+                inputs.clear();
+                fill(range.clone(), inputs);
+                net.forward(inputs, range.len(), cache);
+                out.copy_from_slice(cache.output());
+            })
         });
     output
 }
@@ -229,13 +262,14 @@ pub fn chunked_gradient(
         .par_chunks(ROW_CHUNK * width.max(1))
         .enumerate()
         .map(|(i, chunk)| {
-            let (mut cache, inputs) = CHUNK_SCRATCH.take();
-            net.forward(chunk, chunk.len() / width, &mut cache);
-            let (d_out, loss) = d_loss(i * ROW_CHUNK, cache.output());
-            let mut grad = vec![0.0; net.params().len()];
-            net.backward(&mut cache, &d_out, &mut grad);
-            CHUNK_SCRATCH.set((cache, inputs));
-            (grad, loss)
+            let rows = chunk.len() / width;
+            with_scratch(net, rows, |cache, _| {
+                net.forward(chunk, rows, cache);
+                let (d_out, loss) = d_loss(i * ROW_CHUNK, cache.output());
+                let mut grad = vec![0.0; net.params().len()];
+                net.backward(cache, &d_out, &mut grad);
+                (grad, loss)
+            })
         })
         .collect();
     let mut total = vec![0.0; net.params().len()];
