@@ -206,6 +206,8 @@ pub fn argmax(values: &[f64]) -> usize {
 
 #[cfg(test)]
 mod tests {
+    use super::*;
+
     #[test]
     fn sampling_from_the_cumulative_sums_equals_sample_from_probs() {
         let mut rng = crate::Rng::new(11);
@@ -219,19 +221,17 @@ mod tests {
         };
         for probs in [&nan[..], &zeros, &short, &random, &[1.0]] {
             let mut cumulative = vec![0.0; probs.len()];
-            super::cumulative_into(probs, &mut cumulative);
+            cumulative_into(probs, &mut cumulative);
             let us = (0..2000).map(|_| rng.uniform());
             for u in us.chain([0.0, 0.5, 0.9, 0.999_999_9]) {
                 assert_eq!(
-                    super::sample_from_cumulative(&cumulative, u),
-                    super::sample_from_probs(probs, u),
+                    sample_from_cumulative(&cumulative, u),
+                    sample_from_probs(probs, u),
                     "{probs:?} at {u}"
                 );
             }
         }
     }
-
-    use super::*;
 
     #[test]
     fn true_gradient_matches_finite_differences() {

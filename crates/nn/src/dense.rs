@@ -66,20 +66,12 @@ impl DenseActivation {
     /// take the two passes).
     fn apply_rows_with_bias(self, values: &mut [f32], bias: &[f32]) {
         if bias.len() < 16 {
-            for row in values.chunks_exact_mut(bias.len().max(1)) {
-                row.iter_mut().zip(bias).for_each(|(v, &b)| *v += b);
-            }
+            add_bias_rows(values, bias);
             return self.apply_slice(values);
         }
-        let width = bias.len();
         match self {
             Self::Tanh => crate::fastmath::tanh_rows_with_bias(values, bias),
-            Self::Relu => values.chunks_exact_mut(width).for_each(|row| {
-                row.iter_mut()
-                    .zip(bias)
-                    .for_each(|(v, &b)| *v = (*v + b).max(0.0))
-            }),
-            Self::LeakyRelu(_) => values.chunks_exact_mut(width).for_each(|row| {
+            _ => values.chunks_exact_mut(bias.len()).for_each(|row| {
                 row.iter_mut()
                     .zip(bias)
                     .for_each(|(v, &b)| *v = self.apply(*v + b))
@@ -418,11 +410,7 @@ impl DenseMlp {
             if hidden {
                 self.activation.apply_rows_with_bias(output, bias);
             } else {
-                for y in output.chunks_exact_mut(n_out) {
-                    for (yo, &b) in y.iter_mut().zip(bias) {
-                        *yo += b;
-                    }
-                }
+                add_bias_rows(output, bias);
             }
             return;
         }
@@ -575,6 +563,13 @@ impl DenseMlp {
             std::mem::swap(&mut delta, &mut scratch);
         }
         cache.deltas = [delta, scratch];
+    }
+}
+
+/// Adds `bias` (one value per column) to every row of `values`.
+fn add_bias_rows(values: &mut [f32], bias: &[f32]) {
+    for row in values.chunks_exact_mut(bias.len().max(1)) {
+        row.iter_mut().zip(bias).for_each(|(v, &b)| *v += b);
     }
 }
 

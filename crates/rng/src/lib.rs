@@ -27,12 +27,23 @@ fn splitmix64(x: &mut u64) -> u64 {
     z ^ (z >> 31)
 }
 
+/// [`Rng::uniform`] of the 64-bit word it draws: its top 53 bits as a fraction.
+#[inline]
+fn unit_from_bits(bits: u64) -> f64 {
+    (bits >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
+}
+
+/// [`Rng::uniform_open`] of the 64-bit word it draws: the midpoint of its 2⁻⁵³ cell.
+#[inline]
+fn open_unit_from_bits(bits: u64) -> f64 {
+    ((bits >> 11) as f64 + 0.5) * (1.0 / (1u64 << 53) as f64)
+}
+
 /// [`Rng::normal`] from the two 64-bit words it draws, in order: for drawing the words
 /// of many normals first and transforming them in parallel, with the same values.
 #[inline]
 pub fn normal_from_bits(first: u64, second: u64) -> f64 {
-    let u1 = ((first >> 11) as f64 + 0.5) * (1.0 / (1u64 << 53) as f64);
-    let u2 = (second >> 11) as f64 * (1.0 / (1u64 << 53) as f64);
+    let (u1, u2) = (open_unit_from_bits(first), unit_from_bits(second));
     (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
 }
 
@@ -95,13 +106,13 @@ impl Rng {
     /// Uniform on the open interval (0, 1): never exactly 0 or 1, so logs are finite.
     #[inline]
     pub fn uniform_open(&mut self) -> f64 {
-        ((self.next_u64() >> 11) as f64 + 0.5) * (1.0 / (1u64 << 53) as f64)
+        open_unit_from_bits(self.next_u64())
     }
 
     /// Uniform on [0, 1).
     #[inline]
     pub fn uniform(&mut self) -> f64 {
-        (self.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
+        unit_from_bits(self.next_u64())
     }
 
     /// Exp(1): `-ln U`.
