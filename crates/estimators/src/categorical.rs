@@ -61,10 +61,24 @@ pub fn cumulative_into(probs: &[f64], out: &mut [f64]) {
 
 /// [`sample_from_probs`] from the distribution's [`cumulative_into`] sums: the same
 /// category for every `u` (NaN sums included), without re-adding the probabilities.
+///
+/// The first sum above `u` is found 64 sums at a time from a bit mask of `u < sum`
+/// (branch-free within a block: a draw's position is random, so a scan that stops
+/// there mispredicts about once per draw).
 pub fn sample_from_cumulative(cumulative: &[f64], u: f64) -> usize {
-    let below = |c: f64| u.partial_cmp(&c) == Some(std::cmp::Ordering::Less);
-    let passed = cumulative.iter().take_while(|&&c| !below(c)).count();
-    passed.min(cumulative.len().saturating_sub(1))
+    let last = cumulative.len().saturating_sub(1);
+    let mut passed = 0;
+    for block in cumulative.chunks(64) {
+        let above = block
+            .iter()
+            .enumerate()
+            .fold(0u64, |mask, (i, &c)| mask | (u64::from(u < c) << i));
+        if above != 0 {
+            return (passed + above.trailing_zeros() as usize).min(last);
+        }
+        passed += block.len();
+    }
+    passed.min(last)
 }
 
 /// Row-wise softmax of a `dims × categories` matrix.
@@ -219,11 +233,32 @@ mod tests {
             let total: f64 = w.iter().sum();
             w.iter().map(|v| v / total).collect()
         };
-        for probs in [&nan[..], &zeros, &short, &random, &[1.0]] {
+        // Not a distribution: sums that fall again (the first sum above u decides).
+        let negative = [0.4, -0.3, 0.5, 0.2, -0.1, 0.3];
+        // Longer than one 64-sum block, and C = 1,001 as in continuous CartPole.
+        let long: Vec<Vec<f64>> = [150, 1001]
+            .iter()
+            .map(|&n| {
+                let w: Vec<f64> = (0..n).map(|_| rng.uniform().powi(3)).collect();
+                let total: f64 = w.iter().sum();
+                w.iter().map(|v| v / total).collect()
+            })
+            .collect();
+        for probs in [
+            &nan[..],
+            &zeros,
+            &short,
+            &random,
+            &[1.0],
+            &negative,
+            &long[0],
+            &long[1],
+        ] {
             let mut cumulative = vec![0.0; probs.len()];
             cumulative_into(probs, &mut cumulative);
             let us = (0..2000).map(|_| rng.uniform());
-            for u in us.chain([0.0, 0.5, 0.9, 0.999_999_9]) {
+            let edges = [0.0, 0.5, 0.9, 0.999_999_9, 1.0, 1.5, -0.5, f64::NAN];
+            for u in us.chain(edges) {
                 assert_eq!(
                     sample_from_cumulative(&cumulative, u),
                     sample_from_probs(probs, u),
