@@ -408,34 +408,46 @@ impl CriticArsm {
         rng: &mut Rng,
     ) -> Vec<f64> {
         let (k_dims, c, d) = (self.grid.dims, self.grid.categories, self.obs_dim);
-        self.target_policy.forward(obs, n, &mut self.cache);
-        let logits = self.cache.output();
         let joint = self.grid.joint_actions();
         let exact = joint <= samples;
         let per_state = if exact { joint } else { samples };
-        // π′(·|s) per state and dimension, `n × K × C`: the probabilities to weight
-        // the enumerated actions, the cumulative sums to draw from.
-        let mut probs = vec![0.0; n * k_dims * c];
-        probs
-            .par_chunks_mut(c.max(1))
-            .zip(logits.par_chunks(c.max(1)))
-            .for_each_init(
-                || (Vec::new(), Vec::new()),
-                |(p, log_p), (out, row)| {
-                    let row: Vec<f64> = row.iter().map(|&v| v as f64).collect();
-                    log_softmax_into(&row, p, log_p);
-                    if exact {
-                        out.copy_from_slice(p);
-                    } else {
-                        cumulative_into(p, out);
-                    }
-                },
-            );
-        let uniforms: Vec<f64> = if exact {
-            Vec::new()
-        } else {
-            (0..n * samples * k_dims).map(|_| rng.uniform()).collect()
-        };
+        let (policy, cache) = (&self.target_policy, &mut self.cache);
+        // The draws need the generator alone: one thread takes them while the others
+        // compute π′.
+        let (probs, uniforms) = rayon::join(
+            || {
+                policy.forward(obs, n, cache);
+                let logits = cache.output();
+                // π′(·|s) per state and dimension, `n × K × C`: the probabilities to
+                // weight the enumerated actions, the cumulative sums to draw from.
+                let mut probs = vec![0.0; n * k_dims * c];
+                probs
+                    .par_chunks_mut(c.max(1))
+                    .zip(logits.par_chunks(c.max(1)))
+                    .for_each_init(
+                        || (Vec::new(), Vec::new(), Vec::new()),
+                        |(row, p, log_p), (out, logit_row)| {
+                            row.clear();
+                            row.extend(logit_row.iter().map(|&v| v as f64));
+                            log_softmax_into(row, p, log_p);
+                            if exact {
+                                out.copy_from_slice(p);
+                            } else {
+                                cumulative_into(p, out);
+                            }
+                        },
+                    );
+                probs
+            },
+            || {
+                let mut u = Vec::new();
+                if !exact {
+                    u.resize(n * samples * k_dims, 0.0);
+                    rng.fill_uniform(&mut u);
+                }
+                u
+            },
+        );
         let grid = &self.grid;
         // Row r scores joint action r mod per_state (enumerated in base C, dimension 0
         // first) or draw r mod per_state of state r / per_state.

@@ -115,6 +115,16 @@ impl Rng {
         unit_from_bits(self.next_u64())
     }
 
+    /// Fills `out` with [`Rng::uniform`] draws, in order (the same values as calling it
+    /// `out.len()` times), with the state held in registers for the whole loop.
+    pub fn fill_uniform(&mut self, out: &mut [f64]) {
+        let mut rng = Self { state: self.state };
+        for u in out.iter_mut() {
+            *u = unit_from_bits(rng.next_u64());
+        }
+        self.state = rng.state;
+    }
+
     /// Exp(1): `-ln U`.
     #[inline]
     pub fn exponential(&mut self) -> f64 {
@@ -173,6 +183,16 @@ pub fn entropy_seed() -> u64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn fill_uniform_gives_the_draws_of_uniform_in_order() {
+        let (mut a, mut b) = (Rng::new(5), Rng::new(5));
+        let mut filled = vec![0.0; 1000];
+        a.fill_uniform(&mut filled);
+        let drawn: Vec<f64> = (0..1000).map(|_| b.uniform()).collect();
+        assert_eq!(filled, drawn);
+        assert_eq!(a.next_u64(), b.next_u64(), "the state after the fill");
+    }
 
     #[test]
     fn same_seed_same_numbers_and_streams_differ() {
