@@ -119,9 +119,7 @@ impl Rng {
     /// `out.len()` times), with the state held in registers for the whole loop.
     pub fn fill_uniform(&mut self, out: &mut [f64]) {
         let mut rng = Self { state: self.state };
-        for u in out.iter_mut() {
-            *u = unit_from_bits(rng.next_u64());
-        }
+        out.iter_mut().for_each(|u| *u = rng.uniform());
         self.state = rng.state;
     }
 
