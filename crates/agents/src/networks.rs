@@ -95,7 +95,7 @@ impl Learner {
     /// The gradient of a loss whose derivative with respect to the last forward pass's
     /// outputs is `d_output`.
     pub fn gradient(&mut self, d_output: &[f32]) -> Result<Vec<f32>, TrainError> {
-        if let Some(i) = d_output.iter().position(|v| !v.is_finite()) {
+        if let Some(i) = first_non_finite(d_output) {
             return Err(TrainError::NonFinite(format!(
                 "loss derivative [{i}] = {}",
                 d_output[i]
@@ -103,7 +103,7 @@ impl Learner {
         }
         let mut grad = vec![0.0; self.net.params().len()];
         self.net.backward(&mut self.cache, d_output, &mut grad);
-        if let Some(i) = grad.iter().position(|v| !v.is_finite()) {
+        if let Some(i) = first_non_finite(&grad) {
             return Err(TrainError::NonFinite(format!(
                 "gradient [{i}] = {}",
                 grad[i]
@@ -278,13 +278,30 @@ pub fn chunked_gradient(
         total.iter_mut().zip(&grad).for_each(|(t, g)| *t += g);
         loss += l;
     }
-    if let Some(i) = total.iter().position(|v| !v.is_finite()) {
+    if let Some(i) = first_non_finite(&total) {
         return Err(TrainError::NonFinite(format!(
             "gradient [{i}] = {}",
             total[i]
         )));
     }
     Ok((total, loss))
+}
+
+/// The index of the first NaN or infinity in `values`. A gradient check on every
+/// step: the exponent test is OR-ed over blocks, a loop the compiler vectorises (a
+/// scan that stops at the first hit does not), and only a block with a hit is searched.
+pub fn first_non_finite(values: &[f32]) -> Option<usize> {
+    const BLOCK: usize = 256;
+    const EXPONENT: u32 = 0x7f80_0000;
+    values.chunks(BLOCK).enumerate().find_map(|(b, block)| {
+        let hits = block.iter().fold(0u32, |hits, v| {
+            hits | u32::from(v.to_bits() & EXPONENT == EXPONENT)
+        });
+        (hits != 0)
+            .then(|| block.iter().position(|v| !v.is_finite()))
+            .flatten()
+            .map(|i| b * BLOCK + i)
+    })
 }
 
 /// A hidden-layer activation as a config value: `"relu"` or `"tanh"`.
@@ -622,6 +639,29 @@ mod tests {
             plus[k] += h;
             let fd = (policy_gradient_loss(&plus, &actions, &adv, 0.05, 3).1 - loss) / h;
             assert!((fd - d[k] as f64).abs() < 1e-4, "{k}: {fd} vs {}", d[k]);
+        }
+    }
+
+    #[test]
+    fn first_non_finite_finds_the_first_nan_or_infinity() {
+        let mut values: Vec<f32> = (0..1000).map(|i| i as f32 - 500.0).collect();
+        values[3] = f32::MAX;
+        values[4] = f32::from_bits(1); // subnormal: finite
+        assert_eq!(first_non_finite(&values), None);
+        assert_eq!(first_non_finite(&[]), None);
+        for (at, bad) in [
+            (0, f32::NAN),
+            (255, f32::INFINITY),
+            (256, -f32::INFINITY),
+            (999, f32::NAN),
+        ] {
+            let mut v = values.clone();
+            v[at] = bad;
+            assert_eq!(first_non_finite(&v), Some(at));
+            if at < 999 {
+                v[999] = f32::NAN;
+                assert_eq!(first_non_finite(&v), Some(at), "the first of two");
+            }
         }
     }
 }

@@ -22,6 +22,7 @@ use probrl_envs::Space;
 use probrl_envs::registry::spec;
 use probrl_estimators::Rng;
 use probrl_nn::NetBackend;
+use probrl_nn::parallel::on_pool;
 use probrl_run::Checkpoint;
 use probrl_run::progress::Reporter;
 use probrl_run::run_dir::{self, RunDir};
@@ -395,7 +396,7 @@ pub fn train_off_policy(
             for _ in 0..settings.gradient_steps {
                 let mut rng = rng_for(run.seed, Stream::Update, c.gradient_steps, 0, 0);
                 buffer.sample_into(settings.batch_size, &mut rng, &mut batch);
-                agent.train_step(&batch, &mut rng)?;
+                on_pool(|| agent.train_step(&batch, &mut rng))?;
                 c.gradient_steps += 1;
             }
         }

@@ -21,6 +21,7 @@ use std::time::Instant;
 use probrl_envs::registry::spec;
 use probrl_envs::{Action, Env, Snapshot, Space};
 use probrl_estimators::Rng;
+use probrl_nn::parallel::on_pool;
 use probrl_run::Checkpoint;
 use probrl_run::progress::Reporter;
 use probrl_run::run_dir::{self, RunDir};
@@ -537,7 +538,7 @@ pub fn train_on_policy_with(
             update: c.gradient_steps,
             first_episode,
         };
-        let report = agent.train(&rollout, &ctx)?;
+        let report = on_pool(|| agent.train(&rollout, &ctx))?;
         c.gradient_steps += 1;
         c.env_steps += report.extra_env_steps;
         // 3. Evaluate and log; 4. checkpoint.

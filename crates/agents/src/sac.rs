@@ -254,15 +254,20 @@ impl Sac {
         eps_next: &[f32],
     ) -> (f32, Vec<f32>, SquashedGaussian) {
         let (b, d, a) = (batch.len, self.obs_dim, self.act_dim);
-        // π at s (cached for the actor's backward pass) and at s′, side by side.
+        // ã ~ π(·|s) (the pass cached for the actor's backward pass) and ã′ ~ π(·|s′),
+        // side by side.
         let mut next_cache = std::mem::take(&mut self.cache);
         let (net, cache) = self.actor.parts();
-        rayon::join(
-            || net.forward(&batch.obs, b, cache),
-            || net.forward(&batch.next_obs, b, &mut next_cache),
+        let (pi, next) = rayon::join(
+            || {
+                net.forward(&batch.obs, b, cache);
+                SquashedGaussian::sample(cache.output(), eps_pi, a)
+            },
+            || {
+                net.forward(&batch.next_obs, b, &mut next_cache);
+                SquashedGaussian::sample(next_cache.output(), eps_next, a)
+            },
         );
-        let pi = SquashedGaussian::sample(cache.output(), eps_pi, a);
-        let next = SquashedGaussian::sample(next_cache.output(), eps_next, a);
         self.cache = next_cache;
         let alpha_grad = -pi
             .log_probs
@@ -416,22 +421,23 @@ impl OffPolicyAgent for Sac {
         apply_twin(&mut self.critics, critic.gradients);
         // Step 5, against the updated critics, with the α of steps 1–3.
         let (g_actor, actor_loss) = self.actor_gradient(batch, &pi, alpha)?;
-        self.actor.apply(g_actor);
-        // Step 6.
+        // Step 6 (the target critics follow the critics alone) beside the actor's step.
         self.gradient_steps += 1;
-        if self
+        let follow = self
             .gradient_steps
-            .is_multiple_of(self.config.target_update_interval)
-        {
-            let tau = self.config.tau as f32;
-            for k in 0..2 {
-                polyak_update(
-                    self.targets[k].params_mut(),
-                    self.critics[k].net.params(),
-                    tau,
-                );
-            }
-        }
+            .is_multiple_of(self.config.target_update_interval);
+        let tau = self.config.tau as f32;
+        let (actor, critics, targets) = (&mut self.actor, &self.critics, &mut self.targets);
+        rayon::join(
+            || actor.apply(g_actor),
+            || {
+                if follow {
+                    for (target, critic) in targets.iter_mut().zip(critics) {
+                        polyak_update(target.params_mut(), critic.net.params(), tau);
+                    }
+                }
+            },
+        );
         let entropy = -pi.log_probs.iter().map(|&l| f64::from(l)).sum::<f64>() / batch.len as f64;
         self.scalars.add(&[
             mse1,

@@ -86,7 +86,8 @@ pub fn run(config: &CarsmBenchConfig) -> Result<CarsmBenchResult, ExperimentErro
             first_episode: 0,
         };
         let start = Instant::now();
-        agent.train(&rollout, &ctx)?;
+        // As the training loop runs it.
+        probrl_nn::parallel::on_pool(|| agent.train(&rollout, &ctx))?;
         let secs = start.elapsed().as_secs_f64();
         let scalars = agent.take_scalars();
         if update > 0 {

@@ -94,13 +94,10 @@ pub fn matmul(dst: &mut [f32], accumulate: bool, lhs: MatRef<'_>, rhs: MatRef<'_
         }
         return;
     }
-    // Inside a rayon task the caller already parallelises; nesting only adds overhead.
-    let threads = if rayon::current_thread_index().is_some() {
-        1
-    } else {
-        rayon::current_num_threads()
-    };
-    matmul_split(dst, accumulate, lhs, rhs, threads);
+    // Also inside a rayon task: the training steps run on the pool (see
+    // `crate::parallel`), and a nested product's row blocks go to whichever thread is
+    // free, which balances the unequal halves of a fork-join.
+    matmul_split(dst, accumulate, lhs, rhs, rayon::current_num_threads());
 }
 
 /// [`matmul`] on checked views, split over `threads` tasks (on the current rayon pool):

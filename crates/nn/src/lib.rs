@@ -16,6 +16,7 @@ pub mod error;
 pub mod fastmath;
 pub mod gemm;
 pub mod net;
+pub mod parallel;
 pub mod relax;
 
 pub use burn::tensor::Device;
