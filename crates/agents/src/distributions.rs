@@ -38,7 +38,7 @@ pub fn log_one_minus_tanh2(u: f64) -> f64 {
 /// `n` standard normals as `f32` into `out`.
 pub fn standard_normals(rng: &mut probrl_estimators::Rng, n: usize, out: &mut Vec<f32>) {
     out.clear();
-    if n < PARALLEL_ROWS {
+    if n < PARALLEL_NORMALS {
         out.extend((0..n).map(|_| rng.normal() as f32));
         return;
     }
@@ -51,9 +51,13 @@ pub fn standard_normals(rng: &mut probrl_estimators::Rng, n: usize, out: &mut Ve
     );
 }
 
-/// Batches from this many rows (or values) are processed on the rayon pool; row by
-/// row, so the results do not depend on it.
+/// Batches from this many rows are processed on the rayon pool; row by row, so the
+/// results do not depend on it.
 const PARALLEL_ROWS: usize = 4096;
+
+/// [`standard_normals`] transforms this many values or more on the rayon pool (SAC's
+/// and TD3's 256 × 6 noise per step; a normal costs a logarithm and a cosine).
+const PARALLEL_NORMALS: usize = 1024;
 
 /// Reparameterised samples of a batch of tanh-squashed diagonal Gaussians, kept for
 /// the backward pass.
@@ -224,6 +228,25 @@ mod tests {
         }
         // The clamped log σ (−25) passes no gradient.
         assert_eq!(d[2 * dims + dims + 1], 0.0);
+    }
+
+    #[test]
+    fn standard_normals_are_the_generators_normals_in_order() {
+        // Below and above the parallel threshold, and the generator's state after.
+        for n in [
+            5,
+            PARALLEL_NORMALS - 1,
+            PARALLEL_NORMALS,
+            3 * PARALLEL_NORMALS + 7,
+        ] {
+            let mut rng = probrl_estimators::Rng::new(17);
+            let mut reference = rng.clone();
+            let mut out = vec![1.0; 3];
+            standard_normals(&mut rng, n, &mut out);
+            let expected: Vec<f32> = (0..n).map(|_| reference.normal() as f32).collect();
+            assert_eq!(out, expected, "n = {n}");
+            assert_eq!(rng.next_u64(), reference.next_u64());
+        }
     }
 
     #[test]

@@ -17,6 +17,7 @@ use probrl_nn::{Net, NetBackend, NetCache};
 use probrl_run::Checkpoint;
 
 use crate::algo_config;
+use crate::distributions::standard_normals;
 use crate::episode::{Stream, rng_for};
 use crate::error::TrainError;
 use crate::networks::{
@@ -335,9 +336,9 @@ impl OffPolicyAgent for Td3 {
     }
 
     fn train_step(&mut self, batch: &Minibatch, rng: &mut Rng) -> Result<(), TrainError> {
-        let eps: Vec<f32> = (0..batch.len * self.act_dim)
-            .map(|_| rng.normal() as f32)
-            .collect();
+        // The draws of rng.normal() in order (standard_normals gives the same values).
+        let mut eps = Vec::new();
+        standard_normals(rng, batch.len * self.act_dim, &mut eps);
         self.gradient_steps += 1;
         let policy_step = self.gradient_steps.is_multiple_of(self.config.policy_delay);
         let dims = (self.obs_dim, self.act_dim);
