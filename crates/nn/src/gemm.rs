@@ -94,10 +94,14 @@ pub fn matmul(dst: &mut [f32], accumulate: bool, lhs: MatRef<'_>, rhs: MatRef<'_
         }
         return;
     }
-    // Also inside a rayon task: the training steps run on the pool (see
-    // `crate::parallel`), and a nested product's row blocks go to whichever thread is
-    // free, which balances the unequal halves of a fork-join.
-    matmul_split(dst, accumulate, lhs, rhs, rayon::current_num_threads());
+    // Inside a rayon task the caller already parallelises, except on the worker that
+    // runs a training step (see `crate::parallel`).
+    let threads = if crate::parallel::may_split() {
+        rayon::current_num_threads()
+    } else {
+        1
+    };
+    matmul_split(dst, accumulate, lhs, rhs, threads);
 }
 
 /// [`matmul`] on checked views, split over `threads` tasks (on the current rayon pool):
