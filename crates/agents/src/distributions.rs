@@ -35,6 +35,22 @@ pub fn log_one_minus_tanh2(u: f64) -> f64 {
     2.0 * (std::f64::consts::LN_2 - u - softplus(-2.0 * u))
 }
 
+/// How log π(a|s) accounts for the squashing a = tanh(u).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SquashCorrection {
+    /// −Σ log(1 − tanh² u), exactly (Haarnoja et al. 2018, App. C), in the stable form
+    /// of [`log_one_minus_tanh2`]: the penalty grows with |u| without bound.
+    #[default]
+    Exact,
+    /// −Σ log(1 − a² + 10⁻⁶), as Stable-Baselines3 and CleanRL compute it: capped at
+    /// ln 10⁶ ≈ 13.8 per dimension, so a saturated action costs no more entropy.
+    Sb3,
+}
+
+/// The ε of [`SquashCorrection::Sb3`].
+const SB3_EPSILON: f64 = 1e-6;
+
 /// `n` standard normals as `f32` into `out`.
 pub fn standard_normals(rng: &mut probrl_estimators::Rng, n: usize, out: &mut Vec<f32>) {
     out.clear();
@@ -72,12 +88,24 @@ pub struct SquashedGaussian {
     sigma_eps: Vec<f32>,
     /// Whether log σ was inside the clamp (its derivative passes).
     inside: Vec<bool>,
+    /// The squashing term of log π.
+    correction: SquashCorrection,
 }
 
 impl SquashedGaussian {
     /// Samples from network outputs `params` (`batch × 2·dims`: μ then raw log σ per
-    /// row) with standard-normal `noise` (`batch × dims`).
+    /// row) with standard-normal `noise` (`batch × dims`), log π exact.
     pub fn sample(params: &[f32], noise: &[f32], dims: usize) -> Self {
+        Self::sample_with(params, noise, dims, SquashCorrection::Exact)
+    }
+
+    /// [`SquashedGaussian::sample`] with the squashing term of log π per `correction`.
+    pub fn sample_with(
+        params: &[f32],
+        noise: &[f32],
+        dims: usize,
+        correction: SquashCorrection,
+    ) -> Self {
         let batch = noise.len() / dims;
         assert_eq!(
             params.len(),
@@ -90,6 +118,7 @@ impl SquashedGaussian {
             log_probs: vec![0.0; batch],
             sigma_eps: vec![0.0; batch * dims],
             inside: vec![false; batch * dims],
+            correction,
         };
         // Row by row (split over the rayon pool for large batches): the same values.
         let Self {
@@ -109,7 +138,7 @@ impl SquashedGaussian {
             // Pieces below this run on the calling thread, unsplit (SAC's batches).
             .with_min_len(PARALLEL_ROWS / 2)
             .for_each(|(((((row, eps), a), se), ins), lp)| {
-                *lp = Self::sample_row(row, eps, a, se, ins)
+                *lp = Self::sample_row(row, eps, a, se, ins, correction)
             });
         out
     }
@@ -122,6 +151,7 @@ impl SquashedGaussian {
         actions: &mut [f32],
         sigma_eps: &mut [f32],
         inside: &mut [bool],
+        correction: SquashCorrection,
     ) -> f32 {
         let (mu, raw) = row.split_at(eps.len());
         let mut log_prob = 0.0f64;
@@ -131,7 +161,10 @@ impl SquashedGaussian {
             let std = f64::from(log_std).exp();
             let e = f64::from(eps[i]);
             let u = f64::from(mu[i]) + std * e;
-            let log_one_minus_a2 = log_one_minus_tanh2(u);
+            let log_one_minus_a2 = match correction {
+                SquashCorrection::Exact => log_one_minus_tanh2(u),
+                SquashCorrection::Sb3 => (1.0 - u.tanh().powi(2) + SB3_EPSILON).ln(),
+            };
             log_prob += -0.5 * e * e - f64::from(log_std) - HALF_LN_2PI - log_one_minus_a2;
             actions[i] = u.tanh() as f32;
             sigma_eps[i] = (std * e) as f32;
@@ -166,8 +199,14 @@ impl SquashedGaussian {
             for i in 0..dims {
                 let k = r * dims + i;
                 let a = self.actions[k];
-                // ∂L/∂u = ∂L/∂a · (1 − a²) + ∂L/∂log π · 2a.
-                let d_u = d_actions[k] * (1.0 - a * a) + g_log_prob * 2.0 * a;
+                // ∂L/∂u = ∂L/∂a · (1 − a²) + ∂L/∂log π · ∂log π/∂u, where ∂log π/∂u
+                // = 2a (exact) or 2a(1 − a²)/(1 − a² + ε) (SB3's capped term).
+                let slope = 1.0 - a * a;
+                let d_log_prob_du = match self.correction {
+                    SquashCorrection::Exact => 2.0 * a,
+                    SquashCorrection::Sb3 => 2.0 * a * slope / (slope + SB3_EPSILON as f32),
+                };
+                let d_u = d_actions[k] * slope + g_log_prob * d_log_prob_du;
                 d_row[i] = d_u;
                 d_row[dims + i] = if self.inside[k] {
                     d_u * self.sigma_eps[k] - g_log_prob
@@ -185,8 +224,14 @@ mod tests {
     use super::*;
 
     /// L = Σ w_a·a + Σ w_l·log π, differentiated by central differences in f64 terms.
-    fn loss(params: &[f32], noise: &[f32], dims: usize, wa: &[f32], wl: &[f32]) -> f64 {
-        let s = SquashedGaussian::sample(params, noise, dims);
+    fn loss(
+        params: &[f32],
+        noise: &[f32],
+        dims: usize,
+        (wa, wl): (&[f32], &[f32]),
+        correction: SquashCorrection,
+    ) -> f64 {
+        let s = SquashedGaussian::sample_with(params, noise, dims, correction);
         let a: f64 = s
             .actions
             .iter()
@@ -211,23 +256,47 @@ mod tests {
         let noise = [0.7f32, -1.1, 0.3, -0.2, 1.9, -0.8];
         let wa = [0.5f32, -1.0, 2.0, 0.3, -0.4, 1.1];
         let wl = [0.8f32, -0.6];
-        let s = SquashedGaussian::sample(&params, &noise, dims);
-        let d = s.backward(&wa, &wl);
-        let h = 1e-3f32;
-        for k in 0..params.len() {
-            let (mut plus, mut minus) = (params, params);
-            plus[k] += h;
-            minus[k] -= h;
-            let fd = (loss(&plus, &noise, dims, &wa, &wl) - loss(&minus, &noise, dims, &wa, &wl))
-                / (2.0 * f64::from(h));
-            assert!(
-                (fd - f64::from(d[k])).abs() < 2e-3 * (1.0 + fd.abs()),
-                "param {k}: finite difference {fd}, analytic {}",
-                d[k]
-            );
+        for correction in [SquashCorrection::Exact, SquashCorrection::Sb3] {
+            let s = SquashedGaussian::sample_with(&params, &noise, dims, correction);
+            let d = s.backward(&wa, &wl);
+            let h = 1e-3f32;
+            for k in 0..params.len() {
+                let (mut plus, mut minus) = (params, params);
+                plus[k] += h;
+                minus[k] -= h;
+                let fd = (loss(&plus, &noise, dims, (&wa, &wl), correction)
+                    - loss(&minus, &noise, dims, (&wa, &wl), correction))
+                    / (2.0 * f64::from(h));
+                assert!(
+                    (fd - f64::from(d[k])).abs() < 2e-3 * (1.0 + fd.abs()),
+                    "{correction:?}, param {k}: finite difference {fd}, analytic {}",
+                    d[k]
+                );
+            }
+            // The clamped log σ (−25) passes no gradient.
+            assert_eq!(d[2 * dims + dims + 1], 0.0);
         }
-        // The clamped log σ (−25) passes no gradient.
-        assert_eq!(d[2 * dims + dims + 1], 0.0);
+    }
+
+    #[test]
+    fn sb3_correction_caps_the_cost_of_a_saturated_action() {
+        let log_prob = |mu: f32, correction| {
+            SquashedGaussian::sample_with(&[mu, -1.0], &[0.5], 1, correction).log_probs[0]
+        };
+        // Exact: −log(1 − tanh² u) ≈ 2|u| − 2 ln 2 keeps growing; SB3's stops at ln 10⁶.
+        let exact =
+            log_prob(30.0, SquashCorrection::Exact) - log_prob(20.0, SquashCorrection::Exact);
+        assert!((exact - 20.0).abs() < 1e-2, "{exact}");
+        let sb3 = log_prob(30.0, SquashCorrection::Sb3) - log_prob(20.0, SquashCorrection::Sb3);
+        assert!(sb3.abs() < 1e-4, "{sb3}");
+        let cap = log_prob(20.0, SquashCorrection::Sb3) - log_prob(20.0, SquashCorrection::Exact);
+        assert!(cap < -10.0, "the capped term is smaller: {cap}");
+        // Away from saturation the two agree to ~ε/(1 − a²).
+        let (e, c) = (
+            log_prob(0.3, SquashCorrection::Exact),
+            log_prob(0.3, SquashCorrection::Sb3),
+        );
+        assert!((e - c).abs() < 1e-5, "{e} vs {c}");
     }
 
     #[test]

@@ -20,7 +20,7 @@ use probrl_nn::{Net, NetBackend, NetCache};
 use probrl_run::Checkpoint;
 
 use crate::algo_config;
-use crate::distributions::{SquashedGaussian, standard_normals};
+use crate::distributions::{SquashCorrection, SquashedGaussian, standard_normals};
 use crate::episode::{Stream, rng_for};
 use crate::error::TrainError;
 use crate::networks::{
@@ -53,6 +53,8 @@ crate::offpolicy_config! {
         pub learn_alpha: bool = true,
         /// Target entropy H̄ = −scale·dim(A). [D] scale 1
         pub target_entropy_scale: f64 = 1.0,
+        /// log π's tanh term: "exact" (−log(1 − tanh² u)) or "sb3" (−log(1 − a² + 1e-6)). [D] exact
+        pub squash_correction: SquashCorrection = SquashCorrection::Exact,
     }
 
     loop(
@@ -180,14 +182,15 @@ impl Sac {
     pub fn losses(&self, batch: &Minibatch, eps_pi: &[f32], eps_next: &[f32]) -> (f64, f64, f64) {
         let (b, d, a) = (batch.len, self.obs_dim, self.act_dim);
         let alpha = self.temperature.alpha();
+        let correction = self.config.squash_correction;
         let mut cache = NetCache::default();
         let pi = {
             self.actor.net.forward(&batch.obs, b, &mut cache);
-            SquashedGaussian::sample(cache.output(), eps_pi, a)
+            SquashedGaussian::sample_with(cache.output(), eps_pi, a, correction)
         };
         let next = {
             self.actor.net.forward(&batch.next_obs, b, &mut cache);
-            SquashedGaussian::sample(cache.output(), eps_next, a)
+            SquashedGaussian::sample_with(cache.output(), eps_next, a, correction)
         };
         let mut x = Vec::new();
         concat_rows(&batch.next_obs, d, &next.actions, a, &mut x);
@@ -256,16 +259,17 @@ impl Sac {
         let (b, d, a) = (batch.len, self.obs_dim, self.act_dim);
         // ã ~ π(·|s) (the pass cached for the actor's backward pass) and ã′ ~ π(·|s′),
         // side by side.
+        let correction = self.config.squash_correction;
         let mut next_cache = std::mem::take(&mut self.cache);
         let (net, cache) = self.actor.parts();
         let (pi, next) = rayon::join(
             || {
                 net.forward(&batch.obs, b, cache);
-                SquashedGaussian::sample(cache.output(), eps_pi, a)
+                SquashedGaussian::sample_with(cache.output(), eps_pi, a, correction)
             },
             || {
                 net.forward(&batch.next_obs, b, &mut next_cache);
-                SquashedGaussian::sample(next_cache.output(), eps_next, a)
+                SquashedGaussian::sample_with(next_cache.output(), eps_next, a, correction)
             },
         );
         self.cache = next_cache;
