@@ -161,12 +161,13 @@ impl SquashedGaussian {
             let std = f64::from(log_std).exp();
             let e = f64::from(eps[i]);
             let u = f64::from(mu[i]) + std * e;
+            let a = u.tanh();
             let log_one_minus_a2 = match correction {
                 SquashCorrection::Exact => log_one_minus_tanh2(u),
-                SquashCorrection::Sb3 => (1.0 - u.tanh().powi(2) + SB3_EPSILON).ln(),
+                SquashCorrection::Sb3 => (1.0 - a * a + SB3_EPSILON).ln(),
             };
             log_prob += -0.5 * e * e - f64::from(log_std) - HALF_LN_2PI - log_one_minus_a2;
-            actions[i] = u.tanh() as f32;
+            actions[i] = a as f32;
             sigma_eps[i] = (std * e) as f32;
         }
         log_prob as f32

@@ -344,25 +344,23 @@ impl OffPolicyAgent for Td3 {
         let dims = (self.obs_dim, self.act_dim);
         // Steps 1–2, and on a policy step the actor's pass μ(s) beside them: the critic
         // step does not change the actor, so it is the pass step 4 differentiates.
-        // Without it, the targets run alone, so that their products use every thread.
         let (actor, targets) = (&mut self.actor, &self.targets);
-        let targets_of = || {
-            critic_targets(
-                &self.config,
-                (&self.actor_target, targets),
-                dims,
-                batch,
-                &eps,
-            )
-        };
-        let y = if policy_step {
-            rayon::join(targets_of, || {
-                actor.forward_f32(&batch.obs, batch.len);
-            })
-            .0
-        } else {
-            targets_of()
-        };
+        let (y, ()) = rayon::join(
+            || {
+                critic_targets(
+                    &self.config,
+                    (&self.actor_target, targets),
+                    dims,
+                    batch,
+                    &eps,
+                )
+            },
+            || {
+                if policy_step {
+                    actor.forward_f32(&batch.obs, batch.len);
+                }
+            },
+        );
         let critic = self.critic_gradients(batch, &y)?;
         let ([mse1, mse2], q_mean) = (critic.mse, critic.q1_mean);
         apply_twin(&mut self.critics, critic.gradients);
