@@ -463,15 +463,22 @@ pub fn concat_rows(a: &[f32], da: usize, b: &[f32], db: usize, out: &mut Vec<f32
 }
 
 /// min(Q_1(x), Q_2(x)) per row: the clipped double-Q of TD3 and SAC (the two
-/// networks evaluated in parallel when the pool has two threads).
-pub fn twin_min(q1: &Net, q2: &Net, x: &[f32], batch: usize) -> Vec<f32> {
-    let eval = |net: &Net| {
-        let mut cache = NetCache::default();
-        net.forward(x, batch, &mut cache);
-        cache.output().to_vec()
-    };
-    let (first, second) = rayon::join(|| eval(q1), || eval(q2));
-    first.iter().zip(&second).map(|(p, q)| p.min(*q)).collect()
+/// networks evaluated in parallel when the pool has two threads). `caches` keep
+/// their buffers from one call to the next (a fresh cache zeroes every layer).
+pub fn twin_min(
+    q1: &Net,
+    q2: &Net,
+    x: &[f32],
+    batch: usize,
+    caches: &mut [NetCache; 2],
+) -> Vec<f32> {
+    let [c1, c2] = caches;
+    rayon::join(|| q1.forward(x, batch, c1), || q2.forward(x, batch, c2));
+    c1.output()
+        .iter()
+        .zip(c2.output())
+        .map(|(p, q)| p.min(*q))
+        .collect()
 }
 
 /// The gradients of a twin-critic regression step and what it measured.

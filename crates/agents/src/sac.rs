@@ -127,6 +127,7 @@ pub struct Sac {
     actor_out: Vec<f32>,
     obs32: Vec<f32>,
     cache: NetCache,
+    target_caches: [NetCache; 2],
     x: Vec<f32>,
     noise: Vec<f32>,
 }
@@ -171,6 +172,7 @@ impl Sac {
             actor_out: Vec::new(),
             obs32: Vec::new(),
             cache: NetCache::default(),
+            target_caches: Default::default(),
             x: Vec::new(),
             noise: Vec::new(),
         }
@@ -194,7 +196,8 @@ impl Sac {
         };
         let mut x = Vec::new();
         concat_rows(&batch.next_obs, d, &next.actions, a, &mut x);
-        let target_min = twin_min(&self.targets[0], &self.targets[1], &x, b);
+        let mut caches = Default::default();
+        let target_min = twin_min(&self.targets[0], &self.targets[1], &x, b, &mut caches);
         let y: Vec<f32> = (0..b)
             .map(|r| {
                 batch.rewards[r]
@@ -217,7 +220,13 @@ impl Sac {
                 / b as f64;
         }
         concat_rows(&batch.obs, d, &pi.actions, a, &mut x);
-        let q_min = twin_min(&self.critics[0].net, &self.critics[1].net, &x, b);
+        let q_min = twin_min(
+            &self.critics[0].net,
+            &self.critics[1].net,
+            &x,
+            b,
+            &mut caches,
+        );
         let actor_loss = (0..b)
             .map(|r| f64::from(alpha * pi.log_probs[r] - q_min[r]))
             .sum::<f64>()
@@ -281,7 +290,13 @@ impl Sac {
             / b as f32;
         let alpha = self.temperature.alpha();
         concat_rows(&batch.next_obs, d, &next.actions, a, &mut self.x);
-        let target_min = twin_min(&self.targets[0], &self.targets[1], &self.x, b);
+        let target_min = twin_min(
+            &self.targets[0],
+            &self.targets[1],
+            &self.x,
+            b,
+            &mut self.target_caches,
+        );
         let gamma = self.config.gamma as f32;
         let y = (0..b)
             .map(|r| {

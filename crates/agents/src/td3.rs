@@ -116,6 +116,9 @@ pub struct Td3 {
     scratch: [Vec<f32>; 2],
     obs32: Vec<f32>,
     x: Vec<f32>,
+    // The target networks' passes, kept between steps.
+    target_caches: [NetCache; 2],
+    target_x: Vec<f32>,
 }
 
 /// The parameter vectors of a [`Td3`] agent, for tests and inspection.
@@ -161,6 +164,8 @@ impl Td3 {
             scratch: [Vec::new(), Vec::new()],
             obs32: Vec::new(),
             x: Vec::new(),
+            target_caches: Default::default(),
+            target_x: Vec::new(),
         }
     }
 
@@ -182,6 +187,7 @@ impl Td3 {
             (self.obs_dim, self.act_dim),
             batch,
             eps,
+            (&mut Default::default(), &mut Vec::new()),
         )
     }
 
@@ -240,21 +246,20 @@ fn critic_targets(
     (d, a): (usize, usize),
     batch: &Minibatch,
     eps: &[f32],
+    (caches, x): (&mut [NetCache; 2], &mut Vec<f32>),
 ) -> Vec<f32> {
     let b = batch.len;
     let c = config.target_noise_clip as f32;
     let sigma = config.target_policy_noise as f32;
-    let mut cache = NetCache::default();
-    actor_target.forward(&batch.next_obs, b, &mut cache);
-    let next: Vec<f32> = cache
+    actor_target.forward(&batch.next_obs, b, &mut caches[0]);
+    let next: Vec<f32> = caches[0]
         .output()
         .iter()
         .zip(eps)
         .map(|(&o, &e)| (o.tanh() + (sigma * e).clamp(-c, c)).clamp(-1.0, 1.0))
         .collect();
-    let mut x = Vec::new();
-    concat_rows(&batch.next_obs, d, &next, a, &mut x);
-    let q = twin_min(&targets[0], &targets[1], &x, b);
+    concat_rows(&batch.next_obs, d, &next, a, x);
+    let q = twin_min(&targets[0], &targets[1], x, b, caches);
     let gamma = config.gamma as f32;
     (0..b)
         .map(|r| batch.rewards[r] + gamma * (1.0 - batch.terminated[r]) * q[r])
@@ -345,6 +350,7 @@ impl OffPolicyAgent for Td3 {
         // Steps 1–2, and on a policy step the actor's pass μ(s) beside them: the critic
         // step does not change the actor, so it is the pass step 4 differentiates.
         let (actor, targets) = (&mut self.actor, &self.targets);
+        let scratch = (&mut self.target_caches, &mut self.target_x);
         let (y, ()) = rayon::join(
             || {
                 critic_targets(
@@ -353,6 +359,7 @@ impl OffPolicyAgent for Td3 {
                     dims,
                     batch,
                     &eps,
+                    scratch,
                 )
             },
             || {
