@@ -257,6 +257,8 @@ fn draw_panel<DB: DrawingBackend>(
     let mut chart = ChartBuilder::on(area)
         .caption(&panel.title, ("sans-serif", 15))
         .margin(8)
+        // Room for half of the last x tick's label (six digits at 200,000 steps).
+        .margin_right(24)
         .x_label_area_size(30)
         .y_label_area_size(52)
         .build_cartesian_2d(x0..x1, y0..y1)?;
