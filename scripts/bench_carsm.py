@@ -18,9 +18,14 @@ observations, K = 1, C = 1,001), T = 2,048, on synthetic data (standard-normal
 observations and rewards, actions drawn by the policy, episodes cut every 1,000 / 200
 steps), as `probrl bench-carsm` generates them.
 
-    .venv-sb3/bin/python scripts/bench_carsm.py [--updates 3] [--large-updates 1] [--torch-threads 1 2]
+    .venv-sb3/bin/python scripts/bench_carsm.py [--updates 3] [--large-updates 1] [--torch-threads 1 2] [--rounds 3]
 
-Prints a markdown table and, as its last line, one JSON object.
+`--rounds R` (`--large-rounds` for C = 1,001, whose PyTorch update takes about a minute)
+times every contender R times, taking turns within each round: the table shows each
+one's median and the median and range of the R same-round speed-ups (best probrl over
+best PyTorch), so that a slow stretch of a shared machine falls on both sides.
+
+Prints a markdown table and, as its last line, one JSON object (every round's times).
 """
 
 import argparse
@@ -223,6 +228,12 @@ def probrl_secs(obs_dim, k_dims, c, episode_len, updates, threads, seed):
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
+def median(values):
+    v = sorted(values)
+    n = len(v)
+    return v[n // 2] if n % 2 else 0.5 * (v[n // 2 - 1] + v[n // 2])
+
+
 def main():
     p = argparse.ArgumentParser()
     p.add_argument("--updates", type=int, default=3)
@@ -230,32 +241,48 @@ def main():
                    help="timed PyTorch updates for C = 1,001 (about two minutes each on one thread)")
     p.add_argument("--torch-threads", type=int, nargs="+", default=[1, 2])
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--rounds", type=int, default=3, help="interleaved measurements at C = 11 (median reported)")
+    p.add_argument("--large-rounds", type=int, default=1, help="interleaved measurements at C = 1,001")
     args = p.parse_args()
     if not PROBRL.exists():
         raise SystemExit(f"{PROBRL} is missing: run ./setup.sh")
+    if min(args.rounds, args.large_rounds) < 1:
+        raise SystemExit("--rounds and --large-rounds must be at least 1")
     import torch
 
     check_pseudo_actions()
     results = []
-    print("| task | PyTorch (threads) s/update | probrl 1 thread | probrl 2 threads | best probrl / best PyTorch |")
-    print("|---|---|---|---|---|")
+    print("Medians of interleaved rounds; speed-up: median (range) of the same-round best probrl / best PyTorch.\n")
+    print("| task | rounds | PyTorch (threads) s/update | probrl 1 thread | probrl 2 threads | best probrl / best PyTorch |")
+    print("|---|---:|---|---|---|---|")
     for name, obs_dim, k_dims, c, ep in TASKS:
-        torch_updates = args.large_updates if c > 100 else args.updates
-        torch_secs = {th: torch_update_secs(obs_dim, k_dims, c, ep, torch_updates, th, args.seed)
-                      for th in args.torch_threads}
-        ours = {th: probrl_secs(obs_dim, k_dims, c, ep, args.updates, th, args.seed) for th in (1, 2)}
-        best_torch = min(torch_secs.values())
-        best_ours = min(r["secs_per_update"] for r in ours.values())
-        speedup = best_torch / best_ours
-        torch_cell = ", ".join(f"{s:.3f} ({th})" for th, s in torch_secs.items())
-        print(f"| {name} | {torch_cell} | {ours[1]['secs_per_update']:.3f} | "
-              f"{ours[2]['secs_per_update']:.3f} | {speedup:.2f}x |")
+        large = c > 100
+        torch_updates = args.large_updates if large else args.updates
+        rounds = []
+        for _ in range(args.large_rounds if large else args.rounds):
+            torch_secs = {th: torch_update_secs(obs_dim, k_dims, c, ep, torch_updates, th, args.seed)
+                          for th in args.torch_threads}
+            ours = {th: probrl_secs(obs_dim, k_dims, c, ep, args.updates, th, args.seed) for th in (1, 2)}
+            rounds.append({
+                "torch_secs": {str(k): v for k, v in torch_secs.items()},
+                "probrl_secs": {str(k): v["secs_per_update"] for k, v in ours.items()},
+                "unique_pseudo_actions": ours[1]["unique_pseudo_actions"],
+                "speedup": min(torch_secs.values()) / min(r["secs_per_update"] for r in ours.values()),
+            })
+        torch_med = {k: median([r["torch_secs"][k] for r in rounds]) for k in rounds[0]["torch_secs"]}
+        ours_med = {k: median([r["probrl_secs"][k] for r in rounds]) for k in ("1", "2")}
+        speedups = [r["speedup"] for r in rounds]
+        speedup = median(speedups)
+        torch_cell = ", ".join(f"{s:.3f} ({th})" for th, s in torch_med.items())
+        spread = f" ({min(speedups):.2f}–{max(speedups):.2f})" if len(rounds) > 1 else ""
+        print(f"| {name} | {len(rounds)} | {torch_cell} | {ours_med['1']:.3f} | "
+              f"{ours_med['2']:.3f} | {speedup:.2f}x{spread} |")
         results.append({
             "task": name, "obs_dim": obs_dim, "dims": k_dims, "categories": c,
-            "torch_secs": {str(k): v for k, v in torch_secs.items()},
-            "probrl_secs": {str(k): v["secs_per_update"] for k, v in ours.items()},
-            "unique_pseudo_actions": ours[1]["unique_pseudo_actions"],
-            "speedup": speedup,
+            "torch_secs": torch_med, "probrl_secs": ours_med,
+            "unique_pseudo_actions": rounds[0]["unique_pseudo_actions"],
+            "speedup": speedup, "speedup_min": min(speedups), "speedup_max": max(speedups),
+            "rounds": rounds,
         })
     print(json.dumps({"torch": torch.__version__, "steps": T, "critic_steps": N_CRITIC,
                       "updates": args.updates, "results": results}))

@@ -15,7 +15,12 @@ Set-up (a separate virtual environment keeps the project's pinned one small):
     ./setup.sh        # builds target/release/probrl with the MuJoCo tasks
     .venv-sb3/bin/python scripts/bench_mujoco.py [--envs HalfCheetah-v5 Hopper-v5] [--algos sac td3 ppo]
 
-Prints a markdown table and, as its last line, one JSON object.
+`--rounds R` measures every row R times, the contenders taking turns within each
+round (SB3, the script, probrl 1 thread, 2 threads, then again): the table shows each
+contender's median and the median and range of the R same-round ratios, so that a
+slow stretch of a shared machine falls on both sides of a ratio.
+
+Prints a markdown table and, as its last line, one JSON object (every round's rates).
 """
 
 import argparse
@@ -112,6 +117,29 @@ def probrl_rate(algo, env_id, learning_starts, timed, seed, threads):
         return timed / (walls[max(walls)] - walls[1])
 
 
+def median(values):
+    v = sorted(values)
+    n = len(v)
+    return v[n // 2] if n % 2 else 0.5 * (v[n // 2 - 1] + v[n // 2])
+
+
+def summarise(row, rounds):
+    """Medians of each contender's rates and the median and range of the same-round
+    ratios of probrl to SB3 and to the PyTorch script."""
+    for key in ("sb3", "pytorch_script", "probrl_1_thread", "probrl_2_threads"):
+        rates = [r[key] for r in rounds]
+        row[key] = None if rates[0] is None else median(rates)
+    row["ratios"] = {}
+    for ours in ("probrl_1_thread", "probrl_2_threads"):
+        for base in ("sb3", "pytorch_script"):
+            if rounds[0][base] is None:
+                continue
+            values = [r[ours] / r[base] for r in rounds]
+            row["ratios"][f"{ours}/{base}"] = {"median": median(values), "min": min(values), "max": max(values)}
+    row["rounds"] = rounds
+    return row
+
+
 def main():
     p = argparse.ArgumentParser()
     p.add_argument("--envs", nargs="+", default=["HalfCheetah-v5", "Hopper-v5"])
@@ -120,39 +148,51 @@ def main():
     p.add_argument("--ppo-rollouts", type=int, default=5)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--algos", nargs="+", default=["sac", "td3", "ppo"])
+    p.add_argument("--rounds", type=int, default=3, help="measurements of every row, interleaved (median reported)")
     args = p.parse_args()
     if not PROBRL.exists():
         sys.exit(f"{PROBRL} is missing: run ./setup.sh (or cargo build --release -p probrl-cli --features mujoco)")
     if args.timed_steps % args.learning_starts:
         sys.exit("--timed-steps must be a multiple of --learning-starts (probrl's rows fall on it)")
+    if args.rounds < 1:
+        sys.exit("--rounds must be at least 1")
     results = []
     L, N = args.learning_starts, args.timed_steps
     for env_id in args.envs:
-        for algo in [a for a in ("sac", "td3") if a in args.algos]:
-            row = {"env": env_id, "algo": algo}
-            row["sb3"] = sb3_rate(algo, env_id, L, N, args.seed)
-            row["pytorch_script"] = pytorch_rate(env_id, L, N, args.seed) if algo == "sac" else None
-            row["probrl_1_thread"] = probrl_rate(algo, env_id, L, N, args.seed, 1)
-            row["probrl_2_threads"] = probrl_rate(algo, env_id, L, N, args.seed, 2)
+        for algo in [a for a in ("sac", "td3", "ppo") if a in args.algos]:
+            rounds = []
+            for _ in range(args.rounds):
+                if algo == "ppo":
+                    steps = 2048 * args.ppo_rollouts
+                    rounds.append({"sb3": sb3_ppo_rate(env_id, steps, args.seed), "pytorch_script": None,
+                                   "probrl_1_thread": probrl_ppo_rate(env_id, steps, args.seed, 1),
+                                   "probrl_2_threads": probrl_ppo_rate(env_id, steps, args.seed, 2)})
+                else:
+                    rounds.append({"sb3": sb3_rate(algo, env_id, L, N, args.seed),
+                                   "pytorch_script": pytorch_rate(env_id, L, N, args.seed) if algo == "sac" else None,
+                                   "probrl_1_thread": probrl_rate(algo, env_id, L, N, args.seed, 1),
+                                   "probrl_2_threads": probrl_rate(algo, env_id, L, N, args.seed, 2)})
+                print(json.dumps({"env": env_id, "algo": algo, **rounds[-1]}), file=sys.stderr)
+            row = summarise({"env": env_id, "algo": algo}, rounds)
             results.append(row)
-            print(json.dumps(row), file=sys.stderr)
-        if "ppo" in args.algos:
-            steps = 2048 * args.ppo_rollouts
-            row = {"env": env_id, "algo": "ppo", "sb3": sb3_ppo_rate(env_id, steps, args.seed),
-                   "pytorch_script": None,
-                   "probrl_1_thread": probrl_ppo_rate(env_id, steps, args.seed, 1),
-                   "probrl_2_threads": probrl_ppo_rate(env_id, steps, args.seed, 2)}
-            results.append(row)
-            print(json.dumps(row), file=sys.stderr)
     fmt = lambda v: "–" if v is None else f"{v:.1f}"
+
+    def ratio(r, key):
+        q = r["ratios"].get(key)
+        if q is None:
+            return "–"
+        if len(r["rounds"]) == 1:
+            return f"{q['median']:.2f}×"
+        return f"{q['median']:.2f}× ({q['min']:.2f}–{q['max']:.2f})"
+
+    print(f"Medians of {args.rounds} interleaved round(s); ratios: median (range) of the same-round ratios.\n")
     print("| env | algorithm | SB3 2.9 (1 thread) | PyTorch script (1 thread) | probrl 1 thread | probrl 2 threads | probrl 1 thread / SB3 | 2 threads / SB3 | 1 thread / PyTorch script | 2 threads / PyTorch script |")
     print("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|")
-    ratio = lambda a, b: "–" if b is None else f"{a / b:.2f}×"
     for r in results:
-        one, two, sb3, pt = r["probrl_1_thread"], r["probrl_2_threads"], r["sb3"], r["pytorch_script"]
-        print(f"| {r['env']} | {r['algo']} | {fmt(sb3)} | {fmt(pt)} | {fmt(one)} | {fmt(two)} | "
-              f"{ratio(one, sb3)} | {ratio(two, sb3)} | {ratio(one, pt)} | {ratio(two, pt)} |")
-    print(json.dumps({"learning_starts": L, "timed_steps": N, "results": results}))
+        print(f"| {r['env']} | {r['algo']} | {fmt(r['sb3'])} | {fmt(r['pytorch_script'])} | {fmt(r['probrl_1_thread'])} | "
+              f"{fmt(r['probrl_2_threads'])} | {ratio(r, 'probrl_1_thread/sb3')} | {ratio(r, 'probrl_2_threads/sb3')} | "
+              f"{ratio(r, 'probrl_1_thread/pytorch_script')} | {ratio(r, 'probrl_2_threads/pytorch_script')} |")
+    print(json.dumps({"learning_starts": L, "timed_steps": N, "rounds": args.rounds, "results": results}))
 
 
 if __name__ == "__main__":
