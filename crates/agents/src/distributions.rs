@@ -36,6 +36,7 @@ pub fn log_one_minus_tanh2(u: f64) -> f64 {
 }
 
 /// How log π(a|s) accounts for the squashing a = tanh(u).
+/// SAC takes `Sb3` by default; IDAC keeps `Exact` (the enum's default).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum SquashCorrection {

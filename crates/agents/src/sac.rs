@@ -53,8 +53,8 @@ crate::offpolicy_config! {
         pub learn_alpha: bool = true,
         /// Target entropy H̄ = −scale·dim(A). [D] scale 1
         pub target_entropy_scale: f64 = 1.0,
-        /// log π's tanh term: "exact" (−log(1 − tanh² u)) or "sb3" (−log(1 − a² + 1e-6)). [D] exact
-        pub squash_correction: SquashCorrection = SquashCorrection::Exact,
+        /// log π's tanh term: "sb3" (−log(1 − a² + 1e-6)) or "exact" (−log(1 − tanh² u)). [P: SB3] sb3
+        pub squash_correction: SquashCorrection = SquashCorrection::Sb3,
     }
 
     loop(
