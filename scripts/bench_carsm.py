@@ -33,6 +33,7 @@ import copy
 import json
 import os
 import pathlib
+import statistics
 import subprocess
 import time
 
@@ -228,12 +229,6 @@ def probrl_secs(obs_dim, k_dims, c, episode_len, updates, threads, seed):
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
-def median(values):
-    v = sorted(values)
-    n = len(v)
-    return v[n // 2] if n % 2 else 0.5 * (v[n // 2 - 1] + v[n // 2])
-
-
 def main():
     p = argparse.ArgumentParser()
     p.add_argument("--updates", type=int, default=3)
@@ -269,10 +264,10 @@ def main():
                 "unique_pseudo_actions": ours[1]["unique_pseudo_actions"],
                 "speedup": min(torch_secs.values()) / min(r["secs_per_update"] for r in ours.values()),
             })
-        torch_med = {k: median([r["torch_secs"][k] for r in rounds]) for k in rounds[0]["torch_secs"]}
-        ours_med = {k: median([r["probrl_secs"][k] for r in rounds]) for k in ("1", "2")}
+        torch_med = {k: statistics.median([r["torch_secs"][k] for r in rounds]) for k in rounds[0]["torch_secs"]}
+        ours_med = {k: statistics.median([r["probrl_secs"][k] for r in rounds]) for k in ("1", "2")}
         speedups = [r["speedup"] for r in rounds]
-        speedup = median(speedups)
+        speedup = statistics.median(speedups)
         torch_cell = ", ".join(f"{s:.3f} ({th})" for th, s in torch_med.items())
         spread = f" ({min(speedups):.2f}–{max(speedups):.2f})" if len(rounds) > 1 else ""
         print(f"| {name} | {len(rounds)} | {torch_cell} | {ours_med['1']:.3f} | "

@@ -27,6 +27,7 @@ import argparse
 import json
 import os
 import pathlib
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -117,25 +118,19 @@ def probrl_rate(algo, env_id, learning_starts, timed, seed, threads):
         return timed / (walls[max(walls)] - walls[1])
 
 
-def median(values):
-    v = sorted(values)
-    n = len(v)
-    return v[n // 2] if n % 2 else 0.5 * (v[n // 2 - 1] + v[n // 2])
-
-
 def summarise(row, rounds):
     """Medians of each contender's rates and the median and range of the same-round
     ratios of probrl to SB3 and to the PyTorch script."""
     for key in ("sb3", "pytorch_script", "probrl_1_thread", "probrl_2_threads"):
         rates = [r[key] for r in rounds]
-        row[key] = None if rates[0] is None else median(rates)
+        row[key] = None if rates[0] is None else statistics.median(rates)
     row["ratios"] = {}
     for ours in ("probrl_1_thread", "probrl_2_threads"):
         for base in ("sb3", "pytorch_script"):
             if rounds[0][base] is None:
                 continue
             values = [r[ours] / r[base] for r in rounds]
-            row["ratios"][f"{ours}/{base}"] = {"median": median(values), "min": min(values), "max": max(values)}
+            row["ratios"][f"{ours}/{base}"] = {"median": statistics.median(values), "min": min(values), "max": max(values)}
     row["rounds"] = rounds
     return row
 
