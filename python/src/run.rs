@@ -80,8 +80,24 @@ fn train(
         },
         device,
     };
-    let summary = py.detach(|| entry.run(&request)).map_err(value_error)?;
-    json(&summary)
+    // Ctrl-C (KeyboardInterrupt) stops the run gracefully: the loop checks Python's
+    // signals between steps, writes its checkpoint and returns.
+    probrl_run::stop::clear();
+    probrl_run::stop::set_poll(Some(Box::new(|| {
+        Python::attach(|py| py.check_signals().is_err())
+    })));
+    let result = py.detach(|| entry.run(&request));
+    probrl_run::stop::set_poll(None);
+    probrl_run::stop::clear();
+    match result {
+        Ok(summary) => json(&summary),
+        Err(e @ probrl_agents::TrainError::Stopped { .. }) => {
+            Err(pyo3::exceptions::PyKeyboardInterrupt::new_err(
+                e.to_string().replace("--resume", "resume=True"),
+            ))
+        }
+        Err(e) => Err(value_error(e)),
+    }
 }
 
 /// The reproduce targets: (name, one-line description).

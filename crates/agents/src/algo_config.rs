@@ -189,6 +189,83 @@ pub fn describe<C: AlgoConfig>() -> String {
     out
 }
 
+/// The large allocations a resolved config asks for on an environment with `obs`
+/// observation and `act` action dimensions, from the keys every family shares:
+/// `hidden` (parameters, gradients and two optimiser moments of two networks that size,
+/// `obs + act` inputs), `batch_size` (the activations and δs of one pass, times
+/// `critic_samples` / `policy_actions` rows per state where the config has them),
+/// `buffer_size` (the replay buffer's `f32` transitions) and `n_steps` × `n_envs` (an
+/// on-policy rollout). A lower estimate: what it flags cannot run here.
+pub fn memory_needs(config: &toml::Table, obs: usize, act: usize) -> Vec<probrl_run::memory::Need> {
+    use probrl_run::memory::Need;
+    let count = |key: &str| -> Option<u128> {
+        config
+            .get(key)
+            .and_then(|v| v.as_integer())
+            .map(|v| v.max(0) as u128)
+    };
+    let hidden: Vec<u128> = config
+        .get("hidden")
+        .and_then(|v| v.as_array())
+        .map(|a| {
+            a.iter()
+                .filter_map(|v| v.as_integer())
+                .map(|v| v.max(0) as u128)
+                .collect()
+        })
+        .unwrap_or_default();
+    let (obs, act) = (obs as u128, act.max(1) as u128);
+    let mut needs = Vec::new();
+    if !hidden.is_empty() {
+        let mut widths = vec![obs + act];
+        widths.extend(&hidden);
+        widths.push(act);
+        let params: u128 = widths.windows(2).map(|w| w[0] * w[1] + w[1]).sum();
+        needs.push(Need {
+            key: "hidden".into(),
+            what: "network parameters, gradients and optimiser moments",
+            bytes: params * 4 * 4 * 2,
+        });
+        if let Some(batch) = count("batch_size") {
+            let per_state = ["critic_samples", "policy_actions"]
+                .iter()
+                .filter_map(|k| count(k))
+                .max()
+                .unwrap_or(1)
+                .max(1);
+            let width: u128 = hidden.iter().sum::<u128>() + obs + act;
+            needs.push(Need {
+                key: "batch_size".into(),
+                what: "a batch's activations",
+                bytes: batch * per_state * width * 4 * 2,
+            });
+        }
+    }
+    if let Some(capacity) = count("buffer_size") {
+        needs.push(Need {
+            key: "buffer_size".into(),
+            what: "the replay buffer",
+            bytes: capacity * (2 * obs + act + 2) * 4,
+        });
+    }
+    if let Some(steps) = count("n_steps") {
+        let envs = count("n_envs").unwrap_or(1).max(1);
+        needs.push(Need {
+            key: "n_steps × n_envs".into(),
+            what: "a rollout",
+            bytes: steps * envs * (obs + act + 4) * 8,
+        });
+    }
+    needs
+}
+
+/// [`memory_needs`] of `config` checked against the memory this run may use
+/// ([`probrl_run::memory::check`]).
+pub fn check_memory<C: AlgoConfig>(config: &C, obs: usize, act: usize) -> Result<(), TrainError> {
+    probrl_run::memory::check(&memory_needs(&to_table(config), obs, act))
+        .map_err(TrainError::Config)
+}
+
 fn merge(table: &mut toml::Table, overrides: &[String]) -> Result<(), TrainError> {
     for item in overrides {
         let (key, value) = item

@@ -35,6 +35,13 @@ pub enum TrainError {
     /// A run directory or checkpoint problem.
     #[error(transparent)]
     Run(#[from] RunError),
+    /// A graceful stop ([`probrl_run::stop`]): the run wrote its checkpoint at `at`
+    /// and continues with `--resume`.
+    #[error("stopped at {at}; continue with --resume")]
+    Stopped {
+        /// Where the run stopped ("step 12000").
+        at: String,
+    },
 }
 
 impl TrainError {

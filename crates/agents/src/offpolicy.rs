@@ -355,7 +355,10 @@ pub fn train_off_policy(
         c.save(&mut ckpt, wall);
         Ok(ckpt.save_atomic(&dir.path().join(run_dir::CHECKPOINT))?)
     };
-    while c.env_steps < total && !run.max_wall_secs.is_some_and(|t| wall(&c) >= t) {
+    while c.env_steps < total
+        && !run.max_wall_secs.is_some_and(|t| wall(&c) >= t)
+        && probrl_run::stop::requested().is_none()
+    {
         // 1. Act and store.
         for i in 0..slots.len() {
             let mut rng = rng_for(run.seed, Stream::Train, c.env_steps, i as u64, 0);
@@ -433,10 +436,15 @@ pub fn train_off_policy(
         }
     }
     if c.last_checkpoint != c.env_steps {
-        // Stopped by the wall-time limit: keep everything up to this step.
+        // Stopped by the wall-time limit or a signal: keep everything up to this step.
         c.last_checkpoint = c.env_steps;
         save(&mut dir, agent.as_ref(), &buffer, &slots, &c, wall(&c))?;
     }
     reporter.finish();
+    if c.env_steps < total && probrl_run::stop::requested().is_some() {
+        return Err(TrainError::Stopped {
+            at: format!("step {}", c.env_steps),
+        });
+    }
     Ok(c.summary(run, threshold, wall(&c)))
 }

@@ -498,7 +498,10 @@ pub fn train_on_policy_with(
             || run.max_wall_secs.is_some_and(|t| wall(c) >= t)
             || (settings.stop_when_solved && solved)
     };
-    while !done(&c, solved_at.is_some()) {
+    let finished = |c: &Counters, solved: bool| {
+        c.env_steps >= total || c.episodes >= max_episodes || (settings.stop_when_solved && solved)
+    };
+    while !done(&c, solved_at.is_some()) && probrl_run::stop::requested().is_none() {
         // 1. One rollout.
         let first_episode = c.episodes;
         let mut rollout = Rollout {
@@ -639,6 +642,11 @@ pub fn train_on_policy_with(
         save(&mut dir, agent.as_ref(), &source, &norm, state, wall(&c))?;
     }
     reporter.finish();
+    if !finished(&c, solved_at.is_some()) && probrl_run::stop::requested().is_some() {
+        return Err(TrainError::Stopped {
+            at: format!("step {} (update {})", c.env_steps, c.gradient_steps),
+        });
+    }
     let mut summary = c.summary(run, threshold, wall(&c));
     if per_update {
         summary.solved = solved_at.is_some();

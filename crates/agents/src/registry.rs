@@ -117,14 +117,25 @@ impl RunRequest {
 
     /// The config of the requested algorithm: `--config`, else its built-in file for the
     /// environment (its registry entry's), else its defaults — then the overrides.
+    ///
+    /// A config whose networks, batches, buffers or rollouts would not fit in the memory
+    /// this run may use ([`algo_config::check_memory`]) is an error here, before
+    /// anything is allocated.
     pub fn resolve_config<C: AlgoConfig>(&self) -> Result<C, TrainError> {
-        match &self.config_text {
+        let config: C = match &self.config_text {
             Some(text) => algo_config::parse(text, &self.overrides),
             None => match built_in_text(find(&self.algo)?.built_in, &self.env_id) {
                 Some(text) => algo_config::parse(text, &self.overrides),
                 None => algo_config::with_overrides(&C::default(), &self.overrides),
             },
-        }
+        }?;
+        let env = probrl_envs::registry::make(&self.env_id)?;
+        let act = match env.action_space() {
+            probrl_envs::Space::Discrete { n } => *n,
+            space => space.flat_dim(),
+        };
+        algo_config::check_memory(&config, env.observation_space().flat_dim(), act)?;
+        Ok(config)
     }
 
     /// The [`StepRun`] for a resolved config.

@@ -150,10 +150,13 @@ pub fn open_run_dir(
         )));
     }
     let path = run.out.join(run_dir::CHECKPOINT);
-    if !path.exists() {
+    if !Checkpoint::exists(&path) {
         return Ok((RunDir::resume(&run.out, 0)?, None));
     }
-    let ckpt = Checkpoint::load(&path)?;
+    let (ckpt, warning) = Checkpoint::load_latest(&path)?;
+    if let Some(warning) = warning {
+        eprintln!("warning: {warning}");
+    }
     let rows = ckpt.u64("run.rows")?;
     Ok((RunDir::resume(&run.out, rows)?, Some(ckpt)))
 }

@@ -24,6 +24,11 @@ mod vae_cmd;
 struct Cli {
     #[command(subcommand)]
     command: Command,
+    /// The memory a run may use (512M, 4G, …; default: what the machine has
+    /// available): a config whose networks, batches or buffers would need more is
+    /// refused before anything is allocated.
+    #[arg(long, global = true, value_name = "SIZE", value_parser = probrl_run::memory::parse_size)]
+    max_memory: Option<u64>,
 }
 
 #[derive(Subcommand)]
@@ -405,6 +410,18 @@ fn main() -> ExitCode {
         Ok(cli) => cli,
         Err(e) => e.exit(),
     };
+    // A bad PROBRL_SIMD is refused before any work (the kernels would ignore it).
+    if let Err(e) = probrl_nn::simd::cap_from_env() {
+        eprintln!("error: {e}");
+        return ExitCode::FAILURE;
+    }
+    if let Some(bytes) = cli.max_memory {
+        probrl_run::memory::set_limit(bytes);
+    }
+    // SIGINT / SIGTERM: finish the step, checkpoint, exit 130 / 143 (a second: at once).
+    if let Err(e) = probrl_run::stop::install() {
+        eprintln!("warning: {e}; a signal will end runs without a checkpoint");
+    }
     let result = match cli.command {
         Command::Grad(args) => grad_command(args),
         Command::Toy(args) => toy_command(args),
@@ -421,9 +438,16 @@ fn main() -> ExitCode {
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("error: {e:#}");
-            ExitCode::FAILURE
-        }
+        Err(e) => match probrl_run::stop::requested() {
+            // The run stopped at a signal with its checkpoint written.
+            Some(signal) => {
+                eprintln!("{e:#}");
+                ExitCode::from(probrl_run::stop::exit_status(signal) as u8)
+            }
+            None => {
+                eprintln!("error: {e:#}");
+                ExitCode::FAILURE
+            }
+        },
     }
 }

@@ -94,7 +94,7 @@ pub fn run_job(job: &Job, out: &Path, quiet: bool) -> Result<Summary, Experiment
         path: dir.display().to_string(),
         source,
     };
-    let resume = same_job && dir.join(CHECKPOINT).exists();
+    let resume = same_job && probrl_run::Checkpoint::exists(&dir.join(CHECKPOINT));
     if !resume {
         remove_run_dir(&dir)?;
         std::fs::create_dir_all(&dir).map_err(io)?;

@@ -14,7 +14,7 @@
 //! on `f32` operands rounds to the same `f32` (products are exact; for sums, quotients
 //! and square roots 53 ≥ 2·24 + 2 bits make the double rounding innocuous), so the
 //! results are the plain loop's bits — tested on a million inputs that include
-//! subnormals, signed zeros and infinities (NaN payloads may differ). Other CPUs, and
+//! subnormals, signed zeros and infinities (NaN payloads may differ). Other CPUs (and runs capped below AVX-512, [`crate::simd`]), and
 //! chunks without tiny values, run the plain expression.
 
 /// One Adam step's constants, as the plain expression uses them.
@@ -57,9 +57,9 @@ pub(crate) fn update(
         "Adam's vectors differ in length"
     );
     #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx512f") {
+    if crate::simd::level() == crate::simd::SimdLevel::Avx512 {
         let whole = n - n % avx512::LANES;
-        // SAFETY: the CPU has AVX-512F (checked above).
+        // SAFETY: the CPU has AVX-512F (`level` never exceeds what it supports).
         #[allow(unsafe_code)]
         unsafe {
             avx512::update(

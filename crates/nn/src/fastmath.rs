@@ -54,23 +54,25 @@ fn exp_small(y: f32) -> f32 {
     p * scale
 }
 
-/// [`tanh`] of every element, in place: a loop the compiler vectorises, built for
-/// AVX-512 and AVX2 besides the baseline and chosen at run time (same bits: no
-/// fused multiply-adds are enabled).
-#[multiversion::multiversion(targets("x86_64+avx512f", "x86_64+avx2"))]
-pub fn tanh_in_place(values: &mut [f32]) {
-    values.iter_mut().for_each(|v| *v = tanh(*v));
+crate::simd_levels! {
+    /// [`tanh`] of every element, in place: a loop the compiler vectorises, built for
+    /// AVX-512 and AVX2 besides the baseline and run at [`crate::simd::level`] (same
+    /// bits: element by element, and [`tanh`] has no fused multiply-adds).
+    pub fn tanh_in_place(values: &mut [f32]) {
+        values.iter_mut().for_each(|v| *v = tanh(*v));
+    }
 }
 
-/// [`tanh`]`(v + b)` for every row `v` of `values` and the bias `b` (one value per
-/// column, `bias.len()` a divisor of `values.len()`): a dense layer's bias and
-/// activation in one pass; same build and bits as [`tanh_in_place`].
-#[multiversion::multiversion(targets("x86_64+avx512f", "x86_64+avx2"))]
-pub fn tanh_rows_with_bias(values: &mut [f32], bias: &[f32]) {
-    for row in values.chunks_exact_mut(bias.len().max(1)) {
-        row.iter_mut()
-            .zip(bias)
-            .for_each(|(v, &b)| *v = tanh(*v + b));
+crate::simd_levels! {
+    /// [`tanh`]`(v + b)` for every row `v` of `values` and the bias `b` (one value per
+    /// column, `bias.len()` a divisor of `values.len()`): a dense layer's bias and
+    /// activation in one pass; same build and bits as [`tanh_in_place`].
+    pub fn tanh_rows_with_bias(values: &mut [f32], bias: &[f32]) {
+        for row in values.chunks_exact_mut(bias.len().max(1)) {
+            row.iter_mut()
+                .zip(bias)
+                .for_each(|(v, &b)| *v = tanh(*v + b));
+        }
     }
 }
 

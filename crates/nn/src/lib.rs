@@ -18,6 +18,7 @@ pub mod gemm;
 pub mod net;
 pub mod parallel;
 pub mod relax;
+pub mod simd;
 
 pub use burn::tensor::Device;
 pub use dense::{DenseActivation, DenseCache, DenseMlp, FlatOptimizer, FlatOptimizerKind};

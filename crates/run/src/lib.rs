@@ -18,10 +18,12 @@ pub mod atomic;
 pub mod checkpoint;
 pub mod error;
 pub mod golden;
+pub mod memory;
 pub mod metrics;
 pub mod names;
 pub mod progress;
 pub mod run_dir;
+pub mod stop;
 
 pub use checkpoint::Checkpoint;
 pub use error::RunError;

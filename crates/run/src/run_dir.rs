@@ -91,7 +91,8 @@ fn truncate_rows(path: &Path, rows: u64) -> Result<(), RunError> {
         kept.push_str(&line);
         kept.push('\n');
     }
-    std::fs::write(path, kept).map_err(|e| RunError::io(path, e))
+    // Atomic: a kill while this runs must not lose rows the checkpoint covers.
+    crate::atomic::write_atomic(path, kept.as_bytes())
 }
 
 impl RunDir {

@@ -503,48 +503,49 @@ pub(crate) fn one_hot(codes: &[u8], categories: usize) -> Vec<f32> {
     x
 }
 
-/// −Σ_d ln Bernoulli(x_d; σ(l_d)) = Σ_d softplus(t_d) with t_d = (1 − 2x_d)·l_d.
-///
-/// softplus(t) = max(t, 0) + ln(1 + e^{−|t|}); the logarithms are merged as the log of
-/// a product over blocks of 32 pixels (each factor lies in (1, 2], so a block's product
-/// stays below 2³² and is exact to ~1e-14 in f64): one logarithm per block instead of
-/// one per pixel, which was a third of an ARSM step. e^{−|t|} is
-/// [`fastmath::exp`] (the bits of glibc's `expf`) so that the loop vectorises; eight
-/// blocks are multiplied side by side, each in its own order.
-#[multiversion::multiversion(targets("x86_64+avx512f", "x86_64+avx2+fma"))]
-pub(crate) fn neg_bernoulli_log_lik(logits: &[f32], x: &[f32]) -> f64 {
-    const BLOCK: usize = 32;
-    const LANES: usize = 8;
-    const GROUP: usize = BLOCK * LANES;
-    let n = logits.len().min(x.len());
-    let (mut total, mut start) = (0.0f64, 0);
-    let (mut positive, mut factor) = ([0.0f32; GROUP], [0.0f64; GROUP]);
-    while start + GROUP <= n {
-        let (l, xs) = (&logits[start..start + GROUP], &x[start..start + GROUP]);
-        for (i, (&lv, &xv)) in l.iter().zip(xs).enumerate() {
-            let t = if xv > 0.5 { -lv } else { lv };
-            positive[i] = t.max(0.0);
-            factor[i] = 1.0 + fastmath::exp(-t.abs()) as f64;
-        }
-        let (mut linear, mut product) = ([0.0f32; LANES], [1.0f64; LANES]);
-        for j in 0..BLOCK {
-            for b in 0..LANES {
-                linear[b] += positive[b * BLOCK + j];
-                product[b] *= factor[b * BLOCK + j];
+probrl_nn::simd_levels! {
+    /// −Σ_d ln Bernoulli(x_d; σ(l_d)) = Σ_d softplus(t_d) with t_d = (1 − 2x_d)·l_d.
+    ///
+    /// softplus(t) = max(t, 0) + ln(1 + e^{−|t|}); the logarithms are merged as the log of
+    /// a product over blocks of 32 pixels (each factor lies in (1, 2], so a block's product
+    /// stays below 2³² and is exact to ~1e-14 in f64): one logarithm per block instead of
+    /// one per pixel, which was a third of an ARSM step. e^{−|t|} is
+    /// [`fastmath::exp`] (the bits of glibc's `expf`) so that the loop vectorises; eight
+    /// blocks are multiplied side by side, each in its own order.
+    pub(crate) fn neg_bernoulli_log_lik(logits: &[f32], x: &[f32]) -> f64 {
+        const BLOCK: usize = 32;
+        const LANES: usize = 8;
+        const GROUP: usize = BLOCK * LANES;
+        let n = logits.len().min(x.len());
+        let (mut total, mut start) = (0.0f64, 0);
+        let (mut positive, mut factor) = ([0.0f32; GROUP], [0.0f64; GROUP]);
+        while start + GROUP <= n {
+            let (l, xs) = (&logits[start..start + GROUP], &x[start..start + GROUP]);
+            for (i, (&lv, &xv)) in l.iter().zip(xs).enumerate() {
+                let t = if xv > 0.5 { -lv } else { lv };
+                positive[i] = t.max(0.0);
+                factor[i] = 1.0 + fastmath::exp(-t.abs()) as f64;
             }
+            let (mut linear, mut product) = ([0.0f32; LANES], [1.0f64; LANES]);
+            for j in 0..BLOCK {
+                for b in 0..LANES {
+                    linear[b] += positive[b * BLOCK + j];
+                    product[b] *= factor[b * BLOCK + j];
+                }
+            }
+            for (linear, product) in linear.iter().zip(&product) {
+                total += *linear as f64 + product.ln();
+            }
+            start += GROUP;
         }
-        for (linear, product) in linear.iter().zip(&product) {
-            total += *linear as f64 + product.ln();
+        for (l, xs) in logits[start..n]
+            .chunks(BLOCK)
+            .zip(x[start..n].chunks(BLOCK))
+        {
+            total += block_neg_log_lik(l, xs);
         }
-        start += GROUP;
+        total
     }
-    for (l, xs) in logits[start..n]
-        .chunks(BLOCK)
-        .zip(x[start..n].chunks(BLOCK))
-    {
-        total += block_neg_log_lik(l, xs);
-    }
-    total
 }
 
 /// One block's Σ max(t, 0) + ln Π (1 + e^{−|t|}), pixel by pixel.

@@ -337,7 +337,10 @@ impl<C: EpochExperiment> State<C> {
     }
 
     fn load(config: &C, path: &Path) -> Result<Self, ExperimentError> {
-        let ckpt = Checkpoint::load(path)?;
+        let (ckpt, warning) = Checkpoint::load_latest(path)?;
+        if let Some(warning) = warning {
+            eprintln!("warning: {warning}");
+        }
         let mut state = Self::new(config);
         let names: Vec<&str> = config
             .networks(&state.model)
@@ -412,7 +415,7 @@ pub fn resumable<C: EpochExperiment>(dir: &Path, config: &C) -> bool {
         return false;
     };
     saved.set_epochs(config.schedule().0);
-    saved == *config && dir.join(run_dir::CHECKPOINT).exists()
+    saved == *config && Checkpoint::exists(&dir.join(run_dir::CHECKPOINT))
 }
 
 /// Options for training `config` into `dir`: continuing the run there if it is
@@ -633,6 +636,14 @@ pub fn train_epochs<C: EpochExperiment>(
             "epoch {}/{epochs}: train {:.2} valid {:.2}",
             state.epoch, record.train_neg_elbo, record.valid_neg_elbo
         );
+        // A graceful stop waits for the epoch's checkpoint (epochs take seconds).
+        if state.epoch < epochs as u64 && probrl_run::stop::requested().is_some() {
+            reporter.finish();
+            return Err(probrl_agents::TrainError::Stopped {
+                at: format!("epoch {epochs_done}", epochs_done = state.epoch),
+            }
+            .into());
+        }
     }
     reporter.finish();
     let wall_secs = started.elapsed().as_secs_f64();
