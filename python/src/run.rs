@@ -182,12 +182,20 @@ fn plan(
 }
 
 /// Runs one job of [`plan`] into `out` (nothing if it finished before); returns its
-/// summary as JSON.
+/// summary as JSON. In a `campaign` folder the finished job keeps only its small files
+/// (`probrl_experiments::campaign`).
 #[pyfunction]
-fn run_job(py: Python<'_>, job: &str, out: PathBuf) -> PyResult<String> {
+#[pyo3(signature = (job, out, campaign = false))]
+fn run_job(py: Python<'_>, job: &str, out: PathBuf, campaign: bool) -> PyResult<String> {
     let job: Job = serde_json::from_str(job).map_err(|e| value_error(format!("not a job: {e}")))?;
     let summary = py
-        .detach(|| grid::run_job(&job, &out, true))
+        .detach(|| {
+            let summary = grid::run_job(&job, &out, true)?;
+            if campaign {
+                probrl_experiments::campaign::prune(&job.dir(&out))?;
+            }
+            Ok::<_, probrl_experiments::ExperimentError>(summary)
+        })
         .map_err(value_error)?;
     json(&summary)
 }

@@ -74,3 +74,35 @@ def test_read_metrics_turns_empty_cells_into_nan(tmp_path):
     (tmp_path / "metrics.csv").write_text("a,b\n1,\n2.5,3\n")
     rows = probrl._run.read_metrics(tmp_path)
     assert rows[1] == {"a": 2.5, "b": 3.0} and math.isnan(rows[0]["b"])
+
+
+def test_ctrl_c_stops_training_gracefully_and_the_run_resumes_exactly(probrl_bin, tmp_path):
+    import signal
+    import sys
+    import time
+
+    sets = {"hidden": "[32, 32]", "learning_starts": 100, "batch_size": 32, "eval_every": 150,
+            "eval_episodes": 1, "checkpoint_every": 300}
+    whole = tmp_path / "whole"
+    cli = [probrl_bin, "train", "sac", "--env", "Pendulum-v1", "--seed", "2", "--total-steps", "3000",
+           "--out", str(whole), "--quiet"]
+    for k, v in sets.items():
+        cli += ["--set", f"{k}={v}"]
+    subprocess.run(cli, check=True, capture_output=True)
+    out = tmp_path / "stopped"
+    script = (
+        "import probrl\n"
+        f"probrl.train('sac', 'Pendulum-v1', seed=2, total_steps=3000, out={str(out)!r}, overrides={sets!r})\n"
+    )
+    child = subprocess.Popen([sys.executable, "-c", script], stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 120
+    while not (out / "checkpoint.safetensors").exists() and time.time() < deadline:
+        time.sleep(0.01)
+    time.sleep(0.2)
+    child.send_signal(signal.SIGINT)
+    _, err = child.communicate(timeout=120)
+    if child.returncode == 0:
+        pytest.skip("the run finished before Ctrl-C reached it")
+    assert "KeyboardInterrupt" in err and "stopped at step" in err and "resume=True" in err, err
+    probrl.train("sac", "Pendulum-v1", seed=2, total_steps=3000, out=out, overrides=sets, resume=True)
+    assert (out / "metrics.csv").read_bytes() == (whole / "metrics.csv").read_bytes()

@@ -138,8 +138,13 @@ impl RunRequest {
         Ok(config)
     }
 
-    /// The [`StepRun`] for a resolved config.
+    /// The [`StepRun`] for a resolved config; `--total-steps` and `--episodes` replace
+    /// the config's `total_steps` and `episodes`, so that the run directory's
+    /// `config.toml` records the budget the run ran with.
     pub fn step_run(&self, config_toml: String) -> StepRun {
+        let config_toml =
+            crate::step_run::with_budget(&config_toml, "total_steps", self.total_steps);
+        let config_toml = crate::step_run::with_budget(&config_toml, "episodes", self.episodes);
         StepRun {
             algo: self.algo.clone(),
             env_id: self.env_id.clone(),

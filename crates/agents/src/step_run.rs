@@ -121,6 +121,41 @@ impl Counters {
     }
 }
 
+/// The budget keys of a config that `--total-steps` and `--episodes` set.
+const BUDGET_KEYS: [&str; 2] = ["total_steps", "episodes"];
+
+/// `config_toml` with its top-level line `key = …` set to `value` (unchanged without
+/// a value or without such a line).
+pub(crate) fn with_budget(config_toml: &str, key: &str, value: Option<u64>) -> String {
+    let Some(value) = value else {
+        return config_toml.to_string();
+    };
+    let prefix = format!("{key} = ");
+    let mut out = String::with_capacity(config_toml.len());
+    for line in config_toml.split_inclusive('\n') {
+        if line.starts_with(&prefix) {
+            out.push_str(&format!("{prefix}{value}"));
+            out.push_str(if line.ends_with('\n') { "\n" } else { "" });
+        } else {
+            out.push_str(line);
+        }
+    }
+    out
+}
+
+/// `config_toml` without its budget lines (what a resumed run must keep).
+fn without_budget(config_toml: &str) -> String {
+    config_toml
+        .lines()
+        .filter(|l| {
+            !BUDGET_KEYS
+                .iter()
+                .any(|k| l.starts_with(&format!("{k} = ")))
+        })
+        .collect::<Vec<_>>()
+        .join("\n")
+}
+
 /// Opens the run directory: a new one, or (with `resume`) the existing one checked
 /// against this run, reopened at its checkpoint, which is returned.
 pub fn open_run_dir(
@@ -143,11 +178,19 @@ pub fn open_run_dir(
             run.run_json()
         )));
     }
-    if read(run_dir::CONFIG)? != run.config_toml {
+    // The budget may grow on resume (a run continued further); nothing else may change.
+    let saved_config = read(run_dir::CONFIG)?;
+    if without_budget(&saved_config) != without_budget(&run.config_toml) {
         return Err(TrainError::Config(format!(
             "--resume: the config differs from the one saved in {}",
             run.out.join(run_dir::CONFIG).display()
         )));
+    }
+    if saved_config != run.config_toml {
+        probrl_run::atomic::write_atomic(
+            &run.out.join(run_dir::CONFIG),
+            run.config_toml.as_bytes(),
+        )?;
     }
     let path = run.out.join(run_dir::CHECKPOINT);
     if !Checkpoint::exists(&path) {
@@ -333,5 +376,27 @@ impl Counters {
             best_eval_return: self.best_eval,
             steps_per_second: self.env_steps as f64 / wall_secs.max(1e-9),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_budget_given_on_the_command_line_is_recorded() {
+        let config = "buffer_size = 1000\ntotal_steps = 1000000\nhidden = [256, 256]\n";
+        let run = with_budget(config, "total_steps", Some(200_000));
+        assert_eq!(
+            run,
+            "buffer_size = 1000\ntotal_steps = 200000\nhidden = [256, 256]\n"
+        );
+        assert_eq!(with_budget(config, "total_steps", None), config);
+        assert_eq!(with_budget(config, "episodes", Some(5)), config);
+        assert_eq!(without_budget(&run), without_budget(config));
+        assert_ne!(
+            without_budget(config),
+            without_budget(&config.replace("1000\n", "999\n"))
+        );
     }
 }

@@ -177,6 +177,19 @@ pub struct ReproduceArgs {
     /// ones with the epochs they have, marked).
     #[arg(long)]
     report_only: bool,
+    /// Grid targets: accumulate the grid as a campaign in --out (default
+    /// docs/results/TARGET-BUDGET): finished jobs keep only their small files, to be
+    /// committed; the report shows what has finished ("k of n seeds").
+    #[arg(long)]
+    campaign: bool,
+    /// With --campaign: start only the jobs whose estimated wall time fits this budget
+    /// (90m, 2h; estimates from the finished jobs), longest first.
+    #[arg(long, value_name = "DURATION", value_parser = probrl_experiments::campaign::parse_duration, requires = "campaign")]
+    time_budget: Option<f64>,
+    /// Print where the grid in --out (with --campaign: the campaign) stands — done,
+    /// started, left, hours left — and run nothing.
+    #[arg(long)]
+    status: bool,
 }
 
 /// The targets for `probrl reproduce --help`.
@@ -190,11 +203,18 @@ pub fn targets_help() -> String {
 
 /// Runs `probrl reproduce`.
 pub fn reproduce(args: ReproduceArgs) -> Result<()> {
+    use probrl_experiments::grid::Schedule;
     use probrl_experiments::reproduce::{ReproduceOptions, reproduce};
     let budget = args.budget.parse().map_err(anyhow::Error::msg)?;
+    let out = match (&args.out, args.campaign) {
+        (None, true) => Some(probrl_experiments::reproduce::campaign_dir(
+            &args.what, budget,
+        )),
+        _ => args.out.clone(),
+    };
     let options = ReproduceOptions {
         seeds: args.seeds,
-        out: args.out,
+        out,
         quiet: args.quiet,
         epochs: args.epochs,
         data_dir: args.data_dir,
@@ -206,8 +226,22 @@ pub fn reproduce(args: ReproduceArgs) -> Result<()> {
             .columns
             .map(|e| e.split(',').map(|s| s.trim().to_string()).collect()),
         report_only: args.report_only,
+        schedule: if args.campaign {
+            Schedule::Campaign {
+                time_budget: args.time_budget,
+            }
+        } else {
+            Schedule::All
+        },
         ..ReproduceOptions::new(budget)
     };
+    if args.status {
+        println!(
+            "{}",
+            probrl_experiments::reproduce::status(&args.what, &options)?
+        );
+        return Ok(());
+    }
     let outcome = reproduce(&args.what, &options)?;
     eprintln!("wrote {}", outcome.report.display());
     println!("{}", outcome.headline);

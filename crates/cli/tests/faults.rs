@@ -177,6 +177,9 @@ fn flipped_bytes_or_truncation_fall_back_to_the_previous_checkpoint() {
             "{damage}: {err}"
         );
         assert_eq!(metrics(&out), want, "{damage}");
+        // config.toml records the budget the run ran to.
+        let config = std::fs::read_to_string(out.join("config.toml")).unwrap();
+        assert!(config.contains("total_steps = 3000\n"), "{config}");
     }
 }
 

@@ -18,7 +18,7 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use crate::fig23::{Budget, RunMetrics};
-use crate::grid::{Job, run_jobs};
+use crate::grid::{Job, Schedule, run_grid};
 use crate::plot::{self, Panel, Series};
 use crate::{ExperimentError, mean_std, write_atomic};
 
@@ -364,12 +364,14 @@ pub fn reproduce(
     seeds: Option<u64>,
     out: &Path,
     quiet: bool,
+    schedule: Schedule,
 ) -> Result<(PathBuf, Vec<Curve>), ExperimentError> {
     let (panels, budget_text) = plan(figure, budget);
     let (jobs, owners) = grid_jobs(figure, budget, seeds);
     let seeds = seed_count(budget, seeds);
     let started = std::time::Instant::now();
-    let summaries = run_jobs(&jobs, out, quiet)?;
+    // A campaign reports what has finished: arms with fewer seeds say so.
+    let summaries = run_grid(&jobs, out, quiet, schedule)?;
     let total = started.elapsed().as_secs_f64();
     let mut curves = Vec::new();
     let mut by_episode = Vec::new();
@@ -377,7 +379,12 @@ pub fn reproduce(
     for (p, panel) in panels.iter().enumerate() {
         let (mut episode_series, mut step_series) = (Vec::new(), Vec::new());
         for (a, arm) in panel.arms.iter().enumerate() {
-            let members: Vec<usize> = (0..jobs.len()).filter(|&i| owners[i] == (p, a)).collect();
+            let members: Vec<usize> = (0..jobs.len())
+                .filter(|&i| owners[i] == (p, a) && summaries[i].is_some())
+                .collect();
+            if members.is_empty() {
+                continue;
+            }
             let runs: Vec<RunMetrics> = members
                 .iter()
                 .map(|&i| RunMetrics::load(&jobs[i].dir(out)))
@@ -402,7 +409,10 @@ pub fn reproduce(
                 .collect();
             let mean = |v: &[f64]| mean_std(v).0;
             let (m, sd) = mean_std(&finals);
-            let member_summaries: Vec<_> = members.iter().map(|&i| &summaries[i]).collect();
+            let member_summaries: Vec<_> = members
+                .iter()
+                .filter_map(|&i| summaries[i].as_ref())
+                .collect();
             curves.push(Curve {
                 panel: panel.title.clone(),
                 env: panel.env.into(),
@@ -537,6 +547,16 @@ fn report(
         figure.name(),
         curves.iter().map(|c| c.seeds).sum::<usize>(),
     );
+    let finished: usize = curves.iter().map(|c| c.seeds).sum();
+    let arms: usize = plan(figure, budget).0.iter().map(|p| p.arms.len()).sum();
+    if finished < arms * seeds as usize {
+        let _ = writeln!(
+            s,
+            "**A campaign in progress: {finished} of {} runs have finished**; a cell with \
+             fewer seeds than planned says \"k of n\", and arms with none are not shown.\n",
+            arms * seeds as usize
+        );
+    }
     let _ = writeln!(
         s,
         "| panel | algorithm | seeds | final mean return (100 episodes) | best moving average | episodes | env steps | wall s (slowest) |"
@@ -548,7 +568,7 @@ fn report(
             "| {} | {} | {} | {:.1} ± {:.1} | {:.1} | {:.0} | {:.0} | {:.0} |",
             c.panel,
             c.label,
-            c.seeds,
+            crate::campaign::seeds_cell(c.seeds, seeds),
             c.final_return,
             c.final_std,
             c.best_return,

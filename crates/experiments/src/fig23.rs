@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 
 use probrl_agents::Summary;
 
-use crate::grid::{Job, run_jobs};
+use crate::grid::{Job, Schedule, finished, run_grid};
 use crate::plot::{Panel, Series, draw_grid};
 use crate::{ExperimentError, write_atomic};
 
@@ -459,6 +459,7 @@ pub fn reproduce(
     envs: Option<&[String]>,
     out: &Path,
     quiet: bool,
+    schedule: Schedule,
 ) -> Result<PathBuf, ExperimentError> {
     if let Some(keep) = envs {
         let known: Vec<&str> = grid(budget, seeds).iter().map(|g| g.0).collect();
@@ -471,11 +472,22 @@ pub fn reproduce(
     }
     let jobs = jobs(budget, seeds, envs);
     let started = std::time::Instant::now();
-    let summaries = run_jobs(&jobs, out, quiet)?;
+    // A campaign reports what has finished (the seeds column counts them).
+    let done = finished(&jobs, run_grid(&jobs, out, quiet, schedule)?);
     let total = started.elapsed().as_secs_f64();
-    let dirs: Vec<PathBuf> = summaries.iter().map(|s| PathBuf::from(&s.out)).collect();
+    // The run directories here (a summary's `out` names the machine that ran it).
+    let dirs: Vec<PathBuf> = done.iter().map(|(_, job, _)| job.dir(out)).collect();
+    let summaries: Vec<Summary> = done.into_iter().map(|(_, _, s)| s).collect();
     plot_runs(&dirs, out)?;
-    let report = report(&summaries, budget, total);
+    let mut report = report(&summaries, budget, total);
+    if summaries.len() < jobs.len() {
+        report.push_str(&format!(
+            "\n**A campaign in progress: {} of {} runs have finished**; the seeds column \
+             counts the finished ones.\n",
+            summaries.len(),
+            jobs.len()
+        ));
+    }
     let path = out.join("report.md");
     write_atomic(&path, report.as_bytes())?;
     Ok(path)

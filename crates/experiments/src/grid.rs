@@ -69,8 +69,67 @@ pub fn run_jobs(jobs: &[Job], out: &Path, quiet: bool) -> Result<Vec<Summary>, E
     jobs.par_iter().map(|j| run_job(j, out, quiet)).collect()
 }
 
+/// Which jobs of a grid run now.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub enum Schedule {
+    /// Every job that has not finished (the default).
+    #[default]
+    All,
+    /// A campaign ([`crate::campaign`]): the jobs that fit `time_budget` seconds
+    /// (all without one); finished jobs keep only their small files.
+    Campaign {
+        /// Wall-time budget of this session, seconds.
+        time_budget: Option<f64>,
+    },
+}
+
+/// Runs the jobs `schedule` picks (see the module docs) and returns, per job, its
+/// summary if it has finished (now or before), in the jobs' order.
+pub fn run_grid(
+    jobs: &[Job],
+    out: &Path,
+    quiet: bool,
+    schedule: Schedule,
+) -> Result<Vec<Option<Summary>>, ExperimentError> {
+    let Schedule::Campaign { time_budget } = schedule else {
+        return Ok(run_jobs(jobs, out, quiet)?.into_iter().map(Some).collect());
+    };
+    let statuses = crate::campaign::status(jobs, out);
+    let chosen = crate::campaign::select(&statuses, time_budget, rayon::current_num_threads());
+    let ran: Vec<(usize, Summary)> = chosen
+        .par_iter()
+        .map(|&i| {
+            let summary = run_job(&jobs[i], out, quiet)?;
+            crate::campaign::prune(&jobs[i].dir(out))?;
+            Ok((i, summary))
+        })
+        .collect::<Result<_, ExperimentError>>()?;
+    let mut summaries: Vec<Option<Summary>> = statuses
+        .into_iter()
+        .map(|s| match s.state {
+            crate::campaign::State::Done(summary) => Some(*summary),
+            _ => None,
+        })
+        .collect();
+    for (i, summary) in ran {
+        summaries[i] = Some(summary);
+    }
+    Ok(summaries)
+}
+
+/// The finished jobs of a [`run_grid`] result with their summaries (and each one's
+/// index among `jobs`).
+pub fn finished(jobs: &[Job], results: Vec<Option<Summary>>) -> Vec<(usize, Job, Summary)> {
+    jobs.iter()
+        .cloned()
+        .zip(results)
+        .enumerate()
+        .filter_map(|(i, (job, summary))| summary.map(|s| (i, job, s)))
+        .collect()
+}
+
 /// Whether `dir` holds a run of `job` (its `job.json` says so).
-fn holds(dir: &Path, job: &Job) -> bool {
+pub(crate) fn holds(dir: &Path, job: &Job) -> bool {
     std::fs::read(dir.join(JOB))
         .ok()
         .and_then(|b| serde_json::from_slice::<Job>(&b).ok())
@@ -78,7 +137,7 @@ fn holds(dir: &Path, job: &Job) -> bool {
 }
 
 /// The summary a finished run left in `dir`.
-fn summary_in(dir: &Path) -> Option<Summary> {
+pub(crate) fn summary_in(dir: &Path) -> Option<Summary> {
     serde_json::from_slice(&std::fs::read(dir.join(SUMMARY)).ok()?).ok()
 }
 

@@ -9,6 +9,7 @@
 
 pub mod bench;
 pub mod bench_carsm;
+pub mod campaign;
 pub mod ch3;
 pub mod estimator;
 pub mod fig23;

@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 
 use crate::ExperimentError;
 use crate::fig23::Budget;
-use crate::grid::Job;
+use crate::grid::{Job, Schedule};
 
 /// The reproduce targets: (name, one line for `--help`).
 pub const TARGETS: &[(&str, &str)] = &[
@@ -90,6 +90,8 @@ pub struct ReproduceOptions {
     /// table2.1/2.2: train nothing, write the report from the runs in `out/runs`
     /// (unfinished ones at the epochs they have).
     pub report_only: bool,
+    /// Grid targets: every job, or a campaign's ([`crate::campaign`]).
+    pub schedule: Schedule,
 }
 
 impl ReproduceOptions {
@@ -107,8 +109,36 @@ impl ReproduceOptions {
             fresh: false,
             columns: None,
             report_only: false,
+            schedule: Schedule::All,
         }
     }
+}
+
+/// A campaign's folder for `target` at `budget` (relative to the checkout):
+/// `docs/results/<target>-<budget>`.
+pub fn campaign_dir(target: &str, budget: Budget) -> PathBuf {
+    PathBuf::from(format!(
+        "docs/results/{}-{}",
+        canonical(target),
+        budget.name()
+    ))
+}
+
+/// `probrl reproduce … --status`: where the campaign (or grid) of `target` in
+/// [`out_dir`] stands — done, started, left jobs and the hours left.
+pub fn status(target: &str, options: &ReproduceOptions) -> Result<String, ExperimentError> {
+    let Some(jobs) = plan(target, options)? else {
+        return Err(ExperimentError::Config(format!(
+            "{target} is one process, not a grid of jobs: --status and campaigns are for \
+             fig2.3, fig3.2–3.4 and table4.1/4.2 (table2.1/2.2 accumulate with --columns and \
+             --report-only)"
+        )));
+    };
+    let out = out_dir(target, options);
+    Ok(crate::campaign::status_text(
+        target,
+        &crate::campaign::status(&jobs, &out),
+    ))
 }
 
 /// What a reproduce target wrote.
@@ -186,6 +216,16 @@ fn check_options(target: &str, options: &ReproduceOptions) -> Result<(), Experim
             "choosing columns and --report-only are for table2.1 and table2.2, not {target}"
         ));
     }
+    let grid = matches!(
+        canonical(target),
+        "fig2.3" | "fig3.2" | "fig3.3" | "fig3.4" | "table4.1" | "table4.2"
+    );
+    if !grid && options.schedule != Schedule::All {
+        return bad(format!(
+            "campaigns are for the grid targets (fig2.3, fig3.2–3.4, table4.1/4.2), not \
+             {target}; table2.1/2.2 accumulate with --columns and --report-only"
+        ));
+    }
     if !mnist && options.budget == Budget::Medium {
         return bad(format!(
             "the medium budget is for table2.1 and table2.2; {target} has quick and paper"
@@ -208,7 +248,14 @@ pub fn reproduce(target: &str, options: &ReproduceOptions) -> Result<Outcome, Ex
     let report_only = |report: &Path| serde_json::json!({ "report": report.display().to_string() });
     let outcome = match canonical(target) {
         "fig2.3" => {
-            let report = fig23::reproduce(budget, seeds, options.envs.as_deref(), &out, quiet)?;
+            let report = fig23::reproduce(
+                budget,
+                seeds,
+                options.envs.as_deref(),
+                &out,
+                quiet,
+                options.schedule,
+            )?;
             let headline = report_only(&report);
             Outcome { report, headline }
         }
@@ -251,7 +298,8 @@ pub fn reproduce(target: &str, options: &ReproduceOptions) -> Result<Outcome, Ex
                 "fig3.4" => ch3::Figure::Fig34,
                 _ => ch3::Figure::Fig32,
             };
-            let (report, curves) = ch3::reproduce(figure, budget, seeds, &out, quiet)?;
+            let (report, curves) =
+                ch3::reproduce(figure, budget, seeds, &out, quiet, options.schedule)?;
             Outcome {
                 report,
                 headline: ch3::headline(figure, &curves),
@@ -278,7 +326,8 @@ pub fn reproduce(target: &str, options: &ReproduceOptions) -> Result<Outcome, Ex
             } else {
                 table4::Target::Table42
             };
-            let (report, rows) = table4::reproduce(which, budget, seeds, &out, quiet)?;
+            let (report, rows) =
+                table4::reproduce(which, budget, seeds, &out, quiet, options.schedule)?;
             let headline =
                 serde_json::json!({ "report": report.display().to_string(), "results": rows });
             Outcome { report, headline }

@@ -13,13 +13,16 @@ use crate::vae::{Stored, resume_or_replace, stored};
 use crate::{ExperimentError, write_atomic};
 
 /// Table 2.2's columns: label, estimator, the dissertation's test NLL (None: not in
-/// the table).
-pub const ENTRIES: [(&str, ScnEstimator, Option<f64>); 5] = [
+/// the table) — every estimator the SCN offers ([`ScnEstimator::ALL`]; a test keeps
+/// the two lists together).
+pub const ENTRIES: [(&str, ScnEstimator, Option<f64>); 7] = [
     ("ARSM", ScnEstimator::Arsm, Some(58.3)),
     ("ST", ScnEstimator::St, Some(61.8)),
     ("Gumbel-S.", ScnEstimator::GumbelSoftmax, Some(59.7)),
     ("MuProp", ScnEstimator::Muprop, Some(63.0)),
     ("ST Gumbel-S.", ScnEstimator::StGumbelSoftmax, None),
+    ("ReinMax", ScnEstimator::Reinmax, None),
+    ("Gumbel-Rao", ScnEstimator::GumbelRao, None),
 ];
 
 /// The runs of one estimator: summaries, run directories and whether each finished.
@@ -225,4 +228,20 @@ pub fn reproduce(
     let path = out.join("report.md");
     write_atomic(&path, r.as_bytes())?;
     Ok(path)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_estimator_of_the_scn_is_a_column() {
+        for estimator in ScnEstimator::ALL {
+            assert!(
+                ENTRIES.iter().any(|(_, e, _)| *e == estimator),
+                "{estimator:?} has no column"
+            );
+        }
+        assert_eq!(ENTRIES.len(), ScnEstimator::ALL.len());
+    }
 }

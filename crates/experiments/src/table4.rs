@@ -10,7 +10,7 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use crate::fig23::{Budget, RunMetrics, plot_labelled};
-use crate::grid::{Job, run_jobs};
+use crate::grid::{Job, Schedule, finished, run_grid};
 use crate::{ExperimentError, mean_std, write_atomic};
 
 /// Which of Chapter 4's results.
@@ -253,16 +253,19 @@ pub fn reproduce(
     seeds: Option<u64>,
     out: &Path,
     quiet: bool,
+    schedule: Schedule,
 ) -> Result<(PathBuf, Vec<Outcome>), ExperimentError> {
     let plan = plan(target, budget, seeds);
-    let jobs = jobs(target, budget, seeds);
+    let planned = jobs(target, budget, seeds);
     let rows = match target {
         Target::Table41 => TABLE_41_ROWS,
         Target::Table42 => TABLE_42_ROWS,
     };
     let started = std::time::Instant::now();
-    let summaries = run_jobs(&jobs, out, quiet)?;
-    let walls: Vec<f64> = summaries.iter().map(|s| s.wall_secs).collect();
+    // A campaign reports what has finished: rows with fewer seeds say so.
+    let done = finished(&planned, run_grid(&planned, out, quiet, schedule)?);
+    let jobs: Vec<Job> = done.iter().map(|(_, j, _)| j.clone()).collect();
+    let walls: Vec<f64> = done.iter().map(|(_, _, s)| s.wall_secs).collect();
     let total = started.elapsed().as_secs_f64();
     // Group the runs by (environment, label), in the table's order.
     let mut groups: BTreeMap<(usize, usize), (Vec<PathBuf>, Vec<f64>)> = BTreeMap::new();
@@ -311,7 +314,18 @@ pub fn reproduce(
         Target::Table42 => "fig4.3",
     };
     plot_labelled(&curves, out, figure, plan.smooth)?;
-    let report = report(target, &plan, &outcomes, figure, total);
+    let mut report = report(target, &plan, &outcomes, figure, total);
+    if jobs.len() < planned.len() {
+        report.insert_str(
+            report.find("\n\n").map_or(0, |i| i + 2),
+            &format!(
+                "**A campaign in progress: {} of {} runs have finished**; a row with fewer \
+                 seeds than planned says \"k of n\", and rows with none are not shown.\n\n",
+                jobs.len(),
+                planned.len()
+            ),
+        );
+    }
     let path = out.join("report.md");
     write_atomic(&path, report.as_bytes())?;
     Ok((path, outcomes))
@@ -368,7 +382,7 @@ fn report(target: Target, plan: &Plan, outcomes: &[Outcome], figure: &str, total
             "| {} | {} | {} | {:.1} ± {:.1} | {:.1} | {} | {:.0} |",
             o.env,
             o.label,
-            o.seeds,
+            crate::campaign::seeds_cell(o.seeds, plan.seeds),
             o.average_maximal_return,
             o.std,
             o.final_return,

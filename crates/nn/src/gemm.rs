@@ -831,3 +831,46 @@ pub(crate) mod tests {
         );
     }
 }
+#[cfg(test)]
+mod timing_throwaway {
+    use super::tests::*;
+    use super::*;
+    #[test]
+    #[ignore]
+    fn time_dot_routes_against_gemm() {
+        for (m, k, n, rhs_t) in [
+            (600usize, 64usize, 1usize, false),
+            (2048, 64, 1, false),
+            (256, 256, 1, false),
+            (512, 256, 1, false),
+            (1, 256, 256, true),
+        ] {
+            let a = rough_values(m * k, 1);
+            let b = rough_values(k * n, 2);
+            let lhs = MatRef::row_major(&a, m, k);
+            let rhs = if rhs_t {
+                MatRef::row_major(&b, n, k).t()
+            } else {
+                MatRef::row_major(&b, k, n)
+            };
+            let route = Route::of(&lhs, &rhs);
+            let mut dst = vec![0.0f32; m * n];
+            let reps = 20000;
+            let t = std::time::Instant::now();
+            for _ in 0..reps {
+                product(&mut dst, false, lhs, rhs, route, 0);
+            }
+            let ours = t.elapsed().as_secs_f64() / reps as f64;
+            let t = std::time::Instant::now();
+            for _ in 0..reps {
+                gemm_call(&mut dst, false, lhs, rhs);
+            }
+            let theirs = t.elapsed().as_secs_f64() / reps as f64;
+            println!(
+                "{m}x{k}x{n} {route:?}: ours {:.2} us, gemm {:.2} us",
+                ours * 1e6,
+                theirs * 1e6
+            );
+        }
+    }
+}

@@ -59,7 +59,7 @@ def _run_trial(config: Dict[str, Any]) -> None:
     # A trial gets its CPUs; the run's results do not depend on the thread count.
     os.environ.setdefault("RAYON_NUM_THREADS", str(config["threads"]))
     if "job" in config:
-        summary = json.loads(_native.run_job(config["job"], config["out"]))
+        summary = json.loads(_native.run_job(config["job"], config["out"], config.get("campaign", False)))
     else:
         report, headline = _native.reproduce(
             config["target"], config["budget"], config["seeds"], config["out"], True, None, None, 100, None
@@ -99,16 +99,21 @@ def sweep(
     address: Optional[str] = None,
     num_cpus: Optional[int] = None,
     cpus_per_trial: int = 1,
+    campaign: bool = False,
 ) -> ReproduceResult:
     """Runs reproduce target ``target`` as Ray Tune trials (local Ray with ``num_cpus``
     CPUs unless ``address`` names a cluster), then writes its report; returns what
-    :func:`probrl.reproduce` returns."""
+    :func:`probrl.reproduce` returns. With ``campaign``, ``out`` defaults to the
+    campaign folder ``docs/results/<target>-<budget>`` that ``probrl reproduce
+    --campaign`` uses, and finished jobs keep only their small files there."""
     envs = list(envs) if envs is not None else None
+    if campaign and out is None:
+        out = Path("docs/results") / f"{target}-{budget}"
     out_dir, jobs = _native.plan(target, budget, seeds, os.fspath(out) if out is not None else None, envs)
     out_dir = Path(out_dir).resolve()
     out_dir.mkdir(parents=True, exist_ok=True)
     _init(address, num_cpus)
-    common = {"out": str(out_dir), "threads": cpus_per_trial}
+    common = {"out": str(out_dir), "threads": cpus_per_trial, "campaign": bool(campaign)}
     if jobs is None:
         trials = [{"target": target, "budget": budget, "seeds": seeds, **common}]
     else:
@@ -204,6 +209,8 @@ def main(argv: Optional[Sequence[str]] = None) -> None:
     parser.add_argument("--address", default=None, help="a Ray cluster's address (default: start Ray locally)")
     parser.add_argument("--num-cpus", type=int, default=None, help="CPUs of a local Ray (default: all)")
     parser.add_argument("--cpus-per-trial", type=int, default=1)
+    parser.add_argument("--campaign", action="store_true",
+                        help="accumulate in docs/results/<target>-<budget> (or --out): finished jobs keep only their small files")
     args = parser.parse_args(argv)
     result = sweep(
         args.target,
@@ -214,6 +221,7 @@ def main(argv: Optional[Sequence[str]] = None) -> None:
         address=args.address,
         num_cpus=args.num_cpus,
         cpus_per_trial=args.cpus_per_trial,
+        campaign=args.campaign,
     )
     print(f"wrote {result.report}", flush=True)
     print(json.dumps(result.headline))

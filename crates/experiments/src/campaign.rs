@@ -1,0 +1,405 @@
+//! Campaigns: a reproduce target's grid accumulated over many short sessions on
+//! different machines.
+//!
+//! A campaign folder (`docs/results/<target>-<budget>/` by default, committed) holds
+//! each finished job's small files under `runs/` — `job.json`, `config.toml`,
+//! `run.json`, `metrics.csv`, `timing.csv`, `summary.json`; checkpoints and event
+//! files are deleted once a job has finished — so a fresh clone on another machine
+//! sees what is done and runs what is left. A job is the unit: one that does not
+//! finish within a session keeps its checkpoint only on that machine (a checkpoint
+//! holds the replay buffer and is not committed), so budgets are sized for a job to
+//! fit in about two hours of one core and `--time-budget` starts only the jobs whose
+//! measured estimate fits. The report is written from the finished jobs, each cell
+//! marked "k of n seeds" until it is complete.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use probrl_agents::registry::Summary;
+
+use crate::ExperimentError;
+use crate::grid::{JOB, Job, SUMMARY, holds, summary_in};
+
+/// The files of a finished job that a campaign keeps.
+pub const KEPT: [&str; 6] = [
+    JOB,
+    SUMMARY,
+    "config.toml",
+    "run.json",
+    "metrics.csv",
+    "timing.csv",
+];
+
+/// Where a job of a campaign stands.
+#[derive(Clone, Debug)]
+pub enum State {
+    /// Finished: its summary.
+    Done(Box<Summary>),
+    /// Started on this machine: a checkpoint exists.
+    Started,
+    /// Not started here.
+    Left,
+}
+
+/// One job's state and the estimate of its wall time.
+#[derive(Clone, Debug)]
+pub struct JobStatus {
+    /// The job.
+    pub job: Job,
+    /// Its state.
+    pub state: State,
+    /// Seconds it takes (measured for a finished job; estimated from the finished
+    /// ones for the rest, `None` without a measurement to go by).
+    pub seconds: Option<f64>,
+}
+
+/// A job without its seed: the jobs of one cell cost about the same.
+fn cell(job: &Job) -> String {
+    format!(
+        "{}|{}|{}|{:?}|{:?}|{:?}",
+        job.label, job.algo, job.env, job.overrides, job.total_steps, job.episodes
+    )
+}
+
+/// The state of every job of `jobs` under `out`, with estimates: a cell's finished
+/// seeds give its mean wall time; else the algorithm's measured seconds per
+/// environment step on the same environment, else on any, times the job's steps.
+pub fn status(jobs: &[Job], out: &Path) -> Vec<JobStatus> {
+    let states: Vec<State> = jobs
+        .iter()
+        .map(|job| {
+            let dir = job.dir(out);
+            if !holds(&dir, job) {
+                return State::Left;
+            }
+            match summary_in(&dir) {
+                Some(summary) => State::Done(Box::new(summary)),
+                None if probrl_run::Checkpoint::exists(
+                    &dir.join(probrl_run::run_dir::CHECKPOINT),
+                ) =>
+                {
+                    State::Started
+                }
+                None => State::Left,
+            }
+        })
+        .collect();
+    let mut by_cell: BTreeMap<String, Vec<f64>> = BTreeMap::new();
+    let mut per_step: BTreeMap<(String, Option<String>), Vec<f64>> = BTreeMap::new();
+    for (job, state) in jobs.iter().zip(&states) {
+        if let State::Done(s) = state {
+            by_cell.entry(cell(job)).or_default().push(s.wall_secs);
+            if s.env_steps > 0 {
+                let rate = s.wall_secs / s.env_steps as f64;
+                per_step
+                    .entry((job.algo.clone(), Some(job.env.clone())))
+                    .or_default()
+                    .push(rate);
+                per_step
+                    .entry((job.algo.clone(), None))
+                    .or_default()
+                    .push(rate);
+            }
+        }
+    }
+    let mean = |v: &Vec<f64>| v.iter().sum::<f64>() / v.len() as f64;
+    jobs.iter()
+        .zip(states)
+        .map(|(job, state)| {
+            let seconds = match &state {
+                State::Done(s) => Some(s.wall_secs),
+                _ => by_cell.get(&cell(job)).map(mean).or_else(|| {
+                    let steps = job.total_steps? as f64;
+                    per_step
+                        .get(&(job.algo.clone(), Some(job.env.clone())))
+                        .or_else(|| per_step.get(&(job.algo.clone(), None)))
+                        .map(|rates| mean(rates) * steps)
+                }),
+            };
+            JobStatus {
+                job: job.clone(),
+                state,
+                seconds,
+            }
+        })
+        .collect()
+}
+
+/// The jobs to start within `budget` seconds of wall time on `threads` threads (all
+/// that are not finished, without a budget): the unfinished jobs whose estimate is at
+/// most `budget`, longest first, while their estimates add up to at most `budget` ×
+/// `threads` (the grid runs jobs side by side); and of each cell with no estimate at
+/// all, its first unfinished job, to measure it. Indices into `statuses`.
+pub fn select(statuses: &[JobStatus], budget: Option<f64>, threads: usize) -> Vec<usize> {
+    let open: Vec<usize> = (0..statuses.len())
+        .filter(|&i| !matches!(statuses[i].state, State::Done(_)))
+        .collect();
+    let Some(budget) = budget else {
+        return open;
+    };
+    let mut known: Vec<usize> = open
+        .iter()
+        .copied()
+        .filter(|&i| statuses[i].seconds.is_some_and(|s| s <= budget))
+        .collect();
+    known.sort_by(|&a, &b| {
+        statuses[b]
+            .seconds
+            .partial_cmp(&statuses[a].seconds)
+            .unwrap_or(std::cmp::Ordering::Equal)
+    });
+    let mut chosen = Vec::new();
+    let mut total = 0.0;
+    for i in known {
+        let s = statuses[i].seconds.unwrap_or(0.0);
+        if total + s <= budget * threads.max(1) as f64 {
+            total += s;
+            chosen.push(i);
+        }
+    }
+    let mut probed = std::collections::BTreeSet::new();
+    for &i in &open {
+        if statuses[i].seconds.is_none() && probed.insert(cell(&statuses[i].job)) {
+            chosen.push(i);
+        }
+    }
+    chosen.sort_unstable();
+    chosen
+}
+
+/// Deletes what a campaign does not keep from a finished job's directory
+/// (checkpoints, snapshots, event files).
+pub fn prune(dir: &Path) -> Result<(), ExperimentError> {
+    let io = |source| ExperimentError::Io {
+        path: dir.display().to_string(),
+        source,
+    };
+    for entry in std::fs::read_dir(dir).map_err(io)? {
+        let entry = entry.map_err(io)?;
+        let name = entry.file_name().to_string_lossy().to_string();
+        if KEPT.contains(&name.as_str()) {
+            continue;
+        }
+        let path = entry.path();
+        if path.is_dir() {
+            std::fs::remove_dir_all(&path).map_err(io)?;
+        } else {
+            std::fs::remove_file(&path).map_err(io)?;
+        }
+    }
+    Ok(())
+}
+
+/// A report's seeds cell: `n`, or `k of n` while a campaign has finished only `k`.
+pub fn seeds_cell(finished: usize, planned: u64) -> String {
+    if finished as u64 >= planned {
+        finished.to_string()
+    } else {
+        format!("{finished} of {planned}")
+    }
+}
+
+/// Hours for people: `0.4 h`, `12.0 h`, `?` without an estimate.
+fn hours(seconds: Option<f64>) -> String {
+    seconds.map_or("?".into(), |s| format!("{:.1} h", s / 3600.0))
+}
+
+/// The status table `probrl reproduce … --status` prints: per cell, finished / started
+/// / left seeds and the hours left; then the totals, and a JSON object last.
+pub fn status_text(target: &str, statuses: &[JobStatus]) -> String {
+    let mut cells: Vec<(String, [usize; 3], f64, bool)> = Vec::new();
+    for st in statuses {
+        let name = format!(
+            "{} · {}{}",
+            st.job.label,
+            st.job.env,
+            st.job
+                .total_steps
+                .map_or_else(String::new, |s| format!(" · {s} steps"))
+        );
+        let at = match cells.iter().position(|c| c.0 == name) {
+            Some(at) => at,
+            None => {
+                cells.push((name, [0; 3], 0.0, false));
+                cells.len() - 1
+            }
+        };
+        let c = &mut cells[at];
+        match st.state {
+            State::Done(_) => c.1[0] += 1,
+            State::Started => c.1[1] += 1,
+            State::Left => c.1[2] += 1,
+        }
+        if !matches!(st.state, State::Done(_)) {
+            match st.seconds {
+                Some(s) => c.2 += s,
+                None => c.3 = true,
+            }
+        }
+    }
+    let mut s = format!("campaign {target}: {} jobs\n", statuses.len());
+    s.push_str("| cell | done | started here | left | hours left |\n|---|---|---|---|---|\n");
+    for (name, [done, started, left], secs, unknown) in &cells {
+        let left_hours = if *unknown {
+            "? (no run measured yet)".to_string()
+        } else {
+            hours(Some(*secs))
+        };
+        s.push_str(&format!(
+            "| {name} | {done} | {started} | {left} | {left_hours} |\n"
+        ));
+    }
+    let done = statuses
+        .iter()
+        .filter(|s| matches!(s.state, State::Done(_)))
+        .count();
+    let left_secs: f64 = statuses
+        .iter()
+        .filter(|s| !matches!(s.state, State::Done(_)))
+        .filter_map(|s| s.seconds)
+        .sum();
+    let unknown = statuses
+        .iter()
+        .filter(|s| !matches!(s.state, State::Done(_)) && s.seconds.is_none())
+        .count();
+    s.push_str(&format!(
+        "done {done} of {}, left {} (estimated {} of wall time{}, measured on the machines that ran the finished jobs)\n",
+        statuses.len(),
+        statuses.len() - done,
+        hours(Some(left_secs)),
+        if unknown > 0 {
+            format!(", plus {unknown} jobs without an estimate")
+        } else {
+            String::new()
+        }
+    ));
+    s.push_str(
+        &serde_json::json!({
+            "target": target, "jobs": statuses.len(), "done": done,
+            "left": statuses.len() - done, "left_hours": left_secs / 3600.0,
+            "without_estimate": unknown,
+        })
+        .to_string(),
+    );
+    s
+}
+
+/// A duration as `--time-budget` takes it: seconds, or a number with `s`, `m` or `h`
+/// (`90m`, `2h`, `1.5h`).
+pub fn parse_duration(text: &str) -> Result<f64, String> {
+    let t = text.trim();
+    let (number, scale) = match t.chars().last() {
+        Some('h') => (&t[..t.len() - 1], 3600.0),
+        Some('m') => (&t[..t.len() - 1], 60.0),
+        Some('s') => (&t[..t.len() - 1], 1.0),
+        _ => (t, 1.0),
+    };
+    match number.trim().parse::<f64>() {
+        Ok(v) if v.is_finite() && v > 0.0 => Ok(v * scale),
+        _ => Err(format!("{text:?} is not a duration (e.g. 90m, 2h)")),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn job(label: &str, seed: u64, steps: u64) -> Job {
+        Job {
+            label: label.into(),
+            algo: "carsm".into(),
+            env: "CartPole-v1".into(),
+            seed,
+            overrides: vec![],
+            total_steps: Some(steps),
+            episodes: None,
+        }
+    }
+
+    fn summary(wall: f64, steps: u64) -> Summary {
+        serde_json::from_value(serde_json::json!({
+            "algo": "carsm", "env": "CartPole-v1", "seed": 0, "episodes": 1, "updates": 1,
+            "env_steps": steps, "wall_secs": wall, "solved": false, "solved_wall_secs": null,
+            "solved_updates": null, "final_mean_return_100": 0.0, "out": "x",
+            "final_eval_return": 0.0, "best_eval_return": 0.0, "steps_per_second": 1.0
+        }))
+        .unwrap()
+    }
+
+    fn statuses() -> Vec<JobStatus> {
+        let st = |job, state, seconds| JobStatus {
+            job,
+            state,
+            seconds,
+        };
+        vec![
+            st(
+                job("A", 0, 1000),
+                State::Done(Box::new(summary(3600.0, 1000))),
+                Some(3600.0),
+            ),
+            st(job("A", 1, 1000), State::Left, Some(3600.0)),
+            st(job("B", 0, 4000), State::Left, Some(14_400.0)),
+            st(job("C", 0, 500), State::Started, Some(1800.0)),
+            st(job("D", 0, 10), State::Left, None),
+            st(job("D", 1, 10), State::Left, None),
+        ]
+    }
+
+    #[test]
+    fn a_time_budget_starts_what_fits_longest_first_and_probes_unmeasured_cells() {
+        let s = statuses();
+        // 2 h on 2 threads: A (1 h) and C (0.5 h) fit, B (4 h) never does; D is
+        // measured by its first seed.
+        assert_eq!(select(&s, Some(7200.0), 2), vec![1, 3, 4]);
+        // 1 h on 1 thread: A alone (longest first), then D's probe.
+        assert_eq!(select(&s, Some(3600.0), 1), vec![1, 4]);
+        assert_eq!(select(&s, None, 2), vec![1, 2, 3, 4, 5]);
+    }
+
+    #[test]
+    fn estimates_come_from_finished_runs() {
+        let dir = tempfile::tempdir().unwrap();
+        let jobs = [
+            job("A", 0, 1000),
+            job("A", 1, 1000),
+            job("B", 0, 4000),
+            job("E", 0, 10),
+        ];
+        let done = jobs[0].dir(dir.path());
+        std::fs::create_dir_all(&done).unwrap();
+        std::fs::write(done.join(JOB), serde_json::to_vec(&jobs[0]).unwrap()).unwrap();
+        std::fs::write(
+            done.join(SUMMARY),
+            serde_json::to_vec(&summary(100.0, 1000)).unwrap(),
+        )
+        .unwrap();
+        let st = status(&jobs, dir.path());
+        assert!(matches!(st[0].state, State::Done(_)) && matches!(st[1].state, State::Left));
+        assert_eq!(st[1].seconds, Some(100.0)); // the same cell
+        assert_eq!(st[2].seconds, Some(400.0)); // 0.1 s per step, 4,000 steps
+        let text = status_text("fig3.2", &st);
+        assert!(
+            text.contains("done 1 of 4, left 3") && text.contains("\"done\":1"),
+            "{text}"
+        );
+        // Pruning keeps the small files only.
+        std::fs::write(done.join("checkpoint.safetensors"), b"x").unwrap();
+        std::fs::create_dir_all(done.join("snapshots")).unwrap();
+        prune(&done).unwrap();
+        let mut left: Vec<_> = std::fs::read_dir(&done)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().to_string())
+            .collect();
+        left.sort();
+        assert_eq!(left, vec![JOB, SUMMARY]);
+    }
+
+    #[test]
+    fn durations_parse() {
+        assert_eq!(parse_duration("2h").unwrap(), 7200.0);
+        assert_eq!(parse_duration("90m").unwrap(), 5400.0);
+        assert_eq!(parse_duration("30").unwrap(), 30.0);
+        assert!(parse_duration("soon").is_err() && parse_duration("-1h").is_err());
+    }
+}
