@@ -81,7 +81,7 @@ def test_ctrl_c_stops_training_gracefully_and_the_run_resumes_exactly(probrl_bin
     import sys
     import time
 
-    sets = {"hidden": "[32, 32]", "learning_starts": 100, "batch_size": 32, "eval_every": 150,
+    sets = {"hidden": [32, 32], "learning_starts": 100, "batch_size": 32, "eval_every": 150,
             "eval_episodes": 1, "checkpoint_every": 300}
     whole = tmp_path / "whole"
     cli = [probrl_bin, "train", "sac", "--env", "Pendulum-v1", "--seed", "2", "--total-steps", "3000",
@@ -96,7 +96,7 @@ def test_ctrl_c_stops_training_gracefully_and_the_run_resumes_exactly(probrl_bin
     )
     child = subprocess.Popen([sys.executable, "-c", script], stderr=subprocess.PIPE, text=True)
     deadline = time.time() + 120
-    while not (out / "checkpoint.safetensors").exists() and time.time() < deadline:
+    while not (out / "checkpoint.safetensors").exists() and time.time() < deadline and child.poll() is None:
         time.sleep(0.01)
     time.sleep(0.2)
     child.send_signal(signal.SIGINT)

@@ -199,9 +199,14 @@ pub fn seeds_cell(finished: usize, planned: u64) -> String {
     }
 }
 
-/// Hours for people: `0.4 h`, `12.0 h`, `?` without an estimate.
+/// A duration for people: `40 s`, `12.5 min`, `3.2 h`; `?` without an estimate.
 fn hours(seconds: Option<f64>) -> String {
-    seconds.map_or("?".into(), |s| format!("{:.1} h", s / 3600.0))
+    match seconds {
+        None => "?".into(),
+        Some(s) if s < 60.0 => format!("{s:.0} s"),
+        Some(s) if s < 3600.0 => format!("{:.1} min", s / 60.0),
+        Some(s) => format!("{:.1} h", s / 3600.0),
+    }
 }
 
 /// The status table `probrl reproduce … --status` prints: per cell, finished / started
@@ -238,7 +243,7 @@ pub fn status_text(target: &str, statuses: &[JobStatus]) -> String {
         }
     }
     let mut s = format!("campaign {target}: {} jobs\n", statuses.len());
-    s.push_str("| cell | done | started here | left | hours left |\n|---|---|---|---|---|\n");
+    s.push_str("| cell | done | started here | left | time left |\n|---|---|---|---|---|\n");
     for (name, [done, started, left], secs, unknown) in &cells {
         let left_hours = if *unknown {
             "? (no run measured yet)".to_string()
@@ -257,7 +262,8 @@ pub fn status_text(target: &str, statuses: &[JobStatus]) -> String {
         .iter()
         .filter(|s| !matches!(s.state, State::Done(_)))
         .filter_map(|s| s.seconds)
-        .sum();
+        .sum::<f64>()
+        .max(0.0);
     let unknown = statuses
         .iter()
         .filter(|s| !matches!(s.state, State::Done(_)) && s.seconds.is_none())

@@ -479,11 +479,16 @@ pub fn reproduce(
     let dirs: Vec<PathBuf> = done.iter().map(|(_, job, _)| job.dir(out)).collect();
     let summaries: Vec<Summary> = done.into_iter().map(|(_, _, s)| s).collect();
     plot_runs(&dirs, out)?;
-    let mut report = report(&summaries, budget, total);
+    let planned = |env: &str, algo: &str| {
+        jobs.iter()
+            .filter(|j| j.env == env && j.algo == algo)
+            .count() as u64
+    };
+    let mut report = report(&summaries, budget, total, &planned);
     if summaries.len() < jobs.len() {
         report.push_str(&format!(
-            "\n**A campaign in progress: {} of {} runs have finished**; the seeds column \
-             counts the finished ones.\n",
+            "\n**A campaign in progress: {} of {} runs have finished**; a cell with fewer \
+             seeds than planned says \"k of n\".\n",
             summaries.len(),
             jobs.len()
         ));
@@ -502,7 +507,13 @@ fn median(mut v: Vec<f64>) -> f64 {
     }
 }
 
-fn report(summaries: &[Summary], budget: Budget, total_secs: f64) -> String {
+/// The report; `planned(env, algo)` is the number of seeds the grid has for the cell.
+fn report(
+    summaries: &[Summary],
+    budget: Budget,
+    total_secs: f64,
+    planned: &dyn Fn(&str, &str) -> u64,
+) -> String {
     let mut groups: BTreeMap<(&str, &str), Vec<&Summary>> = BTreeMap::new();
     for s in summaries {
         groups.entry((&s.env, &s.algo)).or_default().push(s);
@@ -545,7 +556,7 @@ fn report(summaries: &[Summary], budget: Budget, total_secs: f64) -> String {
         let _ = writeln!(
             md,
             "| {env} | {algo} | {} | {} | {:.1} [{lo:.1}, {hi:.1}] | {}/{} | {} | {:.2} | {reported} |",
-            runs.len(),
+            crate::campaign::seeds_cell(runs.len(), planned(env, algo)),
             runs[0].episodes,
             median(finals.clone()),
             solved.len(),

@@ -327,14 +327,22 @@ const LANES: usize = 16;
 /// `acc[l] = a[l]·b[l] + acc[l]`, fused, for the 16 lanes.
 #[inline(always)]
 fn fma_lanes(acc: &mut [f32; LANES], a: &[f32], b: &[f32]) {
-    for ((acc, &a), &b) in acc.iter_mut().zip(&a[..LANES]).zip(&b[..LANES]) {
-        *acc = a.mul_add(b, *acc);
+    // Fixed-size arrays: one bounds check each, and straight-line lanes the compiler
+    // turns into vector FMAs.
+    let a: &[f32; LANES] = a[..LANES].try_into().expect("16 values");
+    let b: &[f32; LANES] = b[..LANES].try_into().expect("16 values");
+    for l in 0..LANES {
+        acc[l] = a[l].mul_add(b[l], acc[l]);
     }
 }
 
 #[inline(always)]
 fn add_lanes(x: [f32; LANES], y: [f32; LANES]) -> [f32; LANES] {
-    std::array::from_fn(|l| x[l] + y[l])
+    let mut sum = x;
+    for l in 0..LANES {
+        sum[l] += y[l];
+    }
+    sum
 }
 
 /// [`Route::Dot`]'s sum of `a·b` (equal lengths).
@@ -368,36 +376,125 @@ fn gemv_dot(a: &[f32], b: &[f32]) -> f32 {
     sum
 }
 
-/// [`Route::BlockedDot`]'s sum of one block of `a·b` (at most 1,024 long).
-#[inline(always)]
-fn blocked_dot(a: &[f32], b: &[f32]) -> f32 {
-    let mut lanes = [0.0f32; LANES];
-    let whole = a.len() / LANES * LANES;
-    for d in (0..whole).step_by(LANES) {
-        fma_lanes(&mut lanes, &a[d..], &b[d..]);
-    }
-    if whole < a.len() {
-        let (mut x, mut y) = ([0.0f32; LANES], [0.0f32; LANES]);
-        x[..a.len() - whole].copy_from_slice(&a[whole..]);
-        y[..a.len() - whole].copy_from_slice(&b[whole..]);
-        fma_lanes(&mut lanes, &x, &y);
-    }
-    tree_sum(lanes)
-}
-
 /// The 16 lanes summed as gemm's AVX-512 reduction does: halves, quarters, then pairs.
 #[inline(always)]
 fn tree_sum(x: [f32; LANES]) -> f32 {
-    let y: [f32; 8] = std::array::from_fn(|i| x[i] + x[i + 8]);
-    let z: [f32; 4] = std::array::from_fn(|i| y[i] + y[i + 4]);
+    let mut y = [0.0f32; 8];
+    for i in 0..8 {
+        y[i] = x[i] + x[i + 8];
+    }
+    let z = [y[0] + y[4], y[1] + y[5], y[2] + y[6], y[3] + y[7]];
     (z[0] + z[2]) + (z[1] + z[3])
 }
 
 /// Inner-dimension block of [`Route::BlockedDot`].
 const DOT_BLOCK: usize = 1024;
 
+/// Outputs computed side by side by [`dot_products`]: their chains are independent, so
+/// interleaving them hides the fused multiply-add's latency (each output's own order is
+/// unchanged).
+const SIDE_BY_SIDE: usize = 4;
+
+/// [`Route::Dot`]'s sums for inner dimensions below 128 (only its 16-lane loop and
+/// tail run), for `R` outputs at once: `a[r]·b[r]`.
+#[inline(always)]
+fn short_gemv_dots<const R: usize>(a: [&[f32]; R], b: [&[f32]; R]) -> [f32; R] {
+    let k = a[0].len();
+    debug_assert!(k < 8 * LANES);
+    let mut lanes = [[0.0f32; LANES]; R];
+    let mut d = 0;
+    while d + LANES <= k {
+        for r in 0..R {
+            fma_lanes(&mut lanes[r], &a[r][d..], &b[r][d..]);
+        }
+        d += LANES;
+    }
+    // Loops, not closures: a closure is compiled apart, without the caller's vector
+    // and FMA features, whenever it is not inlined.
+    let mut sums = [0.0f32; R];
+    for r in 0..R {
+        let mut sum = lanes[r][0];
+        for &lane in &lanes[r][1..] {
+            sum += lane;
+        }
+        for (&x, &y) in a[r][d..].iter().zip(&b[r][d..]) {
+            sum = x.mul_add(y, sum);
+        }
+        sums[r] = sum;
+    }
+    sums
+}
+
+/// [`Route::BlockedDot`]'s sums of one block (at most 1,024 long) of `a[r]·b[r]` for
+/// `R` outputs at once: 16 lanes, the last 16-block zero-padded, [`tree_sum`].
+#[inline(always)]
+fn blocked_dots<const R: usize>(a: [&[f32]; R], b: [&[f32]; R]) -> [f32; R] {
+    let len = a[0].len();
+    let mut lanes = [[0.0f32; LANES]; R];
+    let whole = len / LANES * LANES;
+    for d in (0..whole).step_by(LANES) {
+        for r in 0..R {
+            fma_lanes(&mut lanes[r], &a[r][d..], &b[r][d..]);
+        }
+    }
+    if whole < len {
+        for r in 0..R {
+            let (mut x, mut y) = ([0.0f32; LANES], [0.0f32; LANES]);
+            x[..len - whole].copy_from_slice(&a[r][whole..]);
+            y[..len - whole].copy_from_slice(&b[r][whole..]);
+            fma_lanes(&mut lanes[r], &x, &y);
+        }
+    }
+    let mut sums = [0.0f32; R];
+    for r in 0..R {
+        sums[r] = tree_sum(lanes[r]);
+    }
+    sums
+}
+
+/// `R` outputs of [`dot_products`]: their lhs rows, rhs columns and destinations.
+#[inline(always)]
+fn dot_group<const R: usize>(
+    a: [&[f32]; R],
+    b: [&[f32]; R],
+    out: [&mut f32; R],
+    accumulate: bool,
+    route: Route,
+) {
+    let k = a[0].len();
+    if route == Route::Dot {
+        let sums = if k < 8 * LANES {
+            short_gemv_dots(a, b)
+        } else {
+            // Eight partial sums per output already keep the core busy.
+            let mut sums = [0.0f32; R];
+            for r in 0..R {
+                sums[r] = gemv_dot(a[r], b[r]);
+            }
+            sums
+        };
+        for (out, sum) in out.into_iter().zip(sums) {
+            *out = if accumulate { sum + *out } else { sum };
+        }
+        return;
+    }
+    let mut out = out;
+    for (c, start) in (0..k).step_by(DOT_BLOCK).enumerate() {
+        let end = (start + DOT_BLOCK).min(k);
+        let sums = blocked_dots(a.map(|a| &a[start..end]), b.map(|b| &b[start..end]));
+        for (out, sum) in out.iter_mut().zip(sums) {
+            **out = if c == 0 && !accumulate {
+                sum
+            } else {
+                sum + **out
+            };
+        }
+    }
+}
+
 crate::simd_levels! {
-    /// [`Route::Dot`] and [`Route::BlockedDot`]: lhs rows and rhs columns contiguous.
+    /// [`Route::Dot`] and [`Route::BlockedDot`]: lhs rows and rhs columns contiguous;
+    /// outputs in row-major order, [`SIDE_BY_SIDE`] at a time.
     fn dot_products(
         dst: &mut [f32],
         accumulate: bool,
@@ -407,20 +504,19 @@ crate::simd_levels! {
     ) {
         let (k, n) = (lhs.cols, rhs.cols);
         debug_assert!(lhs.col_stride == 1 && rhs.row_stride == 1);
-        for (i, out_row) in dst.chunks_exact_mut(n).enumerate() {
-            let a = &lhs.data[i * lhs.row_stride..][..k];
-            for (j, out) in out_row.iter_mut().enumerate() {
-                let b = &rhs.data[j * rhs.col_stride..][..k];
-                if route == Route::Dot {
-                    let sum = gemv_dot(a, b);
-                    *out = if accumulate { sum + *out } else { sum };
-                } else {
-                    for (c, (a, b)) in a.chunks(DOT_BLOCK).zip(b.chunks(DOT_BLOCK)).enumerate() {
-                        let sum = blocked_dot(a, b);
-                        *out = if c == 0 && !accumulate { sum } else { sum + *out };
-                    }
-                }
-            }
+        let a = |o: usize| &lhs.data[(o / n) * lhs.row_stride..][..k];
+        let b = |o: usize| &rhs.data[(o % n) * rhs.col_stride..][..k];
+        let mut groups = dst.chunks_exact_mut(SIDE_BY_SIDE);
+        let mut first = 0;
+        for group in groups.by_ref() {
+            let o: [usize; SIDE_BY_SIDE] = std::array::from_fn(|r| first + r);
+            let [x, y, z, w] = group else { unreachable!() };
+            dot_group(o.map(a), o.map(b), [x, y, z, w], accumulate, route);
+            first += SIDE_BY_SIDE;
+        }
+        for (r, out) in groups.into_remainder().iter_mut().enumerate() {
+            let o = first + r;
+            dot_group([a(o)], [b(o)], [out], accumulate, route);
         }
     }
 }
@@ -829,48 +925,5 @@ pub(crate) mod tests {
             MatRef::row_major(&a, 2, 3),
             MatRef::row_major(&a, 2, 3),
         );
-    }
-}
-#[cfg(test)]
-mod timing_throwaway {
-    use super::tests::*;
-    use super::*;
-    #[test]
-    #[ignore]
-    fn time_dot_routes_against_gemm() {
-        for (m, k, n, rhs_t) in [
-            (600usize, 64usize, 1usize, false),
-            (2048, 64, 1, false),
-            (256, 256, 1, false),
-            (512, 256, 1, false),
-            (1, 256, 256, true),
-        ] {
-            let a = rough_values(m * k, 1);
-            let b = rough_values(k * n, 2);
-            let lhs = MatRef::row_major(&a, m, k);
-            let rhs = if rhs_t {
-                MatRef::row_major(&b, n, k).t()
-            } else {
-                MatRef::row_major(&b, k, n)
-            };
-            let route = Route::of(&lhs, &rhs);
-            let mut dst = vec![0.0f32; m * n];
-            let reps = 20000;
-            let t = std::time::Instant::now();
-            for _ in 0..reps {
-                product(&mut dst, false, lhs, rhs, route, 0);
-            }
-            let ours = t.elapsed().as_secs_f64() / reps as f64;
-            let t = std::time::Instant::now();
-            for _ in 0..reps {
-                gemm_call(&mut dst, false, lhs, rhs);
-            }
-            let theirs = t.elapsed().as_secs_f64() / reps as f64;
-            println!(
-                "{m}x{k}x{n} {route:?}: ours {:.2} us, gemm {:.2} us",
-                ours * 1e6,
-                theirs * 1e6
-            );
-        }
     }
 }

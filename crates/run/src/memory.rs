@@ -111,7 +111,7 @@ pub fn check(needs: &[Need]) -> Result<(), String> {
         .max_by_key(|n| n.bytes)
         .expect("a total above zero has a need");
     Err(format!(
-        "the run needs about {} of memory, more than the {} {source}: {} ({}) take {}{}",
+        "the run needs about {} of memory, more than the {} {source}; the largest part: {} ({}), {}{}",
         human(total),
         human(limit),
         largest.what,
