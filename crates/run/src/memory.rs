@@ -138,7 +138,8 @@ mod tests {
         assert!(parse_size("4X").is_err() && parse_size("").is_err() && parse_size("-1").is_err());
         assert_eq!(human(512), "512 B");
         assert_eq!(human(3 << 29), "1.5 GiB");
-        assert_eq!(human(4 * 10u128.pow(16)), "4.0e16 B");
+        assert_eq!(human(4 * 10u128.pow(16)), "35.5 PiB");
+        assert_eq!(human(4 * 10u128.pow(19)), "4.0e19 B");
     }
 
     #[test]
@@ -156,10 +157,7 @@ mod tests {
             },
         ];
         let error = check(&needs).unwrap_err();
-        assert!(
-            error.contains("hidden") && error.contains("4.0e16 B"),
-            "{error}"
-        );
+        assert!(error.contains("(hidden), 35.5 PiB"), "{error}");
         assert!(check(&needs[..1]).is_ok());
         assert!(available().is_some_and(|b| b > 0));
     }
