@@ -224,9 +224,11 @@ fn matmul_split(
         rest = tail;
         first_row += rows;
     }
-    if blocks
-        .iter()
-        .any(|(view, _)| Route::of(view, &rhs) != route || packed_block(view.rows, k, n) != inner)
+    // gemm dispatches each block anew; the dot-product routes are ours, per output.
+    if route.by_gemm()
+        && blocks.iter().any(|(view, _)| {
+            Route::of(view, &rhs) != route || packed_block(view.rows, k, n) != inner
+        })
     {
         return product(dst, accumulate, lhs, rhs, route, inner);
     }
@@ -770,6 +772,9 @@ pub(crate) mod tests {
             case(600, 64, 1, false, false, Dot),
             case(700, 300, 1, false, false, Dot),
             case(513, 1000, 1, false, false, Dot),
+            // Split over threads, these blocks would take other routes on their own.
+            case(320, 4000, 1, false, false, Dot),
+            case(128, 8192, 4, false, true, Packed),
             case(1, 333, 500, false, true, Dot),
             case(256, 256, 1, false, false, BlockedDot),
             case(4, 2500, 3, false, true, BlockedDot),

@@ -186,20 +186,12 @@ impl Checkpoint {
         let tensors = SafeTensors::deserialize(&data).map_err(|e| RunError::corrupt(path, e))?;
         let (_, metadata) =
             SafeTensors::read_metadata(&data).map_err(|e| RunError::corrupt(path, e))?;
-        let mut meta: BTreeMap<String, String> = metadata
+        let (crcs, meta): (BTreeMap<String, String>, BTreeMap<String, String>) = metadata
             .metadata()
             .clone()
             .unwrap_or_default()
             .into_iter()
-            .collect();
-        let crcs: BTreeMap<String, String> = meta
-            .keys()
-            .filter(|k| k.starts_with(CRC))
-            .cloned()
-            .collect::<Vec<_>>()
-            .into_iter()
-            .filter_map(|k| meta.remove(&k).map(|v| (k, v)))
-            .collect();
+            .partition(|(key, _)| key.starts_with(CRC));
         let verified = !crcs.is_empty();
         let expect = |key: &str, actual: u32, what: &str| -> Result<(), RunError> {
             match crcs.get(key) {
