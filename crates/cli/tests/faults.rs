@@ -121,11 +121,9 @@ fn repeated_kill_9_at_random_moments_then_resume_gives_the_uninterrupted_run() {
         child.wait().unwrap();
         child = spawn(&sac_args(&out, STEPS, true));
     }
+    // The last resumed run goes to the end; resuming the finished run changes nothing.
     let status = child.wait().unwrap();
-    if !status.success() {
-        // Killed so late that the last try finished? It must have succeeded then.
-        panic!("the last resumed run failed: {status}");
-    }
+    assert!(status.success(), "the last resumed run failed: {status}");
     let out_final = probrl(&sac_args(&out, STEPS, true));
     assert!(out_final.status.success(), "{}", stderr(&out_final));
     assert_eq!(metrics(&out), want);
