@@ -84,9 +84,42 @@ def test_box2d_episodes_track_gymnasium(env_id):
 MUJOCO = [i for i in IDS if i.split("-")[0] in {"Ant", "HalfCheetah", "Hopper", "Humanoid", "Reacher", "Swimmer", "Walker2d"}]
 
 
+def numpy_norm_is_an_fma_chain():
+    """Whether this host's `np.linalg.norm` of a short vector is a chain of fused
+    multiply-adds, as probrl computes it. NumPy takes sqrt(x.x) with OpenBLAS's `ddot`,
+    and which kernel OpenBLAS picks follows the CPU: on the host where probrl's norm was
+    matched it was an FMA chain; the Haswell kernel it picks on AVX2-only CPUs sums plain
+    products (measured on an AMD EPYC without AVX-512)."""
+    x, y = 0.1, 0.3  # the fused and the plain sum of squares differ for this pair
+    exact_fma = _fma(y, y, _fma(x, x, 0.0))
+    plain = x * x + y * y
+    assert exact_fma != plain, "the probe must tell the two orders apart"
+    return float(np.dot(np.array([x, y]), np.array([x, y]))) == exact_fma
+
+
+def _fma(a, b, c):
+    from fractions import Fraction
+
+    return float(Fraction(a) * Fraction(b) + Fraction(c))
+
+
+# The values Gymnasium derives from np.linalg.norm, per task (see numpy_norm_is_an_fma_chain).
+NORM_DERIVED = {"Reacher-v5": {"reward", "reward_dist"}}
+
+
 @pytest.mark.parametrize("env_id", [i for i in MUJOCO if i.endswith("-v5")])
 def test_mujoco_episodes_equal_gymnasium_on_the_same_engine(env_id):
-    # MuJoCo 3.17.0 steps both: transitions, rewards and info agree bit for bit.
+    # MuJoCo 3.17.0 steps both: transitions, rewards and info agree bit for bit, except
+    # that where this host's NumPy sums a norm in another order than probrl's fixed one,
+    # the values derived from a norm agree to rounding (observations stay bit for bit).
+    exact = numpy_norm_is_an_fma_chain()
+    norm_derived = NORM_DERIVED.get(env_id, {"distance_from_origin"})
+
+    def same(key, ours_value, theirs_value):
+        if exact or key not in norm_derived:
+            return np.array_equal(ours_value, theirs_value)
+        return abs(ours_value - theirs_value) <= 4 * np.spacing(max(abs(theirs_value), 1.0))
+
     ours, theirs = gym.make(f"probrl/{env_id}"), gym.make(env_id)
     same_spaces(ours, theirs)
     for seed in (0, 7):
@@ -97,9 +130,10 @@ def test_mujoco_episodes_equal_gymnasium_on_the_same_engine(env_id):
         for _ in range(200):
             action = ours.action_space.sample()
             a, b = ours.step(action), theirs.step(action)
-            assert np.array_equal(a[0], b[0]) and a[1:4] == b[1:4]
+            assert np.array_equal(a[0], b[0]) and a[2:4] == b[2:4]
+            assert same("reward", a[1], b[1]), (a[1], b[1])
             for key, value in b[4].items():
-                assert np.array_equal(a[4][key], value), key
+                assert same(key, a[4][key], value), key
             if a[2] or a[3]:
                 break
 

@@ -550,10 +550,12 @@ impl Locomotion {
     }
 }
 
-/// `np.linalg.norm` of a short float64 vector: NumPy takes √(x·x) with OpenBLAS's
-/// `ddot`, whose short-vector loop is a chain of fused multiply-adds on x86-64 CPUs with
-/// FMA (checked against NumPy 2.4.6 for lengths 2 to 9; `hypot` and a plain sum of
-/// squares differ in the last bit for 15% and 8% of 2-vectors).
+/// `np.linalg.norm` of a short float64 vector, in one fixed order on every host: √ of a
+/// chain of fused multiply-adds. NumPy takes √(x·x) with OpenBLAS's `ddot`, whose order
+/// follows the kernel OpenBLAS picks for the CPU: the FMA chain on the host where this
+/// was matched (NumPy 2.4.6, lengths 2 to 9), a plain sum of squares with the Haswell
+/// kernel it picks on AVX2-only CPUs (an AMD EPYC) — there the two differ in the last
+/// bit for ~8% of 2-vectors, and `python/tests/test_envs.py` allows that rounding.
 fn numpy_norm(values: &[f64]) -> f64 {
     values.iter().fold(0.0, |acc, &v| v.mul_add(v, acc)).sqrt()
 }
