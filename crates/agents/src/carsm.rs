@@ -37,8 +37,8 @@ use crate::episode::{Stream, rng_for};
 use crate::episodic::{self, EnvShape, Init, Optimizer};
 use crate::error::TrainError;
 use crate::networks::{
-    Actor, HiddenActivation, Learner, NetSpec, chunked_gradient, chunked_outputs_with,
-    entropy_and_gradient, polyak_update,
+    Actor, HiddenActivation, Learner, NetSpec, chunked_gradient, chunked_outputs,
+    chunked_outputs_with, entropy_and_gradient, polyak_update,
 };
 use crate::offpolicy::ScalarMeans;
 use crate::onpolicy::{OnPolicyAgent, Rollout, UpdateContext, UpdateReport};
@@ -350,6 +350,22 @@ pub struct Estimate {
     pub critic_loss_before: f64,
     /// The critic loss after its last step.
     pub critic_loss: f64,
+    /// How the critic and its target stood on the rollout before the critic's steps.
+    pub diagnostics: CriticDiagnostics,
+}
+
+/// The critic against the rollout's returns, and the target against the critic, on the
+/// T fresh (s_t, a_t) rows before the update's critic steps: what the ablation of
+/// the target-update convention reads (a lagging target shows as a large gap).
+#[derive(Clone, Debug, Default)]
+pub struct CriticDiagnostics {
+    /// √mean (Q_ω(s_t, a_t) − y_t)², y_t the rollout's discounted returns (bootstrapped
+    /// with V′ where the rollout cuts an episode).
+    pub q_rmse_returns: f64,
+    /// mean (Q_ω(s_t, a_t) − y_t): the critic's bias against those returns.
+    pub q_bias_returns: f64,
+    /// √mean (Q_ω′(s_t, a_t) − Q_ω(s_t, a_t))²: the target critic's distance.
+    pub target_gap: f64,
 }
 
 /// What [`CriticArsm::logit_gradient`] measured.
@@ -540,7 +556,8 @@ impl CriticArsm {
 
     /// `steps` full-batch critic steps on Σ_ℓ (y_ℓ^off − Q(s_ℓ, a_ℓ))² + Σ_t
     /// (y_t^on − Q(s_t, a_t))² (as a mean), with L off-policy rows from the replay
-    /// buffer; returns the loss before the first step and after the last.
+    /// buffer; returns the loss before the first step and after the last, and the
+    /// critic's diagnostics before its steps.
     pub fn train_critic(
         &mut self,
         rollout: &Rollout,
@@ -548,7 +565,7 @@ impl CriticArsm {
         on_targets: &[f64],
         settings: &CriticSettings,
         rng: &mut Rng,
-    ) -> Result<(f64, f64), TrainError> {
+    ) -> Result<(f64, f64, CriticDiagnostics), TrainError> {
         let (k_dims, d) = (self.grid.dims, self.obs_dim);
         let mut mb = std::mem::take(&mut self.minibatch);
         let off_samples = if settings.off_policy_samples == 0 {
@@ -569,6 +586,7 @@ impl CriticArsm {
             let done = f64::from(mb.terminated[i]);
             targets.push(mb.rewards[i] as f64 + settings.gamma * (1.0 - done) * next_value);
         }
+        let off_rows = mb.len;
         self.minibatch = mb;
         for t in 0..rollout.len {
             inputs.extend(rollout.obs[t * d..(t + 1) * d].iter().map(|&v| v as f32));
@@ -576,6 +594,7 @@ impl CriticArsm {
                 .encode(&bins[t * k_dims..(t + 1) * k_dims], &mut inputs);
             targets.push(on_targets[t]);
         }
+        let diagnostics = self.diagnose(&inputs[off_rows * width..], on_targets);
         let (mut first, mut last) = (f64::NAN, f64::NAN);
         let scale = 2.0 / rows as f64;
         for step in 0..settings.steps {
@@ -600,7 +619,31 @@ impl CriticArsm {
             last = loss;
             self.critic.apply(gradient);
         }
-        Ok((first, last))
+        Ok((first, last, diagnostics))
+    }
+
+    /// [`CriticDiagnostics`] on the critic input rows `inputs` of the fresh steps and
+    /// their returns `returns`.
+    fn diagnose(&self, inputs: &[f32], returns: &[f64]) -> CriticDiagnostics {
+        let n = returns.len();
+        if n == 0 {
+            return CriticDiagnostics::default();
+        }
+        let online = chunked_outputs(&self.critic.net, inputs, n);
+        let target = chunked_outputs(&self.target_critic, inputs, n);
+        let (mut squared, mut bias, mut gap) = (0.0, 0.0, 0.0);
+        for ((&q, &q_target), &y) in online.iter().zip(&target).zip(returns) {
+            let e = f64::from(q) - y;
+            squared += e * e;
+            bias += e;
+            gap += (f64::from(q_target) - f64::from(q)).powi(2);
+        }
+        let n = n as f64;
+        CriticDiagnostics {
+            q_rmse_returns: (squared / n).sqrt(),
+            q_bias_returns: bias / n,
+            target_gap: (gap / n).sqrt(),
+        }
     }
 
     /// One update's critic work and CARSM's logit gradient, as CARSM and CARSM-TRPO
@@ -619,7 +662,7 @@ impl CriticArsm {
         rng: &mut Rng,
     ) -> Result<Estimate, TrainError> {
         let on_targets = self.store_and_targets(rollout, bins, settings, rng);
-        let (critic_loss_before, critic_loss) =
+        let (critic_loss_before, critic_loss, diagnostics) =
             self.train_critic(rollout, bins, &on_targets, settings, rng)?;
         let true_values = match true_action_value {
             TrueActionValue::Return => Some(on_targets.as_slice()),
@@ -631,6 +674,7 @@ impl CriticArsm {
             stats,
             critic_loss_before,
             critic_loss,
+            diagnostics,
         })
     }
 
@@ -837,6 +881,9 @@ const SCALARS: &[&str] = &[
     "charts/entropy_coef",
     "charts/unique_pseudo_actions",
     "charts/shut_down_share",
+    "critic/q_rmse_returns",
+    "critic/q_bias_returns",
+    "critic/target_gap",
 ];
 
 /// The CARSM agent.
@@ -883,6 +930,48 @@ impl Carsm {
         Ok(logits
             .chunks_exact(c)
             .flat_map(probrl_estimators::softmax)
+            .collect())
+    }
+
+    /// The policy's logits φ = T_θ(obs) (K·C values).
+    pub fn logits(&mut self, obs: &[f64]) -> Result<Vec<f64>, TrainError> {
+        Ok(self.acting.logits(self.policy.dense(), obs)?.to_vec())
+    }
+
+    /// The action grid (bins, their values, the critic's encoding).
+    pub fn grid(&self) -> &ActionGrid {
+        &self.acting.grid
+    }
+
+    /// The critic's Q_ω(obs, a) for each action `bins` (K bins each).
+    pub fn critic_values(&self, obs: &[f64], actions: &[Vec<usize>]) -> Vec<f64> {
+        let grid = self.core.grid();
+        let mut inputs = Vec::with_capacity(actions.len() * (obs.len() + grid.critic_width()));
+        for bins in actions {
+            inputs.extend(obs.iter().map(|&v| v as f32));
+            grid.encode(bins, &mut inputs);
+        }
+        chunked_outputs(&self.core.critic.net, &inputs, actions.len())
+            .into_iter()
+            .map(f64::from)
+            .collect()
+    }
+
+    /// The policy's parameter gradient Σ_t (∂φ_t/∂θ)ᵀ d_t of logit-space vectors `d`
+    /// (`n × K × C`) at `n` observations: how a logit gradient moves θ.
+    pub fn logit_to_parameter_gradient(
+        &mut self,
+        obs: &[f64],
+        n: usize,
+        d: &[f64],
+    ) -> Result<Vec<f64>, TrainError> {
+        self.policy.forward(obs, n);
+        let d: Vec<f32> = d.iter().map(|&v| v as f32).collect();
+        Ok(self
+            .policy
+            .gradient(&d)?
+            .into_iter()
+            .map(f64::from)
             .collect())
     }
 
@@ -1000,6 +1089,9 @@ impl OnPolicyAgent for Carsm {
             self.entropy_coef,
             estimate.stats.unique_pseudo_actions,
             estimate.stats.shut_down_share,
+            estimate.diagnostics.q_rmse_returns,
+            estimate.diagnostics.q_bias_returns,
+            estimate.diagnostics.target_gap,
         ]);
         self.entropy_coef *= match config.entropy_schedule {
             EntropySchedule::Exponential => config.entropy_decay,

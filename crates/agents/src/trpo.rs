@@ -650,6 +650,9 @@ const SCALARS_CARSM: &[&str] = &[
     "charts/entropy_coef",
     "charts/unique_pseudo_actions",
     "charts/shut_down_share",
+    "critic/q_rmse_returns",
+    "critic/q_bias_returns",
+    "critic/target_gap",
 ];
 
 impl OnPolicyAgent for Trpo {
@@ -735,7 +738,8 @@ impl OnPolicyAgent for Trpo {
                     self.config.true_action_value,
                     &mut rng,
                 )?;
-                let (g, stats, loss) = (estimate.g, estimate.stats, estimate.critic_loss);
+                let (g, loss) = (estimate.g, estimate.critic_loss);
+                let stats = (estimate.stats, estimate.diagnostics);
                 let (dims, c) = (core.grid().dims, core.grid().categories);
                 let Outputs::Categorical { log_probs } = &old else {
                     unreachable!("a categorical policy")
@@ -806,8 +810,14 @@ impl OnPolicyAgent for Trpo {
             core.update_targets(&net.net, &self.config.critic_settings());
         }
         let mut values = vec![improvement, kl, fraction, critic_loss, lambda];
-        if let Some(s) = stats {
-            values.extend([s.unique_pseudo_actions, s.shut_down_share]);
+        if let Some((s, diagnostics)) = stats {
+            values.extend([
+                s.unique_pseudo_actions,
+                s.shut_down_share,
+                diagnostics.q_rmse_returns,
+                diagnostics.q_bias_returns,
+                diagnostics.target_gap,
+            ]);
         }
         self.scalars.add(&values);
         self.entropy_coef *= self.config.entropy_decay;

@@ -12,6 +12,7 @@ use probrl_experiments::{bench, grad, toy};
 use serde_json::json;
 
 mod env_cmd;
+mod pg_cmd;
 mod train_cmd;
 mod vae_cmd;
 
@@ -55,6 +56,9 @@ enum Command {
     /// Every estimator's encoder-gradient variance and signal at a VAE checkpoint's
     /// fixed parameters (a companion to Fig A.3).
     VaeVariance(vae_cmd::VaeVarianceArgs),
+    /// Every estimator's policy gradient against the true one at a CARSM run's fixed
+    /// policy and critic (Ch. 3): cosine, relative MSE, variance, bias.
+    PgGradient(pg_cmd::PgGradientArgs),
     /// Datasets: download and verify MNIST.
     #[command(subcommand)]
     Data(vae_cmd::DataCommand),
@@ -433,6 +437,7 @@ fn main() -> ExitCode {
         Command::Data(command) => vae_cmd::data(command),
         Command::Scn(args) => vae_cmd::scn(args),
         Command::VaeVariance(args) => vae_cmd::variance(args),
+        Command::PgGradient(args) => pg_cmd::run(args),
         Command::Plot(args) => train_cmd::plot(args),
         Command::Reproduce(args) => train_cmd::reproduce(args),
     };

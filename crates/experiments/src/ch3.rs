@@ -7,7 +7,11 @@
 //!   C ∈ {101, 501, 1001} actions;
 //! * **Fig 3.3** — A2C (Gaussian), A2C (discrete), CARSM on HalfCheetah, Hopper,
 //!   Reacher, Swimmer, Walker2d and LunarLanderContinuous with C = 11;
-//! * **Fig 3.4** — TRPO (Gaussian), TRPO (discrete), CARSM-TRPO on the same tasks.
+//! * **Fig 3.4** — TRPO (Gaussian), TRPO (discrete), CARSM-TRPO on the same tasks;
+//! * **`carsm-ablation`** — the settings where the authors' code differs from the
+//!   text, one at a time on top of CARSM's defaults and then together, on Fig 3.2's
+//!   tasks (continuous CartPole at C = 101) and two of Fig 3.3's, with the critic's
+//!   diagnostics over training (Q against the returns, target against online).
 //!
 //! Every run is an ordinary `probrl train` run directory. Curves are what the
 //! dissertation plots: the mean return of the last 100 training episodes, mean ± one
@@ -31,6 +35,8 @@ pub enum Figure {
     Fig33,
     /// Fig 3.4.
     Fig34,
+    /// The ablation of the authors' settings.
+    CarsmAblation,
 }
 
 impl Figure {
@@ -40,6 +46,7 @@ impl Figure {
             Self::Fig32 => "fig3.2",
             Self::Fig33 => "fig3.3",
             Self::Fig34 => "fig3.4",
+            Self::CarsmAblation => "carsm-ablation",
         }
     }
 }
@@ -131,9 +138,98 @@ const CONTROL_TASKS: &[&str] = &[
     "LunarLanderContinuous-v3",
 ];
 
+/// The settings of the authors' CARSM code (yuguangyue/CARSM, `carsm.py` and
+/// `carsm_util.py`) that differ from the text, as overrides: each alone on top of the
+/// defaults, then together, then together but with the text's target update.
+pub const ABLATION: &[(&str, &[&str])] = &[
+    ("defaults", &[]),
+    ("target_update=authors", &["target_update=\"authors\""]),
+    ("linear_lr_decay", &["linear_lr_decay=true"]),
+    ("reset_optimizers", &["reset_optimizers=true"]),
+    (
+        "entropy_schedule=authors",
+        &["entropy_schedule=\"authors\""],
+    ),
+    (
+        "true_action_value=critic",
+        &["true_action_value=\"critic\""],
+    ),
+    (
+        "authors' set",
+        &[
+            "target_update=\"authors\"",
+            "linear_lr_decay=true",
+            "reset_optimizers=true",
+            "entropy_schedule=\"authors\"",
+        ],
+    ),
+    (
+        "authors' set, text's target update",
+        &[
+            "linear_lr_decay=true",
+            "reset_optimizers=true",
+            "entropy_schedule=\"authors\"",
+        ],
+    ),
+];
+
+/// The ablation's tasks: (environment, extra overrides, quick steps, paper steps).
+const ABLATION_TASKS: &[(&str, &[&str], u64, u64)] = &[
+    ("CartPole-v1", &[], 300_000, 2_000_000),
+    ("Acrobot-v1", &[], 300_000, 2_000_000),
+    ("LunarLander-v3", &[], 300_000, 2_000_000),
+    (
+        "CartPoleContinuous-v0",
+        &["categories=101"],
+        200_000,
+        1_000_000,
+    ),
+    ("Hopper-v5", &[], 200_000, 1_000_000),
+    ("LunarLanderContinuous-v3", &[], 200_000, 1_000_000),
+];
+
 fn plan(figure: Figure, budget: Budget) -> (Vec<PanelPlan>, String) {
     let quick = budget == Budget::Quick;
     match figure {
+        Figure::CarsmAblation => {
+            let panels = ABLATION_TASKS
+                .iter()
+                .map(|&(env, extra, quick_steps, paper_steps)| {
+                    let steps = if quick { quick_steps } else { paper_steps };
+                    // The schedules decay over total_steps: the config says it.
+                    let budget = [format!("total_steps={steps}"), "episodes=0".to_string()];
+                    let arms = ABLATION
+                        .iter()
+                        .map(|&(label, settings)| {
+                            let mut o = overrides(&[extra, settings]);
+                            o.extend(budget.iter().cloned());
+                            arm(label, "carsm", o)
+                        })
+                        .collect();
+                    let title = if extra.is_empty() {
+                        env.to_string()
+                    } else {
+                        format!("{env}, C = 101")
+                    };
+                    PanelPlan {
+                        title,
+                        env,
+                        arms,
+                        steps,
+                        episodes: None,
+                    }
+                })
+                .collect();
+            let text = if quick {
+                "quick: 300,000 environment steps on CartPole-v1, Acrobot-v1 and LunarLander-v3, \
+                 200,000 on CartPoleContinuous-v0 (C = 101), Hopper-v5 and \
+                 LunarLanderContinuous-v3 (C = 11)"
+            } else {
+                "paper: 2·10⁶ environment steps on CartPole-v1, Acrobot-v1 and LunarLander-v3, \
+                 10⁶ on the others"
+            };
+            (panels, text.into())
+        }
         Figure::Fig32 => {
             let mut panels = Vec::new();
             for (env, rollouts) in [
@@ -260,6 +356,35 @@ pub struct Curve {
     pub env_steps: f64,
     /// Wall seconds of the slowest seed.
     pub wall_secs: f64,
+    /// The means over the second half of training of [`DIAGNOSTICS`] (NaN where the
+    /// runs do not log one), averaged over seeds.
+    pub diagnostics: Vec<f64>,
+}
+
+/// The critic's diagnostics CARSM logs per update, as the ablation reads them.
+pub const DIAGNOSTICS: &[(&str, &str)] = &[
+    ("critic/q_rmse_returns", "RMSE of Q vs returns"),
+    ("critic/q_bias_returns", "bias of Q vs returns"),
+    ("critic/target_gap", "target–online gap"),
+    ("charts/unique_pseudo_actions", "unique pseudo actions"),
+    ("charts/shut_down_share", "shut-down share"),
+];
+
+/// The mean of `column`'s finite values over the second half of a run's rows.
+fn late_mean(run: &RunMetrics, column: &str) -> f64 {
+    let Some(values) = run.column(column) else {
+        return f64::NAN;
+    };
+    let late: Vec<f64> = values[values.len() / 2..]
+        .iter()
+        .copied()
+        .filter(|v| v.is_finite())
+        .collect();
+    if late.is_empty() {
+        f64::NAN
+    } else {
+        late.iter().sum::<f64>() / late.len() as f64
+    }
 }
 
 /// The mean ± std over runs of `y` interpolated (linearly, held flat past a run's
@@ -314,9 +439,14 @@ fn interpolated_band(runs: &[RunMetrics], x: &str, y: &str, points: usize) -> Se
 
 const RETURN_100: &str = "charts/train_return_100";
 
-/// Seeds per arm: `seeds`, else 2 for the quick budget and 5 for the paper's.
-fn seed_count(budget: Budget, seeds: Option<u64>) -> u64 {
-    seeds.unwrap_or(if budget == Budget::Quick { 2 } else { 5 })
+/// Seeds per arm: `seeds`, else 2 for the quick budget (3 for the ablation) and 5
+/// for the paper's.
+fn seed_count(figure: Figure, budget: Budget, seeds: Option<u64>) -> u64 {
+    seeds.unwrap_or(match (figure, budget) {
+        (_, Budget::Paper | Budget::Medium) => 5,
+        (Figure::CarsmAblation, Budget::Quick) => 3,
+        (_, Budget::Quick) => 2,
+    })
 }
 
 /// `figure`'s jobs at `budget` (every panel × arm × seed).
@@ -331,7 +461,7 @@ fn grid_jobs(
     seeds: Option<u64>,
 ) -> (Vec<Job>, Vec<(usize, usize)>) {
     let (panels, _) = plan(figure, budget);
-    let seeds = seed_count(budget, seeds);
+    let seeds = seed_count(figure, budget, seeds);
     let mut jobs = Vec::new();
     let mut owners = Vec::new();
     for (p, panel) in panels.iter().enumerate() {
@@ -368,7 +498,7 @@ pub fn reproduce(
 ) -> Result<(PathBuf, Vec<Curve>), ExperimentError> {
     let (panels, budget_text) = plan(figure, budget);
     let (jobs, owners) = grid_jobs(figure, budget, seeds);
-    let seeds = seed_count(budget, seeds);
+    let seeds = seed_count(figure, budget, seeds);
     let started = std::time::Instant::now();
     // A campaign reports what has finished: arms with fewer seeds say so.
     let summaries = run_grid(&jobs, out, quiet, schedule)?;
@@ -376,8 +506,10 @@ pub fn reproduce(
     let mut curves = Vec::new();
     let mut by_episode = Vec::new();
     let mut by_step = Vec::new();
+    let mut gaps = Vec::new();
     for (p, panel) in panels.iter().enumerate() {
         let (mut episode_series, mut step_series) = (Vec::new(), Vec::new());
+        let mut gap_series = Vec::new();
         for (a, arm) in panel.arms.iter().enumerate() {
             let members: Vec<usize> = (0..jobs.len())
                 .filter(|&i| owners[i] == (p, a) && summaries[i].is_some())
@@ -437,6 +569,17 @@ pub fn reproduce(
                     .iter()
                     .map(|s| s.wall_secs)
                     .fold(0.0, f64::max),
+                diagnostics: DIAGNOSTICS
+                    .iter()
+                    .map(|(column, _)| {
+                        mean(
+                            &runs
+                                .iter()
+                                .map(|r| late_mean(r, column))
+                                .collect::<Vec<_>>(),
+                        )
+                    })
+                    .collect(),
             });
             let label = format!("{} ({} seeds)", arm.label, runs.len());
             episode_series.push(Series {
@@ -444,8 +587,12 @@ pub fn reproduce(
                 ..interpolated_band(&runs, "episodes", RETURN_100, 100)
             });
             step_series.push(Series {
-                label,
+                label: label.clone(),
                 ..interpolated_band(&runs, "env_steps", RETURN_100, 100)
+            });
+            gap_series.push(Series {
+                label,
+                ..interpolated_band(&runs, "env_steps", "critic/target_gap", 100)
             });
         }
         let y_label = "mean return, last 100 training episodes".to_string();
@@ -463,6 +610,13 @@ pub fn reproduce(
             series: step_series,
             ..Panel::default()
         });
+        gaps.push(Panel {
+            title: panel.title.clone(),
+            y_label: "RMS of Q′(s, a) − Q(s, a) on the rollout".into(),
+            x_label: "environment steps".into(),
+            series: gap_series,
+            ..Panel::default()
+        });
     }
     let cols = 3;
     let rows = by_step.len().div_ceil(cols);
@@ -474,20 +628,28 @@ pub fn reproduce(
         plot::draw_grid(&out.join("figB.2.png"), 1, 3, &by_step[..3])?;
         plot::draw_grid(&out.join("fig3.2-bottom.png"), 1, 3, &by_step[3..])?;
         figures.extend(["fig3.2-top.png", "figB.2.png", "fig3.2-bottom.png"].map(String::from));
+    } else if figure == Figure::CarsmAblation {
+        plot::draw_grid(&out.join("returns.png"), rows, cols, &by_step)?;
+        plot::draw_grid(&out.join("target-gap.png"), rows, cols, &gaps)?;
+        figures.extend(["returns.png", "target-gap.png"].map(String::from));
     } else {
         plot::draw_grid(&out.join(format!("{name}.png")), rows, cols, &by_step)?;
         plot::draw_grid(&out.join(format!("{name}.svg")), rows, cols, &by_step)?;
         figures.push(format!("{name}.png"));
     }
-    let report = report(
-        figure,
-        budget,
-        &budget_text,
-        seeds,
-        &curves,
-        &figures,
-        total,
-    );
+    let report = if figure == Figure::CarsmAblation {
+        ablation_report(budget, &budget_text, seeds, &curves, &figures, total)
+    } else {
+        report(
+            figure,
+            budget,
+            &budget_text,
+            seeds,
+            &curves,
+            &figures,
+            total,
+        )
+    };
     let path = out.join("report.md");
     write_atomic(&path, report.as_bytes())?;
     Ok((path, curves))
@@ -513,6 +675,13 @@ fn claims(figure: Figure) -> &'static str {
              critic adds its bias to every pseudo action's difference; scoring all of them by \
              Q cancels it."
         }
+        Figure::CarsmAblation => {
+            "Dissertation (§3.3, App. B.2.2): ω′ ← τω + (1 − τ)ω′ with τ = 0.01, λ \
+             decreased exponentially, fixed learning rates. The authors' code assigns \
+             ω′ ← (1 − τ)ω + τω′ (targets 99% online), decays both learning rates \
+             linearly to 0, re-creates both Adam optimisers every update and multiplies λ \
+             by (1 − 0.5·t/N) every update."
+        }
         Figure::Fig34 => {
             "Dissertation (§3.4.5): Gaussian TRPO fails to find a good solution on \
              HalfCheetah and Reacher and is similar to discrete TRPO elsewhere; CARSM-TRPO \
@@ -535,6 +704,7 @@ fn report(
         Figure::Fig32 => "Fig 3.2 / B.2: CARSM against ARSM-MC, A2C and RELAX; large action spaces",
         Figure::Fig33 => "Fig 3.3: CARSM against A2C and RELAX on discretised continuous control",
         Figure::Fig34 => "Fig 3.4: CARSM-TRPO against TRPO",
+        Figure::CarsmAblation => "CARSM: the authors' settings, one at a time",
     };
     let budget_name = budget.name();
     let _ = writeln!(s, "# {title}\n");
@@ -603,6 +773,139 @@ fn report(
     s
 }
 
+/// The ablation's report: per task every setting's final return beside the
+/// defaults' and the critic's diagnostics, then per setting on how many tasks it moved
+/// the return beyond the seed spread.
+fn ablation_report(
+    budget: Budget,
+    budget_text: &str,
+    seeds: u64,
+    curves: &[Curve],
+    figures: &[String],
+    total: f64,
+) -> String {
+    let figure = Figure::CarsmAblation;
+    let mut s = String::new();
+    let finished: usize = curves.iter().map(|c| c.seeds).sum();
+    let planned = ABLATION.len() * ABLATION_TASKS.len() * seeds as usize;
+    let _ = writeln!(s, "# CARSM: the authors' settings, one at a time\n");
+    let _ = writeln!(
+        s,
+        "Produced by `probrl reproduce carsm-ablation --budget {}`; {finished} runs in {total:.0} s \
+         of wall time. Budget — {budget_text}; {seeds} seeds. Statistic: the mean return of the \
+         last 100 training episodes at the end of the run, mean ± std over seeds; Δ is the \
+         difference to the defaults' mean. Diagnostics are means over the second half of \
+         training, on the T fresh steps of each update before the critic's steps: the RMSE and \
+         bias of Q_ω(s_t, a_t) against the rollout's discounted returns y_t, the RMS distance \
+         of the target critic Q_ω′ from Q_ω, the unique pseudo actions per state and the share \
+         of shut-down dimensions.\n",
+        budget.name()
+    );
+    if finished < planned {
+        let _ = writeln!(
+            s,
+            "**A campaign in progress: {finished} of {planned} runs have finished**; a cell with \
+             fewer seeds than planned says \"k of n\".\n"
+        );
+    }
+    let _ = writeln!(s, "{}\n", claims(figure));
+    let mut panels: Vec<&str> = curves.iter().map(|c| c.panel.as_str()).collect();
+    panels.dedup();
+    let header: Vec<&str> = DIAGNOSTICS.iter().map(|(_, name)| *name).collect();
+    // Per setting: (better, worse, within the spread) over the tasks.
+    let mut tally: Vec<(String, usize, usize, usize)> = Vec::new();
+    for panel in &panels {
+        let rows: Vec<&Curve> = curves.iter().filter(|c| c.panel == *panel).collect();
+        let base = rows.iter().find(|c| c.label == ABLATION[0].0);
+        let _ = writeln!(s, "## {panel}\n");
+        let _ = writeln!(
+            s,
+            "| setting | seeds | final return | Δ vs defaults | best moving average | {} |",
+            header.join(" | ")
+        );
+        let _ = writeln!(
+            s,
+            "|---|---:|---:|---:|---:|{}",
+            "---:|".repeat(header.len())
+        );
+        for c in &rows {
+            let delta = base.map_or(f64::NAN, |b| c.final_return - b.final_return);
+            let diagnostics: Vec<String> = c
+                .diagnostics
+                .iter()
+                .map(|v| {
+                    if v.is_finite() {
+                        format!("{v:.3}")
+                    } else {
+                        "–".into()
+                    }
+                })
+                .collect();
+            let _ = writeln!(
+                s,
+                "| {} | {} | {:.1} ± {:.1} | {:+.1} | {:.1} | {} |",
+                c.label,
+                crate::campaign::seeds_cell(c.seeds, seeds),
+                c.final_return,
+                c.final_std,
+                delta,
+                c.best_return,
+                diagnostics.join(" | ")
+            );
+            if let Some(b) = base.filter(|b| b.label != c.label) {
+                let spread = b.final_std + c.final_std;
+                let entry = match tally.iter_mut().find(|t| t.0 == c.label) {
+                    Some(e) => e,
+                    None => {
+                        tally.push((c.label.clone(), 0, 0, 0));
+                        tally.last_mut().expect("just pushed")
+                    }
+                };
+                if delta > spread {
+                    entry.1 += 1;
+                } else if delta < -spread {
+                    entry.2 += 1;
+                } else {
+                    entry.3 += 1;
+                }
+            }
+        }
+        let _ = writeln!(s);
+    }
+    let _ = writeln!(
+        s,
+        "## Which settings matter\n\nPer setting, the tasks where its final return is above \
+         or below the defaults' by more than the two seed standard deviations together:\n"
+    );
+    let _ = writeln!(s, "| setting | better | worse | within the spread |");
+    let _ = writeln!(s, "|---|---:|---:|---:|");
+    for (label, better, worse, within) in &tally {
+        let _ = writeln!(s, "| {label} | {better} | {worse} | {within} |");
+    }
+    let _ = writeln!(s);
+    for f in figures {
+        let _ = writeln!(s, "![{f}]({f})\n");
+    }
+    let _ = writeln!(s, "## Fair reading\n");
+    for panel in &panels {
+        let mut rows: Vec<&Curve> = curves.iter().filter(|c| c.panel == *panel).collect();
+        rows.sort_by(|a, b| b.final_return.total_cmp(&a.final_return));
+        if let Some(best) = rows.first() {
+            let _ = writeln!(
+                s,
+                "- {panel}: best {} ({:.1} ± {:.1}, {} seeds), slowest run {:.0} s.",
+                best.label, best.final_return, best.final_std, best.seeds, best.wall_secs
+            );
+        }
+    }
+    let _ = writeln!(
+        s,
+        "\nEvery arm runs the same number of environment steps, so equal steps and equal \
+         wall time differ only by the settings' cost (reported per run in the JSON)."
+    );
+    s
+}
+
 /// The headline JSON object of a Ch. 3 target.
 pub fn headline(figure: Figure, curves: &[Curve]) -> serde_json::Value {
     serde_json::json!({
@@ -621,7 +924,12 @@ mod tests {
 
     #[test]
     fn plans_name_registered_algorithms_environments_and_keys() {
-        for figure in [Figure::Fig32, Figure::Fig33, Figure::Fig34] {
+        for figure in [
+            Figure::Fig32,
+            Figure::Fig33,
+            Figure::Fig34,
+            Figure::CarsmAblation,
+        ] {
             for budget in [Budget::Quick, Budget::Paper] {
                 let (panels, _) = plan(figure, budget);
                 for p in &panels {

@@ -20,6 +20,7 @@ pub mod grad;
 pub mod grid;
 pub mod mnist;
 pub mod mnist_download;
+pub mod pg_gradient;
 pub mod plot;
 pub mod reproduce;
 pub mod scn;
@@ -44,6 +45,9 @@ pub enum ExperimentError {
     /// A run-directory or checkpoint failure.
     #[error(transparent)]
     Run(#[from] probrl_run::RunError),
+    /// An environment failure.
+    #[error(transparent)]
+    Env(#[from] probrl_envs::EnvError),
     /// NaN or infinity in a loss or gradient.
     #[error("non-finite value: {0} (the last good checkpoint is kept)")]
     NonFinite(String),
