@@ -46,7 +46,13 @@ use crate::registry::{AlgorithmEntry, RunRequest, Summary};
 use crate::replay::{Minibatch, ReplayBuffer};
 use crate::step_run::Trainable;
 
-/// Which convention the soft target update follows.
+/// Which convention the soft target update follows (once per update, after the
+/// policy step). With τ = 0.01 the text's targets are an average over the last ~100
+/// updates (about 2·10⁵ environment steps at T = 2,048): most of a short run, so the
+/// off-policy targets and the bootstrap values come from a critic and policy far behind
+/// the online ones. The authors' code keeps 99% of the online weights — in effect no
+/// target lag — and `reproduce carsm-ablation` measured that as the setting that
+/// decides CARSM's learning on Fig 3.2's tasks.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum TargetUpdate {
@@ -110,8 +116,8 @@ crate::episodic_config! {
         pub entropy_decay: f64 = 0.99,
         /// Soft target-update coefficient τ. [D] 0.01
         pub tau: f64 = 0.01,
-        /// Target-update convention: "dissertation" (τ·online + (1 − τ)·target) or "authors". [D] dissertation
-        pub target_update: TargetUpdate = TargetUpdate::Dissertation,
+        /// Target-update convention: "authors" ((1 − τ)·online + τ·target) or "dissertation" (τ·online + (1 − τ)·target). [C] authors, chosen by `reproduce carsm-ablation` (the text's lags ~100 updates behind)
+        pub target_update: TargetUpdate = TargetUpdate::Authors,
         /// Steps per update T (from one persistent environment). [D] 2048
         pub n_steps: usize = 2048,
         /// Off-policy targets per update L (0: L = T). [D] L = T

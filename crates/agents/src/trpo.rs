@@ -98,6 +98,8 @@ crate::episodic_config! {
         pub critic_steps: usize = 50,
         /// Soft target-update coefficient τ (gradient = carsm). [D] 0.01
         pub tau: f64 = 0.01,
+        /// Target-update convention, as CARSM's (gradient = carsm): "authors" or "dissertation". [C] authors, as CARSM's default (the authors' `carsm_trpo.py` updates its targets so)
+        pub target_update: TargetUpdate = TargetUpdate::Authors,
         /// Off-policy critic rows per update, L (0: L = T; gradient = carsm). [D] L = T
         pub off_policy_samples: usize = 0,
         /// Replay buffer capacity (gradient = carsm). [C] 1e5
@@ -160,7 +162,7 @@ impl TrpoConfig {
             learning_rate: self.critic_learning_rate,
             steps: self.critic_steps,
             tau: self.tau,
-            target_update: TargetUpdate::Dissertation,
+            target_update: self.target_update,
             off_policy_samples: self.off_policy_samples,
             replay_size: self.replay_size,
             target_samples: self.target_samples,

@@ -124,9 +124,14 @@ pub(crate) const A2C_CH3: &[&str] = &[
     "total_steps=0",
 ];
 
-/// CARSM's own settings are its config's defaults (Table B.1's); its runs only lift
-/// the episode and step limits.
+/// CARSM's own settings are its config's defaults (Table B.1's, with the authors'
+/// target update that `carsm-ablation` chose); its runs only lift the episode and step
+/// limits.
 pub(crate) const CARSM_CH3: &[&str] = &["episodes=0", "total_steps=0"];
+
+/// The text's target update (ω′ ← τω + (1 − τ)ω′), CARSM's default before the
+/// ablation: the reports keep it beside the chosen one.
+const TEXT_TARGET: &[&str] = &["target_update=\"dissertation\""];
 
 /// The MuJoCo and Box2D tasks of Fig 3.3 and 3.4.
 const CONTROL_TASKS: &[&str] = &[
@@ -138,9 +143,21 @@ const CONTROL_TASKS: &[&str] = &[
     "LunarLanderContinuous-v3",
 ];
 
+/// The text's settings (§3.3, App. B.2.2) for the keys where the authors' code differs:
+/// the ablation's base, written out so that its runs do not follow the config defaults
+/// (which the ablation chose: `target_update = "authors"`).
+pub const TEXT_SETTINGS: &[&str] = &[
+    "target_update=\"dissertation\"",
+    "linear_lr_decay=false",
+    "reset_optimizers=false",
+    "entropy_schedule=\"exponential\"",
+    "true_action_value=\"return\"",
+];
+
 /// The settings of the authors' CARSM code (yuguangyue/CARSM, `carsm.py` and
-/// `carsm_util.py`) that differ from the text, as overrides: each alone on top of the
-/// defaults, then together, then together but with the text's target update.
+/// `carsm_util.py`) that differ from the text, as overrides: each alone on top of
+/// [`TEXT_SETTINGS`] ("defaults": the text's), then together, then together but with
+/// the text's target update.
 pub const ABLATION: &[(&str, &[&str])] = &[
     ("defaults", &[]),
     ("target_update=authors", &["target_update=\"authors\""]),
@@ -201,7 +218,14 @@ fn plan(figure: Figure, budget: Budget) -> (Vec<PanelPlan>, String) {
                     let arms = ABLATION
                         .iter()
                         .map(|&(label, settings)| {
-                            let mut o = overrides(&[extra, settings]);
+                            let key = |kv: &str| kv.split('=').next().unwrap_or("").to_string();
+                            let set: Vec<String> = settings.iter().map(|kv| key(kv)).collect();
+                            let base: Vec<&str> = TEXT_SETTINGS
+                                .iter()
+                                .copied()
+                                .filter(|kv| !set.contains(&key(kv)))
+                                .collect();
+                            let mut o = overrides(&[extra, &base, settings]);
                             o.extend(budget.iter().cloned());
                             arm(label, "carsm", o)
                         })
@@ -243,6 +267,11 @@ fn plan(figure: Figure, budget: Budget) -> (Vec<PanelPlan>, String) {
                     env,
                     arms: vec![
                         arm("CARSM", "carsm", with(CARSM_CH3, &[])),
+                        arm(
+                            "CARSM (text's target update)",
+                            "carsm",
+                            with(CARSM_CH3, TEXT_TARGET),
+                        ),
                         arm("ARSM-MC", "arsm-mc", with(&[&cap], &["episodes=0"])),
                         arm("A2C", "a2c", with(A2C_CH3, &[])),
                         arm("RELAX", "relax", with(&["episodes=0"], &[])),
@@ -258,6 +287,11 @@ fn plan(figure: Figure, budget: Budget) -> (Vec<PanelPlan>, String) {
                     env: "CartPoleContinuous-v0",
                     arms: vec![
                         arm("CARSM", "carsm", with(&[&categories], CARSM_CH3)),
+                        arm(
+                            "CARSM (text's target update)",
+                            "carsm",
+                            overrides(&[&[&categories], CARSM_CH3, TEXT_TARGET]),
+                        ),
                         arm(
                             "A2C",
                             "a2c",
@@ -289,6 +323,11 @@ fn plan(figure: Figure, budget: Budget) -> (Vec<PanelPlan>, String) {
                     ),
                     arm("RELAX", "relax", with(RELAX_CH3, &[])),
                     arm("CARSM", "carsm", with(CARSM_CH3, &[])),
+                    arm(
+                        "CARSM (text's target update)",
+                        "carsm",
+                        with(CARSM_CH3, TEXT_TARGET),
+                    ),
                     // Alg. 6 scores the true action by the return y_t and the pseudo
                     // actions by the critic; this arm scores all of them by the critic.
                     arm(
@@ -310,6 +349,11 @@ fn plan(figure: Figure, budget: Budget) -> (Vec<PanelPlan>, String) {
                         with(&["policy=\"discrete\""], &[]),
                     ),
                     arm("CARSM-TRPO", "carsm-trpo", Vec::new()),
+                    arm(
+                        "CARSM-TRPO (text's target update)",
+                        "carsm-trpo",
+                        with(TEXT_TARGET, &[]),
+                    ),
                 ]
             };
             let steps = if quick { 200_000 } else { 1_000_000 };
