@@ -20,7 +20,7 @@ pub struct PgGradientArgs {
     #[arg(long, default_value_t = 7)]
     spacing: usize,
     /// Monte Carlo rollouts per (state, action) for the true Q^π.
-    #[arg(long, default_value_t = 64)]
+    #[arg(long, default_value_t = 128)]
     reference_rollouts: usize,
     /// Independent replicates of every estimator.
     #[arg(long, default_value_t = 64)]

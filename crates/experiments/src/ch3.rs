@@ -403,6 +403,159 @@ pub struct Curve {
     /// The means over the second half of training of [`DIAGNOSTICS`] (NaN where the
     /// runs do not log one), averaged over seeds.
     pub diagnostics: Vec<f64>,
+    /// Per seed, (wall seconds, mean return of the last 100 episodes) after each update.
+    #[serde(skip)]
+    pub by_wall: Vec<Vec<(f64, f64)>>,
+}
+
+impl Curve {
+    /// The mean over seeds of the final wall time.
+    fn wall(&self) -> f64 {
+        let ends: Vec<f64> = self
+            .by_wall
+            .iter()
+            .filter_map(|c| c.last().map(|p| p.0))
+            .collect();
+        mean_std(&ends).0
+    }
+
+    /// The mean over seeds of the return reached within `secs` of wall time (each
+    /// seed's last value at or before it; NaN for a seed with none).
+    fn return_at_wall(&self, secs: f64) -> f64 {
+        let values: Vec<f64> = self
+            .by_wall
+            .iter()
+            .map(|c| {
+                c.iter()
+                    .take_while(|p| p.0 <= secs)
+                    .last()
+                    .map_or(f64::NAN, |p| p.1)
+            })
+            .collect();
+        mean_std(&values).0
+    }
+}
+
+/// A run's (wall seconds, return of the last 100 episodes) per metrics row, its
+/// `timing.csv` joined on the update count; empty where the run has no timing.
+fn wall_curve(dir: &Path, run: &RunMetrics) -> Result<Vec<(f64, f64)>, ExperimentError> {
+    let Ok(text) = std::fs::read_to_string(dir.join("timing.csv")) else {
+        return Ok(Vec::new());
+    };
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap_or_default().split(',').collect();
+    let (Some(u), Some(w)) = (
+        header.iter().position(|c| *c == "update"),
+        header.iter().position(|c| *c == "wall_secs"),
+    ) else {
+        return Ok(Vec::new());
+    };
+    let mut wall = std::collections::BTreeMap::new();
+    for line in lines {
+        let cells: Vec<&str> = line.split(',').collect();
+        if let (Some(Ok(update)), Some(Ok(secs))) = (
+            cells.get(u).map(|c| c.parse::<u64>()),
+            cells.get(w).map(|c| c.parse::<f64>()),
+        ) {
+            wall.insert(update, secs);
+        }
+    }
+    let (Some(updates), Some(returns)) = (run.column("updates"), run.column(RETURN_100)) else {
+        return Ok(Vec::new());
+    };
+    // Every metrics row must find its update's time (episodic agents' rows and timing
+    // rows count different things): else the run has no wall-time curve.
+    if updates
+        .iter()
+        .any(|&u| u.is_finite() && !wall.contains_key(&(u as u64)))
+    {
+        return Ok(Vec::new());
+    }
+    Ok(updates
+        .iter()
+        .zip(returns)
+        .filter_map(|(&update, ret)| {
+            let secs = *wall.get(&(update as u64))?;
+            ret.is_finite().then_some((secs, ret))
+        })
+        .collect())
+}
+
+/// The report's closing section: per panel the leader at equal environment steps (with
+/// whether the runner-up is within the seed spread) and at equal wall time: the return
+/// each arm had reached at the median of the arms' run times (an arm whose runs ended
+/// earlier counts with its final return, and says so).
+fn fair_reading(curves: &[Curve]) -> String {
+    let mut s = String::from("## Fair reading\n\n");
+    let mut panels: Vec<&str> = curves.iter().map(|c| c.panel.as_str()).collect();
+    panels.dedup();
+    for panel in panels {
+        let mut rows: Vec<&Curve> = curves.iter().filter(|c| c.panel == panel).collect();
+        rows.sort_by(|a, b| b.final_return.total_cmp(&a.final_return));
+        let Some(first) = rows.first() else { continue };
+        let steps = match rows.get(1) {
+            Some(second) => {
+                let apart =
+                    first.final_return - second.final_return > first.final_std + second.final_std;
+                format!(
+                    "{} leads ({:.1} ± {:.1}) {} {} ({:.1} ± {:.1})",
+                    first.label,
+                    first.final_return,
+                    first.final_std,
+                    if apart {
+                        "beyond the seed spread of"
+                    } else {
+                        "within the seed spread of"
+                    },
+                    second.label,
+                    second.final_return,
+                    second.final_std
+                )
+            }
+            None => format!("{} alone ({:.1})", first.label, first.final_return),
+        };
+        let timed: Vec<&&Curve> = rows
+            .iter()
+            .filter(|c| !c.by_wall.is_empty() && c.by_wall.iter().all(|w| !w.is_empty()))
+            .collect();
+        let mut walls: Vec<f64> = timed.iter().map(|c| c.wall()).collect();
+        walls.sort_by(f64::total_cmp);
+        let wall = if timed.len() > 1 {
+            let median = walls[walls.len() / 2];
+            let mut at: Vec<(String, f64, f64)> = timed
+                .iter()
+                .map(|c| (c.label.clone(), c.return_at_wall(median), c.wall()))
+                .collect();
+            at.sort_by(|a, b| b.1.total_cmp(&a.1));
+            let order: Vec<String> = at
+                .iter()
+                .map(|(label, v, ended)| {
+                    if !v.is_finite() {
+                        format!("{label} (no episode yet)")
+                    } else if *ended < median {
+                        format!("{label} {v:.1} (final; its runs took {ended:.1} s)")
+                    } else {
+                        format!("{label} {v:.1}")
+                    }
+                })
+                .collect();
+            format!(
+                "; at equal wall time ({median:.1} s, the median arm's run time): {}",
+                order.join(", ")
+            )
+        } else {
+            String::new()
+        };
+        let _ = writeln!(s, "- {panel}: at equal steps {steps}{wall}.");
+    }
+    let _ = writeln!(
+        s,
+        "\nWall times are this host's, each run on one thread of the grid; arms with \
+         rollouts (ARSM-MC) count their rollout steps as environment steps. Arms whose \
+         metrics rows do not map onto timed updates (the per-episode learners) are left out \
+         of the equal-wall-time reading."
+    );
+    s
 }
 
 /// The critic's diagnostics CARSM logs per update, as the ablation reads them.
@@ -543,10 +696,11 @@ pub fn reproduce(
     let (panels, budget_text) = plan(figure, budget);
     let (jobs, owners) = grid_jobs(figure, budget, seeds);
     let seeds = seed_count(figure, budget, seeds);
-    let started = std::time::Instant::now();
     // A campaign reports what has finished: arms with fewer seeds say so.
     let summaries = run_grid(&jobs, out, quiet, schedule)?;
-    let total = started.elapsed().as_secs_f64();
+    // The runs' own wall times, summed: the same whether the report is written by the
+    // session that ran them or by a later one.
+    let total: f64 = summaries.iter().flatten().map(|s| s.wall_secs).sum();
     let mut curves = Vec::new();
     let mut by_episode = Vec::new();
     let mut by_step = Vec::new();
@@ -564,6 +718,11 @@ pub fn reproduce(
             let runs: Vec<RunMetrics> = members
                 .iter()
                 .map(|&i| RunMetrics::load(&jobs[i].dir(out)))
+                .collect::<Result<_, _>>()?;
+            let by_wall: Vec<Vec<(f64, f64)>> = members
+                .iter()
+                .zip(&runs)
+                .map(|(&i, r)| wall_curve(&jobs[i].dir(out), r))
                 .collect::<Result<_, _>>()?;
             let finals: Vec<f64> = runs
                 .iter()
@@ -613,6 +772,7 @@ pub fn reproduce(
                     .iter()
                     .map(|s| s.wall_secs)
                     .fold(0.0, f64::max),
+                by_wall,
                 diagnostics: DIAGNOSTICS
                     .iter()
                     .map(|(column, _)| {
@@ -754,8 +914,8 @@ fn report(
     let _ = writeln!(s, "# {title}\n");
     let _ = writeln!(
         s,
-        "Produced by `probrl reproduce {} --budget {budget_name}`; {} runs in {total:.0} s of wall \
-         time. Budget — {budget_text}; {seeds} seeds. Statistic: the mean return of the last 100 \
+        "Produced by `probrl reproduce {} --budget {budget_name}`; {} runs, {total:.0} s of run \
+         time in all. Budget — {budget_text}; {seeds} seeds. Statistic: the mean return of the last 100 \
          training episodes at the end of the run, mean ± std over seeds; curves show it over \
          training (mean ± 1 std over seeds).\n",
         figure.name(),
@@ -807,13 +967,7 @@ fn report(
     for f in figures {
         let _ = writeln!(s, "![{f}]({f})\n");
     }
-    if figure == Figure::Fig33 {
-        let _ = writeln!(
-            s,
-            "RELAX is not in this figure yet: probrl's RELAX agent is univariate (one \
-             categorical action), and Fig 3.3's tasks need its K-dimensional form."
-        );
-    }
+    s.push_str(&fair_reading(curves));
     s
 }
 
@@ -835,8 +989,8 @@ fn ablation_report(
     let _ = writeln!(s, "# CARSM: the authors' settings, one at a time\n");
     let _ = writeln!(
         s,
-        "Produced by `probrl reproduce carsm-ablation --budget {}`; {finished} runs in {total:.0} s \
-         of wall time. Budget — {budget_text}; {seeds} seeds. Statistic: the mean return of the \
+        "Produced by `probrl reproduce carsm-ablation --budget {}`; {finished} runs, {total:.0} s \
+         of run time in all. Budget — {budget_text}; {seeds} seeds. Statistic: the mean return of the \
          last 100 training episodes at the end of the run, mean ± std over seeds; Δ is the \
          difference to the defaults' mean. Diagnostics are means over the second half of \
          training, on the T fresh steps of each update before the critic's steps: the RMSE and \
@@ -930,23 +1084,7 @@ fn ablation_report(
     for f in figures {
         let _ = writeln!(s, "![{f}]({f})\n");
     }
-    let _ = writeln!(s, "## Fair reading\n");
-    for panel in &panels {
-        let mut rows: Vec<&Curve> = curves.iter().filter(|c| c.panel == *panel).collect();
-        rows.sort_by(|a, b| b.final_return.total_cmp(&a.final_return));
-        if let Some(best) = rows.first() {
-            let _ = writeln!(
-                s,
-                "- {panel}: best {} ({:.1} ± {:.1}, {} seeds), slowest run {:.0} s.",
-                best.label, best.final_return, best.final_std, best.seeds, best.wall_secs
-            );
-        }
-    }
-    let _ = writeln!(
-        s,
-        "\nEvery arm runs the same number of environment steps, so equal steps and equal \
-         wall time differ only by the settings' cost (reported per run in the JSON)."
-    );
+    s.push_str(&fair_reading(curves));
     s
 }
 

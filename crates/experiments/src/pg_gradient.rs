@@ -93,7 +93,7 @@ impl Default for StudyConfig {
         Self {
             states: 16,
             spacing: 7,
-            reference_rollouts: 64,
+            reference_rollouts: 128,
             estimates: 64,
             gamma: None,
             horizon: 1000,
@@ -357,6 +357,9 @@ pub struct Study {
     pub reference_noise: f64,
     /// ‖true logit gradient‖.
     pub true_norm: f64,
+    /// The mean over the states of the policy's largest action probability (near 1:
+    /// a saturated policy, whose true gradient vanishes).
+    pub mean_max_prob: f64,
     /// Every estimator at every averaging level.
     pub points: Vec<Point>,
     /// Environment steps the study itself took.
@@ -564,6 +567,12 @@ pub fn study(
         categories: c,
         reference_noise,
         true_norm: truth_norm2.sqrt(),
+        mean_max_prob: found
+            .probs
+            .iter()
+            .map(|p| p.iter().copied().fold(0.0, f64::max))
+            .sum::<f64>()
+            / n as f64,
         points,
         study_env_steps,
     })
@@ -725,10 +734,20 @@ pub fn table(found: &Study) -> String {
     let mut s = String::new();
     let _ = writeln!(
         s,
-        "True logit gradient ‖g‖ = {:.4}; the reference's own relative squared error \
-         {:.4} (errors below it cannot be told apart).\n",
-        found.true_norm, found.reference_noise
+        "True logit gradient ‖g‖ = {:.3e}; the policy's largest action probability, mean \
+         over the states, {:.4}; the reference's own relative squared error {:.4} (errors \
+         below it cannot be told apart).\n",
+        found.true_norm, found.mean_max_prob, found.reference_noise
     );
+    if found.true_norm <= 1e-8 {
+        let _ = writeln!(
+            s,
+            "The true gradient vanishes at these states (Q^π is the same for every action: \
+             every rollout reaches the time limit), so no estimator's error relative to it is \
+             defined.\n"
+        );
+        return s;
+    }
     let _ = writeln!(
         s,
         "| estimator | averaged | env steps per estimate | cosine (logits) | rel. MSE (logits) | rel. variance | rel. bias² | cosine (θ) | rel. MSE (θ) |"
@@ -752,21 +771,25 @@ pub fn table(found: &Study) -> String {
     s
 }
 
-/// The reproduce target's tasks: (title, environment, overrides, quick steps, paper steps).
-const TASKS: &[(&str, &str, &[&str], u64, u64)] = &[
-    ("CartPole-v1", "CartPole-v1", &[], 300_000, 1_000_000),
-    ("Acrobot-v1", "Acrobot-v1", &[], 300_000, 1_000_000),
+/// The reproduce target's tasks: (title, environment, overrides).
+const TASKS: &[(&str, &str, &[&str])] = &[
+    ("CartPole-v1", "CartPole-v1", &[]),
+    ("Acrobot-v1", "Acrobot-v1", &[]),
     (
         "CartPoleContinuous-v0, C = 101",
         "CartPoleContinuous-v0",
         &["categories=101"],
-        200_000,
-        1_000_000,
     ),
 ];
 
-/// Checkpoints studied along each run (the first after an eighth of the budget).
-const CHECKPOINTS: [u64; 4] = [1, 2, 4, 8];
+/// The CARSM updates (of T = 2,048 steps) after which the policy is studied: the part
+/// of training where it still learns — with the authors' target update CARSM solves
+/// CartPole in ~25 updates, and a saturated policy's true gradient vanishes
+/// (π_c(1 − π_c) → 0), which leaves every relative error without meaning.
+const CHECKPOINT_UPDATES: [u64; 5] = [2, 4, 8, 16, 32];
+
+/// The checkpoint whose cost curve the report draws (8 updates).
+const COST_CHECKPOINT: usize = 2;
 
 /// One task's study at one checkpoint.
 #[derive(Clone, Debug, serde::Serialize)]
@@ -793,11 +816,21 @@ pub fn reproduce(
     use crate::plot::{self, Panel, Series};
     use probrl_agents::Progress;
     use probrl_agents::registry::{RunRequest, run};
-    let quick = budget == crate::fig23::Budget::Quick;
+    // The paper budget: more states, rollouts and replicates at the same checkpoints.
+    let config = &if budget == crate::fig23::Budget::Quick {
+        config.clone()
+    } else {
+        StudyConfig {
+            states: 64,
+            reference_rollouts: 512,
+            estimates: 256,
+            ..config.clone()
+        }
+    };
     let started = std::time::Instant::now();
     let mut found = Vec::new();
-    for &(title, env, extra, quick_steps, paper_steps) in TASKS {
-        let steps = if quick { quick_steps } else { paper_steps };
+    for &(title, env, extra) in TASKS {
+        let steps = CHECKPOINT_UPDATES[CHECKPOINT_UPDATES.len() - 1] * 2048;
         let dir = out
             .join("runs")
             .join(format!("carsm-{}", title.replace([',', ' ', '='], "")));
@@ -806,8 +839,8 @@ pub fn reproduce(
         overrides.extend(extra.iter().map(|s| s.to_string()));
         overrides.push("episodes=0".into());
         overrides.push(format!("total_steps={steps}"));
-        for (k, &eighths) in CHECKPOINTS.iter().enumerate() {
-            let until = steps * eighths / 8;
+        for (k, &updates) in CHECKPOINT_UPDATES.iter().enumerate() {
+            let until = updates * 2048;
             run(&RunRequest {
                 algo: "carsm".into(),
                 env_id: env.into(),
@@ -853,7 +886,7 @@ pub fn reproduce(
     })?;
     let json = serde_json::to_string_pretty(&found).expect("serialisable");
     write_atomic(&out.join("pg-gradient.json"), json.as_bytes())?;
-    // Figure 1: single-replicate relative MSE along training; figure 2: at the last
+    // Figure 1: single-replicate relative MSE along training; figure 2: at one
     // checkpoint, relative MSE against the environment steps an averaged estimate costs.
     let mut along = Vec::new();
     let mut cost = Vec::new();
@@ -884,7 +917,7 @@ pub fn reproduce(
                 .collect(),
             ..Panel::default()
         });
-        let last = rows.last().expect("every task has checkpoints");
+        let last = rows[COST_CHECKPOINT.min(rows.len() - 1)];
         cost.push(Panel {
             title: format!("{title}, after {} steps", last.trained_steps),
             y_label: "relative MSE (logits)".into(),
@@ -927,8 +960,9 @@ fn report(
     let _ = writeln!(
         s,
         "Produced by `probrl reproduce pg-gradient --budget {}` in {total:.0} s. CARSM is \
-         trained (seed 0, its configs' settings) on each task; at checkpoints after 1/8, 1/4, \
-         1/2 and all of the budget, every estimator's logit gradient is compared with the true \
+         trained (seed 0, its configs' settings) on each task; after 2, 4, 8, 16 and 32 \
+         updates (4,096 to 65,536 steps: where the policy still learns; a saturated policy's \
+         true gradient vanishes), every estimator's logit gradient is compared with the true \
          policy gradient at the same states for the same action noise and returns (see \
          `crates/experiments/src/pg_gradient.rs`). {}\n",
         budget.name(),
@@ -954,46 +988,97 @@ fn report(
         s.push_str(&table(&f.study));
         let _ = writeln!(s);
     }
-    let _ = writeln!(s, "## Fair reading\n");
-    for &(title, ..) in TASKS {
-        let rows: Vec<&CheckpointStudy> = found.iter().filter(|f| f.task == title).collect();
-        let mut wins = vec![0usize; ESTIMATORS.len()];
-        for r in &rows {
-            let best = ESTIMATORS
-                .iter()
-                .enumerate()
-                .filter_map(|(k, &name)| {
-                    r.study
-                        .points
-                        .iter()
-                        .find(|p| p.estimator == name && p.averaged == 1)
-                        .map(|p| (k, p.logits.relative_mse))
-                })
-                .min_by(|a, b| a.1.total_cmp(&b.1));
-            if let Some((k, _)) = best {
-                wins[k] += 1;
-            }
-        }
-        let leaders: Vec<String> = ESTIMATORS
+    let _ = writeln!(s, "## Summary: relative MSE of one estimate (logits)\n");
+    let _ = writeln!(
+        s,
+        "A zero vector scores 1.0; \"–\" where the true gradient vanishes at the states \
+         (every rollout reaches the time limit whichever action is taken, so Q^π is equal \
+         across actions and relative errors are undefined).\n"
+    );
+    let _ = writeln!(
+        s,
+        "| task | updates | ‖g‖ | reference noise | {} |",
+        ESTIMATORS.join(" | ")
+    );
+    let _ = writeln!(
+        s,
+        "|---|---:|---:|---:|{}",
+        "---:|".repeat(ESTIMATORS.len())
+    );
+    for f in found {
+        let cells: Vec<String> = ESTIMATORS
             .iter()
-            .zip(&wins)
-            .filter(|(_, w)| **w > 0)
-            .map(|(name, w)| format!("{name} at {w}"))
+            .map(|&name| match single(f, name) {
+                Some(v) if resolved(f) => format!("{v:.3}"),
+                _ => "–".into(),
+            })
             .collect();
         let _ = writeln!(
             s,
-            "- {title}: the lowest single-estimate relative MSE (equal samples) — {} of {} \
-             checkpoints.",
-            leaders.join(", "),
-            rows.len()
+            "| {} | {} | {:.2e} | {:.3} | {} |",
+            f.task,
+            f.trained_steps / 2048,
+            f.study.true_norm,
+            f.study.reference_noise,
+            cells.join(" | ")
+        );
+    }
+    let _ = writeln!(s, "\n## Fair reading\n");
+    let pairs = [
+        ("CARSM", "A2C"),
+        ("CARSM", "REINFORCE"),
+        ("A2C", "REINFORCE"),
+        ("ARSM-MC", "CARSM"),
+    ];
+    for &(title, ..) in TASKS {
+        let rows: Vec<&CheckpointStudy> = found
+            .iter()
+            .filter(|f| f.task == title && resolved(f))
+            .collect();
+        let total = found.iter().filter(|f| f.task == title).count();
+        let comparisons: Vec<String> = pairs
+            .iter()
+            .map(|&(a, b)| {
+                let lower = rows
+                    .iter()
+                    .filter(|f| matches!((single(f, a), single(f, b)), (Some(x), Some(y)) if x < y))
+                    .count();
+                format!("{a} below {b} at {lower}")
+            })
+            .collect();
+        let _ = writeln!(
+            s,
+            "- {title} ({} of {total} checkpoints with a non-vanishing true gradient): at equal \
+             samples {}.",
+            rows.len(),
+            comparisons.join(", ")
         );
     }
     let _ = writeln!(
         s,
-        "\nAt equal environment steps, ARSM-MC's estimates cost its rollouts on top (the cost \
-         figure); one seed per task, so checkpoints along one run stand in for a seed spread."
+        "\nCARSM (F = Q) often has the smallest error but mostly as bias: its estimates shrink \
+         towards zero where the critic is flat across actions (relative bias² near its MSE, \
+         MSE near the zero vector's 1.0). At equal environment steps ARSM-MC's single \
+         estimate costs 10–300× the others' (its pseudo-action rollouts; the cost figure), so \
+         averages of as many of theirs would be compared. The study's resolution is the \
+         reference's own error (its column); one seed per task, so the checkpoints along one \
+         run stand in for a seed spread."
     );
     s
+}
+
+/// The single-replicate relative MSE (logits) of `name` at `f`.
+fn single(f: &CheckpointStudy, name: &str) -> Option<f64> {
+    f.study
+        .points
+        .iter()
+        .find(|p| p.estimator == name && p.averaged == 1)
+        .map(|p| p.logits.relative_mse)
+}
+
+/// Whether the true gradient at `f`'s states is non-vanishing (relative errors defined).
+fn resolved(f: &CheckpointStudy) -> bool {
+    f.study.true_norm > 1e-8
 }
 
 #[cfg(test)]
