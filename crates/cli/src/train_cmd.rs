@@ -174,7 +174,8 @@ pub struct ReproduceArgs {
     #[arg(long)]
     columns: Option<String>,
     /// table2.1/2.2: train nothing; write the report from the runs in --out (unfinished
-    /// ones with the epochs they have, marked).
+    /// ones with the epochs they have, marked). pg-gradient: write the report and figures
+    /// again from --out's pg-gradient.json.
     #[arg(long)]
     report_only: bool,
     /// Grid targets: accumulate the grid as a campaign in --out (default

@@ -276,7 +276,7 @@ fn score_gradient(probs: &[f64], a: usize, weight: f64) -> Vec<f64> {
 }
 
 /// How far a set of estimates lies from the truth.
-#[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct ErrorStats {
     /// Mean cosine similarity of an estimate and the truth.
     pub cosine: f64,
@@ -331,7 +331,7 @@ impl ErrorStats {
 }
 
 /// One estimator's errors for averages of `m` replicates.
-#[derive(Clone, Debug, serde::Serialize)]
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
 pub struct Point {
     /// Estimator.
     pub estimator: String,
@@ -346,7 +346,7 @@ pub struct Point {
 }
 
 /// What a study found.
-#[derive(Clone, Debug, serde::Serialize)]
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
 pub struct Study {
     /// States N.
     pub states: usize,
@@ -792,7 +792,7 @@ const CHECKPOINT_UPDATES: [u64; 5] = [2, 4, 8, 16, 32];
 const COST_CHECKPOINT: usize = 2;
 
 /// One task's study at one checkpoint.
-#[derive(Clone, Debug, serde::Serialize)]
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
 pub struct CheckpointStudy {
     /// The task.
     pub task: String,
@@ -804,16 +804,51 @@ pub struct CheckpointStudy {
     pub study: Study,
 }
 
+/// What `pg-gradient.json` holds: every checkpoint's study and the seconds they took.
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
+pub struct Results {
+    /// Wall seconds of the training runs and studies together.
+    pub seconds: f64,
+    /// The studies, task by task, checkpoint by checkpoint.
+    pub studies: Vec<CheckpointStudy>,
+}
+
+/// The results file of `probrl reproduce pg-gradient`.
+pub const RESULTS: &str = "pg-gradient.json";
+
 /// `probrl reproduce pg-gradient`: CARSM trained on each task (seed 0, its config's
 /// settings), the study at checkpoints along training; writes `report.md`, the
-/// figures and `pg-gradient.json` to `out`.
+/// figures and [`RESULTS`] to `out`. With `report_only`, the report and figures are
+/// written again from an existing [`RESULTS`] file, nothing is run.
 pub fn reproduce(
     budget: crate::fig23::Budget,
     config: &StudyConfig,
     out: &Path,
     quiet: bool,
+    report_only: bool,
 ) -> Result<(PathBuf, Vec<CheckpointStudy>), ExperimentError> {
-    use crate::plot::{self, Panel, Series};
+    let results = if report_only {
+        let path = out.join(RESULTS);
+        let text = std::fs::read_to_string(&path).map_err(|source| ExperimentError::Io {
+            path: path.display().to_string(),
+            source,
+        })?;
+        serde_json::from_str(&text)
+            .map_err(|e| ExperimentError::Config(format!("{}: {e}", path.display())))?
+    } else {
+        run_studies(budget, config, out, quiet)?
+    };
+    let path = write_report(budget, config, &results, out)?;
+    Ok((path, results.studies))
+}
+
+/// Trains and studies every task (see [`reproduce`]), writing [`RESULTS`].
+fn run_studies(
+    budget: crate::fig23::Budget,
+    config: &StudyConfig,
+    out: &Path,
+    quiet: bool,
+) -> Result<Results, ExperimentError> {
     use probrl_agents::Progress;
     use probrl_agents::registry::{RunRequest, run};
     // The paper budget: more states, rollouts and replicates at the same checkpoints.
@@ -880,12 +915,30 @@ pub fn reproduce(
             });
         }
     }
+    // The training runs' checkpoints and buffers are not results: only the studies stay.
+    crate::remove_run_dir(&out.join("runs"))?;
     std::fs::create_dir_all(out).map_err(|source| ExperimentError::Io {
         path: out.display().to_string(),
         source,
     })?;
-    let json = serde_json::to_string_pretty(&found).expect("serialisable");
-    write_atomic(&out.join("pg-gradient.json"), json.as_bytes())?;
+    let results = Results {
+        seconds: started.elapsed().as_secs_f64(),
+        studies: found,
+    };
+    let json = serde_json::to_string_pretty(&results).expect("serialisable");
+    write_atomic(&out.join(RESULTS), json.as_bytes())?;
+    Ok(results)
+}
+
+/// The report and figures of `results` in `out`; returns the report's path.
+fn write_report(
+    budget: crate::fig23::Budget,
+    config: &StudyConfig,
+    results: &Results,
+    out: &Path,
+) -> Result<PathBuf, ExperimentError> {
+    use crate::plot::{self, Panel, Series};
+    let found = &results.studies;
     // Figure 1: single-replicate relative MSE along training; figure 2: at one
     // checkpoint, relative MSE against the environment steps an averaged estimate costs.
     let mut along = Vec::new();
@@ -943,10 +996,10 @@ pub fn reproduce(
     }
     plot::draw_grid(&out.join("along-training.png"), 1, TASKS.len(), &along)?;
     plot::draw_grid(&out.join("cost.png"), 1, TASKS.len(), &cost)?;
-    let report = report(budget, config, &found, started.elapsed().as_secs_f64());
+    let report = report(budget, config, found, results.seconds);
     let path = out.join("report.md");
     write_atomic(&path, report.as_bytes())?;
-    Ok((path, found))
+    Ok(path)
 }
 
 fn report(
@@ -1054,15 +1107,32 @@ fn report(
             comparisons.join(", ")
         );
     }
+    let ratios: Vec<f64> = found
+        .iter()
+        .filter(|f| resolved(f))
+        .filter_map(|f| {
+            let cost = |name: &str| {
+                f.study
+                    .points
+                    .iter()
+                    .find(|p| p.estimator == name && p.averaged == 1)
+                    .map(|p| p.env_steps)
+            };
+            Some(cost("ARSM-MC")? / cost("CARSM")?)
+        })
+        .collect();
+    let (low, high) = ratios.iter().fold((f64::INFINITY, 0.0f64), |(lo, hi), &r| {
+        (lo.min(r), hi.max(r))
+    });
     let _ = writeln!(
         s,
         "\nCARSM (F = Q) often has the smallest error but mostly as bias: its estimates shrink \
          towards zero where the critic is flat across actions (relative bias² near its MSE, \
          MSE near the zero vector's 1.0). At equal environment steps ARSM-MC's single \
-         estimate costs 10–300× the others' (its pseudo-action rollouts; the cost figure), so \
-         averages of as many of theirs would be compared. The study's resolution is the \
-         reference's own error (its column); one seed per task, so the checkpoints along one \
-         run stand in for a seed spread."
+         estimate costs {low:.0}–{high:.0}× CARSM's here (its pseudo-action rollouts; the cost \
+         figure), so it would be compared with averages of that many of theirs. The study's \
+         resolution is the reference's own error (its column); one seed per task, so the \
+         checkpoints along one run stand in for a seed spread."
     );
     s
 }

@@ -220,9 +220,14 @@ fn check_options(target: &str, options: &ReproduceOptions) -> Result<(), Experim
             "choosing environments is for fig2.3 only, not {target}"
         ));
     }
-    if !mnist && (options.columns.is_some() || options.report_only) {
+    if !mnist && options.columns.is_some() {
         return bad(format!(
-            "choosing columns and --report-only are for table2.1 and table2.2, not {target}"
+            "choosing columns is for table2.1 and table2.2, not {target}"
+        ));
+    }
+    if !mnist && target != "pg-gradient" && options.report_only {
+        return bad(format!(
+            "--report-only is for table2.1, table2.2 and pg-gradient, not {target}"
         ));
     }
     let grid = matches!(
@@ -256,116 +261,119 @@ pub fn reproduce(target: &str, options: &ReproduceOptions) -> Result<Outcome, Ex
     }
     let (budget, seeds, quiet) = (options.budget, options.seeds, options.quiet);
     let report_only = |report: &Path| serde_json::json!({ "report": report.display().to_string() });
-    let outcome =
-        match canonical(target) {
-            "fig2.3" => {
-                let report = fig23::reproduce(
-                    budget,
-                    seeds,
-                    options.envs.as_deref(),
-                    &out,
-                    quiet,
-                    options.schedule,
-                )?;
-                let headline = report_only(&report);
-                Outcome { report, headline }
+    let outcome = match canonical(target) {
+        "fig2.3" => {
+            let report = fig23::reproduce(
+                budget,
+                seeds,
+                options.envs.as_deref(),
+                &out,
+                quiet,
+                options.schedule,
+            )?;
+            let headline = report_only(&report);
+            Outcome { report, headline }
+        }
+        table @ ("table2.1" | "table2.2") => {
+            let selection = table21::Selection {
+                columns: options.columns.as_deref(),
+                report_only: options.report_only,
+            };
+            let run = if table == "table2.1" {
+                table21::reproduce
+            } else {
+                table22::reproduce
+            };
+            let report = run(
+                budget,
+                seeds,
+                options.epochs,
+                options.data_dir.as_deref(),
+                &out,
+                quiet,
+                selection,
+            )?;
+            let headline = report_only(&report);
+            Outcome { report, headline }
+        }
+        "fig3.1" => {
+            let config = fig31::Fig31Config {
+                trials: options.trials,
+                ..Default::default()
+            };
+            let (results, report) = fig31::reproduce(&config, &out, quiet)?;
+            Outcome {
+                report,
+                headline: fig31::headline(&results),
             }
-            table @ ("table2.1" | "table2.2") => {
-                let selection = table21::Selection {
-                    columns: options.columns.as_deref(),
-                    report_only: options.report_only,
-                };
-                let run = if table == "table2.1" {
-                    table21::reproduce
-                } else {
-                    table22::reproduce
-                };
-                let report = run(
-                    budget,
-                    seeds,
-                    options.epochs,
-                    options.data_dir.as_deref(),
-                    &out,
-                    quiet,
-                    selection,
-                )?;
-                let headline = report_only(&report);
-                Outcome { report, headline }
+        }
+        name @ ("fig3.2" | "fig3.3" | "fig3.4" | "carsm-ablation") => {
+            let figure = match name {
+                "fig3.3" => ch3::Figure::Fig33,
+                "fig3.4" => ch3::Figure::Fig34,
+                "carsm-ablation" => ch3::Figure::CarsmAblation,
+                _ => ch3::Figure::Fig32,
+            };
+            let (report, curves) =
+                ch3::reproduce(figure, budget, seeds, &out, quiet, options.schedule)?;
+            Outcome {
+                report,
+                headline: ch3::headline(figure, &curves),
             }
-            "fig3.1" => {
-                let config = fig31::Fig31Config {
-                    trials: options.trials,
-                    ..Default::default()
-                };
-                let (results, report) = fig31::reproduce(&config, &out, quiet)?;
-                Outcome {
-                    report,
-                    headline: fig31::headline(&results),
-                }
-            }
-            name @ ("fig3.2" | "fig3.3" | "fig3.4" | "carsm-ablation") => {
-                let figure = match name {
-                    "fig3.3" => ch3::Figure::Fig33,
-                    "fig3.4" => ch3::Figure::Fig34,
-                    "carsm-ablation" => ch3::Figure::CarsmAblation,
-                    _ => ch3::Figure::Fig32,
-                };
-                let (report, curves) =
-                    ch3::reproduce(figure, budget, seeds, &out, quiet, options.schedule)?;
-                Outcome {
-                    report,
-                    headline: ch3::headline(figure, &curves),
-                }
-            }
-            "pg-gradient" => {
-                let config = crate::pg_gradient::StudyConfig::default();
-                let (report, found) = crate::pg_gradient::reproduce(budget, &config, &out, quiet)?;
-                let results: Vec<_> =
-                    found
+        }
+        "pg-gradient" => {
+            let config = crate::pg_gradient::StudyConfig::default();
+            let (report, found) =
+                crate::pg_gradient::reproduce(budget, &config, &out, quiet, options.report_only)?;
+            let results: Vec<_> = found
+                .iter()
+                .flat_map(|f| {
+                    f.study
+                        .points
                         .iter()
-                        .flat_map(|f| {
-                            f.study.points.iter().filter(|p| p.averaged == 1).map(move |p| {
-                        serde_json::json!({
-                            "task": f.task, "trained_steps": f.trained_steps,
-                            "estimator": p.estimator, "relative_mse": p.logits.relative_mse,
-                            "cosine": p.logits.cosine,
+                        .filter(|p| p.averaged == 1)
+                        .map(move |p| {
+                            serde_json::json!({
+                                "task": f.task, "trained_steps": f.trained_steps,
+                                "estimator": p.estimator, "relative_mse": p.logits.relative_mse,
+                                "cosine": p.logits.cosine,
+                            })
                         })
-                    })
-                        })
-                        .collect();
-                Outcome {
-                    report,
-                    headline: serde_json::json!({ "target": "pg-gradient", "results": results }),
-                }
+                })
+                .collect();
+            Outcome {
+                report,
+                headline: serde_json::json!({ "target": "pg-gradient", "results": results }),
             }
-            "fig3.5" => {
-                let (report, evolutions) = fig35::reproduce(budget, "Reacher-v5", &out, quiet)?;
-                let peaks: Vec<_> = evolutions
+        }
+        "fig3.5" => {
+            let (report, evolutions) = fig35::reproduce(budget, "Reacher-v5", &out, quiet)?;
+            let peaks: Vec<_> = evolutions
                 .iter()
                 .map(|e| serde_json::json!({ "policy": e.label, "steps": e.steps, "peak": e.peak }))
                 .collect();
-                Outcome {
-                    report,
-                    headline: serde_json::json!({ "target": "fig3.5", "results": peaks }),
-                }
+            Outcome {
+                report,
+                headline: serde_json::json!({ "target": "fig3.5", "results": peaks }),
             }
-            "fig4.2" => {
-                let (report, headline) = fig42::reproduce(budget, &out, quiet)?;
-                Outcome { report, headline }
-            }
-            table @ ("table4.1" | "table4.2") => {
-                let which = if table == "table4.1" {
-                    table4::Target::Table41
-                } else {
-                    table4::Target::Table42
-                };
-                let (report, rows) =
-                    table4::reproduce(which, budget, seeds, &out, quiet, options.schedule)?;
-                let headline =
-                    serde_json::json!({ "report": report.display().to_string(), "results": rows });
-                Outcome { report, headline }
-            }
-            other => unreachable!("check_target admitted `{other}`"),
-        };
+        }
+        "fig4.2" => {
+            let (report, headline) = fig42::reproduce(budget, &out, quiet)?;
+            Outcome { report, headline }
+        }
+        table @ ("table4.1" | "table4.2") => {
+            let which = if table == "table4.1" {
+                table4::Target::Table41
+            } else {
+                table4::Target::Table42
+            };
+            let (report, rows) =
+                table4::reproduce(which, budget, seeds, &out, quiet, options.schedule)?;
+            let headline =
+                serde_json::json!({ "report": report.display().to_string(), "results": rows });
+            Outcome { report, headline }
+        }
+        other => unreachable!("check_target admitted `{other}`"),
+    };
     Ok(outcome)
 }
