@@ -43,6 +43,7 @@ use std::path::{Path, PathBuf};
 use probrl_envs::{Env, Snapshot};
 use probrl_estimators::Rng;
 use probrl_estimators::arsm::ArsmSample;
+use probrl_estimators::softmax;
 use probrl_estimators::swap::DirichletNoise;
 
 use crate::{ExperimentError, write_atomic};
@@ -146,10 +147,6 @@ fn rng(seed: u64, purpose: Purpose, a: u64, b: u64, c: u64) -> Rng {
         h = (h ^ v).wrapping_mul(0x9E37_79B9_7F4A_7C15).rotate_left(29);
     }
     Rng::new(h)
-}
-
-fn softmax(logits: &[f64]) -> Vec<f64> {
-    probrl_estimators::softmax(logits)
 }
 
 fn sample(probs: &[f64], rng: &mut Rng) -> usize {
