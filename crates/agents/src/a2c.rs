@@ -1,23 +1,34 @@
-//! A2C for discrete actions (Mnih et al. 2016) as the dissertation's baseline (Box
-//! action spaces get [`crate::a2c_gaussian`]) (App. B.2.2): a policy and a
+//! A2C (Mnih et al. 2016) as the dissertation's baseline (App. B.2.2): a policy and a
 //! state-value critic, normalised GAE advantages, the joint loss
 //! L = L_policy + c·L_value − α·H, and `update_iterations` (v_iter = 10) gradient steps
 //! on each batch — whole episodes (Fig 2.3) or `n_steps` from a persistent
 //! environment (Ch. 3's T = 2,048).
+//!
+//! Two policy families: a categorical policy over K × C actions ([`A2c`]; a Discrete
+//! space, or a Box discretised into bins), and for Box action spaces a diagonal
+//! Gaussian ([`A2cGaussian`], `policy = "gaussian"`) — the continuous baseline CARSM
+//! is compared with (§3.4.1). The Gaussian's network gives the mean μ(s); log σ is a
+//! state-independent learned vector (initialised to 0, as Stable-Baselines3 does).
+//! Actions a ~ N(μ, σ²) are clipped to the box for the environment, while the
+//! log-likelihood uses the unclipped a. Both share the loss, GAE and critic.
 
 use probrl_envs::Space;
 use probrl_estimators::Rng;
+use probrl_nn::{FlatOptimizer, FlatOptimizerKind};
 use probrl_run::Checkpoint;
 
+use crate::advantages::{critic_step, normalised_gae};
 use crate::algo_config;
-use crate::carsm::{ActionGrid, GridPolicy, PolicyKind};
 use crate::episode::{Stream, rng_for};
 use crate::episodic::{self, EnvShape, Init, Optimizer};
 use crate::error::TrainError;
-use crate::networks::{HiddenActivation, Learner, NetSpec, policy_gradient_loss};
-use crate::offpolicy::ScalarMeans;
+use crate::grid_policy::{ActionGrid, GridPolicy, PolicyKind};
+use crate::metrics::Scalars;
+use crate::networks::{
+    Actor, HiddenActivation, Learner, NetSpec, gaussian_act, policy_gradient_loss,
+};
 use crate::onpolicy::{OnPolicyAgent, Rollout, UpdateContext, UpdateReport};
-use crate::registry::{AlgorithmEntry, RunRequest, Summary};
+use crate::run_types::{AlgorithmEntry, RunRequest, Summary};
 use crate::step_run::Trainable;
 
 crate::episodic_config! {
@@ -99,6 +110,7 @@ pub const ENTRY: AlgorithmEntry = AlgorithmEntry {
     name: "a2c",
     about: "advantage actor-critic, the dissertation's baseline (Discrete; Box: Gaussian or discretised)",
     describe: algo_config::describe::<A2cConfig>,
+    preset: &[],
     built_in: BUILT_IN,
     validate: algo_config::validate::<A2cConfig>,
     run,
@@ -107,14 +119,9 @@ pub const ENTRY: AlgorithmEntry = AlgorithmEntry {
 fn run(request: &RunRequest) -> Result<Summary, TrainError> {
     episodic::run_request(request, |config: &A2cConfig, env: &EnvShape, seed| {
         Ok(match &env.action_space {
-            Space::Box { low, high, .. } if config.policy == PolicyKind::Gaussian => {
-                Box::new(crate::a2c_gaussian::A2cGaussian::new(
-                    config,
-                    env.obs_dim,
-                    (low.clone(), high.clone()),
-                    seed,
-                ))
-            }
+            Space::Box { low, high, .. } if config.policy == PolicyKind::Gaussian => Box::new(
+                A2cGaussian::new(config, env.obs_dim, (low.clone(), high.clone()), seed),
+            ),
             space => Box::new(A2c::new(
                 config,
                 env.obs_dim,
@@ -132,7 +139,7 @@ pub struct A2c {
     critic: Learner,
     config: A2cConfig,
     acting: GridPolicy,
-    scalars: ScalarMeans,
+    scalars: Scalars,
 }
 
 impl A2c {
@@ -147,102 +154,12 @@ impl A2c {
             critic: Learner::build(inputs, 1, config.critic_learning_rate, &spec, &mut rng),
             config: config.clone(),
             acting: GridPolicy::new(grid),
-            scalars: ScalarMeans::default(),
+            scalars: Scalars::new(SCALARS),
         }
     }
 }
 
-/// GAE(γ, λ) advantages and the value targets A_t + V(s_t) of a single-copy rollout,
-/// from the critic's values (`values[t]`) and one bootstrap value per episode
-/// ([`Rollout::segments`]; unused for one that terminated).
-pub fn gae(
-    rollout: &Rollout,
-    values: &[f64],
-    bootstrap: &[f64],
-    gamma: f64,
-    lambda: f64,
-) -> (Vec<f64>, Vec<f64>) {
-    let mut advantages = vec![0.0; rollout.len];
-    for (segment, &last) in rollout.segments().iter().zip(bootstrap) {
-        let mut next_value = if segment.terminated { 0.0 } else { last };
-        let mut running = 0.0;
-        for i in (segment.start..segment.start + segment.len).rev() {
-            let delta = rollout.rewards[i] + gamma * next_value - values[i];
-            running = delta + gamma * lambda * running;
-            advantages[i] = running;
-            next_value = values[i];
-        }
-    }
-    let targets = advantages.iter().zip(values).map(|(a, v)| a + v).collect();
-    (advantages, targets)
-}
-
-/// Normalised GAE advantages and the value targets of a single-copy rollout, from the
-/// critic's current values, bootstrapping each unfinished or truncated episode from
-/// the observation after it.
-pub fn normalised_gae(
-    critic: &mut Learner,
-    rollout: &Rollout,
-    gamma: f64,
-    lambda: f64,
-) -> (Vec<f64>, Vec<f64>) {
-    let n = rollout.len;
-    let values: Vec<f64> = critic
-        .forward(&rollout.obs, n)
-        .iter()
-        .map(|&v| v as f64)
-        .collect();
-    let segments = rollout.segments();
-    let finals: Vec<f64> = segments
-        .iter()
-        .flat_map(|s| s.final_obs.iter().copied())
-        .collect();
-    let bootstrap: Vec<f64> = critic
-        .forward(&finals, segments.len())
-        .iter()
-        .map(|&v| v as f64)
-        .collect();
-    let (mut advantages, targets) = gae(rollout, &values, &bootstrap, gamma, lambda);
-    normalise(&mut advantages);
-    (advantages, targets)
-}
-
-/// Scales `values` to mean 0 and standard deviation 1 (unchanged if constant).
-pub fn normalise(values: &mut [f64]) {
-    let n = values.len() as f64;
-    let mean = values.iter().sum::<f64>() / n;
-    let var = values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n;
-    let sd = var.sqrt();
-    for v in values.iter_mut() {
-        *v = (*v - mean) / (sd + 1e-8);
-    }
-}
-
-/// One critic step on c·mean((V(s) − target)²); returns the mean squared error.
-pub fn critic_step(
-    critic: &mut Learner,
-    obs: &[f64],
-    targets: &[f64],
-    coef: f64,
-) -> Result<f64, TrainError> {
-    let n = targets.len();
-    let v = critic.forward(obs, n);
-    let d_values: Vec<f32> = v
-        .iter()
-        .zip(targets)
-        .map(|(&v, &r)| (coef * 2.0 * (v as f64 - r) / n as f64) as f32)
-        .collect();
-    let mse = v
-        .iter()
-        .zip(targets)
-        .map(|(&v, &r)| (v as f64 - r).powi(2))
-        .sum::<f64>()
-        / n as f64;
-    let gradient = critic.gradient(&d_values)?;
-    critic.apply(gradient);
-    Ok(mse)
-}
-
+/// Scalars the categorical A2C logs per update.
 const SCALARS: &[&str] = &["losses/policy_loss", "losses/value_loss"];
 
 impl OnPolicyAgent for A2c {
@@ -309,7 +226,10 @@ impl OnPolicyAgent for A2c {
                 (policy_loss, value_loss, entropy) = (loss, c * mse, h * dims as f64);
             }
         }
-        self.scalars.add(&[policy_loss, value_loss]);
+        self.scalars.add(&[
+            ("losses/policy_loss", policy_loss),
+            ("losses/value_loss", value_loss),
+        ]);
         Ok(UpdateReport {
             extra_env_steps: 0,
             policy_gradient: first_gradient.expect("at least one iteration"),
@@ -324,7 +244,7 @@ impl Trainable for A2c {
     }
 
     fn take_scalars(&mut self) -> Vec<f64> {
-        self.scalars.take(SCALARS.len())
+        self.scalars.take()
     }
 
     fn save(&self, ckpt: &mut Checkpoint) {
@@ -337,5 +257,199 @@ impl Trainable for A2c {
         self.policy.load("policy", ckpt)?;
         self.critic.load("critic", ckpt)?;
         self.scalars.load("a2c.scalars", ckpt)
+    }
+}
+
+/// The Gaussian-policy A2C agent.
+pub struct A2cGaussian {
+    policy: Learner,
+    log_std: Vec<f32>,
+    log_std_optimizer: FlatOptimizer,
+    critic: Learner,
+    config: A2cConfig,
+    dims: usize,
+    actor: Actor,
+    scalars: Scalars,
+}
+
+const HALF_LOG_2PI: f64 = 0.918_938_533_204_672_7;
+
+impl A2cGaussian {
+    /// The agent for `inputs`-dimensional observations and a Box action space of
+    /// `bounds` (low, high), networks initialised from the run seed.
+    pub fn new(config: &A2cConfig, inputs: usize, bounds: (Vec<f64>, Vec<f64>), seed: u64) -> Self {
+        let dims = bounds.0.len();
+        let mut rng = rng_for(seed, Stream::Init, 0, 0, 0);
+        let spec = config.net_spec();
+        let kind = FlatOptimizerKind::from(config.optimizer);
+        Self {
+            policy: Learner::build(inputs, dims, config.learning_rate, &spec, &mut rng),
+            log_std: vec![0.0; dims],
+            log_std_optimizer: FlatOptimizer::new(kind, config.learning_rate as f32, None, dims),
+            critic: Learner::build(inputs, 1, config.critic_learning_rate, &spec, &mut rng),
+            config: config.clone(),
+            dims,
+            actor: Actor::default(),
+            scalars: Scalars::new(GAUSSIAN_SCALARS),
+        }
+    }
+
+    /// The policy mean μ(obs).
+    pub fn mean(&mut self, obs: &[f64]) -> Result<Vec<f64>, TrainError> {
+        Ok(self.actor.logits(self.policy.dense(), obs)?.to_vec())
+    }
+
+    /// The state-independent log σ.
+    pub fn log_std(&self) -> &[f32] {
+        &self.log_std
+    }
+}
+
+/// Scalars the Gaussian A2C logs per update.
+const GAUSSIAN_SCALARS: &[&str] = &[
+    "losses/policy_loss",
+    "losses/value_loss",
+    "charts/action_std",
+];
+
+impl OnPolicyAgent for A2cGaussian {
+    fn record_width(&self) -> usize {
+        0
+    }
+
+    /// a = μ(s) + σ·ε (μ when deterministic); the loop clips it to the box.
+    fn act(
+        &mut self,
+        obs: &[f64],
+        deterministic: bool,
+        rng: &mut Rng,
+        action: &mut [f64],
+        _record: &mut [f64],
+    ) -> Result<(), TrainError> {
+        let net = self.policy.dense();
+        gaussian_act(
+            &mut self.actor,
+            net,
+            &self.log_std,
+            obs,
+            deterministic,
+            rng,
+            action,
+        )
+    }
+
+    fn train(
+        &mut self,
+        batch: &Rollout,
+        _ctx: &UpdateContext<'_>,
+    ) -> Result<UpdateReport, TrainError> {
+        let (n, dims) = (batch.len, self.dims);
+        let (obs, actions) = (&batch.obs, &batch.actions);
+        let (advantages, targets) = normalised_gae(
+            &mut self.critic,
+            batch,
+            self.config.gamma,
+            self.config.gae_lambda,
+        );
+        let inv_n = 1.0 / n as f64;
+        let (mut first_gradient, mut policy_loss, mut value_loss) = (None, 0.0, 0.0);
+        for iteration in 0..self.config.update_iterations {
+            let means: Vec<f64> = self
+                .policy
+                .forward(obs, n)
+                .iter()
+                .map(|&v| v as f64)
+                .collect();
+            // L = −mean(log N(a; μ, σ²)·Â) − α·H, H = Σ_k (log σ_k + ½ log 2πe).
+            let mut d_means = vec![0.0f32; n * dims];
+            let mut d_log_std = vec![0.0f64; dims];
+            let mut loss = 0.0;
+            for t in 0..n {
+                for k in 0..dims {
+                    let sigma = (self.log_std[k] as f64).exp();
+                    let u = (actions[t * dims + k] - means[t * dims + k]) / sigma;
+                    let log_prob = -0.5 * u * u - self.log_std[k] as f64 - HALF_LOG_2PI;
+                    loss -= inv_n * log_prob * advantages[t];
+                    d_means[t * dims + k] = (-inv_n * advantages[t] * u / sigma) as f32;
+                    d_log_std[k] -= inv_n * advantages[t] * (u * u - 1.0);
+                }
+            }
+            for (k, d) in d_log_std.iter_mut().enumerate() {
+                loss -= self.config.entropy_coef * (self.log_std[k] as f64 + HALF_LOG_2PI + 0.5);
+                *d -= self.config.entropy_coef;
+            }
+            let gradient = self.policy.gradient(&d_means)?;
+            let mut std_gradient: Vec<f32> = d_log_std.iter().map(|&d| d as f32).collect();
+            if iteration == 0 {
+                let mut full = gradient.clone();
+                full.extend_from_slice(&std_gradient);
+                first_gradient = Some(full);
+            }
+            self.policy.apply(gradient);
+            self.log_std_optimizer
+                .step(&mut self.log_std, &mut std_gradient);
+            let c = self.config.value_coef;
+            let mse = critic_step(&mut self.critic, obs, &targets, c)?;
+            if iteration == 0 {
+                (policy_loss, value_loss) = (loss, c * mse);
+            }
+        }
+        let entropy = self
+            .log_std
+            .iter()
+            .map(|&l| l as f64 + HALF_LOG_2PI + 0.5)
+            .sum();
+        let mean_std = self.log_std.iter().map(|&l| (l as f64).exp()).sum::<f64>() / dims as f64;
+        self.scalars.add(&[
+            ("losses/policy_loss", policy_loss),
+            ("losses/value_loss", value_loss),
+            ("charts/action_std", mean_std),
+        ]);
+        Ok(UpdateReport {
+            extra_env_steps: 0,
+            policy_gradient: first_gradient.expect("at least one iteration"),
+            entropy,
+        })
+    }
+}
+
+impl Trainable for A2cGaussian {
+    fn scalar_names(&self) -> &'static [&'static str] {
+        GAUSSIAN_SCALARS
+    }
+
+    fn take_scalars(&mut self) -> Vec<f64> {
+        self.scalars.take()
+    }
+
+    fn save(&self, ckpt: &mut Checkpoint) {
+        self.policy.save("policy", ckpt);
+        self.critic.save("critic", ckpt);
+        ckpt.put_tensor("log_std", &self.log_std);
+        let (step, first, second) = self.log_std_optimizer.state();
+        ckpt.put_u64("log_std.optimizer.step", step);
+        ckpt.put_tensor("log_std.optimizer.first", first);
+        ckpt.put_tensor("log_std.optimizer.second", second);
+        self.scalars.save("a2c.scalars", ckpt);
+    }
+
+    fn load(&mut self, ckpt: &Checkpoint) -> Result<(), TrainError> {
+        self.policy.load("policy", ckpt)?;
+        self.critic.load("critic", ckpt)?;
+        self.scalars.load("a2c.scalars", ckpt)?;
+        let log_std = ckpt.tensor("log_std")?;
+        if log_std.len() != self.log_std.len() {
+            return Err(TrainError::Config(
+                "checkpoint log_std has the wrong length".into(),
+            ));
+        }
+        self.log_std.copy_from_slice(log_std);
+        self.log_std_optimizer
+            .set_state(
+                ckpt.u64("log_std.optimizer.step")?,
+                ckpt.tensor("log_std.optimizer.first")?,
+                ckpt.tensor("log_std.optimizer.second")?,
+            )
+            .map_err(TrainError::Config)
     }
 }

@@ -63,7 +63,7 @@ macro_rules! algo_config {
 
 /// The built-in config files of one algorithm, `configs/<algo>/<name>.toml`, embedded
 /// in the binary: `built_in_configs!("sac": "Pendulum-v1", "Hopper")` is the table of
-/// (name, TOML text) that [`crate::registry::built_in_text`] searches.
+/// (name, TOML text) that [`crate::run_types::built_in_text`] searches.
 /// `built_in_configs!("sac": continuous_control)` names the Box-action tasks every
 /// continuous-control algorithm ships a file for: Pendulum-v1,
 /// LunarLanderContinuous-v3, BipedalWalker-v3 and the MuJoCo tasks (by task name).
@@ -176,9 +176,15 @@ pub fn to_toml<C: AlgoConfig>(config: &C) -> String {
 }
 
 /// Every key of `C` with its default and its documentation, one TOML line each (the
-/// text `probrl train ALGO --help-config` prints).
-pub fn describe<C: AlgoConfig>() -> String {
-    let defaults = to_table(&C::default());
+/// text `probrl train ALGO --show-config` prints); the defaults are those after the
+/// registry entry's `preset` overrides (`key=value`; `sdpg` is IDAC's config with
+/// `variant = "sdpg"`).
+pub fn describe<C: AlgoConfig>(preset: &[&str]) -> String {
+    let overrides: Vec<String> = preset.iter().map(|o| o.to_string()).collect();
+    let defaults = match with_overrides(&C::default(), &overrides) {
+        Ok(config) => to_table(&config),
+        Err(e) => panic!("a registry entry's preset {overrides:?} is invalid: {e}"),
+    };
     let mut out = String::new();
     for (key, doc) in C::FIELDS {
         let value = defaults

@@ -19,14 +19,14 @@ use probrl_estimators::{ArsSample, ArsmSample, Rng};
 use probrl_run::Checkpoint;
 
 use crate::algo_config;
-use crate::carsm::{ActionGrid, GridPolicy};
 use crate::episode::{Stream, discrete_actions, rng_for, rollout_return};
 use crate::episodic::{self, EnvShape, Init, Optimizer};
 use crate::error::TrainError;
+use crate::grid_policy::{ActionGrid, GridPolicy};
+use crate::metrics::Scalars;
 use crate::networks::{HiddenActivation, Learner, NetSpec, entropy_and_gradient};
-use crate::offpolicy::ScalarMeans;
 use crate::onpolicy::{OnPolicyAgent, Rollout, UpdateContext, UpdateReport};
-use crate::registry::{AlgorithmEntry, RunRequest, Summary};
+use crate::run_types::{AlgorithmEntry, RunRequest, Summary};
 use crate::step_run::Trainable;
 use probrl_estimators::categorical::log_softmax_into;
 
@@ -127,7 +127,7 @@ pub struct ArsmMc {
     config: ArsmMcConfig,
     inputs: usize,
     acting: GridPolicy,
-    scalars: ScalarMeans,
+    scalars: Scalars,
 }
 
 impl ArsmMc {
@@ -153,7 +153,7 @@ impl ArsmMc {
             config: config.clone(),
             inputs,
             acting: GridPolicy::new(ActionGrid::discrete(actions)),
-            scalars: ScalarMeans::default(),
+            scalars: Scalars::new(SCALARS),
         }
     }
 
@@ -181,6 +181,7 @@ pub const ENTRY_ARSM: AlgorithmEntry = AlgorithmEntry {
     name: "arsm-mc",
     about: "ARSM policy gradient with Monte-Carlo pseudo-action rollouts (Algorithm 4; Discrete actions)",
     describe: algo_config::describe::<ArsmMcConfig>,
+    preset: &[],
     built_in: BUILT_IN,
     validate: algo_config::validate::<ArsmMcConfig>,
     run: |request| run(request, Variant::Arsm, "arsm-mc"),
@@ -191,6 +192,7 @@ pub const ENTRY_ARS: AlgorithmEntry = AlgorithmEntry {
     name: "ars-mc",
     about: "ARS-MC: one random reference category per step (eq. 2.11; Discrete actions)",
     describe: algo_config::describe::<ArsmMcConfig>,
+    preset: &[],
     built_in: BUILT_IN,
     validate: algo_config::validate::<ArsmMcConfig>,
     run: |request| run(request, Variant::Ars, "ars-mc"),
@@ -350,14 +352,17 @@ impl OnPolicyAgent for ArsmMc {
 
         let unique = jobs.len();
         self.scalars.add(&[
-            rollout_set.len() as f64,
-            unique as f64,
-            rollout_steps as f64,
-            if self.variant == Variant::Arsm {
-                proportion_sum / visited.max(1) as f64
-            } else {
-                f64::NAN
-            },
+            ("arsm/rollout_set_size", rollout_set.len() as f64),
+            ("arsm/unique_pseudo_actions", unique as f64),
+            ("arsm/rollout_steps", rollout_steps as f64),
+            (
+                "arsm/pseudo_action_proportion",
+                if self.variant == Variant::Arsm {
+                    proportion_sum / visited.max(1) as f64
+                } else {
+                    f64::NAN
+                },
+            ),
         ]);
         Ok(UpdateReport {
             extra_env_steps: rollout_steps,
@@ -373,7 +378,7 @@ impl Trainable for ArsmMc {
     }
 
     fn take_scalars(&mut self) -> Vec<f64> {
-        self.scalars.take(SCALARS.len())
+        self.scalars.take()
     }
 
     fn save(&self, ckpt: &mut Checkpoint) {

@@ -1,7 +1,8 @@
 //! The distributional critic's loss (Ch. 4, §4.3): the quantile-regression Huber loss
 //! between a generator's K return samples and K′ target samples (eqs. 4.5–4.6), and the
 //! element-wise minimum of two sorted target sets that the twin generators use against
-//! overestimation (eq. 4.10). Shared by IDAC and SDPG.
+//! overestimation (eq. 4.10). Shared by IDAC and SDPG; the loss with explicit quantile
+//! levels ([`quantile_huber_loss_at`]) serves heads whose outputs are fixed quantiles.
 
 /// The Huber function L_κ(u) of eq. 4.6 and its derivative.
 fn huber(u: f32, kappa: f32) -> (f32, f32) {
@@ -16,7 +17,10 @@ fn huber(u: f32, kappa: f32) -> (f32, f32) {
 /// the generator's samples `samples` = x_{1:K} (in any order) are sorted and the k-th
 /// smallest is mapped to the quantile τ_k = (k − 0.5)/K; ρ^κ_τ(u) = |τ − 1[u < 0]|·L_κ(u)/κ
 /// (eq. 4.6). Writes ∂L/∂x into `d_samples` (at each sample's own position; the sort
-/// is locally constant) and returns L. The dissertation has K′ = K and κ = 1.
+/// is locally constant) and returns L. The dissertation has K′ = K and κ = 1. This is
+/// [`quantile_huber_loss_at`] with each sample's τ given by its rank — right for
+/// IDAC's generators, whose samples are exchangeable; a head whose outputs are fixed
+/// quantiles (QR-DQN, TQC) takes its τ by position instead.
 ///
 /// # Panics
 /// If `samples` or `targets` is empty, `d_samples` has another length, or κ ≤ 0.
@@ -26,16 +30,55 @@ pub fn quantile_huber_loss(
     kappa: f32,
     d_samples: &mut [f32],
 ) -> f64 {
+    let k = samples.len();
+    let mut order: Vec<usize> = (0..k).collect();
+    order.sort_by(|&i, &j| samples[i].total_cmp(&samples[j]));
+    let ranked = order
+        .iter()
+        .enumerate()
+        .map(|(rank, &i)| (i, midpoint_tau(rank, k)));
+    loss_over(samples, ranked, targets, kappa, d_samples)
+}
+
+/// L_QR of eq. 4.5 with sample i's quantile level given as `taus[i]` (no sorting):
+/// (1/(K·K′)) Σ_i Σ_k′ ρ^κ_{τ_i}(y_k′ − x_i). Writes ∂L/∂x into `d_samples` and returns L.
+///
+/// # Panics
+/// If `samples` or `targets` is empty, `taus` or `d_samples` has another length than
+/// `samples`, or κ ≤ 0.
+pub fn quantile_huber_loss_at(
+    samples: &[f32],
+    taus: &[f32],
+    targets: &[f32],
+    kappa: f32,
+    d_samples: &mut [f32],
+) -> f64 {
+    assert_eq!(taus.len(), samples.len(), "one τ per sample");
+    let by_position = taus.iter().enumerate().map(|(i, &tau)| (i, tau));
+    loss_over(samples, by_position, targets, kappa, d_samples)
+}
+
+/// τ_k = (k + 0.5)/K for the 0-based rank k of K: the midpoints of K equal quantile
+/// bins (QR-DQN's and eq. 4.5's levels).
+pub fn midpoint_tau(rank: usize, k: usize) -> f32 {
+    (rank as f32 + 0.5) / k as f32
+}
+
+/// The loss of eq. 4.5 over (sample index, τ) pairs, summed in the order given.
+fn loss_over(
+    samples: &[f32],
+    levels: impl Iterator<Item = (usize, f32)>,
+    targets: &[f32],
+    kappa: f32,
+    d_samples: &mut [f32],
+) -> f64 {
     let (k, k_targets) = (samples.len(), targets.len());
     assert!(k > 0 && k_targets > 0, "quantile loss of empty sample sets");
     assert_eq!(d_samples.len(), k, "d_samples length");
     assert!(kappa > 0.0, "κ = {kappa} must be positive");
-    let mut order: Vec<usize> = (0..k).collect();
-    order.sort_by(|&i, &j| samples[i].total_cmp(&samples[j]));
     let norm = 1.0 / (k as f64 * k_targets as f64);
     let mut loss = 0.0f64;
-    for (rank, &i) in order.iter().enumerate() {
-        let tau = (rank as f32 + 0.5) / k as f32;
+    for (i, tau) in levels {
         let x = samples[i];
         let mut grad = 0.0f64;
         for &y in targets {
@@ -139,5 +182,56 @@ mod tests {
             sorted_twin_min(&[3.0, 1.0, 2.0], &[0.5, 4.0, 2.5]),
             vec![0.5, 2.0, 3.0]
         );
+    }
+
+    #[test]
+    fn explicit_levels_are_taken_by_position_and_sorted_levels_by_rank() {
+        let mut rng = Rng::new(11);
+        let x: Vec<f32> = (0..6).map(|_| rng.normal() as f32).collect();
+        let y: Vec<f32> = (0..8).map(|_| rng.normal() as f32).collect();
+        // τ by rank, written out: the explicit loss on the same levels equals the sorted one.
+        let mut order: Vec<usize> = (0..6).collect();
+        order.sort_by(|&i, &j| x[i].total_cmp(&x[j]));
+        let mut taus = vec![0.0; 6];
+        for (rank, &i) in order.iter().enumerate() {
+            taus[i] = midpoint_tau(rank, 6);
+        }
+        let (mut d_sorted, mut d_at) = (vec![0.0; 6], vec![0.0; 6]);
+        let sorted = quantile_huber_loss(&x, &y, 1.0, &mut d_sorted);
+        let at = quantile_huber_loss_at(&x, &taus, &y, 1.0, &mut d_at);
+        assert!((sorted - at).abs() < 1e-12);
+        assert_eq!(d_sorted, d_at);
+        // Levels by position (a fixed-quantile head): an unsorted head is not re-sorted, so
+        // its loss differs from the rank-based one — the case sorting would get wrong.
+        let by_position: Vec<f32> = (0..6).map(|i| midpoint_tau(i, 6)).collect();
+        if order != (0..6).collect::<Vec<_>>() {
+            let mut d = vec![0.0; 6];
+            let fixed = quantile_huber_loss_at(&x, &by_position, &y, 1.0, &mut d);
+            assert!((fixed - sorted).abs() > 1e-6, "{fixed} vs {sorted}");
+        }
+    }
+
+    #[test]
+    fn the_explicit_gradient_matches_finite_differences() {
+        let mut rng = Rng::new(5);
+        let x: Vec<f32> = (0..5).map(|_| rng.normal() as f32).collect();
+        let y: Vec<f32> = (0..7).map(|_| rng.normal() as f32).collect();
+        let taus = [0.9, 0.1, 0.5, 0.3, 0.7];
+        let mut d = vec![0.0; 5];
+        quantile_huber_loss_at(&x, &taus, &y, 0.5, &mut d);
+        let h = 1e-3f32;
+        for i in 0..5 {
+            let at = |delta: f32| {
+                let mut shifted = x.clone();
+                shifted[i] += delta;
+                quantile_huber_loss_at(&shifted, &taus, &y, 0.5, &mut [0.0; 5])
+            };
+            let fd = (at(h) - at(-h)) / (2.0 * f64::from(h));
+            assert!(
+                (fd - f64::from(d[i])).abs() < 1e-3,
+                "x[{i}]: {fd} vs {}",
+                d[i]
+            );
+        }
     }
 }

@@ -12,6 +12,7 @@ use probrl_estimators::Rng;
 use probrl_estimators::swap::DirichletNoise;
 use probrl_nn::DenseMlp;
 
+use crate::actions::ActionBounds;
 use crate::error::TrainError;
 use crate::networks::Actor;
 
@@ -111,5 +112,72 @@ pub fn rollout_return(
         let obs = t.obs.to_vec();
         let logits = actor.logits(net, &obs)?;
         action = DirichletNoise::draw(1, logits.len(), rng).actions(logits)[0];
+    }
+}
+
+/// What [`play_episode`] asks of its caller.
+pub enum EpisodeEvent<'a> {
+    /// Choose the action at `obs` into `env_action`, in the environment's units.
+    Act {
+        /// The observation.
+        obs: &'a [f64],
+        /// The episode's random stream.
+        rng: &'a mut Rng,
+        /// Where the action goes.
+        env_action: &'a mut Vec<f64>,
+    },
+    /// The environment just before the step (for snapshots).
+    BeforeStep(&'a dyn Env),
+    /// What the step gave.
+    Stepped {
+        /// The reward.
+        reward: f64,
+        /// A terminal state was reached.
+        terminated: bool,
+        /// The time limit was hit.
+        truncated: bool,
+        /// s′.
+        next_obs: &'a [f64],
+    },
+}
+
+/// Plays one episode on `env` reset with `reset_seed`, asking `on` for every action
+/// and telling it every step; returns the undiscounted return. Every episode of the
+/// loops — collection, evaluation — runs here.
+pub fn play_episode(
+    env: &mut dyn Env,
+    bounds: &ActionBounds,
+    reset_seed: u64,
+    rng: &mut Rng,
+    mut on: impl FnMut(EpisodeEvent<'_>) -> Result<(), TrainError>,
+) -> Result<f64, TrainError> {
+    let (obs, _) = env.reset(Some(reset_seed))?;
+    let mut obs = obs.to_vec();
+    let mut env_action = Vec::new();
+    let mut total = 0.0;
+    loop {
+        on(EpisodeEvent::Act {
+            obs: &obs,
+            rng,
+            env_action: &mut env_action,
+        })?;
+        on(EpisodeEvent::BeforeStep(&*env))?;
+        let t = env.step(bounds.action(&env_action))?;
+        if !t.reward.is_finite() {
+            return Err(TrainError::NonFinite(format!("reward {}", t.reward)));
+        }
+        total += t.reward;
+        let (terminated, truncated) = (t.terminated, t.truncated);
+        on(EpisodeEvent::Stepped {
+            reward: t.reward,
+            terminated,
+            truncated,
+            next_obs: t.obs,
+        })?;
+        if terminated || truncated {
+            return Ok(total);
+        }
+        obs.clear();
+        obs.extend_from_slice(t.obs);
     }
 }

@@ -9,7 +9,7 @@ use crate::episode::registry_maker;
 use crate::error::TrainError;
 use crate::networks::{HiddenActivation, NetSpec};
 use crate::onpolicy::{Collection, Evaluation, OnPolicyAgent, OnPolicySettings, train_on_policy};
-use crate::registry::{RunRequest, Summary};
+use crate::run_types::{RunRequest, Summary};
 
 /// A network initialisation as a config value.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]

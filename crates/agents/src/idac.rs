@@ -33,10 +33,11 @@ use crate::distributions::{
 };
 use crate::episode::{Stream, rng_for};
 use crate::error::TrainError;
+use crate::metrics::Scalars;
 use crate::networks::{Learner, NetSpec, Temperature, polyak_update, scratch_outputs};
-use crate::offpolicy::{OffPolicyAgent, ScalarMeans, run_request};
-use crate::registry::{AlgorithmEntry, RunRequest, Summary};
+use crate::offpolicy::{OffPolicyAgent, run_request};
 use crate::replay::Minibatch;
+use crate::run_types::{AlgorithmEntry, RunRequest, Summary};
 use crate::step_run::Trainable;
 
 /// Which ablation of Table 4.2 the update runs.
@@ -183,6 +184,7 @@ pub const ENTRY: AlgorithmEntry = AlgorithmEntry {
     name: "idac",
     about: "implicit distributional actor-critic: twin generator critics, semi-implicit actor (Box actions)",
     describe: algo_config::describe::<IdacConfig>,
+    preset: &[],
     built_in: BUILT_IN,
     validate: algo_config::validate::<IdacConfig>,
     run,
@@ -194,13 +196,10 @@ pub const ENTRY_SDPG: AlgorithmEntry = AlgorithmEntry {
     name: "sdpg",
     about: "sample-based distributional policy gradient: deterministic actor, generator critic (IDAC's sdpg variant)",
     describe: algo_config::describe::<IdacConfig>,
+    preset: &["variant=sdpg"],
     built_in: BUILT_IN,
     validate: algo_config::validate::<IdacConfig>,
-    run: |request| {
-        let mut request = request.clone();
-        request.overrides.insert(0, "variant=sdpg".into());
-        run(&request)
-    },
+    run,
 };
 
 fn run(request: &RunRequest) -> Result<Summary, TrainError> {
@@ -262,7 +261,7 @@ pub struct Idac {
     critics: Vec<Learner>,
     targets: Vec<Net>,
     temperature: Temperature,
-    scalars: ScalarMeans,
+    scalars: Scalars,
     scratch: [Vec<f32>; 2],
     obs32: Vec<f32>,
     actor_out: Vec<f32>,
@@ -419,7 +418,7 @@ impl Idac {
                 act_dim,
                 config.learn_alpha,
             ),
-            scalars: ScalarMeans::default(),
+            scalars: Scalars::new(SCALARS),
             scratch: [Vec::new(), Vec::new()],
             obs32: Vec::new(),
             actor_out: Vec::new(),
@@ -960,13 +959,13 @@ impl OffPolicyAgent for Idac {
         let l = self.step(batch, &noise)?;
         let second = l.critics.get(1).copied().unwrap_or(f64::NAN);
         self.scalars.add(&[
-            l.critics[0],
-            second,
-            l.actor,
-            alpha,
-            l.alpha,
-            l.critic1_mean,
-            l.entropy,
+            ("losses/critic1_loss", l.critics[0]),
+            ("losses/critic2_loss", second),
+            ("losses/actor_loss", l.actor),
+            ("losses/alpha", alpha),
+            ("losses/alpha_loss", l.alpha),
+            ("losses/critic1_values", l.critic1_mean),
+            ("charts/entropy", l.entropy),
         ]);
         Ok(())
     }
@@ -978,7 +977,7 @@ impl Trainable for Idac {
     }
 
     fn take_scalars(&mut self) -> Vec<f64> {
-        self.scalars.take(SCALARS.len())
+        self.scalars.take()
     }
 
     fn save(&self, ckpt: &mut Checkpoint) {

@@ -1,4 +1,5 @@
-//! The trackers a training run keeps between updates (saved in every checkpoint).
+//! The trackers a training run keeps between updates and the means of an algorithm's
+//! scalars between metrics rows (both saved in every checkpoint).
 
 use probrl_run::Checkpoint;
 use probrl_run::metrics::{GradientVariance, MovingAverage};
@@ -34,5 +35,106 @@ impl Trackers {
     pub fn load(&mut self, ckpt: &Checkpoint) -> Result<(), TrainError> {
         self.eval_returns.load("trackers.eval_returns", ckpt)?;
         Ok(self.variance.load("trackers.variance", ckpt)?)
+    }
+}
+
+/// An algorithm's named scalars (`losses/…`, `charts/…`) and their means between two
+/// metrics rows. The names are declared once ([`Scalars::new`], the columns of
+/// `metrics.csv`) and every update names each value it adds, so that a value cannot
+/// land in another's column.
+#[derive(Clone, Debug)]
+pub struct Scalars {
+    names: &'static [&'static str],
+    sums: Vec<f64>,
+    count: u64,
+}
+
+impl Scalars {
+    /// No values yet of the scalars `names`.
+    pub fn new(names: &'static [&'static str]) -> Self {
+        Self {
+            names,
+            sums: Vec::new(),
+            count: 0,
+        }
+    }
+
+    /// The scalars' names, in column order.
+    pub fn names(&self) -> &'static [&'static str] {
+        self.names
+    }
+
+    /// Adds one update's values, each with its name, in the declared order.
+    ///
+    /// # Panics
+    /// If the names are not the declared ones in their order (a programming error the
+    /// first update of any run shows).
+    pub fn add(&mut self, values: &[(&str, f64)]) {
+        assert!(
+            values.len() == self.names.len()
+                && values.iter().zip(self.names).all(|((n, _), m)| n == m),
+            "scalars {:?} added where {:?} are declared",
+            values.iter().map(|(n, _)| *n).collect::<Vec<_>>(),
+            self.names
+        );
+        if self.sums.len() != values.len() {
+            self.sums = vec![0.0; values.len()];
+        }
+        for (s, (_, v)) in self.sums.iter_mut().zip(values) {
+            *s += v;
+        }
+        self.count += 1;
+    }
+
+    /// Adds the running sums under `name` to a checkpoint (a run stopped between two
+    /// rows resumes with them).
+    pub fn save(&self, name: &str, ckpt: &mut Checkpoint) {
+        ckpt.put_f64s(&format!("{name}.sums"), &self.sums);
+        ckpt.put_u64(&format!("{name}.count"), self.count);
+    }
+
+    /// Restores what [`Scalars::save`] stored.
+    pub fn load(&mut self, name: &str, ckpt: &Checkpoint) -> Result<(), TrainError> {
+        self.sums = ckpt.f64s(&format!("{name}.sums"))?.to_vec();
+        self.count = ckpt.u64(&format!("{name}.count"))?;
+        Ok(())
+    }
+
+    /// The means since the last call (NaN for none), then starts again.
+    pub fn take(&mut self) -> Vec<f64> {
+        let out = if self.count == 0 {
+            vec![f64::NAN; self.names.len()]
+        } else {
+            self.sums.iter().map(|s| s / self.count as f64).collect()
+        };
+        self.sums.clear();
+        self.count = 0;
+        out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn scalars_average_between_rows_and_survive_a_checkpoint() {
+        let mut s = Scalars::new(&["a", "b"]);
+        assert!(s.take().iter().all(|v| v.is_nan()));
+        s.add(&[("a", 1.0), ("b", 4.0)]);
+        s.add(&[("a", 3.0), ("b", 0.0)]);
+        let mut ckpt = Checkpoint::default();
+        s.save("s", &mut ckpt);
+        let mut restored = Scalars::new(&["a", "b"]);
+        restored.load("s", &ckpt).unwrap();
+        assert_eq!(s.take(), vec![2.0, 2.0]);
+        assert_eq!(restored.take(), vec![2.0, 2.0]);
+    }
+
+    #[test]
+    #[should_panic(expected = "declared")]
+    fn a_value_under_another_name_is_refused() {
+        Scalars::new(&["losses/actor", "losses/critic"])
+            .add(&[("losses/critic", 1.0), ("losses/actor", 2.0)]);
     }
 }

@@ -54,7 +54,7 @@ impl Learner {
     }
 
     /// The network as a [`DenseMlp`]: the Ch. 2 agents' networks, which
-    /// [`crate::episodic::SmallNets::spec`] always puts on the dense backend.
+    /// [`crate::episodic::net_spec`] always puts on the dense backend.
     ///
     /// # Panics
     /// If the network was built on another backend.
@@ -84,7 +84,7 @@ impl Learner {
     }
 
     /// Forward pass over `batch` inputs given in `f64` (`batch × inputs`); returns the
-    /// outputs and keeps the activations for [`Learner::step`].
+    /// outputs and keeps the activations for [`Learner::gradient`].
     pub fn forward(&mut self, x: &[f64], batch: usize) -> &[f32] {
         self.inputs.clear();
         self.inputs.extend(x.iter().map(|&v| v as f32));

@@ -1,4 +1,4 @@
-//! The off-policy loop that SAC, TD3 (and IDAC, CARSM) share — Stable-Baselines3's
+//! The off-policy loop that SAC, TD3 and IDAC (with SDPG) share — Stable-Baselines3's
 //! `OffPolicyAlgorithm.learn` with probrl's seeding and checkpoints:
 //!
 //! 1. every step, each training copy acts (uniformly random until `learning_starts`
@@ -18,7 +18,6 @@
 
 use std::time::Instant;
 
-use probrl_envs::Space;
 use probrl_envs::registry::spec;
 use probrl_estimators::Rng;
 use probrl_nn::NetBackend;
@@ -27,13 +26,15 @@ use probrl_run::Checkpoint;
 use probrl_run::progress::Reporter;
 use probrl_run::run_dir::{self, RunDir};
 
+use crate::actions::{ActionBounds, ActionScale};
 use crate::algo_config::AlgoConfig;
 use crate::env_slots::EnvSlots;
 use crate::episode::{EnvMaker, Stream, registry_maker, rng_for};
 use crate::error::TrainError;
-use crate::registry::{RunRequest, Summary};
 use crate::replay::{Minibatch, ReplayBuffer};
-use crate::step_run::{Counters, StepRun, Trainable, columns, evaluate_policy, open_run_dir};
+use crate::run_types::StepRun;
+use crate::run_types::{RunRequest, Summary};
+use crate::step_run::{Counters, Trainable, columns, evaluate_policy, open_run_dir};
 
 /// The loop's settings, part of every off-policy algorithm's config.
 #[derive(Clone, Debug, PartialEq)]
@@ -165,101 +166,6 @@ pub trait OffPolicyAgent: Trainable {
     fn train_step(&mut self, batch: &Minibatch, rng: &mut Rng) -> Result<(), TrainError>;
 }
 
-/// Averages of per-step scalars between two metrics rows.
-#[derive(Clone, Debug, Default)]
-pub struct ScalarMeans {
-    sums: Vec<f64>,
-    count: u64,
-}
-
-impl ScalarMeans {
-    /// Adds one step's values.
-    pub fn add(&mut self, values: &[f64]) {
-        if self.sums.len() != values.len() {
-            self.sums = vec![0.0; values.len()];
-        }
-        for (s, v) in self.sums.iter_mut().zip(values) {
-            *s += v;
-        }
-        self.count += 1;
-    }
-
-    /// Adds the running sums under `name` to a checkpoint (a run stopped between two
-    /// rows resumes with them).
-    pub fn save(&self, name: &str, ckpt: &mut Checkpoint) {
-        ckpt.put_f64s(&format!("{name}.sums"), &self.sums);
-        ckpt.put_u64(&format!("{name}.count"), self.count);
-    }
-
-    /// Restores what [`ScalarMeans::save`] stored.
-    pub fn load(&mut self, name: &str, ckpt: &Checkpoint) -> Result<(), TrainError> {
-        self.sums = ckpt.f64s(&format!("{name}.sums"))?.to_vec();
-        self.count = ckpt.u64(&format!("{name}.count"))?;
-        Ok(())
-    }
-
-    /// The means since the last call (NaN for none), then starts again.
-    pub fn take(&mut self, len: usize) -> Vec<f64> {
-        let out = if self.count == 0 {
-            vec![f64::NAN; len]
-        } else {
-            self.sums.iter().map(|s| s / self.count as f64).collect()
-        };
-        self.sums.clear();
-        self.count = 0;
-        out
-    }
-}
-
-/// Maps [−1, 1]^dim onto a bounded Box space.
-#[derive(Clone, Debug)]
-pub struct ActionScale {
-    low: Vec<f64>,
-    high: Vec<f64>,
-}
-
-impl ActionScale {
-    /// The scale of `space`, or an error naming the algorithm if it is not a bounded
-    /// Box.
-    pub fn of(space: &Space, algo: &str) -> Result<Self, TrainError> {
-        match space {
-            Space::Box { low, high, .. } if low.iter().chain(high).all(|v| v.is_finite()) => {
-                Ok(Self {
-                    low: low.clone(),
-                    high: high.clone(),
-                })
-            }
-            Space::Box { .. } => Err(TrainError::Unsupported(format!(
-                "{algo} needs a bounded Box action space, the environment's is unbounded"
-            ))),
-            other => Err(TrainError::Unsupported(format!(
-                "{algo} needs a continuous (Box) action space, the environment has {other}; \
-                 use a discrete-action algorithm (a2c, arsm-mc, …)"
-            ))),
-        }
-    }
-
-    /// Action dimension.
-    pub fn dims(&self) -> usize {
-        self.low.len()
-    }
-
-    /// low + (a + 1)/2 · (high − low), a clipped to [−1, 1].
-    pub fn to_env(&self, action: &[f32], out: &mut Vec<f64>) {
-        out.clear();
-        out.extend(
-            action
-                .iter()
-                .zip(&self.low)
-                .zip(&self.high)
-                .map(|((&a, &lo), &hi)| {
-                    let a = f64::from(a).clamp(-1.0, 1.0);
-                    lo + 0.5 * (a + 1.0) * (hi - lo)
-                }),
-        );
-    }
-}
-
 /// Resolves an off-policy algorithm's config for `request` (its `--config`, else its
 /// built-in file for the environment, else its defaults), builds the agent for the
 /// environment's observation and Box action dimensions and trains it.
@@ -299,7 +205,7 @@ pub fn train_off_policy(
     let threshold = spec(&run.env_id)?.reward_threshold;
     let mut slots = EnvSlots::new(&maker, settings.n_envs, run.seed)?;
     let scale = ActionScale::of(slots.action_space(), &run.algo)?;
-    let bounds = crate::onpolicy::ActionBounds::of(slots.action_space())?;
+    let bounds = ActionBounds::of(slots.action_space())?;
     let mut eval_env = maker()?;
     let extra_dims = agent.extra_dims();
     let extra_width: usize = extra_dims.iter().sum();

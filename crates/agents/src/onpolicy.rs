@@ -19,20 +19,24 @@
 use std::time::Instant;
 
 use probrl_envs::registry::spec;
-use probrl_envs::{Action, Env, Snapshot, Space};
+use probrl_envs::{Env, Snapshot};
 use probrl_estimators::Rng;
 use probrl_nn::parallel::on_pool;
 use probrl_run::Checkpoint;
 use probrl_run::progress::Reporter;
 use probrl_run::run_dir::{self, RunDir};
 
+use crate::actions::ActionBounds;
 use crate::env_slots::EnvSlots;
-use crate::episode::{EnvMaker, Stream, env_seed, registry_maker, rng_for};
+use crate::episode::{
+    EnvMaker, EpisodeEvent, Stream, env_seed, play_episode, registry_maker, rng_for,
+};
 use crate::error::TrainError;
 use crate::metrics::Trackers;
 use crate::normalize::Normalizer;
-use crate::registry::Summary;
-use crate::step_run::{Counters, StepRun, Trainable, columns, evaluate_policy, open_run_dir};
+use crate::run_types::StepRun;
+use crate::run_types::Summary;
+use crate::step_run::{Counters, Trainable, columns, evaluate_policy, open_run_dir};
 
 /// How the loop collects a rollout.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -249,134 +253,6 @@ pub trait OnPolicyAgent: Trainable {
         rollout: &Rollout,
         ctx: &UpdateContext<'_>,
     ) -> Result<UpdateReport, TrainError>;
-}
-
-/// An environment's action space as the loop sends actions to it.
-#[derive(Clone, Debug)]
-pub enum ActionBounds {
-    /// `Discrete(n)`: the action is its index.
-    Discrete(usize),
-    /// `Box`: actions are clipped to the bounds.
-    Box {
-        /// Lower bounds.
-        low: Vec<f64>,
-        /// Upper bounds.
-        high: Vec<f64>,
-    },
-}
-
-impl ActionBounds {
-    /// The bounds of `space`, or an error naming it.
-    pub fn of(space: &Space) -> Result<Self, TrainError> {
-        match space {
-            Space::Discrete { n } => Ok(Self::Discrete(*n)),
-            Space::Box { low, high, .. } => Ok(Self::Box {
-                low: low.clone(),
-                high: high.clone(),
-            }),
-            other => Err(TrainError::Unsupported(format!(
-                "action space {other} is not supported by the on-policy loop"
-            ))),
-        }
-    }
-
-    /// Values per action (1 for a discrete one).
-    pub fn dim(&self) -> usize {
-        match self {
-            Self::Discrete(_) => 1,
-            Self::Box { low, .. } => low.len(),
-        }
-    }
-
-    /// `action` in the environment's units (clipped to a box) into `out`.
-    pub fn to_env(&self, action: &[f64], out: &mut Vec<f64>) {
-        out.clear();
-        match self {
-            Self::Discrete(_) => out.push(action[0]),
-            Self::Box { low, high } => out.extend(
-                action
-                    .iter()
-                    .zip(low)
-                    .zip(high)
-                    .map(|((&x, &lo), &hi)| x.clamp(lo, hi)),
-            ),
-        }
-    }
-
-    /// The [`Action`] of an action in the environment's units.
-    pub fn action<'a>(&self, env_action: &'a [f64]) -> Action<'a> {
-        match self {
-            Self::Discrete(_) => Action::Discrete(env_action[0] as usize),
-            Self::Box { .. } => Action::Continuous(env_action),
-        }
-    }
-}
-
-/// What [`play_episode`] asks of its caller.
-pub enum EpisodeEvent<'a> {
-    /// Choose the action at `obs` into `env_action`, in the environment's units.
-    Act {
-        /// The observation.
-        obs: &'a [f64],
-        /// The episode's random stream.
-        rng: &'a mut Rng,
-        /// Where the action goes.
-        env_action: &'a mut Vec<f64>,
-    },
-    /// The environment just before the step (for snapshots).
-    BeforeStep(&'a dyn Env),
-    /// What the step gave.
-    Stepped {
-        /// The reward.
-        reward: f64,
-        /// A terminal state was reached.
-        terminated: bool,
-        /// The time limit was hit.
-        truncated: bool,
-        /// s′.
-        next_obs: &'a [f64],
-    },
-}
-
-/// Plays one episode on `env` reset with `reset_seed`, asking `on` for every action
-/// and telling it every step; returns the undiscounted return. Every episode of the
-/// loops — collection, evaluation — runs here.
-pub fn play_episode(
-    env: &mut dyn Env,
-    bounds: &ActionBounds,
-    reset_seed: u64,
-    rng: &mut Rng,
-    mut on: impl FnMut(EpisodeEvent<'_>) -> Result<(), TrainError>,
-) -> Result<f64, TrainError> {
-    let (obs, _) = env.reset(Some(reset_seed))?;
-    let mut obs = obs.to_vec();
-    let mut env_action = Vec::new();
-    let mut total = 0.0;
-    loop {
-        on(EpisodeEvent::Act {
-            obs: &obs,
-            rng,
-            env_action: &mut env_action,
-        })?;
-        on(EpisodeEvent::BeforeStep(&*env))?;
-        let t = env.step(bounds.action(&env_action))?;
-        if !t.reward.is_finite() {
-            return Err(TrainError::NonFinite(format!("reward {}", t.reward)));
-        }
-        total += t.reward;
-        let (terminated, truncated) = (t.terminated, t.truncated);
-        on(EpisodeEvent::Stepped {
-            reward: t.reward,
-            terminated,
-            truncated,
-            next_obs: t.obs,
-        })?;
-        if terminated || truncated {
-            return Ok(total);
-        }
-        obs.clear();
-        obs.extend_from_slice(t.obs);
-    }
 }
 
 /// Where rollouts come from: persistent copies, or one copy for whole episodes.
@@ -850,66 +726,9 @@ pub fn episode_rollout(
     Ok(rollout)
 }
 
-/// GAE(γ, λ) over a time-major rollout of `n_envs` copies: `dones[k]` marks a step
-/// after which its copy's episode ended; `last_values` bootstrap each copy's last
-/// step. Returns (advantages, returns).
-pub fn gae(
-    rewards: &[f32],
-    values: &[f32],
-    dones: &[bool],
-    last_values: &[f32],
-    n_envs: usize,
-    gamma: f32,
-    lambda: f32,
-) -> (Vec<f32>, Vec<f32>) {
-    let len = rewards.len();
-    let steps = len / n_envs;
-    let mut advantages = vec![0.0f32; len];
-    let mut running = vec![0.0f32; n_envs];
-    for t in (0..steps).rev() {
-        for e in 0..n_envs {
-            let k = t * n_envs + e;
-            let next_value = if t + 1 == steps {
-                last_values[e]
-            } else {
-                values[k + n_envs]
-            };
-            let live = if dones[k] { 0.0 } else { 1.0 };
-            let delta = rewards[k] + gamma * next_value * live - values[k];
-            running[e] = delta + gamma * lambda * live * running[e];
-            advantages[k] = running[e];
-        }
-    }
-    let returns = advantages.iter().zip(values).map(|(a, v)| a + v).collect();
-    (advantages, returns)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn gae_matches_the_recursion_with_episode_ends() {
-        // Two copies, three steps; copy 0's episode ends after step 1.
-        let rewards = [1.0, 0.5, 2.0, -1.0, 0.0, 1.0];
-        let values = [0.2, 0.1, 0.4, 0.3, -0.1, 0.5];
-        let dones = [false, false, true, false, false, false];
-        let last = [0.7, -0.2];
-        let (g, l) = (0.9f32, 0.8f32);
-        let (adv, ret) = gae(&rewards, &values, &dones, &last, 2, g, l);
-        // Copy 0: steps k = 0, 2, 4.
-        let a4 = 0.0 + g * 0.7 - (-0.1);
-        let a2 = 2.0 - 0.4; // ended: no bootstrap, no carry
-        let a0 = 1.0 + g * 0.4 - 0.2 + g * l * a2;
-        // Copy 1: steps k = 1, 3, 5.
-        let a5 = 1.0 + g * -0.2 - 0.5;
-        let a3 = -1.0 + g * 0.5 - 0.3 + g * l * a5;
-        let a1 = 0.5 + g * 0.3 - 0.1 + g * l * a3;
-        for (k, want) in [a0, a1, a2, a3, a4, a5].iter().enumerate() {
-            assert!((adv[k] - want).abs() < 1e-6, "{k}: {} vs {want}", adv[k]);
-            assert!((ret[k] - (want + values[k])).abs() < 1e-6);
-        }
-    }
 
     #[test]
     fn segments_and_returns_to_go_follow_the_episode_ends() {

@@ -16,17 +16,18 @@ use probrl_nn::{
 };
 use probrl_run::Checkpoint;
 
+use crate::advantages::gae;
 use crate::algo_config;
 use crate::distributions::HALF_LN_2PI;
 use crate::episode::{Stream, registry_maker, rng_for};
 use crate::error::TrainError;
+use crate::metrics::Scalars;
 use crate::networks::HiddenActivation;
-use crate::offpolicy::ScalarMeans;
 use crate::onpolicy::{
     Collection, Evaluation, OnPolicyAgent, OnPolicySettings, Rollout, UpdateContext, UpdateReport,
-    gae, train_on_policy,
+    train_on_policy,
 };
-use crate::registry::{AlgorithmEntry, RunRequest, Summary};
+use crate::run_types::{AlgorithmEntry, RunRequest, Summary};
 use crate::step_run::Trainable;
 
 crate::algo_config! {
@@ -128,7 +129,7 @@ impl PpoConfig {
 }
 
 /// Per-environment config files, `configs/ppo/<env>.toml` (a file named after a task
-/// without version serves every version, see [`crate::registry::built_in_text`]).
+/// without version serves every version, see [`crate::run_types::built_in_text`]).
 const BUILT_IN: &[(&str, &str)] = crate::built_in_configs!("ppo": continuous_control);
 
 /// The registry's entry for `probrl train ppo`.
@@ -136,6 +137,7 @@ pub const ENTRY: AlgorithmEntry = AlgorithmEntry {
     name: "ppo",
     about: "proximal policy optimisation, clipped surrogate, GAE, minibatch epochs (Box actions)",
     describe: algo_config::describe::<PpoConfig>,
+    preset: &[],
     built_in: BUILT_IN,
     validate: algo_config::validate::<PpoConfig>,
     run,
@@ -158,6 +160,7 @@ fn run(request: &RunRequest) -> Result<Summary, TrainError> {
     train_on_policy(&run, &config.settings(), Box::new(agent))
 }
 
+/// Scalars PPO logs (Stable-Baselines3's names).
 const SCALARS: &[&str] = &[
     "losses/policy_gradient_loss",
     "losses/value_loss",
@@ -198,7 +201,7 @@ pub struct Ppo {
     log_std: Vec<f32>,
     /// One Adam over [policy, log σ, value] (per-parameter, so the order is moot).
     optimizer: FlatOptimizer,
-    scalars: ScalarMeans,
+    scalars: Scalars,
     scratch: [Vec<f32>; 2],
     obs32: Vec<f32>,
     out: Vec<f32>,
@@ -269,7 +272,7 @@ impl Ppo {
             value,
             log_std: vec![config.log_std_init as f32; act_dim],
             optimizer: FlatOptimizer::new(adam, config.learning_rate as f32, None, total),
-            scalars: ScalarMeans::default(),
+            scalars: Scalars::new(SCALARS),
             scratch: [Vec::new(), Vec::new()],
             obs32: Vec::new(),
             out: Vec::new(),
@@ -573,8 +576,15 @@ impl OnPolicyAgent for Ppo {
                     .sum::<f64>()
                     / self.act_dim as f64;
                 let [p, v, e, kl, cf] = step.stats;
-                self.scalars
-                    .add(&[p, v, e, kl, cf, explained_variance(&batch), std]);
+                self.scalars.add(&[
+                    ("losses/policy_gradient_loss", p),
+                    ("losses/value_loss", v),
+                    ("losses/entropy_loss", e),
+                    ("losses/approx_kl", kl),
+                    ("losses/clip_fraction", cf),
+                    ("losses/explained_variance", explained_variance(&batch)),
+                    ("losses/std", std),
+                ]);
             }
         }
         Ok(UpdateReport::default())
@@ -587,7 +597,7 @@ impl Trainable for Ppo {
     }
 
     fn take_scalars(&mut self) -> Vec<f64> {
-        self.scalars.take(SCALARS.len())
+        self.scalars.take()
     }
 
     fn save(&self, ckpt: &mut Checkpoint) {

@@ -5,16 +5,16 @@
 use probrl_estimators::Rng;
 use probrl_run::Checkpoint;
 
-use crate::a2c::critic_step;
+use crate::advantages::critic_step;
 use crate::algo_config;
-use crate::carsm::{ActionGrid, GridPolicy};
 use crate::episode::{Stream, discrete_actions, rng_for};
 use crate::episodic::{self, EnvShape, Init, Optimizer};
 use crate::error::TrainError;
+use crate::grid_policy::{ActionGrid, GridPolicy};
+use crate::metrics::Scalars;
 use crate::networks::{HiddenActivation, Learner, policy_gradient_loss};
-use crate::offpolicy::ScalarMeans;
 use crate::onpolicy::{OnPolicyAgent, Rollout, UpdateContext, UpdateReport};
-use crate::registry::{AlgorithmEntry, RunRequest, Summary};
+use crate::run_types::{AlgorithmEntry, RunRequest, Summary};
 use crate::step_run::Trainable;
 
 crate::episodic_config! {
@@ -67,6 +67,7 @@ pub const ENTRY: AlgorithmEntry = AlgorithmEntry {
     name: "reinforce",
     about: "REINFORCE with an optional learned baseline (Discrete actions)",
     describe: algo_config::describe::<ReinforceConfig>,
+    preset: &[],
     built_in: BUILT_IN,
     validate: algo_config::validate::<ReinforceConfig>,
     run,
@@ -85,7 +86,7 @@ pub struct Reinforce {
     baseline: Option<Learner>,
     config: ReinforceConfig,
     acting: GridPolicy,
-    scalars: ScalarMeans,
+    scalars: Scalars,
 }
 
 impl Reinforce {
@@ -109,7 +110,7 @@ impl Reinforce {
             baseline,
             config: config.clone(),
             acting: GridPolicy::new(ActionGrid::discrete(actions)),
-            scalars: ScalarMeans::default(),
+            scalars: Scalars::new(SCALARS),
         }
     }
 }
@@ -158,7 +159,10 @@ impl OnPolicyAgent for Reinforce {
         self.policy.forward(&batch.obs, n);
         let gradient = self.policy.gradient(&d_logits)?;
         self.policy.apply(gradient.clone());
-        self.scalars.add(&[loss, value_loss]);
+        self.scalars.add(&[
+            ("losses/policy_loss", loss),
+            ("losses/value_loss", value_loss),
+        ]);
         Ok(UpdateReport {
             extra_env_steps: 0,
             policy_gradient: gradient,
@@ -173,7 +177,7 @@ impl Trainable for Reinforce {
     }
 
     fn take_scalars(&mut self) -> Vec<f64> {
-        self.scalars.take(SCALARS.len())
+        self.scalars.take()
     }
 
     fn save(&self, ckpt: &mut Checkpoint) {

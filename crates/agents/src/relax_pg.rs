@@ -22,16 +22,16 @@ use probrl_estimators::relax::{self, RelaxRows};
 use probrl_nn::{DenseCache, DenseMlp};
 use probrl_run::Checkpoint;
 
-use crate::a2c::normalise;
+use crate::advantages::normalise;
 use crate::algo_config;
-use crate::carsm::ActionGrid;
 use crate::episode::{Stream, rng_for};
 use crate::episodic::{self, EnvShape, Init, Optimizer};
 use crate::error::TrainError;
+use crate::grid_policy::ActionGrid;
+use crate::metrics::Scalars;
 use crate::networks::{Actor, HiddenActivation, Learner, entropy_and_gradient};
-use crate::offpolicy::ScalarMeans;
 use crate::onpolicy::{OnPolicyAgent, Rollout, UpdateContext, UpdateReport};
-use crate::registry::{AlgorithmEntry, RunRequest, Summary};
+use crate::run_types::{AlgorithmEntry, RunRequest, Summary};
 use crate::step_run::Trainable;
 
 crate::episodic_config! {
@@ -85,6 +85,7 @@ pub const ENTRY: AlgorithmEntry = AlgorithmEntry {
     name: "relax",
     about: "RELAX policy gradient with a learned control variate (Discrete or discretised Box actions)",
     describe: algo_config::describe::<RelaxPgConfig>,
+    preset: &[],
     built_in: BUILT_IN,
     validate: algo_config::validate::<RelaxPgConfig>,
     run,
@@ -108,7 +109,7 @@ pub struct RelaxPg {
     obs_dim: usize,
     actor: Actor,
     bins: Vec<usize>,
-    scalars: ScalarMeans,
+    scalars: Scalars,
 }
 
 impl RelaxPg {
@@ -134,7 +135,7 @@ impl RelaxPg {
             width,
             obs_dim,
             actor: Actor::default(),
-            scalars: ScalarMeans::default(),
+            scalars: Scalars::new(SCALARS),
         }
     }
 
@@ -333,8 +334,11 @@ impl OnPolicyAgent for RelaxPg {
         self.control.apply(control_grad);
 
         self.scalars.add(&[
-            c_tilde.iter().sum::<f64>() * inv_t,
-            g.iter().map(|v| v * v).sum::<f64>() * inv_t,
+            ("relax/control_variate", c_tilde.iter().sum::<f64>() * inv_t),
+            (
+                "relax/logit_gradient_sq",
+                g.iter().map(|v| v * v).sum::<f64>() * inv_t,
+            ),
         ]);
         Ok(UpdateReport {
             extra_env_steps: 0,
@@ -350,7 +354,7 @@ impl Trainable for RelaxPg {
     }
 
     fn take_scalars(&mut self) -> Vec<f64> {
-        self.scalars.take(SCALARS.len())
+        self.scalars.take()
     }
 
     fn save(&self, ckpt: &mut Checkpoint) {

@@ -23,14 +23,15 @@ use crate::algo_config;
 use crate::distributions::{SquashCorrection, SquashedGaussian, standard_normals};
 use crate::episode::{Stream, rng_for};
 use crate::error::TrainError;
+use crate::metrics::Scalars;
 use crate::networks::{
     Learner, NetSpec, Temperature, TwinCriticStep, apply_twin, concat_rows, polyak_update,
     twin_critic_gradients, twin_min,
 };
-use crate::offpolicy::{OffPolicyAgent, ScalarMeans, run_request};
-use crate::registry::Summary;
-use crate::registry::{AlgorithmEntry, RunRequest};
+use crate::offpolicy::{OffPolicyAgent, run_request};
 use crate::replay::Minibatch;
+use crate::run_types::Summary;
+use crate::run_types::{AlgorithmEntry, RunRequest};
 use crate::step_run::Trainable;
 
 crate::offpolicy_config! {
@@ -78,7 +79,7 @@ crate::offpolicy_config! {
 }
 
 /// Per-environment config files, `configs/sac/<env>.toml` (a file named after a task
-/// without version serves every version, see [`crate::registry::built_in_text`]).
+/// without version serves every version, see [`crate::run_types::built_in_text`]).
 const BUILT_IN: &[(&str, &str)] = crate::built_in_configs!("sac": continuous_control);
 
 /// The registry's entry for `probrl train sac`.
@@ -86,6 +87,7 @@ pub const ENTRY: AlgorithmEntry = AlgorithmEntry {
     name: "sac",
     about: "soft actor-critic: squashed Gaussian, twin Q, learned α (Box actions)",
     describe: algo_config::describe::<SacConfig>,
+    preset: &[],
     built_in: BUILT_IN,
     validate: algo_config::validate::<SacConfig>,
     run,
@@ -121,7 +123,7 @@ pub struct Sac {
     targets: [Net; 2],
     temperature: Temperature,
     gradient_steps: u64,
-    scalars: ScalarMeans,
+    scalars: Scalars,
     // Scratch kept between steps (no allocation in the hot loop beyond gradients).
     scratch: [Vec<f32>; 2],
     actor_out: Vec<f32>,
@@ -167,7 +169,7 @@ impl Sac {
                 config.learn_alpha,
             ),
             gradient_steps: 0,
-            scalars: ScalarMeans::default(),
+            scalars: Scalars::new(SCALARS),
             scratch: [Vec::new(), Vec::new()],
             actor_out: Vec::new(),
             obs32: Vec::new(),
@@ -459,13 +461,13 @@ impl OffPolicyAgent for Sac {
         );
         let entropy = -pi.log_probs.iter().map(|&l| f64::from(l)).sum::<f64>() / batch.len as f64;
         self.scalars.add(&[
-            mse1,
-            mse2,
-            actor_loss,
-            f64::from(alpha),
-            alpha_loss,
-            q_mean,
-            entropy,
+            ("losses/qf1_loss", mse1),
+            ("losses/qf2_loss", mse2),
+            ("losses/actor_loss", actor_loss),
+            ("losses/alpha", f64::from(alpha)),
+            ("losses/alpha_loss", alpha_loss),
+            ("losses/qf1_values", q_mean),
+            ("charts/entropy", entropy),
         ]);
         Ok(())
     }
@@ -477,7 +479,7 @@ impl Trainable for Sac {
     }
 
     fn take_scalars(&mut self) -> Vec<f64> {
-        self.scalars.take(SCALARS.len())
+        self.scalars.take()
     }
 
     fn save(&self, ckpt: &mut Checkpoint) {

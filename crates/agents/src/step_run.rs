@@ -1,10 +1,9 @@
 //! What the step-based loops ([`crate::offpolicy`], [`crate::onpolicy`]) share: the
-//! run request, the run directory with resume checks, the counters saved in every
+//! run directory with resume checks, the counters saved in every
 //! checkpoint, deterministic evaluation on a separate copy, and the summary.
 
 use probrl_estimators::Rng;
 use probrl_run::Checkpoint;
-use probrl_run::progress::Progress;
 use probrl_run::run_dir::{self, RunDir};
 
 /// What every step-based algorithm reports and checkpoints, whichever loop drives it.
@@ -20,53 +19,12 @@ pub trait Trainable: Send {
     fn load(&mut self, ckpt: &Checkpoint) -> Result<(), TrainError>;
 }
 
+use crate::actions::ActionBounds;
 use crate::env_slots::episode_seed;
+use crate::episode::{EpisodeEvent, play_episode};
 use crate::episode::{Stream, rng_for};
 use crate::error::TrainError;
-use crate::onpolicy::{ActionBounds, EpisodeEvent, play_episode};
-use crate::registry::Summary;
-
-/// A step-based run: which algorithm on which environment, where, for how long.
-#[derive(Clone, Debug)]
-pub struct StepRun {
-    /// Algorithm name.
-    pub algo: String,
-    /// Environment ID.
-    pub env_id: String,
-    /// The seed of everything random in the run.
-    pub seed: u64,
-    /// Run directory.
-    pub out: std::path::PathBuf,
-    /// The resolved config as TOML (kept in the run directory; a resumed run must
-    /// match it).
-    pub config_toml: String,
-    /// Stop after this much wall time (all sessions).
-    pub max_wall_secs: Option<f64>,
-    /// Environment steps (instead of the config's).
-    pub total_steps: Option<u64>,
-    /// Continue the run in `out`.
-    pub resume: bool,
-    /// Output while training.
-    pub progress: Progress,
-    /// Where the networks run (see [`crate::registry::RunRequest::device`]).
-    pub device: String,
-    /// Training episodes (instead of the config's; episode-counting algorithms).
-    pub episodes: Option<u64>,
-}
-
-impl StepRun {
-    /// `run.json` of the run directory (the device only when it is not the default
-    /// `cpu`: results differ across backends by summation order, so a resumed run
-    /// must keep its device).
-    pub fn run_json(&self) -> String {
-        let mut run =
-            serde_json::json!({ "algo": self.algo, "env": self.env_id, "seed": self.seed });
-        if self.device != "cpu" {
-            run["device"] = self.device.clone().into();
-        }
-        run.to_string()
-    }
-}
+use crate::run_types::{StepRun, Summary, without_budget};
 
 /// Counters of a step-based run, saved in every checkpoint (`gradient_steps` counts
 /// the algorithm's updates).
@@ -119,41 +77,6 @@ impl Counters {
             train_count: ckpt.f64s("run.train_since_row")?[1] as u64,
         })
     }
-}
-
-/// The budget keys of a config that `--total-steps` and `--episodes` set.
-const BUDGET_KEYS: [&str; 2] = ["total_steps", "episodes"];
-
-/// `config_toml` with its top-level line `key = …` set to `value` (unchanged without
-/// a value or without such a line).
-pub(crate) fn with_budget(config_toml: &str, key: &str, value: Option<u64>) -> String {
-    let Some(value) = value else {
-        return config_toml.to_string();
-    };
-    let prefix = format!("{key} = ");
-    let mut out = String::with_capacity(config_toml.len());
-    for line in config_toml.split_inclusive('\n') {
-        if line.starts_with(&prefix) {
-            out.push_str(&format!("{prefix}{value}"));
-            out.push_str(if line.ends_with('\n') { "\n" } else { "" });
-        } else {
-            out.push_str(line);
-        }
-    }
-    out
-}
-
-/// `config_toml` without its budget lines (what a resumed run must keep).
-fn without_budget(config_toml: &str) -> String {
-    config_toml
-        .lines()
-        .filter(|l| {
-            !BUDGET_KEYS
-                .iter()
-                .any(|k| l.starts_with(&format!("{k} = ")))
-        })
-        .collect::<Vec<_>>()
-        .join("\n")
 }
 
 /// Opens the run directory: a new one, or (with `resume`) the existing one checked
@@ -376,27 +299,5 @@ impl Counters {
             best_eval_return: self.best_eval,
             steps_per_second: self.env_steps as f64 / wall_secs.max(1e-9),
         }
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn the_budget_given_on_the_command_line_is_recorded() {
-        let config = "buffer_size = 1000\ntotal_steps = 1000000\nhidden = [256, 256]\n";
-        let run = with_budget(config, "total_steps", Some(200_000));
-        assert_eq!(
-            run,
-            "buffer_size = 1000\ntotal_steps = 200000\nhidden = [256, 256]\n"
-        );
-        assert_eq!(with_budget(config, "total_steps", None), config);
-        assert_eq!(with_budget(config, "episodes", Some(5)), config);
-        assert_eq!(without_budget(&run), without_budget(config));
-        assert_ne!(
-            without_budget(config),
-            without_budget(&config.replace("1000\n", "999\n"))
-        );
     }
 }

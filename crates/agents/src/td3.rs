@@ -20,13 +20,14 @@ use crate::algo_config;
 use crate::distributions::standard_normals;
 use crate::episode::{Stream, rng_for};
 use crate::error::TrainError;
+use crate::metrics::Scalars;
 use crate::networks::{
     Learner, NetSpec, TwinCriticStep, apply_twin, concat_rows, polyak_update,
     twin_critic_gradients, twin_min,
 };
-use crate::offpolicy::{OffPolicyAgent, ScalarMeans, run_request};
-use crate::registry::{AlgorithmEntry, RunRequest, Summary};
+use crate::offpolicy::{OffPolicyAgent, run_request};
 use crate::replay::Minibatch;
+use crate::run_types::{AlgorithmEntry, RunRequest, Summary};
 use crate::step_run::Trainable;
 
 crate::offpolicy_config! {
@@ -71,7 +72,7 @@ crate::offpolicy_config! {
 }
 
 /// Per-environment config files, `configs/td3/<env>.toml` (a file named after a task
-/// without version serves every version, see [`crate::registry::built_in_text`]).
+/// without version serves every version, see [`crate::run_types::built_in_text`]).
 const BUILT_IN: &[(&str, &str)] = crate::built_in_configs!("td3": continuous_control);
 
 /// The registry's entry for `probrl train td3`.
@@ -79,6 +80,7 @@ pub const ENTRY: AlgorithmEntry = AlgorithmEntry {
     name: "td3",
     about: "twin delayed DDPG: deterministic actor, clipped double Q, target smoothing (Box actions)",
     describe: algo_config::describe::<Td3Config>,
+    preset: &[],
     built_in: BUILT_IN,
     validate: algo_config::validate::<Td3Config>,
     run,
@@ -111,7 +113,7 @@ pub struct Td3 {
     critics: [Learner; 2],
     targets: [Net; 2],
     gradient_steps: u64,
-    scalars: ScalarMeans,
+    scalars: Scalars,
     actor_loss: f64,
     scratch: [Vec<f32>; 2],
     obs32: Vec<f32>,
@@ -159,7 +161,7 @@ impl Td3 {
             actor,
             critics,
             gradient_steps: 0,
-            scalars: ScalarMeans::default(),
+            scalars: Scalars::new(SCALARS),
             actor_loss: f64::NAN,
             scratch: [Vec::new(), Vec::new()],
             obs32: Vec::new(),
@@ -393,7 +395,12 @@ impl OffPolicyAgent for Td3 {
             self.actor_loss = step?;
             polyak_update(self.actor_target.params_mut(), self.actor.net.params(), tau);
         }
-        self.scalars.add(&[mse1, mse2, self.actor_loss, q_mean]);
+        self.scalars.add(&[
+            ("losses/qf1_loss", mse1),
+            ("losses/qf2_loss", mse2),
+            ("losses/actor_loss", self.actor_loss),
+            ("losses/qf1_values", q_mean),
+        ]);
         Ok(())
     }
 }
@@ -404,7 +411,7 @@ impl Trainable for Td3 {
     }
 
     fn take_scalars(&mut self) -> Vec<f64> {
-        self.scalars.take(SCALARS.len())
+        self.scalars.take()
     }
 
     fn save(&self, ckpt: &mut Checkpoint) {

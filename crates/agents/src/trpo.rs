@@ -22,22 +22,21 @@ use probrl_estimators::Rng;
 use probrl_estimators::categorical::log_softmax_into;
 use probrl_run::Checkpoint;
 
-use crate::a2c::{critic_step, normalised_gae};
+use crate::advantages::{critic_step, normalised_gae};
 use crate::algo_config;
-pub use crate::carsm::PolicyKind;
-use crate::carsm::{
-    ActionGrid, Carsm, CriticArsm, CriticSettings, GridPolicy, TargetUpdate, TrueActionValue,
-};
+use crate::carsm_critic::{CriticArsm, CriticSettings, TargetUpdate, TrueActionValue, policy_loss};
 use crate::distributions::HALF_LN_2PI;
 use crate::episode::{Stream, rng_for};
 use crate::episodic::{self, EnvShape, Init, Optimizer};
 use crate::error::TrainError;
+pub use crate::grid_policy::PolicyKind;
+use crate::grid_policy::{ActionGrid, GridPolicy};
+use crate::metrics::Scalars;
 use crate::networks::{
     Actor, HiddenActivation, Learner, NetSpec, entropy_and_gradient, gaussian_act,
 };
-use crate::offpolicy::ScalarMeans;
 use crate::onpolicy::{OnPolicyAgent, Rollout, UpdateContext, UpdateReport};
-use crate::registry::{AlgorithmEntry, RunRequest, Summary};
+use crate::run_types::{AlgorithmEntry, RunRequest, Summary};
 use crate::step_run::Trainable;
 
 /// Which policy-gradient estimate TRPO's step is built on.
@@ -183,6 +182,7 @@ pub const ENTRY: AlgorithmEntry = AlgorithmEntry {
     name: "trpo",
     about: "TRPO with exact Fisher-vector products, Gaussian or K×C categorical policy (§3.2.1)",
     describe: algo_config::describe::<TrpoConfig>,
+    preset: &[],
     built_in: BUILT_IN,
     validate: algo_config::validate::<TrpoConfig>,
     run,
@@ -193,6 +193,7 @@ pub const ENTRY_CARSM: AlgorithmEntry = AlgorithmEntry {
     name: "carsm-trpo",
     about: "TRPO with CARSM's policy gradient (§3.4.5; discrete actions)",
     describe: algo_config::describe::<TrpoConfig>,
+    preset: &["gradient=\"carsm\"", "policy=\"discrete\""],
     built_in: BUILT_IN_CARSM,
     validate: algo_config::validate::<TrpoConfig>,
     run: run_carsm,
@@ -205,16 +206,9 @@ fn run(request: &RunRequest) -> Result<Summary, TrainError> {
 }
 
 fn run_carsm(request: &RunRequest) -> Result<Summary, TrainError> {
-    // CARSM-TRPO is TRPO with gradient = carsm on a categorical policy; the user's own
-    // settings come after these.
-    let mut request = request.clone();
-    let mut overrides = vec![
-        "gradient=\"carsm\"".to_string(),
-        "policy=\"discrete\"".into(),
-    ];
-    overrides.append(&mut request.overrides);
-    request.overrides = overrides;
-    episodic::run_request(&request, |config: &TrpoConfig, env: &EnvShape, seed| {
+    // CARSM-TRPO is TRPO with gradient = carsm on a categorical policy (the entry's
+    // preset); the user's own settings come after it.
+    episodic::run_request(request, |config: &TrpoConfig, env: &EnvShape, seed| {
         if config.gradient != GradientKind::Carsm {
             return Err(TrainError::Config(
                 "carsm-trpo uses gradient = \"carsm\"; for A2C's gradient run `probrl train trpo`"
@@ -390,7 +384,7 @@ pub struct Trpo {
     /// The critic, its targets and the replay buffer (gradient = carsm).
     carsm: Option<CriticArsm>,
     entropy_coef: f64,
-    scalars: ScalarMeans,
+    scalars: Scalars,
 }
 
 impl Trpo {
@@ -450,7 +444,10 @@ impl Trpo {
             value,
             carsm,
             entropy_coef: config.entropy_coef,
-            scalars: ScalarMeans::default(),
+            scalars: Scalars::new(match config.gradient {
+                GradientKind::A2c => SCALARS_A2C,
+                GradientKind::Carsm => SCALARS_CARSM,
+            }),
         })
     }
 
@@ -748,7 +745,7 @@ impl OnPolicyAgent for Trpo {
                 };
                 // −∂loss/∂φ of CARSM's policy loss; it is the same function of the
                 // log-probabilities as of the logits (Σ_c g_tkc = 0 per row).
-                let (d_loss, _, _) = Carsm::policy_loss(log_probs, &g, dims, c, lambda);
+                let (d_loss, _, _) = policy_loss(log_probs, &g, dims, c, lambda);
                 let d_out = d_loss.iter().map(|&d| -d).collect();
                 (
                     Surrogate::Carsm {
@@ -811,14 +808,24 @@ impl OnPolicyAgent for Trpo {
         if let (Some(core), Policy::Categorical { net, .. }) = (self.carsm.as_mut(), &self.policy) {
             core.update_targets(&net.net, &self.config.critic_settings());
         }
-        let mut values = vec![improvement, kl, fraction, critic_loss, lambda];
+        let critic_loss_name = match self.config.gradient {
+            GradientKind::A2c => "losses/value_loss",
+            GradientKind::Carsm => "losses/critic_loss",
+        };
+        let mut values = vec![
+            ("losses/surrogate_improvement", improvement),
+            ("charts/kl", kl),
+            ("charts/step_fraction", fraction),
+            (critic_loss_name, critic_loss),
+            ("charts/entropy_coef", lambda),
+        ];
         if let Some((s, diagnostics)) = stats {
             values.extend([
-                s.unique_pseudo_actions,
-                s.shut_down_share,
-                diagnostics.q_rmse_returns,
-                diagnostics.q_bias_returns,
-                diagnostics.target_gap,
+                ("charts/unique_pseudo_actions", s.unique_pseudo_actions),
+                ("charts/shut_down_share", s.shut_down_share),
+                ("critic/q_rmse_returns", diagnostics.q_rmse_returns),
+                ("critic/q_bias_returns", diagnostics.q_bias_returns),
+                ("critic/target_gap", diagnostics.target_gap),
             ]);
         }
         self.scalars.add(&values);
@@ -929,15 +936,11 @@ fn a2c_gradient(
 
 impl Trainable for Trpo {
     fn scalar_names(&self) -> &'static [&'static str] {
-        match self.config.gradient {
-            GradientKind::A2c => SCALARS_A2C,
-            GradientKind::Carsm => SCALARS_CARSM,
-        }
+        self.scalars.names()
     }
 
     fn take_scalars(&mut self) -> Vec<f64> {
-        let len = self.scalar_names().len();
-        self.scalars.take(len)
+        self.scalars.take()
     }
 
     fn save(&self, ckpt: &mut Checkpoint) {

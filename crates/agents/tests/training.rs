@@ -7,10 +7,10 @@ use std::sync::Arc;
 mod common;
 
 use probrl_agents::a2c::A2cConfig;
-use probrl_agents::a2c_gaussian::A2cGaussian;
+use probrl_agents::a2c::A2cGaussian;
 use probrl_agents::arsm_mc::{ArsmMc, ArsmMcConfig, Variant};
-use probrl_agents::carsm::ActionGrid;
 use probrl_agents::episode::EnvMaker;
+use probrl_agents::grid_policy::ActionGrid;
 use probrl_agents::onpolicy::{OnPolicyAgent, UpdateContext, episode_rollout};
 use probrl_agents::registry::{RunRequest, Summary, run};
 use probrl_agents::relax_pg::{RelaxPg, RelaxPgConfig};

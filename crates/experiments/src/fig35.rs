@@ -13,7 +13,7 @@ use std::path::{Path, PathBuf};
 
 use probrl_agents::Progress;
 use probrl_agents::a2c::A2cConfig;
-use probrl_agents::a2c_gaussian::A2cGaussian;
+use probrl_agents::a2c::A2cGaussian;
 use probrl_agents::algo_config;
 use probrl_agents::carsm::{Carsm, CarsmConfig};
 use probrl_agents::episodic::EnvShape;
