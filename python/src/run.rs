@@ -103,7 +103,7 @@ fn train(
 /// The reproduce targets: (name, one-line description).
 #[pyfunction]
 fn reproduce_targets() -> Vec<(&'static str, &'static str)> {
-    TARGETS.to_vec()
+    TARGETS.iter().map(|t| (t.name, t.about)).collect()
 }
 
 #[allow(clippy::too_many_arguments)]

@@ -196,7 +196,8 @@ pub struct ReproduceArgs {
 /// The targets for `probrl reproduce --help`.
 pub fn targets_help() -> String {
     let mut text = String::from("Targets:\n");
-    for (name, about) in probrl_experiments::reproduce::TARGETS {
+    for target in probrl_experiments::reproduce::TARGETS {
+        let (name, about) = (target.name, target.about);
         text.push_str(&format!("  {name:<10} {about}\n"));
     }
     text

@@ -9,66 +9,192 @@ use crate::ExperimentError;
 use crate::fig23::Budget;
 use crate::grid::{Job, Schedule};
 
-/// The reproduce targets: (name, one line for `--help`).
-pub const TARGETS: &[(&str, &str)] = &[
-    (
-        "fig2.3",
-        "ARSM-MC vs A2C vs RELAX on CartPole, Acrobot, LunarLander (§2.4.4)",
-    ),
-    (
-        "table2.1",
-        "categorical VAEs on binarised MNIST, every estimator (§2.4.2)",
-    ),
-    (
-        "table2.2",
-        "the stochastic categorical network on MNIST (§2.4.3)",
-    ),
-    (
-        "fig3.1",
-        "Gaussian vs discrete policy on App. B.2.1's bimodal bandit, 100 trials (§3.4.1)",
-    ),
-    (
-        "fig3.2",
-        "CARSM vs ARSM-MC, A2C, RELAX (per episode; Fig B.2 per step); continuous CartPole, C up to 1,001 (§3.4.2-3.4.3)",
-    ),
-    (
-        "figB.2",
-        "the runs of fig3.2 per environment step, rollouts included (App. B.2.3)",
-    ),
-    (
-        "fig3.3",
-        "CARSM vs A2C (Gaussian and discrete) on six discretised control tasks, C = 11 (§3.4.4)",
-    ),
-    (
-        "fig3.4",
-        "CARSM-TRPO vs TRPO (Gaussian and discrete) on the same tasks (§3.4.5)",
-    ),
-    (
-        "carsm-ablation",
-        "CARSM with the authors' code's settings one at a time, with critic diagnostics (Ch. 3)",
-    ),
-    (
-        "pg-gradient",
-        "CARSM's, A2C's, REINFORCE's and ARSM-MC's policy gradients against the true one at fixed policies along training (Ch. 3)",
-    ),
-    (
-        "fig3.5",
-        "a discrete (CARSM) and a Gaussian (A2C) policy at one Reacher state over training (§3.4.4)",
-    ),
-    (
-        "table4.1",
-        "IDAC against SAC, TD3 and PPO, with Fig 4.1's curves (§4.3.1)",
-    ),
-    (
-        "table4.2",
-        "IDAC's ablations (Table 4.2), with Fig 4.3's curves (§4.3.2)",
-    ),
-    ("fig4.1", "the learning curves of Table 4.1 (runs table4.1)"),
-    (
-        "fig4.2",
-        "semi-implicit vs Gaussian actions and generator matching (§4.3.1)",
-    ),
-    ("fig4.3", "the learning curves of Table 4.2 (runs table4.2)"),
+/// One reproduce target: its name and line for `--help`, which options it takes, its
+/// jobs when it is a grid of training runs (the grids run one job at a time and
+/// accumulate as campaigns), and how it runs and writes its report. The CLI, the
+/// Python package (`probrl.reproduce`, `probrl.sweep`) and campaigns all read
+/// [`TARGETS`]; adding a target is one row here.
+#[derive(Clone, Copy, Debug)]
+pub struct Target {
+    /// The name (`probrl reproduce NAME`).
+    pub name: &'static str,
+    /// One line for `--help`.
+    pub about: &'static str,
+    /// The target whose runs this one shows (Fig 4.1 is Table 4.1's curves, Fig B.2 is
+    /// Fig 3.2's runs per step): they share its output folder and campaign.
+    pub runs_of: Option<&'static str>,
+    /// The jobs of a grid target at the options' budget and seeds; `None` for a target
+    /// that is one process (the MNIST tables, fig3.1, fig3.5, fig4.2, pg-gradient).
+    pub plan: Option<fn(&ReproduceOptions) -> Vec<Job>>,
+    /// The options beyond budget, seeds and output that it takes.
+    pub takes: Takes,
+    /// Runs it into the output folder and writes its report.
+    pub reproduce: fn(&ReproduceOptions, &Path) -> Result<Outcome, ExperimentError>,
+}
+
+/// The target-specific options a [`Target`] accepts (any other is an error).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Takes {
+    /// `--envs` (a subset of its environments).
+    pub envs: bool,
+    /// `--columns`, `--epochs`, `--data-dir` and the medium budget (the MNIST tables).
+    pub columns: bool,
+    /// `--report-only`.
+    pub report_only: bool,
+}
+
+impl Takes {
+    /// Nothing beyond budget, seeds and output.
+    pub const NONE: Self = Self {
+        envs: false,
+        columns: false,
+        report_only: false,
+    };
+    /// The MNIST tables': columns (with epochs, data and the medium budget) and
+    /// report-only.
+    pub const MNIST: Self = Self {
+        envs: false,
+        columns: true,
+        report_only: true,
+    };
+}
+
+/// Every reproduce target, in the order `probrl reproduce --help` lists them.
+pub const TARGETS: &[Target] = &[
+    Target {
+        name: "fig2.3",
+        about: "ARSM-MC vs A2C vs RELAX on CartPole, Acrobot, LunarLander (§2.4.4)",
+        runs_of: None,
+        plan: Some(plan_fig23),
+        takes: Takes {
+            envs: true,
+            ..Takes::NONE
+        },
+        reproduce: run_fig23,
+    },
+    Target {
+        name: "table2.1",
+        about: "categorical VAEs on binarised MNIST, every estimator (§2.4.2)",
+        runs_of: None,
+        plan: None,
+        takes: Takes::MNIST,
+        reproduce: run_table21,
+    },
+    Target {
+        name: "table2.2",
+        about: "the stochastic categorical network on MNIST (§2.4.3)",
+        runs_of: None,
+        plan: None,
+        takes: Takes::MNIST,
+        reproduce: run_table22,
+    },
+    Target {
+        name: "fig3.1",
+        about: "Gaussian vs discrete policy on App. B.2.1's bimodal bandit, 100 trials (§3.4.1)",
+        runs_of: None,
+        plan: None,
+        takes: Takes::NONE,
+        reproduce: run_fig31,
+    },
+    Target {
+        name: "fig3.2",
+        about: "CARSM vs ARSM-MC, A2C, RELAX (per episode; Fig B.2 per step); continuous CartPole, C up to 1,001 (§3.4.2-3.4.3)",
+        runs_of: None,
+        plan: Some(plan_fig32),
+        takes: Takes::NONE,
+        reproduce: run_fig32,
+    },
+    Target {
+        name: "figB.2",
+        about: "the runs of fig3.2 per environment step, rollouts included (App. B.2.3)",
+        runs_of: Some("fig3.2"),
+        plan: Some(plan_fig32),
+        takes: Takes::NONE,
+        reproduce: run_fig32,
+    },
+    Target {
+        name: "fig3.3",
+        about: "CARSM vs A2C (Gaussian and discrete) on six discretised control tasks, C = 11 (§3.4.4)",
+        runs_of: None,
+        plan: Some(plan_fig33),
+        takes: Takes::NONE,
+        reproduce: run_fig33,
+    },
+    Target {
+        name: "fig3.4",
+        about: "CARSM-TRPO vs TRPO (Gaussian and discrete) on the same tasks (§3.4.5)",
+        runs_of: None,
+        plan: Some(plan_fig34),
+        takes: Takes::NONE,
+        reproduce: run_fig34,
+    },
+    Target {
+        name: "carsm-ablation",
+        about: "CARSM with the authors' code's settings one at a time, with critic diagnostics (Ch. 3)",
+        runs_of: None,
+        plan: Some(plan_ablation),
+        takes: Takes::NONE,
+        reproduce: run_ablation,
+    },
+    Target {
+        name: "pg-gradient",
+        about: "CARSM's, A2C's, REINFORCE's and ARSM-MC's policy gradients against the true one at fixed policies along training (Ch. 3)",
+        runs_of: None,
+        plan: None,
+        takes: Takes {
+            report_only: true,
+            ..Takes::NONE
+        },
+        reproduce: run_pg_gradient,
+    },
+    Target {
+        name: "fig3.5",
+        about: "a discrete (CARSM) and a Gaussian (A2C) policy at one Reacher state over training (§3.4.4)",
+        runs_of: None,
+        plan: None,
+        takes: Takes::NONE,
+        reproduce: run_fig35,
+    },
+    Target {
+        name: "table4.1",
+        about: "IDAC against SAC, TD3 and PPO, with Fig 4.1's curves (§4.3.1)",
+        runs_of: None,
+        plan: Some(plan_table41),
+        takes: Takes::NONE,
+        reproduce: run_table41,
+    },
+    Target {
+        name: "table4.2",
+        about: "IDAC's ablations (Table 4.2), with Fig 4.3's curves (§4.3.2)",
+        runs_of: None,
+        plan: Some(plan_table42),
+        takes: Takes::NONE,
+        reproduce: run_table42,
+    },
+    Target {
+        name: "fig4.1",
+        about: "the learning curves of Table 4.1 (runs table4.1)",
+        runs_of: Some("table4.1"),
+        plan: Some(plan_table41),
+        takes: Takes::NONE,
+        reproduce: run_table41,
+    },
+    Target {
+        name: "fig4.2",
+        about: "semi-implicit vs Gaussian actions and generator matching (§4.3.1)",
+        runs_of: None,
+        plan: None,
+        takes: Takes::NONE,
+        reproduce: run_fig42,
+    },
+    Target {
+        name: "fig4.3",
+        about: "the learning curves of Table 4.2 (runs table4.2)",
+        runs_of: Some("table4.2"),
+        plan: Some(plan_table42),
+        takes: Takes::NONE,
+        reproduce: run_table42,
+    },
 ];
 
 /// How to reproduce a target (the options of `probrl reproduce`).
@@ -138,8 +264,8 @@ pub fn status(target: &str, options: &ReproduceOptions) -> Result<String, Experi
     let Some(jobs) = plan(target, options)? else {
         return Err(ExperimentError::Config(format!(
             "{target} is one process, not a grid of jobs: --status and campaigns are for \
-             fig2.3, fig3.2–3.4, carsm-ablation and table4.1/4.2 (table2.1/2.2 accumulate with --columns and \
-             --report-only)"
+             {} (table2.1/2.2 accumulate with --columns and --report-only)",
+            grid_names()
         )));
     };
     let out = out_dir(target, options);
@@ -158,28 +284,28 @@ pub struct Outcome {
     pub headline: serde_json::Value,
 }
 
-/// The name of a known target, or an error that lists them.
-fn check_target(target: &str) -> Result<(), ExperimentError> {
-    if TARGETS.iter().any(|t| t.0 == target) {
-        return Ok(());
+/// The target called `name`, or an error that lists them.
+pub fn find(name: &str) -> Result<&'static Target, ExperimentError> {
+    if let Some(target) = TARGETS.iter().find(|t| t.name == name) {
+        return Ok(target);
     }
-    let names: Vec<&str> = TARGETS.iter().map(|t| t.0).collect();
-    let closest = probrl_run::names::closest(target, names.iter().copied(), 0.5)
+    let names: Vec<&str> = TARGETS.iter().map(|t| t.name).collect();
+    let closest = probrl_run::names::closest(name, names.iter().copied(), 0.5)
         .map_or(String::new(), |c| format!(" (did you mean `{c}`?)"));
     Err(ExperimentError::Config(format!(
-        "unknown result `{target}`{closest}; known: {}",
+        "unknown result `{name}`{closest}; known: {}",
         names.join(", ")
     )))
 }
 
-/// The target whose runs a figure shows (Fig 4.1 is Table 4.1's curves, Fig B.2 is
-/// Fig 3.2's runs per step).
+/// The target whose runs `target` shows (itself unless it is a figure of another's
+/// runs); unknown names stay as they are.
 fn canonical(target: &str) -> &str {
-    match target {
-        "fig4.1" => "table4.1",
-        "fig4.3" => "table4.2",
-        "figB.2" => "fig3.2",
-        other => other,
+    match TARGETS.iter().find(|t| t.name == target) {
+        Some(Target {
+            runs_of: Some(of), ..
+        }) => of,
+        _ => target,
     }
 }
 
@@ -192,188 +318,320 @@ pub fn out_dir(target: &str, options: &ReproduceOptions) -> PathBuf {
 }
 
 /// The training runs of a grid target, or `None` for a target that is one process
-/// (the MNIST tables, fig3.1, fig3.5, fig4.2).
+/// (the MNIST tables, fig3.1, fig3.5, fig4.2, pg-gradient).
 pub fn plan(target: &str, options: &ReproduceOptions) -> Result<Option<Vec<Job>>, ExperimentError> {
-    use crate::{ch3, fig23, table4};
-    check_target(target)?;
-    check_options(target, options)?;
-    let (budget, seeds) = (options.budget, options.seeds);
-    Ok(match canonical(target) {
-        "fig2.3" => Some(fig23::jobs(budget, seeds, options.envs.as_deref())),
-        "fig3.2" => Some(ch3::jobs(ch3::Figure::Fig32, budget, seeds)),
-        "fig3.3" => Some(ch3::jobs(ch3::Figure::Fig33, budget, seeds)),
-        "fig3.4" => Some(ch3::jobs(ch3::Figure::Fig34, budget, seeds)),
-        "carsm-ablation" => Some(ch3::jobs(ch3::Figure::CarsmAblation, budget, seeds)),
-        "table4.1" => Some(table4::jobs(table4::Target::Table41, budget, seeds)),
-        "table4.2" => Some(table4::jobs(table4::Target::Table42, budget, seeds)),
-        _ => None,
-    })
+    let found = find(target)?;
+    check_options(found, options)?;
+    Ok(found.plan.map(|plan| plan(options)))
 }
 
-/// Rejects options that `target` does not take: environments (fig2.3 only), columns
-/// and report-only (the MNIST tables only), the medium budget (the MNIST tables only).
-fn check_options(target: &str, options: &ReproduceOptions) -> Result<(), ExperimentError> {
+/// Rejects options that `target` does not take ([`Takes`]), and campaigns of a target
+/// that is one process.
+fn check_options(target: &Target, options: &ReproduceOptions) -> Result<(), ExperimentError> {
     let bad = |m: String| Err(ExperimentError::Config(m));
-    let mnist = matches!(target, "table2.1" | "table2.2");
-    if options.envs.is_some() && target != "fig2.3" {
+    let name = target.name;
+    let takers = |takes: fn(&Takes) -> bool| {
+        listing(TARGETS.iter().filter(|t| takes(&t.takes)).map(|t| t.name))
+    };
+    if options.envs.is_some() && !target.takes.envs {
         return bad(format!(
-            "choosing environments is for fig2.3 only, not {target}"
+            "choosing environments is for {} only, not {name}",
+            takers(|t| t.envs)
         ));
     }
-    if !mnist && options.columns.is_some() {
+    if options.columns.is_some() && !target.takes.columns {
         return bad(format!(
-            "choosing columns is for table2.1 and table2.2, not {target}"
+            "choosing columns is for {}, not {name}",
+            takers(|t| t.columns)
         ));
     }
-    if !mnist && target != "pg-gradient" && options.report_only {
+    if options.report_only && !target.takes.report_only {
         return bad(format!(
-            "--report-only is for table2.1, table2.2 and pg-gradient, not {target}"
+            "--report-only is for {}, not {name}",
+            takers(|t| t.report_only)
         ));
     }
-    let grid = matches!(
-        canonical(target),
-        "fig2.3" | "fig3.2" | "fig3.3" | "fig3.4" | "carsm-ablation" | "table4.1" | "table4.2"
-    );
-    if !grid && options.schedule != Schedule::All {
+    if target.plan.is_none() && options.schedule != Schedule::All {
         return bad(format!(
-            "campaigns are for the grid targets (fig2.3, fig3.2–3.4, carsm-ablation, \
-             table4.1/4.2), not \
-             {target}; table2.1/2.2 accumulate with --columns and --report-only"
+            "campaigns are for the grid targets ({}), not {name}; table2.1/2.2 accumulate \
+             with --columns and --report-only",
+            grid_names()
         ));
     }
-    if !mnist && options.budget == Budget::Medium {
+    if options.budget == Budget::Medium && !target.takes.columns {
         return bad(format!(
-            "the medium budget is for table2.1 and table2.2; {target} has quick and paper"
+            "the medium budget is for {}; {name} has quick and paper",
+            takers(|t| t.columns)
         ));
     }
     Ok(())
 }
 
+/// The grid targets that have their own runs, listed.
+fn grid_names() -> String {
+    listing(
+        TARGETS
+            .iter()
+            .filter(|t| t.plan.is_some() && t.runs_of.is_none())
+            .map(|t| t.name),
+    )
+}
+
+/// `a, b and c`.
+fn listing<'a>(names: impl Iterator<Item = &'a str>) -> String {
+    let names: Vec<&str> = names.collect();
+    match names.split_last() {
+        Some((last, rest)) if !rest.is_empty() => format!("{} and {last}", rest.join(", ")),
+        _ => names.join(""),
+    }
+}
+
 /// Runs `target` (a grid's finished runs are kept: see [`crate::grid`]) and writes its
 /// report.
 pub fn reproduce(target: &str, options: &ReproduceOptions) -> Result<Outcome, ExperimentError> {
-    use crate::{ch3, fig23, fig31, fig35, fig42, table4, table21, table22};
-    check_target(target)?;
-    check_options(target, options)?;
+    let found = find(target)?;
+    check_options(found, options)?;
     let out = out_dir(target, options);
     if options.fresh {
         crate::remove_run_dir(&out.join("runs"))?;
     }
-    let (budget, seeds, quiet) = (options.budget, options.seeds, options.quiet);
-    let report_only = |report: &Path| serde_json::json!({ "report": report.display().to_string() });
-    let outcome = match canonical(target) {
-        "fig2.3" => {
-            let report = fig23::reproduce(
-                budget,
-                seeds,
-                options.envs.as_deref(),
-                &out,
-                quiet,
-                options.schedule,
-            )?;
-            let headline = report_only(&report);
-            Outcome { report, headline }
-        }
-        table @ ("table2.1" | "table2.2") => {
-            let selection = table21::Selection {
-                columns: options.columns.as_deref(),
-                report_only: options.report_only,
-            };
-            let run = if table == "table2.1" {
-                table21::reproduce
-            } else {
-                table22::reproduce
-            };
-            let report = run(
-                budget,
-                seeds,
-                options.epochs,
-                options.data_dir.as_deref(),
-                &out,
-                quiet,
-                selection,
-            )?;
-            let headline = report_only(&report);
-            Outcome { report, headline }
-        }
-        "fig3.1" => {
-            let config = fig31::Fig31Config {
-                trials: options.trials,
-                ..Default::default()
-            };
-            let (results, report) = fig31::reproduce(&config, &out, quiet)?;
-            Outcome {
-                report,
-                headline: fig31::headline(&results),
-            }
-        }
-        name @ ("fig3.2" | "fig3.3" | "fig3.4" | "carsm-ablation") => {
-            let figure = match name {
-                "fig3.3" => ch3::Figure::Fig33,
-                "fig3.4" => ch3::Figure::Fig34,
-                "carsm-ablation" => ch3::Figure::CarsmAblation,
-                _ => ch3::Figure::Fig32,
-            };
-            let (report, curves) =
-                ch3::reproduce(figure, budget, seeds, &out, quiet, options.schedule)?;
-            Outcome {
-                report,
-                headline: ch3::headline(figure, &curves),
-            }
-        }
-        "pg-gradient" => {
-            let config = crate::pg_gradient::StudyConfig::default();
-            let (report, found) =
-                crate::pg_gradient::reproduce(budget, &config, &out, quiet, options.report_only)?;
-            let results: Vec<_> = found
-                .iter()
-                .flat_map(|f| {
-                    f.study
-                        .points
-                        .iter()
-                        .filter(|p| p.averaged == 1)
-                        .map(move |p| {
-                            serde_json::json!({
-                                "task": f.task, "trained_steps": f.trained_steps,
-                                "estimator": p.estimator, "relative_mse": p.logits.relative_mse,
-                                "cosine": p.logits.cosine,
-                            })
-                        })
-                })
-                .collect();
-            Outcome {
-                report,
-                headline: serde_json::json!({ "target": "pg-gradient", "results": results }),
-            }
-        }
-        "fig3.5" => {
-            let (report, evolutions) = fig35::reproduce(budget, "Reacher-v5", &out, quiet)?;
-            let peaks: Vec<_> = evolutions
-                .iter()
-                .map(|e| serde_json::json!({ "policy": e.label, "steps": e.steps, "peak": e.peak }))
-                .collect();
-            Outcome {
-                report,
-                headline: serde_json::json!({ "target": "fig3.5", "results": peaks }),
-            }
-        }
-        "fig4.2" => {
-            let (report, headline) = fig42::reproduce(budget, &out, quiet)?;
-            Outcome { report, headline }
-        }
-        table @ ("table4.1" | "table4.2") => {
-            let which = if table == "table4.1" {
-                table4::Target::Table41
-            } else {
-                table4::Target::Table42
-            };
-            let (report, rows) =
-                table4::reproduce(which, budget, seeds, &out, quiet, options.schedule)?;
-            let headline =
-                serde_json::json!({ "report": report.display().to_string(), "results": rows });
-            Outcome { report, headline }
-        }
-        other => unreachable!("check_target admitted `{other}`"),
+    (found.reproduce)(options, &out)
+}
+
+/// The headline of a target whose report is its result.
+fn report_headline(report: PathBuf) -> Outcome {
+    let headline = serde_json::json!({ "report": report.display().to_string() });
+    Outcome { report, headline }
+}
+
+fn plan_fig23(o: &ReproduceOptions) -> Vec<Job> {
+    crate::fig23::jobs(o.budget, o.seeds, o.envs.as_deref())
+}
+
+fn run_fig23(o: &ReproduceOptions, out: &Path) -> Result<Outcome, ExperimentError> {
+    let (budget, seeds, envs) = (o.budget, o.seeds, o.envs.as_deref());
+    let report = crate::fig23::reproduce(budget, seeds, envs, out, o.quiet, o.schedule)?;
+    Ok(report_headline(report))
+}
+
+/// `table21::reproduce` or `table22::reproduce`.
+type MnistTable = fn(
+    Budget,
+    Option<u64>,
+    Option<usize>,
+    Option<&Path>,
+    &Path,
+    bool,
+    crate::table21::Selection,
+) -> Result<PathBuf, ExperimentError>;
+
+/// Table 2.1 or 2.2 with the options' columns, epochs and data.
+fn run_mnist_table(
+    run: MnistTable,
+    o: &ReproduceOptions,
+    out: &Path,
+) -> Result<Outcome, ExperimentError> {
+    let selection = crate::table21::Selection {
+        columns: o.columns.as_deref(),
+        report_only: o.report_only,
     };
-    Ok(outcome)
+    let data = o.data_dir.as_deref();
+    let report = run(o.budget, o.seeds, o.epochs, data, out, o.quiet, selection)?;
+    Ok(report_headline(report))
+}
+
+fn run_table21(o: &ReproduceOptions, out: &Path) -> Result<Outcome, ExperimentError> {
+    run_mnist_table(crate::table21::reproduce, o, out)
+}
+
+fn run_table22(o: &ReproduceOptions, out: &Path) -> Result<Outcome, ExperimentError> {
+    run_mnist_table(crate::table22::reproduce, o, out)
+}
+
+fn run_fig31(o: &ReproduceOptions, out: &Path) -> Result<Outcome, ExperimentError> {
+    let config = crate::fig31::Fig31Config {
+        trials: o.trials,
+        ..Default::default()
+    };
+    let (results, report) = crate::fig31::reproduce(&config, out, o.quiet)?;
+    Ok(Outcome {
+        report,
+        headline: crate::fig31::headline(&results),
+    })
+}
+
+fn plan_fig32(o: &ReproduceOptions) -> Vec<Job> {
+    crate::ch3::jobs(crate::ch3::Figure::Fig32, o.budget, o.seeds)
+}
+
+fn plan_fig33(o: &ReproduceOptions) -> Vec<Job> {
+    crate::ch3::jobs(crate::ch3::Figure::Fig33, o.budget, o.seeds)
+}
+
+fn plan_fig34(o: &ReproduceOptions) -> Vec<Job> {
+    crate::ch3::jobs(crate::ch3::Figure::Fig34, o.budget, o.seeds)
+}
+
+fn plan_ablation(o: &ReproduceOptions) -> Vec<Job> {
+    crate::ch3::jobs(crate::ch3::Figure::CarsmAblation, o.budget, o.seeds)
+}
+
+/// A Ch. 3 figure's grid and report.
+fn run_ch3(
+    figure: crate::ch3::Figure,
+    o: &ReproduceOptions,
+    out: &Path,
+) -> Result<Outcome, ExperimentError> {
+    let (report, curves) =
+        crate::ch3::reproduce(figure, o.budget, o.seeds, out, o.quiet, o.schedule)?;
+    Ok(Outcome {
+        report,
+        headline: crate::ch3::headline(figure, &curves),
+    })
+}
+
+fn run_fig32(o: &ReproduceOptions, out: &Path) -> Result<Outcome, ExperimentError> {
+    run_ch3(crate::ch3::Figure::Fig32, o, out)
+}
+
+fn run_fig33(o: &ReproduceOptions, out: &Path) -> Result<Outcome, ExperimentError> {
+    run_ch3(crate::ch3::Figure::Fig33, o, out)
+}
+
+fn run_fig34(o: &ReproduceOptions, out: &Path) -> Result<Outcome, ExperimentError> {
+    run_ch3(crate::ch3::Figure::Fig34, o, out)
+}
+
+fn run_ablation(o: &ReproduceOptions, out: &Path) -> Result<Outcome, ExperimentError> {
+    run_ch3(crate::ch3::Figure::CarsmAblation, o, out)
+}
+
+fn run_pg_gradient(o: &ReproduceOptions, out: &Path) -> Result<Outcome, ExperimentError> {
+    let config = crate::pg_gradient::StudyConfig::default();
+    let (report, found) =
+        crate::pg_gradient::reproduce(o.budget, &config, out, o.quiet, o.report_only)?;
+    let results: Vec<_> = found
+        .iter()
+        .flat_map(|f| {
+            f.study
+                .points
+                .iter()
+                .filter(|p| p.averaged == 1)
+                .map(move |p| {
+                    serde_json::json!({
+                        "task": f.task, "trained_steps": f.trained_steps,
+                        "estimator": p.estimator, "relative_mse": p.logits.relative_mse,
+                        "cosine": p.logits.cosine,
+                    })
+                })
+        })
+        .collect();
+    Ok(Outcome {
+        report,
+        headline: serde_json::json!({ "target": "pg-gradient", "results": results }),
+    })
+}
+
+fn run_fig35(o: &ReproduceOptions, out: &Path) -> Result<Outcome, ExperimentError> {
+    let (report, evolutions) = crate::fig35::reproduce(o.budget, "Reacher-v5", out, o.quiet)?;
+    let peaks: Vec<_> = evolutions
+        .iter()
+        .map(|e| serde_json::json!({ "policy": e.label, "steps": e.steps, "peak": e.peak }))
+        .collect();
+    Ok(Outcome {
+        report,
+        headline: serde_json::json!({ "target": "fig3.5", "results": peaks }),
+    })
+}
+
+fn run_fig42(o: &ReproduceOptions, out: &Path) -> Result<Outcome, ExperimentError> {
+    let (report, headline) = crate::fig42::reproduce(o.budget, out, o.quiet)?;
+    Ok(Outcome { report, headline })
+}
+
+fn plan_table41(o: &ReproduceOptions) -> Vec<Job> {
+    crate::table4::jobs(crate::table4::Target::Table41, o.budget, o.seeds)
+}
+
+fn plan_table42(o: &ReproduceOptions) -> Vec<Job> {
+    crate::table4::jobs(crate::table4::Target::Table42, o.budget, o.seeds)
+}
+
+/// Table 4.1 or 4.2's grid and report.
+fn run_table4(
+    which: crate::table4::Target,
+    o: &ReproduceOptions,
+    out: &Path,
+) -> Result<Outcome, ExperimentError> {
+    let (report, rows) =
+        crate::table4::reproduce(which, o.budget, o.seeds, out, o.quiet, o.schedule)?;
+    let headline = serde_json::json!({ "report": report.display().to_string(), "results": rows });
+    Ok(Outcome { report, headline })
+}
+
+fn run_table41(o: &ReproduceOptions, out: &Path) -> Result<Outcome, ExperimentError> {
+    run_table4(crate::table4::Target::Table41, o, out)
+}
+
+fn run_table42(o: &ReproduceOptions, out: &Path) -> Result<Outcome, ExperimentError> {
+    run_table4(crate::table4::Target::Table42, o, out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_table_is_consistent() {
+        for (i, target) in TARGETS.iter().enumerate() {
+            assert!(
+                TARGETS[..i].iter().all(|t| t.name != target.name),
+                "{} twice",
+                target.name
+            );
+            if let Some(of) = target.runs_of {
+                let shown = find(of).unwrap();
+                assert!(shown.runs_of.is_none(), "{} shows a figure", target.name);
+                assert_eq!(
+                    shown.plan.is_some(),
+                    target.plan.is_some(),
+                    "{}",
+                    target.name
+                );
+                assert_eq!(shown.takes, target.takes, "{}", target.name);
+            }
+            let options = ReproduceOptions::new(Budget::Quick);
+            match plan(target.name, &options).unwrap() {
+                Some(jobs) => assert!(!jobs.is_empty(), "{} plans no jobs", target.name),
+                None => assert!(target.plan.is_none()),
+            }
+        }
+        assert_eq!(canonical("figB.2"), "fig3.2");
+        assert_eq!(canonical("fig4.3"), "table4.2");
+        assert_eq!(canonical("fig3.3"), "fig3.3");
+    }
+
+    #[test]
+    fn options_a_target_does_not_take_are_refused_by_name() {
+        let mut options = ReproduceOptions::new(Budget::Quick);
+        options.report_only = true;
+        let err = plan("fig3.2", &options).unwrap_err().to_string();
+        assert!(
+            err.contains("--report-only is for table2.1, table2.2 and pg-gradient, not fig3.2"),
+            "{err}"
+        );
+        let mut options = ReproduceOptions::new(Budget::Quick);
+        options.schedule = Schedule::Campaign { time_budget: None };
+        let err = plan("fig3.5", &options).unwrap_err().to_string();
+        assert!(
+            err.contains("fig2.3, fig3.2, fig3.3, fig3.4, carsm-ablation, table4.1 and table4.2"),
+            "{err}"
+        );
+        assert!(
+            find("fig3.6")
+                .unwrap_err()
+                .to_string()
+                .contains("did you mean")
+        );
+    }
 }
