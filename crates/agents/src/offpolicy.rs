@@ -16,15 +16,11 @@
 //! (the env step, the gradient step, the evaluation), so results do not depend on the
 //! thread count and a resumed run continues exactly as an uninterrupted one.
 
-use std::time::Instant;
-
 use probrl_envs::registry::spec;
 use probrl_estimators::Rng;
 use probrl_nn::NetBackend;
 use probrl_nn::parallel::on_pool;
 use probrl_run::Checkpoint;
-use probrl_run::progress::Reporter;
-use probrl_run::run_dir::{self, RunDir};
 
 use crate::actions::{ActionBounds, ActionScale};
 use crate::algo_config::AlgoConfig;
@@ -34,7 +30,7 @@ use crate::error::TrainError;
 use crate::replay::{Minibatch, ReplayBuffer};
 use crate::run_types::StepRun;
 use crate::run_types::{RunRequest, Summary};
-use crate::step_run::{Counters, Trainable, columns, evaluate_policy, open_run_dir};
+use crate::step_run::{RunLoop, Trainable, columns, evaluate_policy};
 
 /// The loop's settings, part of every off-policy algorithm's config.
 #[derive(Clone, Debug, PartialEq)]
@@ -195,6 +191,19 @@ pub fn run_request<C: AlgoConfig>(
     train_off_policy(&run, &settings(&config), agent)
 }
 
+/// What an off-policy checkpoint holds beyond the counters.
+fn parts<'a>(
+    agent: &'a dyn OffPolicyAgent,
+    buffer: &'a ReplayBuffer,
+    slots: &'a EnvSlots,
+) -> impl FnOnce(&mut Checkpoint) + 'a {
+    move |ckpt| {
+        agent.save(ckpt);
+        buffer.save("replay", ckpt);
+        slots.save(ckpt);
+    }
+}
+
 /// Trains `agent` with `settings` on the registered environment `run.env_id`.
 pub fn train_off_policy(
     run: &StepRun,
@@ -215,29 +224,14 @@ pub fn train_off_policy(
         scale.dims(),
         &extra_dims,
     );
-    let columns = columns("gradient_steps", agent.scalar_names());
-    let (mut dir, ckpt) = open_run_dir(run, &columns)?;
-    let mut c = Counters {
-        final_eval: f64::NAN,
-        best_eval: f64::NEG_INFINITY,
-        ..Counters::default()
-    };
+    let (mut lp, ckpt) = RunLoop::open(run, columns("gradient_steps", agent.scalar_names()))?;
     if let Some(ckpt) = &ckpt {
         agent.load(ckpt)?;
         buffer.load("replay", ckpt)?;
         slots.load(ckpt)?;
-        c = Counters::load(ckpt)?;
     }
     let total = run.total_steps.unwrap_or(settings.total_steps);
-    let start = Instant::now();
-    let wall = |c: &Counters| c.wall_secs_before + start.elapsed().as_secs_f64();
-    let mut reporter = Reporter::new(
-        run.progress,
-        format!("{} {} seed {}", run.algo, run.env_id, run.seed),
-        "steps",
-        total,
-        c.env_steps,
-    );
+    lp.start("steps", total, lp.c.env_steps);
     let n = settings.n_envs as u64;
     let (mut action, mut extras, mut env_action) = (
         vec![0.0f32; scale.dims()],
@@ -245,30 +239,11 @@ pub fn train_off_policy(
         Vec::new(),
     );
     let mut batch = Minibatch::default();
-    let mut last_row = (c.env_steps, Instant::now());
-    let save = |dir: &mut RunDir,
-                agent: &dyn OffPolicyAgent,
-                buffer: &ReplayBuffer,
-                slots: &EnvSlots,
-                c: &Counters,
-                wall: f64|
-     -> Result<(), TrainError> {
-        dir.flush()?;
-        let mut ckpt = Checkpoint::default();
-        agent.save(&mut ckpt);
-        buffer.save("replay", &mut ckpt);
-        slots.save(&mut ckpt);
-        c.save(&mut ckpt, wall);
-        Ok(ckpt.save_atomic(&dir.path().join(run_dir::CHECKPOINT))?)
-    };
-    while c.env_steps < total
-        && !run.max_wall_secs.is_some_and(|t| wall(&c) >= t)
-        && probrl_run::stop::requested().is_none()
-    {
+    while lp.running(lp.c.env_steps >= total) {
         // 1. Act and store.
         for i in 0..slots.len() {
-            let mut rng = rng_for(run.seed, Stream::Train, c.env_steps, i as u64, 0);
-            if c.env_steps < settings.learning_starts {
+            let mut rng = rng_for(run.seed, Stream::Train, lp.c.env_steps, i as u64, 0);
+            if lp.c.env_steps < settings.learning_starts {
                 for a in action.iter_mut() {
                     *a = (2.0 * rng.uniform() - 1.0) as f32;
                 }
@@ -294,29 +269,29 @@ pub fn train_off_policy(
                 &offsets,
             );
             if let Some((ret, _)) = step.finished {
-                c.episode_done(ret);
+                lp.c.episode_done(ret);
             }
         }
-        c.env_steps += n;
+        lp.c.env_steps += n;
         // 2. Train.
-        if c.env_steps > settings.learning_starts
-            && (c.env_steps / n).is_multiple_of(settings.train_freq)
+        if lp.c.env_steps > settings.learning_starts
+            && (lp.c.env_steps / n).is_multiple_of(settings.train_freq)
         {
             for _ in 0..settings.gradient_steps {
-                let mut rng = rng_for(run.seed, Stream::Update, c.gradient_steps, 0, 0);
+                let mut rng = rng_for(run.seed, Stream::Update, lp.c.gradient_steps, 0, 0);
                 buffer.sample_into(settings.batch_size, &mut rng, &mut batch);
                 on_pool(|| agent.train_step(&batch, &mut rng))?;
-                c.gradient_steps += 1;
+                lp.c.gradient_steps += 1;
             }
         }
         // 3. Evaluate, log, checkpoint.
-        let due = c.env_steps % settings.eval_every < n || c.env_steps >= total;
+        let due = lp.c.env_steps % settings.eval_every < n || lp.c.env_steps >= total;
         if due {
-            let (mean, std) = evaluate_policy(
+            let evaluation = evaluate_policy(
                 eval_env.as_mut(),
                 &bounds,
                 run.seed,
-                c.rows,
+                lp.c.rows,
                 settings.eval_episodes,
                 |obs, rng, env_action| {
                     agent.act(obs, true, rng, &mut action, &mut extras)?;
@@ -325,32 +300,21 @@ pub fn train_off_policy(
                 },
             )?;
             let scalars = agent.take_scalars();
-            let sps = c.log_evaluation(
-                &mut dir,
-                &columns,
-                (mean, std),
+            let every = (settings.checkpoint_every, total);
+            lp.evaluation_row(
+                evaluation,
                 scalars,
-                wall(&c),
-                &mut last_row,
+                every,
+                parts(agent.as_ref(), &buffer, &slots),
             )?;
-            if c.checkpoint_due(settings.checkpoint_every, total) {
-                save(&mut dir, agent.as_ref(), &buffer, &slots, &c, wall(&c))?;
-            }
-            reporter.update(c.env_steps, || {
-                format!("eval return {mean:.1} ± {std:.1}, {sps:.0} steps/s")
-            });
         }
     }
-    if c.last_checkpoint != c.env_steps {
+    if lp.c.last_checkpoint != lp.c.env_steps {
         // Stopped by the wall-time limit or a signal: keep everything up to this step.
-        c.last_checkpoint = c.env_steps;
-        save(&mut dir, agent.as_ref(), &buffer, &slots, &c, wall(&c))?;
+        lp.c.last_checkpoint = lp.c.env_steps;
+        lp.save(parts(agent.as_ref(), &buffer, &slots))?;
     }
-    reporter.finish();
-    if c.env_steps < total && probrl_run::stop::requested().is_some() {
-        return Err(TrainError::Stopped {
-            at: format!("step {}", c.env_steps),
-        });
-    }
-    Ok(c.summary(run, threshold, wall(&c)))
+    let steps = lp.c.env_steps;
+    lp.finish(steps >= total, || format!("step {steps}"))?;
+    Ok(lp.c.summary(run, threshold, lp.wall()))
 }

@@ -16,15 +16,11 @@
 //!
 //! Observation and reward normalisation (`VecNormalize`) are options of the loop.
 
-use std::time::Instant;
-
 use probrl_envs::registry::spec;
 use probrl_envs::{Env, Snapshot};
 use probrl_estimators::Rng;
 use probrl_nn::parallel::on_pool;
 use probrl_run::Checkpoint;
-use probrl_run::progress::Reporter;
-use probrl_run::run_dir::{self, RunDir};
 
 use crate::actions::ActionBounds;
 use crate::env_slots::EnvSlots;
@@ -36,7 +32,7 @@ use crate::metrics::Trackers;
 use crate::normalize::Normalizer;
 use crate::run_types::StepRun;
 use crate::run_types::Summary;
-use crate::step_run::{Counters, Trainable, columns, evaluate_policy, open_run_dir};
+use crate::step_run::{Counters, RunLoop, Trainable, columns, evaluate_policy};
 
 /// How the loop collects a rollout.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -261,6 +257,27 @@ enum Source {
     Episodes(Box<dyn Env>),
 }
 
+/// What an on-policy checkpoint holds beyond the counters.
+fn parts<'a>(
+    agent: &'a dyn OnPolicyAgent,
+    source: &'a Source,
+    norm: &'a Normalizer,
+    (trackers, solved_at): (&'a Trackers, Option<(u64, f64)>),
+) -> impl FnOnce(&mut Checkpoint) + 'a {
+    move |ckpt| {
+        agent.save(ckpt);
+        if let Source::Slots(slots) = source {
+            slots.save(ckpt);
+        }
+        norm.save(ckpt);
+        trackers.save(ckpt);
+        if let Some((u, w)) = solved_at {
+            ckpt.put_u64("run.solved_updates", u);
+            ckpt.put_f64s("run.solved_wall_secs", &[w]);
+        }
+    }
+}
+
 /// Trains `agent` with `settings` on the registered environment `run.env_id`.
 pub fn train_on_policy(
     run: &StepRun,
@@ -305,12 +322,7 @@ pub fn train_on_policy_with(
     } else {
         columns("updates", agent.scalar_names())
     };
-    let (mut dir, ckpt) = open_run_dir(run, &columns)?;
-    let mut c = Counters {
-        final_eval: f64::NAN,
-        best_eval: f64::NEG_INFINITY,
-        ..Counters::default()
-    };
+    let (mut lp, ckpt) = RunLoop::open(run, columns)?;
     let mut trackers = Trackers::default();
     let mut solved_at: Option<(u64, f64)> = None;
     match &ckpt {
@@ -321,7 +333,6 @@ pub fn train_on_policy_with(
             }
             norm.load(ckpt)?;
             trackers.load(ckpt)?;
-            c = Counters::load(ckpt)?;
             if let Ok(u) = ckpt.u64("run.solved_updates") {
                 solved_at = Some((u, ckpt.f64s("run.solved_wall_secs")?[0]));
             }
@@ -334,52 +345,20 @@ pub fn train_on_policy_with(
     }
     let total = run.total_steps.unwrap_or(settings.total_steps);
     let max_episodes = run.episodes.unwrap_or(settings.max_episodes);
-    let start = Instant::now();
-    let wall = |c: &Counters| c.wall_secs_before + start.elapsed().as_secs_f64();
-    let title = format!("{} {} seed {}", run.algo, run.env_id, run.seed);
-    let mut reporter = if max_episodes < u64::MAX {
-        Reporter::new(run.progress, title, "episodes", max_episodes, c.episodes)
+    if max_episodes < u64::MAX {
+        lp.start("episodes", max_episodes, lp.c.episodes);
     } else {
-        Reporter::new(run.progress, title, "steps", total, c.env_steps)
-    };
-    let save = |dir: &mut RunDir,
-                agent: &dyn OnPolicyAgent,
-                source: &Source,
-                norm: &Normalizer,
-                (c, trackers, solved_at): (&Counters, &Trackers, Option<(u64, f64)>),
-                wall: f64|
-     -> Result<(), TrainError> {
-        dir.flush()?;
-        let mut ckpt = Checkpoint::default();
-        agent.save(&mut ckpt);
-        if let Source::Slots(slots) = source {
-            slots.save(&mut ckpt);
-        }
-        norm.save(&mut ckpt);
-        trackers.save(&mut ckpt);
-        c.save(&mut ckpt, wall);
-        if let Some((u, w)) = solved_at {
-            ckpt.put_u64("run.solved_updates", u);
-            ckpt.put_f64s("run.solved_wall_secs", &[w]);
-        }
-        Ok(ckpt.save_atomic(&dir.path().join(run_dir::CHECKPOINT))?)
-    };
-    let mut last_row = (c.env_steps, Instant::now());
+        lp.start("steps", total, lp.c.env_steps);
+    }
     let mut saved_at = None;
     // The evaluations' action buffers.
     let (mut action, mut record) = (vec![0.0; a], vec![0.0; agent.record_width()]);
-    let done = |c: &Counters, solved: bool| {
-        c.env_steps >= total
-            || c.episodes >= max_episodes
-            || run.max_wall_secs.is_some_and(|t| wall(c) >= t)
-            || (settings.stop_when_solved && solved)
-    };
     let finished = |c: &Counters, solved: bool| {
         c.env_steps >= total || c.episodes >= max_episodes || (settings.stop_when_solved && solved)
     };
-    while !done(&c, solved_at.is_some()) && probrl_run::stop::requested().is_none() {
+    while lp.running(finished(&lp.c, solved_at.is_some())) {
         // 1. One rollout.
-        let first_episode = c.episodes;
+        let first_episode = lp.c.episodes;
         let mut rollout = Rollout {
             n_envs: n,
             obs_dim: d,
@@ -395,7 +374,7 @@ pub fn train_on_policy_with(
                 &mut norm,
                 run.seed,
                 n_steps,
-                &mut c,
+                &mut lp.c,
                 &mut rollout,
             )?,
             (Source::Episodes(env), Collection::Episodes { min_steps }) => collect_episodes(
@@ -405,7 +384,7 @@ pub fn train_on_policy_with(
                 &mut norm,
                 run.seed,
                 min_steps,
-                &mut c,
+                &mut lp.c,
                 &mut rollout,
             )?,
             _ => unreachable!("the source follows the collection"),
@@ -414,15 +393,15 @@ pub fn train_on_policy_with(
         let ctx = UpdateContext {
             envs: maker,
             seed: run.seed,
-            update: c.gradient_steps,
+            update: lp.c.gradient_steps,
             first_episode,
         };
         let report = on_pool(|| agent.train(&rollout, &ctx))?;
-        c.gradient_steps += 1;
-        c.env_steps += report.extra_env_steps;
+        lp.c.gradient_steps += 1;
+        lp.c.env_steps += report.extra_env_steps;
         // 3. Evaluate and log; 4. checkpoint.
         if per_update {
-            let update = c.gradient_steps - 1;
+            let update = lp.c.gradient_steps - 1;
             let mut rng = rng_for(run.seed, Stream::Eval, update, 0, 0);
             let eval_return = play_episode(
                 eval_env.as_mut(),
@@ -443,19 +422,19 @@ pub fn train_on_policy_with(
                 },
             )?;
             trackers.eval_returns.push(eval_return);
-            c.record_evaluation(eval_return);
+            lp.c.record_evaluation(eval_return);
             let mean_100 = trackers.eval_returns.mean();
             let (variance, log_variance) = trackers.variance.update(&report.policy_gradient);
             if solved_at.is_none()
                 && threshold.is_some_and(|t| trackers.eval_returns.is_full() && mean_100 >= t)
             {
-                solved_at = Some((c.gradient_steps, wall(&c)));
+                solved_at = Some((lp.c.gradient_steps, lp.wall()));
             }
             let mut values = vec![
-                c.gradient_steps as f64,
-                c.episodes as f64,
-                c.env_steps as f64,
-                c.take_train_return(),
+                lp.c.gradient_steps as f64,
+                lp.c.episodes as f64,
+                lp.c.env_steps as f64,
+                lp.c.take_train_return(),
                 eval_return,
                 mean_100,
                 report.entropy,
@@ -463,28 +442,29 @@ pub fn train_on_policy_with(
                 log_variance,
             ];
             values.extend(agent.take_scalars());
-            c.write_row(&mut dir, &columns, &values, wall(&c), &mut last_row)?;
-            if c.gradient_steps.is_multiple_of(settings.checkpoint_every) {
-                c.last_checkpoint = c.env_steps;
-                let state = (&c, &trackers, solved_at);
-                save(&mut dir, agent.as_ref(), &source, &norm, state, wall(&c))?;
-                saved_at = Some(c.gradient_steps);
+            lp.write_row(&values)?;
+            if lp
+                .c
+                .gradient_steps
+                .is_multiple_of(settings.checkpoint_every)
+            {
+                lp.c.last_checkpoint = lp.c.env_steps;
+                let state = (&trackers, solved_at);
+                lp.save(parts(agent.as_ref(), &source, &norm, state))?;
+                saved_at = Some(lp.c.gradient_steps);
             }
-            reporter.update(c.episodes, || {
-                format!(
-                    "mean return (100) {mean_100:.1}, steps {}, {:.0} s",
-                    c.env_steps,
-                    wall(&c)
-                )
+            let (episodes, steps, wall) = (lp.c.episodes, lp.c.env_steps, lp.wall());
+            lp.progress(episodes, || {
+                format!("mean return (100) {mean_100:.1}, steps {steps}, {wall:.0} s")
             });
         } else if let Evaluation::Periodic { every, episodes } = settings.evaluation {
-            let since = c.env_steps % every;
-            if since < rollout.len as u64 + report.extra_env_steps || c.env_steps >= total {
-                let (mean, std) = evaluate_policy(
+            let since = lp.c.env_steps % every;
+            if since < rollout.len as u64 + report.extra_env_steps || lp.c.env_steps >= total {
+                let evaluation = evaluate_policy(
                     eval_env.as_mut(),
                     &bounds,
                     run.seed,
-                    c.rows,
+                    lp.c.rows,
                     episodes,
                     |obs, rng, env_action| {
                         agent.act(&norm.obs(obs), true, rng, &mut action, &mut record)?;
@@ -493,37 +473,25 @@ pub fn train_on_policy_with(
                     },
                 )?;
                 let scalars = agent.take_scalars();
-                let sps = c.log_evaluation(
-                    &mut dir,
-                    &columns,
-                    (mean, std),
-                    scalars,
-                    wall(&c),
-                    &mut last_row,
-                )?;
-                if c.checkpoint_due(settings.checkpoint_every, total) {
-                    let state = (&c, &trackers, solved_at);
-                    save(&mut dir, agent.as_ref(), &source, &norm, state, wall(&c))?;
-                    saved_at = Some(c.gradient_steps);
+                let state = (&trackers, solved_at);
+                let every = (settings.checkpoint_every, total);
+                let checkpoint = parts(agent.as_ref(), &source, &norm, state);
+                if lp.evaluation_row(evaluation, scalars, every, checkpoint)? {
+                    saved_at = Some(lp.c.gradient_steps);
                 }
-                reporter.update(c.env_steps, || {
-                    format!("eval return {mean:.1} ± {std:.1}, {sps:.0} steps/s")
-                });
             }
         }
     }
-    if saved_at != Some(c.gradient_steps) {
-        c.last_checkpoint = c.env_steps;
-        let state = (&c, &trackers, solved_at);
-        save(&mut dir, agent.as_ref(), &source, &norm, state, wall(&c))?;
+    if saved_at != Some(lp.c.gradient_steps) {
+        lp.c.last_checkpoint = lp.c.env_steps;
+        let state = (&trackers, solved_at);
+        lp.save(parts(agent.as_ref(), &source, &norm, state))?;
     }
-    reporter.finish();
-    if !finished(&c, solved_at.is_some()) && probrl_run::stop::requested().is_some() {
-        return Err(TrainError::Stopped {
-            at: format!("step {} (update {})", c.env_steps, c.gradient_steps),
-        });
-    }
-    let mut summary = c.summary(run, threshold, wall(&c));
+    let (steps, updates) = (lp.c.env_steps, lp.c.gradient_steps);
+    lp.finish(finished(&lp.c, solved_at.is_some()), || {
+        format!("step {steps} (update {updates})")
+    })?;
+    let mut summary = lp.c.summary(run, threshold, lp.wall());
     if per_update {
         summary.solved = solved_at.is_some();
         summary.solved_updates = solved_at.map(|s| s.0);

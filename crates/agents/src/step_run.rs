@@ -1,6 +1,9 @@
-//! What the step-based loops ([`crate::offpolicy`], [`crate::onpolicy`]) share: the
-//! run directory with resume checks, the counters saved in every
-//! checkpoint, deterministic evaluation on a separate copy, and the summary.
+//! The run loop's core that the two protocols ([`crate::offpolicy`]: act, store,
+//! train every step; [`crate::onpolicy`]: collect a rollout, train on it) drive:
+//! [`RunLoop`] owns the run directory with its resume checks, the counters saved in
+//! every checkpoint, wall time, evaluation rows, checkpoints, progress output and the
+//! end of a run (finished, out of time, or stopped by a signal); deterministic
+//! evaluation on a separate copy ([`evaluate_policy`]) and the summary.
 
 use probrl_estimators::Rng;
 use probrl_run::Checkpoint;
@@ -125,6 +128,167 @@ pub fn open_run_dir(
     }
     let rows = ckpt.u64("run.rows")?;
     Ok((RunDir::resume(&run.out, rows)?, Some(ckpt)))
+}
+
+/// The part of a training run that does not depend on how it collects and trains:
+/// the run directory, the counters, wall time, metrics rows, checkpoints and progress.
+/// A protocol opens it ([`RunLoop::open`]), restores its own state from the returned
+/// checkpoint, starts the clock ([`RunLoop::start`]), then alternates its collect and
+/// train phases with [`RunLoop::evaluation_row`] (or its own rows through
+/// [`RunLoop::write_row`]) while [`RunLoop::running`], and ends with
+/// [`RunLoop::finish`].
+pub(crate) struct RunLoop<'r> {
+    /// The run.
+    pub(crate) run: &'r StepRun,
+    /// Its directory.
+    pub(crate) dir: RunDir,
+    /// The columns of `metrics.csv`.
+    pub(crate) columns: Vec<String>,
+    /// The counters (restored from the checkpoint on resume).
+    pub(crate) c: Counters,
+    start: std::time::Instant,
+    reporter: Option<probrl_run::progress::Reporter>,
+    last_row: (u64, std::time::Instant),
+}
+
+impl<'r> RunLoop<'r> {
+    /// Opens `run`'s directory with `columns` (a new one, or the one to resume, whose
+    /// counters are restored); returns the checkpoint to restore the rest from.
+    pub(crate) fn open(
+        run: &'r StepRun,
+        columns: Vec<String>,
+    ) -> Result<(Self, Option<Checkpoint>), TrainError> {
+        let (dir, ckpt) = open_run_dir(run, &columns)?;
+        let c = match &ckpt {
+            Some(ckpt) => Counters::load(ckpt)?,
+            None => Counters {
+                final_eval: f64::NAN,
+                best_eval: f64::NEG_INFINITY,
+                ..Counters::default()
+            },
+        };
+        let now = std::time::Instant::now();
+        let last_row = (c.env_steps, now);
+        let lp = Self {
+            run,
+            dir,
+            columns,
+            c,
+            start: now,
+            reporter: None,
+            last_row,
+        };
+        Ok((lp, ckpt))
+    }
+
+    /// Starts the clock and the progress output, counting `unit` up to `total` from
+    /// `at`.
+    pub(crate) fn start(&mut self, unit: &'static str, total: u64, at: u64) {
+        let run = self.run;
+        let title = format!("{} {} seed {}", run.algo, run.env_id, run.seed);
+        self.reporter = Some(probrl_run::progress::Reporter::new(
+            run.progress,
+            title,
+            unit,
+            total,
+            at,
+        ));
+        self.start = std::time::Instant::now();
+        self.last_row = (self.c.env_steps, std::time::Instant::now());
+    }
+
+    /// Wall time over all sessions of the run.
+    pub(crate) fn wall(&self) -> f64 {
+        self.c.wall_secs_before + self.start.elapsed().as_secs_f64()
+    }
+
+    /// Whether the run's wall-time limit is reached.
+    pub(crate) fn out_of_time(&self) -> bool {
+        self.run.max_wall_secs.is_some_and(|t| self.wall() >= t)
+    }
+
+    /// Whether training goes on: `finished` is false, the wall-time limit is not
+    /// reached and no stop was requested (SIGTERM, SIGINT).
+    pub(crate) fn running(&self, finished: bool) -> bool {
+        !finished && !self.out_of_time() && probrl_run::stop::requested().is_none()
+    }
+
+    /// Writes a checkpoint: what `parts` adds (networks, optimisers, buffers, the
+    /// protocol's state), then the counters at this wall time.
+    pub(crate) fn save(&mut self, parts: impl FnOnce(&mut Checkpoint)) -> Result<(), TrainError> {
+        self.dir.flush()?;
+        let mut ckpt = Checkpoint::default();
+        parts(&mut ckpt);
+        self.c.save(&mut ckpt, self.wall());
+        Ok(ckpt.save_atomic(&self.dir.path().join(run_dir::CHECKPOINT))?)
+    }
+
+    /// Writes the next metrics row (the protocol's own columns).
+    pub(crate) fn write_row(&mut self, values: &[f64]) -> Result<f64, TrainError> {
+        let wall = self.wall();
+        self.c.write_row(
+            &mut self.dir,
+            &self.columns,
+            values,
+            wall,
+            &mut self.last_row,
+        )
+    }
+
+    /// Writes the row of a periodic evaluation (mean, std) with the algorithm's
+    /// `scalars`, checkpoints with `parts` when `checkpoint_every` steps have passed
+    /// (or the run reached `total`), and reports progress. Returns whether it
+    /// checkpointed.
+    pub(crate) fn evaluation_row(
+        &mut self,
+        (mean, std): (f64, f64),
+        scalars: Vec<f64>,
+        (checkpoint_every, total): (u64, u64),
+        parts: impl FnOnce(&mut Checkpoint),
+    ) -> Result<bool, TrainError> {
+        let wall = self.wall();
+        let sps = self.c.log_evaluation(
+            &mut self.dir,
+            &self.columns,
+            (mean, std),
+            scalars,
+            wall,
+            &mut self.last_row,
+        )?;
+        let saved = self.c.checkpoint_due(checkpoint_every, total);
+        if saved {
+            self.save(parts)?;
+        }
+        let steps = self.c.env_steps;
+        self.progress(steps, || {
+            format!("eval return {mean:.1} ± {std:.1}, {sps:.0} steps/s")
+        });
+        Ok(saved)
+    }
+
+    /// Reports progress at `position` (of the unit [`RunLoop::start`] counts).
+    pub(crate) fn progress(&mut self, position: u64, message: impl FnOnce() -> String) {
+        if let Some(reporter) = &mut self.reporter {
+            reporter.update(position, message);
+        }
+    }
+
+    /// Ends the run: closes the progress output; a run that is not `finished` because a
+    /// stop was requested is an error saying where it stopped (`at`), to be continued
+    /// with `--resume` (its checkpoint is written by then).
+    pub(crate) fn finish(
+        &mut self,
+        finished: bool,
+        at: impl FnOnce() -> String,
+    ) -> Result<(), TrainError> {
+        if let Some(reporter) = self.reporter.take() {
+            reporter.finish();
+        }
+        if !finished && probrl_run::stop::requested().is_some() {
+            return Err(TrainError::Stopped { at: at() });
+        }
+        Ok(())
+    }
 }
 
 /// Mean and standard deviation of the undiscounted returns of `episodes` evaluation
