@@ -450,6 +450,6 @@ impl Trainable for A2cGaussian {
                 ckpt.tensor("log_std.optimizer.first")?,
                 ckpt.tensor("log_std.optimizer.second")?,
             )
-            .map_err(TrainError::Config)
+            .map_err(|e| TrainError::Checkpoint(e.to_string()))
     }
 }

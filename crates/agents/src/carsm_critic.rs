@@ -526,7 +526,7 @@ impl CriticArsm {
 
     /// Restores what [`CriticArsm::save`] wrote.
     pub fn load(&mut self, ckpt: &Checkpoint) -> Result<(), TrainError> {
-        let bad = |m: String| TrainError::Config(format!("checkpoint: {m}"));
+        let bad = |e: probrl_nn::NnError| TrainError::Checkpoint(e.to_string());
         self.critic.load("critic", ckpt)?;
         self.target_critic
             .set_params(ckpt.tensor("target_critic.params")?)

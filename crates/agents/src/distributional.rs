@@ -96,19 +96,38 @@ fn loss_over(
 
 /// The element-wise minimum of the two target sets after sorting each (eq. 4.10):
 /// the k-th smallest of `first` against the k-th smallest of `second`, so that the
-/// minimum is taken quantile by quantile.
+/// minimum is taken quantile by quantile ([`sorted_min`] of two).
 ///
 /// # Panics
 /// If the lengths differ.
 pub fn sorted_twin_min(first: &[f32], second: &[f32]) -> Vec<f32> {
-    assert_eq!(first.len(), second.len(), "twin target sets differ in size");
+    sorted_min(&[first, second])
+}
+
+/// The element-wise minimum of N sample sets after sorting each: quantile by quantile,
+/// the smallest of the critics' k-th smallest samples (eq. 4.10 for an ensemble of N
+/// generators).
+///
+/// # Panics
+/// If `sets` is empty or the sets differ in size.
+pub fn sorted_min(sets: &[&[f32]]) -> Vec<f32> {
+    let (first, rest) = sets.split_first().expect("at least one sample set");
+    assert!(
+        rest.iter().all(|s| s.len() == first.len()),
+        "target sets differ in size"
+    );
     let sorted = |v: &[f32]| {
         let mut v = v.to_vec();
         v.sort_by(f32::total_cmp);
         v
     };
-    let (a, b) = (sorted(first), sorted(second));
-    a.iter().zip(&b).map(|(x, y)| x.min(*y)).collect()
+    let mut out = sorted(first);
+    for set in rest {
+        for (o, y) in out.iter_mut().zip(sorted(set)) {
+            *o = o.min(y);
+        }
+    }
+    out
 }
 
 #[cfg(test)]
@@ -233,5 +252,12 @@ mod tests {
                 d[i]
             );
         }
+    }
+
+    #[test]
+    fn the_sorted_minimum_of_n_sets() {
+        let sets: [&[f32]; 3] = [&[3.0, 1.0, 2.0], &[0.5, 4.0, 2.5], &[1.5, 1.5, 0.0]];
+        assert_eq!(sorted_min(&sets), vec![0.0, 1.5, 1.5]);
+        assert_eq!(sorted_min(&sets[..1]), vec![1.0, 2.0, 3.0]);
     }
 }

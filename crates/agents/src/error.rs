@@ -32,6 +32,10 @@ pub enum TrainError {
     /// An estimator rejected its input (non-finite logits or values, wrong shapes).
     #[error("estimator: {0}")]
     Estimator(#[from] probrl_estimators::EstimatorError),
+    /// A checkpoint whose contents do not fit this run's networks, optimisers or
+    /// statistics (written for another config, or damaged past its checksums).
+    #[error("checkpoint: {0}")]
+    Checkpoint(String),
     /// A run directory or checkpoint problem.
     #[error(transparent)]
     Run(#[from] RunError),

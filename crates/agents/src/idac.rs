@@ -991,7 +991,7 @@ impl Trainable for Idac {
     }
 
     fn load(&mut self, ckpt: &Checkpoint) -> Result<(), TrainError> {
-        let bad = |m: String| TrainError::Config(format!("checkpoint: {m}"));
+        let bad = |e: probrl_nn::NnError| TrainError::Checkpoint(e.to_string());
         self.actor.load("actor", ckpt)?;
         for (z, (c, t)) in self.critics.iter_mut().zip(&mut self.targets).enumerate() {
             c.load(&format!("critic{}", z + 1), ckpt)?;

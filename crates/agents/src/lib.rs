@@ -20,8 +20,8 @@
 //!   (GAE, the critic's regression step), [`actions`] (how actions reach an
 //!   environment), [`replay`], [`env_slots`] (persistent environments restored by
 //!   action replay), [`distributions`] (the squashed Gaussian), [`distributional`]
-//!   (the quantile Huber loss), [`networks`] (learners, twin critics,
-//!   `polyak_update`), [`episode`] (seeded streams, episodes, snapshot rollouts),
+//!   (the quantile Huber loss), [`networks`] (learners, `polyak_update`),
+//!   [`ensemble`] (N-critic ensembles: min / mean with their backward passes), [`episode`] (seeded streams, episodes, snapshot rollouts),
 //!   [`metrics`] (named scalars, the per-update trackers). Run directories,
 //!   checkpoints, metrics files and progress output are [`probrl_run`]'s.
 
@@ -34,6 +34,7 @@ pub mod carsm;
 pub mod carsm_critic;
 pub mod distributional;
 pub mod distributions;
+pub mod ensemble;
 pub mod env_slots;
 pub mod episode;
 pub mod episodic;

@@ -138,7 +138,7 @@ impl Learner {
 
     /// Restores what [`Learner::save`] wrote.
     pub fn load(&mut self, prefix: &str, ckpt: &Checkpoint) -> Result<(), TrainError> {
-        let bad = |m: String| TrainError::Config(format!("checkpoint {prefix}: {m}"));
+        let bad = |e: probrl_nn::NnError| TrainError::Checkpoint(format!("{prefix}: {e}"));
         self.net
             .set_params(ckpt.tensor(&format!("{prefix}.params"))?)
             .map_err(bad)?;
@@ -423,10 +423,10 @@ impl Temperature {
 
     /// Restores what [`Temperature::save`] wrote.
     pub fn load(&mut self, ckpt: &Checkpoint) -> Result<(), TrainError> {
-        let bad = |m: String| TrainError::Config(format!("checkpoint: {m}"));
+        let bad = |e: probrl_nn::NnError| TrainError::Checkpoint(e.to_string());
         let log_alpha = ckpt.tensor("log_alpha")?;
         if log_alpha.len() != 1 {
-            return Err(bad("log_alpha is not one value".into()));
+            return Err(TrainError::Checkpoint("log_alpha is not one value".into()));
         }
         self.log_alpha = [log_alpha[0]];
         self.optimizer
@@ -460,76 +460,6 @@ pub fn concat_rows(a: &[f32], da: usize, b: &[f32], db: usize, out: &mut Vec<f32
         out.extend_from_slice(ra);
         out.extend_from_slice(rb);
     }
-}
-
-/// min(Q_1(x), Q_2(x)) per row: the clipped double-Q of TD3 and SAC (the two
-/// networks evaluated in parallel when the pool has two threads). `caches` keep
-/// their buffers from one call to the next (a fresh cache zeroes every layer).
-pub fn twin_min(
-    q1: &Net,
-    q2: &Net,
-    x: &[f32],
-    batch: usize,
-    caches: &mut [NetCache; 2],
-) -> Vec<f32> {
-    let [c1, c2] = caches;
-    rayon::join(|| q1.forward(x, batch, c1), || q2.forward(x, batch, c2));
-    c1.output()
-        .iter()
-        .zip(c2.output())
-        .map(|(p, q)| p.min(*q))
-        .collect()
-}
-
-/// The gradients of a twin-critic regression step and what it measured.
-#[derive(Clone, Debug)]
-pub struct TwinCriticStep {
-    /// ∂J/∂θ_k of each critic.
-    pub gradients: [Vec<f32>; 2],
-    /// mean (Q_k(x) − y)² of each critic.
-    pub mse: [f64; 2],
-    /// mean Q_1(x).
-    pub q1_mean: f64,
-}
-
-/// The gradients of J = weight · Σ_k mean_r (Q_k(x_r) − y_r)² for two critics on the
-/// same inputs `x` (`batch × inputs`): ∂J/∂Q_k(x_r) = 2·weight·(Q_k − y_r)/B.
-/// SAC weighs ½ (Stable-Baselines3's `0.5 · Σ mse`), TD3 1.
-pub fn twin_critic_gradients(
-    critics: &mut [Learner; 2],
-    x: &[f32],
-    y: &[f32],
-    weight: f32,
-) -> Result<TwinCriticStep, TrainError> {
-    let b = y.len();
-    let scale = 2.0 * weight / b as f32;
-    let step = |critic: &mut Learner| -> Result<(Vec<f32>, f64, f64), TrainError> {
-        let q = critic.forward_f32(x, b);
-        let mean = q.iter().map(|&v| f64::from(v)).sum::<f64>() / b as f64;
-        let mse = q
-            .iter()
-            .zip(y)
-            .map(|(q, y)| f64::from(q - y).powi(2))
-            .sum::<f64>()
-            / b as f64;
-        let d_q: Vec<f32> = q.iter().zip(y).map(|(q, y)| scale * (q - y)).collect();
-        Ok((critic.gradient(&d_q)?, mse, mean))
-    };
-    let [c1, c2] = critics;
-    let (first, second) = rayon::join(|| step(c1), || step(c2));
-    let ((g1, mse1, q1_mean), (g2, mse2, _)) = (first?, second?);
-    Ok(TwinCriticStep {
-        gradients: [g1, g2],
-        mse: [mse1, mse2],
-        q1_mean,
-    })
-}
-
-/// Applies each critic's gradient (the two optimiser steps in parallel).
-pub fn apply_twin(critics: &mut [Learner; 2], gradients: [Vec<f32>; 2]) {
-    let [c1, c2] = critics;
-    let [g1, g2] = gradients;
-    rayon::join(|| c1.apply(g1), || c2.apply(g2));
 }
 
 /// Per-thread buffers for evaluating a policy one observation at a time.

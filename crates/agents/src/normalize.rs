@@ -70,9 +70,10 @@ impl RunningMeanStd {
     pub fn load(&mut self, name: &str, ckpt: &Checkpoint) -> Result<(), TrainError> {
         let mean = ckpt.f64s(&format!("{name}.mean"))?;
         if mean.len() != self.mean.len() {
-            return Err(TrainError::Config(format!(
-                "checkpoint: {name} has {} dimensions",
-                mean.len()
+            return Err(TrainError::Checkpoint(format!(
+                "{name} has {} dimensions, this run {}",
+                mean.len(),
+                self.mean.len()
             )));
         }
         self.mean = mean.to_vec();

@@ -612,7 +612,7 @@ impl Trainable for Ppo {
     }
 
     fn load(&mut self, ckpt: &Checkpoint) -> Result<(), TrainError> {
-        let bad = |m: String| TrainError::Config(format!("checkpoint: {m}"));
+        let bad = |e: probrl_nn::NnError| TrainError::Checkpoint(e.to_string());
         self.policy
             .set_params(ckpt.tensor("policy.params")?)
             .map_err(bad)?;
@@ -621,7 +621,10 @@ impl Trainable for Ppo {
             .map_err(bad)?;
         let log_std = ckpt.tensor("log_std")?;
         if log_std.len() != self.act_dim {
-            return Err(bad(format!("log_std has {} values", log_std.len())));
+            return Err(TrainError::Checkpoint(format!(
+                "log_std has {} values",
+                log_std.len()
+            )));
         }
         self.log_std.copy_from_slice(log_std);
         self.optimizer

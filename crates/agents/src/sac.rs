@@ -18,16 +18,15 @@
 use probrl_estimators::Rng;
 use probrl_nn::{Net, NetBackend, NetCache};
 use probrl_run::Checkpoint;
+use rayon::prelude::*;
 
 use crate::algo_config;
 use crate::distributions::{SquashCorrection, SquashedGaussian, standard_normals};
+use crate::ensemble::{self, CriticStep, Reduction};
 use crate::episode::{Stream, rng_for};
 use crate::error::TrainError;
 use crate::metrics::Scalars;
-use crate::networks::{
-    Learner, NetSpec, Temperature, TwinCriticStep, apply_twin, concat_rows, polyak_update,
-    twin_critic_gradients, twin_min,
-};
+use crate::networks::{Learner, NetSpec, Temperature, concat_rows, polyak_update};
 use crate::offpolicy::{OffPolicyAgent, run_request};
 use crate::replay::Minibatch;
 use crate::run_types::Summary;
@@ -198,16 +197,11 @@ impl Sac {
         };
         let mut x = Vec::new();
         concat_rows(&batch.next_obs, d, &next.actions, a, &mut x);
-        let mut caches = Default::default();
-        let target_min = twin_min(&self.targets[0], &self.targets[1], &x, b, &mut caches);
-        let y: Vec<f32> = (0..b)
-            .map(|r| {
-                batch.rewards[r]
-                    + self.config.gamma as f32
-                        * (1.0 - batch.terminated[r])
-                        * (target_min[r] - alpha * next.log_probs[r])
-            })
-            .collect();
+        let mut caches: [NetCache; 2] = Default::default();
+        let targets: Vec<&Net> = self.targets.iter().collect();
+        let target_min = ensemble::min_of(&targets, &x, b, &mut caches);
+        let gamma = self.config.gamma as f32;
+        let y = soft_targets(batch, &target_min, &next.log_probs, alpha, gamma);
         concat_rows(&batch.obs, d, &batch.actions, a, &mut x);
         let mut critic_loss = 0.0;
         for net in [&self.critics[0].net, &self.critics[1].net] {
@@ -222,13 +216,8 @@ impl Sac {
                 / b as f64;
         }
         concat_rows(&batch.obs, d, &pi.actions, a, &mut x);
-        let q_min = twin_min(
-            &self.critics[0].net,
-            &self.critics[1].net,
-            &x,
-            b,
-            &mut caches,
-        );
+        let critics: Vec<&Net> = self.critics.iter().map(|c| &c.net).collect();
+        let q_min = ensemble::min_of(&critics, &x, b, &mut caches);
         let actor_loss = (0..b)
             .map(|r| f64::from(alpha * pi.log_probs[r] - q_min[r]))
             .sum::<f64>()
@@ -253,7 +242,8 @@ impl Sac {
         eps_next: &[f32],
     ) -> Result<[Vec<f32>; 4], TrainError> {
         let (alpha_grad, y, pi) = self.alpha_and_targets(batch, eps_pi, eps_next);
-        let [c1, c2] = self.critic_gradients(batch, &y)?.gradients;
+        let mut critics = self.critic_gradients(batch, &y)?.gradients.into_iter();
+        let (c1, c2) = (critics.next().unwrap(), critics.next().unwrap());
         let alpha = self.temperature.alpha();
         let (actor, _) = self.actor_gradient(batch, &pi, alpha)?;
         Ok([c1, c2, actor, vec![alpha_grad]])
@@ -292,22 +282,10 @@ impl Sac {
             / b as f32;
         let alpha = self.temperature.alpha();
         concat_rows(&batch.next_obs, d, &next.actions, a, &mut self.x);
-        let target_min = twin_min(
-            &self.targets[0],
-            &self.targets[1],
-            &self.x,
-            b,
-            &mut self.target_caches,
-        );
+        let targets: Vec<&Net> = self.targets.iter().collect();
+        let target_min = ensemble::min_of(&targets, &self.x, b, &mut self.target_caches);
         let gamma = self.config.gamma as f32;
-        let y = (0..b)
-            .map(|r| {
-                batch.rewards[r]
-                    + gamma
-                        * (1.0 - batch.terminated[r])
-                        * (target_min[r] - alpha * next.log_probs[r])
-            })
-            .collect();
+        let y = soft_targets(batch, &target_min, &next.log_probs, alpha, gamma);
         (alpha_grad, y, pi)
     }
 
@@ -324,25 +302,31 @@ impl Sac {
         let inv_b = 1.0 / b as f32;
         // ∂(−min_k Q_k)/∂a: each row's gradient flows through the smaller critic.
         let x = &self.x;
-        let [c1, c2] = &mut self.critics;
-        let (q1, q2) = rayon::join(
-            || c1.forward_f32(x, b).to_vec(),
-            || c2.forward_f32(x, b).to_vec(),
-        );
-        let pick: Vec<bool> = q1.iter().zip(&q2).map(|(x, y)| x <= y).collect();
-        let d1: Vec<f32> = pick.iter().map(|&p| if p { -inv_b } else { 0.0 }).collect();
-        let d2: Vec<f32> = pick.iter().map(|&p| if p { 0.0 } else { -inv_b }).collect();
-        let (g1, g2) = rayon::join(|| c1.input_gradient(&d1), || c2.input_gradient(&d2));
+        let q: Vec<Vec<f32>> = self
+            .critics
+            .par_iter_mut()
+            .map(|c| c.forward_f32(x, b).to_vec())
+            .collect();
+        let values: Vec<&[f32]> = q.iter().map(|v| &v[..]).collect();
+        let q_min = ensemble::reduce(&values, Reduction::Min);
+        let d_q = ensemble::reduce_backward(&values, Reduction::Min, &vec![-inv_b; b]);
+        let g: Vec<Vec<f32>> = self
+            .critics
+            .par_iter_mut()
+            .zip(&d_q)
+            .map(|(c, d)| c.input_gradient(d))
+            .collect();
         let width = d + a;
         let mut d_actions = vec![0.0f32; b * a];
         for r in 0..b {
             for i in 0..a {
-                d_actions[r * a + i] = g1[r * width + d + i] + g2[r * width + d + i];
+                let at = r * width + d + i;
+                d_actions[r * a + i] = g[1..].iter().fold(g[0][at], |s, gk| s + gk[at]);
             }
         }
         let d_log_probs = vec![alpha * inv_b; b];
         let loss = (0..b)
-            .map(|r| f64::from(alpha * pi.log_probs[r] - q1[r].min(q2[r])))
+            .map(|r| f64::from(alpha * pi.log_probs[r] - q_min[r]))
             .sum::<f64>()
             / b as f64;
         let d_params = pi.backward(&d_actions, &d_log_probs);
@@ -377,11 +361,7 @@ impl Sac {
 
 impl Sac {
     /// The critic step's gradients on the minibatch's (s, a) towards y.
-    fn critic_gradients(
-        &mut self,
-        batch: &Minibatch,
-        y: &[f32],
-    ) -> Result<TwinCriticStep, TrainError> {
+    fn critic_gradients(&mut self, batch: &Minibatch, y: &[f32]) -> Result<CriticStep, TrainError> {
         concat_rows(
             &batch.obs,
             self.obs_dim,
@@ -389,8 +369,26 @@ impl Sac {
             self.act_dim,
             &mut self.x,
         );
-        twin_critic_gradients(&mut self.critics, &self.x, y, 0.5)
+        ensemble::regression_gradients(&mut self.critics, &self.x, y, 0.5)
     }
+}
+
+/// The soft Bellman targets of step 3, y = r + γ(1 − d)(min_k Q′_k(s′, ã′) − α log π(ã′|s′)),
+/// from the target critics' minimum and the log-probabilities of ã′ ~ π(·|s′). The one
+/// place both the training step and [`Sac::losses`] compute them.
+fn soft_targets(
+    batch: &Minibatch,
+    target_min: &[f32],
+    next_log_probs: &[f32],
+    alpha: f32,
+    gamma: f32,
+) -> Vec<f32> {
+    (0..batch.len)
+        .map(|r| {
+            batch.rewards[r]
+                + gamma * (1.0 - batch.terminated[r]) * (target_min[r] - alpha * next_log_probs[r])
+        })
+        .collect()
 }
 
 impl OffPolicyAgent for Sac {
@@ -438,8 +436,8 @@ impl OffPolicyAgent for Sac {
         self.temperature.step(alpha_grad);
         // Step 4.
         let critic = self.critic_gradients(batch, &y)?;
-        let ([mse1, mse2], q_mean) = (critic.mse, critic.q1_mean);
-        apply_twin(&mut self.critics, critic.gradients);
+        let ((mse1, mse2), q_mean) = ((critic.mse[0], critic.mse[1]), critic.q1_mean);
+        ensemble::apply_all(&mut self.critics, critic.gradients);
         // Step 5, against the updated critics, with the α of steps 1–3.
         let (g_actor, actor_loss) = self.actor_gradient(batch, &pi, alpha)?;
         // Step 6 (the target critics follow the critics alone) beside the actor's step.
@@ -494,7 +492,7 @@ impl Trainable for Sac {
     }
 
     fn load(&mut self, ckpt: &Checkpoint) -> Result<(), TrainError> {
-        let bad = |m: String| TrainError::Config(format!("checkpoint: {m}"));
+        let bad = |e: probrl_nn::NnError| TrainError::Checkpoint(e.to_string());
         self.actor.load("actor", ckpt)?;
         self.critics[0].load("critic1", ckpt)?;
         self.critics[1].load("critic2", ckpt)?;

@@ -18,13 +18,11 @@ use probrl_run::Checkpoint;
 
 use crate::algo_config;
 use crate::distributions::standard_normals;
+use crate::ensemble::{self, CriticStep};
 use crate::episode::{Stream, rng_for};
 use crate::error::TrainError;
 use crate::metrics::Scalars;
-use crate::networks::{
-    Learner, NetSpec, TwinCriticStep, apply_twin, concat_rows, polyak_update,
-    twin_critic_gradients, twin_min,
-};
+use crate::networks::{Learner, NetSpec, concat_rows, polyak_update};
 use crate::offpolicy::{OffPolicyAgent, run_request};
 use crate::replay::Minibatch;
 use crate::run_types::{AlgorithmEntry, RunRequest, Summary};
@@ -227,7 +225,8 @@ impl Td3 {
         eps: &[f32],
     ) -> Result<[Vec<f32>; 3], TrainError> {
         let y = self.targets_y(batch, eps);
-        let [c1, c2] = self.critic_gradients(batch, &y)?.gradients;
+        let mut critics = self.critic_gradients(batch, &y)?.gradients.into_iter();
+        let (c1, c2) = (critics.next().unwrap(), critics.next().unwrap());
         let (actor, _) = self.actor_gradient(batch)?;
         Ok([c1, c2, actor])
     }
@@ -261,7 +260,7 @@ fn critic_targets(
         .map(|(&o, &e)| (o.tanh() + (sigma * e).clamp(-c, c)).clamp(-1.0, 1.0))
         .collect();
     concat_rows(&batch.next_obs, d, &next, a, x);
-    let q = twin_min(&targets[0], &targets[1], x, b, caches);
+    let q = ensemble::min_of(&[&targets[0], &targets[1]], x, b, caches);
     let gamma = config.gamma as f32;
     (0..b)
         .map(|r| batch.rewards[r] + gamma * (1.0 - batch.terminated[r]) * q[r])
@@ -296,11 +295,7 @@ fn actor_gradient_from_pass(
 
 impl Td3 {
     /// The critic step's gradients on the minibatch's (s, a) towards y.
-    fn critic_gradients(
-        &mut self,
-        batch: &Minibatch,
-        y: &[f32],
-    ) -> Result<TwinCriticStep, TrainError> {
+    fn critic_gradients(&mut self, batch: &Minibatch, y: &[f32]) -> Result<CriticStep, TrainError> {
         concat_rows(
             &batch.obs,
             self.obs_dim,
@@ -308,7 +303,7 @@ impl Td3 {
             self.act_dim,
             &mut self.x,
         );
-        twin_critic_gradients(&mut self.critics, &self.x, y, 1.0)
+        ensemble::regression_gradients(&mut self.critics, &self.x, y, 1.0)
     }
 }
 
@@ -371,8 +366,8 @@ impl OffPolicyAgent for Td3 {
             },
         );
         let critic = self.critic_gradients(batch, &y)?;
-        let ([mse1, mse2], q_mean) = (critic.mse, critic.q1_mean);
-        apply_twin(&mut self.critics, critic.gradients);
+        let ((mse1, mse2), q_mean) = ((critic.mse[0], critic.mse[1]), critic.q1_mean);
+        ensemble::apply_all(&mut self.critics, critic.gradients);
         if policy_step {
             // Step 4 beside the critics' Polyak updates (both read the updated critics).
             let tau = self.config.tau as f32;
@@ -427,7 +422,7 @@ impl Trainable for Td3 {
     }
 
     fn load(&mut self, ckpt: &Checkpoint) -> Result<(), TrainError> {
-        let bad = |m: String| TrainError::Config(format!("checkpoint: {m}"));
+        let bad = |e: probrl_nn::NnError| TrainError::Checkpoint(e.to_string());
         self.actor.load("actor", ckpt)?;
         self.critics[0].load("critic1", ckpt)?;
         self.critics[1].load("critic2", ckpt)?;

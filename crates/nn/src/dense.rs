@@ -14,6 +14,7 @@
 use probrl_estimators::Rng;
 
 use crate::adam::{self, AdamStep};
+use crate::error::NnError;
 use crate::gemm::{self, MatRef};
 
 /// Layers with at least this many multiply-adds per batch use blocked SIMD products
@@ -316,14 +317,14 @@ impl DenseMlp {
     }
 
     /// Replaces the parameters; `Err` if the length does not match the architecture.
-    pub fn set_params(&mut self, params: &[f32]) -> Result<(), String> {
+    pub fn set_params(&mut self, params: &[f32]) -> Result<(), NnError> {
         if params.len() != self.params.len() {
-            return Err(format!(
+            return Err(NnError::Shape(format!(
                 "{} parameters for a network of {:?} that has {}",
                 params.len(),
                 self.sizes,
                 self.params.len()
-            ));
+            )));
         }
         self.params.copy_from_slice(params);
         Ok(())
@@ -971,13 +972,13 @@ impl FlatOptimizer {
     }
 
     /// Restores a state saved with [`FlatOptimizer::state`].
-    pub fn set_state(&mut self, step: u64, first: &[f32], second: &[f32]) -> Result<(), String> {
+    pub fn set_state(&mut self, step: u64, first: &[f32], second: &[f32]) -> Result<(), NnError> {
         if first.len() != self.first.len() || second.len() != self.second.len() {
-            return Err(format!(
+            return Err(NnError::Shape(format!(
                 "optimizer state for {} parameters, expected {}",
                 first.len(),
                 self.first.len()
-            ));
+            )));
         }
         self.step = step;
         self.first.copy_from_slice(first);

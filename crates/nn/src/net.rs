@@ -162,7 +162,7 @@ impl Net {
     }
 
     /// Replaces the parameters; errors if the length differs.
-    pub fn set_params(&mut self, params: &[f32]) -> Result<(), String> {
+    pub fn set_params(&mut self, params: &[f32]) -> Result<(), NnError> {
         self.host_mut().set_params(params)
     }
 

@@ -352,7 +352,8 @@ impl<C: EpochExperiment> State<C> {
             .zip(config.networks_mut(&mut state.model))
             .zip(&mut state.optimizers)
         {
-            let bad = |m: String| ExperimentError::Config(format!("{}: {m}", path.display()));
+            let bad =
+                |e: probrl_nn::NnError| ExperimentError::Config(format!("{}: {e}", path.display()));
             net.set_params(ckpt.tensor(&format!("{name}.params"))?)
                 .map_err(bad)?;
             opt.set_state(
