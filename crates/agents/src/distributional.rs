@@ -134,6 +134,7 @@ pub fn sorted_min(sets: &[&[f32]]) -> Vec<f32> {
 mod tests {
     use super::*;
     use probrl_estimators::Rng;
+    use probrl_nn::gradcheck::{assert_agrees, central_difference};
 
     #[test]
     fn gradient_matches_finite_differences() {
@@ -143,18 +144,19 @@ mod tests {
             let y: Vec<f32> = (0..9).map(|_| (1.5 * rng.normal()) as f32).collect();
             let mut d = vec![0.0; 7];
             quantile_huber_loss(&x, &y, kappa, &mut d);
-            let h = 1e-3f32;
             for i in 0..7 {
-                let at = |delta: f32| {
+                let at = |delta: f64| {
                     let mut shifted = x.clone();
-                    shifted[i] += delta;
+                    shifted[i] += delta as f32;
                     quantile_huber_loss(&shifted, &y, kappa, &mut [0.0; 7])
                 };
-                let fd = (at(h) - at(-h)) / (2.0 * f64::from(h));
-                assert!(
-                    (fd - f64::from(d[i])).abs() < 1e-3,
-                    "κ {kappa}, x[{i}]: fd {fd} vs {}",
-                    d[i]
+                let fd = central_difference(at, 1e-3);
+                assert_agrees(
+                    &format!("κ {kappa}, x[{i}]"),
+                    fd,
+                    f64::from(d[i]),
+                    0.0,
+                    1e-3,
                 );
             }
         }
@@ -238,19 +240,14 @@ mod tests {
         let taus = [0.9, 0.1, 0.5, 0.3, 0.7];
         let mut d = vec![0.0; 5];
         quantile_huber_loss_at(&x, &taus, &y, 0.5, &mut d);
-        let h = 1e-3f32;
         for i in 0..5 {
-            let at = |delta: f32| {
+            let at = |delta: f64| {
                 let mut shifted = x.clone();
-                shifted[i] += delta;
+                shifted[i] += delta as f32;
                 quantile_huber_loss_at(&shifted, &taus, &y, 0.5, &mut [0.0; 5])
             };
-            let fd = (at(h) - at(-h)) / (2.0 * f64::from(h));
-            assert!(
-                (fd - f64::from(d[i])).abs() < 1e-3,
-                "x[{i}]: {fd} vs {}",
-                d[i]
-            );
+            let fd = central_difference(at, 1e-3);
+            assert_agrees(&format!("x[{i}]"), fd, f64::from(d[i]), 0.0, 1e-3);
         }
     }
 

@@ -175,6 +175,7 @@ pub fn apply_all(critics: &mut [Learner], gradients: Vec<Vec<f32>>) {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use probrl_nn::gradcheck::{assert_agrees, central_difference};
 
     #[test]
     fn min_and_mean_and_their_backward_passes() {
@@ -208,20 +209,15 @@ mod tests {
             let d = reduce_backward(&values, reduction, &[1.0, 1.0]);
             for k in 0..3 {
                 for r in 0..2 {
-                    let h = 1e-3f32;
-                    let mut shifted = q;
-                    shifted[k][r] += h;
-                    let values: Vec<&[f32]> = shifted.iter().map(|v| &v[..]).collect();
-                    let up: f32 = reduce(&values, reduction).iter().sum();
-                    shifted[k][r] -= 2.0 * h;
-                    let values: Vec<&[f32]> = shifted.iter().map(|v| &v[..]).collect();
-                    let down: f32 = reduce(&values, reduction).iter().sum();
-                    let fd = (up - down) / (2.0 * h);
-                    assert!(
-                        (fd - d[k][r]).abs() < 1e-2,
-                        "{reduction:?} Q_{k}[{r}]: {fd} vs {}",
-                        d[k][r]
-                    );
+                    let total = |delta: f64| {
+                        let mut shifted = q;
+                        shifted[k][r] += delta as f32;
+                        let values: Vec<&[f32]> = shifted.iter().map(|v| &v[..]).collect();
+                        f64::from(reduce(&values, reduction).iter().sum::<f32>())
+                    };
+                    let fd = central_difference(total, 1e-3);
+                    let what = format!("{reduction:?} Q_{k}[{r}]");
+                    assert_agrees(&what, fd, f64::from(d[k][r]), 0.0, 1e-2);
                 }
             }
         }

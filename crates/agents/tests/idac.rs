@@ -9,6 +9,7 @@ use probrl_agents::idac::{Idac, IdacConfig, IdacParams, Variant, mixture_log_den
 use probrl_agents::registry::{RunRequest, run};
 use probrl_estimators::Rng;
 use probrl_nn::NetBackend;
+use probrl_nn::gradcheck::{assert_agrees, central_difference};
 
 mod common;
 use common::{assert_gradients_close, in_pool, metrics, random_batch, step_request};
@@ -47,12 +48,10 @@ fn check_directional(
         let v: Vec<f32> = v.iter().map(|x| x / len).collect();
         let shifted =
             |s: f32| -> Vec<f32> { params.iter().zip(&v).map(|(p, d)| p + s * d).collect() };
-        let fd = (loss_at(&shifted(h)) - loss_at(&shifted(-h))) / (2.0 * f64::from(h));
+        let fd = central_difference(|delta| loss_at(&shifted(delta as f32)), f64::from(h));
         let g: f64 = analytic.iter().zip(&v).map(|(a, d)| f64::from(a * d)).sum();
-        assert!(
-            (fd - g).abs() < 2e-2 * fd.abs().max(g.abs()) + 2e-3 * norm + 1e-6,
-            "{name}, direction {trial}: finite difference {fd}, analytic {g}"
-        );
+        let what = format!("{name}, direction {trial}");
+        assert_agrees(&what, fd, g, 2e-2, 2e-3 * norm + 1e-6);
     }
 }
 

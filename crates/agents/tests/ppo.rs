@@ -9,6 +9,7 @@ use probrl_agents::ppo::{Ppo, PpoConfig, PpoParams};
 use probrl_agents::registry::{RunRequest, run};
 use probrl_estimators::Rng;
 use probrl_nn::NetBackend;
+use probrl_nn::gradcheck::{assert_agrees, central_difference};
 
 mod common;
 use common::{in_pool, metrics, step_request};
@@ -64,12 +65,9 @@ fn minibatch_gradient_matches_finite_differences() {
                 ppo.params_mut(which)[k] = original;
                 l
             };
-            let fd = (loss_at(h) - loss_at(-h)) / (2.0 * f64::from(h));
+            let fd = central_difference(|delta| loss_at(delta as f32), f64::from(h));
             let analytic = f64::from(g[offset + k]);
-            assert!(
-                (fd - analytic).abs() < 2e-2 * fd.abs().max(analytic.abs()) + 5e-4,
-                "{which:?}[{k}]: finite difference {fd}, analytic {analytic}"
-            );
+            assert_agrees(&format!("{which:?}[{k}]"), fd, analytic, 2e-2, 5e-4);
         }
     }
 }

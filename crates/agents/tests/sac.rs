@@ -10,6 +10,7 @@ use probrl_agents::registry::{RunRequest, run};
 use probrl_agents::sac::{Sac, SacConfig, SacParams};
 use probrl_estimators::Rng;
 use probrl_nn::NetBackend;
+use probrl_nn::gradcheck::{assert_agrees, central_difference};
 
 mod common;
 use common::{assert_gradients_close, in_pool, metrics, random_batch, step_request};
@@ -49,12 +50,9 @@ fn gradients_match_finite_differences_of_the_losses() {
                 sac.params_mut(which)[k] = original;
                 [l.0, l.1, l.2][loss_index]
             };
-            let fd = (loss_at(&mut sac, h) - loss_at(&mut sac, -h)) / (2.0 * f64::from(h));
+            let fd = central_difference(|delta| loss_at(&mut sac, delta as f32), f64::from(h));
             let g = f64::from(analytic[k]);
-            assert!(
-                (fd - g).abs() < 2e-2 * fd.abs().max(g.abs()) + 2e-4,
-                "{which:?}[{k}]: finite difference {fd}, analytic {g}"
-            );
+            assert_agrees(&format!("{which:?}[{k}]"), fd, g, 2e-2, 2e-4);
             checked += 1;
         }
     }

@@ -8,6 +8,7 @@ use probrl_agents::registry::{RunRequest, run};
 use probrl_agents::td3::{Td3, Td3Config, Td3Params};
 use probrl_estimators::Rng;
 use probrl_nn::NetBackend;
+use probrl_nn::gradcheck::{assert_agrees, central_difference};
 
 mod common;
 use common::{assert_gradients_close, in_pool, metrics, random_batch, step_request};
@@ -41,12 +42,9 @@ fn gradients_match_finite_differences_of_the_losses() {
                 td3.params_mut(which)[k] = original;
                 [l.0, l.1][loss_index]
             };
-            let fd = (loss_at(h) - loss_at(-h)) / (2.0 * f64::from(h));
+            let fd = central_difference(|delta| loss_at(delta as f32), f64::from(h));
             let g = f64::from(analytic[k]);
-            assert!(
-                (fd - g).abs() < 2e-2 * fd.abs().max(g.abs()) + 2e-4,
-                "{which:?}[{k}]: finite difference {fd}, analytic {g}"
-            );
+            assert_agrees(&format!("{which:?}[{k}]"), fd, g, 2e-2, 2e-4);
         }
     }
 }

@@ -15,6 +15,7 @@ pub mod device;
 pub mod error;
 pub mod fastmath;
 pub mod gemm;
+pub mod gradcheck;
 pub mod net;
 pub mod parallel;
 pub mod relax;
