@@ -21,9 +21,10 @@
 //!   environment), [`replay`], [`env_slots`] (persistent environments restored by
 //!   action replay), [`distributions`] (the squashed Gaussian), [`distributional`]
 //!   (the quantile Huber loss), [`networks`] (learners, `polyak_update`),
-//!   [`ensemble`] (N-critic ensembles: min / mean with their backward passes), [`episode`] (seeded streams, episodes, snapshot rollouts),
-//!   [`metrics`] (named scalars, the per-update trackers). Run directories,
-//!   checkpoints, metrics files and progress output are [`probrl_run`]'s.
+//!   [`ensemble`] (N-critic ensembles: min / mean with their backward passes),
+//!   [`episode`] (seeded streams, episodes, snapshot rollouts), [`metrics`] (named
+//!   scalars, the per-update trackers). Run directories, checkpoints, metrics files
+//!   and progress output are [`probrl_run`]'s.
 
 pub mod a2c;
 pub mod actions;

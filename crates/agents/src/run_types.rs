@@ -1,7 +1,8 @@
 //! The types every algorithm and every front end share: a registry entry
 //! ([`AlgorithmEntry`]), the request to train ([`RunRequest`]) and its outcome
-//! ([`Summary`]), and a step-based run as the loops see it ([`StepRun`]). They sit below every algorithm; the list of algorithms
-//! ([`crate::registry`]) sits above them all.
+//! ([`Summary`]), and a step-based run as the loops see it ([`StepRun`]). They sit
+//! below every algorithm; the list of algorithms ([`crate::registry`]) sits above them
+//! all.
 
 use std::path::PathBuf;
 
