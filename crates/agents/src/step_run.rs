@@ -24,8 +24,7 @@ pub trait Trainable: Send {
 
 use crate::actions::ActionBounds;
 use crate::env_slots::episode_seed;
-use crate::episode::{EpisodeEvent, play_episode};
-use crate::episode::{Stream, rng_for};
+use crate::episode::{EpisodeEvent, Stream, play_episode, rng_for};
 use crate::error::TrainError;
 use crate::run_types::{StepRun, Summary, without_budget};
 
@@ -138,12 +137,9 @@ pub fn open_run_dir(
 /// [`RunLoop::write_row`]) while [`RunLoop::running`], and ends with
 /// [`RunLoop::finish`].
 pub(crate) struct RunLoop<'r> {
-    /// The run.
-    pub(crate) run: &'r StepRun,
-    /// Its directory.
-    pub(crate) dir: RunDir,
-    /// The columns of `metrics.csv`.
-    pub(crate) columns: Vec<String>,
+    run: &'r StepRun,
+    dir: RunDir,
+    columns: Vec<String>,
     /// The counters (restored from the checkpoint on resume).
     pub(crate) c: Counters,
     start: std::time::Instant,
