@@ -59,6 +59,47 @@ impl Takes {
     };
 }
 
+/// The `fig3.2` row, which figures of its runs derive from.
+const FIG32: Target = Target {
+    name: "fig3.2",
+    about: "CARSM vs ARSM-MC, A2C, RELAX (per episode; Fig B.2 per step); continuous CartPole, C up to 1,001 (§3.4.2-3.4.3)",
+    runs_of: None,
+    plan: Some(plan_fig32),
+    takes: Takes::NONE,
+    reproduce: run_fig32,
+};
+
+/// The `table4.1` row, which figures of its runs derive from.
+const TABLE41: Target = Target {
+    name: "table4.1",
+    about: "IDAC against SAC, TD3 and PPO, with Fig 4.1's curves (§4.3.1)",
+    runs_of: None,
+    plan: Some(plan_table41),
+    takes: Takes::NONE,
+    reproduce: run_table41,
+};
+
+/// The `table4.2` row, which figures of its runs derive from.
+const TABLE42: Target = Target {
+    name: "table4.2",
+    about: "IDAC's ablations (Table 4.2), with Fig 4.3's curves (§4.3.2)",
+    runs_of: None,
+    plan: Some(plan_table42),
+    takes: Takes::NONE,
+    reproduce: run_table42,
+};
+
+/// A figure of `runs_of`'s runs: its own name and help line, everything else (plan,
+/// options, how it runs) the shown target's.
+const fn figure_of(runs_of: Target, name: &'static str, about: &'static str) -> Target {
+    Target {
+        name,
+        about,
+        runs_of: Some(runs_of.name),
+        ..runs_of
+    }
+}
+
 /// Every reproduce target, in the order `probrl reproduce --help` lists them.
 pub const TARGETS: &[Target] = &[
     Target {
@@ -96,22 +137,12 @@ pub const TARGETS: &[Target] = &[
         takes: Takes::NONE,
         reproduce: run_fig31,
     },
-    Target {
-        name: "fig3.2",
-        about: "CARSM vs ARSM-MC, A2C, RELAX (per episode; Fig B.2 per step); continuous CartPole, C up to 1,001 (§3.4.2-3.4.3)",
-        runs_of: None,
-        plan: Some(plan_fig32),
-        takes: Takes::NONE,
-        reproduce: run_fig32,
-    },
-    Target {
-        name: "figB.2",
-        about: "the runs of fig3.2 per environment step, rollouts included (App. B.2.3)",
-        runs_of: Some("fig3.2"),
-        plan: Some(plan_fig32),
-        takes: Takes::NONE,
-        reproduce: run_fig32,
-    },
+    FIG32,
+    figure_of(
+        FIG32,
+        "figB.2",
+        "the runs of fig3.2 per environment step, rollouts included (App. B.2.3)",
+    ),
     Target {
         name: "fig3.3",
         about: "CARSM vs A2C (Gaussian and discrete) on six discretised control tasks, C = 11 (§3.4.4)",
@@ -155,30 +186,13 @@ pub const TARGETS: &[Target] = &[
         takes: Takes::NONE,
         reproduce: run_fig35,
     },
-    Target {
-        name: "table4.1",
-        about: "IDAC against SAC, TD3 and PPO, with Fig 4.1's curves (§4.3.1)",
-        runs_of: None,
-        plan: Some(plan_table41),
-        takes: Takes::NONE,
-        reproduce: run_table41,
-    },
-    Target {
-        name: "table4.2",
-        about: "IDAC's ablations (Table 4.2), with Fig 4.3's curves (§4.3.2)",
-        runs_of: None,
-        plan: Some(plan_table42),
-        takes: Takes::NONE,
-        reproduce: run_table42,
-    },
-    Target {
-        name: "fig4.1",
-        about: "the learning curves of Table 4.1 (runs table4.1)",
-        runs_of: Some("table4.1"),
-        plan: Some(plan_table41),
-        takes: Takes::NONE,
-        reproduce: run_table41,
-    },
+    TABLE41,
+    TABLE42,
+    figure_of(
+        TABLE41,
+        "fig4.1",
+        "the learning curves of Table 4.1 (runs table4.1)",
+    ),
     Target {
         name: "fig4.2",
         about: "semi-implicit vs Gaussian actions and generator matching (§4.3.1)",
@@ -187,14 +201,11 @@ pub const TARGETS: &[Target] = &[
         takes: Takes::NONE,
         reproduce: run_fig42,
     },
-    Target {
-        name: "fig4.3",
-        about: "the learning curves of Table 4.2 (runs table4.2)",
-        runs_of: Some("table4.2"),
-        plan: Some(plan_table42),
-        takes: Takes::NONE,
-        reproduce: run_table42,
-    },
+    figure_of(
+        TABLE42,
+        "fig4.3",
+        "the learning curves of Table 4.2 (runs table4.2)",
+    ),
 ];
 
 /// How to reproduce a target (the options of `probrl reproduce`).
