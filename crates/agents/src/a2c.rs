@@ -15,10 +15,10 @@
 use probrl_envs::Space;
 use probrl_estimators::Rng;
 use probrl_nn::{FlatOptimizer, FlatOptimizerKind};
-use probrl_run::Checkpoint;
 
 use crate::advantages::{critic_step, normalised_gae};
 use crate::algo_config;
+use crate::checkpoint::{Checkpointable, State};
 use crate::episode::{Stream, rng_for};
 use crate::episodic::{self, EnvShape, Init, Optimizer};
 use crate::error::TrainError;
@@ -246,17 +246,14 @@ impl Trainable for A2c {
     fn take_scalars(&mut self) -> Vec<f64> {
         self.scalars.take()
     }
+}
 
-    fn save(&self, ckpt: &mut Checkpoint) {
-        self.policy.save("policy", ckpt);
-        self.critic.save("critic", ckpt);
-        self.scalars.save("a2c.scalars", ckpt);
-    }
-
-    fn load(&mut self, ckpt: &Checkpoint) -> Result<(), TrainError> {
-        self.policy.load("policy", ckpt)?;
-        self.critic.load("critic", ckpt)?;
-        self.scalars.load("a2c.scalars", ckpt)
+/// The agent's state in a checkpoint (keys as every earlier version wrote them).
+impl Checkpointable for A2c {
+    fn state(&mut self, _key: &str, s: &mut State<'_>) -> Result<(), TrainError> {
+        s.part("policy", &mut self.policy)?;
+        s.part("critic", &mut self.critic)?;
+        s.part("a2c.scalars", &mut self.scalars)
     }
 }
 
@@ -421,35 +418,15 @@ impl Trainable for A2cGaussian {
     fn take_scalars(&mut self) -> Vec<f64> {
         self.scalars.take()
     }
+}
 
-    fn save(&self, ckpt: &mut Checkpoint) {
-        self.policy.save("policy", ckpt);
-        self.critic.save("critic", ckpt);
-        ckpt.put_tensor("log_std", &self.log_std);
-        let (step, first, second) = self.log_std_optimizer.state();
-        ckpt.put_u64("log_std.optimizer.step", step);
-        ckpt.put_tensor("log_std.optimizer.first", first);
-        ckpt.put_tensor("log_std.optimizer.second", second);
-        self.scalars.save("a2c.scalars", ckpt);
-    }
-
-    fn load(&mut self, ckpt: &Checkpoint) -> Result<(), TrainError> {
-        self.policy.load("policy", ckpt)?;
-        self.critic.load("critic", ckpt)?;
-        self.scalars.load("a2c.scalars", ckpt)?;
-        let log_std = ckpt.tensor("log_std")?;
-        if log_std.len() != self.log_std.len() {
-            return Err(TrainError::Config(
-                "checkpoint log_std has the wrong length".into(),
-            ));
-        }
-        self.log_std.copy_from_slice(log_std);
-        self.log_std_optimizer
-            .set_state(
-                ckpt.u64("log_std.optimizer.step")?,
-                ckpt.tensor("log_std.optimizer.first")?,
-                ckpt.tensor("log_std.optimizer.second")?,
-            )
-            .map_err(|e| TrainError::Checkpoint(e.to_string()))
+/// The agent's state in a checkpoint (keys as every earlier version wrote them).
+impl Checkpointable for A2cGaussian {
+    fn state(&mut self, _key: &str, s: &mut State<'_>) -> Result<(), TrainError> {
+        s.part("policy", &mut self.policy)?;
+        s.part("critic", &mut self.critic)?;
+        s.tensor_exact("log_std", &mut self.log_std)?;
+        s.part("log_std.optimizer", &mut self.log_std_optimizer)?;
+        s.part("a2c.scalars", &mut self.scalars)
     }
 }

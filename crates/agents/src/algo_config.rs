@@ -2,6 +2,28 @@
 //! [`algo_config!`] so that every field's doc comment is also its `--help` and TOML
 //! documentation; TOML files and `--set key=value` overrides over the defaults;
 //! unknown keys rejected with the closest known one; validation by the algorithm.
+//!
+//! # Naming policy
+//! - One name per quantity across algorithms, spelled out in American spelling as
+//!   Stable-Baselines3 and Gymnasium spell theirs: `entropy_coef` is an entropy
+//!   bonus's weight in a loss, `value_coef` a value loss's weight,
+//!   `normalize_advantage`, `normalize_obs`; `alpha` is a maximum-entropy temperature
+//!   (SAC, IDAC: another quantity, named as in their papers and CleanRL).
+//! - Where Stable-Baselines3 has the hyperparameter, its name (`learning_rate`,
+//!   `n_steps`, `batch_size`, `gae_lambda`, `buffer_size`, `learning_starts`, `tau`,
+//!   `train_freq`, `gradient_steps`, `policy_delay`, `target_policy_noise`,
+//!   `clip_range`, `n_epochs`, `max_grad_norm`, `ortho_init`); its abbreviations that
+//!   differ from the spelled-out names, and earlier spellings, are accepted as
+//!   [`ALIASES`] (`ent_coef`, `vf_coef`, `normalise_advantage`), so a config written
+//!   for either reads the same.
+//! - 0 in a limit or an interval means *none*: `episodes = 0` or `total_steps = 0` is
+//!   no limit of that kind (the Ch. 2 protocol; the run ends at the other one), and the
+//!   Ch. 2 protocol's `eval_every = 0` is no periodic evaluation (one sampled episode
+//!   after each update instead). Where a family cannot run without one (a step-based
+//!   run needs its step budget and its evaluation interval), 0 is refused with the
+//!   key's name, never read as something else.
+//! - A source tag ends every key's documentation: [D]issertation, [C] the authors'
+//!   code, [P]robrl (with the library it follows, `[P: SB3]`).
 
 use serde::Serialize;
 use serde::de::DeserializeOwned;
@@ -148,13 +170,56 @@ pub fn bins(categories: usize) -> Result<(), TrainError> {
     Ok(())
 }
 
+/// Other names accepted for a key (alias, name): Stable-Baselines3's abbreviations and
+/// earlier probrl spellings. A config (a file, `--set`, a run directory's saved
+/// `config.toml`) may use either; the resolved config is written with the name.
+pub const ALIASES: &[(&str, &str)] = &[
+    ("ent_coef", "entropy_coef"),
+    ("vf_coef", "value_coef"),
+    ("normalise_advantage", "normalize_advantage"),
+];
+
+/// The name `key` stands for when it is an alias of one of `known`.
+fn canonical(key: &str, known: &[&str]) -> String {
+    ALIASES
+        .iter()
+        .find(|(alias, name)| *alias == key && known.contains(name) && !known.contains(&key))
+        .map_or_else(|| key.to_string(), |(_, name)| name.to_string())
+}
+
+/// The keys of `C`.
+fn known_keys<C: AlgoConfig>() -> Vec<&'static str> {
+    C::FIELDS.iter().map(|(k, _)| *k).collect()
+}
+
+/// `table` with every alias of one of `known` replaced by its name; a key given under
+/// two names is an error.
+fn with_names(table: toml::Table, known: &[&str]) -> Result<toml::Table, TrainError> {
+    let mut out = toml::Table::new();
+    let mut given_as: Vec<(String, String)> = Vec::new();
+    for (key, value) in table {
+        let name = canonical(&key, known);
+        if let Some((_, first)) = given_as.iter().find(|(n, _)| *n == name) {
+            return Err(TrainError::Config(format!(
+                "`{name}` is given twice, as `{first}` and as `{key}` (one is another name \
+                 for the other); give it once"
+            )));
+        }
+        given_as.push((name.clone(), key));
+        out.insert(name, value);
+    }
+    Ok(out)
+}
+
 /// Parses a TOML document over the defaults of `C` and applies `key=value` overrides
 /// (values in TOML syntax; bare words are strings), then validates.
 pub fn parse<C: AlgoConfig>(text: &str, overrides: &[String]) -> Result<C, TrainError> {
-    let mut table: toml::Table = text
+    let table: toml::Table = text
         .parse()
         .map_err(|e: toml::de::Error| TrainError::Config(e.to_string()))?;
-    merge(&mut table, overrides)?;
+    let known = known_keys::<C>();
+    let mut table = with_names(table, &known)?;
+    merge(&mut table, overrides, &known)?;
     from_table(table)
 }
 
@@ -166,7 +231,7 @@ pub fn validate<C: AlgoConfig>(text: &str) -> Result<(), TrainError> {
 /// `config` with `key=value` overrides applied, validated.
 pub fn with_overrides<C: AlgoConfig>(config: &C, overrides: &[String]) -> Result<C, TrainError> {
     let mut table = to_table(config);
-    merge(&mut table, overrides)?;
+    merge(&mut table, overrides, &known_keys::<C>())?;
     from_table(table)
 }
 
@@ -191,6 +256,14 @@ pub fn describe<C: AlgoConfig>(preset: &[&str]) -> String {
             .get(*key)
             .map_or_else(|| "(none)".to_string(), |v| v.to_string());
         out.push_str(&format!("{key} = {value}\n    {}\n", doc.trim()));
+        let aliases: Vec<String> = ALIASES
+            .iter()
+            .filter(|(_, name)| name == key)
+            .map(|(alias, _)| format!("`{alias}`"))
+            .collect();
+        if !aliases.is_empty() {
+            out.push_str(&format!("    Also read as {}.\n", aliases.join(", ")));
+        }
     }
     out
 }
@@ -272,7 +345,7 @@ pub fn check_memory<C: AlgoConfig>(config: &C, obs: usize, act: usize) -> Result
         .map_err(TrainError::Config)
 }
 
-fn merge(table: &mut toml::Table, overrides: &[String]) -> Result<(), TrainError> {
+fn merge(table: &mut toml::Table, overrides: &[String], known: &[&str]) -> Result<(), TrainError> {
     for item in overrides {
         let (key, value) = item
             .split_once('=')
@@ -284,7 +357,7 @@ fn merge(table: &mut toml::Table, overrides: &[String]) -> Result<(), TrainError
             .ok()
             .and_then(|mut t| t.remove("v"))
             .unwrap_or_else(|| toml::Value::String(value.to_string()));
-        table.insert(key.to_string(), parsed);
+        table.insert(canonical(key, known), parsed);
     }
     Ok(())
 }
@@ -294,7 +367,8 @@ fn to_table<C: AlgoConfig>(config: &C) -> toml::Table {
 }
 
 fn from_table<C: AlgoConfig>(table: toml::Table) -> Result<C, TrainError> {
-    let known: Vec<&str> = C::FIELDS.iter().map(|(k, _)| *k).collect();
+    let known = known_keys::<C>();
+    let table = with_names(table, &known)?;
     for key in table.keys() {
         if !known.contains(&key.as_str()) {
             let hint = match probrl_run::names::closest(key, known.iter().copied(), 0.8) {
@@ -313,4 +387,42 @@ fn from_table<C: AlgoConfig>(table: toml::Table) -> Result<C, TrainError> {
         .map_err(|e: toml::de::Error| TrainError::Config(e.to_string()))?;
     config.check()?;
     Ok(config)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    crate::algo_config! {
+        /// A config with one aliased key.
+        pub struct Toy {
+            /// Entropy bonus. [P] 0
+            pub entropy_coef: f64 = 0.0,
+            /// Steps. [P] 10
+            pub n_steps: u64 = 10,
+        }
+        check(self) { Ok(()) }
+    }
+
+    #[test]
+    fn an_alias_reads_as_its_name_and_the_name_is_written() {
+        let toy: Toy = parse("ent_coef = 0.5", &[]).unwrap();
+        assert_eq!(toy.entropy_coef, 0.5);
+        assert!(to_toml(&toy).contains("entropy_coef = 0.5"));
+        let toy: Toy = parse("entropy_coef = 0.5", &["ent_coef=0.25".into()]).unwrap();
+        assert_eq!(toy.entropy_coef, 0.25, "an override under the alias wins");
+        assert!(describe::<Toy>(&[]).contains("Also read as `ent_coef`"));
+    }
+
+    #[test]
+    fn a_key_given_under_both_names_is_refused() {
+        let e = parse::<Toy>("ent_coef = 0.5\nentropy_coef = 0.1", &[]).unwrap_err();
+        assert!(e.to_string().contains("given twice"), "{e}");
+        // An alias of a key this config does not have is an unknown key.
+        let e = parse::<Toy>("vf_coef = 0.5", &[]).unwrap_err();
+        assert!(
+            e.to_string().contains("unknown config key `vf_coef`"),
+            "{e}"
+        );
+    }
 }

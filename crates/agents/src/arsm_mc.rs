@@ -16,9 +16,9 @@ use rayon::prelude::*;
 
 use probrl_estimators::swap::DirichletNoise;
 use probrl_estimators::{ArsSample, ArsmSample, Rng};
-use probrl_run::Checkpoint;
 
 use crate::algo_config;
+use crate::checkpoint::{Checkpointable, State};
 use crate::episode::{Stream, discrete_actions, rng_for, rollout_return};
 use crate::episodic::{self, EnvShape, Init, Optimizer};
 use crate::error::TrainError;
@@ -380,14 +380,12 @@ impl Trainable for ArsmMc {
     fn take_scalars(&mut self) -> Vec<f64> {
         self.scalars.take()
     }
+}
 
-    fn save(&self, ckpt: &mut Checkpoint) {
-        self.policy.save("policy", ckpt);
-        self.scalars.save("arsm.scalars", ckpt);
-    }
-
-    fn load(&mut self, ckpt: &Checkpoint) -> Result<(), TrainError> {
-        self.policy.load("policy", ckpt)?;
-        self.scalars.load("arsm.scalars", ckpt)
+/// The agent's state in a checkpoint (keys as every earlier version wrote them).
+impl Checkpointable for ArsmMc {
+    fn state(&mut self, _key: &str, s: &mut State<'_>) -> Result<(), TrainError> {
+        s.part("policy", &mut self.policy)?;
+        s.part("arsm.scalars", &mut self.scalars)
     }
 }

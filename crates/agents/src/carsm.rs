@@ -22,11 +22,11 @@
 //! `Discrete` action as its one-hot code.
 
 use probrl_estimators::Rng;
-use probrl_run::Checkpoint;
 
 use crate::algo_config;
 use crate::carsm_critic::{CriticArsm, CriticSettings, policy_loss};
 pub use crate::carsm_critic::{TargetUpdate, TrueActionValue};
+use crate::checkpoint::{Checkpointable, State};
 use crate::episode::{Stream, rng_for};
 use crate::episodic::{self, EnvShape, Init, Optimizer};
 use crate::error::TrainError;
@@ -385,19 +385,15 @@ impl Trainable for Carsm {
     fn take_scalars(&mut self) -> Vec<f64> {
         self.scalars.take()
     }
+}
 
-    fn save(&self, ckpt: &mut Checkpoint) {
-        self.policy.save("policy", ckpt);
-        self.core.save(ckpt);
-        ckpt.put_f64s("carsm.entropy_coef", &[self.entropy_coef]);
-        self.scalars.save("carsm.scalars", ckpt);
-    }
-
-    fn load(&mut self, ckpt: &Checkpoint) -> Result<(), TrainError> {
-        self.policy.load("policy", ckpt)?;
-        self.core.load(ckpt)?;
-        self.entropy_coef = ckpt.f64s("carsm.entropy_coef")?[0];
-        self.scalars.load("carsm.scalars", ckpt)
+/// The agent's state in a checkpoint (keys as every earlier version wrote them).
+impl Checkpointable for Carsm {
+    fn state(&mut self, _key: &str, s: &mut State<'_>) -> Result<(), TrainError> {
+        s.part("policy", &mut self.policy)?;
+        s.part("", &mut self.core)?;
+        s.f64("carsm.entropy_coef", &mut self.entropy_coef)?;
+        s.part("carsm.scalars", &mut self.scalars)
     }
 }
 

@@ -9,9 +9,9 @@ use probrl_estimators::arsm::ArsmSample;
 use probrl_estimators::categorical::{cumulative_into, log_softmax_into, sample_from_cumulative};
 use probrl_estimators::swap::DirichletNoise;
 use probrl_nn::{Net, NetCache};
-use probrl_run::Checkpoint;
 use rayon::prelude::*;
 
+use crate::checkpoint::{Checkpointable, State, join};
 use crate::error::TrainError;
 use crate::grid_policy::ActionGrid;
 use crate::networks::{
@@ -515,26 +515,17 @@ impl CriticArsm {
         );
         polyak_update(self.target_policy.params_mut(), policy.params(), tau);
     }
+}
 
-    /// Adds the critic, the targets and the replay buffer to a checkpoint.
-    pub fn save(&self, ckpt: &mut Checkpoint) {
-        self.critic.save("critic", ckpt);
-        ckpt.put_tensor("target_critic.params", self.target_critic.params());
-        ckpt.put_tensor("target_policy.params", self.target_policy.params());
-        self.replay.save("replay", ckpt);
-    }
-
-    /// Restores what [`CriticArsm::save`] wrote.
-    pub fn load(&mut self, ckpt: &Checkpoint) -> Result<(), TrainError> {
-        let bad = |e: probrl_nn::NnError| TrainError::Checkpoint(e.to_string());
-        self.critic.load("critic", ckpt)?;
-        self.target_critic
-            .set_params(ckpt.tensor("target_critic.params")?)
-            .map_err(bad)?;
-        self.target_policy
-            .set_params(ckpt.tensor("target_policy.params")?)
-            .map_err(bad)?;
-        self.replay.load("replay", ckpt)
+/// The critic (`key.critic.…`), its target and the target policy
+/// (`key.target_critic.params`, `key.target_policy.params`) and the replay of
+/// transitions (`key.replay.…`); CARSM and CARSM-TRPO keep it under the empty key.
+impl Checkpointable for CriticArsm {
+    fn state(&mut self, key: &str, s: &mut State<'_>) -> Result<(), TrainError> {
+        s.part(&join(key, "critic"), &mut self.critic)?;
+        s.part(&join(key, "target_critic"), &mut self.target_critic)?;
+        s.part(&join(key, "target_policy"), &mut self.target_policy)?;
+        s.part(&join(key, "replay"), &mut self.replay)
     }
 }
 

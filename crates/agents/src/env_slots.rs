@@ -5,8 +5,9 @@
 //! them — the environments are deterministic given their reset seed.
 
 use probrl_envs::{Action, Env, Space};
-use probrl_run::Checkpoint;
+use probrl_run::CheckpointError;
 
+use crate::checkpoint::{Checkpointable, State, join};
 use crate::episode::{EnvMaker, Stream, derive};
 use crate::error::TrainError;
 
@@ -165,44 +166,63 @@ impl EnvSlots {
         }
         Ok(out)
     }
+}
 
-    /// Adds each copy's episode index and actions so far to a checkpoint.
-    pub fn save(&self, ckpt: &mut Checkpoint) {
+/// Each copy's episode index (`key.I.episode`), its actions so far (`key.I.actions`)
+/// and their return (`key.I.return`). Loading resets each copy for its episode and
+/// replays its actions: an error if the replayed return differs (an environment that
+/// is not deterministic given its seed). The loops keep them under `envs`.
+impl Checkpointable for EnvSlots {
+    fn state(&mut self, key: &str, s: &mut State<'_>) -> Result<(), TrainError> {
         for i in 0..self.len() {
-            ckpt.put_u64(&format!("envs.{i}.episode"), self.episodes[i]);
-            ckpt.put_f64s(&format!("envs.{i}.actions"), &self.actions[i]);
-            ckpt.put_f64s(&format!("envs.{i}.return"), &[self.returns[i]]);
+            let entry = |part: &str| join(key, &format!("{i}.{part}"));
+            let mut actions = self.actions[i].clone();
+            let mut saved_return = self.returns[i];
+            s.u64(&entry("episode"), &mut self.episodes[i])?;
+            s.f64s(&entry("actions"), &mut actions)?;
+            s.f64(&entry("return"), &mut saved_return)?;
+            if s.is_loading() {
+                self.replay(i, actions, saved_return, &entry("actions"))?;
+            }
         }
+        Ok(())
     }
+}
 
-    /// Restores what [`EnvSlots::save`] stored: resets each copy for its episode and
-    /// replays its actions; an error if the replayed return differs (an environment
-    /// that is not deterministic given its seed).
-    pub fn load(&mut self, ckpt: &Checkpoint) -> Result<(), TrainError> {
-        for i in 0..self.len() {
-            self.episodes[i] = ckpt.u64(&format!("envs.{i}.episode"))?;
-            self.reset_slot(i)?;
-            let actions = ckpt.f64s(&format!("envs.{i}.actions"))?.to_vec();
-            let saved_return = ckpt.f64s(&format!("envs.{i}.return"))?[0];
-            for action in actions.chunks_exact(self.action_dim) {
-                let (reward, terminated, truncated, obs) =
-                    Self::step_env(self.envs[i].as_mut(), self.discrete, action)?;
-                if terminated || truncated {
-                    return Err(TrainError::Config(format!(
-                        "checkpoint: replaying environment {i} ended its episode early"
-                    )));
-                }
-                self.returns[i] += reward;
-                self.lengths[i] += 1;
-                self.obs[i * self.obs_dim..(i + 1) * self.obs_dim].copy_from_slice(&obs);
+impl EnvSlots {
+    /// Resets copy `i` for its episode and replays `actions`, which must give
+    /// `saved_return` bit for bit (`key` names the entry in errors).
+    fn replay(
+        &mut self,
+        i: usize,
+        actions: Vec<f64>,
+        saved_return: f64,
+        key: &str,
+    ) -> Result<(), TrainError> {
+        let bad = |reason: String| CheckpointError::Invalid {
+            key: key.into(),
+            reason,
+        };
+        self.reset_slot(i)?;
+        for action in actions.chunks_exact(self.action_dim) {
+            let (reward, terminated, truncated, obs) =
+                Self::step_env(self.envs[i].as_mut(), self.discrete, action)?;
+            if terminated || truncated {
+                return Err(
+                    bad(format!("replaying environment {i} ended its episode early")).into(),
+                );
             }
-            self.actions[i] = actions;
-            if self.returns[i].to_bits() != saved_return.to_bits() {
-                return Err(TrainError::Config(format!(
-                    "checkpoint: replaying environment {i} gave return {} instead of {saved_return}",
-                    self.returns[i]
-                )));
-            }
+            self.returns[i] += reward;
+            self.lengths[i] += 1;
+            self.obs[i * self.obs_dim..(i + 1) * self.obs_dim].copy_from_slice(&obs);
+        }
+        self.actions[i] = actions;
+        if self.returns[i].to_bits() != saved_return.to_bits() {
+            return Err(bad(format!(
+                "replaying environment {i} gave return {} instead of {saved_return}",
+                self.returns[i]
+            ))
+            .into());
         }
         Ok(())
     }

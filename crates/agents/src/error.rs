@@ -1,7 +1,7 @@
 //! What can stop a training run.
 
 use probrl_envs::EnvError;
-use probrl_run::RunError;
+use probrl_run::{CheckpointError, RunError};
 
 /// A training failure, with enough context to act on it.
 #[derive(Debug, thiserror::Error)]
@@ -35,7 +35,7 @@ pub enum TrainError {
     /// A checkpoint whose contents do not fit this run's networks, optimisers or
     /// statistics (written for another config, or damaged past its checksums).
     #[error("checkpoint: {0}")]
-    Checkpoint(String),
+    Checkpoint(#[from] CheckpointError),
     /// A run directory or checkpoint problem.
     #[error(transparent)]
     Run(#[from] RunError),

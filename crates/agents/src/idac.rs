@@ -27,6 +27,7 @@ use probrl_nn::{Net, NetBackend, NetCache};
 use probrl_run::Checkpoint;
 
 use crate::algo_config;
+use crate::checkpoint::{Checkpointable, State};
 use crate::distributional::{quantile_huber_loss, sorted_twin_min};
 use crate::distributions::{
     HALF_LN_2PI, LOG_STD_MAX, LOG_STD_MIN, SquashedGaussian, log_one_minus_tanh2, standard_normals,
@@ -887,9 +888,8 @@ impl Idac {
         let seed = run["seed"].as_u64().unwrap_or(0);
         let obs_dim = env.observation_space().flat_dim();
         let mut agent = Self::new(&config, obs_dim, act_dim, seed, &NetBackend::Dense);
-        agent.load(&Checkpoint::load(
-            &dir.join(probrl_run::run_dir::CHECKPOINT),
-        )?)?;
+        let ckpt = Checkpoint::load(&dir.join(probrl_run::run_dir::CHECKPOINT))?;
+        agent.state("", &mut State::Load(&ckpt))?;
         Ok((agent, env_id))
     }
 }
@@ -979,27 +979,16 @@ impl Trainable for Idac {
     fn take_scalars(&mut self) -> Vec<f64> {
         self.scalars.take()
     }
+}
 
-    fn save(&self, ckpt: &mut Checkpoint) {
-        self.actor.save("actor", ckpt);
-        for (z, (c, t)) in self.critics.iter().zip(&self.targets).enumerate() {
-            c.save(&format!("critic{}", z + 1), ckpt);
-            ckpt.put_tensor(&format!("target{}.params", z + 1), t.params());
-        }
-        self.temperature.save(ckpt);
-        self.scalars.save("idac.scalars", ckpt);
-    }
-
-    fn load(&mut self, ckpt: &Checkpoint) -> Result<(), TrainError> {
-        let bad = |e: probrl_nn::NnError| TrainError::Checkpoint(e.to_string());
-        self.actor.load("actor", ckpt)?;
-        for (z, (c, t)) in self.critics.iter_mut().zip(&mut self.targets).enumerate() {
-            c.load(&format!("critic{}", z + 1), ckpt)?;
-            t.set_params(ckpt.tensor(&format!("target{}.params", z + 1))?)
-                .map_err(bad)?;
-        }
-        self.temperature.load(ckpt)?;
-        self.scalars.load("idac.scalars", ckpt)
+/// The agent's state in a checkpoint (keys as every earlier version wrote them).
+impl Checkpointable for Idac {
+    fn state(&mut self, _key: &str, s: &mut State<'_>) -> Result<(), TrainError> {
+        s.part("actor", &mut self.actor)?;
+        s.numbered("critic", &mut self.critics)?;
+        s.numbered("target", &mut self.targets)?;
+        s.part("log_alpha", &mut self.temperature)?;
+        s.part("idac.scalars", &mut self.scalars)
     }
 }
 

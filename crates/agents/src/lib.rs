@@ -33,6 +33,7 @@ pub mod algo_config;
 pub mod arsm_mc;
 pub mod carsm;
 pub mod carsm_critic;
+pub mod checkpoint;
 pub mod distributional;
 pub mod distributions;
 pub mod ensemble;

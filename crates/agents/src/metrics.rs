@@ -1,9 +1,9 @@
 //! The trackers a training run keeps between updates and the means of an algorithm's
 //! scalars between metrics rows (both saved in every checkpoint).
 
-use probrl_run::Checkpoint;
 use probrl_run::metrics::{GradientVariance, MovingAverage};
 
+use crate::checkpoint::{Checkpointable, State, join};
 use crate::error::TrainError;
 
 /// The trackers a training run keeps between updates.
@@ -24,17 +24,12 @@ impl Default for Trackers {
     }
 }
 
-impl Trackers {
-    /// Adds the trackers to a checkpoint.
-    pub fn save(&self, ckpt: &mut Checkpoint) {
-        self.eval_returns.save("trackers.eval_returns", ckpt);
-        self.variance.save("trackers.variance", ckpt);
-    }
-
-    /// Restores the trackers from a checkpoint.
-    pub fn load(&mut self, ckpt: &Checkpoint) -> Result<(), TrainError> {
-        self.eval_returns.load("trackers.eval_returns", ckpt)?;
-        Ok(self.variance.load("trackers.variance", ckpt)?)
+/// The evaluation returns (`key.eval_returns`) and the gradient variance
+/// (`key.variance.…`); the loops keep them under `trackers`.
+impl Checkpointable for Trackers {
+    fn state(&mut self, key: &str, s: &mut State<'_>) -> Result<(), TrainError> {
+        s.part(&join(key, "eval_returns"), &mut self.eval_returns)?;
+        s.part(&join(key, "variance"), &mut self.variance)
     }
 }
 
@@ -86,20 +81,6 @@ impl Scalars {
         self.count += 1;
     }
 
-    /// Adds the running sums under `name` to a checkpoint (a run stopped between two
-    /// rows resumes with them).
-    pub fn save(&self, name: &str, ckpt: &mut Checkpoint) {
-        ckpt.put_f64s(&format!("{name}.sums"), &self.sums);
-        ckpt.put_u64(&format!("{name}.count"), self.count);
-    }
-
-    /// Restores what [`Scalars::save`] stored.
-    pub fn load(&mut self, name: &str, ckpt: &Checkpoint) -> Result<(), TrainError> {
-        self.sums = ckpt.f64s(&format!("{name}.sums"))?.to_vec();
-        self.count = ckpt.u64(&format!("{name}.count"))?;
-        Ok(())
-    }
-
     /// The means since the last call (NaN for none), then starts again.
     pub fn take(&mut self) -> Vec<f64> {
         let out = if self.count == 0 {
@@ -113,6 +94,15 @@ impl Scalars {
     }
 }
 
+/// The running sums (`key.sums`) and their count (`key.count`): a run stopped between
+/// two rows resumes with them.
+impl Checkpointable for Scalars {
+    fn state(&mut self, key: &str, s: &mut State<'_>) -> Result<(), TrainError> {
+        s.f64s(&join(key, "sums"), &mut self.sums)?;
+        s.u64(&join(key, "count"), &mut self.count)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -123,10 +113,10 @@ mod tests {
         assert!(s.take().iter().all(|v| v.is_nan()));
         s.add(&[("a", 1.0), ("b", 4.0)]);
         s.add(&[("a", 3.0), ("b", 0.0)]);
-        let mut ckpt = Checkpoint::default();
-        s.save("s", &mut ckpt);
+        let mut ckpt = probrl_run::Checkpoint::default();
+        crate::checkpoint::save(&mut s, "s", &mut ckpt).unwrap();
         let mut restored = Scalars::new(&["a", "b"]);
-        restored.load("s", &ckpt).unwrap();
+        crate::checkpoint::load(&mut restored, "s", &ckpt).unwrap();
         assert_eq!(s.take(), vec![2.0, 2.0]);
         assert_eq!(restored.take(), vec![2.0, 2.0]);
     }

@@ -7,8 +7,8 @@ use probrl_nn::{
     DenseActivation, DenseMlp, FlatOptimizer, FlatOptimizerKind, Net, NetBackend, NetCache,
 };
 
+use crate::checkpoint::{Checkpointable, State, join};
 use crate::error::TrainError;
-use probrl_run::Checkpoint;
 
 /// A network and its optimiser.
 #[derive(Clone, Debug)]
@@ -126,30 +126,14 @@ impl Learner {
     pub fn reset_optimizer(&mut self) {
         self.optimizer.reset();
     }
+}
 
-    /// Adds the parameters and optimiser state under `prefix` to a checkpoint.
-    pub fn save(&self, prefix: &str, ckpt: &mut Checkpoint) {
-        let (step, first, second) = self.optimizer.state();
-        ckpt.put_tensor(&format!("{prefix}.params"), self.net.params());
-        ckpt.put_tensor(&format!("{prefix}.optimizer.first"), first);
-        ckpt.put_tensor(&format!("{prefix}.optimizer.second"), second);
-        ckpt.put_u64(&format!("{prefix}.optimizer.step"), step);
-    }
-
-    /// Restores what [`Learner::save`] wrote.
-    pub fn load(&mut self, prefix: &str, ckpt: &Checkpoint) -> Result<(), TrainError> {
-        let bad = |e: probrl_nn::NnError| TrainError::Checkpoint(format!("{prefix}: {e}"));
-        self.net
-            .set_params(ckpt.tensor(&format!("{prefix}.params"))?)
-            .map_err(bad)?;
-        self.optimizer
-            .set_state(
-                ckpt.u64(&format!("{prefix}.optimizer.step"))?,
-                ckpt.tensor(&format!("{prefix}.optimizer.first"))?,
-                ckpt.tensor(&format!("{prefix}.optimizer.second"))?,
-            )
-            .map_err(bad)?;
-        Ok(())
+/// The network's parameters (`key.params`) and its optimiser's state
+/// (`key.optimizer.…`).
+impl Checkpointable for Learner {
+    fn state(&mut self, key: &str, s: &mut State<'_>) -> Result<(), TrainError> {
+        s.part(key, &mut self.net)?;
+        s.part(&join(key, "optimizer"), &mut self.optimizer)
     }
 }
 
@@ -411,31 +395,14 @@ impl Temperature {
             self.optimizer.step(&mut self.log_alpha, &mut g);
         }
     }
+}
 
-    /// Adds η and its optimiser state to a checkpoint.
-    pub fn save(&self, ckpt: &mut Checkpoint) {
-        ckpt.put_tensor("log_alpha", &self.log_alpha);
-        let (step, first, second) = self.optimizer.state();
-        ckpt.put_u64("log_alpha.optimizer.step", step);
-        ckpt.put_tensor("log_alpha.optimizer.first", first);
-        ckpt.put_tensor("log_alpha.optimizer.second", second);
-    }
-
-    /// Restores what [`Temperature::save`] wrote.
-    pub fn load(&mut self, ckpt: &Checkpoint) -> Result<(), TrainError> {
-        let bad = |e: probrl_nn::NnError| TrainError::Checkpoint(e.to_string());
-        let log_alpha = ckpt.tensor("log_alpha")?;
-        if log_alpha.len() != 1 {
-            return Err(TrainError::Checkpoint("log_alpha is not one value".into()));
-        }
-        self.log_alpha = [log_alpha[0]];
-        self.optimizer
-            .set_state(
-                ckpt.u64("log_alpha.optimizer.step")?,
-                ckpt.tensor("log_alpha.optimizer.first")?,
-                ckpt.tensor("log_alpha.optimizer.second")?,
-            )
-            .map_err(bad)
+/// η (`key`) and its optimiser's state (`key.optimizer.…`); SAC and IDAC keep it under
+/// `log_alpha`.
+impl Checkpointable for Temperature {
+    fn state(&mut self, key: &str, s: &mut State<'_>) -> Result<(), TrainError> {
+        s.tensor_exact(key, &mut self.log_alpha)?;
+        s.part(&join(key, "optimizer"), &mut self.optimizer)
     }
 }
 

@@ -2,8 +2,7 @@
 //! `VecNormalize`: observations by their running mean and variance (clipped to
 //! ±`clip`), rewards by the running standard deviation of the discounted return.
 
-use probrl_run::Checkpoint;
-
+use crate::checkpoint::{Checkpointable, State, join};
 use crate::error::TrainError;
 
 /// Running mean and variance (Chan et al.'s parallel update, as SB3's
@@ -58,28 +57,15 @@ impl RunningMeanStd {
         }
         self.count = total;
     }
+}
 
-    /// Stores the statistics under `name`.
-    pub fn save(&self, name: &str, ckpt: &mut Checkpoint) {
-        ckpt.put_f64s(&format!("{name}.mean"), &self.mean);
-        ckpt.put_f64s(&format!("{name}.var"), &self.var);
-        ckpt.put_f64s(&format!("{name}.count"), &[self.count]);
-    }
-
-    /// Restores what [`RunningMeanStd::save`] stored.
-    pub fn load(&mut self, name: &str, ckpt: &Checkpoint) -> Result<(), TrainError> {
-        let mean = ckpt.f64s(&format!("{name}.mean"))?;
-        if mean.len() != self.mean.len() {
-            return Err(TrainError::Checkpoint(format!(
-                "{name} has {} dimensions, this run {}",
-                mean.len(),
-                self.mean.len()
-            )));
-        }
-        self.mean = mean.to_vec();
-        self.var = ckpt.f64s(&format!("{name}.var"))?.to_vec();
-        self.count = ckpt.f64s(&format!("{name}.count"))?[0];
-        Ok(())
+/// The mean (`key.mean`), variance (`key.var`) and count (`key.count`), each of this
+/// run's dimensions.
+impl Checkpointable for RunningMeanStd {
+    fn state(&mut self, key: &str, s: &mut State<'_>) -> Result<(), TrainError> {
+        s.f64s_exact(&join(key, "mean"), &mut self.mean)?;
+        s.f64s_exact(&join(key, "var"), &mut self.var)?;
+        s.f64(&join(key, "count"), &mut self.count)
     }
 }
 
@@ -156,28 +142,16 @@ impl Normalizer {
         }
         (reward / (s.var[0] + EPS).sqrt()).clamp(-self.clip_reward, self.clip_reward)
     }
+}
 
-    /// Stores the statistics.
-    pub fn save(&self, ckpt: &mut Checkpoint) {
-        if let Some(s) = &self.obs {
-            s.save("normalize.obs", ckpt);
-        }
-        if let Some(s) = &self.ret {
-            s.save("normalize.ret", ckpt);
-        }
-        ckpt.put_f64s("normalize.returns", &self.returns);
-    }
-
-    /// Restores them.
-    pub fn load(&mut self, ckpt: &Checkpoint) -> Result<(), TrainError> {
-        if let Some(s) = &mut self.obs {
-            s.load("normalize.obs", ckpt)?;
-        }
-        if let Some(s) = &mut self.ret {
-            s.load("normalize.ret", ckpt)?;
-        }
-        self.returns = ckpt.f64s("normalize.returns")?.to_vec();
-        Ok(())
+/// The observation statistics (`key.obs.…`) and return statistics (`key.ret.…`) that
+/// are kept, and each copy's running return (`key.returns`); the on-policy loop keeps
+/// them under `normalize`.
+impl Checkpointable for Normalizer {
+    fn state(&mut self, key: &str, s: &mut State<'_>) -> Result<(), TrainError> {
+        s.part(&join(key, "obs"), &mut self.obs)?;
+        s.part(&join(key, "ret"), &mut self.ret)?;
+        s.f64s_exact(&join(key, "returns"), &mut self.returns)
     }
 }
 

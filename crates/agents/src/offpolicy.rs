@@ -16,11 +16,11 @@
 //! (the env step, the gradient step, the evaluation), so results do not depend on the
 //! thread count and a resumed run continues exactly as an uninterrupted one.
 
+use crate::checkpoint::State;
 use probrl_envs::registry::spec;
 use probrl_estimators::Rng;
 use probrl_nn::NetBackend;
 use probrl_nn::parallel::on_pool;
-use probrl_run::Checkpoint;
 
 use crate::actions::{ActionBounds, ActionScale};
 use crate::algo_config::AlgoConfig;
@@ -191,16 +191,17 @@ pub fn run_request<C: AlgoConfig>(
     train_off_policy(&run, &settings(&config), agent)
 }
 
-/// What an off-policy checkpoint holds beyond the counters.
+/// What an off-policy checkpoint holds beyond the counters (saved and loaded by the
+/// same walk).
 fn parts<'a>(
-    agent: &'a dyn OffPolicyAgent,
-    buffer: &'a ReplayBuffer,
-    slots: &'a EnvSlots,
-) -> impl FnOnce(&mut Checkpoint) + 'a {
-    move |ckpt| {
-        agent.save(ckpt);
-        buffer.save("replay", ckpt);
-        slots.save(ckpt);
+    agent: &'a mut dyn OffPolicyAgent,
+    buffer: &'a mut ReplayBuffer,
+    slots: &'a mut EnvSlots,
+) -> impl FnOnce(&mut State<'_>) -> Result<(), TrainError> + 'a {
+    move |s| {
+        s.part("", agent)?;
+        s.part("replay", buffer)?;
+        s.part("envs", slots)
     }
 }
 
@@ -226,9 +227,7 @@ pub fn train_off_policy(
     );
     let (mut lp, ckpt) = RunLoop::open(run, columns("gradient_steps", agent.scalar_names()))?;
     if let Some(ckpt) = &ckpt {
-        agent.load(ckpt)?;
-        buffer.load("replay", ckpt)?;
-        slots.load(ckpt)?;
+        parts(agent.as_mut(), &mut buffer, &mut slots)(&mut State::Load(ckpt))?;
     }
     let total = run.total_steps.unwrap_or(settings.total_steps);
     lp.start("steps", total, lp.c.env_steps);
@@ -305,14 +304,14 @@ pub fn train_off_policy(
                 evaluation,
                 scalars,
                 every,
-                parts(agent.as_ref(), &buffer, &slots),
+                parts(agent.as_mut(), &mut buffer, &mut slots),
             )?;
         }
     }
     if lp.c.last_checkpoint != lp.c.env_steps {
         // Stopped by the wall-time limit or a signal: keep everything up to this step.
         lp.c.last_checkpoint = lp.c.env_steps;
-        lp.save(parts(agent.as_ref(), &buffer, &slots))?;
+        lp.save(parts(agent.as_mut(), &mut buffer, &mut slots))?;
     }
     let steps = lp.c.env_steps;
     lp.finish(steps >= total, || format!("step {steps}"))?;

@@ -16,11 +16,11 @@
 //!
 //! Observation and reward normalisation (`VecNormalize`) are options of the loop.
 
+use crate::checkpoint::{Checkpointable, State, join};
 use probrl_envs::registry::spec;
 use probrl_envs::{Env, Snapshot};
 use probrl_estimators::Rng;
 use probrl_nn::parallel::on_pool;
-use probrl_run::Checkpoint;
 
 use crate::actions::ActionBounds;
 use crate::env_slots::EnvSlots;
@@ -257,24 +257,43 @@ enum Source {
     Episodes(Box<dyn Env>),
 }
 
-/// What an on-policy checkpoint holds beyond the counters.
+/// What an on-policy checkpoint holds beyond the counters (saved and loaded by the
+/// same walk).
 fn parts<'a>(
-    agent: &'a dyn OnPolicyAgent,
-    source: &'a Source,
-    norm: &'a Normalizer,
-    (trackers, solved_at): (&'a Trackers, Option<(u64, f64)>),
-) -> impl FnOnce(&mut Checkpoint) + 'a {
-    move |ckpt| {
-        agent.save(ckpt);
+    agent: &'a mut dyn OnPolicyAgent,
+    source: &'a mut Source,
+    norm: &'a mut Normalizer,
+    (trackers, solved_at): (&'a mut Trackers, &'a mut Option<(u64, f64)>),
+) -> impl FnOnce(&mut State<'_>) -> Result<(), TrainError> + 'a {
+    move |s| {
+        s.part("", agent)?;
         if let Source::Slots(slots) = source {
-            slots.save(ckpt);
+            s.part("envs", slots)?;
         }
-        norm.save(ckpt);
-        trackers.save(ckpt);
-        if let Some((u, w)) = solved_at {
-            ckpt.put_u64("run.solved_updates", u);
-            ckpt.put_f64s("run.solved_wall_secs", &[w]);
+        s.part("normalize", norm)?;
+        s.part("trackers", trackers)?;
+        s.part("run", &mut SolvedAt(solved_at))
+    }
+}
+
+/// When the run met its solved criterion (updates, wall seconds): `key.solved_updates`
+/// and `key.solved_wall_secs`, written only once it has.
+struct SolvedAt<'a>(&'a mut Option<(u64, f64)>);
+
+impl Checkpointable for SolvedAt<'_> {
+    fn state(&mut self, key: &str, s: &mut State<'_>) -> Result<(), TrainError> {
+        let (updates_key, wall_key) = (join(key, "solved_updates"), join(key, "solved_wall_secs"));
+        let solved = match s {
+            State::Save(_) => self.0.is_some(),
+            State::Load(c) => c.u64(&updates_key).is_ok(),
+        };
+        if solved {
+            let (mut updates, mut wall) = self.0.unwrap_or_default();
+            s.u64(&updates_key, &mut updates)?;
+            s.f64(&wall_key, &mut wall)?;
+            *self.0 = Some((updates, wall));
         }
+        Ok(())
     }
 }
 
@@ -327,15 +346,8 @@ pub fn train_on_policy_with(
     let mut solved_at: Option<(u64, f64)> = None;
     match &ckpt {
         Some(ckpt) => {
-            agent.load(ckpt)?;
-            if let Source::Slots(slots) = &mut source {
-                slots.load(ckpt)?;
-            }
-            norm.load(ckpt)?;
-            trackers.load(ckpt)?;
-            if let Ok(u) = ckpt.u64("run.solved_updates") {
-                solved_at = Some((u, ckpt.f64s("run.solved_wall_secs")?[0]));
-            }
+            let state = (&mut trackers, &mut solved_at);
+            parts(agent.as_mut(), &mut source, &mut norm, state)(&mut State::Load(ckpt))?;
         }
         None => {
             if let Source::Slots(slots) = &source {
@@ -449,8 +461,8 @@ pub fn train_on_policy_with(
                 .is_multiple_of(settings.checkpoint_every)
             {
                 lp.c.last_checkpoint = lp.c.env_steps;
-                let state = (&trackers, solved_at);
-                lp.save(parts(agent.as_ref(), &source, &norm, state))?;
+                let state = (&mut trackers, &mut solved_at);
+                lp.save(parts(agent.as_mut(), &mut source, &mut norm, state))?;
                 saved_at = Some(lp.c.gradient_steps);
             }
             let (episodes, steps, wall) = (lp.c.episodes, lp.c.env_steps, lp.wall());
@@ -473,9 +485,9 @@ pub fn train_on_policy_with(
                     },
                 )?;
                 let scalars = agent.take_scalars();
-                let state = (&trackers, solved_at);
+                let state = (&mut trackers, &mut solved_at);
                 let every = (settings.checkpoint_every, total);
-                let checkpoint = parts(agent.as_ref(), &source, &norm, state);
+                let checkpoint = parts(agent.as_mut(), &mut source, &mut norm, state);
                 if lp.evaluation_row(evaluation, scalars, every, checkpoint)? {
                     saved_at = Some(lp.c.gradient_steps);
                 }
@@ -484,8 +496,8 @@ pub fn train_on_policy_with(
     }
     if saved_at != Some(lp.c.gradient_steps) {
         lp.c.last_checkpoint = lp.c.env_steps;
-        let state = (&trackers, solved_at);
-        lp.save(parts(agent.as_ref(), &source, &norm, state))?;
+        let state = (&mut trackers, &mut solved_at);
+        lp.save(parts(agent.as_mut(), &mut source, &mut norm, state))?;
     }
     let (steps, updates) = (lp.c.env_steps, lp.c.gradient_steps);
     lp.finish(finished(&lp.c, solved_at.is_some()), || {

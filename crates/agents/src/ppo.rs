@@ -14,10 +14,10 @@ use probrl_estimators::Rng;
 use probrl_nn::{
     DenseActivation, DenseMlp, FlatOptimizer, FlatOptimizerKind, Net, NetBackend, NetCache,
 };
-use probrl_run::Checkpoint;
 
 use crate::advantages::gae;
 use crate::algo_config;
+use crate::checkpoint::{Checkpointable, State};
 use crate::distributions::HALF_LN_2PI;
 use crate::episode::{Stream, registry_maker, rng_for};
 use crate::error::TrainError;
@@ -49,9 +49,9 @@ crate::algo_config! {
         /// Clip range ε of the ratio. [P: SB3] 0.2
         pub clip_range: f64 = 0.2,
         /// Entropy coefficient c_H. [P: SB3] 0
-        pub ent_coef: f64 = 0.0,
+        pub entropy_coef: f64 = 0.0,
         /// Value-loss coefficient c_v. [P: SB3] 0.5
-        pub vf_coef: f64 = 0.5,
+        pub value_coef: f64 = 0.5,
         /// Global gradient-norm clip. [P: SB3] 0.5
         pub max_grad_norm: f64 = 0.5,
         /// Hidden widths of the policy and of the value network. [P: SB3] 2×64
@@ -87,8 +87,8 @@ crate::algo_config! {
         }
         algo_config::positive("learning_rate", self.learning_rate)?;
         algo_config::positive("clip_range", self.clip_range)?;
-        algo_config::non_negative("ent_coef", self.ent_coef)?;
-        algo_config::non_negative("vf_coef", self.vf_coef)?;
+        algo_config::non_negative("entropy_coef", self.entropy_coef)?;
+        algo_config::non_negative("value_coef", self.value_coef)?;
         algo_config::non_negative("max_grad_norm", self.max_grad_norm)?;
         algo_config::at_least_one(&[
             ("n_steps", self.n_steps as u64),
@@ -370,7 +370,7 @@ impl Ppo {
             .sum();
         let entropy_loss = -entropy;
         for g in d_log_std.iter_mut() {
-            *g -= self.config.ent_coef;
+            *g -= self.config.entropy_coef;
         }
         let values = vc.output();
         let value_loss = idx
@@ -383,7 +383,7 @@ impl Ppo {
             .iter()
             .enumerate()
             .map(|(r, &k)| {
-                (self.config.vf_coef
+                (self.config.value_coef
                     * 2.0
                     * inv_m
                     * (f64::from(values[r]) - f64::from(rollout.returns[k]))) as f32
@@ -401,8 +401,9 @@ impl Ppo {
                 gradient[i]
             )));
         }
-        let loss =
-            policy_loss + self.config.vf_coef * value_loss + self.config.ent_coef * entropy_loss;
+        let loss = policy_loss
+            + self.config.value_coef * value_loss
+            + self.config.entropy_coef * entropy_loss;
         Ok((
             loss,
             MinibatchStep {
@@ -599,42 +600,16 @@ impl Trainable for Ppo {
     fn take_scalars(&mut self) -> Vec<f64> {
         self.scalars.take()
     }
+}
 
-    fn save(&self, ckpt: &mut Checkpoint) {
-        ckpt.put_tensor("policy.params", self.policy.params());
-        ckpt.put_tensor("log_std", &self.log_std);
-        ckpt.put_tensor("value.params", self.value.params());
-        let (step, first, second) = self.optimizer.state();
-        ckpt.put_u64("optimizer.step", step);
-        ckpt.put_tensor("optimizer.first", first);
-        ckpt.put_tensor("optimizer.second", second);
-        self.scalars.save("ppo.scalars", ckpt);
-    }
-
-    fn load(&mut self, ckpt: &Checkpoint) -> Result<(), TrainError> {
-        let bad = |e: probrl_nn::NnError| TrainError::Checkpoint(e.to_string());
-        self.policy
-            .set_params(ckpt.tensor("policy.params")?)
-            .map_err(bad)?;
-        self.value
-            .set_params(ckpt.tensor("value.params")?)
-            .map_err(bad)?;
-        let log_std = ckpt.tensor("log_std")?;
-        if log_std.len() != self.act_dim {
-            return Err(TrainError::Checkpoint(format!(
-                "log_std has {} values",
-                log_std.len()
-            )));
-        }
-        self.log_std.copy_from_slice(log_std);
-        self.optimizer
-            .set_state(
-                ckpt.u64("optimizer.step")?,
-                ckpt.tensor("optimizer.first")?,
-                ckpt.tensor("optimizer.second")?,
-            )
-            .map_err(bad)?;
-        self.scalars.load("ppo.scalars", ckpt)
+/// The agent's state in a checkpoint (keys as every earlier version wrote them).
+impl Checkpointable for Ppo {
+    fn state(&mut self, _key: &str, s: &mut State<'_>) -> Result<(), TrainError> {
+        s.part("policy", &mut self.policy)?;
+        s.tensor_exact("log_std", &mut self.log_std)?;
+        s.part("value", &mut self.value)?;
+        s.part("optimizer", &mut self.optimizer)?;
+        s.part("ppo.scalars", &mut self.scalars)
     }
 }
 

@@ -3,10 +3,10 @@
 //! whole episodes.
 
 use probrl_estimators::Rng;
-use probrl_run::Checkpoint;
 
 use crate::advantages::critic_step;
 use crate::algo_config;
+use crate::checkpoint::{Checkpointable, State};
 use crate::episode::{Stream, discrete_actions, rng_for};
 use crate::episodic::{self, EnvShape, Init, Optimizer};
 use crate::error::TrainError;
@@ -179,20 +179,13 @@ impl Trainable for Reinforce {
     fn take_scalars(&mut self) -> Vec<f64> {
         self.scalars.take()
     }
+}
 
-    fn save(&self, ckpt: &mut Checkpoint) {
-        self.policy.save("policy", ckpt);
-        if let Some(b) = &self.baseline {
-            b.save("baseline", ckpt);
-        }
-        self.scalars.save("reinforce.scalars", ckpt);
-    }
-
-    fn load(&mut self, ckpt: &Checkpoint) -> Result<(), TrainError> {
-        self.policy.load("policy", ckpt)?;
-        if let Some(b) = &mut self.baseline {
-            b.load("baseline", ckpt)?;
-        }
-        self.scalars.load("reinforce.scalars", ckpt)
+/// The agent's state in a checkpoint (keys as every earlier version wrote them).
+impl Checkpointable for Reinforce {
+    fn state(&mut self, _key: &str, s: &mut State<'_>) -> Result<(), TrainError> {
+        s.part("policy", &mut self.policy)?;
+        s.part("baseline", &mut self.baseline)?;
+        s.part("reinforce.scalars", &mut self.scalars)
     }
 }

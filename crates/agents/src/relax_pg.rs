@@ -20,10 +20,10 @@ use probrl_estimators::Rng;
 use probrl_estimators::categorical::{argmax, log_softmax_into};
 use probrl_estimators::relax::{self, RelaxRows};
 use probrl_nn::{DenseCache, DenseMlp};
-use probrl_run::Checkpoint;
 
 use crate::advantages::normalise;
 use crate::algo_config;
+use crate::checkpoint::{Checkpointable, State};
 use crate::episode::{Stream, rng_for};
 use crate::episodic::{self, EnvShape, Init, Optimizer};
 use crate::error::TrainError;
@@ -55,7 +55,7 @@ crate::episodic_config! {
         /// Entropy bonus coefficient α (0 disables). [P] 0; Fig 2.3's files: [D] 0.01
         pub entropy_coef: f64 = 0.0,
         /// Standardise each episode's returns-to-go (off: exactly unbiased). [D] App. B.2.2's "normalised advantage"
-        pub normalise_advantage: bool = true,
+        pub normalize_advantage: bool = true,
         /// Global gradient-norm clipping (0 = none). [P] 0
         pub max_grad_norm: f64 = 0.0,
         /// Bins per dimension C of a discretised Box action space. [D] 11
@@ -233,7 +233,7 @@ impl OnPolicyAgent for RelaxPg {
         // a_tk = argmax z_tk, as drawn.
         let actions: Vec<usize> = relaxed.chunks_exact(categories).map(argmax).collect();
         let mut advantages = episode.returns_to_go(self.config.gamma);
-        if self.config.normalise_advantage && horizon > 1 {
+        if self.config.normalize_advantage && horizon > 1 {
             normalise(&mut advantages);
         }
 
@@ -356,16 +356,13 @@ impl Trainable for RelaxPg {
     fn take_scalars(&mut self) -> Vec<f64> {
         self.scalars.take()
     }
+}
 
-    fn save(&self, ckpt: &mut Checkpoint) {
-        self.policy.save("policy", ckpt);
-        self.control.save("control_variate", ckpt);
-        self.scalars.save("relax.scalars", ckpt);
-    }
-
-    fn load(&mut self, ckpt: &Checkpoint) -> Result<(), TrainError> {
-        self.policy.load("policy", ckpt)?;
-        self.control.load("control_variate", ckpt)?;
-        self.scalars.load("relax.scalars", ckpt)
+/// The agent's state in a checkpoint (keys as every earlier version wrote them).
+impl Checkpointable for RelaxPg {
+    fn state(&mut self, _key: &str, s: &mut State<'_>) -> Result<(), TrainError> {
+        s.part("policy", &mut self.policy)?;
+        s.part("control_variate", &mut self.control)?;
+        s.part("relax.scalars", &mut self.scalars)
     }
 }

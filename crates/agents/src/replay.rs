@@ -5,8 +5,9 @@
 //! resumed run samples exactly what an uninterrupted one would.
 
 use probrl_estimators::Rng;
-use probrl_run::Checkpoint;
+use probrl_run::CheckpointError;
 
+use crate::checkpoint::{Checkpointable, State, join};
 use crate::error::TrainError;
 
 /// A preallocated ring of transitions (s, a, r, s′, terminated, extras).
@@ -157,56 +158,35 @@ impl ReplayBuffer {
             }
         }
     }
+}
 
-    /// Adds the filled part of the buffer under `prefix` to a checkpoint.
-    pub fn save(&self, prefix: &str, ckpt: &mut Checkpoint) {
-        let n = self.len;
-        let (d, a) = (self.obs_dim, self.action_dim);
-        ckpt.put_u64(&format!("{prefix}.len"), n as u64);
-        ckpt.put_u64(&format!("{prefix}.next"), self.next as u64);
-        ckpt.put_tensor(&format!("{prefix}.obs"), &self.obs[..n * d]);
-        ckpt.put_tensor(&format!("{prefix}.next_obs"), &self.next_obs[..n * d]);
-        ckpt.put_tensor(&format!("{prefix}.actions"), &self.actions[..n * a]);
-        ckpt.put_tensor(&format!("{prefix}.rewards"), &self.rewards[..n]);
-        ckpt.put_tensor(&format!("{prefix}.terminated"), &self.terminated[..n]);
-        for (k, (column, &dim)) in self.extras.iter().zip(&self.extra_dims).enumerate() {
-            ckpt.put_tensor(&format!("{prefix}.extra{k}"), &column[..n * dim]);
-        }
-    }
-
-    /// Restores what [`ReplayBuffer::save`] stored into a buffer of the same shape.
-    pub fn load(&mut self, prefix: &str, ckpt: &Checkpoint) -> Result<(), TrainError> {
-        let n = ckpt.u64(&format!("{prefix}.len"))? as usize;
-        let next = ckpt.u64(&format!("{prefix}.next"))? as usize;
+/// The filled part of the buffer: its length and write position (`key.len`,
+/// `key.next`) and each column's first `len` rows (`key.obs`, `key.next_obs`,
+/// `key.actions`, `key.rewards`, `key.terminated`, `key.extra0`, …); loading needs a
+/// buffer of the same shape with room for them.
+impl Checkpointable for ReplayBuffer {
+    fn state(&mut self, key: &str, s: &mut State<'_>) -> Result<(), TrainError> {
+        let (mut n, mut next) = (self.len, self.next);
+        s.usize(&join(key, "len"), &mut n)?;
+        s.usize(&join(key, "next"), &mut next)?;
         if n > self.capacity || next >= self.capacity.max(1) {
-            return Err(TrainError::Config(format!(
-                "checkpoint's replay buffer holds {n} transitions, the buffer has room for {}",
-                self.capacity
-            )));
-        }
-        let restore = |name: &str, dst: &mut [f32]| -> Result<(), TrainError> {
-            let src = ckpt.tensor(&format!("{prefix}.{name}"))?;
-            if src.len() != dst.len() {
-                return Err(TrainError::Config(format!(
-                    "checkpoint's replay column `{name}` has {} values, expected {}",
-                    src.len(),
-                    dst.len()
-                )));
+            return Err(CheckpointError::Invalid {
+                key: join(key, "len"),
+                reason: format!(
+                    "{n} transitions (next at {next}) for a buffer with room for {}",
+                    self.capacity
+                ),
             }
-            dst.copy_from_slice(src);
-            Ok(())
-        };
+            .into());
+        }
         let (d, a) = (self.obs_dim, self.action_dim);
-        restore("obs", &mut self.obs[..n * d])?;
-        restore("next_obs", &mut self.next_obs[..n * d])?;
-        restore("actions", &mut self.actions[..n * a])?;
-        restore("rewards", &mut self.rewards[..n])?;
-        restore("terminated", &mut self.terminated[..n])?;
-        for k in 0..self.extras.len() {
-            let dim = self.extra_dims[k];
-            let mut column = std::mem::take(&mut self.extras[k]);
-            restore(&format!("extra{k}"), &mut column[..n * dim])?;
-            self.extras[k] = column;
+        s.tensor_prefix(&join(key, "obs"), &mut self.obs, n * d)?;
+        s.tensor_prefix(&join(key, "next_obs"), &mut self.next_obs, n * d)?;
+        s.tensor_prefix(&join(key, "actions"), &mut self.actions, n * a)?;
+        s.tensor_prefix(&join(key, "rewards"), &mut self.rewards, n)?;
+        s.tensor_prefix(&join(key, "terminated"), &mut self.terminated, n)?;
+        for (k, (column, &dim)) in self.extras.iter_mut().zip(&self.extra_dims).enumerate() {
+            s.tensor_prefix(&join(key, &format!("extra{k}")), column, n * dim)?;
         }
         self.len = n;
         self.next = next;
@@ -248,12 +228,12 @@ mod tests {
             assert_eq!(batch.terminated[r], f32::from(u8::from(t == 4.0)));
             assert_eq!(batch.extras[0][2 * r..2 * r + 2], [t, 1.0]);
         }
-        let mut ckpt = Checkpoint::default();
-        buffer.save("replay", &mut ckpt);
+        let mut ckpt = probrl_run::Checkpoint::default();
+        crate::checkpoint::save(&mut buffer, "replay", &mut ckpt).unwrap();
         let mut restored = ReplayBuffer::new(3, 2, 1, &[2]);
-        restored.load("replay", &ckpt).unwrap();
+        crate::checkpoint::load(&mut restored, "replay", &ckpt).unwrap();
         assert_eq!(restored, buffer);
         let mut small = ReplayBuffer::new(2, 2, 1, &[2]);
-        assert!(small.load("replay", &ckpt).is_err());
+        assert!(crate::checkpoint::load(&mut small, "replay", &ckpt).is_err());
     }
 }

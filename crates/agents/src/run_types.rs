@@ -247,7 +247,9 @@ pub(crate) fn with_budget(config_toml: &str, key: &str, value: Option<u64>) -> S
     out
 }
 
-/// `config_toml` without its budget lines (what a resumed run must keep).
+/// `config_toml` without its budget lines (what a resumed run must keep), each key
+/// under its name (a run directory from before a rename, [`crate::algo_config::ALIASES`],
+/// saved the same config under an alias).
 pub(crate) fn without_budget(config_toml: &str) -> String {
     config_toml
         .lines()
@@ -255,6 +257,15 @@ pub(crate) fn without_budget(config_toml: &str) -> String {
             !BUDGET_KEYS
                 .iter()
                 .any(|k| l.starts_with(&format!("{k} = ")))
+        })
+        .map(|l| {
+            crate::algo_config::ALIASES
+                .iter()
+                .find_map(|(alias, name)| {
+                    l.strip_prefix(&format!("{alias} = "))
+                        .map(|rest| format!("{name} = {rest}"))
+                })
+                .unwrap_or_else(|| l.to_string())
         })
         .collect::<Vec<_>>()
         .join("\n")
@@ -286,6 +297,17 @@ mod tests {
         assert_ne!(
             without_budget(config),
             without_budget(&config.replace("1000\n", "999\n"))
+        );
+    }
+
+    #[test]
+    fn a_config_saved_under_an_alias_resumes() {
+        let saved = "n_steps = 2048\nent_coef = 0.01\ntotal_steps = 100\n";
+        let now = "n_steps = 2048\nentropy_coef = 0.01\ntotal_steps = 200\n";
+        assert_eq!(without_budget(saved), without_budget(now));
+        assert_ne!(
+            without_budget(saved),
+            without_budget(&now.replace("0.01", "0.02"))
         );
     }
 }

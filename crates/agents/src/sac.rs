@@ -17,10 +17,10 @@
 
 use probrl_estimators::Rng;
 use probrl_nn::{Net, NetBackend, NetCache};
-use probrl_run::Checkpoint;
 use rayon::prelude::*;
 
 use crate::algo_config;
+use crate::checkpoint::{Checkpointable, State};
 use crate::distributions::{SquashCorrection, SquashedGaussian, standard_normals};
 use crate::ensemble::{self, CriticStep, Reduction};
 use crate::episode::{Stream, rng_for};
@@ -479,31 +479,16 @@ impl Trainable for Sac {
     fn take_scalars(&mut self) -> Vec<f64> {
         self.scalars.take()
     }
+}
 
-    fn save(&self, ckpt: &mut Checkpoint) {
-        self.actor.save("actor", ckpt);
-        self.critics[0].save("critic1", ckpt);
-        self.critics[1].save("critic2", ckpt);
-        ckpt.put_tensor("target1.params", self.targets[0].params());
-        ckpt.put_tensor("target2.params", self.targets[1].params());
-        self.temperature.save(ckpt);
-        ckpt.put_u64("sac.gradient_steps", self.gradient_steps);
-        self.scalars.save("sac.scalars", ckpt);
-    }
-
-    fn load(&mut self, ckpt: &Checkpoint) -> Result<(), TrainError> {
-        let bad = |e: probrl_nn::NnError| TrainError::Checkpoint(e.to_string());
-        self.actor.load("actor", ckpt)?;
-        self.critics[0].load("critic1", ckpt)?;
-        self.critics[1].load("critic2", ckpt)?;
-        self.targets[0]
-            .set_params(ckpt.tensor("target1.params")?)
-            .map_err(bad)?;
-        self.targets[1]
-            .set_params(ckpt.tensor("target2.params")?)
-            .map_err(bad)?;
-        self.temperature.load(ckpt)?;
-        self.gradient_steps = ckpt.u64("sac.gradient_steps")?;
-        self.scalars.load("sac.scalars", ckpt)
+/// The agent's state in a checkpoint (keys as every earlier version wrote them).
+impl Checkpointable for Sac {
+    fn state(&mut self, _key: &str, s: &mut State<'_>) -> Result<(), TrainError> {
+        s.part("actor", &mut self.actor)?;
+        s.numbered("critic", &mut self.critics)?;
+        s.numbered("target", &mut self.targets)?;
+        s.part("log_alpha", &mut self.temperature)?;
+        s.u64("sac.gradient_steps", &mut self.gradient_steps)?;
+        s.part("sac.scalars", &mut self.scalars)
     }
 }

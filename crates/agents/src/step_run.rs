@@ -9,20 +9,18 @@ use probrl_estimators::Rng;
 use probrl_run::Checkpoint;
 use probrl_run::run_dir::{self, RunDir};
 
-/// What every step-based algorithm reports and checkpoints, whichever loop drives it.
-pub trait Trainable: Send {
+/// What every step-based algorithm reports and checkpoints, whichever loop drives it:
+/// its state ([`Checkpointable`], under the empty key) is what a checkpoint holds of it.
+pub trait Trainable: Send + Checkpointable {
     /// Names of the scalars [`Trainable::take_scalars`] returns (`losses/…`).
     fn scalar_names(&self) -> &'static [&'static str];
     /// Means of the scalars over the updates since the last call (NaN before the
     /// first).
     fn take_scalars(&mut self) -> Vec<f64>;
-    /// Adds networks and optimiser states to a checkpoint.
-    fn save(&self, ckpt: &mut Checkpoint);
-    /// Restores them.
-    fn load(&mut self, ckpt: &Checkpoint) -> Result<(), TrainError>;
 }
 
 use crate::actions::ActionBounds;
+use crate::checkpoint::{Checkpointable, State};
 use crate::env_slots::episode_seed;
 use crate::episode::{EpisodeEvent, Stream, play_episode, rng_for};
 use crate::error::TrainError;
@@ -48,36 +46,36 @@ pub(crate) struct Counters {
 }
 
 impl Counters {
-    pub(crate) fn save(&self, ckpt: &mut Checkpoint, wall_secs: f64) {
-        ckpt.put_u64("run.env_steps", self.env_steps);
-        ckpt.put_u64("run.episodes", self.episodes);
-        ckpt.put_u64("run.gradient_steps", self.gradient_steps);
-        ckpt.put_u64("run.rows", self.rows);
-        ckpt.put_u64("run.last_checkpoint", self.last_checkpoint);
-        ckpt.put_f64s("run.wall_secs", &[wall_secs]);
-        ckpt.put_f64s("run.evals", &[self.final_eval, self.best_eval]);
-        ckpt.put_f64s("run.recent_returns", &self.recent);
-        ckpt.put_f64s(
-            "run.train_since_row",
-            &[self.train_sum, self.train_count as f64],
-        );
+    /// The counters' entries (`run.…`); the wall time saved is `wall_secs` (the run's
+    /// so far), the one loaded becomes `wall_secs_before`.
+    fn state(&mut self, wall_secs: &mut f64, s: &mut State<'_>) -> Result<(), TrainError> {
+        s.u64("run.env_steps", &mut self.env_steps)?;
+        s.u64("run.episodes", &mut self.episodes)?;
+        s.u64("run.gradient_steps", &mut self.gradient_steps)?;
+        s.u64("run.rows", &mut self.rows)?;
+        s.u64("run.last_checkpoint", &mut self.last_checkpoint)?;
+        s.f64("run.wall_secs", wall_secs)?;
+        let mut evals = [self.final_eval, self.best_eval];
+        s.f64s_exact("run.evals", &mut evals)?;
+        [self.final_eval, self.best_eval] = evals;
+        s.f64s("run.recent_returns", &mut self.recent)?;
+        let mut since_row = [self.train_sum, self.train_count as f64];
+        s.f64s_exact("run.train_since_row", &mut since_row)?;
+        (self.train_sum, self.train_count) = (since_row[0], since_row[1] as u64);
+        Ok(())
+    }
+
+    pub(crate) fn save(&self, ckpt: &mut Checkpoint, wall_secs: f64) -> Result<(), TrainError> {
+        let mut wall = wall_secs;
+        self.clone().state(&mut wall, &mut State::Save(ckpt))
     }
 
     pub(crate) fn load(ckpt: &Checkpoint) -> Result<Self, TrainError> {
-        let evals = ckpt.f64s("run.evals")?;
-        Ok(Self {
-            env_steps: ckpt.u64("run.env_steps")?,
-            episodes: ckpt.u64("run.episodes")?,
-            gradient_steps: ckpt.u64("run.gradient_steps")?,
-            rows: ckpt.u64("run.rows")?,
-            wall_secs_before: ckpt.f64s("run.wall_secs")?[0],
-            last_checkpoint: ckpt.u64("run.last_checkpoint")?,
-            final_eval: evals[0],
-            best_eval: evals[1],
-            recent: ckpt.f64s("run.recent_returns")?.to_vec(),
-            train_sum: ckpt.f64s("run.train_since_row")?[0],
-            train_count: ckpt.f64s("run.train_since_row")?[1] as u64,
-        })
+        let mut counters = Self::default();
+        let mut wall_secs = 0.0;
+        counters.state(&mut wall_secs, &mut State::Load(ckpt))?;
+        counters.wall_secs_before = wall_secs;
+        Ok(counters)
     }
 }
 
@@ -211,11 +209,14 @@ impl<'r> RunLoop<'r> {
 
     /// Writes a checkpoint: what `parts` adds (networks, optimisers, buffers, the
     /// protocol's state), then the counters at this wall time.
-    pub(crate) fn save(&mut self, parts: impl FnOnce(&mut Checkpoint)) -> Result<(), TrainError> {
+    pub(crate) fn save(
+        &mut self,
+        parts: impl FnOnce(&mut State<'_>) -> Result<(), TrainError>,
+    ) -> Result<(), TrainError> {
         self.dir.flush()?;
         let mut ckpt = Checkpoint::default();
-        parts(&mut ckpt);
-        self.c.save(&mut ckpt, self.wall());
+        parts(&mut State::Save(&mut ckpt))?;
+        self.c.save(&mut ckpt, self.wall())?;
         Ok(ckpt.save_atomic(&self.dir.path().join(run_dir::CHECKPOINT))?)
     }
 
@@ -240,7 +241,7 @@ impl<'r> RunLoop<'r> {
         (mean, std): (f64, f64),
         scalars: Vec<f64>,
         (checkpoint_every, total): (u64, u64),
-        parts: impl FnOnce(&mut Checkpoint),
+        parts: impl FnOnce(&mut State<'_>) -> Result<(), TrainError>,
     ) -> Result<bool, TrainError> {
         let wall = self.wall();
         let sps = self.c.log_evaluation(

@@ -14,9 +14,9 @@
 
 use probrl_estimators::Rng;
 use probrl_nn::{Net, NetBackend, NetCache};
-use probrl_run::Checkpoint;
 
 use crate::algo_config;
+use crate::checkpoint::{Checkpointable, State};
 use crate::distributions::standard_normals;
 use crate::ensemble::{self, CriticStep};
 use crate::episode::{Stream, rng_for};
@@ -408,35 +408,17 @@ impl Trainable for Td3 {
     fn take_scalars(&mut self) -> Vec<f64> {
         self.scalars.take()
     }
+}
 
-    fn save(&self, ckpt: &mut Checkpoint) {
-        self.actor.save("actor", ckpt);
-        self.critics[0].save("critic1", ckpt);
-        self.critics[1].save("critic2", ckpt);
-        ckpt.put_tensor("actor_target.params", self.actor_target.params());
-        ckpt.put_tensor("target1.params", self.targets[0].params());
-        ckpt.put_tensor("target2.params", self.targets[1].params());
-        ckpt.put_u64("td3.gradient_steps", self.gradient_steps);
-        ckpt.put_f64s("td3.actor_loss", &[self.actor_loss]);
-        self.scalars.save("td3.scalars", ckpt);
-    }
-
-    fn load(&mut self, ckpt: &Checkpoint) -> Result<(), TrainError> {
-        let bad = |e: probrl_nn::NnError| TrainError::Checkpoint(e.to_string());
-        self.actor.load("actor", ckpt)?;
-        self.critics[0].load("critic1", ckpt)?;
-        self.critics[1].load("critic2", ckpt)?;
-        self.actor_target
-            .set_params(ckpt.tensor("actor_target.params")?)
-            .map_err(bad)?;
-        self.targets[0]
-            .set_params(ckpt.tensor("target1.params")?)
-            .map_err(bad)?;
-        self.targets[1]
-            .set_params(ckpt.tensor("target2.params")?)
-            .map_err(bad)?;
-        self.gradient_steps = ckpt.u64("td3.gradient_steps")?;
-        self.actor_loss = ckpt.f64s("td3.actor_loss")?[0];
-        self.scalars.load("td3.scalars", ckpt)
+/// The agent's state in a checkpoint (keys as every earlier version wrote them).
+impl Checkpointable for Td3 {
+    fn state(&mut self, _key: &str, s: &mut State<'_>) -> Result<(), TrainError> {
+        s.part("actor", &mut self.actor)?;
+        s.numbered("critic", &mut self.critics)?;
+        s.part("actor_target", &mut self.actor_target)?;
+        s.numbered("target", &mut self.targets)?;
+        s.u64("td3.gradient_steps", &mut self.gradient_steps)?;
+        s.f64("td3.actor_loss", &mut self.actor_loss)?;
+        s.part("td3.scalars", &mut self.scalars)
     }
 }

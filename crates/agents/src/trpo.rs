@@ -20,11 +20,11 @@
 use probrl_envs::Space;
 use probrl_estimators::Rng;
 use probrl_estimators::categorical::log_softmax_into;
-use probrl_run::Checkpoint;
 
 use crate::advantages::{critic_step, normalised_gae};
 use crate::algo_config;
 use crate::carsm_critic::{CriticArsm, CriticSettings, TargetUpdate, TrueActionValue, policy_loss};
+use crate::checkpoint::{Checkpointable, State};
 use crate::distributions::HALF_LN_2PI;
 use crate::episode::{Stream, rng_for};
 use crate::episodic::{self, EnvShape, Init, Optimizer};
@@ -942,36 +942,19 @@ impl Trainable for Trpo {
     fn take_scalars(&mut self) -> Vec<f64> {
         self.scalars.take()
     }
+}
 
-    fn save(&self, ckpt: &mut Checkpoint) {
-        ckpt.put_tensor("policy.theta", &self.policy.params());
-        if let Some(value) = &self.value {
-            value.save("value", ckpt);
+/// The agent's state in a checkpoint (keys as every earlier version wrote them).
+impl Checkpointable for Trpo {
+    fn state(&mut self, _key: &str, s: &mut State<'_>) -> Result<(), TrainError> {
+        let mut theta = self.policy.params();
+        s.tensor_exact("policy.theta", &mut theta)?;
+        if s.is_loading() {
+            self.policy.set_params(&theta);
         }
-        if let Some(core) = &self.carsm {
-            core.save(ckpt);
-        }
-        ckpt.put_f64s("trpo.entropy_coef", &[self.entropy_coef]);
-        self.scalars.save("trpo.scalars", ckpt);
-    }
-
-    fn load(&mut self, ckpt: &Checkpoint) -> Result<(), TrainError> {
-        let theta = ckpt.tensor("policy.theta")?;
-        if theta.len() != self.policy.params().len() {
-            return Err(TrainError::Config(format!(
-                "checkpoint policy has {} parameters, this policy {}",
-                theta.len(),
-                self.policy.params().len()
-            )));
-        }
-        self.policy.set_params(theta);
-        if let Some(value) = &mut self.value {
-            value.load("value", ckpt)?;
-        }
-        if let Some(core) = &mut self.carsm {
-            core.load(ckpt)?;
-        }
-        self.entropy_coef = ckpt.f64s("trpo.entropy_coef")?[0];
-        self.scalars.load("trpo.scalars", ckpt)
+        s.part("value", &mut self.value)?;
+        s.part("", &mut self.carsm)?;
+        s.f64("trpo.entropy_coef", &mut self.entropy_coef)?;
+        s.part("trpo.scalars", &mut self.scalars)
     }
 }

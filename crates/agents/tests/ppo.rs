@@ -18,7 +18,7 @@ use common::{in_pool, metrics, step_request};
 fn minibatch_gradient_matches_finite_differences() {
     let config = PpoConfig {
         hidden: vec![8, 8],
-        ent_coef: 0.01,
+        entropy_coef: 0.01,
         clip_range: 0.1,
         ..PpoConfig::default()
     };

@@ -132,7 +132,7 @@ fn relax_policy_gradient_is_unbiased_on_a_one_state_mdp() {
     let config = RelaxPgConfig {
         learning_rate: 1e-30,
         critic_learning_rate: 0.01,
-        normalise_advantage: false,
+        normalize_advantage: false,
         gamma: 0.9,
         ..RelaxPgConfig::default()
     };
@@ -353,7 +353,7 @@ fn relax_on_a_discretised_box_finds_the_best_joint_action() {
     let mut env = common::ContinuousBandit::new(2);
     let config = RelaxPgConfig {
         learning_rate: 0.05,
-        normalise_advantage: false,
+        normalize_advantage: false,
         ..RelaxPgConfig::default()
     };
     let grid = ActionGrid::of(env.action_space(), 5).unwrap();

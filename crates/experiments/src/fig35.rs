@@ -18,7 +18,6 @@ use probrl_agents::algo_config;
 use probrl_agents::carsm::{Carsm, CarsmConfig};
 use probrl_agents::episodic::EnvShape;
 use probrl_agents::registry::{RunRequest, run};
-use probrl_agents::step_run::Trainable;
 use probrl_envs::make;
 use probrl_run::Checkpoint;
 use probrl_run::run_dir::{CHECKPOINT, CONFIG};
@@ -125,7 +124,7 @@ fn evolve(
         let cells = if algo == "carsm" {
             let config: CarsmConfig = algo_config::parse(&config_text, &[])?;
             let mut agent = Carsm::new(&config, &shape, 0)?;
-            agent.load(&ckpt)?;
+            probrl_agents::checkpoint::load(&mut agent, "", &ckpt)?;
             let p = agent.action_probabilities(state)?;
             let c = config.categories;
             (0..c * c)
@@ -140,7 +139,7 @@ fn evolve(
                 return Err(ExperimentError::Config(format!("{env} has no Box actions")));
             };
             let mut agent = A2cGaussian::new(&config, shape.obs_dim, (low, high), 0);
-            agent.load(&ckpt)?;
+            probrl_agents::checkpoint::load(&mut agent, "", &ckpt)?;
             let mean = agent.mean(state)?;
             let sd: Vec<f64> = agent.log_std().iter().map(|&l| (l as f64).exp()).collect();
             let (m0, m1) = (

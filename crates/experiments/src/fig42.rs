@@ -124,7 +124,7 @@ fn replay_transition(dir: &Path, agent: &Idac) -> Result<Transition, ExperimentE
     let ckpt = probrl_run::Checkpoint::load(&dir.join(probrl_run::run_dir::CHECKPOINT))?;
     let (obs_dim, act_dim) = agent.dims();
     let mut buffer = ReplayBuffer::new(config.buffer_size, obs_dim, act_dim, &agent.extra_dims());
-    buffer.load("replay", &ckpt)?;
+    probrl_agents::checkpoint::load(&mut buffer, "replay", &ckpt)?;
     let mut batch = Minibatch::default();
     buffer.sample_into(1, &mut Rng::new(3), &mut batch);
     let wide = |v: &[f32]| v.iter().map(|&x| f64::from(x)).collect::<Vec<f64>>();

@@ -72,6 +72,12 @@ pub enum ExperimentError {
     },
 }
 
+impl From<probrl_run::CheckpointError> for ExperimentError {
+    fn from(e: probrl_run::CheckpointError) -> Self {
+        Self::Run(e.into())
+    }
+}
+
 /// Finds `name` (case-insensitive) among the names of `known`; an unknown name is an
 /// error that suggests the closest known one and lists them all.
 pub fn parse_name<T: Copy>(

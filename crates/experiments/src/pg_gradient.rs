@@ -588,7 +588,6 @@ impl CarsmPolicy {
         use probrl_agents::algo_config;
         use probrl_agents::carsm::{Carsm, CarsmConfig};
         use probrl_agents::episodic::EnvShape;
-        use probrl_agents::step_run::Trainable;
         use probrl_run::run_dir::CONFIG;
         let read = |name: &str| {
             std::fs::read_to_string(dir.join(name)).map_err(|source| ExperimentError::Io {
@@ -620,7 +619,7 @@ impl CarsmPolicy {
         let mut agent = Carsm::new(&config, &shape, 0)?;
         let (ckpt, _) =
             probrl_run::Checkpoint::load_latest(&dir.join(probrl_run::run_dir::CHECKPOINT))?;
-        agent.load(&ckpt)?;
+        probrl_agents::checkpoint::load(&mut agent, "", &ckpt)?;
         if agent.grid().dims != 1 {
             return Err(ExperimentError::Config(format!(
                 "{}: the true gradient enumerates every action: one action dimension (K = 1) \

@@ -13,7 +13,7 @@ use std::path::{Path, PathBuf};
 
 use safetensors::tensor::{Dtype, SafeTensors, TensorView};
 
-use crate::error::RunError;
+use crate::error::{CheckpointError, RunError};
 
 /// The complete state of a run at an update boundary.
 #[derive(Clone, Debug, Default, PartialEq)]
@@ -23,8 +23,8 @@ pub struct Checkpoint {
     meta: BTreeMap<String, String>,
 }
 
-fn missing(name: &str) -> RunError {
-    RunError::Checkpoint(format!("no entry `{name}`"))
+fn missing(name: &str) -> CheckpointError {
+    CheckpointError::Missing { key: name.into() }
 }
 
 /// Metadata keys that hold checksums: `crc32c` for the metadata, `crc32c/NAME` for
@@ -76,7 +76,7 @@ impl Checkpoint {
     }
 
     /// An `f32` vector.
-    pub fn tensor(&self, name: &str) -> Result<&[f32], RunError> {
+    pub fn tensor(&self, name: &str) -> Result<&[f32], CheckpointError> {
         self.f32s
             .get(name)
             .map(Vec::as_slice)
@@ -84,7 +84,7 @@ impl Checkpoint {
     }
 
     /// An `f64` vector.
-    pub fn f64s(&self, name: &str) -> Result<&[f64], RunError> {
+    pub fn f64s(&self, name: &str) -> Result<&[f64], CheckpointError> {
         self.f64s
             .get(name)
             .map(Vec::as_slice)
@@ -92,16 +92,19 @@ impl Checkpoint {
     }
 
     /// An integer.
-    pub fn u64(&self, name: &str) -> Result<u64, RunError> {
+    pub fn u64(&self, name: &str) -> Result<u64, CheckpointError> {
         self.meta
             .get(name)
             .ok_or_else(|| missing(name))?
             .parse()
-            .map_err(|_| RunError::Checkpoint(format!("entry `{name}` is not an integer")))
+            .map_err(|_| CheckpointError::WrongKind {
+                key: name.into(),
+                expected: "an integer",
+            })
     }
 
     /// A string.
-    pub fn str(&self, name: &str) -> Result<&str, RunError> {
+    pub fn str(&self, name: &str) -> Result<&str, CheckpointError> {
         self.meta
             .get(name)
             .map(String::as_str)

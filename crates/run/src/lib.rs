@@ -26,5 +26,5 @@ pub mod run_dir;
 pub mod stop;
 
 pub use checkpoint::Checkpoint;
-pub use error::RunError;
+pub use error::{CheckpointError, RunError};
 pub use run_dir::RunDir;

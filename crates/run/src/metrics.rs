@@ -5,7 +5,7 @@
 use std::collections::VecDeque;
 
 use crate::checkpoint::Checkpoint;
-use crate::error::RunError;
+use crate::error::CheckpointError;
 
 /// The mean of the last `window` values.
 #[derive(Clone, Debug, PartialEq)]
@@ -47,7 +47,7 @@ impl MovingAverage {
     }
 
     /// Restores what [`MovingAverage::save`] stored.
-    pub fn load(&mut self, name: &str, ckpt: &Checkpoint) -> Result<(), RunError> {
+    pub fn load(&mut self, name: &str, ckpt: &Checkpoint) -> Result<(), CheckpointError> {
         self.values = ckpt.f64s(name)?.iter().copied().collect();
         Ok(())
     }
@@ -128,7 +128,7 @@ impl GradientVariance {
     }
 
     /// Restores what [`GradientVariance::save`] stored.
-    pub fn load(&mut self, name: &str, ckpt: &Checkpoint) -> Result<(), RunError> {
+    pub fn load(&mut self, name: &str, ckpt: &Checkpoint) -> Result<(), CheckpointError> {
         self.first = ckpt.f64s(&format!("{name}.first"))?.to_vec();
         self.second = ckpt.f64s(&format!("{name}.second"))?.to_vec();
         Ok(())
