@@ -57,12 +57,12 @@ pub struct LoopSettings {
     pub checkpoint_every: u64,
 }
 
-/// Declares an off-policy algorithm's config with [`algo_config!`](crate::algo_config):
-/// its own fields, then the loop's (`buffer_size`, `batch_size`, `learning_starts`,
-/// `train_freq`, `gradient_steps`, `total_steps`, `n_envs`, `eval_every`,
-/// `eval_episodes`, `checkpoint_every`; the three that differ between algorithms with
-/// their default and doc line given), and `loop_settings()`; `check` runs before the
-/// loop's checks.
+/// Declares an off-policy algorithm's config with [`step_config!`](crate::step_config):
+/// its own fields, then the replay keys (`buffer_size`, `batch_size`,
+/// `learning_starts` with its default and doc line given, `train_freq`,
+/// `gradient_steps`), then the step-based budget block (`total_steps`, `n_envs`,
+/// `eval_every`, `eval_episodes`, `checkpoint_every`), and `loop_settings()`; `check`
+/// runs before the loop's checks.
 #[macro_export]
 macro_rules! offpolicy_config {
     (
@@ -75,7 +75,7 @@ macro_rules! offpolicy_config {
         )
         check($self_:ident) $check:block
     ) => {
-        $crate::algo_config! {
+        $crate::step_config! {
             $(#[$meta])*
             pub struct $name {
                 $($fields)*
@@ -89,20 +89,15 @@ macro_rules! offpolicy_config {
                 pub train_freq: u64 = 1,
                 /// Gradient steps each time it trains. [D] 1
                 pub gradient_steps: u64 = 1,
-                /// Environment steps of the run. [D] 10⁶ for MuJoCo
-                pub total_steps: u64 = 1_000_000,
-                /// Training copies of the environment. [P: SB3] 1
-                pub n_envs: usize = 1,
-                #[doc = $every_doc]
-                pub eval_every: u64 = $every,
-                #[doc = $episodes_doc]
-                pub eval_episodes: u64 = $episodes,
-                /// Checkpoint at the first evaluation this many steps after the last one. [P]
-                pub checkpoint_every: u64 = 50_000,
             }
+            budget(
+                eval_every: $every => $every_doc,
+                eval_episodes: $episodes => $episodes_doc,
+            )
 
             check($self_) {
-                $check?;
+                let own: Result<(), $crate::error::TrainError> = $check;
+                own?;
                 $crate::offpolicy::check_loop(&$self_.loop_settings())
             }
         }
@@ -127,17 +122,12 @@ macro_rules! offpolicy_config {
     };
 }
 
-/// Rejects loop settings that cannot run.
+/// Rejects replay settings that cannot run (the budget block checks its own keys).
 pub fn check_loop(s: &LoopSettings) -> Result<(), TrainError> {
     crate::algo_config::at_least_one(&[
         ("batch_size", s.batch_size as u64),
         ("buffer_size", s.buffer_size as u64),
-        ("n_envs", s.n_envs as u64),
         ("train_freq", s.train_freq),
-        ("eval_every", s.eval_every),
-        ("eval_episodes", s.eval_episodes),
-        ("checkpoint_every", s.checkpoint_every),
-        ("total_steps", s.total_steps),
     ])
 }
 

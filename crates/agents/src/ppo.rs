@@ -30,7 +30,7 @@ use crate::onpolicy::{
 use crate::run_types::{AlgorithmEntry, RunRequest, Summary};
 use crate::step_run::Trainable;
 
-crate::algo_config! {
+crate::step_config! {
     /// PPO's hyperparameters: Stable-Baselines3's defaults [P: SB3] (the original
     /// paper's MuJoCo settings but for the minibatch size).
     pub struct PpoConfig {
@@ -68,17 +68,11 @@ crate::algo_config! {
         pub normalize_obs: bool = false,
         /// Normalise rewards by the running return's standard deviation. [P: rl-zoo] false by default
         pub normalize_reward: bool = false,
-        /// Environment steps of the run. [D] 10⁶ for MuJoCo
-        pub total_steps: u64 = 1_000_000,
-        /// Environment copies stepped together. [P: SB3] 1
-        pub n_envs: usize = 1,
-        /// Evaluate at the first rollout boundary after every this many steps. [P]
-        pub eval_every: u64 = 10_000,
-        /// Deterministic episodes per evaluation. [P] 10
-        pub eval_episodes: u64 = 10,
-        /// Checkpoint at the first evaluation this many steps after the last one. [P]
-        pub checkpoint_every: u64 = 50_000,
     }
+    budget(
+        eval_every: 10_000 => "Evaluate at the first rollout boundary after every this many steps. [P]",
+        eval_episodes: 10 => "Deterministic episodes per evaluation. [P] 10",
+    )
 
     check(self) {
         algo_config::in_unit_interval("gamma", self.gamma)?;
@@ -94,11 +88,6 @@ crate::algo_config! {
             ("n_steps", self.n_steps as u64),
             ("batch_size", self.batch_size as u64),
             ("n_epochs", self.n_epochs as u64),
-            ("n_envs", self.n_envs as u64),
-            ("eval_every", self.eval_every),
-            ("eval_episodes", self.eval_episodes),
-            ("checkpoint_every", self.checkpoint_every),
-            ("total_steps", self.total_steps),
         ])?;
         algo_config::hidden_widths(&self.hidden)?;
         Ok(())

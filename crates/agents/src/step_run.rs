@@ -19,6 +19,55 @@ pub trait Trainable: Send + Checkpointable {
     fn take_scalars(&mut self) -> Vec<f64>;
 }
 
+/// Declares a step-based algorithm's config with [`algo_config!`](crate::algo_config)
+/// (PPO's directly, every off-policy one through
+/// [`offpolicy_config!`](crate::offpolicy_config)): its own fields, then the budget
+/// block every step-based run shares — `total_steps`, `n_envs`, `eval_every`,
+/// `eval_episodes`, `checkpoint_every`, the two evaluation keys with their default and
+/// doc line given — each at least 1 (0 would be no budget or no evaluation, which a
+/// step-based run cannot have); `check` runs first.
+#[macro_export]
+macro_rules! step_config {
+    (
+        $(#[$meta:meta])*
+        pub struct $name:ident { $($fields:tt)* }
+        budget(
+            eval_every: $every:expr => $every_doc:literal,
+            eval_episodes: $episodes:expr => $episodes_doc:literal $(,)?
+        )
+        check($self_:ident) $check:block
+    ) => {
+        $crate::algo_config! {
+            $(#[$meta])*
+            pub struct $name {
+                $($fields)*
+                /// Environment steps of the run (all copies together). [D] 10⁶ for MuJoCo
+                pub total_steps: u64 = 1_000_000,
+                /// Training copies of the environment, stepped together. [P: SB3] 1
+                pub n_envs: usize = 1,
+                #[doc = $every_doc]
+                pub eval_every: u64 = $every,
+                #[doc = $episodes_doc]
+                pub eval_episodes: u64 = $episodes,
+                /// Checkpoint at the first evaluation this many steps after the last one. [P]
+                pub checkpoint_every: u64 = 50_000,
+            }
+
+            check($self_) {
+                let own: Result<(), $crate::error::TrainError> = $check;
+                own?;
+                $crate::algo_config::at_least_one(&[
+                    ("total_steps", $self_.total_steps),
+                    ("n_envs", $self_.n_envs as u64),
+                    ("eval_every", $self_.eval_every),
+                    ("eval_episodes", $self_.eval_episodes),
+                    ("checkpoint_every", $self_.checkpoint_every),
+                ])
+            }
+        }
+    };
+}
+
 use crate::actions::ActionBounds;
 use crate::checkpoint::{Checkpointable, State};
 use crate::env_slots::episode_seed;
