@@ -69,6 +69,10 @@ crate::episodic_config! {
         pub categories: usize = 11,
     }
 
+    modes {
+        categories: policy in ["discrete"],
+    }
+
     batch(batch_steps: self.batch_steps, n_steps: self.n_steps)
 
     check(self) {

@@ -22,6 +22,9 @@
 //!   after each update instead). Where a family cannot run without one (a step-based
 //!   run needs its step budget and its evaluation interval), 0 is refused with the
 //!   key's name, never read as something else.
+//! - A key that only one mode reads is declared so (`modes { categories: policy in
+//!   ["discrete"] }`, [`AlgoConfig::MODE_KEYS`]): `--show-config` says when it is read,
+//!   and a `--set` of it while its mode is off is refused.
 //! - A source tag ends every key's documentation: [D]issertation, [C] the authors'
 //!   code, [P]robrl (with the library it follows, `[P: SB3]`).
 
@@ -38,8 +41,26 @@ pub trait AlgoConfig:
     /// doc comment.
     const FIELDS: &'static [(&'static str, &'static str)];
 
+    /// The keys that only one mode of the algorithm reads: each with the mode key and
+    /// the values under which it applies (TRPO's `critic_steps` only with
+    /// `gradient = "carsm"`). A `--set` of one while its mode is off is refused, and
+    /// `--show-config` says when each applies.
+    const MODE_KEYS: &'static [ModeKey] = &[];
+
     /// Rejects values the algorithm cannot train with.
     fn check(&self) -> Result<(), TrainError>;
+}
+
+/// A key that only some modes read: `key` applies when `mode` is one of `values`
+/// (written as TOML writes them: strings bare, `true`, numbers).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct ModeKey {
+    /// The key.
+    pub key: &'static str,
+    /// The key that selects the mode.
+    pub mode: &'static str,
+    /// The mode's values under which `key` is read.
+    pub values: &'static [&'static str],
 }
 
 /// Declares a configuration struct: every field with a doc comment and a default,
@@ -55,6 +76,7 @@ macro_rules! algo_config {
                 pub $field:ident : $ty:ty = $default:expr,
             )*
         }
+        $(modes { $($mkey:ident : $mode:ident in [$($mval:literal),+ $(,)?]),* $(,)? })?
         check($self_:ident) $check:block
     ) => {
         $(#[$meta])*
@@ -76,6 +98,14 @@ macro_rules! algo_config {
         impl $crate::algo_config::AlgoConfig for $name {
             const FIELDS: &'static [(&'static str, &'static str)] = &[
                 $((stringify!($field), concat!($($doc),+)),)*
+            ];
+
+            const MODE_KEYS: &'static [$crate::algo_config::ModeKey] = &[
+                $($($crate::algo_config::ModeKey {
+                    key: stringify!($mkey),
+                    mode: stringify!($mode),
+                    values: &[$($mval),+],
+                },)*)?
             ];
 
             fn check(&$self_) -> Result<(), $crate::error::TrainError> $check
@@ -219,20 +249,27 @@ pub fn parse<C: AlgoConfig>(text: &str, overrides: &[String]) -> Result<C, Train
         .map_err(|e: toml::de::Error| TrainError::Config(e.to_string()))?;
     let known = known_keys::<C>();
     let mut table = with_names(table, &known)?;
-    merge(&mut table, overrides, &known)?;
-    from_table(table)
+    let mut given = toml::Table::new();
+    merge(&mut given, overrides, &known)?;
+    let keys: Vec<String> = given.keys().cloned().collect();
+    table.extend(given);
+    from_table(table, &keys)
 }
 
-/// Parses and checks `text` as a `C` (the registry's `validate`).
-pub fn validate<C: AlgoConfig>(text: &str) -> Result<(), TrainError> {
-    parse::<C>(text, &[]).map(|_| ())
+/// Parses and checks `text` with `overrides` as a `C` (the registry's `validate`).
+pub fn validate<C: AlgoConfig>(text: &str, overrides: &[String]) -> Result<(), TrainError> {
+    parse::<C>(text, overrides).map(|_| ())
 }
 
 /// `config` with `key=value` overrides applied, validated.
 pub fn with_overrides<C: AlgoConfig>(config: &C, overrides: &[String]) -> Result<C, TrainError> {
+    let known = known_keys::<C>();
+    let mut given = toml::Table::new();
+    merge(&mut given, overrides, &known)?;
+    let keys: Vec<String> = given.keys().cloned().collect();
     let mut table = to_table(config);
-    merge(&mut table, overrides, &known_keys::<C>())?;
-    from_table(table)
+    table.extend(given);
+    from_table(table, &keys)
 }
 
 /// The resolved config as TOML (what the run directory keeps).
@@ -263,6 +300,9 @@ pub fn describe<C: AlgoConfig>(preset: &[&str]) -> String {
             .collect();
         if !aliases.is_empty() {
             out.push_str(&format!("    Also read as {}.\n", aliases.join(", ")));
+        }
+        if let Some(m) = C::MODE_KEYS.iter().find(|m| m.key == *key) {
+            out.push_str(&format!("    Read only with {}.\n", mode_condition(m)));
         }
     }
     out
@@ -366,7 +406,10 @@ fn to_table<C: AlgoConfig>(config: &C) -> toml::Table {
     toml::Table::try_from(config).expect("a config serialises to a table")
 }
 
-fn from_table<C: AlgoConfig>(table: toml::Table) -> Result<C, TrainError> {
+/// `table` over the defaults of `C`, checked; `given` are the keys set by `--set`
+/// overrides, the ones a mode may refuse (a file may carry the keys of every mode it
+/// serves: TRPO's files keep `categories` for Fig 3.4's discrete arm).
+fn from_table<C: AlgoConfig>(table: toml::Table, given: &[String]) -> Result<C, TrainError> {
     let known = known_keys::<C>();
     let table = with_names(table, &known)?;
     for key in table.keys() {
@@ -386,7 +429,47 @@ fn from_table<C: AlgoConfig>(table: toml::Table) -> Result<C, TrainError> {
         .try_into()
         .map_err(|e: toml::de::Error| TrainError::Config(e.to_string()))?;
     config.check()?;
+    check_modes(&config, given)?;
     Ok(config)
+}
+
+/// A TOML value as a mode's values are written: strings bare.
+fn mode_text(value: &toml::Value) -> String {
+    value
+        .as_str()
+        .map_or_else(|| value.to_string(), str::to_string)
+}
+
+/// Refuses a key in `given` that the resolved config's mode does not read.
+fn check_modes<C: AlgoConfig>(config: &C, given: &[String]) -> Result<(), TrainError> {
+    if C::MODE_KEYS.is_empty() {
+        return Ok(());
+    }
+    let resolved = to_table(config);
+    for m in C::MODE_KEYS
+        .iter()
+        .filter(|m| given.iter().any(|k| k == m.key))
+    {
+        let mode = resolved.get(m.mode).map(mode_text).unwrap_or_default();
+        if !m.values.contains(&mode.as_str()) {
+            return Err(TrainError::Config(format!(
+                "`{}` is read only with {} (this config has {} = {mode:?}): set {} or leave \
+                 `{}` out",
+                m.key,
+                mode_condition(m),
+                m.mode,
+                mode_condition(m),
+                m.key
+            )));
+        }
+    }
+    Ok(())
+}
+
+/// `mode = "a"` or `mode = "a" or "b"`.
+fn mode_condition(m: &ModeKey) -> String {
+    let values: Vec<String> = m.values.iter().map(|v| format!("{v:?}")).collect();
+    format!("{} = {}", m.mode, values.join(" or "))
 }
 
 #[cfg(test)]
@@ -400,8 +483,34 @@ mod tests {
             pub entropy_coef: f64 = 0.0,
             /// Steps. [P] 10
             pub n_steps: u64 = 10,
+            /// Policy family. [P] gaussian
+            pub policy: String = "gaussian".into(),
+            /// Bins (policy = "discrete"). [P] 11
+            pub categories: usize = 11,
+        }
+        modes {
+            categories: policy in ["discrete"],
         }
         check(self) { Ok(()) }
+    }
+
+    #[test]
+    fn a_key_of_another_mode_is_refused_and_described() {
+        let toy: Toy = parse("policy = \"discrete\"", &["categories=5".into()]).unwrap();
+        assert_eq!(toy.categories, 5);
+        // A file may keep the keys of another mode it serves; `--set` may not.
+        assert!(parse::<Toy>("categories = 5", &[]).is_ok());
+        let e = parse::<Toy>("", &["categories=5".into()]).unwrap_err();
+        assert!(
+            e.to_string()
+                .contains("read only with policy = \"discrete\""),
+            "{e}"
+        );
+        let e = with_overrides(&Toy::default(), &["categories=5".into()]).unwrap_err();
+        assert!(e.to_string().contains("leave `categories` out"), "{e}");
+        // The mode's own default does not count as given.
+        assert!(with_overrides(&Toy::default(), &["n_steps=3".into()]).is_ok());
+        assert!(describe::<Toy>(&[]).contains("Read only with policy = \"discrete\"."));
     }
 
     #[test]

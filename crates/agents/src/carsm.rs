@@ -98,6 +98,10 @@ crate::episodic_config! {
         pub max_grad_norm: f64 = 0.0,
     }
 
+    modes {
+        entropy_decay: entropy_schedule in ["exponential"],
+    }
+
     batch(batch_steps: 0, n_steps: self.n_steps)
 
     check(self) {

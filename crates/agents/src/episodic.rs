@@ -148,6 +148,7 @@ macro_rules! episodic_config {
     (
         $(#[$meta:meta])*
         pub struct $name:ident { $($fields:tt)* }
+        $(modes { $($modes:tt)* })?
         batch(batch_steps: $batch:expr, n_steps: $steps:expr)
         check($self_:ident) $check:block
     ) => {
@@ -168,6 +169,7 @@ macro_rules! episodic_config {
                 /// Stop once the environment's solved criterion is met. [P] false
                 pub stop_when_solved: bool = false,
             }
+            modes { $($($modes)*)? }
 
             check($self_) {
                 $crate::episodic::EpisodicConfig::protocol($self_).check()?;

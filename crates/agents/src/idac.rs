@@ -146,6 +146,11 @@ crate::offpolicy_config! {
         pub target_entropy_scale: f64 = 1.0,
     }
 
+    modes {
+        exploration_noise: variant in ["sdpg", "sdpg-twin"],
+        target_entropy_scale: learn_alpha in ["true"],
+    }
+
     loop(
         learning_starts: 10_000 => "Uniformly random actions and no training for this many steps. [P] 10,000 as SAC",
         eval_every: 2_000 => "Evaluate every this many environment steps. [D] §4.3.1: 2,000",

@@ -68,6 +68,7 @@ macro_rules! offpolicy_config {
     (
         $(#[$meta:meta])*
         pub struct $name:ident { $($fields:tt)* }
+        $(modes { $($modes:tt)* })?
         loop(
             learning_starts: $starts:expr => $starts_doc:literal,
             eval_every: $every:expr => $every_doc:literal,
@@ -90,6 +91,7 @@ macro_rules! offpolicy_config {
                 /// Gradient steps each time it trains. [D] 1
                 pub gradient_steps: u64 = 1,
             }
+            modes { $($($modes)*)? }
             budget(
                 eval_every: $every => $every_doc,
                 eval_episodes: $episodes => $episodes_doc,

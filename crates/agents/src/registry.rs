@@ -61,7 +61,8 @@ mod tests {
         let mut files = 0;
         for entry in ALGORITHMS {
             for (env, text) in entry.built_in {
-                (entry.validate)(text)
+                let preset: Vec<String> = entry.preset.iter().map(|o| o.to_string()).collect();
+                (entry.validate)(text, &preset)
                     .unwrap_or_else(|e| panic!("configs/{}/{env}.toml: {e}", entry.name));
                 let known = registered(env) || registered(&format!("{env}-v4"));
                 assert!(

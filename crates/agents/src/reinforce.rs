@@ -45,6 +45,10 @@ crate::episodic_config! {
         pub max_grad_norm: f64 = 0.0,
     }
 
+    modes {
+        critic_learning_rate: baseline in ["true"],
+    }
+
     batch(batch_steps: self.batch_steps, n_steps: 0)
 
     check(self) {

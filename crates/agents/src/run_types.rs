@@ -26,8 +26,8 @@ pub struct AlgorithmEntry {
     pub preset: &'static [&'static str],
     /// Its per-environment config files (environment or task name, TOML text).
     pub built_in: &'static [(&'static str, &'static str)],
-    /// Parses and checks a config text (for the built-in files' test).
-    pub validate: fn(&str) -> Result<(), TrainError>,
+    /// Parses and checks a config text with `key=value` overrides.
+    pub validate: fn(&str, &[String]) -> Result<(), TrainError>,
     /// Resolves the config and runs.
     pub run: fn(&RunRequest) -> Result<Summary, TrainError>,
 }
@@ -36,6 +36,16 @@ impl AlgorithmEntry {
     /// Every config key with its default and documentation.
     pub fn describe_config(&self) -> String {
         (self.describe)(self.preset)
+    }
+
+    /// Checks the config a run on `env_id` with `overrides` would resolve — its built-in
+    /// file, the preset, the overrides — without building anything (a plan's jobs are
+    /// checked so before a campaign starts).
+    pub fn check(&self, env_id: &str, overrides: &[String]) -> Result<(), TrainError> {
+        let text = built_in_text(self.built_in, env_id).unwrap_or("");
+        let mut all: Vec<String> = self.preset.iter().map(|o| o.to_string()).collect();
+        all.extend(overrides.iter().cloned());
+        (self.validate)(text, &all)
     }
 
     /// Runs `request` (whose `algo` is this entry's name). Without a `--config` text

@@ -57,6 +57,10 @@ crate::offpolicy_config! {
         pub squash_correction: SquashCorrection = SquashCorrection::Sb3,
     }
 
+    modes {
+        target_entropy_scale: learn_alpha in ["true"],
+    }
+
     loop(
         learning_starts: 10_000 => "Uniformly random actions and no training for this many steps. [P: rl-zoo] 10,000",
         eval_every: 5_000 => "Evaluate every this many environment steps. [P] 5,000",

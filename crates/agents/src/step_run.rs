@@ -31,6 +31,7 @@ macro_rules! step_config {
     (
         $(#[$meta:meta])*
         pub struct $name:ident { $($fields:tt)* }
+        $(modes { $($modes:tt)* })?
         budget(
             eval_every: $every:expr => $every_doc:literal,
             eval_episodes: $episodes:expr => $episodes_doc:literal $(,)?
@@ -52,6 +53,7 @@ macro_rules! step_config {
                 /// Checkpoint at the first evaluation this many steps after the last one. [P]
                 pub checkpoint_every: u64 = 50_000,
             }
+            modes { $($($modes)*)? }
 
             check($self_) {
                 let own: Result<(), $crate::error::TrainError> = $check;

@@ -109,6 +109,22 @@ crate::episodic_config! {
         pub true_action_value: TrueActionValue = TrueActionValue::Return,
     }
 
+    modes {
+        gae_lambda: gradient in ["a2c"],
+        value_learning_rate: gradient in ["a2c"],
+        value_steps: gradient in ["a2c"],
+        critic_learning_rate: gradient in ["carsm"],
+        critic_steps: gradient in ["carsm"],
+        tau: gradient in ["carsm"],
+        target_update: gradient in ["carsm"],
+        off_policy_samples: gradient in ["carsm"],
+        replay_size: gradient in ["carsm"],
+        target_samples: gradient in ["carsm"],
+        true_action_value: gradient in ["carsm"],
+        categories: policy in ["discrete"],
+        log_std_init: policy in ["gaussian"],
+    }
+
     batch(batch_steps: 0, n_steps: self.n_steps)
 
     check(self) {

@@ -79,21 +79,17 @@ fn fisher_vector_products_equal_the_explicit_fisher_matrix() {
 
 /// A small run of `algo` on `env` with 256-step updates.
 fn request(algo: &str, env: &str, out: &std::path::Path, steps: u64) -> RunRequest {
-    common::step_request(
-        algo,
-        env,
-        &[
-            "n_steps=256",
-            "eval_every=256",
-            "checkpoint_every=512",
-            "hidden=[16, 16]",
-            "critic_steps=5",
-        ],
-        6,
-        out,
-        steps,
-        false,
-    )
+    let mut overrides = vec![
+        "n_steps=256",
+        "eval_every=256",
+        "checkpoint_every=512",
+        "hidden=[16, 16]",
+    ];
+    if algo == "carsm-trpo" {
+        // A key of CARSM's gradient only (TRPO's refuses it).
+        overrides.push("critic_steps=5");
+    }
+    common::step_request(algo, env, &overrides, 6, out, steps, false)
 }
 
 fn column(csv: &str, name: &str) -> Vec<f64> {
@@ -156,6 +152,7 @@ fn every_step_keeps_the_kl_bound_and_runs_are_reproducible() {
 fn carsm_trpo_refuses_a2c_gradients_and_gaussian_policies() {
     let dir = tempfile::tempdir().unwrap();
     let mut r = request("carsm-trpo", "CartPole-v1", &dir.path().join("x"), 256);
+    r.overrides.retain(|o| !o.starts_with("critic_steps"));
     r.overrides.push("gradient=\"a2c\"".into());
     let e = run(&r).unwrap_err().to_string();
     assert!(e.contains("probrl train trpo"), "{e}");

@@ -1122,13 +1122,15 @@ mod tests {
                     assert!(known, "{}", p.env);
                     for a in &p.arms {
                         let entry = find(a.algo).unwrap();
-                        // The overrides, as a config file, parse and pass its checks.
-                        let text: Vec<String> = COMMON
+                        // With the built-in file and the preset, the overrides parse and
+                        // pass the config's checks.
+                        let overrides: Vec<String> = COMMON
                             .iter()
                             .map(|s| s.to_string())
                             .chain(a.overrides.iter().cloned())
                             .collect();
-                        (entry.validate)(&text.join("\n"))
+                        entry
+                            .check(p.env, &overrides)
                             .unwrap_or_else(|e| panic!("{} on {}: {e}", a.algo, p.env));
                     }
                 }

@@ -66,7 +66,22 @@ impl Job {
 /// Runs every job that has not finished yet (see the module docs); returns every
 /// job's summary in the jobs' order.
 pub fn run_jobs(jobs: &[Job], out: &Path, quiet: bool) -> Result<Vec<Summary>, ExperimentError> {
+    check_jobs(jobs)?;
     jobs.par_iter().map(|j| run_job(j, out, quiet)).collect()
+}
+
+/// Checks every job's config (its algorithm's built-in file for its environment, the
+/// preset, its overrides) before anything runs: a plan with a key its algorithm does
+/// not know or its mode does not read fails here, not hours into a campaign.
+pub fn check_jobs(jobs: &[Job]) -> Result<(), ExperimentError> {
+    for job in jobs {
+        probrl_agents::registry::find(&job.algo)
+            .and_then(|entry| entry.check(&job.env, &job.overrides))
+            .map_err(|e| {
+                ExperimentError::Config(format!("{} {} ({}): {e}", job.label, job.env, job.algo))
+            })?;
+    }
+    Ok(())
 }
 
 /// Which jobs of a grid run now.
@@ -94,6 +109,7 @@ pub fn run_grid(
     let Schedule::Campaign { time_budget } = schedule else {
         return Ok(run_jobs(jobs, out, quiet)?.into_iter().map(Some).collect());
     };
+    check_jobs(jobs)?;
     let statuses = crate::campaign::status(jobs, out);
     let chosen = crate::campaign::select(&statuses, time_budget, rayon::current_num_threads());
     let ran: Vec<(usize, Summary)> = chosen

@@ -623,6 +623,21 @@ mod tests {
     }
 
     #[test]
+    fn every_planned_job_has_a_config_its_algorithm_accepts() {
+        let mut jobs = 0;
+        for budget in [Budget::Quick, Budget::Paper] {
+            for target in TARGETS.iter().filter(|t| t.runs_of.is_none()) {
+                if let Some(planned) = plan(target.name, &ReproduceOptions::new(budget)).unwrap() {
+                    crate::grid::check_jobs(&planned)
+                        .unwrap_or_else(|e| panic!("{} {budget:?}: {e}", target.name));
+                    jobs += planned.len();
+                }
+            }
+        }
+        assert!(jobs > 500, "{jobs} jobs checked");
+    }
+
+    #[test]
     fn options_a_target_does_not_take_are_refused_by_name() {
         let mut options = ReproduceOptions::new(Budget::Quick);
         options.report_only = true;

@@ -438,19 +438,9 @@ mod tests {
             let entry = probrl_agents::registry::find(algo).unwrap();
             let mut lines: Vec<String> = quick_overrides(algo);
             lines.extend(extra.iter().map(|s| s.to_string()));
-            let toml: String = lines
-                .iter()
-                .map(|l| {
-                    let (k, v) = l.split_once('=').unwrap();
-                    let v = if v.parse::<f64>().is_ok() || v.starts_with('[') {
-                        v.to_string()
-                    } else {
-                        format!("\"{v}\"")
-                    };
-                    format!("{k} = {v}\n")
-                })
-                .collect();
-            (entry.validate)(&toml).unwrap_or_else(|e| panic!("{algo} {extra:?}: {e}\n{toml}"));
+            entry
+                .check("Hopper-v5", &lines)
+                .unwrap_or_else(|e| panic!("{algo} {extra:?}: {e}"));
         }
     }
 }
