@@ -218,27 +218,24 @@ impl Checkpointable for FlatOptimizer {
     }
 }
 
-/// The window of returns: `key.values`, `key.capacity` (as the run crate writes it).
-impl Checkpointable for MovingAverage {
-    fn state(&mut self, key: &str, s: &mut State<'_>) -> Result<(), TrainError> {
-        match s {
-            State::Save(c) => self.save(key, c),
-            State::Load(c) => self.load(key, c)?,
+/// The run crate's trackers, which save and load themselves under a key: the window of
+/// evaluation returns ([`MovingAverage`], `key`) and the gradient variance
+/// ([`GradientVariance`], `key.first`, `key.second`).
+macro_rules! saved_by_the_run_crate {
+    ($($ty:ty),+) => {$(
+        impl Checkpointable for $ty {
+            fn state(&mut self, key: &str, s: &mut State<'_>) -> Result<(), TrainError> {
+                match s {
+                    State::Save(c) => self.save(key, c),
+                    State::Load(c) => self.load(key, c)?,
+                }
+                Ok(())
+            }
         }
-        Ok(())
-    }
+    )+};
 }
 
-/// The gradient-variance tracker (as the run crate writes it).
-impl Checkpointable for GradientVariance {
-    fn state(&mut self, key: &str, s: &mut State<'_>) -> Result<(), TrainError> {
-        match s {
-            State::Save(c) => self.save(key, c),
-            State::Load(c) => self.load(key, c)?,
-        }
-        Ok(())
-    }
-}
+saved_by_the_run_crate!(MovingAverage, GradientVariance);
 
 /// A part that may be absent (a config without a baseline): its entries when present.
 impl<T: Checkpointable> Checkpointable for Option<T> {
