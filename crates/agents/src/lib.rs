@@ -57,6 +57,7 @@ pub mod run_types;
 pub mod sac;
 pub mod step_run;
 pub mod td3;
+pub mod tqc;
 pub mod trpo;
 
 pub use error::TrainError;

@@ -20,6 +20,7 @@ pub const ALGORITHMS: &[AlgorithmEntry] = &[
     crate::trpo::ENTRY,
     crate::trpo::ENTRY_CARSM,
     crate::sac::ENTRY,
+    crate::tqc::ENTRY,
     crate::td3::ENTRY,
     crate::idac::ENTRY,
     crate::idac::ENTRY_SDPG,
