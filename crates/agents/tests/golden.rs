@@ -28,6 +28,8 @@ const SMALL_OFF_POLICY: &[&str] = &[
 
 /// IDAC's golden run: the small off-policy run with few samples per state.
 const SMALL_IDAC: &[&str] = &[
+    // The defaults' rate, not the Pendulum-v1 file's (the golden runs predate it).
+    "learning_rate=3e-4",
     "hidden=[32, 32]",
     "learning_starts=100",
     "batch_size=32",
