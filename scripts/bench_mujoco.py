@@ -1,8 +1,9 @@
 #!/usr/bin/env python3
 """Steps per second of training, in one run on this machine: Stable-Baselines3 2.9's
-SAC, TD3 and PPO (one torch thread), a single-file CleanRL-style PyTorch SAC
-(scripts/sac_pytorch.py, one thread), and probrl's `sac`, `td3` and `ppo` on 1 and 2
-threads. SAC and TD3: one gradient step of batch 256 per environment step after
+SAC, TD3 and PPO and sb3-contrib 2.9's TQC (one torch thread), a single-file
+CleanRL-style PyTorch SAC (scripts/sac_pytorch.py, one thread), and probrl's `sac`,
+`td3`, `tqc` and `ppo` on 1 and 2 threads. SAC, TD3 and TQC (2 critics of 25
+quantiles): one gradient step of batch 256 per environment step after
 `--learning-starts` random steps, 2×256 networks, timed over the `--timed-steps`
 steps after that. PPO: SB3's defaults (2,048-step rollouts, 10 epochs of batch 64,
 2×64 tanh networks), `--ppo-rollouts` rollouts timed whole.
@@ -10,10 +11,10 @@ steps after that. PPO: SB3's defaults (2,048-step rollouts, 10 epochs of batch 6
 Set-up (a separate virtual environment keeps the project's pinned one small):
 
     python3 -m venv .venv-sb3
-    .venv-sb3/bin/pip install "stable-baselines3==2.9.*" "gymnasium[mujoco]==1.4.0" \
-        "mujoco==3.17.0" "numpy==2.4.6"
+    .venv-sb3/bin/pip install "stable-baselines3==2.9.*" "sb3-contrib==2.9.*" \
+        "gymnasium[mujoco]==1.4.0" "mujoco==3.17.0" "numpy==2.4.6"
     ./setup.sh        # builds target/release/probrl with the MuJoCo tasks
-    .venv-sb3/bin/python scripts/bench_mujoco.py [--envs HalfCheetah-v5 Hopper-v5] [--algos sac td3 ppo]
+    .venv-sb3/bin/python scripts/bench_mujoco.py [--envs HalfCheetah-v5 Hopper-v5] [--algos sac td3 tqc ppo]
 
 `--rounds R` measures every row R times, the contenders taking turns within each
 round (SB3, the script, probrl 1 thread, 2 threads, then again): the table shows each
@@ -67,7 +68,12 @@ def sb3_rate(algo, env_id, learning_starts, timed, seed):
     common = dict(learning_starts=learning_starts, batch_size=256, buffer_size=learning_starts + timed,
                   train_freq=1, gradient_steps=1, seed=seed, device="cpu", verbose=0,
                   policy_kwargs=dict(net_arch=[256, 256]))
-    model = (SAC if algo == "sac" else TD3)("MlpPolicy", env, **common)
+    if algo == "tqc":
+        from sb3_contrib import TQC
+
+        model = TQC("MlpPolicy", env, **common)
+    else:
+        model = (SAC if algo == "sac" else TD3)("MlpPolicy", env, **common)
     clock = Clock()
     model.learn(learning_starts + timed, callback=clock)
     return timed / (time.perf_counter() - clock.start)
@@ -142,7 +148,7 @@ def main():
     p.add_argument("--timed-steps", type=int, default=2000)
     p.add_argument("--ppo-rollouts", type=int, default=5)
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--algos", nargs="+", default=["sac", "td3", "ppo"])
+    p.add_argument("--algos", nargs="+", default=["sac", "td3", "tqc", "ppo"])
     p.add_argument("--rounds", type=int, default=3, help="measurements of every row, interleaved (median reported)")
     args = p.parse_args()
     if not PROBRL.exists():
@@ -154,7 +160,7 @@ def main():
     results = []
     L, N = args.learning_starts, args.timed_steps
     for env_id in args.envs:
-        for algo in [a for a in ("sac", "td3", "ppo") if a in args.algos]:
+        for algo in [a for a in ("sac", "td3", "tqc", "ppo") if a in args.algos]:
             rounds = []
             for _ in range(args.rounds):
                 if algo == "ppo":
