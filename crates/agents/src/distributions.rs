@@ -221,6 +221,50 @@ impl SquashedGaussian {
     }
 }
 
+/// The buffers one action of a squashed-Gaussian actor needs (SAC's and TQC's), kept
+/// between steps so that acting allocates nothing.
+#[derive(Clone, Debug, Default)]
+pub struct SquashedActing {
+    obs32: Vec<f32>,
+    out: Vec<f32>,
+    scratch: [Vec<f32>; 2],
+    noise: Vec<f32>,
+}
+
+impl SquashedActing {
+    /// The action of `actor` (outputs μ and log σ of `act_dim` dimensions) at `obs`:
+    /// tanh(μ) when `deterministic`, else tanh(μ + σε) with ε drawn from `rng`.
+    pub fn act(
+        &mut self,
+        actor: &probrl_nn::Net,
+        act_dim: usize,
+        obs: &[f64],
+        deterministic: bool,
+        rng: &mut probrl_estimators::Rng,
+        action: &mut [f32],
+    ) -> Result<(), crate::error::TrainError> {
+        self.obs32.clear();
+        self.obs32.extend(obs.iter().map(|&v| v as f32));
+        self.out.resize(2 * act_dim, 0.0);
+        actor.forward_one(&self.obs32, &mut self.out, &mut self.scratch);
+        if let Some(i) = self.out.iter().position(|v| !v.is_finite()) {
+            return Err(crate::error::TrainError::NonFinite(format!(
+                "actor output [{i}] = {}",
+                self.out[i]
+            )));
+        }
+        if deterministic {
+            action.copy_from_slice(&SquashedGaussian::mode(&self.out, act_dim));
+        } else {
+            standard_normals(rng, act_dim, &mut self.noise);
+            action.copy_from_slice(
+                &SquashedGaussian::sample(&self.out, &self.noise, act_dim).actions,
+            );
+        }
+        Ok(())
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

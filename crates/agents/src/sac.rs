@@ -21,7 +21,7 @@ use rayon::prelude::*;
 
 use crate::algo_config;
 use crate::checkpoint::{Checkpointable, State};
-use crate::distributions::{SquashCorrection, SquashedGaussian, standard_normals};
+use crate::distributions::{SquashCorrection, SquashedActing, SquashedGaussian, standard_normals};
 use crate::ensemble::{self, CriticStep, Reduction};
 use crate::episode::{Stream, rng_for};
 use crate::error::TrainError;
@@ -128,13 +128,10 @@ pub struct Sac {
     gradient_steps: u64,
     scalars: Scalars,
     // Scratch kept between steps (no allocation in the hot loop beyond gradients).
-    scratch: [Vec<f32>; 2],
-    actor_out: Vec<f32>,
-    obs32: Vec<f32>,
+    acting: SquashedActing,
     cache: NetCache,
     target_caches: [NetCache; 2],
     x: Vec<f32>,
-    noise: Vec<f32>,
 }
 
 impl Sac {
@@ -173,13 +170,10 @@ impl Sac {
             ),
             gradient_steps: 0,
             scalars: Scalars::new(SCALARS),
-            scratch: [Vec::new(), Vec::new()],
-            actor_out: Vec::new(),
-            obs32: Vec::new(),
+            acting: SquashedActing::default(),
             cache: NetCache::default(),
             target_caches: Default::default(),
             x: Vec::new(),
-            noise: Vec::new(),
         }
     }
 
@@ -404,27 +398,9 @@ impl OffPolicyAgent for Sac {
         action: &mut [f32],
         _extras: &mut [f32],
     ) -> Result<(), TrainError> {
-        self.obs32.clear();
-        self.obs32.extend(obs.iter().map(|&v| v as f32));
-        self.actor_out.resize(2 * self.act_dim, 0.0);
-        self.actor
-            .net
-            .forward_one(&self.obs32, &mut self.actor_out, &mut self.scratch);
-        if let Some(i) = self.actor_out.iter().position(|v| !v.is_finite()) {
-            return Err(TrainError::NonFinite(format!(
-                "actor output [{i}] = {}",
-                self.actor_out[i]
-            )));
-        }
-        if deterministic {
-            action.copy_from_slice(&SquashedGaussian::mode(&self.actor_out, self.act_dim));
-        } else {
-            standard_normals(rng, self.act_dim, &mut self.noise);
-            action.copy_from_slice(
-                &SquashedGaussian::sample(&self.actor_out, &self.noise, self.act_dim).actions,
-            );
-        }
-        Ok(())
+        let actor = &self.actor.net;
+        self.acting
+            .act(actor, self.act_dim, obs, deterministic, rng, action)
     }
 
     fn train_step(&mut self, batch: &Minibatch, rng: &mut Rng) -> Result<(), TrainError> {

@@ -27,7 +27,7 @@ use rayon::prelude::*;
 use crate::algo_config;
 use crate::checkpoint::{Checkpointable, State};
 use crate::distributional::{midpoint_tau, quantile_huber_loss_at};
-use crate::distributions::{SquashCorrection, SquashedGaussian, standard_normals};
+use crate::distributions::{SquashCorrection, SquashedActing, SquashedGaussian, standard_normals};
 use crate::episode::{Stream, rng_for};
 use crate::error::TrainError;
 use crate::metrics::Scalars;
@@ -146,10 +146,7 @@ pub struct Tqc {
     temperature: Temperature,
     gradient_steps: u64,
     scalars: Scalars,
-    scratch: [Vec<f32>; 2],
-    actor_out: Vec<f32>,
-    obs32: Vec<f32>,
-    noise: Vec<f32>,
+    acting: SquashedActing,
 }
 
 /// The parameter vectors of a [`Tqc`] agent, for tests and inspection.
@@ -205,10 +202,7 @@ impl Tqc {
             ),
             gradient_steps: 0,
             scalars: Scalars::new(SCALARS),
-            scratch: [Vec::new(), Vec::new()],
-            actor_out: Vec::new(),
-            obs32: Vec::new(),
-            noise: Vec::new(),
+            acting: SquashedActing::default(),
         }
     }
 
@@ -431,27 +425,9 @@ impl OffPolicyAgent for Tqc {
         action: &mut [f32],
         _extras: &mut [f32],
     ) -> Result<(), TrainError> {
-        self.obs32.clear();
-        self.obs32.extend(obs.iter().map(|&v| v as f32));
-        self.actor_out.resize(2 * self.act_dim, 0.0);
-        self.actor
-            .net
-            .forward_one(&self.obs32, &mut self.actor_out, &mut self.scratch);
-        if let Some(i) = self.actor_out.iter().position(|v| !v.is_finite()) {
-            return Err(TrainError::NonFinite(format!(
-                "actor output [{i}] = {}",
-                self.actor_out[i]
-            )));
-        }
-        if deterministic {
-            action.copy_from_slice(&SquashedGaussian::mode(&self.actor_out, self.act_dim));
-        } else {
-            standard_normals(rng, self.act_dim, &mut self.noise);
-            action.copy_from_slice(
-                &SquashedGaussian::sample(&self.actor_out, &self.noise, self.act_dim).actions,
-            );
-        }
-        Ok(())
+        let actor = &self.actor.net;
+        self.acting
+            .act(actor, self.act_dim, obs, deterministic, rng, action)
     }
 
     fn train_step(&mut self, batch: &Minibatch, rng: &mut Rng) -> Result<(), TrainError> {

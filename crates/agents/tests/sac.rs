@@ -10,10 +10,11 @@ use probrl_agents::registry::{RunRequest, run};
 use probrl_agents::sac::{Sac, SacConfig, SacParams};
 use probrl_estimators::Rng;
 use probrl_nn::NetBackend;
-use probrl_nn::gradcheck::{assert_agrees, central_difference};
 
 mod common;
-use common::{assert_gradients_close, in_pool, metrics, random_batch, step_request};
+use common::{
+    assert_gradients_close, check_sampled_gradient, in_pool, metrics, random_batch, step_request,
+};
 
 #[test]
 fn gradients_match_finite_differences_of_the_losses() {
@@ -39,22 +40,14 @@ fn gradients_match_finite_differences_of_the_losses() {
     let h = 2e-3f32;
     let mut checked = 0;
     for (which, loss_index, analytic) in cases {
-        let n = sac.params_mut(which).len();
-        let mut pick = Rng::new(17);
-        let indices: Vec<usize> = (0..25.min(n)).map(|_| pick.below(n)).collect();
-        for &k in &indices {
-            let loss_at = |sac: &mut Sac, delta: f32| {
-                let original = sac.params_mut(which)[k];
-                sac.params_mut(which)[k] = original + delta;
-                let l = sac.losses(&batch, &eps_pi, &eps_next);
-                sac.params_mut(which)[k] = original;
-                [l.0, l.1, l.2][loss_index]
-            };
-            let fd = central_difference(|delta| loss_at(&mut sac, delta as f32), f64::from(h));
-            let g = f64::from(analytic[k]);
-            assert_agrees(&format!("{which:?}[{k}]"), fd, g, 2e-2, 2e-4);
-            checked += 1;
-        }
+        let what = format!("{which:?}");
+        checked += check_sampled_gradient(&what, analytic, h, (2e-2, 2e-4), |k, delta| {
+            let original = sac.params_mut(which)[k];
+            sac.params_mut(which)[k] = original + delta;
+            let l = sac.losses(&batch, &eps_pi, &eps_next);
+            sac.params_mut(which)[k] = original;
+            [l.0, l.1, l.2][loss_index]
+        });
     }
     assert!(checked >= 76);
 }

@@ -11,10 +11,10 @@ use probrl_agents::registry::{RunRequest, run};
 use probrl_agents::tqc::{Tqc, TqcConfig, TqcParams};
 use probrl_estimators::Rng;
 use probrl_nn::NetBackend;
-use probrl_nn::gradcheck::{assert_agrees, central_difference};
+use probrl_nn::gradcheck::central_difference;
 
 mod common;
-use common::{in_pool, metrics, random_batch, step_request};
+use common::{check_sampled_gradient, in_pool, metrics, random_batch, step_request};
 
 #[test]
 fn gradients_match_finite_differences_of_the_losses() {
@@ -45,22 +45,14 @@ fn gradients_match_finite_differences_of_the_losses() {
     let h = 1e-3f32;
     let mut checked = 0;
     for (which, loss_index, analytic) in cases {
-        let n = tqc.params_mut(which).len();
-        let mut pick = Rng::new(17);
-        let indices: Vec<usize> = (0..25.min(n)).map(|_| pick.below(n)).collect();
-        for &k in &indices {
-            let loss_at = |tqc: &mut Tqc, delta: f32| {
-                let original = tqc.params_mut(which)[k];
-                tqc.params_mut(which)[k] = original + delta;
-                let l = tqc.losses(&batch, &eps_pi, &eps_next);
-                tqc.params_mut(which)[k] = original;
-                [l.0, l.1, l.2][loss_index]
-            };
-            let fd = central_difference(|delta| loss_at(&mut tqc, delta as f32), f64::from(h));
-            let g = f64::from(analytic[k]);
-            assert_agrees(&format!("{which:?}[{k}]"), fd, g, 3e-2, 3e-4);
-            checked += 1;
-        }
+        let what = format!("{which:?}");
+        checked += check_sampled_gradient(&what, analytic, h, (3e-2, 3e-4), |k, delta| {
+            let original = tqc.params_mut(which)[k];
+            tqc.params_mut(which)[k] = original + delta;
+            let l = tqc.losses(&batch, &eps_pi, &eps_next);
+            tqc.params_mut(which)[k] = original;
+            [l.0, l.1, l.2][loss_index]
+        });
     }
     assert!(checked >= 101, "{checked}");
 }

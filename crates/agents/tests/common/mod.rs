@@ -13,6 +13,35 @@ use probrl_agents::replay::Minibatch;
 use probrl_envs::{Action, Env, EnvError, Info, Snapshot, Space, Transition};
 use probrl_estimators::Rng;
 
+/// Checks the analytic gradient `analytic` at 25 pseudo-randomly picked parameters
+/// (the same picks for every caller) against central differences of `loss_at(k, δ)`,
+/// the loss with parameter k moved by δ; returns how many it checked.
+pub fn check_sampled_gradient(
+    what: &str,
+    analytic: &[f32],
+    h: f32,
+    (relative, absolute): (f64, f64),
+    mut loss_at: impl FnMut(usize, f32) -> f64,
+) -> usize {
+    let n = analytic.len();
+    let mut pick = Rng::new(17);
+    let indices: Vec<usize> = (0..25.min(n)).map(|_| pick.below(n)).collect();
+    for &k in &indices {
+        let fd = probrl_nn::gradcheck::central_difference(
+            |delta| loss_at(k, delta as f32),
+            f64::from(h),
+        );
+        probrl_nn::gradcheck::assert_agrees(
+            &format!("{what}[{k}]"),
+            fd,
+            f64::from(analytic[k]),
+            relative,
+            absolute,
+        );
+    }
+    indices.len()
+}
+
 /// A quiet step-budget run of `algo` on `env` with these overrides.
 pub fn step_request(
     algo: &str,
