@@ -147,6 +147,10 @@ pub struct Tqc {
     gradient_steps: u64,
     scalars: Scalars,
     acting: SquashedActing,
+    // The target pass's buffers, kept between steps (the hot loop allocates only gradients).
+    next_cache: NetCache,
+    target_caches: Vec<NetCache>,
+    x: Vec<f32>,
 }
 
 /// The parameter vectors of a [`Tqc`] agent, for tests and inspection.
@@ -203,6 +207,9 @@ impl Tqc {
             gradient_steps: 0,
             scalars: Scalars::new(SCALARS),
             acting: SquashedActing::default(),
+            next_cache: NetCache::default(),
+            target_caches: (0..config.n_critics).map(|_| NetCache::default()).collect(),
+            x: Vec::new(),
         }
     }
 
@@ -228,24 +235,25 @@ impl Tqc {
     }
 
     /// Step 3: per row, the kept atoms' targets y (rows of [`Tqc::kept_atoms`]).
-    fn quantile_targets(&self, batch: &Minibatch, eps_next: &[f32], alpha: f32) -> Vec<f32> {
+    fn quantile_targets(&mut self, batch: &Minibatch, eps_next: &[f32], alpha: f32) -> Vec<f32> {
         let (b, d, a) = (batch.len, self.obs_dim, self.act_dim);
-        let mut cache = NetCache::default();
-        self.actor.net.forward(&batch.next_obs, b, &mut cache);
+        let (m, kept) = (self.config.n_quantiles, self.kept_atoms());
+        self.actor
+            .net
+            .forward(&batch.next_obs, b, &mut self.next_cache);
         let correction = self.config.squash_correction;
-        let next = SquashedGaussian::sample_with(cache.output(), eps_next, a, correction);
-        let mut x = Vec::new();
-        concat_rows(&batch.next_obs, d, &next.actions, a, &mut x);
-        let atoms: Vec<Vec<f32>> = self
+        let next = SquashedGaussian::sample_with(self.next_cache.output(), eps_next, a, correction);
+        concat_rows(&batch.next_obs, d, &next.actions, a, &mut self.x);
+        let x = &self.x;
+        let atoms: Vec<&[f32]> = self
             .targets
             .par_iter()
-            .map(|net| {
-                let mut cache = NetCache::default();
-                net.forward(&x, b, &mut cache);
-                cache.output().to_vec()
+            .zip(self.target_caches.par_iter_mut())
+            .map(|(net, cache)| {
+                net.forward(x, b, cache);
+                cache.output()
             })
             .collect();
-        let (m, kept) = (self.config.n_quantiles, self.kept_atoms());
         let gamma = self.config.gamma as f32;
         let mut y = Vec::with_capacity(b * kept);
         let mut pooled = Vec::with_capacity(atoms.len() * m);
