@@ -14,8 +14,17 @@ minibatches (the update's cost does not depend on the data); probrl's is timed i
 steps (one environment step per update, a few percent of the time).
 
     .venv-sb3/bin/python scripts/bench_idac.py [--timed 100] [--torch-updates 30] [--torch-threads 1 2]
+        [--probrl-threads 1 2] [--products] [--profile] [--settings 51,51,21 8,8,4 8,1,4]
 
-Prints a markdown table and, as its last line, one JSON object.
+`--products` times the hidden layer's three products at IDAC's critic batch
+(M·K = 13,056 rows × 256 × 256: forward X·W, weights Xᵀ·D, delta D·Wᵀ) by probrl's
+`nn::gemm` (`crates/nn/examples/gemm_rate.rs`, which also measures the core's FMA peak)
+and by PyTorch (oneDNN/MKL) on one thread. `--profile` records the one-thread probrl
+IDAC run with `perf` and reports the shares of the products, the transcendental
+functions and the rest. `--settings J,K,L …` adds probrl's one-thread update rate at
+each setting (what J, K and L cost).
+
+Prints markdown tables and, as its last line, one JSON object.
 """
 
 import argparse
@@ -159,6 +168,69 @@ def probrl_rate(algo, steps, seed, threads, extra=()):
         return steps / (walls[max(walls)] - walls[min(walls)])
 
 
+def products_pytorch(rows=13056, width=256, reps=5):
+    """GFLOP/s of PyTorch's three hidden-layer products on one thread (best of 3)."""
+    code = f"""
+import time, torch
+torch.set_num_threads(1)
+x = torch.rand({rows}, {width}); w = torch.rand({width}, {width}) * 0.01; d = torch.rand({rows}, {width})
+for f in (lambda: x @ w, lambda: x.t() @ d, lambda: d @ w.t()):
+    f(); best = 1e9
+    for _ in range(3):
+        t = time.perf_counter()
+        for _ in range({reps}): f()
+        best = min(best, (time.perf_counter() - t) / {reps})
+    print(2 * {rows} * {width} * {width} / best / 1e9)
+"""
+    out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True)
+    return [float(v) for v in out.stdout.split()]
+
+
+def products_probrl(rows=13056):
+    """GFLOP/s of probrl's three products on one thread, and the core's FMA peak."""
+    subprocess.run(["cargo", "build", "--release", "--quiet", "-p", "probrl-nn", "--example", "gemm_rate"],
+                   check=True, cwd=ROOT)
+    target = pathlib.Path(os.environ.get("CARGO_TARGET_DIR", ROOT / "target"))
+    out = subprocess.run([str(target / "release" / "examples" / "gemm_rate"), str(rows)], check=True,
+                         capture_output=True, text=True, env={**os.environ, "RAYON_NUM_THREADS": "1"}).stdout
+    rates = [float(line.split()[-2]) for line in out.splitlines()]
+    return rates[:3], rates[3]
+
+
+# Symbol prefixes of the profile's groups (gemm's kernels and packing, probrl's own product
+# routes; libm's functions).
+PRODUCT_SYMBOLS = ("gemm_f32", "gemm_common", "gemm::", "probrl_nn::gemm")
+MATH_SYMBOLS = ("__ieee754_exp", "exp@", "__exp", "__expm1", "__cos", "__sin", "__ieee754_log", "__log",
+                "log@", "__tanh", "tanh", "expf", "logf")
+
+
+def profile(timed, seed):
+    """perf's shares (percent of samples) of the products, libm's functions and the rest
+    in a one-thread probrl IDAC run of `timed` updates."""
+    with tempfile.TemporaryDirectory() as tmp:
+        data = pathlib.Path(tmp) / "perf.data"
+        cmd = ["perf", "record", "-q", "-F", "499", "-o", str(data), str(PROBRL), "train", "idac", "--env",
+               "HalfCheetah-v5", "--seed", str(seed), "--out", str(pathlib.Path(tmp) / "run"), "--quiet",
+               "--total-steps", str(2 * timed), "--set", f"learning_starts={timed}",
+               "--set", f"eval_every={10 * timed}", "--set", "eval_episodes=1"]
+        subprocess.run(cmd, check=True, capture_output=True, env={**os.environ, "RAYON_NUM_THREADS": "1"})
+        report = subprocess.run(["perf", "report", "-i", str(data), "--no-children", "--sort", "symbol",
+                                 "--stdio"], check=True, capture_output=True, text=True).stdout
+    shares = {"products": 0.0, "exp/log/cos/tanh": 0.0, "rest": 0.0}
+    for line in report.splitlines():
+        parts = line.split()
+        if len(parts) < 3 or not parts[0].endswith("%"):
+            continue
+        share, symbol = float(parts[0][:-1]), parts[2]
+        if symbol.startswith(PRODUCT_SYMBOLS):
+            shares["products"] += share
+        elif symbol.startswith(MATH_SYMBOLS):
+            shares["exp/log/cos/tanh"] += share
+        else:
+            shares["rest"] += share
+    return shares
+
+
 def main():
     p = argparse.ArgumentParser()
     p.add_argument("--timed", type=int, default=100, help="probrl IDAC updates timed")
@@ -166,32 +238,68 @@ def main():
     p.add_argument("--torch-updates", type=int, default=30)
     p.add_argument("--torch-threads", type=int, nargs="+", default=[1, 2])
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--probrl-threads", type=int, nargs="+", default=[1, 2])
+    p.add_argument("--products", action="store_true", help="time the products against PyTorch's")
+    p.add_argument("--profile", action="store_true", help="perf shares of a one-thread IDAC run")
+    p.add_argument("--settings", nargs="*", default=[], metavar="J,K,L",
+                   help="probrl's one-thread IDAC update rate at these settings")
     args = p.parse_args()
     if not PROBRL.exists():
         raise SystemExit(f"{PROBRL} is missing: run ./setup.sh")
     # Each torch thread count in its own process: torch fixes its pool on first use.
     r = {f"pytorch_idac_{t}_thread{'s' if t > 1 else ''}": torch_rate_in_subprocess(args.torch_updates, args.seed, t)
          for t in args.torch_threads}
-    r.update({
-        "probrl_idac_1_thread": probrl_rate("idac", args.timed, args.seed, 1),
-        "probrl_idac_2_threads": probrl_rate("idac", args.timed, args.seed, 2),
-        "probrl_sac_1_thread": probrl_rate("sac", args.sac_timed, args.seed, 1),
-        "probrl_sac_2_threads": probrl_rate("sac", args.sac_timed, args.seed, 2),
-    })
+    def suffix(t):
+        return f"{t}_thread{'s' if t > 1 else ''}"
+
+    for t in args.probrl_threads:
+        r[f"probrl_idac_{suffix(t)}"] = probrl_rate("idac", args.timed, args.seed, t)
+        r[f"probrl_sac_{suffix(t)}"] = probrl_rate("sac", args.sac_timed, args.seed, t)
     torch_cols = [k for k in r if k.startswith("pytorch_idac")]
+    ours = [(f"probrl IDAC {t} thread{'s' if t > 1 else ''}", f"probrl_idac_{suffix(t)}") for t in args.probrl_threads]
+    sacs = [(f"probrl SAC {t} thread{'s' if t > 1 else ''}", f"probrl_sac_{suffix(t)}") for t in args.probrl_threads]
     names = [f"PyTorch IDAC {k.split('_')[2]} thread{'s' if k.endswith('s') else ''}" for k in torch_cols]
-    print("| | " + " | ".join(names) + " | probrl IDAC 1 thread | probrl IDAC 2 threads | probrl SAC 1 thread | probrl SAC 2 threads |")
-    print("|---|" + "---:|" * (len(names) + 4))
-    print("| updates/s | " + " | ".join(f"{r[k]:.2f}" for k in torch_cols) +
-          f" | {r['probrl_idac_1_thread']:.2f} | {r['probrl_idac_2_threads']:.2f} | "
-          f"{r['probrl_sac_1_thread']:.1f} | {r['probrl_sac_2_threads']:.1f} |")
+    print("| | " + " | ".join(names + [n for n, _ in ours + sacs]) + " |")
+    print("|---|" + "---:|" * (len(names) + len(ours) + len(sacs)))
+    print("| updates/s | " + " | ".join([f"{r[k]:.2f}" for k in torch_cols] + [f"{r[k]:.2f}" for _, k in ours] +
+                                       [f"{r[k]:.1f}" for _, k in sacs]) + " |")
     print()
     best_torch = max(r[k] for k in torch_cols)
-    best_ours = max(r["probrl_idac_1_thread"], r["probrl_idac_2_threads"])
+    best_ours = max(r[k] for _, k in ours)
     r["speedup"] = best_ours / best_torch
-    print(f"best probrl IDAC / best PyTorch IDAC: {r['speedup']:.2f}×; "
-          f"IDAC update cost / SAC's (probrl): {r['probrl_sac_1_thread'] / r['probrl_idac_1_thread']:.1f}× (1 thread), "
-          f"{r['probrl_sac_2_threads'] / r['probrl_idac_2_threads']:.1f}× (2 threads)")
+    costs = ", ".join(f"{r[f'probrl_sac_{suffix(t)}'] / r[f'probrl_idac_{suffix(t)}']:.1f}× ({t} thread{'s' if t > 1 else ''})"
+                      for t in args.probrl_threads)
+    print(f"best probrl IDAC / best PyTorch IDAC: {r['speedup']:.2f}×; IDAC update cost / SAC's (probrl): {costs}")
+    if args.products:
+        ours, peak = products_probrl()
+        theirs = products_pytorch()
+        r["products_gflops"] = {"probrl": ours, "pytorch": theirs, "fma_peak": peak}
+        print()
+        print(f"Products at M·K = {M * K:,} rows × 256 × 256, one thread, GFLOP/s (this core's FMA peak: "
+              f"{peak:.1f}):")
+        print()
+        print("| | forward X·W | weights Xᵀ·D | delta D·Wᵀ |")
+        print("|---|---:|---:|---:|")
+        for name, rates in (("probrl nn::gemm", ours), ("PyTorch", theirs)):
+            print(f"| {name} | " + " | ".join(f"{v:.1f} ({100 * v / peak:.0f} %)" for v in rates) + " |")
+    if args.profile:
+        shares = profile(args.timed, args.seed)
+        r["profile_shares"] = shares
+        print()
+        print("Profile of the one-thread probrl IDAC run (perf, percent of samples): " +
+              ", ".join(f"{k} {v:.1f} %" for k, v in shares.items()))
+    if args.settings:
+        rates = {}
+        for setting in args.settings:
+            j, k, l = (int(v) for v in setting.split(","))
+            extra = ["--set", f"policy_actions={j}", "--set", f"critic_samples={k}", "--set", f"entropy_samples={l}"]
+            rates[setting] = probrl_rate("idac", args.timed, args.seed, 1, extra)
+        r["settings_1_thread"] = rates
+        print()
+        print("| J, K, L | probrl IDAC updates/s (1 thread) | cost in SAC updates |")
+        print("|---|---:|---:|")
+        for setting, rate in rates.items():
+            print(f"| {setting.replace(',', ', ')} | {rate:.2f} | {r['probrl_sac_1_thread'] / rate:.1f} |")
     print(json.dumps({"M": M, "J": J, "K": K, "L": L, **r}))
 
 

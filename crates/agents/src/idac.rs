@@ -184,7 +184,7 @@ crate::offpolicy_config! {
 
 /// Per-environment config files, `configs/idac/<env>.toml`, read by IDAC and SDPG alike
 /// (Table C.1 holds for the MuJoCo tasks, so only Pendulum-v1 has one).
-const BUILT_IN: &[(&str, &str)] = crate::built_in_configs!("idac": "Pendulum-v1");
+const BUILT_IN: &[(&str, &str)] = crate::built_in_configs!("idac": continuous_control);
 
 /// The registry's entry for `probrl train idac`.
 pub const ENTRY: AlgorithmEntry = AlgorithmEntry {

@@ -138,8 +138,8 @@ pub fn plot(args: PlotArgs) -> Result<()> {
 pub struct ReproduceArgs {
     /// Which result (listed below).
     what: String,
-    /// quick (minutes), medium (hours; table2.1 and table2.2 only) or paper (the
-    /// dissertation's budgets).
+    /// quick (minutes), medium (hours; table2.1, table2.2 and Chapter 4's table4.1,
+    /// table4.2, fig4.2 on MuJoCo) or paper (the dissertation's budgets).
     #[arg(long, default_value = "quick")]
     budget: String,
     /// Seeds per algorithm and environment (default: 3 quick, 10 paper).

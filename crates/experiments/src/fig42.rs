@@ -47,6 +47,10 @@ fn overrides(budget: Budget, variant: &str) -> Vec<String> {
             .map(|s| s.to_string()),
         );
     }
+    if budget == Budget::Medium {
+        // HalfCheetah at Table 4.1 medium's J, K, L: about 8 SAC updates each, not 45.
+        o.extend(crate::table4::MEDIUM_SAMPLES.iter().map(|s| s.to_string()));
+    }
     o
 }
 

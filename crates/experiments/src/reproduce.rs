@@ -37,10 +37,12 @@ pub struct Target {
 pub struct Takes {
     /// `--envs` (a subset of its environments).
     pub envs: bool,
-    /// `--columns`, `--epochs`, `--data-dir` and the medium budget (the MNIST tables).
+    /// `--columns`, `--epochs`, `--data-dir` (the MNIST tables).
     pub columns: bool,
     /// `--report-only`.
     pub report_only: bool,
+    /// The medium budget (hours: the MNIST tables and Chapter 4's MuJoCo grids).
+    pub medium: bool,
 }
 
 impl Takes {
@@ -49,13 +51,20 @@ impl Takes {
         envs: false,
         columns: false,
         report_only: false,
+        medium: false,
     };
-    /// The MNIST tables': columns (with epochs, data and the medium budget) and
-    /// report-only.
+    /// The MNIST tables': columns (with epochs and data), report-only and the medium
+    /// budget.
     pub const MNIST: Self = Self {
         envs: false,
         columns: true,
         report_only: true,
+        medium: true,
+    };
+    /// Chapter 4's MuJoCo targets: the medium budget.
+    pub const MEDIUM: Self = Self {
+        medium: true,
+        ..Self::NONE
     };
 }
 
@@ -75,7 +84,7 @@ const TABLE41: Target = Target {
     about: "IDAC against SAC, TD3 and PPO, with Fig 4.1's curves (§4.3.1)",
     runs_of: None,
     plan: Some(plan_table41),
-    takes: Takes::NONE,
+    takes: Takes::MEDIUM,
     reproduce: run_table41,
 };
 
@@ -85,7 +94,7 @@ const TABLE42: Target = Target {
     about: "IDAC's ablations (Table 4.2), with Fig 4.3's curves (§4.3.2)",
     runs_of: None,
     plan: Some(plan_table42),
-    takes: Takes::NONE,
+    takes: Takes::MEDIUM,
     reproduce: run_table42,
 };
 
@@ -198,7 +207,7 @@ pub const TARGETS: &[Target] = &[
         about: "semi-implicit vs Gaussian actions and generator matching (§4.3.1)",
         runs_of: None,
         plan: None,
-        takes: Takes::NONE,
+        takes: Takes::MEDIUM,
         reproduce: run_fig42,
     },
     figure_of(
@@ -206,6 +215,14 @@ pub const TARGETS: &[Target] = &[
         "fig4.3",
         "the learning curves of Table 4.2 (runs table4.2)",
     ),
+    Target {
+        name: "idac-samples",
+        about: "what IDAC's sample counts J, K, L cost per update and change in learning, beside SAC (Ch. 4, Table C.1)",
+        runs_of: None,
+        plan: Some(plan_samples),
+        takes: Takes::MEDIUM,
+        reproduce: run_samples,
+    },
 ];
 
 /// How to reproduce a target (the options of `probrl reproduce`).
@@ -369,10 +386,10 @@ fn check_options(target: &Target, options: &ReproduceOptions) -> Result<(), Expe
             grid_names()
         ));
     }
-    if options.budget == Budget::Medium && !target.takes.columns {
+    if options.budget == Budget::Medium && !target.takes.medium {
         return bad(format!(
             "the medium budget is for {}; {name} has quick and paper",
-            takers(|t| t.columns)
+            takers(|t| t.medium)
         ));
     }
     Ok(())
@@ -580,6 +597,14 @@ fn run_table4(
     Ok(Outcome { report, headline })
 }
 
+fn plan_samples(o: &ReproduceOptions) -> Vec<Job> {
+    crate::table4::jobs(crate::table4::Target::Samples, o.budget, o.seeds)
+}
+
+fn run_samples(o: &ReproduceOptions, out: &Path) -> Result<Outcome, ExperimentError> {
+    run_table4(crate::table4::Target::Samples, o, out)
+}
+
 fn run_table41(o: &ReproduceOptions, out: &Path) -> Result<Outcome, ExperimentError> {
     run_table4(crate::table4::Target::Table41, o, out)
 }
@@ -625,8 +650,11 @@ mod tests {
     #[test]
     fn every_planned_job_has_a_config_its_algorithm_accepts() {
         let mut jobs = 0;
-        for budget in [Budget::Quick, Budget::Paper] {
+        for budget in [Budget::Quick, Budget::Medium, Budget::Paper] {
             for target in TARGETS.iter().filter(|t| t.runs_of.is_none()) {
+                if budget == Budget::Medium && !target.takes.medium {
+                    continue;
+                }
                 if let Some(planned) = plan(target.name, &ReproduceOptions::new(budget)).unwrap() {
                     crate::grid::check_jobs(&planned)
                         .unwrap_or_else(|e| panic!("{} {budget:?}: {e}", target.name));
@@ -650,7 +678,7 @@ mod tests {
         options.schedule = Schedule::Campaign { time_budget: None };
         let err = plan("fig3.5", &options).unwrap_err().to_string();
         assert!(
-            err.contains("fig2.3, fig3.2, fig3.3, fig3.4, carsm-ablation, table4.1 and table4.2"),
+            err.contains("fig2.3, fig3.2, fig3.3, fig3.4, carsm-ablation, table4.1, table4.2 and idac-samples"),
             "{err}"
         );
         assert!(

@@ -20,6 +20,8 @@ pub enum Target {
     Table41,
     /// Table 4.2 and Fig 4.3.
     Table42,
+    /// What IDAC's sample counts J, K, L cost and change (the budget setting's study).
+    Samples,
 }
 
 impl Target {
@@ -27,6 +29,7 @@ impl Target {
         match self {
             Self::Table41 => "table4.1",
             Self::Table42 => "table4.2",
+            Self::Samples => "idac-samples",
         }
     }
 }
@@ -91,6 +94,17 @@ const TABLE_41: &[(&str, [(f64, f64); 4])] = &[
     ),
 ];
 
+/// rl-baselines3-zoo's TQC results (v3 benchmark, 10⁶ steps on the -v3 MuJoCo tasks,
+/// 5·10⁵ on BipedalWalker; the mean evaluation return of the final model), keyed as
+/// [`TABLE_41`]: the numbers a user of sb3-contrib's TQC compares with.
+const TQC_PUBLISHED: &[(&str, f64)] = &[
+    ("BipedalWalker-v3", 329.8),
+    ("Walker2d-v5", 4381.0),
+    ("Hopper-v5", 3754.0),
+    ("HalfCheetah-v5", 12090.0),
+    ("Ant-v5", 3339.0),
+];
+
 /// (label, algorithm, extra overrides) of each row.
 type Row = (&'static str, &'static str, &'static [&'static str]);
 
@@ -98,6 +112,7 @@ const TABLE_41_ROWS: &[Row] = &[
     ("PPO", "ppo", &[]),
     ("TD3", "td3", &[]),
     ("SAC", "sac", &[]),
+    ("TQC", "tqc", &[]),
     ("IDAC", "idac", &[]),
 ];
 
@@ -112,10 +127,72 @@ const TABLE_42_ROWS: &[Row] = &[
     ("IDAC-single", "idac", &["variant=idac-single"]),
 ];
 
+/// The rows of the J, K, L study: SAC (one action, scalar critics) for reference, then
+/// IDAC from the cheapest setting up. Table C.1's 51, 51, 21 and the authors' runner's
+/// 51, 1, 21 are not trained here: one run of 4·10⁴ updates would take 4–8 hours of a
+/// core (their cost per update is in `docs/results/bench-idac`).
+const SAMPLES_ROWS: &[Row] = &[
+    ("SAC", "sac", &[]),
+    (
+        "J, K, L = 8, 1, 4",
+        "idac",
+        &["policy_actions=8", "critic_samples=1", "entropy_samples=4"],
+    ),
+    (
+        "J, K, L = 8, 8, 4 (medium)",
+        "idac",
+        &["policy_actions=8", "critic_samples=8", "entropy_samples=4"],
+    ),
+    (
+        "J, K, L = 16, 1, 8",
+        "idac",
+        &["policy_actions=16", "critic_samples=1", "entropy_samples=8"],
+    ),
+    (
+        "J, K, L = 16, 16, 8",
+        "idac",
+        &[
+            "policy_actions=16",
+            "critic_samples=16",
+            "entropy_samples=8",
+        ],
+    ),
+];
+
+/// The rows of `target`.
+fn rows_of(target: Target) -> &'static [Row] {
+    match target {
+        Target::Table41 => TABLE_41_ROWS,
+        Target::Table42 => TABLE_42_ROWS,
+        Target::Samples => SAMPLES_ROWS,
+    }
+}
+
+/// The study's steps: Pendulum-v1 at its files' 2·10⁴ (SAC and IDAC reach the task's
+/// ceiling by 10⁴: more steps would only add cost), HalfCheetah-v5 at 5·10⁴.
+fn samples_steps(env: &str) -> u64 {
+    if env == "Pendulum-v1" { 20_000 } else { 50_000 }
+}
+
+/// The study's overrides: evaluation every 1,000 steps over 5 episodes, each
+/// algorithm's per-environment file otherwise.
+fn samples_overrides(_algo: &str) -> Vec<String> {
+    vec!["eval_every=1000".into(), "eval_episodes=5".into()]
+}
+
+/// The medium budget's J, K, L for IDAC and its variants (Table C.1: 51, 51, 21), chosen
+/// by cost: one update at Table C.1's setting costs about 45 SAC updates on one core
+/// here, at this one about 8 (`scripts/bench_idac.py --settings`,
+/// `docs/results/bench-idac`), so that a 10⁵-step run takes about two hours; the
+/// `idac-samples` study measures what the choice changes in learning.
+pub const MEDIUM_SAMPLES: [&str; 3] = ["policy_actions=8", "critic_samples=8", "entropy_samples=4"];
+
 /// The plan of a target at a budget: environments, steps, seeds, overrides.
 struct Plan {
+    budget: Budget,
     envs: Vec<&'static str>,
-    steps: u64,
+    /// Environment steps of each run, by algorithm (the study: by environment).
+    steps: fn(&str) -> u64,
     seeds: u64,
     /// Overrides by algorithm name, before each row's own.
     common: fn(&str) -> Vec<String>,
@@ -156,27 +233,96 @@ fn paper_overrides(_algo: &str) -> Vec<String> {
     vec!["eval_every=2000".into(), "eval_episodes=5".into()]
 }
 
+/// The medium budget: the paper's evaluation, IDAC at [`MEDIUM_SAMPLES`], checkpoints
+/// every 10,000 steps (a campaign interrupted at its time limit loses little).
+fn medium_overrides(algo: &str) -> Vec<String> {
+    let mut o = paper_overrides(algo);
+    o.push("checkpoint_every=10000".into());
+    if algo == "idac" {
+        o.extend(MEDIUM_SAMPLES.iter().map(|s| s.to_string()));
+    }
+    o
+}
+
+/// Table 4.1's medium steps: 2·10⁵ (the committed SAC and TD3 MuJoCo runs' budget),
+/// PPO 10⁶ (its updates are cheap and it needs the samples), IDAC 10⁵ (a run at
+/// [`MEDIUM_SAMPLES`] then takes about two hours on one core).
+fn medium_steps_41(algo: &str) -> u64 {
+    match algo {
+        "ppo" => 1_000_000,
+        "idac" => 100_000,
+        _ => 200_000,
+    }
+}
+
+/// Table 4.2's medium steps: every row 10⁵, so that the ablations compare at equal steps.
+fn medium_steps_42(_algo: &str) -> u64 {
+    100_000
+}
+
 fn plan(target: Target, budget: Budget, seeds: Option<u64>) -> Plan {
     match (target, budget) {
+        (Target::Samples, _) => Plan {
+            budget,
+            envs: match budget {
+                Budget::Quick => vec!["Pendulum-v1"],
+                Budget::Medium | Budget::Paper => vec!["Pendulum-v1", "HalfCheetah-v5"],
+            },
+            steps: samples_steps,
+            seeds: seeds.unwrap_or(2),
+            common: samples_overrides,
+            smooth: 3,
+            description: "IDAC's J (actions per state in the policy loss), K (generator samples \
+                          per state-action pair) and L (extra ξ in the entropy bound) from \
+                          8, 1, 4 to 16, 16, 8, beside SAC; Pendulum-v1 at 2·10⁴ steps (quick: \
+                          this task only), HalfCheetah-v5 at 5·10⁴; each algorithm's \
+                          per-environment file; evaluation every 1,000 steps over 5 episodes"
+                .into(),
+        },
         (_, Budget::Quick) => Plan {
+            budget,
             envs: vec!["Pendulum-v1"],
-            steps: 20_000,
-            seeds: seeds.unwrap_or(match target {
-                Target::Table41 => 3,
-                Target::Table42 => 2,
-            }),
+            steps: |_| 20_000,
+            seeds: seeds.unwrap_or(if target == Target::Table41 { 3 } else { 2 }),
             common: quick_overrides,
             smooth: 1,
             description: "quick: Pendulum-v1, 20,000 steps; every network 2×64; IDAC and its \
                           variants with J = K = 16, L = 8 and SAC's Pendulum learning rate \
-                          (10⁻³) and learning_starts (100); SAC, TD3 and PPO with their \
+                          (10⁻³) and learning_starts (100); SAC, TD3, TQC and PPO with their \
                           rl-zoo Pendulum files; evaluation every 1,000 steps (PPO: every \
                           4,096-step rollout) over 5 episodes"
                 .into(),
         },
-        (Target::Table41, Budget::Medium | Budget::Paper) => Plan {
+        (Target::Table41, Budget::Medium) => Plan {
+            budget,
+            envs: vec!["HalfCheetah-v5", "Hopper-v5", "Walker2d-v5"],
+            steps: medium_steps_41,
+            seeds: seeds.unwrap_or(2),
+            common: medium_overrides,
+            smooth: 5,
+            description: "medium: HalfCheetah-v5, Hopper-v5 and Walker2d-v5; SAC, TD3 and TQC \
+                          2·10⁵ steps, PPO 10⁶, IDAC 10⁵ with J = K = 8, L = 4 (Table C.1's \
+                          51, 51, 21 cost about 45 SAC updates each); each algorithm's \
+                          per-environment file (Table C.1 for IDAC, rl-zoo for the others); \
+                          evaluation every 2,000 steps over 5 episodes"
+                .into(),
+        },
+        (Target::Table42, Budget::Medium) => Plan {
+            budget,
+            envs: vec!["HalfCheetah-v5", "Walker2d-v5"],
+            steps: medium_steps_42,
+            seeds: seeds.unwrap_or(2),
+            common: medium_overrides,
+            smooth: 5,
+            description: "medium: HalfCheetah-v5 and Walker2d-v5, 10⁵ steps every row; IDAC \
+                          and its variants with J = K = 8, L = 4 (Table C.1: 51, 51, 21), \
+                          otherwise Table C.1; evaluation every 2,000 steps over 5 episodes"
+                .into(),
+        },
+        (Target::Table41, Budget::Paper) => Plan {
+            budget,
             envs: TABLE_41.iter().map(|(e, _)| *e).collect(),
-            steps: 1_000_000,
+            steps: |_| 1_000_000,
             seeds: seeds.unwrap_or(4),
             common: paper_overrides,
             smooth: 100,
@@ -185,9 +331,10 @@ fn plan(target: Target, budget: Budget, seeds: Option<u64>) -> Plan {
                           per-environment file; evaluation every 2,000 steps over 5 episodes"
                 .into(),
         },
-        (Target::Table42, Budget::Medium | Budget::Paper) => Plan {
+        (Target::Table42, Budget::Paper) => Plan {
+            budget,
             envs: vec!["HalfCheetah-v5", "Walker2d-v5"],
-            steps: 1_000_000,
+            steps: |_| 1_000_000,
             seeds: seeds.unwrap_or(4),
             common: paper_overrides,
             smooth: 100,
@@ -211,6 +358,14 @@ pub struct Outcome {
     pub std: f64,
     /// Mean over seeds of the last evaluation return.
     pub final_return: f64,
+    /// Environment steps of each run.
+    pub steps: u64,
+    /// Mean over seeds of the best evaluation return within the environment's equal-step
+    /// budget (the fewest steps any row of the environment runs).
+    pub at_equal_steps: f64,
+    /// Mean over seeds of the best evaluation return within the environment's equal wall
+    /// time (the shortest row's slowest seed); NaN where a run has no timing.
+    pub at_equal_wall: f64,
     /// Seeds.
     pub seeds: usize,
     /// Wall seconds of the slowest seed.
@@ -220,10 +375,7 @@ pub struct Outcome {
 /// `target`'s jobs at `budget` (every environment × row × seed).
 pub fn jobs(target: Target, budget: Budget, seeds: Option<u64>) -> Vec<Job> {
     let plan = plan(target, budget, seeds);
-    let rows = match target {
-        Target::Table41 => TABLE_41_ROWS,
-        Target::Table42 => TABLE_42_ROWS,
-    };
+    let rows = rows_of(target);
     let mut jobs = Vec::new();
     for &env in &plan.envs {
         for &(label, algo, extra) in rows {
@@ -236,7 +388,7 @@ pub fn jobs(target: Target, budget: Budget, seeds: Option<u64>) -> Vec<Job> {
                     env: env.into(),
                     seed,
                     overrides,
-                    total_steps: Some(plan.steps),
+                    total_steps: Some(run_steps(target, &plan, env, algo)),
                     episodes: None,
                 });
             }
@@ -257,10 +409,7 @@ pub fn reproduce(
 ) -> Result<(PathBuf, Vec<Outcome>), ExperimentError> {
     let plan = plan(target, budget, seeds);
     let planned = jobs(target, budget, seeds);
-    let rows = match target {
-        Target::Table41 => TABLE_41_ROWS,
-        Target::Table42 => TABLE_42_ROWS,
-    };
+    let rows = rows_of(target);
     let started = std::time::Instant::now();
     // A campaign reports what has finished: rows with fewer seeds say so.
     let done = finished(&planned, run_grid(&planned, out, quiet, schedule)?);
@@ -283,23 +432,56 @@ pub fn reproduce(
         g.0.push(j.dir(out));
         g.1.push(*wall);
     }
+    // Each run's evaluations with their steps and wall seconds.
+    let mut evals: BTreeMap<(usize, usize), Vec<Vec<Evaluation>>> = BTreeMap::new();
+    for (&key, (dirs, _)) in &groups {
+        let runs = dirs
+            .iter()
+            .map(|d| evaluations(d))
+            .collect::<Result<Vec<_>, _>>()?;
+        evals.insert(key, runs);
+    }
+    // Per environment: the fewest steps of a row, and the shortest row's wall time.
+    let mut equal: BTreeMap<usize, (u64, f64)> = BTreeMap::new();
+    for (&(e, r), (_, walls)) in &groups {
+        let steps = run_steps(target, &plan, plan.envs[e], rows[r].1);
+        let wall = walls.iter().copied().fold(0.0, f64::max);
+        let entry = equal.entry(e).or_insert((u64::MAX, f64::INFINITY));
+        entry.0 = entry.0.min(steps);
+        entry.1 = entry.1.min(wall);
+    }
     let mut outcomes = Vec::new();
     let mut curves = Vec::new();
     for (&(e, r), (dirs, walls)) in &groups {
-        let (mut best, mut last) = (Vec::new(), Vec::new());
-        for d in dirs {
-            let m = RunMetrics::load(d)?;
-            let returns = m.column("charts/eval_return").unwrap_or_default();
-            best.push(returns.iter().copied().fold(f64::NEG_INFINITY, f64::max));
-            last.push(returns.last().copied().unwrap_or(f64::NAN));
-        }
+        let runs = &evals[&(e, r)];
+        let (equal_steps, equal_wall) = equal[&e];
+        let best_of = |keep: &dyn Fn(&Evaluation) -> bool| -> Vec<f64> {
+            runs.iter()
+                .map(|run| {
+                    run.iter()
+                        .filter(|v| keep(v))
+                        .map(|v| v.value)
+                        .fold(f64::NEG_INFINITY, f64::max)
+                })
+                .collect()
+        };
+        let best = best_of(&|_| true);
+        let last: Vec<f64> = runs
+            .iter()
+            .map(|run| run.last().map_or(f64::NAN, |v| v.value))
+            .collect();
         let (average, std) = mean_std(&best);
+        let at_steps = best_of(&|v| v.steps <= equal_steps as f64);
+        let at_wall = best_of(&|v| v.wall <= equal_wall);
         outcomes.push(Outcome {
             env: plan.envs[e].into(),
             label: rows[r].0.into(),
             average_maximal_return: average,
             std,
             final_return: mean_std(&last).0,
+            steps: run_steps(target, &plan, plan.envs[e], rows[r].1),
+            at_equal_steps: mean_std(&at_steps).0,
+            at_equal_wall: mean_std(&at_wall).0,
             seeds: dirs.len(),
             wall_secs: walls.iter().copied().fold(0.0, f64::max),
         });
@@ -312,6 +494,7 @@ pub fn reproduce(
     let figure = match target {
         Target::Table41 => "fig4.1",
         Target::Table42 => "fig4.3",
+        Target::Samples => "idac-samples",
     };
     plot_labelled(&curves, out, figure, plan.smooth)?;
     let mut report = report(target, &plan, &outcomes, figure, total);
@@ -331,11 +514,70 @@ pub fn reproduce(
     Ok((path, outcomes))
 }
 
+/// How one ordering reads an outcome.
+type Reading = fn(&Outcome) -> f64;
+
+/// The environment steps of one run of `target`'s `algo` on `env`.
+fn run_steps(target: Target, plan: &Plan, env: &str, algo: &str) -> u64 {
+    match target {
+        Target::Samples => (plan.steps)(env),
+        _ => (plan.steps)(algo),
+    }
+}
+
+/// One evaluation of a run: its return, and the environment steps and wall seconds at
+/// which it was taken.
+struct Evaluation {
+    steps: f64,
+    wall: f64,
+    value: f64,
+}
+
+/// A run's evaluations, `metrics.csv` joined row by row with `timing.csv` (one timing
+/// row per metrics row; a resumed session's clock restarts, so its times continue from
+/// the last session's). Wall seconds are NaN where the run has no timing.
+fn evaluations(dir: &Path) -> Result<Vec<Evaluation>, ExperimentError> {
+    let m = RunMetrics::load(dir)?;
+    let returns = m.column("charts/eval_return").unwrap_or_default();
+    let steps = m.column("env_steps").unwrap_or_default();
+    let mut walls = Vec::new();
+    if let Ok(text) = std::fs::read_to_string(dir.join("timing.csv")) {
+        let (mut offset, mut previous) = (0.0, 0.0);
+        for line in text.lines().skip(1) {
+            let secs: f64 = line
+                .split(',')
+                .nth(1)
+                .and_then(|c| c.parse().ok())
+                .unwrap_or(f64::NAN);
+            if secs < previous {
+                offset += previous;
+            }
+            previous = secs;
+            walls.push(offset + secs);
+        }
+    }
+    if walls.len() != returns.len() {
+        walls = vec![f64::NAN; returns.len()];
+    }
+    Ok(returns
+        .iter()
+        .zip(&walls)
+        .enumerate()
+        .filter(|(_, (v, _))| v.is_finite())
+        .map(|(i, (&value, &wall))| Evaluation {
+            steps: steps.get(i).copied().unwrap_or(f64::NAN),
+            wall,
+            value,
+        })
+        .collect())
+}
+
 fn report(target: Target, plan: &Plan, outcomes: &[Outcome], figure: &str, total: f64) -> String {
     let mut s = String::new();
     let title = match target {
         Target::Table41 => "Table 4.1 / Fig 4.1: IDAC against SAC, TD3 and PPO",
         Target::Table42 => "Table 4.2 / Fig 4.3: the ablations of IDAC",
+        Target::Samples => "IDAC's sample counts J, K, L: what they cost and what they change",
     };
     let _ = writeln!(s, "# {title}\n");
     let _ = writeln!(
@@ -343,11 +585,7 @@ fn report(target: Target, plan: &Plan, outcomes: &[Outcome], figure: &str, total
         "Produced by `probrl reproduce {} --budget {}`; {} runs in {:.0} s of wall time on \
          this machine's threads. Budget — {}.\n",
         target.name(),
-        if plan.steps < 1_000_000 {
-            "quick"
-        } else {
-            "paper"
-        },
+        plan.budget.name(),
         outcomes.iter().map(|o| o.seeds).sum::<usize>(),
         total,
         plan.description
@@ -362,9 +600,18 @@ fn report(target: Target, plan: &Plan, outcomes: &[Outcome], figure: &str, total
     );
     let _ = writeln!(
         s,
-        "| env | algorithm | seeds | average maximal return | final return (mean) | dissertation (10⁶ steps, -v2) | wall s (slowest seed) |"
+        "Equal steps: the best evaluation within the fewest steps any row of the task runs; \
+         equal wall time: the best evaluation within the shortest row's wall time (its \
+         slowest seed), from `timing.csv` — runs that shared the machine measure slower. \
+         Published: the dissertation's Table 4.1 (10⁶ steps, -v2 tasks, 4 seeds) and, for \
+         TQC, rl-baselines3-zoo's benchmark (10⁶ steps, -v3 tasks, the final model's mean \
+         evaluation return: not the same statistic).\n"
     );
-    let _ = writeln!(s, "|---|---|---:|---:|---:|---:|---:|");
+    let _ = writeln!(
+        s,
+        "| env | algorithm | seeds | steps | average maximal return | final return (mean) | at equal steps | at equal wall time | published | wall s (slowest seed) | steps/s |"
+    );
+    let _ = writeln!(s, "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|");
     for o in outcomes {
         let published = TABLE_41
             .iter()
@@ -376,34 +623,56 @@ fn report(target: Target, plan: &Plan, outcomes: &[Outcome], figure: &str, total
                     .map(|i| v[i])
             })
             .filter(|_| target == Target::Table41)
-            .map_or("–".to_string(), |(m, sd)| format!("{m:.2} ± {sd:.2}"));
+            .map(|(m, sd)| format!("{m:.2} ± {sd:.2}"))
+            .or_else(|| {
+                TQC_PUBLISHED
+                    .iter()
+                    .find(|(e, _)| *e == o.env && o.label == "TQC")
+                    .map(|(_, v)| format!("{v:.1} (rl-zoo)"))
+            })
+            .unwrap_or_else(|| "–".to_string());
         let _ = writeln!(
             s,
-            "| {} | {} | {} | {:.1} ± {:.1} | {:.1} | {} | {:.0} |",
+            "| {} | {} | {} | {} | {:.1} ± {:.1} | {:.1} | {:.1} | {} | {} | {:.0} | {:.1} |",
             o.env,
             o.label,
             crate::campaign::seeds_cell(o.seeds, plan.seeds),
+            o.steps,
             o.average_maximal_return,
             o.std,
             o.final_return,
+            o.at_equal_steps,
+            if o.at_equal_wall.is_finite() {
+                format!("{:.1}", o.at_equal_wall)
+            } else {
+                "–".to_string()
+            },
             published,
-            o.wall_secs
+            o.wall_secs,
+            o.steps as f64 / o.wall_secs
         );
     }
-    let _ = writeln!(s, "\nOrdering by average maximal return:\n");
     let mut envs: Vec<&str> = outcomes.iter().map(|o| o.env.as_str()).collect();
     envs.dedup();
-    for env in envs {
-        let mut rows: Vec<&Outcome> = outcomes.iter().filter(|o| o.env == env).collect();
-        rows.sort_by(|a, b| {
-            b.average_maximal_return
-                .total_cmp(&a.average_maximal_return)
-        });
-        let order: Vec<String> = rows
-            .iter()
-            .map(|o| format!("{} ({:.1})", o.label, o.average_maximal_return))
-            .collect();
-        let _ = writeln!(s, "- {env}: {}", order.join(" ≻ "));
+    let readings: [(&str, Reading); 3] = [
+        ("average maximal return", |o| o.average_maximal_return),
+        ("best evaluation at equal steps", |o| o.at_equal_steps),
+        ("best evaluation at equal wall time", |o| o.at_equal_wall),
+    ];
+    for (reading, value) in readings {
+        let _ = writeln!(s, "\nOrdering by {reading}:\n");
+        for env in &envs {
+            let mut rows: Vec<&Outcome> = outcomes
+                .iter()
+                .filter(|o| o.env == *env && value(o).is_finite())
+                .collect();
+            rows.sort_by(|a, b| value(b).total_cmp(&value(a)));
+            let order: Vec<String> = rows
+                .iter()
+                .map(|o| format!("{} ({:.1})", o.label, value(o)))
+                .collect();
+            let _ = writeln!(s, "- {env}: {}", order.join(" ≻ "));
+        }
     }
     s
 }
@@ -414,10 +683,10 @@ mod tests {
 
     #[test]
     fn plans_name_registered_algorithms_and_environments() {
-        for target in [Target::Table41, Target::Table42] {
-            for budget in [Budget::Quick, Budget::Paper] {
+        for target in [Target::Table41, Target::Table42, Target::Samples] {
+            for budget in [Budget::Quick, Budget::Medium, Budget::Paper] {
                 let p = plan(target, budget, None);
-                assert!(p.seeds >= 2 && p.steps > 0);
+                assert!(p.seeds >= 2 && (p.steps)("idac") > 0);
                 for env in &p.envs {
                     let known = matches!(
                         probrl_envs::registry::spec(env),
@@ -427,20 +696,88 @@ mod tests {
                 }
             }
         }
-        for (_, algo, _) in TABLE_41_ROWS.iter().chain(TABLE_42_ROWS) {
+        for (_, algo, _) in TABLE_41_ROWS
+            .iter()
+            .chain(TABLE_42_ROWS)
+            .chain(SAMPLES_ROWS)
+        {
             assert!(probrl_agents::registry::find(algo).is_ok(), "{algo}");
         }
     }
 
     #[test]
-    fn every_quick_override_is_a_valid_config() {
-        for (_, algo, extra) in TABLE_41_ROWS.iter().chain(TABLE_42_ROWS) {
-            let entry = probrl_agents::registry::find(algo).unwrap();
-            let mut lines: Vec<String> = quick_overrides(algo);
-            lines.extend(extra.iter().map(|s| s.to_string()));
-            entry
-                .check("Hopper-v5", &lines)
-                .unwrap_or_else(|e| panic!("{algo} {extra:?}: {e}"));
+    fn every_budget_override_is_a_valid_config() {
+        for common in [
+            quick_overrides,
+            medium_overrides,
+            paper_overrides,
+            samples_overrides,
+        ] {
+            for (_, algo, extra) in TABLE_41_ROWS
+                .iter()
+                .chain(TABLE_42_ROWS)
+                .chain(SAMPLES_ROWS)
+            {
+                let entry = probrl_agents::registry::find(algo).unwrap();
+                let mut lines: Vec<String> = common(algo);
+                lines.extend(extra.iter().map(|s| s.to_string()));
+                entry
+                    .check("Hopper-v5", &lines)
+                    .unwrap_or_else(|e| panic!("{algo} {extra:?}: {e}"));
+            }
         }
+    }
+
+    #[test]
+    fn medium_runs_the_three_mujoco_tasks_with_idac_at_the_budget_setting() {
+        let jobs41 = jobs(Target::Table41, Budget::Medium, None);
+        // 3 tasks × 5 rows × 2 seeds.
+        assert_eq!(jobs41.len(), 30);
+        for j in &jobs41 {
+            let expected = match j.algo.as_str() {
+                "ppo" => 1_000_000,
+                "idac" => 100_000,
+                _ => 200_000,
+            };
+            assert_eq!(j.total_steps, Some(expected), "{}", j.label);
+            let has_samples = MEDIUM_SAMPLES
+                .iter()
+                .all(|o| j.overrides.iter().any(|x| x == o));
+            assert_eq!(has_samples, j.algo == "idac", "{}", j.label);
+        }
+        assert!(
+            jobs(Target::Table42, Budget::Medium, None)
+                .iter()
+                .all(|j| j.total_steps == Some(100_000))
+        );
+    }
+
+    #[test]
+    fn evaluations_join_timing_and_continue_the_clock_after_a_resume() {
+        let dir = std::env::temp_dir().join(format!("probrl-table4-evals-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::write(
+            dir.join("run.json"),
+            r#"{"algo":"sac","env":"Hopper-v5","seed":0}"#,
+        )
+        .unwrap();
+        std::fs::write(
+            dir.join("metrics.csv"),
+            "env_steps,charts/eval_return\n1000,1\n2000,\n3000,5\n",
+        )
+        .unwrap();
+        // The second session's clock starts again at 0.
+        std::fs::write(
+            dir.join("timing.csv"),
+            "update,wall_secs,steps_per_sec\n1,10,0\n2,20,0\n3,4,0\n",
+        )
+        .unwrap();
+        let got: Vec<(f64, f64, f64)> = evaluations(&dir)
+            .unwrap()
+            .iter()
+            .map(|e| (e.steps, e.wall, e.value))
+            .collect();
+        assert_eq!(got, vec![(1000.0, 10.0, 1.0), (3000.0, 24.0, 5.0)]);
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 }
