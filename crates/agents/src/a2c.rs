@@ -28,7 +28,7 @@ use crate::networks::{
     Actor, HiddenActivation, Learner, NetSpec, gaussian_act, policy_gradient_loss,
 };
 use crate::onpolicy::{OnPolicyAgent, Rollout, UpdateContext, UpdateReport};
-use crate::run_types::{AlgorithmEntry, RunRequest, Summary};
+use crate::run_types::{Acting, AlgorithmEntry, RunRequest, Summary};
 use crate::step_run::Trainable;
 
 crate::episodic_config! {
@@ -118,21 +118,33 @@ pub const ENTRY: AlgorithmEntry = AlgorithmEntry {
     built_in: BUILT_IN,
     validate: algo_config::validate::<A2cConfig>,
     run,
+    load,
 };
 
 fn run(request: &RunRequest) -> Result<Summary, TrainError> {
-    episodic::run_request(request, |config: &A2cConfig, env: &EnvShape, seed| {
-        Ok(match &env.action_space {
-            Space::Box { low, high, .. } if config.policy == PolicyKind::Gaussian => Box::new(
-                A2cGaussian::new(config, env.obs_dim, (low.clone(), high.clone()), seed),
-            ),
-            space => Box::new(A2c::new(
-                config,
-                env.obs_dim,
-                ActionGrid::of(space, config.categories)?,
-                seed,
-            )),
-        })
+    episodic::run_request(request, make)
+}
+
+fn load(request: &RunRequest) -> Result<Box<dyn Acting>, TrainError> {
+    episodic::load_request(request, make)
+}
+
+/// The agent of a run, for training and for loading alike.
+fn make(
+    config: &A2cConfig,
+    env: &EnvShape,
+    seed: u64,
+) -> Result<Box<dyn OnPolicyAgent>, TrainError> {
+    Ok(match &env.action_space {
+        Space::Box { low, high, .. } if config.policy == PolicyKind::Gaussian => Box::new(
+            A2cGaussian::new(config, env.obs_dim, (low.clone(), high.clone()), seed),
+        ),
+        space => Box::new(A2c::new(
+            config,
+            env.obs_dim,
+            ActionGrid::of(space, config.categories)?,
+            seed,
+        )),
     })
 }
 

@@ -26,7 +26,7 @@ use crate::grid_policy::{ActionGrid, GridPolicy};
 use crate::metrics::Scalars;
 use crate::networks::{HiddenActivation, Learner, NetSpec, entropy_and_gradient};
 use crate::onpolicy::{OnPolicyAgent, Rollout, UpdateContext, UpdateReport};
-use crate::run_types::{AlgorithmEntry, RunRequest, Summary};
+use crate::run_types::AlgorithmEntry;
 use crate::step_run::Trainable;
 use probrl_estimators::categorical::log_softmax_into;
 
@@ -163,8 +163,12 @@ impl ArsmMc {
     }
 }
 
-fn run(request: &RunRequest, variant: Variant, name: &str) -> Result<Summary, TrainError> {
-    episodic::run_request(request, |config: &ArsmMcConfig, env: &EnvShape, seed| {
+/// The agent of an ARSM-MC (or ARS-MC) run, for training and for loading alike.
+fn make(
+    variant: Variant,
+    name: &str,
+) -> impl Fn(&ArsmMcConfig, &EnvShape, u64) -> Result<Box<dyn OnPolicyAgent>, TrainError> + '_ {
+    move |config, env, seed| {
         let actions = discrete_actions(&env.action_space, name)?;
         Ok(Box::new(ArsmMc::new(
             variant,
@@ -173,7 +177,7 @@ fn run(request: &RunRequest, variant: Variant, name: &str) -> Result<Summary, Tr
             actions,
             seed,
         )))
-    })
+    }
 }
 
 /// The registry's entry for `probrl train arsm-mc`.
@@ -184,7 +188,8 @@ pub const ENTRY_ARSM: AlgorithmEntry = AlgorithmEntry {
     preset: &[],
     built_in: BUILT_IN,
     validate: algo_config::validate::<ArsmMcConfig>,
-    run: |request| run(request, Variant::Arsm, "arsm-mc"),
+    run: |request| episodic::run_request(request, make(Variant::Arsm, "arsm-mc")),
+    load: |request| episodic::load_request(request, make(Variant::Arsm, "arsm-mc")),
 };
 
 /// The registry's entry for `probrl train ars-mc`.
@@ -195,7 +200,8 @@ pub const ENTRY_ARS: AlgorithmEntry = AlgorithmEntry {
     preset: &[],
     built_in: BUILT_IN,
     validate: algo_config::validate::<ArsmMcConfig>,
-    run: |request| run(request, Variant::Ars, "ars-mc"),
+    run: |request| episodic::run_request(request, make(Variant::Ars, "ars-mc")),
+    load: |request| episodic::load_request(request, make(Variant::Ars, "ars-mc")),
 };
 
 /// Scalars ARSM-MC reports per update, in CSV order.

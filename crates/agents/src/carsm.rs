@@ -34,7 +34,7 @@ use crate::grid_policy::{ActionGrid, GridPolicy};
 use crate::metrics::Scalars;
 use crate::networks::{HiddenActivation, Learner, NetSpec, chunked_outputs};
 use crate::onpolicy::{OnPolicyAgent, Rollout, UpdateContext, UpdateReport};
-use crate::run_types::{AlgorithmEntry, RunRequest, Summary};
+use crate::run_types::{Acting, AlgorithmEntry, RunRequest, Summary};
 use crate::step_run::Trainable;
 
 /// How the entropy coefficient λ anneals.
@@ -172,12 +172,24 @@ pub const ENTRY: AlgorithmEntry = AlgorithmEntry {
     built_in: BUILT_IN,
     validate: algo_config::validate::<CarsmConfig>,
     run,
+    load,
 };
 
 fn run(request: &RunRequest) -> Result<Summary, TrainError> {
-    episodic::run_request(request, |config: &CarsmConfig, env: &EnvShape, seed| {
-        Ok(Box::new(Carsm::new(config, env, seed)?))
-    })
+    episodic::run_request(request, make)
+}
+
+fn load(request: &RunRequest) -> Result<Box<dyn Acting>, TrainError> {
+    episodic::load_request(request, make)
+}
+
+/// The agent of a run, for training and for loading alike.
+fn make(
+    config: &CarsmConfig,
+    env: &EnvShape,
+    seed: u64,
+) -> Result<Box<dyn OnPolicyAgent>, TrainError> {
+    Ok(Box::new(Carsm::new(config, env, seed)?))
 }
 
 /// Scalars CARSM logs per update.

@@ -9,7 +9,7 @@ use crate::episode::registry_maker;
 use crate::error::TrainError;
 use crate::networks::{HiddenActivation, NetSpec};
 use crate::onpolicy::{Collection, Evaluation, OnPolicyAgent, OnPolicySettings, train_on_policy};
-use crate::run_types::{RunRequest, Summary};
+use crate::run_types::{Acting, RunRequest, Summary};
 
 /// A network initialisation as a config value.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -219,6 +219,23 @@ pub struct EnvShape {
     pub obs_dim: usize,
     /// The action space.
     pub action_space: probrl_envs::Space,
+}
+
+/// Rebuilds the agent of the run in `request.out` (its config from `config_text`) with
+/// `make`, as [`run_request`] builds it, and loads its checkpoint, for acting.
+pub fn load_request<C: EpisodicConfig>(
+    request: &RunRequest,
+    make: impl Fn(&C, &EnvShape, u64) -> Result<Box<dyn OnPolicyAgent>, TrainError>,
+) -> Result<Box<dyn Acting>, TrainError> {
+    let config: C = request.resolve_config()?;
+    let env = registry_maker(&request.env_id)?()?;
+    let shape = EnvShape {
+        obs_dim: env.observation_space().flat_dim(),
+        action_space: env.action_space().clone(),
+    };
+    let agent = make(&config, &shape, request.seed)?;
+    let settings = config.protocol().settings();
+    crate::onpolicy::load_agent(&request.out, &request.env_id, &settings, agent)
 }
 
 /// Resolves a Ch. 2 algorithm's config for `request` (its `--config`, else its

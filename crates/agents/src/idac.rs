@@ -36,9 +36,9 @@ use crate::episode::{Stream, rng_for};
 use crate::error::TrainError;
 use crate::metrics::Scalars;
 use crate::networks::{Learner, NetSpec, Temperature, polyak_update, scratch_outputs};
-use crate::offpolicy::{OffPolicyAgent, run_request};
+use crate::offpolicy::{OffPolicyAgent, load_request, run_request};
 use crate::replay::Minibatch;
-use crate::run_types::{AlgorithmEntry, RunRequest, Summary};
+use crate::run_types::{Acting, AlgorithmEntry, RunRequest, Summary};
 use crate::step_run::Trainable;
 
 /// Which ablation of Table 4.2 the update runs.
@@ -195,6 +195,7 @@ pub const ENTRY: AlgorithmEntry = AlgorithmEntry {
     built_in: BUILT_IN,
     validate: algo_config::validate::<IdacConfig>,
     run,
+    load,
 };
 
 /// The registry's entry for `probrl train sdpg`: IDAC's update with `variant = "sdpg"`
@@ -207,16 +208,26 @@ pub const ENTRY_SDPG: AlgorithmEntry = AlgorithmEntry {
     built_in: BUILT_IN,
     validate: algo_config::validate::<IdacConfig>,
     run,
+    load,
 };
 
 fn run(request: &RunRequest) -> Result<Summary, TrainError> {
-    run_request(
-        request,
-        IdacConfig::loop_settings,
-        |config: &IdacConfig, obs_dim, act_dim, seed, backend| {
-            Box::new(Idac::new(config, obs_dim, act_dim, seed, backend))
-        },
-    )
+    run_request(request, IdacConfig::loop_settings, make)
+}
+
+fn load(request: &RunRequest) -> Result<Box<dyn Acting>, TrainError> {
+    load_request(request, make)
+}
+
+/// The agent of a run, for training and for loading alike.
+fn make(
+    config: &IdacConfig,
+    obs_dim: usize,
+    act_dim: usize,
+    seed: u64,
+    backend: &NetBackend,
+) -> Box<dyn OffPolicyAgent> {
+    Box::new(Idac::new(config, obs_dim, act_dim, seed, backend))
 }
 
 const SCALARS: &[&str] = &[

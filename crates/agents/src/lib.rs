@@ -3,7 +3,8 @@
 //! registry, no algorithm imports another):
 //!
 //! * **Top — the [`registry`]**: every algorithm by name (`probrl train ALGO`), each
-//!   its own file with one `ENTRY`.
+//!   its own file with one `ENTRY`; above it, as a front end, [`policy`] (a trained
+//!   agent loaded from its run directory, for acting and evaluating).
 //! * **Algorithms**, one file each: on the on-policy loop ([`onpolicy`]) [`ppo`] and
 //!   the Ch. 2 agents — [`arsm_mc`] (ARSM-MC and ARS-MC, Algorithm 4), [`a2c`] (App.
 //!   B.2.2; categorical, or Gaussian for Box actions), [`reinforce`], [`relax_pg`]
@@ -48,6 +49,7 @@ pub mod networks;
 pub mod normalize;
 pub mod offpolicy;
 pub mod onpolicy;
+pub mod policy;
 pub mod ppo;
 pub mod registry;
 pub mod reinforce;

@@ -29,7 +29,7 @@ use crate::episode::{EnvMaker, Stream, registry_maker, rng_for};
 use crate::error::TrainError;
 use crate::replay::{Minibatch, ReplayBuffer};
 use crate::run_types::StepRun;
-use crate::run_types::{RunRequest, Summary};
+use crate::run_types::{Acting, RunRequest, Summary};
 use crate::step_run::{RunLoop, Trainable, columns, evaluate_policy};
 
 /// The loop's settings, part of every off-policy algorithm's config.
@@ -181,6 +181,58 @@ pub fn run_request<C: AlgoConfig>(
     );
     let run = request.step_run(crate::algo_config::to_toml(&config));
     train_off_policy(&run, &settings(&config), agent)
+}
+
+/// Rebuilds the agent of the run in `request.out` (its config from `config_text`) with
+/// `make`, as [`run_request`] builds it, and loads its checkpoint, for acting.
+pub fn load_request<C: AlgoConfig>(
+    request: &RunRequest,
+    make: impl Fn(&C, usize, usize, u64, &NetBackend) -> Box<dyn OffPolicyAgent>,
+) -> Result<Box<dyn Acting>, TrainError> {
+    let config: C = request.resolve_config()?;
+    let backend = request.backend()?;
+    let env = registry_maker(&request.env_id)?()?;
+    let scale = ActionScale::of(env.action_space(), &request.algo)?;
+    let mut agent = make(
+        &config,
+        env.observation_space().flat_dim(),
+        scale.dims(),
+        request.seed,
+        &backend,
+    );
+    let ckpt = crate::step_run::read_checkpoint(&request.out)?;
+    State::Load(&ckpt).part("", agent.as_mut())?;
+    let extras = agent.extra_dims().iter().sum();
+    Ok(Box::new(OffPolicyActing {
+        action: vec![0.0; scale.dims()],
+        extras: vec![0.0; extras],
+        agent,
+        scale,
+    }))
+}
+
+/// An off-policy agent acting as the loop's evaluation does: its action in [−1, 1]
+/// rescaled to the Box.
+struct OffPolicyActing {
+    agent: Box<dyn OffPolicyAgent>,
+    scale: ActionScale,
+    action: Vec<f32>,
+    extras: Vec<f32>,
+}
+
+impl Acting for OffPolicyActing {
+    fn act(
+        &mut self,
+        obs: &[f64],
+        deterministic: bool,
+        rng: &mut Rng,
+        action: &mut Vec<f64>,
+    ) -> Result<(), TrainError> {
+        self.agent
+            .act(obs, deterministic, rng, &mut self.action, &mut self.extras)?;
+        self.scale.to_env(&self.action, action);
+        Ok(())
+    }
 }
 
 /// What an off-policy checkpoint holds beyond the counters (saved and loaded by the

@@ -31,7 +31,7 @@ use crate::error::TrainError;
 use crate::metrics::Trackers;
 use crate::normalize::Normalizer;
 use crate::run_types::StepRun;
-use crate::run_types::Summary;
+use crate::run_types::{Acting, Summary};
 use crate::step_run::{Counters, RunLoop, Trainable, columns, evaluate_policy};
 
 /// How the loop collects a rollout.
@@ -293,6 +293,66 @@ impl Checkpointable for SolvedAt<'_> {
             s.f64(&wall_key, &mut wall)?;
             *self.0 = Some((updates, wall));
         }
+        Ok(())
+    }
+}
+
+/// Loads the checkpoint of the run in `dir` on `env_id` into `agent` (built as the run
+/// built it) and its observation statistics, for acting as the loop's evaluation does.
+pub fn load_agent(
+    dir: &std::path::Path,
+    env_id: &str,
+    settings: &OnPolicySettings,
+    mut agent: Box<dyn OnPolicyAgent>,
+) -> Result<Box<dyn Acting>, TrainError> {
+    let env = registry_maker(env_id)?()?;
+    let bounds = ActionBounds::of(env.action_space())?;
+    let n = match settings.collection {
+        Collection::Steps { n_envs, .. } => n_envs,
+        Collection::Episodes { .. } => 1,
+    };
+    let mut norm = Normalizer::new(
+        settings.normalize_obs,
+        settings.normalize_reward,
+        env.observation_space().flat_dim(),
+        n,
+        settings.gamma,
+    );
+    let ckpt = crate::step_run::read_checkpoint(dir)?;
+    let mut load = State::Load(&ckpt);
+    load.part("", agent.as_mut())?;
+    load.part("normalize", &mut norm)?;
+    Ok(Box::new(OnPolicyActing {
+        action: vec![0.0; bounds.dim()],
+        record: vec![0.0; agent.record_width()],
+        agent,
+        norm,
+        bounds,
+    }))
+}
+
+/// An on-policy agent acting as the loop's evaluation does: on the normalised
+/// observation, its action clipped to the bounds.
+struct OnPolicyActing {
+    agent: Box<dyn OnPolicyAgent>,
+    norm: Normalizer,
+    bounds: ActionBounds,
+    action: Vec<f64>,
+    record: Vec<f64>,
+}
+
+impl Acting for OnPolicyActing {
+    fn act(
+        &mut self,
+        obs: &[f64],
+        deterministic: bool,
+        rng: &mut Rng,
+        action: &mut Vec<f64>,
+    ) -> Result<(), TrainError> {
+        let obs = self.norm.obs(obs);
+        self.agent
+            .act(&obs, deterministic, rng, &mut self.action, &mut self.record)?;
+        self.bounds.to_env(&self.action, action);
         Ok(())
     }
 }

@@ -25,9 +25,9 @@ use crate::metrics::Scalars;
 use crate::networks::HiddenActivation;
 use crate::onpolicy::{
     Collection, Evaluation, OnPolicyAgent, OnPolicySettings, Rollout, UpdateContext, UpdateReport,
-    train_on_policy,
+    load_agent, train_on_policy,
 };
-use crate::run_types::{AlgorithmEntry, RunRequest, Summary};
+use crate::run_types::{Acting, AlgorithmEntry, RunRequest, Summary};
 use crate::step_run::Trainable;
 
 crate::step_config! {
@@ -130,9 +130,27 @@ pub const ENTRY: AlgorithmEntry = AlgorithmEntry {
     built_in: BUILT_IN,
     validate: algo_config::validate::<PpoConfig>,
     run,
+    load,
 };
 
 fn run(request: &RunRequest) -> Result<Summary, TrainError> {
+    let (config, agent) = make(request)?;
+    let run = request.step_run(algo_config::to_toml(&config));
+    train_on_policy(&run, &config.settings(), Box::new(agent))
+}
+
+fn load(request: &RunRequest) -> Result<Box<dyn Acting>, TrainError> {
+    let (config, agent) = make(request)?;
+    load_agent(
+        &request.out,
+        &request.env_id,
+        &config.settings(),
+        Box::new(agent),
+    )
+}
+
+/// The config and agent of a PPO run, for training and for loading alike.
+fn make(request: &RunRequest) -> Result<(PpoConfig, Ppo), TrainError> {
     let config: PpoConfig = request.resolve_config()?;
     let env = registry_maker(&request.env_id)?()?;
     let obs_dim = env.observation_space().flat_dim();
@@ -145,8 +163,7 @@ fn run(request: &RunRequest) -> Result<Summary, TrainError> {
         }
     };
     let agent = Ppo::new(&config, obs_dim, act_dim, request.seed, &request.backend()?);
-    let run = request.step_run(algo_config::to_toml(&config));
-    train_on_policy(&run, &config.settings(), Box::new(agent))
+    Ok((config, agent))
 }
 
 /// Scalars PPO logs (Stable-Baselines3's names).

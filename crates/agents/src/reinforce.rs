@@ -14,7 +14,7 @@ use crate::grid_policy::{ActionGrid, GridPolicy};
 use crate::metrics::Scalars;
 use crate::networks::{HiddenActivation, Learner, policy_gradient_loss};
 use crate::onpolicy::{OnPolicyAgent, Rollout, UpdateContext, UpdateReport};
-use crate::run_types::{AlgorithmEntry, RunRequest, Summary};
+use crate::run_types::{Acting, AlgorithmEntry, RunRequest, Summary};
 use crate::step_run::Trainable;
 
 crate::episodic_config! {
@@ -75,13 +75,25 @@ pub const ENTRY: AlgorithmEntry = AlgorithmEntry {
     built_in: BUILT_IN,
     validate: algo_config::validate::<ReinforceConfig>,
     run,
+    load,
 };
 
 fn run(request: &RunRequest) -> Result<Summary, TrainError> {
-    episodic::run_request(request, |config: &ReinforceConfig, env: &EnvShape, seed| {
-        let actions = discrete_actions(&env.action_space, "reinforce")?;
-        Ok(Box::new(Reinforce::new(config, env.obs_dim, actions, seed)))
-    })
+    episodic::run_request(request, make)
+}
+
+fn load(request: &RunRequest) -> Result<Box<dyn Acting>, TrainError> {
+    episodic::load_request(request, make)
+}
+
+/// The agent of a run, for training and for loading alike.
+fn make(
+    config: &ReinforceConfig,
+    env: &EnvShape,
+    seed: u64,
+) -> Result<Box<dyn OnPolicyAgent>, TrainError> {
+    let actions = discrete_actions(&env.action_space, "reinforce")?;
+    Ok(Box::new(Reinforce::new(config, env.obs_dim, actions, seed)))
 }
 
 /// The REINFORCE agent.

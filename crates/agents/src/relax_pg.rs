@@ -31,7 +31,7 @@ use crate::grid_policy::ActionGrid;
 use crate::metrics::Scalars;
 use crate::networks::{Actor, HiddenActivation, Learner, entropy_and_gradient};
 use crate::onpolicy::{OnPolicyAgent, Rollout, UpdateContext, UpdateReport};
-use crate::run_types::{AlgorithmEntry, RunRequest, Summary};
+use crate::run_types::{Acting, AlgorithmEntry, RunRequest, Summary};
 use crate::step_run::Trainable;
 
 crate::episodic_config! {
@@ -89,13 +89,25 @@ pub const ENTRY: AlgorithmEntry = AlgorithmEntry {
     built_in: BUILT_IN,
     validate: algo_config::validate::<RelaxPgConfig>,
     run,
+    load,
 };
 
 fn run(request: &RunRequest) -> Result<Summary, TrainError> {
-    episodic::run_request(request, |config: &RelaxPgConfig, env: &EnvShape, seed| {
-        let grid = ActionGrid::of(&env.action_space, config.categories)?;
-        Ok(Box::new(RelaxPg::new(config, env.obs_dim, grid, seed)))
-    })
+    episodic::run_request(request, make)
+}
+
+fn load(request: &RunRequest) -> Result<Box<dyn Acting>, TrainError> {
+    episodic::load_request(request, make)
+}
+
+/// The agent of a run, for training and for loading alike.
+fn make(
+    config: &RelaxPgConfig,
+    env: &EnvShape,
+    seed: u64,
+) -> Result<Box<dyn OnPolicyAgent>, TrainError> {
+    let grid = ActionGrid::of(&env.action_space, config.categories)?;
+    Ok(Box::new(RelaxPg::new(config, env.obs_dim, grid, seed)))
 }
 
 /// The RELAX agent: a policy and a control variate c_ψ(s, z).

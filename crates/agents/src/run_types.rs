@@ -1,6 +1,7 @@
 //! The types every algorithm and every front end share: a registry entry
 //! ([`AlgorithmEntry`]), the request to train ([`RunRequest`]) and its outcome
-//! ([`Summary`]), and a step-based run as the loops see it ([`StepRun`]). They sit
+//! ([`Summary`]), a step-based run as the loops see it ([`StepRun`]), and a trained
+//! agent's policy outside training ([`Acting`]). They sit
 //! below every algorithm; the list of algorithms ([`crate::registry`]) sits above them
 //! all.
 
@@ -30,6 +31,25 @@ pub struct AlgorithmEntry {
     pub validate: fn(&str, &[String]) -> Result<(), TrainError>,
     /// Resolves the config and runs.
     pub run: fn(&RunRequest) -> Result<Summary, TrainError>,
+    /// Rebuilds the agent of the run in `request.out` from its checkpoint, for acting
+    /// (`config_text` is the run's `config.toml`): what [`crate::policy::Policy::load`]
+    /// and `probrl eval` call.
+    pub load: fn(&RunRequest) -> Result<Box<dyn Acting>, TrainError>,
+}
+
+/// A trained agent's policy outside training: the same action the training loop's
+/// evaluation takes, from the raw observation (the agent's own normalisation inside).
+pub trait Acting: Send {
+    /// The action at `obs` as the environment takes it — within its bounds, a discrete
+    /// action as its index — the policy's mode when `deterministic`, else a sample
+    /// drawn with `rng`.
+    fn act(
+        &mut self,
+        obs: &[f64],
+        deterministic: bool,
+        rng: &mut probrl_estimators::Rng,
+        action: &mut Vec<f64>,
+    ) -> Result<(), TrainError>;
 }
 
 impl AlgorithmEntry {

@@ -27,10 +27,10 @@ use crate::episode::{Stream, rng_for};
 use crate::error::TrainError;
 use crate::metrics::Scalars;
 use crate::networks::{Learner, NetSpec, Temperature, concat_rows, polyak_update};
-use crate::offpolicy::{OffPolicyAgent, run_request};
+use crate::offpolicy::{OffPolicyAgent, load_request, run_request};
 use crate::replay::Minibatch;
 use crate::run_types::Summary;
-use crate::run_types::{AlgorithmEntry, RunRequest};
+use crate::run_types::{Acting, AlgorithmEntry, RunRequest};
 use crate::step_run::Trainable;
 
 crate::offpolicy_config! {
@@ -94,16 +94,26 @@ pub const ENTRY: AlgorithmEntry = AlgorithmEntry {
     built_in: BUILT_IN,
     validate: algo_config::validate::<SacConfig>,
     run,
+    load,
 };
 
 fn run(request: &RunRequest) -> Result<Summary, TrainError> {
-    run_request(
-        request,
-        SacConfig::loop_settings,
-        |config: &SacConfig, obs_dim, act_dim, seed, backend| {
-            Box::new(Sac::new(config, obs_dim, act_dim, seed, backend))
-        },
-    )
+    run_request(request, SacConfig::loop_settings, make)
+}
+
+fn load(request: &RunRequest) -> Result<Box<dyn Acting>, TrainError> {
+    load_request(request, make)
+}
+
+/// The agent of a run, for training and for loading alike.
+fn make(
+    config: &SacConfig,
+    obs_dim: usize,
+    act_dim: usize,
+    seed: u64,
+    backend: &NetBackend,
+) -> Box<dyn OffPolicyAgent> {
+    Box::new(Sac::new(config, obs_dim, act_dim, seed, backend))
 }
 
 const SCALARS: &[&str] = &[

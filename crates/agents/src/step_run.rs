@@ -130,6 +130,25 @@ impl Counters {
     }
 }
 
+/// The latest checkpoint of the run in `dir` (a warning printed when it fell back to
+/// the previous one), or an error saying there is none.
+pub fn read_checkpoint(dir: &std::path::Path) -> Result<Checkpoint, TrainError> {
+    let path = dir.join(run_dir::CHECKPOINT);
+    if !Checkpoint::exists(&path) {
+        return Err(TrainError::Config(format!(
+            "{} holds no checkpoint ({}): only a run that trained with checkpoints can be \
+             loaded (a campaign keeps none of its finished runs')",
+            dir.display(),
+            run_dir::CHECKPOINT
+        )));
+    }
+    let (ckpt, warning) = Checkpoint::load_latest(&path)?;
+    if let Some(warning) = warning {
+        eprintln!("warning: {warning}");
+    }
+    Ok(ckpt)
+}
+
 /// Opens the run directory: a new one, or (with `resume`) the existing one checked
 /// against this run, reopened at its checkpoint, which is returned.
 pub fn open_run_dir(
@@ -166,14 +185,10 @@ pub fn open_run_dir(
             run.config_toml.as_bytes(),
         )?;
     }
-    let path = run.out.join(run_dir::CHECKPOINT);
-    if !Checkpoint::exists(&path) {
+    if !Checkpoint::exists(&run.out.join(run_dir::CHECKPOINT)) {
         return Ok((RunDir::resume(&run.out, 0)?, None));
     }
-    let (ckpt, warning) = Checkpoint::load_latest(&path)?;
-    if let Some(warning) = warning {
-        eprintln!("warning: {warning}");
-    }
+    let ckpt = read_checkpoint(&run.out)?;
     let rows = ckpt.u64("run.rows")?;
     Ok((RunDir::resume(&run.out, rows)?, Some(ckpt)))
 }
@@ -349,8 +364,26 @@ pub fn evaluate_policy(
     seed: u64,
     index: u64,
     episodes: u64,
-    mut act: impl FnMut(&[f64], &mut Rng, &mut Vec<f64>) -> Result<(), TrainError>,
+    act: impl FnMut(&[f64], &mut Rng, &mut Vec<f64>) -> Result<(), TrainError>,
 ) -> Result<(f64, f64), TrainError> {
+    let returns = evaluation_returns(env, bounds, (seed, index), episodes, act, |_| Ok(()))?;
+    let n = returns.len() as f64;
+    let mean = returns.iter().sum::<f64>() / n;
+    let var = returns.iter().map(|r| (r - mean).powi(2)).sum::<f64>() / n;
+    Ok((mean, var.sqrt()))
+}
+
+/// The returns of the `episodes` episodes of evaluation `index` of a run with `seed`
+/// (what [`evaluate_policy`] averages); `on_step` sees the environment before every
+/// step (to record frames).
+pub fn evaluation_returns(
+    env: &mut dyn probrl_envs::Env,
+    bounds: &ActionBounds,
+    (seed, index): (u64, u64),
+    episodes: u64,
+    mut act: impl FnMut(&[f64], &mut Rng, &mut Vec<f64>) -> Result<(), TrainError>,
+    mut on_step: impl FnMut(&dyn probrl_envs::Env) -> Result<(), TrainError>,
+) -> Result<Vec<f64>, TrainError> {
     let mut returns = Vec::with_capacity(episodes as usize);
     for e in 0..episodes {
         let mut rng = rng_for(seed, Stream::Eval, index, e, 0);
@@ -366,14 +399,12 @@ pub fn evaluate_policy(
                     rng,
                     env_action,
                 } => act(obs, rng, env_action),
+                EpisodeEvent::BeforeStep(env) => on_step(env),
                 _ => Ok(()),
             },
         )?);
     }
-    let n = returns.len() as f64;
-    let mean = returns.iter().sum::<f64>() / n;
-    let var = returns.iter().map(|r| (r - mean).powi(2)).sum::<f64>() / n;
-    Ok((mean, var.sqrt()))
+    Ok(returns)
 }
 
 /// The columns of a step-based loop's `metrics.csv`: its counters (`updates` names

@@ -23,9 +23,9 @@ use crate::episode::{Stream, rng_for};
 use crate::error::TrainError;
 use crate::metrics::Scalars;
 use crate::networks::{Learner, NetSpec, concat_rows, polyak_update};
-use crate::offpolicy::{OffPolicyAgent, run_request};
+use crate::offpolicy::{OffPolicyAgent, load_request, run_request};
 use crate::replay::Minibatch;
-use crate::run_types::{AlgorithmEntry, RunRequest, Summary};
+use crate::run_types::{Acting, AlgorithmEntry, RunRequest, Summary};
 use crate::step_run::Trainable;
 
 crate::offpolicy_config! {
@@ -82,16 +82,26 @@ pub const ENTRY: AlgorithmEntry = AlgorithmEntry {
     built_in: BUILT_IN,
     validate: algo_config::validate::<Td3Config>,
     run,
+    load,
 };
 
 fn run(request: &RunRequest) -> Result<Summary, TrainError> {
-    run_request(
-        request,
-        Td3Config::loop_settings,
-        |config: &Td3Config, obs_dim, act_dim, seed, backend| {
-            Box::new(Td3::new(config, obs_dim, act_dim, seed, backend))
-        },
-    )
+    run_request(request, Td3Config::loop_settings, make)
+}
+
+fn load(request: &RunRequest) -> Result<Box<dyn Acting>, TrainError> {
+    load_request(request, make)
+}
+
+/// The agent of a run, for training and for loading alike.
+fn make(
+    config: &Td3Config,
+    obs_dim: usize,
+    act_dim: usize,
+    seed: u64,
+    backend: &NetBackend,
+) -> Box<dyn OffPolicyAgent> {
+    Box::new(Td3::new(config, obs_dim, act_dim, seed, backend))
 }
 
 const SCALARS: &[&str] = &[

@@ -36,7 +36,7 @@ use crate::networks::{
     Actor, HiddenActivation, Learner, NetSpec, entropy_and_gradient, gaussian_act,
 };
 use crate::onpolicy::{OnPolicyAgent, Rollout, UpdateContext, UpdateReport};
-use crate::run_types::{AlgorithmEntry, RunRequest, Summary};
+use crate::run_types::AlgorithmEntry;
 use crate::step_run::Trainable;
 
 /// Which policy-gradient estimate TRPO's step is built on.
@@ -201,7 +201,8 @@ pub const ENTRY: AlgorithmEntry = AlgorithmEntry {
     preset: &[],
     built_in: BUILT_IN,
     validate: algo_config::validate::<TrpoConfig>,
-    run,
+    run: |request| episodic::run_request(request, make),
+    load: |request| episodic::load_request(request, make),
 };
 
 /// The registry's entry for `probrl train carsm-trpo`.
@@ -212,27 +213,33 @@ pub const ENTRY_CARSM: AlgorithmEntry = AlgorithmEntry {
     preset: &["gradient=\"carsm\"", "policy=\"discrete\""],
     built_in: BUILT_IN_CARSM,
     validate: algo_config::validate::<TrpoConfig>,
-    run: run_carsm,
+    run: |request| episodic::run_request(request, make_carsm),
+    load: |request| episodic::load_request(request, make_carsm),
 };
 
-fn run(request: &RunRequest) -> Result<Summary, TrainError> {
-    episodic::run_request(request, |config: &TrpoConfig, env: &EnvShape, seed| {
-        Ok(Box::new(Trpo::new(config, env, seed)?))
-    })
+/// The agent of a TRPO run, for training and for loading alike.
+fn make(
+    config: &TrpoConfig,
+    env: &EnvShape,
+    seed: u64,
+) -> Result<Box<dyn OnPolicyAgent>, TrainError> {
+    Ok(Box::new(Trpo::new(config, env, seed)?))
 }
 
-fn run_carsm(request: &RunRequest) -> Result<Summary, TrainError> {
-    // CARSM-TRPO is TRPO with gradient = carsm on a categorical policy (the entry's
-    // preset); the user's own settings come after it.
-    episodic::run_request(request, |config: &TrpoConfig, env: &EnvShape, seed| {
-        if config.gradient != GradientKind::Carsm {
-            return Err(TrainError::Config(
-                "carsm-trpo uses gradient = \"carsm\"; for A2C's gradient run `probrl train trpo`"
-                    .into(),
-            ));
-        }
-        Ok(Box::new(Trpo::new(config, env, seed)?))
-    })
+/// The agent of a CARSM-TRPO run: TRPO with gradient = carsm on a categorical policy
+/// (the entry's preset); the user's own settings come after it.
+fn make_carsm(
+    config: &TrpoConfig,
+    env: &EnvShape,
+    seed: u64,
+) -> Result<Box<dyn OnPolicyAgent>, TrainError> {
+    if config.gradient != GradientKind::Carsm {
+        return Err(TrainError::Config(
+            "carsm-trpo uses gradient = \"carsm\"; for A2C's gradient run `probrl train trpo`"
+                .into(),
+        ));
+    }
+    make(config, env, seed)
 }
 
 /// The policy and the distribution it outputs.

@@ -113,8 +113,9 @@ fn only_the_registry_imports_algorithms_and_nothing_imports_the_registry() {
     let algorithms = algorithm_modules(&src());
     assert!(algorithms.len() >= 10, "{algorithms:?}");
     for (module, deps) in &graph {
+        // The front end above the registry: a trained agent loaded by its run's name.
         assert!(
-            !deps.contains("registry"),
+            module == "policy" || !deps.contains("registry"),
             "{module}.rs imports the registry: the types it needs are in run_types.rs"
         );
         if module == "registry" {

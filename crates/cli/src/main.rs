@@ -12,6 +12,7 @@ use probrl_experiments::{bench, grad, toy};
 use serde_json::json;
 
 mod env_cmd;
+mod eval_cmd;
 mod pg_cmd;
 mod train_cmd;
 mod vae_cmd;
@@ -47,6 +48,8 @@ enum Command {
     Env(env_cmd::EnvCommand),
     /// Train an agent on an environment (`probrl train --help` lists the algorithms).
     Train(train_cmd::TrainArgs),
+    /// Load a trained agent from its run directory and play evaluation episodes.
+    Eval(eval_cmd::EvalArgs),
     /// Learning and variance curves (Fig 2.3 style) from run directories.
     Plot(train_cmd::PlotArgs),
     /// Train a categorical VAE on binarised MNIST with one estimator (Table 2.1).
@@ -405,6 +408,21 @@ fn bench_command(args: BenchArgs) -> Result<()> {
     Ok(())
 }
 
+/// `e` and its causes, `: `-joined, each cause left out where the message before it
+/// already ends with it (an error that displays its source as well as holding it).
+fn error_message(e: &anyhow::Error) -> String {
+    let mut message = String::new();
+    for cause in e.chain() {
+        let text = cause.to_string();
+        if message.is_empty() {
+            message = text;
+        } else if !message.ends_with(&text) {
+            message = format!("{message}: {text}");
+        }
+    }
+    message
+}
+
 fn main() -> ExitCode {
     // The lists in `train --help` and `reproduce --help` come from the registries.
     let command = Cli::command()
@@ -438,6 +456,7 @@ fn main() -> ExitCode {
         Command::Scn(args) => vae_cmd::scn(args),
         Command::VaeVariance(args) => vae_cmd::variance(args),
         Command::PgGradient(args) => pg_cmd::run(args),
+        Command::Eval(args) => eval_cmd::run(args),
         Command::Plot(args) => train_cmd::plot(args),
         Command::Reproduce(args) => train_cmd::reproduce(args),
     };
@@ -446,11 +465,11 @@ fn main() -> ExitCode {
         Err(e) => match probrl_run::stop::requested() {
             // The run stopped at a signal with its checkpoint written.
             Some(signal) => {
-                eprintln!("{e:#}");
+                eprintln!("{}", error_message(&e));
                 ExitCode::from(probrl_run::stop::exit_status(signal) as u8)
             }
             None => {
-                eprintln!("error: {e:#}");
+                eprintln!("error: {}", error_message(&e));
                 ExitCode::FAILURE
             }
         },

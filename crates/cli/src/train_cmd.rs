@@ -104,6 +104,7 @@ pub fn run(args: TrainArgs) -> Result<()> {
         stop_when_solved: args.stop_when_solved,
         resume: args.resume,
         progress: if args.quiet {
+            probrl_envs::set_quiet(true);
             Progress::Quiet
         } else {
             Progress::Auto
@@ -214,6 +215,7 @@ pub fn reproduce(args: ReproduceArgs) -> Result<()> {
         )),
         _ => args.out.clone(),
     };
+    probrl_envs::set_quiet(args.quiet);
     let options = ReproduceOptions {
         seeds: args.seeds,
         out,

@@ -225,3 +225,48 @@ fn replay_of_a_mujoco_state_matches_gymnasium() {
         assert_eq!(o["terminated"], s["terminated"]);
     }
 }
+
+#[cfg(feature = "mujoco")]
+#[test]
+fn mujoco_warnings_print_once_are_silent_under_quiet_and_leave_no_log_file() {
+    // HalfCheetah-v5's model carries the deprecated `settotalmass`, which MuJoCo 3.17's
+    // own handler printed at every model load and appended to ./MUJOCO_LOG.TXT.
+    let dir = tempfile::tempdir().unwrap();
+    let train = |out: &str, quiet: bool| {
+        let mut args = vec![
+            "train",
+            "td3",
+            "--env",
+            "HalfCheetah-v5",
+            "--total-steps",
+            "200",
+            "--set",
+            "learning_starts=100",
+            "--set",
+            "eval_every=200",
+            "--set",
+            "eval_episodes=1",
+            "--out",
+            out,
+        ];
+        if quiet {
+            args.push("--quiet");
+        }
+        let out = Command::new(env!("CARGO_BIN_EXE_probrl"))
+            .args(&args)
+            .current_dir(dir.path())
+            .output()
+            .expect("run probrl");
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        String::from_utf8_lossy(&out.stderr)
+            .matches("settotalmass")
+            .count()
+    };
+    assert_eq!(train("loud", false), 1, "the warning, once");
+    assert_eq!(train("quiet", true), 0, "nothing under --quiet");
+    assert!(!dir.path().join("MUJOCO_LOG.TXT").exists());
+}

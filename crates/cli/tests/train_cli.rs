@@ -379,3 +379,116 @@ fn a_diverging_run_stops_with_a_clear_error_and_keeps_its_last_checkpoint() {
     );
     assert!(out_dir.join("checkpoint.safetensors").exists());
 }
+
+/// The `charts/eval_return` of the last row of a run's metrics.csv.
+fn last_eval_return(dir: &std::path::Path) -> f64 {
+    let text = std::fs::read_to_string(dir.join("metrics.csv")).unwrap();
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let column = header
+        .iter()
+        .position(|c| *c == "charts/eval_return")
+        .unwrap();
+    lines
+        .last()
+        .unwrap()
+        .split(',')
+        .nth(column)
+        .unwrap()
+        .parse()
+        .unwrap()
+}
+
+#[test]
+fn eval_repeats_the_last_evaluation_of_an_off_policy_and_an_on_policy_run() {
+    let dir = tempfile::tempdir().unwrap();
+    for (algo, steps, every) in [("td3", "1500", "500"), ("ppo", "2048", "1024")] {
+        let run = dir.path().join(algo);
+        let run_s = run.to_str().unwrap();
+        let out = probrl(&[
+            "train",
+            algo,
+            "--env",
+            "Pendulum-v1",
+            "--total-steps",
+            steps,
+            "--set",
+            &format!("eval_every={every}"),
+            "--out",
+            run_s,
+            "--quiet",
+        ]);
+        assert!(out.status.success(), "{}", stderr(&out));
+        let logged = last_eval_return(&run);
+        // The default: the run's seed and last evaluation, 5 episodes as the run's.
+        let out = probrl(&["eval", run_s, "--quiet"]);
+        assert!(out.status.success(), "{}", stderr(&out));
+        let report = last_json(&out);
+        assert_eq!(report["mean"].as_f64().unwrap(), logged, "{algo}");
+        assert_eq!(report["returns"].as_array().unwrap().len(), 5);
+        // Another seed plays other episodes; sampled actions differ from the mode.
+        let other = last_json(&probrl(&["eval", run_s, "--quiet", "--seed", "7"]));
+        assert_ne!(other["mean"], report["mean"], "{algo}");
+        let sampled = last_json(&probrl(&["eval", run_s, "--quiet", "--stochastic"]));
+        assert_eq!(sampled["deterministic"], false);
+        assert_ne!(sampled["mean"], report["mean"], "{algo}");
+    }
+}
+
+#[test]
+fn eval_loads_an_episodic_agent_and_refuses_what_it_cannot_load() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("a2c");
+    let run_s = run.to_str().unwrap();
+    let out = probrl(&[
+        "train",
+        "a2c",
+        "--env",
+        "CartPole-v1",
+        "--episodes",
+        "20",
+        "--out",
+        run_s,
+        "--quiet",
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let out = probrl(&["eval", run_s, "--episodes", "2", "--quiet"]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert!(last_json(&out)["mean"].as_f64().unwrap() >= 1.0);
+
+    let refused = |args: &[&str], message: &str| {
+        let out = probrl(args);
+        assert!(!out.status.success(), "{args:?} succeeded");
+        assert!(
+            stderr(&out).contains(message),
+            "{args:?}: expected `{message}` in {}",
+            stderr(&out)
+        );
+        assert!(!stderr(&out).contains("panicked"), "{}", stderr(&out));
+    };
+    let empty = dir.path().join("empty");
+    std::fs::create_dir_all(&empty).unwrap();
+    refused(&["eval", empty.to_str().unwrap()], "is not a run directory");
+    // A run directory whose checkpoint is gone (a campaign's finished runs keep none).
+    let bare = dir.path().join("bare");
+    std::fs::create_dir_all(&bare).unwrap();
+    for f in ["run.json", "config.toml", "metrics.csv"] {
+        std::fs::copy(run.join(f), bare.join(f)).unwrap();
+    }
+    refused(&["eval", bare.to_str().unwrap()], "holds no checkpoint");
+    // Another environment whose observations do not fit the networks.
+    refused(&["eval", run_s, "--env", "Acrobot-v1"], "Acrobot-v1");
+    // The checkpoint of another algorithm: run.json names reinforce, the file is A2C's.
+    let other = dir.path().join("other");
+    std::fs::create_dir_all(&other).unwrap();
+    for entry in std::fs::read_dir(&run).unwrap() {
+        let entry = entry.unwrap();
+        if entry.path().is_file() {
+            std::fs::copy(entry.path(), other.join(entry.file_name())).unwrap();
+        }
+    }
+    let json = std::fs::read_to_string(other.join("run.json")).unwrap();
+    std::fs::write(other.join("run.json"), json.replace("\"a2c\"", "\"td3\"")).unwrap();
+    refused(&["eval", other.to_str().unwrap()], "does not load");
+    refused(&["eval", run_s, "--episodes", "0"], "at least 1");
+}

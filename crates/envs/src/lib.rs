@@ -39,6 +39,20 @@ pub mod vector;
 pub mod wrappers;
 
 pub use env::{Env, EnvError, Info, Snapshot, Transition};
+
+/// Whether the physics engines' warnings are silenced (`--quiet`).
+static QUIET: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+
+/// Silences (or restores) the physics engines' warnings — MuJoCo's, each distinct one
+/// printed once to stderr otherwise — for `--quiet` runs. Errors are always printed.
+pub fn set_quiet(quiet: bool) {
+    QUIET.store(quiet, std::sync::atomic::Ordering::Relaxed);
+}
+
+/// Whether [`set_quiet`] silenced the warnings.
+pub fn quiet() -> bool {
+    QUIET.load(std::sync::atomic::Ordering::Relaxed)
+}
 pub use registry::{EnvSpec, make, make_unwrapped, registry};
 pub use space::{Action, Dtype, Space};
 pub use vector::{VecEnv, available_threads};

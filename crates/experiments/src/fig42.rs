@@ -48,7 +48,7 @@ fn overrides(budget: Budget, variant: &str) -> Vec<String> {
         );
     }
     if budget == Budget::Medium {
-        // HalfCheetah at Table 4.1 medium's J, K, L: about 8 SAC updates each, not 45.
+        // HalfCheetah at Table 4.1 medium's J, K, L: about 8.5 SAC updates each, not 80.
         o.extend(crate::table4::MEDIUM_SAMPLES.iter().map(|s| s.to_string()));
     }
     o

@@ -181,9 +181,9 @@ fn samples_overrides(_algo: &str) -> Vec<String> {
 }
 
 /// The medium budget's J, K, L for IDAC and its variants (Table C.1: 51, 51, 21), chosen
-/// by cost: one update at Table C.1's setting costs about 45 SAC updates on one core
+/// by cost: one update at Table C.1's setting costs about 80 SAC updates on one core
 /// here, at this one about 8 (`scripts/bench_idac.py --settings`,
-/// `docs/results/bench-idac`), so that a 10⁵-step run takes about two hours; the
+/// `docs/results/bench-idac`), so that a 10⁵-step run takes about three hours; the
 /// `idac-samples` study measures what the choice changes in learning.
 pub const MEDIUM_SAMPLES: [&str; 3] = ["policy_actions=8", "critic_samples=8", "entropy_samples=4"];
 
@@ -246,7 +246,7 @@ fn medium_overrides(algo: &str) -> Vec<String> {
 
 /// Table 4.1's medium steps: 2·10⁵ (the committed SAC and TD3 MuJoCo runs' budget),
 /// PPO 10⁶ (its updates are cheap and it needs the samples), IDAC 10⁵ (a run at
-/// [`MEDIUM_SAMPLES`] then takes about two hours on one core).
+/// [`MEDIUM_SAMPLES`] then takes about three hours on one core).
 fn medium_steps_41(algo: &str) -> u64 {
     match algo {
         "ppo" => 1_000_000,
@@ -302,7 +302,7 @@ fn plan(target: Target, budget: Budget, seeds: Option<u64>) -> Plan {
             smooth: 5,
             description: "medium: HalfCheetah-v5, Hopper-v5 and Walker2d-v5; SAC, TD3 and TQC \
                           2·10⁵ steps, PPO 10⁶, IDAC 10⁵ with J = K = 8, L = 4 (Table C.1's \
-                          51, 51, 21 cost about 45 SAC updates each); each algorithm's \
+                          51, 51, 21 cost about 80 SAC updates each); each algorithm's \
                           per-environment file (Table C.1 for IDAC, rl-zoo for the others); \
                           evaluation every 2,000 steps over 5 episodes"
                 .into(),

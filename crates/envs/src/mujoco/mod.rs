@@ -203,9 +203,48 @@ pub struct Locomotion {
     action_space: Space,
 }
 
+/// Routes MuJoCo's messages through [`mujoco_message`] before the first model loads —
+/// MuJoCo's own handler prints every warning each time and appends it to
+/// `MUJOCO_LOG.TXT` in the working directory.
+fn install_message_handler() {
+    static INSTALLED: std::sync::Once = std::sync::Once::new();
+    INSTALLED.call_once(|| {
+        // SAFETY: every model load runs this first, and `call_once` holds other callers
+        // until it returns, so no thread uses MuJoCo while the handler is installed.
+        #[allow(unsafe_code)]
+        unsafe {
+            mujoco_rs::logging::set_log_handler(mujoco_message)
+        };
+    });
+}
+
+/// MuJoCo's message handler: each distinct warning once on stderr (none under
+/// [`crate::set_quiet`]), errors always (MuJoCo then ends the process), info and debug
+/// messages dropped.
+fn mujoco_message(message: &MjLogMessage) {
+    use std::io::Write as _;
+    static SEEN: std::sync::Mutex<Vec<String>> = std::sync::Mutex::new(Vec::new());
+    let text = message.subject().trim().to_string();
+    match message.level() {
+        // A failed write to stderr must not panic here (across MuJoCo's FFI frame).
+        MjtLogLevel::mjLOG_ERROR => {
+            let _ = writeln!(std::io::stderr(), "error: MuJoCo: {text}");
+        }
+        MjtLogLevel::mjLOG_WARNING if !crate::quiet() => {
+            let mut seen = SEEN.lock().unwrap_or_else(|e| e.into_inner());
+            if !seen.contains(&text) {
+                let _ = writeln!(std::io::stderr(), "warning: MuJoCo: {text}");
+                seen.push(text);
+            }
+        }
+        _ => {}
+    }
+}
+
 impl Locomotion {
     /// The task in Gymnasium's `version`, its model loaded from [`assets_dir`].
     pub fn new(task: Task, version: Version) -> Result<Self, EnvError> {
+        install_message_handler();
         let params = params(task, version);
         let path = assets_dir()?.join(params.xml);
         let model = Arc::new(
