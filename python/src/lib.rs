@@ -6,6 +6,7 @@ use pyo3::prelude::*;
 
 mod envs;
 mod estimators;
+mod policy;
 mod run;
 
 /// The native module.
@@ -15,5 +16,6 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     estimators::register(m)?;
     envs::register(m)?;
     run::register(m)?;
+    policy::register(m)?;
     Ok(())
 }

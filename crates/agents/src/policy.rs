@@ -173,6 +173,14 @@ impl Policy {
         Ok(action)
     }
 
+    /// The seeds [`Policy::evaluate`] resets its `episodes` episodes with (Gymnasium's
+    /// `env.reset(seed=…)` starts the same episode of the same task).
+    pub fn reset_seeds(&self, (seed, index): (u64, u64), episodes: u64) -> Vec<u64> {
+        (0..episodes)
+            .map(|e| crate::env_slots::episode_seed(seed, crate::episode::Stream::Eval, index, e))
+            .collect()
+    }
+
     /// The returns of `episodes` episodes on `env`, as the training loop's evaluation
     /// `index` plays them with `seed` (reset seeds and noise streams derive from both;
     /// the run's seed and [`Policy::last_evaluation`] repeat its last evaluation), the

@@ -81,6 +81,7 @@ pub fn run(args: EvalArgs) -> Result<()> {
             "evaluation_index": index,
             "deterministic": deterministic,
             "returns": returns,
+            "reset_seeds": policy.reset_seeds((seed, index), args.episodes),
             "mean": mean,
             "std": std,
         })

@@ -8,7 +8,9 @@ with Deep Probabilistic Models*).
 - :mod:`probrl.envs` — the native environments as Gymnasium envs
   (``gymnasium.make("probrl/CartPole-v1")``) and a vector env over the Rust VecEnv;
 - :func:`train` / :func:`reproduce` — ``probrl train`` and ``probrl reproduce`` in
-  process; :mod:`probrl.sweep` — reproduce grids as Ray Tune trials.
+  process; :mod:`probrl.sweep` — reproduce grids as Ray Tune trials;
+- :func:`load` — a trained agent from its run directory, with Stable-Baselines3's
+  ``predict``; :func:`evaluate_policy` — SB3's, on any Gymnasium env.
 """
 
 try:
@@ -23,6 +25,7 @@ except ImportError as _error:  # pragma: no cover - MuJoCo builds only
     from . import _native
 
 from . import estimators
+from ._policy import Policy, evaluate_policy, load
 from ._run import algorithms, describe_config, read_metrics, reproduce, reproduce_targets, train
 
 __version__: str = _native.__version__
@@ -43,4 +46,7 @@ __all__ = [
     "train",
     "reproduce",
     "reproduce_targets",
+    "load",
+    "Policy",
+    "evaluate_policy",
 ]

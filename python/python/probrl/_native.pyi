@@ -120,3 +120,17 @@ def plan(
     target: str, budget: str, seeds: Optional[int], out: Optional[str], envs: Optional[List[str]]
 ) -> Tuple[str, Optional[List[str]]]: ...
 def run_job(job: str, out: str, campaign: bool = False) -> str: ...
+
+class Policy:
+    algo: str
+    env_id: str
+    seed: int
+    obs_dim: int
+    act_dim: int
+    discrete: bool
+    last_evaluation: int
+    def __init__(self, run_dir: str, env: Optional[str] = None) -> None: ...
+    def act(self, obs: List[float], rows: int, deterministic: bool) -> List[float]: ...
+    def evaluate(
+        self, seed: int, index: int, episodes: int, deterministic: bool = True
+    ) -> List[float]: ...
