@@ -6,7 +6,7 @@
 use std::sync::Mutex;
 
 use numpy::ndarray::Array2;
-use numpy::{PyArray1, PyArray2, PyReadonlyArray1, PyUntypedArrayMethods};
+use numpy::{PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray1, PyUntypedArrayMethods};
 use pyo3::exceptions::{PyKeyError, PyRuntimeError, PyTypeError};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyTuple};
@@ -190,6 +190,18 @@ impl NativeEnv {
             t.truncated,
             info_dict(py, t.info)?,
         ))
+    }
+
+    /// The current frame as Gymnasium's `rgb_array` (height × width × 3 `uint8`).
+    fn render<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, numpy::PyArray3<u8>>> {
+        let frame = self.env().render().map_err(env_error)?;
+        let flat = PyArray1::from_vec(py, frame.rgb);
+        flat.reshape([frame.height, frame.width, 3])
+    }
+
+    /// Frames per second of its videos, where it renders.
+    fn render_fps(&self) -> Option<f64> {
+        self.env().render_fps()
     }
 }
 

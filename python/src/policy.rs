@@ -138,9 +138,12 @@ impl NativePolicy {
         py.detach(|| -> Result<Vec<f64>, String> {
             let mut state = self.state();
             let policy = &mut state.0;
-            let mut env = probrl_envs::registry::make(policy.env_id()).map_err(|e| e.to_string())?;
+            let mut env =
+                probrl_envs::registry::make(policy.env_id()).map_err(|e| e.to_string())?;
             policy
-                .evaluate(env.as_mut(), (seed, index), episodes, deterministic, |_| Ok(()))
+                .evaluate(env.as_mut(), (seed, index), episodes, deterministic, |_| {
+                    Ok(())
+                })
                 .map_err(|e| e.to_string())
         })
         .map_err(value_error)

@@ -199,11 +199,43 @@ def test_bad_input_raises_clear_errors():
     pend.reset(seed=0)
     with pytest.raises(ValueError, match="1"):
         pend.step(np.zeros(3))
-    with pytest.raises(ValueError, match="render"):
-        gym.make("probrl/CartPole-v1", render_mode="human")
+    with pytest.raises(ValueError, match="rgb_array only"):
+        probrl.envs.ProbrlEnv("CartPole-v1", render_mode="ansi")
     envs = probrl.envs.VectorEnv("CartPole-v1", num_envs=2)
     envs.reset(seed=0)
     with pytest.raises(ValueError, match="2 environments"):
         envs.step(np.zeros(3, dtype=np.int64))
     with pytest.raises(ValueError, match="at least 1"):
         probrl.envs.VectorEnv("CartPole-v1", num_envs=0)
+
+
+@pytest.mark.parametrize("env_id", ["CartPole-v1", "Acrobot-v1", "Pendulum-v1", "MountainCar-v0"])
+def test_rgb_array_frames_match_gymnasiums_along_an_episode(env_id):
+    # Same seed, same actions: probrl's frames against Gymnasium's pygame ones, with
+    # crates/envs/tests/render.rs's tolerance (anti-aliased edge pixels may differ).
+    pytest.importorskip("pygame")
+    ours = gym.make(f"probrl/{env_id}", render_mode="rgb_array")
+    theirs = gym.make(env_id, render_mode="rgb_array")
+    assert ours.metadata["render_fps"] == theirs.metadata["render_fps"]
+    ours.reset(seed=3)
+    theirs.reset(seed=3)
+    ours.action_space.seed(3)
+    for step in range(20):
+        if env_id == "Pendulum-v1":
+            # Gymnasium draws the last torque as an arrow image, which probrl does not.
+            theirs.unwrapped.last_u = None
+        a, b = ours.render(), theirs.render()
+        assert a.shape == b.shape and a.dtype == np.uint8
+        far = np.mean(np.any(np.abs(a.astype(int) - b.astype(int)) > 48, axis=2))
+        assert far <= 0.001, (env_id, step, far)
+        action = ours.action_space.sample()
+        ours.step(action)
+        theirs.step(action)
+
+
+def test_rendering_is_refused_where_it_is_not_built():
+    with pytest.raises(ValueError, match="cannot render"):
+        gym.make("probrl/LunarLander-v3", render_mode="rgb_array")
+    env = gym.make("probrl/CartPole-v1")
+    env.reset(seed=0)
+    assert env.render() is None

@@ -29,6 +29,13 @@ pub struct EvalArgs {
     /// action shapes).
     #[arg(long)]
     env: Option<String>,
+    /// Write the episodes as an animated GIF here (`.gif`; environments that render:
+    /// classic control).
+    #[arg(long, value_name = "PATH.gif")]
+    video: Option<PathBuf>,
+    /// Keep every Nth frame in the video (shorter files; the frame rate follows).
+    #[arg(long, default_value_t = 1, requires = "video")]
+    video_skip: usize,
     /// Print only the JSON line.
     #[arg(long)]
     quiet: bool,
@@ -45,13 +52,34 @@ pub fn run(args: EvalArgs) -> Result<()> {
     let seed = args.seed.unwrap_or(policy.seed());
     let index = policy.last_evaluation();
     let deterministic = !args.stochastic;
+    let mut video = match &args.video {
+        Some(path) => Some(open_video(path, env.as_mut(), args.video_skip)?),
+        None => None,
+    };
+    let mut step = 0usize;
     let returns = policy.evaluate(
         env.as_mut(),
         (seed, index),
         args.episodes,
         deterministic,
-        |_| Ok(()),
+        |env| {
+            if let Some(gif) = &mut video
+                && step.is_multiple_of(args.video_skip)
+            {
+                let frame = env.render()?;
+                gif.push(&frame.rgb)?;
+            }
+            step += 1;
+            Ok(())
+        },
     )?;
+    let video = match video {
+        Some(gif) => {
+            let frames = gif.frames();
+            Some((gif.finish()?, frames))
+        }
+        None => None,
+    };
     let n = returns.len() as f64;
     let mean = returns.iter().sum::<f64>() / n;
     let std = (returns.iter().map(|r| (r - mean).powi(2)).sum::<f64>() / n).sqrt();
@@ -84,7 +112,38 @@ pub fn run(args: EvalArgs) -> Result<()> {
             "reset_seeds": policy.reset_seeds((seed, index), args.episodes),
             "mean": mean,
             "std": std,
+            "video": video.as_ref().map(|(p, _)| p.display().to_string()),
+            "video_frames": video.as_ref().map(|(_, n)| n),
         })
     );
     Ok(())
+}
+
+/// A GIF for the frames of `env` (reset once here to learn its size), every `skip`th
+/// kept at the environment's frame rate divided by `skip`.
+fn open_video(
+    path: &std::path::Path,
+    env: &mut dyn probrl_envs::Env,
+    skip: usize,
+) -> Result<probrl_run::video::GifWriter> {
+    match path.extension().and_then(|e| e.to_str()) {
+        Some("gif") => {}
+        Some("mp4") => anyhow::bail!(
+            "--video {}: MP4 is not written yet; name a .gif",
+            path.display()
+        ),
+        _ => anyhow::bail!("--video {}: the file must end in .gif", path.display()),
+    }
+    if skip == 0 {
+        anyhow::bail!("--video-skip must be at least 1");
+    }
+    env.reset(Some(0))?;
+    let frame = env.render()?;
+    let fps = env.render_fps().unwrap_or(30.0) / skip as f64;
+    Ok(probrl_run::video::GifWriter::create(
+        path,
+        frame.width,
+        frame.height,
+        fps,
+    )?)
 }

@@ -492,3 +492,65 @@ fn eval_loads_an_episodic_agent_and_refuses_what_it_cannot_load() {
     refused(&["eval", other.to_str().unwrap()], "does not load");
     refused(&["eval", run_s, "--episodes", "0"], "at least 1");
 }
+
+#[test]
+fn eval_writes_a_gif_of_its_episodes_and_refuses_what_it_cannot_film() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("reinforce");
+    let run_s = run.to_str().unwrap();
+    let out = probrl(&[
+        "train",
+        "reinforce",
+        "--env",
+        "CartPole-v1",
+        "--episodes",
+        "5",
+        "--out",
+        run_s,
+        "--quiet",
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let gif = dir.path().join("clips").join("cartpole.gif");
+    let out = probrl(&[
+        "eval",
+        run_s,
+        "--episodes",
+        "1",
+        "--video",
+        gif.to_str().unwrap(),
+        "--video-skip",
+        "2",
+        "--quiet",
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let report = last_json(&out);
+    let steps = report["returns"][0].as_f64().unwrap() as u64; // CartPole: 1 per step
+    let frames = report["video_frames"].as_u64().unwrap();
+    assert_eq!(frames, steps.div_ceil(2));
+    let bytes = std::fs::read(&gif).unwrap();
+    assert!(bytes.starts_with(b"GIF89a"), "a GIF file");
+    // Its frames decode to 600×400 pictures.
+    assert_eq!(u16::from_le_bytes([bytes[6], bytes[7]]), 600);
+    assert_eq!(u16::from_le_bytes([bytes[8], bytes[9]]), 400);
+    let refused = |args: &[&str], message: &str| {
+        let out = probrl(args);
+        assert!(!out.status.success(), "{args:?} succeeded");
+        assert!(stderr(&out).contains(message), "{args:?}: {}", stderr(&out));
+    };
+    let mp4 = dir.path().join("x.mp4");
+    refused(
+        &["eval", run_s, "--video", mp4.to_str().unwrap()],
+        "name a .gif",
+    );
+    refused(
+        &[
+            "eval",
+            run_s,
+            "--video",
+            gif.to_str().unwrap(),
+            "--video-skip",
+            "0",
+        ],
+        "at least 1",
+    );
+}

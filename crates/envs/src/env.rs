@@ -171,6 +171,18 @@ pub trait Env: Send {
     /// Sets the physical state (and the observation derived from it), marking the
     /// environment as reset.
     fn set_state(&mut self, state: &[f64]) -> Result<(), EnvError>;
+    /// The current frame as Gymnasium's `render_mode="rgb_array"` draws it; an error
+    /// for an environment without a renderer, or before `reset`.
+    fn render(&self) -> Result<crate::render::Frame, EnvError> {
+        Err(EnvError::Unavailable(
+            "this environment cannot render yet (classic control can)".into(),
+        ))
+    }
+    /// Frames per second of its videos (Gymnasium's `metadata["render_fps"]`), where it
+    /// renders.
+    fn render_fps(&self) -> Option<f64> {
+        None
+    }
 }
 
 /// Gymnasium's seeding rule for `reset(seed)`: `Some(seed)` restarts NumPy's generator

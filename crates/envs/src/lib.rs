@@ -33,6 +33,7 @@ pub mod gym_bridge;
 #[cfg(feature = "mujoco")]
 pub mod mujoco;
 pub mod registry;
+pub mod render;
 pub mod rollout;
 pub mod space;
 pub mod vector;

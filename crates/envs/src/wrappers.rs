@@ -72,6 +72,14 @@ impl Env for TimeLimit {
         self.elapsed = 0;
         self.inner.set_state(state)
     }
+
+    fn render(&self) -> Result<crate::render::Frame, EnvError> {
+        self.inner.render()
+    }
+
+    fn render_fps(&self) -> Option<f64> {
+        self.inner.render_fps()
+    }
 }
 
 /// The `categories` values of [`DiscretizeActions`]'s bins on [low, high]: bin i is
@@ -201,5 +209,13 @@ impl Env for DiscretizeActions {
 
     fn set_state(&mut self, state: &[f64]) -> Result<(), EnvError> {
         self.inner.set_state(state)
+    }
+
+    fn render(&self) -> Result<crate::render::Frame, EnvError> {
+        self.inner.render()
+    }
+
+    fn render_fps(&self) -> Option<f64> {
+        self.inner.render_fps()
     }
 }

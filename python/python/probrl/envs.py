@@ -12,8 +12,9 @@ Seeded episodes equal Gymnasium's transition by transition (same dynamics, rewar
 termination, NumPy-exact reset noise); observations have the space's dtype.
 :class:`VectorEnv` steps the copies in parallel in Rust threads, with the GIL released,
 and resets finished episodes in the same step (``autoreset_mode`` SAME_STEP: the last
-observation of a finished episode is in ``infos["final_obs"]``). Rendering is not
-offered (``render_mode`` must be None).
+observation of a finished episode is in ``infos["final_obs"]``). ``render_mode=
+"rgb_array"`` draws frames as Gymnasium does on the tasks that render (classic control);
+the vector env does not render.
 """
 
 from __future__ import annotations
@@ -80,19 +81,24 @@ class ProbrlEnv(gym.Env):
     """One native environment (registered as ``probrl/<ID>``; Gymnasium's ``make``
     adds the time limit)."""
 
-    metadata = {"render_modes": []}
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 30}
 
     def __init__(self, env_id: str, render_mode: Optional[str] = None):
-        if render_mode is not None:
-            raise ValueError(f"probrl environments do not render (render_mode={render_mode!r})")
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"probrl environments render as rgb_array only (render_mode={render_mode!r})")
         _mujoco_assets()
         self._env = _native.NativeEnv(env_id, False)
+        if render_mode is not None:
+            fps = self._env.render_fps()
+            if fps is None:
+                raise ValueError(f"{env_id} cannot render yet (classic control can)")
+            self.metadata = {**self.metadata, "render_fps": fps}
         self.env_id = env_id
         observation, action = _native.spaces(env_id)
         self.observation_space = _space(observation)
         self.action_space = _space(action)
         self._obs_dtype = self.observation_space.dtype
-        self.render_mode = None
+        self.render_mode = render_mode
 
     def reset(self, *, seed: Optional[int] = None, options: Optional[dict] = None):
         super().reset(seed=seed)
@@ -102,6 +108,13 @@ class ProbrlEnv(gym.Env):
     def step(self, action):
         obs, reward, terminated, truncated, info = self._env.step(_native_action(self.action_space, action))
         return obs.astype(self._obs_dtype, copy=False), float(reward), terminated, truncated, _info(info)
+
+    def render(self):
+        """The current frame (``render_mode="rgb_array"``: height × width × 3 uint8, as
+        Gymnasium's), or None without a render mode."""
+        if self.render_mode is None:
+            return None
+        return self._env.render()
 
 
 class VectorEnv(gym.vector.VectorEnv):

@@ -6,10 +6,13 @@ use std::f64::consts::PI;
 use probrl_rng::NumpyRng;
 
 use super::{Dynamics, f32r};
+use crate::render::{Canvas, Frame, rotate};
 use crate::space::{Action, Dtype, Space};
 
 const DT: f64 = 0.2;
 const LINK_LENGTH_1: f64 = 1.0;
+/// The second link's length (only the renderer reads it: the dynamics use the centre of mass).
+const LINK_LENGTH_2: f64 = 1.0;
 const LINK_MASS_1: f64 = 1.0;
 const LINK_MASS_2: f64 = 1.0;
 const LINK_COM_POS_1: f64 = 0.5;
@@ -77,8 +80,55 @@ fn wrap(mut x: f64, m: f64, big_m: f64) -> f64 {
     x
 }
 
+impl Acrobot {
+    /// Gymnasium's `AcrobotEnv.render`: 500×500, the target height line, two links
+    /// (teal) with their joints (yellow).
+    fn draw(&self) -> Frame {
+        let s = self.state;
+        let bound = LINK_LENGTH_1 + LINK_LENGTH_2 + 0.2;
+        let scale = 500.0 / (bound * 2.0);
+        let offset = 250.0;
+        let mut canvas = Canvas::new(500, 500, (255, 255, 255));
+        let p1 = (
+            -LINK_LENGTH_1 * s[0].cos() * scale,
+            LINK_LENGTH_1 * s[0].sin() * scale,
+        );
+        // Gymnasium reverses each point's coordinates: (x, y) = (p[1], p[0]).
+        let joints = [(0.0, 0.0), (p1.1, p1.0)];
+        let thetas = [s[0] - PI / 2.0, s[0] + s[1] - PI / 2.0];
+        let lengths = [LINK_LENGTH_1 * scale, LINK_LENGTH_2 * scale];
+        canvas.line(
+            (-2.2 * scale + offset, scale + offset),
+            (2.2 * scale + offset, scale + offset),
+            (0, 0, 0),
+        );
+        for ((&(x, y), &th), &len) in joints.iter().zip(&thetas).zip(&lengths) {
+            let (x, y) = (x + offset, y + offset);
+            let (l, r, t, b) = (0.0, len, 0.1 * scale, -0.1 * scale);
+            let link: Vec<(f64, f64)> = [(l, b), (l, t), (r, t), (r, b)]
+                .iter()
+                .map(|&p| {
+                    let (px, py) = rotate(p, th);
+                    (px + x, py + y)
+                })
+                .collect();
+            canvas.aapolygon(&link, (0, 204, 204));
+            canvas.filled_polygon(&link, (0, 204, 204));
+            let r = (0.1 * scale) as i32;
+            canvas.aacircle(x as i32, y as i32, r, (204, 204, 0));
+            canvas.filled_circle(x as i32, y as i32, r, (204, 204, 0));
+        }
+        canvas.into_flipped()
+    }
+}
+
 impl Dynamics for Acrobot {
+    const RENDER_FPS: f64 = 15.0;
     const STATE_DIM: usize = 4;
+
+    fn render(&self) -> Frame {
+        self.draw()
+    }
 
     fn observation_space(&self) -> Space {
         let high = [1.0, 1.0, 1.0, 1.0, MAX_VEL_1, MAX_VEL_2].map(f32r);

@@ -4,6 +4,7 @@
 use probrl_rng::NumpyRng;
 
 use super::{Dynamics, f32r};
+use crate::render::{Canvas, Frame, rotate};
 use crate::space::{Action, Dtype, Space};
 
 const GRAVITY: f64 = 9.8;
@@ -48,6 +49,7 @@ impl CartPole {
 }
 
 impl Dynamics for CartPole {
+    const RENDER_FPS: f64 = 50.0;
     const STATE_DIM: usize = 4;
 
     fn observation_space(&self) -> Space {
@@ -122,5 +124,55 @@ impl Dynamics for CartPole {
     fn set_state(&mut self, state: &[f64]) {
         self.state.copy_from_slice(state);
         self.steps_beyond_terminated = None;
+    }
+
+    /// Gymnasium's `CartPoleEnv.render`: 600×400, the cart (black) on the track line,
+    /// the pole (brown) on its axle (blue).
+    fn render(&self) -> Frame {
+        let (width, height) = (600.0, 400.0);
+        let scale = width / (X_THRESHOLD * 2.0);
+        let (pole_width, pole_len) = (10.0, scale * (2.0 * LENGTH));
+        let (cart_width, cart_height) = (50.0, 30.0);
+        let mut canvas = Canvas::new(600, 400, (255, 255, 255));
+        let (l, r, t, b) = (
+            -cart_width / 2.0,
+            cart_width / 2.0,
+            cart_height / 2.0,
+            -cart_height / 2.0,
+        );
+        let axle_offset = cart_height / 4.0;
+        let cart_x = self.state[0] * scale + width / 2.0;
+        let cart_y = 100.0;
+        let cart: Vec<(f64, f64)> = [(l, b), (l, t), (r, t), (r, b)]
+            .iter()
+            .map(|&(x, y)| (x + cart_x, y + cart_y))
+            .collect();
+        canvas.aapolygon(&cart, (0, 0, 0));
+        canvas.filled_polygon(&cart, (0, 0, 0));
+        let (l, r, t, b) = (
+            -pole_width / 2.0,
+            pole_width / 2.0,
+            pole_len - pole_width / 2.0,
+            -pole_width / 2.0,
+        );
+        let pole: Vec<(f64, f64)> = [(l, b), (l, t), (r, t), (r, b)]
+            .iter()
+            .map(|&p| {
+                let (x, y) = rotate(p, -self.state[2]);
+                (x + cart_x, y + cart_y + axle_offset)
+            })
+            .collect();
+        canvas.aapolygon(&pole, (202, 152, 101));
+        canvas.filled_polygon(&pole, (202, 152, 101));
+        let (ax, ay, ar) = (
+            cart_x as i32,
+            (cart_y + axle_offset) as i32,
+            (pole_width / 2.0) as i32,
+        );
+        canvas.aacircle(ax, ay, ar, (129, 132, 203));
+        canvas.filled_circle(ax, ay, ar, (129, 132, 203));
+        canvas.hline(0, width as i32, cart_y as i32, (0, 0, 0));
+        let _ = height;
+        canvas.into_flipped()
     }
 }

@@ -16,6 +16,7 @@ pub use pendulum::Pendulum;
 use probrl_rng::NumpyRng;
 
 use crate::env::{Env, EnvError, Info, Snapshot, Transition, check_state, reseed};
+use crate::render::Frame;
 use crate::space::{Action, Space};
 
 /// Rounds to `float32`, as `np.array(..., dtype=np.float32)` does.
@@ -43,6 +44,10 @@ pub trait Dynamics: Clone + Send + Sync + 'static {
     fn state(&self) -> Vec<f64>;
     /// Sets the state from a checked vector of [`Dynamics::STATE_DIM`] finite values.
     fn set_state(&mut self, state: &[f64]);
+    /// The current frame as Gymnasium's renderer draws it.
+    fn render(&self) -> Frame;
+    /// Gymnasium's `metadata["render_fps"]`.
+    const RENDER_FPS: f64;
 }
 
 /// A classic control task as an [`Env`].
@@ -140,6 +145,17 @@ impl<D: Dynamics> Env for Classic<D> {
 
     fn state(&self) -> Vec<f64> {
         self.dynamics.state()
+    }
+
+    fn render(&self) -> Result<Frame, EnvError> {
+        if !self.ready {
+            return Err(EnvError::NotReset);
+        }
+        Ok(self.dynamics.render())
+    }
+
+    fn render_fps(&self) -> Option<f64> {
+        Some(D::RENDER_FPS)
     }
 
     fn set_state(&mut self, state: &[f64]) -> Result<(), EnvError> {

@@ -8,6 +8,7 @@
 use probrl_rng::NumpyRng;
 
 use super::{Dynamics, f32r};
+use crate::render::{Canvas, Frame, rotate};
 use crate::space::{Action, Dtype, Space};
 
 const MIN_POSITION: f64 = -1.2;
@@ -22,6 +23,58 @@ fn observation_box() -> Space {
     }
 }
 
+/// Gymnasium's `MountainCarEnv.render` (and the continuous task's, with its own goal):
+/// 600×400, the hill, the car (black) with its wheels (grey), the flag (yellow) at
+/// `goal`.
+fn draw(position: f64, goal: f64) -> Frame {
+    let height = |x: f64| (3.0 * x).sin() * 0.45 + 0.55;
+    let scale = 600.0 / (MAX_POSITION - MIN_POSITION);
+    let (car_width, car_height) = (40.0, 20.0);
+    let mut canvas = Canvas::new(600, 400, (255, 255, 255));
+    // np.linspace(min, max, 100).
+    let track: Vec<(f64, f64)> = (0..100)
+        .map(|i| {
+            let x = MIN_POSITION + (MAX_POSITION - MIN_POSITION) * i as f64 / 99.0;
+            ((x - MIN_POSITION) * scale, height(x) * scale)
+        })
+        .collect();
+    canvas.aalines(&track, (0, 0, 0));
+    let clearance = 10.0;
+    let (l, r, t, b) = (-car_width / 2.0, car_width / 2.0, car_height, 0.0);
+    let tilt = (3.0 * position).cos();
+    let place = |p: (f64, f64)| {
+        let (x, y) = rotate(p, tilt);
+        (
+            x + (position - MIN_POSITION) * scale,
+            y + clearance + height(position) * scale,
+        )
+    };
+    let car: Vec<(f64, f64)> = [(l, b), (l, t), (r, t), (r, b)]
+        .into_iter()
+        .map(place)
+        .collect();
+    canvas.aapolygon(&car, (0, 0, 0));
+    canvas.filled_polygon(&car, (0, 0, 0));
+    for c in [(car_width / 4.0, 0.0), (-car_width / 4.0, 0.0)] {
+        let (x, y) = place(c);
+        let r = (car_height / 2.5) as i32;
+        canvas.aacircle(x as i32, y as i32, r, (128, 128, 128));
+        canvas.filled_circle(x as i32, y as i32, r, (128, 128, 128));
+    }
+    let flag_x = ((goal - MIN_POSITION) * scale) as i32;
+    let flag_y1 = (height(goal) * scale) as i32;
+    let flag_y2 = flag_y1 + 50;
+    canvas.vline(flag_x, flag_y1, flag_y2, (0, 0, 0));
+    let flag = [
+        (f64::from(flag_x), f64::from(flag_y2)),
+        (f64::from(flag_x), f64::from(flag_y2 - 10)),
+        (f64::from(flag_x + 25), f64::from(flag_y2 - 5)),
+    ];
+    canvas.aapolygon(&flag, (204, 204, 0));
+    canvas.filled_polygon(&flag, (204, 204, 0));
+    canvas.into_flipped()
+}
+
 /// Discrete mountain car: push left, none, right.
 #[derive(Clone, Debug, Default)]
 pub struct MountainCar {
@@ -30,7 +83,12 @@ pub struct MountainCar {
 }
 
 impl Dynamics for MountainCar {
+    const RENDER_FPS: f64 = 30.0;
     const STATE_DIM: usize = 2;
+
+    fn render(&self) -> Frame {
+        draw(self.state[0], 0.5)
+    }
 
     fn observation_space(&self) -> Space {
         observation_box()
@@ -138,7 +196,12 @@ pub struct MountainCarContinuous {
 }
 
 impl Dynamics for MountainCarContinuous {
+    const RENDER_FPS: f64 = 30.0;
     const STATE_DIM: usize = 2;
+
+    fn render(&self) -> Frame {
+        draw(self.state[0], 0.45)
+    }
 
     fn observation_space(&self) -> Space {
         observation_box()

@@ -5,6 +5,7 @@ use std::f64::consts::PI;
 use probrl_rng::NumpyRng;
 
 use super::{Dynamics, f32r};
+use crate::render::{Canvas, Frame, rotate};
 use crate::space::{Action, Dtype, Space};
 
 const MAX_SPEED: f64 = 8.0;
@@ -26,8 +27,49 @@ pub struct Pendulum {
     pub state: [f64; 2],
 }
 
+impl Pendulum {
+    /// Gymnasium's `PendulumEnv.render` without its torque arrow (the `clockwise.png`
+    /// image it scales to the last action): 500×500, the rod (red) from the pivot.
+    fn draw(&self) -> Frame {
+        let dim = 500.0;
+        let scale = dim / (2.2 * 2.0);
+        let offset = 250.0;
+        let (rod_length, rod_width) = (scale, 0.2 * scale);
+        let (l, r, t, b) = (0.0, rod_length, rod_width / 2.0, -rod_width / 2.0);
+        let angle = self.state[0] + std::f64::consts::FRAC_PI_2;
+        let rod: Vec<(f64, f64)> = [(l, b), (l, t), (r, t), (r, b)]
+            .iter()
+            .map(|&p| {
+                let (x, y) = rotate(p, angle);
+                (x + offset, y + offset)
+            })
+            .collect();
+        let red = (204, 77, 77);
+        let mut canvas = Canvas::new(500, 500, (255, 255, 255));
+        canvas.aapolygon(&rod, red);
+        canvas.filled_polygon(&rod, red);
+        let o = offset as i32;
+        let half = (rod_width / 2.0) as i32;
+        canvas.aacircle(o, o, half, red);
+        canvas.filled_circle(o, o, half, red);
+        let (ex, ey) = rotate((rod_length, 0.0), angle);
+        let (ex, ey) = ((ex + offset) as i32, (ey + offset) as i32);
+        canvas.aacircle(ex, ey, half, red);
+        canvas.filled_circle(ex, ey, half, red);
+        let pivot = (0.05 * scale) as i32;
+        canvas.aacircle(o, o, pivot, (0, 0, 0));
+        canvas.filled_circle(o, o, pivot, (0, 0, 0));
+        canvas.into_flipped()
+    }
+}
+
 impl Dynamics for Pendulum {
+    const RENDER_FPS: f64 = 30.0;
     const STATE_DIM: usize = 2;
+
+    fn render(&self) -> Frame {
+        self.draw()
+    }
 
     fn observation_space(&self) -> Space {
         let high = [1.0, 1.0, MAX_SPEED];

@@ -1,0 +1,454 @@
+//! Frames as Gymnasium's `render_mode="rgb_array"` draws them: a small 2-D rasteriser
+//! with the primitives Gymnasium's pygame renderers call, in their pixel rules.
+//!
+//! Filled polygons, filled circles and horizontal and vertical lines follow SDL_gfx's
+//! integer algorithms (pygame's `gfxdraw` is SDL_gfx), so they cover the same pixels;
+//! the anti-aliased outlines (`aapolygon`, `aacircle`, `aalines`) are Wu-style
+//! approximations of theirs and differ in the shade of edge pixels only. The tests in
+//! `tests/render.rs` compare whole frames against Gymnasium's at fixed states and state
+//! the tolerance.
+
+/// One RGB frame, row by row from the top-left corner, 3 bytes per pixel (Gymnasium's
+/// `rgb_array`: shape `(height, width, 3)`, `uint8`).
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Frame {
+    /// Pixels per row.
+    pub width: usize,
+    /// Rows.
+    pub height: usize,
+    /// `height × width × 3` bytes.
+    pub rgb: Vec<u8>,
+}
+
+/// An RGB colour.
+pub type Rgb = (u8, u8, u8);
+
+/// A drawing surface in pygame's coordinates (x right, y down, origin top-left);
+/// Gymnasium's renderers draw with y up and flip the surface at the end
+/// ([`Canvas::into_flipped`]).
+#[derive(Clone, Debug)]
+pub struct Canvas {
+    frame: Frame,
+}
+
+impl Canvas {
+    /// A `width × height` canvas filled with `background`.
+    pub fn new(width: usize, height: usize, background: Rgb) -> Self {
+        let mut rgb = Vec::with_capacity(width * height * 3);
+        for _ in 0..width * height {
+            rgb.extend([background.0, background.1, background.2]);
+        }
+        Self {
+            frame: Frame { width, height, rgb },
+        }
+    }
+
+    /// The frame as drawn.
+    pub fn into_frame(self) -> Frame {
+        self.frame
+    }
+
+    /// The frame flipped upside down (`pygame.transform.flip(surf, False, True)`).
+    pub fn into_flipped(self) -> Frame {
+        let Frame { width, height, rgb } = self.frame;
+        let row = width * 3;
+        let mut out = Vec::with_capacity(rgb.len());
+        for y in (0..height).rev() {
+            out.extend_from_slice(&rgb[y * row..(y + 1) * row]);
+        }
+        Frame {
+            width,
+            height,
+            rgb: out,
+        }
+    }
+
+    fn index(&self, x: i32, y: i32) -> Option<usize> {
+        let (w, h) = (self.frame.width as i32, self.frame.height as i32);
+        (x >= 0 && y >= 0 && x < w && y < h)
+            .then(|| (y as usize * self.frame.width + x as usize) * 3)
+    }
+
+    /// Sets one pixel (clipped).
+    pub fn pixel(&mut self, x: i32, y: i32, c: Rgb) {
+        if let Some(i) = self.index(x, y) {
+            self.frame.rgb[i..i + 3].copy_from_slice(&[c.0, c.1, c.2]);
+        }
+    }
+
+    /// Blends `c` over one pixel with `alpha` of 255 (SDL_gfx's integer blend).
+    pub fn blend(&mut self, x: i32, y: i32, c: Rgb, alpha: u32) {
+        if alpha >= 255 {
+            return self.pixel(x, y, c);
+        }
+        if let Some(i) = self.index(x, y) {
+            let px = &mut self.frame.rgb[i..i + 3];
+            for (d, s) in px.iter_mut().zip([c.0, c.1, c.2]) {
+                let (d0, s0) = (i32::from(*d), i32::from(s));
+                *d = (d0 + (((s0 - d0) * alpha as i32) >> 8)).clamp(0, 255) as u8;
+            }
+        }
+    }
+
+    /// The pixels `x1..=x2` of row `y` (either order; clipped).
+    pub fn hline(&mut self, x1: i32, x2: i32, y: i32, c: Rgb) {
+        let (a, b) = if x1 <= x2 { (x1, x2) } else { (x2, x1) };
+        let w = self.frame.width as i32;
+        if y < 0 || y >= self.frame.height as i32 || b < 0 || a >= w {
+            return;
+        }
+        for x in a.max(0)..=b.min(w - 1) {
+            self.pixel(x, y, c);
+        }
+    }
+
+    /// The pixels `y1..=y2` of column `x` (either order; clipped).
+    pub fn vline(&mut self, x: i32, y1: i32, y2: i32, c: Rgb) {
+        let (a, b) = if y1 <= y2 { (y1, y2) } else { (y2, y1) };
+        for y in a..=b {
+            self.pixel(x, y, c);
+        }
+    }
+
+    /// A one-pixel line, both ends included (Bresenham: `pygame.draw.line`).
+    pub fn line(&mut self, (x1, y1): (f64, f64), (x2, y2): (f64, f64), c: Rgb) {
+        let (mut x, mut y, x2, y2) = (x1 as i32, y1 as i32, x2 as i32, y2 as i32);
+        let (dx, dy) = ((x2 - x).abs(), -(y2 - y).abs());
+        let (sx, sy) = (if x < x2 { 1 } else { -1 }, if y < y2 { 1 } else { -1 });
+        let mut err = dx + dy;
+        loop {
+            self.pixel(x, y, c);
+            if x == x2 && y == y2 {
+                break;
+            }
+            let e2 = 2 * err;
+            if e2 >= dy {
+                err += dy;
+                x += sx;
+            }
+            if e2 <= dx {
+                err += dx;
+                y += sy;
+            }
+        }
+    }
+
+    /// A filled polygon (`gfxdraw.filled_polygon`): SDL_gfx's scanline fill over the
+    /// vertices truncated to integers, its 16.16 fixed-point edge crossings and rounding.
+    pub fn filled_polygon(&mut self, points: &[(f64, f64)], c: Rgb) {
+        if points.len() < 3 {
+            return;
+        }
+        let vx: Vec<i32> = points.iter().map(|p| p.0 as i32).collect();
+        let vy: Vec<i32> = points.iter().map(|p| p.1 as i32).collect();
+        let n = points.len();
+        let (mut miny, mut maxy) = (vy[0], vy[0]);
+        for &y in &vy[1..] {
+            // SDL_gfx's `else if`: kept, it decides nothing for a bound it skips.
+            if y < miny {
+                miny = y;
+            } else if y > maxy {
+                maxy = y;
+            }
+        }
+        let mut ints = Vec::with_capacity(n);
+        for y in miny..=maxy {
+            ints.clear();
+            for i in 0..n {
+                let (i1, i2) = if i == 0 { (n - 1, 0) } else { (i - 1, i) };
+                let (y1, y2, x1, x2) = match vy[i1].cmp(&vy[i2]) {
+                    std::cmp::Ordering::Less => (vy[i1], vy[i2], vx[i1], vx[i2]),
+                    std::cmp::Ordering::Greater => (vy[i2], vy[i1], vx[i2], vx[i1]),
+                    std::cmp::Ordering::Equal => continue,
+                };
+                if (y >= y1 && y < y2) || (y == maxy && y > y1 && y <= y2) {
+                    ints.push((65536 * (y - y1)) / (y2 - y1) * (x2 - x1) + 65536 * x1);
+                }
+            }
+            ints.sort_unstable();
+            for pair in ints.chunks_exact(2) {
+                let xa = pair[0] + 1;
+                let xa = (xa >> 16) + ((xa & 32768) >> 15);
+                let xb = pair[1] - 1;
+                let xb = (xb >> 16) + ((xb & 32768) >> 15);
+                self.hline(xa, xb, y, c);
+            }
+        }
+    }
+
+    /// An anti-aliased polygon outline (`gfxdraw.aapolygon`): SDL_gfx's Wu lines
+    /// between the truncated vertices, each without its end point.
+    pub fn aapolygon(&mut self, points: &[(f64, f64)], c: Rgb) {
+        let v: Vec<(i32, i32)> = points.iter().map(|p| (p.0 as i32, p.1 as i32)).collect();
+        for i in 0..v.len() {
+            let (a, b) = (v[i], v[(i + 1) % v.len()]);
+            self.aaline(a, b, c, false);
+        }
+    }
+
+    /// SDL_gfx's `_aalineColor`: Wu's line with 8-bit weights.
+    fn aaline(&mut self, (x1, y1): (i32, i32), (x2, y2): (i32, i32), c: Rgb, endpoint: bool) {
+        let (mut xx0, mut yy0, mut xx1, mut yy1) = (x1, y1, x2, y2);
+        if yy0 > yy1 {
+            std::mem::swap(&mut xx0, &mut xx1);
+            std::mem::swap(&mut yy0, &mut yy1);
+        }
+        let mut dx = xx1 - xx0;
+        let mut dy = yy1 - yy0;
+        let xdir = if dx >= 0 { 1 } else { -1 };
+        dx = dx.abs();
+        if dx == 0 {
+            if endpoint || dy == 0 {
+                return self.vline(x1, y1, y2, c);
+            }
+            return self.vline(x1, yy0, yy0 + dy - 1, c);
+        }
+        if dy == 0 {
+            if endpoint {
+                return self.hline(x1, x2, y1, c);
+            }
+            return self.hline(xx0, xx0 + xdir * (dx - 1), y1, c);
+        }
+        self.pixel(x1, y1, c);
+        let mut erracc: u32 = 0;
+        if dy > dx {
+            let erradj = (((dx as u32) << 16) / (dy as u32)) << 16;
+            let mut x0pxdir = xx0 + xdir;
+            loop {
+                dy -= 1;
+                if dy == 0 {
+                    break;
+                }
+                let before = erracc;
+                erracc = erracc.wrapping_add(erradj);
+                if erracc <= before {
+                    xx0 = x0pxdir;
+                    x0pxdir += xdir;
+                }
+                yy0 += 1;
+                let wgt = (erracc >> 24) & 255;
+                self.blend(xx0, yy0, c, (255 * (255 - wgt)) >> 8);
+                self.blend(x0pxdir, yy0, c, (255 * wgt) >> 8);
+            }
+        } else {
+            let erradj = (((dy as u32) << 16) / (dx as u32)) << 16;
+            let mut y0p1 = yy0 + 1;
+            loop {
+                dx -= 1;
+                if dx == 0 {
+                    break;
+                }
+                let before = erracc;
+                erracc = erracc.wrapping_add(erradj);
+                if erracc <= before {
+                    yy0 = y0p1;
+                    y0p1 += 1;
+                }
+                xx0 += xdir;
+                let wgt = (erracc >> 24) & 255;
+                self.blend(xx0, yy0, c, (255 * (255 - wgt)) >> 8);
+                self.blend(xx0, y0p1, c, (255 * wgt) >> 8);
+            }
+        }
+        if endpoint {
+            self.pixel(x2, y2, c);
+        }
+    }
+
+    /// Anti-aliased connected lines through `points` (`pygame.draw.aalines`, open):
+    /// pygame's own float Wu line, segment by segment.
+    pub fn aalines(&mut self, points: &[(f64, f64)], c: Rgb) {
+        for pair in points.windows(2) {
+            let (a, b) = (pair[0], pair[1]);
+            self.pg_aaline((a.0 as f32, a.1 as f32), (b.0 as f32, b.1 as f32), c);
+        }
+    }
+
+    /// Blends `c` over (x, y) with `brightness` in [0, 1] as pygame's
+    /// `get_antialiased_color` does (float weights, truncated).
+    fn pg_blend(&mut self, x: i32, y: i32, c: Rgb, brightness: f32) {
+        if let Some(i) = self.index(x, y) {
+            let px = &mut self.frame.rgb[i..i + 3];
+            for (d, s) in px.iter_mut().zip([c.0, c.1, c.2]) {
+                *d = (brightness * f32::from(s) + (1.0 - brightness) * f32::from(*d)) as u8;
+            }
+        }
+    }
+
+    /// pygame 2's `draw_aaline` (blend on, float endpoints), clipped one pixel wide.
+    fn pg_aaline(&mut self, (mut fx, mut fy): (f32, f32), (mut tx, mut ty): (f32, f32), c: Rgb) {
+        let (mut dx, mut dy) = (tx - fx, ty - fy);
+        if dx.abs() < 0.0001 && dy.abs() < 0.0001 {
+            let (x, y) = ((fx + 0.5).floor() as i32, (fy + 0.5).floor() as i32);
+            return self.pg_blend(x, y, c, 1.0);
+        }
+        let (mut cl, mut cr) = (-1.0f32, self.frame.width as f32);
+        let (mut ct, mut cb) = (-1.0f32, self.frame.height as f32);
+        let steep = dx.abs() < dy.abs();
+        if steep {
+            std::mem::swap(&mut fx, &mut fy);
+            std::mem::swap(&mut tx, &mut ty);
+            std::mem::swap(&mut dx, &mut dy);
+            std::mem::swap(&mut cl, &mut ct);
+            std::mem::swap(&mut cr, &mut cb);
+        }
+        if dx < 0.0 {
+            std::mem::swap(&mut fx, &mut tx);
+            std::mem::swap(&mut fy, &mut ty);
+            dx = -dx;
+            dy = -dy;
+        }
+        if tx <= cl || fx >= cr {
+            return;
+        }
+        let gradient = dy / dx;
+        if fx < cl {
+            fy += gradient * (cl - fx);
+            fx = cl;
+        }
+        if tx > cr {
+            ty += gradient * (cr - tx);
+            tx = cr;
+        }
+        if gradient > 0.0 {
+            if ty <= ct || fy >= cb {
+                return;
+            }
+            if fy < ct {
+                fx += (ct - fy) / gradient;
+                fy = ct;
+            }
+            if ty > cb {
+                tx += (cb - ty) / gradient;
+                ty = cb;
+            }
+        } else {
+            if fy <= ct || ty >= cb {
+                return;
+            }
+            if ty < ct {
+                tx += (ct - ty) / gradient;
+                ty = ct;
+            }
+            if fy > cb {
+                fx += (cb - fy) / gradient;
+                fy = cb;
+            }
+        }
+        fy += 1.0;
+        ty += 1.0;
+        let put = |canvas: &mut Self, x: i32, y: i32, b: f32| {
+            if steep {
+                canvas.pg_blend(y, x, c, b);
+            } else {
+                canvas.pg_blend(x, y, c, b);
+            }
+        };
+        // The two end pixels, weighted by how much of them the line covers.
+        let mut x_start = fx as i32;
+        let y_end = fy + gradient * (x_start as f32 - fx);
+        let mut intersect = y_end;
+        if tx > cl + 1.0 {
+            let gap = 1.0 + x_start as f32 - fx;
+            let brightness = y_end - (y_end as i32) as f32;
+            let y = y_end as i32;
+            if (y as f32) < y_end {
+                put(self, x_start, y, brightness * gap);
+            }
+            put(self, x_start, y - 1, (1.0 - brightness) * gap);
+            intersect += gradient;
+            x_start += 1;
+        }
+        let x_end = tx.ceil() as i32;
+        if fx < cr - 1.0 {
+            let y_end = ty + gradient * (x_end as f32 - tx);
+            let gap = 1.0 - x_end as f32 + tx;
+            let brightness = y_end - (y_end as i32) as f32;
+            let y = y_end as i32;
+            if (y as f32) < y_end {
+                put(self, x_end, y, brightness * gap);
+            }
+            put(self, x_end, y - 1, (1.0 - brightness) * gap);
+        }
+        for x in x_start..x_end {
+            let y = intersect as i32;
+            let brightness = 1.0 - intersect + y as f32;
+            put(self, x, y - 1, brightness);
+            if (y as f32) < intersect {
+                put(self, x, y, 1.0 - brightness);
+            }
+            intersect += gradient;
+        }
+    }
+
+    /// A filled circle (`gfxdraw.filled_circle`): SDL_gfx's midpoint spans.
+    pub fn filled_circle(&mut self, x: i32, y: i32, rad: i32, c: Rgb) {
+        if rad < 0 {
+            return;
+        }
+        if rad == 0 {
+            return self.pixel(x, y, c);
+        }
+        let (mut cx, mut cy) = (0i32, rad);
+        let (mut ocx, mut ocy) = (-1i32, -1i32);
+        let (mut df, mut d_e, mut d_se) = (1 - rad, 3, -2 * rad + 5);
+        loop {
+            let (xpcx, xmcx, xpcy, xmcy) = (x + cx, x - cx, x + cy, x - cy);
+            if ocy != cy {
+                if cy > 0 {
+                    self.hline(xmcx, xpcx, y + cy, c);
+                    self.hline(xmcx, xpcx, y - cy, c);
+                } else {
+                    self.hline(xmcx, xpcx, y, c);
+                }
+                ocy = cy;
+            }
+            if ocx != cx {
+                if cx != cy {
+                    if cx > 0 {
+                        self.hline(xmcy, xpcy, y - cx, c);
+                        self.hline(xmcy, xpcy, y + cx, c);
+                    } else {
+                        self.hline(xmcy, xpcy, y, c);
+                    }
+                }
+                ocx = cx;
+            }
+            if df < 0 {
+                df += d_e;
+                d_e += 2;
+                d_se += 2;
+            } else {
+                df += d_se;
+                d_e += 2;
+                d_se += 4;
+                cy -= 1;
+            }
+            cx += 1;
+            if cx > cy {
+                break;
+            }
+        }
+    }
+
+    /// An anti-aliased circle outline (`gfxdraw.aacircle`): each pixel within one of
+    /// the radius shaded by its distance from it.
+    pub fn aacircle(&mut self, x: i32, y: i32, rad: i32, c: Rgb) {
+        let r = f64::from(rad);
+        for py in (y - rad - 1)..=(y + rad + 1) {
+            for px in (x - rad - 1)..=(x + rad + 1) {
+                let d = f64::from(px - x).hypot(f64::from(py - y));
+                let coverage = 1.0 - (d - r).abs();
+                if coverage > 0.0 {
+                    self.blend(px, py, c, (coverage * 255.0) as u32);
+                }
+            }
+        }
+    }
+}
+
+/// `(x, y)` rotated by `angle` radians counter-clockwise (`pygame.math.Vector2.rotate_rad`).
+pub fn rotate((x, y): (f64, f64), angle: f64) -> (f64, f64) {
+    let (s, c) = angle.sin_cos();
+    (x * c - y * s, x * s + y * c)
+}
