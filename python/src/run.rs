@@ -36,7 +36,7 @@ fn describe_config(algo: &str) -> PyResult<String> {
 /// One training run, as `probrl train`; returns its summary as JSON.
 #[pyfunction]
 #[allow(clippy::too_many_arguments)]
-#[pyo3(signature = (algo, env, config_text, overrides, seed, out, max_wall_secs, total_steps, episodes, stop_when_solved, resume, device, progress))]
+#[pyo3(signature = (algo, env, config_text, overrides, seed, out, max_wall_secs, total_steps, episodes, stop_when_solved, resume, device, progress, video_every = None))]
 fn train(
     py: Python<'_>,
     algo: String,
@@ -52,6 +52,7 @@ fn train(
     resume: bool,
     device: String,
     progress: bool,
+    video_every: Option<u64>,
 ) -> PyResult<String> {
     let entry = registry::find(&algo).map_err(value_error)?;
     probrl_envs::registry::spec(&env)
@@ -60,6 +61,9 @@ fn train(
         && !(t.is_finite() && t > 0.0)
     {
         return Err(value_error("max_wall_secs must be positive"));
+    }
+    if video_every == Some(0) {
+        return Err(value_error("video_every must be at least 1"));
     }
     let request = RunRequest {
         algo,
@@ -79,6 +83,7 @@ fn train(
             Progress::Quiet
         },
         device,
+        video_every,
     };
     // Ctrl-C (KeyboardInterrupt) stops the run gracefully: the loop checks Python's
     // signals between steps, writes its checkpoint and returns.

@@ -261,6 +261,7 @@ pub fn train_off_policy(
     let scale = ActionScale::of(slots.action_space(), &run.algo)?;
     let bounds = ActionBounds::of(slots.action_space())?;
     let mut eval_env = maker()?;
+    crate::step_run::check_video(run, eval_env.as_ref())?;
     let extra_dims = agent.extra_dims();
     let extra_width: usize = extra_dims.iter().sum();
     let mut buffer = ReplayBuffer::new(
@@ -330,17 +331,18 @@ pub fn train_off_policy(
         // 3. Evaluate, log, checkpoint.
         let due = lp.c.env_steps % settings.eval_every < n || lp.c.env_steps >= total;
         if due {
+            let video = lp.evaluation_video();
             let evaluation = evaluate_policy(
                 eval_env.as_mut(),
                 &bounds,
-                run.seed,
-                lp.c.rows,
+                (run.seed, lp.c.rows),
                 settings.eval_episodes,
                 |obs, rng, env_action| {
                     agent.act(obs, true, rng, &mut action, &mut extras)?;
                     scale.to_env(&action, env_action);
                     Ok(())
                 },
+                video,
             )?;
             let scalars = agent.take_scalars();
             let every = (settings.checkpoint_every, total);

@@ -396,6 +396,14 @@ pub fn train_on_policy_with(
         settings.gamma,
     );
     let per_update = settings.evaluation == Evaluation::EveryUpdate;
+    crate::step_run::check_video(run, eval_env.as_ref())?;
+    if per_update && run.video_every.is_some_and(|k| k > 0) {
+        return Err(TrainError::Config(
+            "--video-every films the periodic evaluation; this run evaluates after every \
+             update with sampled actions (set eval_every to evaluate periodically)"
+                .into(),
+        ));
+    }
     let columns = if per_update {
         update_columns(agent.scalar_names())
     } else {
@@ -532,17 +540,18 @@ pub fn train_on_policy_with(
         } else if let Evaluation::Periodic { every, episodes } = settings.evaluation {
             let since = lp.c.env_steps % every;
             if since < rollout.len as u64 + report.extra_env_steps || lp.c.env_steps >= total {
+                let video = lp.evaluation_video();
                 let evaluation = evaluate_policy(
                     eval_env.as_mut(),
                     &bounds,
-                    run.seed,
-                    lp.c.rows,
+                    (run.seed, lp.c.rows),
                     episodes,
                     |obs, rng, env_action| {
                         agent.act(&norm.obs(obs), true, rng, &mut action, &mut record)?;
                         bounds.to_env(&action, env_action);
                         Ok(())
                     },
+                    video,
                 )?;
                 let scalars = agent.take_scalars();
                 let state = (&mut trackers, &mut solved_at);

@@ -99,6 +99,7 @@ impl Policy {
             resume: false,
             progress: probrl_run::progress::Progress::Quiet,
             device,
+            video_every: None,
         };
         let acting = (entry.load)(&request).map_err(|e| {
             TrainError::Config(format!(
@@ -192,7 +193,7 @@ impl Policy {
         (seed, index): (u64, u64),
         episodes: u64,
         deterministic: bool,
-        on_step: impl FnMut(&dyn Env) -> Result<(), TrainError>,
+        mut on_step: impl FnMut(&dyn Env) -> Result<(), TrainError>,
     ) -> Result<Vec<f64>, TrainError> {
         let bounds = ActionBounds::of(env.action_space())?;
         let acting = &mut self.acting;
@@ -202,7 +203,7 @@ impl Policy {
             (seed, index),
             episodes,
             |obs, rng, env_action| acting.act(obs, deterministic, rng, env_action),
-            on_step,
+            |_, env| on_step(env),
         )
     }
 }

@@ -115,6 +115,10 @@ pub struct RunRequest {
     /// Where the networks run: `cpu` (nn::dense), `burn-cpu`, `cuda` or `wgpu`
     /// ([`probrl_nn::NetBackend`]).
     pub device: String,
+    /// Film the first episode of the periodic evaluation at every this many environment
+    /// steps into `videos/step-N.gif` (CleanRL's `--capture-video`; environments that
+    /// render). Changes no result: a resumed run may set it differently.
+    pub video_every: Option<u64>,
 }
 
 impl RunRequest {
@@ -161,6 +165,7 @@ impl RunRequest {
             progress: self.progress,
             device: self.device.clone(),
             episodes: self.episodes,
+            video_every: self.video_every,
         }
     }
 }
@@ -239,6 +244,8 @@ pub struct StepRun {
     pub device: String,
     /// Training episodes (instead of the config's; episode-counting algorithms).
     pub episodes: Option<u64>,
+    /// Film an evaluation episode every this many steps ([`RunRequest::video_every`]).
+    pub video_every: Option<u64>,
 }
 
 impl StepRun {

@@ -329,6 +329,23 @@ impl<'r> RunLoop<'r> {
         Ok(saved)
     }
 
+    /// Where this evaluation's first episode is filmed when [`StepRun::video_every`] is
+    /// due — the steps since the last row crossed one of its multiples, or this is the
+    /// run's first row: `videos/step-N.gif`.
+    pub(crate) fn evaluation_video(&self) -> Option<std::path::PathBuf> {
+        let every = self.run.video_every.filter(|&k| k > 0)?;
+        let steps = self.c.env_steps;
+        if self.c.rows > 0 && steps / every <= self.last_row.0 / every {
+            return None;
+        }
+        Some(
+            self.dir
+                .path()
+                .join("videos")
+                .join(format!("step-{steps}.gif")),
+        )
+    }
+
     /// Reports progress at `position` (of the unit [`RunLoop::start`] counts).
     pub(crate) fn progress(&mut self, position: u64, message: impl FnOnce() -> String) {
         if let Some(reporter) = &mut self.reporter {
@@ -354,19 +371,53 @@ impl<'r> RunLoop<'r> {
     }
 }
 
+/// Refuses [`StepRun::video_every`] on an environment that cannot render, before the
+/// run starts.
+pub(crate) fn check_video(run: &StepRun, env: &dyn probrl_envs::Env) -> Result<(), TrainError> {
+    if run.video_every.is_some_and(|k| k > 0) && env.render_fps().is_none() {
+        return Err(TrainError::Config(format!(
+            "--video-every: {} cannot render yet (classic control can)",
+            run.env_id
+        )));
+    }
+    Ok(())
+}
+
 /// Mean and standard deviation of the undiscounted returns of `episodes` evaluation
 /// episodes on `env`, evaluation `index` (reset seeds and noise streams derive from
 /// it); `act(obs, rng, env_action)` gives the policy's deterministic action in the
-/// environment's units.
+/// environment's units. With a `video`, the first episode's frames go into it.
 pub fn evaluate_policy(
     env: &mut dyn probrl_envs::Env,
     bounds: &ActionBounds,
-    seed: u64,
-    index: u64,
+    (seed, index): (u64, u64),
     episodes: u64,
     act: impl FnMut(&[f64], &mut Rng, &mut Vec<f64>) -> Result<(), TrainError>,
+    video: Option<std::path::PathBuf>,
 ) -> Result<(f64, f64), TrainError> {
-    let returns = evaluation_returns(env, bounds, (seed, index), episodes, act, |_| Ok(()))?;
+    let mut gif: Option<probrl_run::video::GifWriter> = None;
+    let returns = evaluation_returns(env, bounds, (seed, index), episodes, act, |episode, env| {
+        let Some(path) = video.as_ref().filter(|_| episode == 0) else {
+            return Ok(());
+        };
+        let frame = env.render()?;
+        if gif.is_none() {
+            let fps = env.render_fps().unwrap_or(30.0);
+            gif = Some(probrl_run::video::GifWriter::create(
+                path,
+                frame.width,
+                frame.height,
+                fps,
+            )?);
+        }
+        match &mut gif {
+            Some(g) => Ok(g.push(&frame.rgb)?),
+            None => Ok(()),
+        }
+    })?;
+    if let Some(g) = gif {
+        g.finish()?;
+    }
     let n = returns.len() as f64;
     let mean = returns.iter().sum::<f64>() / n;
     let var = returns.iter().map(|r| (r - mean).powi(2)).sum::<f64>() / n;
@@ -374,15 +425,15 @@ pub fn evaluate_policy(
 }
 
 /// The returns of the `episodes` episodes of evaluation `index` of a run with `seed`
-/// (what [`evaluate_policy`] averages); `on_step` sees the environment before every
-/// step (to record frames).
+/// (what [`evaluate_policy`] averages); `on_step(episode, env)` sees the environment
+/// before every step (to record frames).
 pub fn evaluation_returns(
     env: &mut dyn probrl_envs::Env,
     bounds: &ActionBounds,
     (seed, index): (u64, u64),
     episodes: u64,
     mut act: impl FnMut(&[f64], &mut Rng, &mut Vec<f64>) -> Result<(), TrainError>,
-    mut on_step: impl FnMut(&dyn probrl_envs::Env) -> Result<(), TrainError>,
+    mut on_step: impl FnMut(u64, &dyn probrl_envs::Env) -> Result<(), TrainError>,
 ) -> Result<Vec<f64>, TrainError> {
     let mut returns = Vec::with_capacity(episodes as usize);
     for e in 0..episodes {
@@ -399,7 +450,7 @@ pub fn evaluation_returns(
                     rng,
                     env_action,
                 } => act(obs, rng, env_action),
-                EpisodeEvent::BeforeStep(env) => on_step(env),
+                EpisodeEvent::BeforeStep(env) => on_step(e, env),
                 _ => Ok(()),
             },
         )?);

@@ -131,6 +131,7 @@ fn run_case(algo: &str, env: &str, budget: Budget, overrides: &[&str], out: &Pat
         resume: false,
         progress: Progress::Quiet,
         device: "cpu".into(),
+        video_every: None,
     })
     .unwrap_or_else(|e| panic!("{algo} on {env}: {e}"));
     std::fs::read_to_string(out.join("metrics.csv")).unwrap()

@@ -33,6 +33,7 @@ fn run_config(algo: &str, env: &str) -> Result<toml::Table, TrainError> {
         resume: false,
         progress: Progress::Quiet,
         device: "cpu".into(),
+        video_every: None,
     };
     probrl_agents::registry::run(&request)?;
     let text = std::fs::read_to_string(out.join("config.toml")).unwrap();

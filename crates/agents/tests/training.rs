@@ -204,6 +204,7 @@ fn request(algo: &str, out: &std::path::Path, episodes: u64) -> RunRequest {
         resume: false,
         progress: Progress::Quiet,
         device: "cpu".into(),
+        video_every: None,
     }
 }
 

@@ -52,6 +52,10 @@ pub struct TrainArgs {
     /// Continue the run in --out from its last checkpoint.
     #[arg(long)]
     resume: bool,
+    /// Film the first episode of the periodic evaluation at every this many steps into
+    /// DIR/videos/step-N.gif (environments that render; changes no result).
+    #[arg(long, value_name = "STEPS")]
+    video_every: Option<u64>,
     /// Print nothing but the final JSON line.
     #[arg(long)]
     quiet: bool,
@@ -88,6 +92,9 @@ pub fn run(args: TrainArgs) -> Result<()> {
     {
         anyhow::bail!("--max-wall-secs must be positive");
     }
+    if args.video_every == Some(0) {
+        anyhow::bail!("--video-every must be at least 1");
+    }
     let out = args
         .out
         .unwrap_or_else(|| PathBuf::from(format!("runs/{}-{}-seed{}", args.algo, env, args.seed)));
@@ -110,6 +117,7 @@ pub fn run(args: TrainArgs) -> Result<()> {
             Progress::Auto
         },
         device: args.device,
+        video_every: args.video_every,
     })?;
     println!("{}", serde_json::to_string(&summary)?);
     Ok(())

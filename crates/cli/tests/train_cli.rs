@@ -554,3 +554,66 @@ fn eval_writes_a_gif_of_its_episodes_and_refuses_what_it_cannot_film() {
         "at least 1",
     );
 }
+
+#[test]
+fn video_every_films_evaluations_without_changing_the_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let train = |name: &str, extra: &[&str]| {
+        let out = dir.path().join(name);
+        let mut args = vec![
+            "train",
+            "td3",
+            "--env",
+            "Pendulum-v1",
+            "--total-steps",
+            "1500",
+            "--set",
+            "eval_every=500",
+            "--set",
+            "eval_episodes=2",
+            "--out",
+            out.to_str().unwrap(),
+            "--quiet",
+        ];
+        args.extend_from_slice(extra);
+        let result = probrl(&args);
+        assert!(result.status.success(), "{}", stderr(&result));
+        out
+    };
+    let plain = train("plain", &[]);
+    let filmed = train("filmed", &["--video-every", "1000"]);
+    assert_eq!(
+        std::fs::read(plain.join("metrics.csv")).unwrap(),
+        std::fs::read(filmed.join("metrics.csv")).unwrap()
+    );
+    // Evaluations at 500 (the first), 1,000 (crossing 1,000); not 1,500.
+    let mut videos: Vec<String> = std::fs::read_dir(filmed.join("videos"))
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().to_string())
+        .collect();
+    videos.sort();
+    assert_eq!(videos, ["step-1000.gif", "step-500.gif"]);
+    let gif = std::fs::read(filmed.join("videos").join("step-500.gif")).unwrap();
+    assert!(gif.starts_with(b"GIF89a") && gif.len() > 1000);
+    assert!(!plain.join("videos").exists());
+    // An environment that cannot render is refused before training.
+    let out = dir.path().join("lander");
+    let refused = probrl(&[
+        "train",
+        "td3",
+        "--env",
+        "LunarLanderContinuous-v3",
+        "--total-steps",
+        "100",
+        "--video-every",
+        "50",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(!refused.status.success());
+    assert!(
+        stderr(&refused).contains("cannot render"),
+        "{}",
+        stderr(&refused)
+    );
+}

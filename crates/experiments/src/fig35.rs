@@ -113,6 +113,7 @@ fn evolve(
             resume: k > 1,
             progress: Progress::Quiet,
             device: "cpu".into(),
+            video_every: None,
         })
         .map_err(|e| ExperimentError::Config(format!("{label} on {env}: {e}")))?;
         let ckpt = Checkpoint::load(&dir.join(CHECKPOINT))?;

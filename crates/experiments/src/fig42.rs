@@ -204,6 +204,7 @@ pub fn reproduce(
                 resume: false,
                 progress: Progress::Quiet,
                 device: "cpu".into(),
+                video_every: None,
             })?;
             if !quiet {
                 eprintln!("fig4.2 {name}: {steps} steps on {env}");

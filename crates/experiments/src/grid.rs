@@ -190,6 +190,7 @@ pub fn run_job(job: &Job, out: &Path, quiet: bool) -> Result<Summary, Experiment
         resume,
         progress: Progress::Quiet,
         device: "cpu".into(),
+        video_every: None,
     })
     .map_err(|e| {
         ExperimentError::Config(format!("{} {} seed {}: {e}", job.label, job.env, job.seed))

@@ -890,6 +890,7 @@ fn run_studies(
                     Progress::Auto
                 },
                 device: "cpu".into(),
+                video_every: None,
             })
             .map_err(|e| ExperimentError::Config(format!("CARSM on {title}: {e}")))?;
             let metrics = crate::fig23::RunMetrics::load(&dir)?;

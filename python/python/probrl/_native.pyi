@@ -102,6 +102,7 @@ def train(
     resume: bool,
     device: str,
     progress: bool,
+    video_every: Optional[int] = None,
 ) -> str: ...
 def reproduce_targets() -> List[Tuple[str, str]]: ...
 def reproduce(

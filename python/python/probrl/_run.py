@@ -104,10 +104,13 @@ def train(
     resume: bool = False,
     device: str = "cpu",
     progress: bool = False,
+    video_every: Optional[int] = None,
 ) -> TrainResult:
     """One training run, exactly ``probrl train ALGO --env ENV``: the same seed and
     config give the same ``metrics.csv`` bit for bit. ``overrides`` are config keys
     (``{"learning_rate": 3e-4}`` or ``["learning_rate=3e-4"]``); ``config`` a TOML file.
+    ``video_every`` films the first episode of the periodic evaluation at every that
+    many steps into ``run_dir/videos/step-N.gif`` (CleanRL's ``--capture-video``).
     The GIL is released while training."""
     config_text = Path(config).read_text() if config is not None else None
     if out is None:
@@ -127,6 +130,7 @@ def train(
             bool(resume),
             device,
             bool(progress),
+            video_every,
         )
     )
     return TrainResult(run_dir=Path(summary["out"]), summary=summary)

@@ -66,6 +66,7 @@ pub fn step_request(
         resume,
         progress: Progress::Quiet,
         device: "cpu".into(),
+        video_every: None,
     }
 }
 
