@@ -227,6 +227,16 @@ pub fn load_request<C: EpisodicConfig>(
     request: &RunRequest,
     make: impl Fn(&C, &EnvShape, u64) -> Result<Box<dyn OnPolicyAgent>, TrainError>,
 ) -> Result<Box<dyn Acting>, TrainError> {
+    let (config, agent) = build(request, make)?;
+    let settings = config.protocol().settings();
+    crate::onpolicy::load_agent(&request.out, &request.env_id, &settings, agent)
+}
+
+/// The config `request` resolves and the agent `make` builds for its environment.
+fn build<C: EpisodicConfig>(
+    request: &RunRequest,
+    make: impl Fn(&C, &EnvShape, u64) -> Result<Box<dyn OnPolicyAgent>, TrainError>,
+) -> Result<(C, Box<dyn OnPolicyAgent>), TrainError> {
     let config: C = request.resolve_config()?;
     let env = registry_maker(&request.env_id)?()?;
     let shape = EnvShape {
@@ -234,8 +244,7 @@ pub fn load_request<C: EpisodicConfig>(
         action_space: env.action_space().clone(),
     };
     let agent = make(&config, &shape, request.seed)?;
-    let settings = config.protocol().settings();
-    crate::onpolicy::load_agent(&request.out, &request.env_id, &settings, agent)
+    Ok((config, agent))
 }
 
 /// Resolves a Ch. 2 algorithm's config for `request` (its `--config`, else its
@@ -250,13 +259,7 @@ pub fn run_request<C: EpisodicConfig>(
             request.algo, request.device
         )));
     }
-    let config: C = request.resolve_config()?;
-    let env = registry_maker(&request.env_id)?()?;
-    let shape = EnvShape {
-        obs_dim: env.observation_space().flat_dim(),
-        action_space: env.action_space().clone(),
-    };
-    let agent = make(&config, &shape, request.seed)?;
+    let (config, agent) = build(request, make)?;
     let mut settings = config.protocol().settings();
     settings.stop_when_solved |= request.stop_when_solved;
     let unbounded = settings.max_episodes == u64::MAX && settings.total_steps == u64::MAX;

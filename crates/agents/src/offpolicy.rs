@@ -168,6 +168,35 @@ pub fn run_request<C: AlgoConfig>(
             request.algo
         )));
     }
+    let (config, agent, _) = build(request, make)?;
+    let run = request.step_run(crate::algo_config::to_toml(&config));
+    train_off_policy(&run, &settings(&config), agent)
+}
+
+/// Rebuilds the agent of the run in `request.out` (its config from `config_text`) with
+/// `make`, as [`run_request`] builds it, and loads its checkpoint, for acting.
+pub fn load_request<C: AlgoConfig>(
+    request: &RunRequest,
+    make: impl Fn(&C, usize, usize, u64, &NetBackend) -> Box<dyn OffPolicyAgent>,
+) -> Result<Box<dyn Acting>, TrainError> {
+    let (_, mut agent, scale) = build(request, make)?;
+    let ckpt = crate::step_run::read_checkpoint(&request.out)?;
+    State::Load(&ckpt).part("", agent.as_mut())?;
+    let extras = agent.extra_dims().iter().sum();
+    Ok(Box::new(OffPolicyActing {
+        action: vec![0.0; scale.dims()],
+        extras: vec![0.0; extras],
+        agent,
+        scale,
+    }))
+}
+
+/// The config `request` resolves, the agent `make` builds for its environment's
+/// observation and Box action dimensions, and how its actions reach the environment.
+fn build<C: AlgoConfig>(
+    request: &RunRequest,
+    make: impl Fn(&C, usize, usize, u64, &NetBackend) -> Box<dyn OffPolicyAgent>,
+) -> Result<(C, Box<dyn OffPolicyAgent>, ActionScale), TrainError> {
     let config: C = request.resolve_config()?;
     let backend = request.backend()?;
     let env = registry_maker(&request.env_id)?()?;
@@ -179,36 +208,7 @@ pub fn run_request<C: AlgoConfig>(
         request.seed,
         &backend,
     );
-    let run = request.step_run(crate::algo_config::to_toml(&config));
-    train_off_policy(&run, &settings(&config), agent)
-}
-
-/// Rebuilds the agent of the run in `request.out` (its config from `config_text`) with
-/// `make`, as [`run_request`] builds it, and loads its checkpoint, for acting.
-pub fn load_request<C: AlgoConfig>(
-    request: &RunRequest,
-    make: impl Fn(&C, usize, usize, u64, &NetBackend) -> Box<dyn OffPolicyAgent>,
-) -> Result<Box<dyn Acting>, TrainError> {
-    let config: C = request.resolve_config()?;
-    let backend = request.backend()?;
-    let env = registry_maker(&request.env_id)?()?;
-    let scale = ActionScale::of(env.action_space(), &request.algo)?;
-    let mut agent = make(
-        &config,
-        env.observation_space().flat_dim(),
-        scale.dims(),
-        request.seed,
-        &backend,
-    );
-    let ckpt = crate::step_run::read_checkpoint(&request.out)?;
-    State::Load(&ckpt).part("", agent.as_mut())?;
-    let extras = agent.extra_dims().iter().sum();
-    Ok(Box::new(OffPolicyActing {
-        action: vec![0.0; scale.dims()],
-        extras: vec![0.0; extras],
-        agent,
-        scale,
-    }))
+    Ok((config, agent, scale))
 }
 
 /// An off-policy agent acting as the loop's evaluation does: its action in [−1, 1]
