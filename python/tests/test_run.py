@@ -62,7 +62,7 @@ def test_bad_requests_raise_clear_errors(tmp_path):
         probrl.train("a2c", "CartPole-v1", overrides="learning_rate=1")
     with pytest.raises(ValueError, match="medium budget is for table2.1"):
         probrl.reproduce("fig3.1", "medium", out=tmp_path / "m")
-    with pytest.raises(ValueError, match="report-only is for table2.1, table2.2 and pg-gradient"):
+    with pytest.raises(ValueError, match="report-only is for fig2.3, table2.1, table2.2"):
         probrl.reproduce("fig3.1", report_only=True, out=tmp_path / "m")
     with pytest.raises(ValueError, match="no column `arsn`"):
         probrl.reproduce("table2.1", "medium", columns=["arsn"], out=tmp_path / "t")

@@ -182,9 +182,10 @@ pub struct ReproduceArgs {
     /// arsm,st-gumbel-s); several processes may run different columns into one --out.
     #[arg(long)]
     columns: Option<String>,
-    /// table2.1/2.2: train nothing; write the report from the runs in --out (unfinished
-    /// ones with the epochs they have, marked). pg-gradient: write the report and figures
-    /// again from --out's pg-gradient.json.
+    /// Train nothing; write the report from what --out holds. table2.1/2.2: its runs
+    /// (unfinished ones with the epochs they have, marked); pg-gradient: its
+    /// pg-gradient.json; grid targets (with --campaign, the campaign folder): the
+    /// finished runs, while a campaign may still run elsewhere.
     #[arg(long)]
     report_only: bool,
     /// Grid targets: accumulate the grid as a campaign in --out (default

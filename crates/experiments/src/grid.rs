@@ -96,6 +96,9 @@ pub enum Schedule {
         /// Wall-time budget of this session, seconds.
         time_budget: Option<f64>,
     },
+    /// Nothing runs: the jobs that have finished (`--report-only`, to write a report
+    /// while a campaign runs elsewhere).
+    ReportOnly,
 }
 
 /// Runs the jobs `schedule` picks (see the module docs) and returns, per job, its
@@ -106,12 +109,17 @@ pub fn run_grid(
     quiet: bool,
     schedule: Schedule,
 ) -> Result<Vec<Option<Summary>>, ExperimentError> {
-    let Schedule::Campaign { time_budget } = schedule else {
-        return Ok(run_jobs(jobs, out, quiet)?.into_iter().map(Some).collect());
+    let time_budget = match schedule {
+        Schedule::All => return Ok(run_jobs(jobs, out, quiet)?.into_iter().map(Some).collect()),
+        Schedule::Campaign { time_budget } => Some(time_budget),
+        Schedule::ReportOnly => None,
     };
     check_jobs(jobs)?;
     let statuses = crate::campaign::status(jobs, out);
-    let chosen = crate::campaign::select(&statuses, time_budget, rayon::current_num_threads());
+    let chosen = match time_budget {
+        Some(budget) => crate::campaign::select(&statuses, budget, rayon::current_num_threads()),
+        None => Vec::new(),
+    };
     let ran: Vec<(usize, Summary)> = chosen
         .par_iter()
         .map(|&i| {

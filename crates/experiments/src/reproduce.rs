@@ -39,7 +39,8 @@ pub struct Takes {
     pub envs: bool,
     /// `--columns`, `--epochs`, `--data-dir` (the MNIST tables).
     pub columns: bool,
-    /// `--report-only`.
+    /// `--report-only` (the MNIST tables and pg-gradient: from their saved state; a grid:
+    /// from its finished runs).
     pub report_only: bool,
     /// The medium budget (hours: the MNIST tables and Chapter 4's MuJoCo grids).
     pub medium: bool,
@@ -61,8 +62,18 @@ impl Takes {
         report_only: true,
         medium: true,
     };
-    /// Chapter 4's MuJoCo targets: the medium budget.
+    /// A grid target's: `--report-only` (the report of the finished runs, nothing run).
+    pub const GRID: Self = Self {
+        report_only: true,
+        ..Self::NONE
+    };
+    /// Chapter 4's MuJoCo grids: report-only and the medium budget.
     pub const MEDIUM: Self = Self {
+        medium: true,
+        ..Self::GRID
+    };
+    /// Chapter 4's one-process Fig 4.2: the medium budget.
+    pub const MEDIUM_ONLY: Self = Self {
         medium: true,
         ..Self::NONE
     };
@@ -74,14 +85,14 @@ const FIG32: Target = Target {
     about: "CARSM vs ARSM-MC, A2C, RELAX (per episode; Fig B.2 per step); continuous CartPole, C up to 1,001 (§3.4.2-3.4.3)",
     runs_of: None,
     plan: Some(plan_fig32),
-    takes: Takes::NONE,
+    takes: Takes::GRID,
     reproduce: run_fig32,
 };
 
 /// The `table4.1` row, which figures of its runs derive from.
 const TABLE41: Target = Target {
     name: "table4.1",
-    about: "IDAC against SAC, TD3 and PPO, with Fig 4.1's curves (§4.3.1)",
+    about: "IDAC against SAC, TD3, TQC and PPO, with Fig 4.1's curves (§4.3.1)",
     runs_of: None,
     plan: Some(plan_table41),
     takes: Takes::MEDIUM,
@@ -118,7 +129,7 @@ pub const TARGETS: &[Target] = &[
         plan: Some(plan_fig23),
         takes: Takes {
             envs: true,
-            ..Takes::NONE
+            ..Takes::GRID
         },
         reproduce: run_fig23,
     },
@@ -157,7 +168,7 @@ pub const TARGETS: &[Target] = &[
         about: "CARSM vs A2C (Gaussian and discrete) on six discretised control tasks, C = 11 (§3.4.4)",
         runs_of: None,
         plan: Some(plan_fig33),
-        takes: Takes::NONE,
+        takes: Takes::GRID,
         reproduce: run_fig33,
     },
     Target {
@@ -165,7 +176,7 @@ pub const TARGETS: &[Target] = &[
         about: "CARSM-TRPO vs TRPO (Gaussian and discrete) on the same tasks (§3.4.5)",
         runs_of: None,
         plan: Some(plan_fig34),
-        takes: Takes::NONE,
+        takes: Takes::GRID,
         reproduce: run_fig34,
     },
     Target {
@@ -173,7 +184,7 @@ pub const TARGETS: &[Target] = &[
         about: "CARSM with the authors' code's settings one at a time, with critic diagnostics (Ch. 3)",
         runs_of: None,
         plan: Some(plan_ablation),
-        takes: Takes::NONE,
+        takes: Takes::GRID,
         reproduce: run_ablation,
     },
     Target {
@@ -207,7 +218,7 @@ pub const TARGETS: &[Target] = &[
         about: "semi-implicit vs Gaussian actions and generator matching (§4.3.1)",
         runs_of: None,
         plan: None,
-        takes: Takes::MEDIUM,
+        takes: Takes::MEDIUM_ONLY,
         reproduce: run_fig42,
     },
     figure_of(
@@ -422,6 +433,13 @@ pub fn reproduce(target: &str, options: &ReproduceOptions) -> Result<Outcome, Ex
     let out = out_dir(target, options);
     if options.fresh {
         crate::remove_run_dir(&out.join("runs"))?;
+    }
+    if found.plan.is_some() && options.report_only {
+        let options = ReproduceOptions {
+            schedule: Schedule::ReportOnly,
+            ..options.clone()
+        };
+        return (found.reproduce)(&options, &out);
     }
     (found.reproduce)(options, &out)
 }
@@ -669,11 +687,12 @@ mod tests {
     fn options_a_target_does_not_take_are_refused_by_name() {
         let mut options = ReproduceOptions::new(Budget::Quick);
         options.report_only = true;
-        let err = plan("fig3.2", &options).unwrap_err().to_string();
+        let err = plan("fig3.5", &options).unwrap_err().to_string();
         assert!(
-            err.contains("--report-only is for table2.1, table2.2 and pg-gradient, not fig3.2"),
+            err.contains("--report-only is for fig2.3, table2.1, table2.2, fig3.2, figB.2, fig3.3"),
             "{err}"
         );
+        assert!(err.contains("pg-gradient") && err.ends_with("not fig3.5"), "{err}");
         let mut options = ReproduceOptions::new(Budget::Quick);
         options.schedule = Schedule::Campaign { time_budget: None };
         let err = plan("fig3.5", &options).unwrap_err().to_string();

@@ -410,12 +410,11 @@ pub fn reproduce(
     let plan = plan(target, budget, seeds);
     let planned = jobs(target, budget, seeds);
     let rows = rows_of(target);
-    let started = std::time::Instant::now();
     // A campaign reports what has finished: rows with fewer seeds say so.
     let done = finished(&planned, run_grid(&planned, out, quiet, schedule)?);
     let jobs: Vec<Job> = done.iter().map(|(_, j, _)| j.clone()).collect();
     let walls: Vec<f64> = done.iter().map(|(_, _, s)| s.wall_secs).collect();
-    let total = started.elapsed().as_secs_f64();
+    let total: f64 = walls.iter().sum();
     // Group the runs by (environment, label), in the table's order.
     let mut groups: BTreeMap<(usize, usize), (Vec<PathBuf>, Vec<f64>)> = BTreeMap::new();
     for (j, wall) in jobs.iter().zip(&walls) {
@@ -575,15 +574,15 @@ fn evaluations(dir: &Path) -> Result<Vec<Evaluation>, ExperimentError> {
 fn report(target: Target, plan: &Plan, outcomes: &[Outcome], figure: &str, total: f64) -> String {
     let mut s = String::new();
     let title = match target {
-        Target::Table41 => "Table 4.1 / Fig 4.1: IDAC against SAC, TD3 and PPO",
+        Target::Table41 => "Table 4.1 / Fig 4.1: IDAC against SAC, TD3, TQC and PPO",
         Target::Table42 => "Table 4.2 / Fig 4.3: the ablations of IDAC",
         Target::Samples => "IDAC's sample counts J, K, L: what they cost and what they change",
     };
     let _ = writeln!(s, "# {title}\n");
     let _ = writeln!(
         s,
-        "Produced by `probrl reproduce {} --budget {}`; {} runs in {:.0} s of wall time on \
-         this machine's threads. Budget — {}.\n",
+        "Produced by `probrl reproduce {} --budget {}`; {} runs, {:.0} s of run time in all. \
+         Budget — {}.\n",
         target.name(),
         plan.budget.name(),
         outcomes.iter().map(|o| o.seeds).sum::<usize>(),
