@@ -692,7 +692,10 @@ mod tests {
             err.contains("--report-only is for fig2.3, table2.1, table2.2, fig3.2, figB.2, fig3.3"),
             "{err}"
         );
-        assert!(err.contains("pg-gradient") && err.ends_with("not fig3.5"), "{err}");
+        assert!(
+            err.contains("pg-gradient") && err.ends_with("not fig3.5"),
+            "{err}"
+        );
         let mut options = ReproduceOptions::new(Budget::Quick);
         options.schedule = Schedule::Campaign { time_budget: None };
         let err = plan("fig3.5", &options).unwrap_err().to_string();
