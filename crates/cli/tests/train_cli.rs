@@ -380,6 +380,18 @@ fn a_diverging_run_stops_with_a_clear_error_and_keeps_its_last_checkpoint() {
     assert!(out_dir.join("checkpoint.safetensors").exists());
 }
 
+/// Runs `probrl args`, which must fail with `message` in its stderr (and no panic).
+fn refused(args: &[&str], message: &str) {
+    let out = probrl(args);
+    assert!(!out.status.success(), "{args:?} succeeded");
+    assert!(
+        stderr(&out).contains(message),
+        "{args:?}: expected `{message}` in {}",
+        stderr(&out)
+    );
+    assert!(!stderr(&out).contains("panicked"), "{}", stderr(&out));
+}
+
 /// The `charts/eval_return` of the last row of a run's metrics.csv.
 fn last_eval_return(dir: &std::path::Path) -> f64 {
     let text = std::fs::read_to_string(dir.join("metrics.csv")).unwrap();
@@ -456,16 +468,6 @@ fn eval_loads_an_episodic_agent_and_refuses_what_it_cannot_load() {
     assert!(out.status.success(), "{}", stderr(&out));
     assert!(last_json(&out)["mean"].as_f64().unwrap() >= 1.0);
 
-    let refused = |args: &[&str], message: &str| {
-        let out = probrl(args);
-        assert!(!out.status.success(), "{args:?} succeeded");
-        assert!(
-            stderr(&out).contains(message),
-            "{args:?}: expected `{message}` in {}",
-            stderr(&out)
-        );
-        assert!(!stderr(&out).contains("panicked"), "{}", stderr(&out));
-    };
     let empty = dir.path().join("empty");
     std::fs::create_dir_all(&empty).unwrap();
     refused(&["eval", empty.to_str().unwrap()], "is not a run directory");
@@ -532,11 +534,6 @@ fn eval_writes_a_gif_of_its_episodes_and_refuses_what_it_cannot_film() {
     // Its frames decode to 600×400 pictures.
     assert_eq!(u16::from_le_bytes([bytes[6], bytes[7]]), 600);
     assert_eq!(u16::from_le_bytes([bytes[8], bytes[9]]), 400);
-    let refused = |args: &[&str], message: &str| {
-        let out = probrl(args);
-        assert!(!out.status.success(), "{args:?} succeeded");
-        assert!(stderr(&out).contains(message), "{args:?}: {}", stderr(&out));
-    };
     let mp4 = dir.path().join("x.mp4");
     refused(
         &["eval", run_s, "--video", mp4.to_str().unwrap()],
