@@ -7,7 +7,7 @@ use std::sync::Mutex;
 
 use numpy::ndarray::Array2;
 use numpy::{PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray1, PyUntypedArrayMethods};
-use pyo3::exceptions::{PyKeyError, PyRuntimeError, PyTypeError};
+use pyo3::exceptions::{PyImportError, PyKeyError, PyRuntimeError, PyTypeError};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyTuple};
 
@@ -16,11 +16,13 @@ use probrl_envs::{Action, Dtype, EnvError, Info, Space};
 use crate::estimators::value_error;
 
 /// An environment error as a Python exception: unknown IDs are `KeyError`s, bad
-/// actions `ValueError`s, everything else `RuntimeError`s.
+/// actions `ValueError`s, a missing MuJoCo an `ImportError`, everything else
+/// `RuntimeError`s.
 fn env_error(e: EnvError) -> PyErr {
     match e {
         EnvError::UnknownId { .. } | EnvError::Unavailable(_) => PyKeyError::new_err(e.to_string()),
         EnvError::InvalidAction(_) => value_error(e),
+        EnvError::MissingLibrary(_) => PyImportError::new_err(e.to_string()),
         other => PyRuntimeError::new_err(other.to_string()),
     }
 }

@@ -34,6 +34,10 @@ pub enum EnvError {
     /// A known environment this build does not include (a cargo feature is off).
     #[error("{0}")]
     Unavailable(String),
+    /// A library the environment loads at run time is missing or of another version
+    /// (MuJoCo, for the Python package); the message says what to install.
+    #[error("{0}")]
+    MissingLibrary(String),
     /// The Gymnasium bridge failed (Python error, missing package or feature).
     #[error("gymnasium bridge: {0}")]
     Bridge(String),

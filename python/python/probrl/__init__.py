@@ -13,16 +13,7 @@ with Deep Probabilistic Models*).
   ``predict``; :func:`evaluate_policy` — SB3's, on any Gymnasium env.
 """
 
-try:
-    from . import _native
-except ImportError as _error:  # pragma: no cover - MuJoCo builds only
-    # A build with the MuJoCo tasks links libmujoco.so.3.17.0, which the `mujoco`
-    # package ships: loading that package first puts the library in the process.
-    if "libmujoco" not in str(_error):
-        raise
-    import mujoco as _mujoco  # noqa: F401
-
-    from . import _native
+from . import _native
 
 from . import estimators
 from ._policy import Policy, evaluate_policy, load
@@ -36,6 +27,28 @@ except ImportError:  # pragma: no cover
     pass
 else:
     from . import envs  # noqa: F401
+
+
+def _report_mujoco() -> None:
+    """Tells a MuJoCo-enabled native module where the ``mujoco`` package is, without
+    importing it: MuJoCo loads on the first MuJoCo task, so ``import probrl`` works in
+    an environment without MuJoCo, or with another version of it."""
+    if not hasattr(_native, "set_mujoco_package"):
+        return
+    import importlib.metadata
+    import importlib.util
+    import os
+
+    try:
+        version = importlib.metadata.version("mujoco")
+    except importlib.metadata.PackageNotFoundError:
+        version = None
+    spec = importlib.util.find_spec("mujoco")
+    directory = os.path.dirname(spec.origin) if spec is not None and spec.origin else None
+    _native.set_mujoco_package(version, directory)
+
+
+_report_mujoco()
 
 __all__ = [
     "__version__",

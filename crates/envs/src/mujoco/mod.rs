@@ -241,9 +241,24 @@ fn mujoco_message(message: &MjLogMessage) {
     }
 }
 
+/// The function that makes MuJoCo's library available, where a build loads it at run
+/// time instead of linking it (see [`set_library_loader`]).
+static LIBRARY_LOADER: std::sync::OnceLock<fn() -> Result<(), String>> = std::sync::OnceLock::new();
+
+/// Installs `loader`, run before every model load: it makes MuJoCo 3.17.0's library
+/// available or says why it cannot (the message becomes [`EnvError::MissingLibrary`]).
+/// The Python package's native module loads `libmujoco.so.3.17.0` this way on the first
+/// MuJoCo task, so that importing it needs no MuJoCo. The first loader installed stays.
+pub fn set_library_loader(loader: fn() -> Result<(), String>) {
+    let _ = LIBRARY_LOADER.set(loader);
+}
+
 impl Locomotion {
     /// The task in Gymnasium's `version`, its model loaded from [`assets_dir`].
     pub fn new(task: Task, version: Version) -> Result<Self, EnvError> {
+        if let Some(load) = LIBRARY_LOADER.get() {
+            load().map_err(EnvError::MissingLibrary)?;
+        }
         install_message_handler();
         let params = params(task, version);
         let path = assets_dir()?.join(params.xml);
