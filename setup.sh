@@ -11,10 +11,11 @@ if ! command -v cargo >/dev/null 2>&1; then
     exit 1
 fi
 
-# System packages for the Python side (the Rust build itself needs none: Burn's
+# System packages: the Box2D build and the Python side, and EGL with Mesa's software
+# driver, through which MuJoCo renders offscreen where there is no GPU driver (Burn's
 # `flex` backend is pure Rust and plots use a bundled font). Only missing ones are
 # installed.
-packages="cmake g++ pkg-config python3-venv python3-dev swig"
+packages="cmake g++ pkg-config python3-venv python3-dev swig libegl1 libegl-mesa0 libgl1-mesa-dri"
 missing=""
 for p in $packages; do
     dpkg -s "$p" >/dev/null 2>&1 || missing="$missing $p"

@@ -201,6 +201,12 @@ impl NativeEnv {
         flat.reshape([frame.height, frame.width, 3])
     }
 
+    /// Turns on what Gymnasium makes only when a `render_mode` is set (LunarLander's
+    /// exhaust); observations and rewards stay the same.
+    fn set_rendering(&self, rendering: bool) {
+        self.env().set_rendering(rendering);
+    }
+
     /// Frames per second of its videos, where it renders.
     fn render_fps(&self) -> Option<f64> {
         self.env().render_fps()

@@ -18,7 +18,10 @@ use std::ffi::{c_char, c_int};
 use std::path::PathBuf;
 use std::sync::{Mutex, OnceLock};
 
-use mujoco_rs::mujoco_c::{mjData, mjLogConfig, mjModel, mjVERSION_HEADER, mjVFS, mjfLogHandler};
+use mujoco_rs::mujoco_c::{
+    mjData, mjLogConfig, mjModel, mjVERSION_HEADER, mjVFS, mjfLogHandler, mjrContext, mjrRect,
+    mjvCamera, mjvOption, mjvPerturb, mjvScene,
+};
 
 /// The MuJoCo release the MuJoCo tasks are built and checked against.
 const VERSION: &str = "3.17.0";
@@ -145,6 +148,21 @@ forwarded! {
     mju_setLogHandler(handler: mjfLogHandler) -> mjfLogHandler;
     mju_getLogConfig() -> mjLogConfig;
     mju_setLogConfig(config: mjLogConfig);
+    // Rendering (mujoco-rs's offscreen renderer).
+    mjv_defaultCamera(cam: *mut mjvCamera);
+    mjv_defaultOption(opt: *mut mjvOption);
+    mjv_defaultPerturb(pert: *mut mjvPerturb);
+    mjv_defaultScene(scn: *mut mjvScene);
+    mjv_makeScene(m: *const mjModel, scn: *mut mjvScene, maxgeom: c_int);
+    mjv_freeScene(scn: *mut mjvScene);
+    mjv_updateScene(m: *const mjModel, d: *mut mjData, opt: *const mjvOption, pert: *const mjvPerturb, cam: *mut mjvCamera, catmask: c_int, scn: *mut mjvScene);
+    mjr_defaultContext(con: *mut mjrContext);
+    mjr_makeContext(m: *const mjModel, con: *mut mjrContext, fontscale: c_int);
+    mjr_freeContext(con: *mut mjrContext);
+    mjr_changeFont(fontscale: c_int, con: *mut mjrContext);
+    mjr_setBuffer(framebuffer: c_int, con: *mut mjrContext);
+    mjr_render(viewport: mjrRect, scn: *mut mjvScene, con: *const mjrContext);
+    mjr_readPixels(rgb: *mut u8, depth: *mut f32, viewport: mjrRect, con: *const mjrContext);
 }
 
 static FUNCTIONS: OnceLock<Result<Functions, String>> = OnceLock::new();

@@ -2,6 +2,7 @@
 episodes equal Gymnasium's own, the vector env equals Gymnasium's SyncVectorEnv, and
 bad input raises clear errors."""
 
+import os
 import warnings
 
 import gymnasium as gym
@@ -209,11 +210,25 @@ def test_bad_input_raises_clear_errors():
         probrl.envs.VectorEnv("CartPole-v1", num_envs=0)
 
 
-@pytest.mark.parametrize("env_id", ["CartPole-v1", "Acrobot-v1", "Pendulum-v1", "MountainCar-v0"])
+RENDERED = ["CartPole-v1", "Acrobot-v1", "Pendulum-v1", "MountainCar-v0", "LunarLander-v3", "BipedalWalker-v3"]
+
+
+@pytest.mark.parametrize("env_id", RENDERED + ["HalfCheetah-v5", "Hopper-v5"])
 def test_rgb_array_frames_match_gymnasiums_along_an_episode(env_id):
-    # Same seed, same actions: probrl's frames against Gymnasium's pygame ones, with
-    # crates/envs/tests/render.rs's tolerance (anti-aliased edge pixels may differ).
+    # Same seed, same actions: probrl's frames against Gymnasium's pygame ones (MuJoCo's
+    # through its EGL backend), with crates/envs/tests/render.rs's tolerance for
+    # classic control (anti-aliased edge pixels may differ).
     pytest.importorskip("pygame")
+    if env_id not in RENDERED:
+        if env_id not in MUJOCO:
+            pytest.skip("a build without the MuJoCo tasks")
+        os.environ.setdefault("MUJOCO_GL", "egl")
+        ours = gym.make(f"probrl/{env_id}", render_mode="rgb_array")
+        ours.reset(seed=3)
+        try:
+            ours.render()
+        except RuntimeError as error:
+            pytest.skip(f"no MuJoCo renderer here: {error}")
     ours = gym.make(f"probrl/{env_id}", render_mode="rgb_array")
     theirs = gym.make(env_id, render_mode="rgb_array")
     assert ours.metadata["render_fps"] == theirs.metadata["render_fps"]
@@ -233,9 +248,10 @@ def test_rgb_array_frames_match_gymnasiums_along_an_episode(env_id):
         theirs.step(action)
 
 
-def test_rendering_is_refused_where_it_is_not_built():
-    with pytest.raises(ValueError, match="cannot render"):
-        gym.make("probrl/LunarLander-v3", render_mode="rgb_array")
+def test_rendering_modes_other_than_rgb_array_are_refused():
+    # (gym.make turns "human" into Gymnasium's HumanRendering over rgb_array frames.)
+    with pytest.raises(ValueError, match="rgb_array only"):
+        probrl.envs.ProbrlEnv("LunarLander-v3", render_mode="depth_array")
     env = gym.make("probrl/CartPole-v1")
     env.reset(seed=0)
     assert env.render() is None

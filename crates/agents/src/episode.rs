@@ -126,8 +126,9 @@ pub enum EpisodeEvent<'a> {
         /// Where the action goes.
         env_action: &'a mut Vec<f64>,
     },
-    /// The environment just before the step (for snapshots).
-    BeforeStep(&'a dyn Env),
+    /// The environment just before the step (for snapshots, and frames: drawing may
+    /// advance what only pictures show).
+    BeforeStep(&'a mut dyn Env),
     /// What the step gave.
     Stepped {
         /// The reward.
@@ -161,7 +162,7 @@ pub fn play_episode(
             rng,
             env_action: &mut env_action,
         })?;
-        on(EpisodeEvent::BeforeStep(&*env))?;
+        on(EpisodeEvent::BeforeStep(&mut *env))?;
         let t = env.step(bounds.action(&env_action))?;
         if !t.reward.is_finite() {
             return Err(TrainError::NonFinite(format!("reward {}", t.reward)));

@@ -193,7 +193,7 @@ impl Policy {
         (seed, index): (u64, u64),
         episodes: u64,
         deterministic: bool,
-        mut on_step: impl FnMut(&dyn Env) -> Result<(), TrainError>,
+        mut on_step: impl FnMut(&mut dyn Env) -> Result<(), TrainError>,
     ) -> Result<Vec<f64>, TrainError> {
         let bounds = ActionBounds::of(env.action_space())?;
         let acting = &mut self.acting;

@@ -371,12 +371,13 @@ impl<'r> RunLoop<'r> {
     }
 }
 
-/// Refuses [`StepRun::video_every`] on an environment that cannot render, before the
-/// run starts.
+/// Refuses [`StepRun::video_every`] on an environment that cannot render (a `gym:`
+/// bridge environment), before the run starts.
 pub(crate) fn check_video(run: &StepRun, env: &dyn probrl_envs::Env) -> Result<(), TrainError> {
     if run.video_every.is_some_and(|k| k > 0) && env.render_fps().is_none() {
         return Err(TrainError::Config(format!(
-            "--video-every: {} cannot render yet (classic control can)",
+            "--video-every: {} cannot render (the native classic control, Box2D and MuJoCo \
+             tasks can)",
             run.env_id
         )));
     }
@@ -396,6 +397,8 @@ pub fn evaluate_policy(
     video: Option<std::path::PathBuf>,
 ) -> Result<(f64, f64), TrainError> {
     let mut gif: Option<probrl_run::video::GifWriter> = None;
+    // What only pictures show (LunarLander's exhaust) is made for the filmed episode.
+    env.set_rendering(video.is_some());
     let returns = evaluation_returns(env, bounds, (seed, index), episodes, act, |episode, env| {
         let Some(path) = video.as_ref().filter(|_| episode == 0) else {
             return Ok(());
@@ -414,7 +417,9 @@ pub fn evaluate_policy(
             Some(g) => Ok(g.push(&frame.rgb)?),
             None => Ok(()),
         }
-    })?;
+    });
+    env.set_rendering(false);
+    let returns = returns?;
     if let Some(g) = gif {
         g.finish()?;
     }
@@ -433,7 +438,7 @@ pub fn evaluation_returns(
     (seed, index): (u64, u64),
     episodes: u64,
     mut act: impl FnMut(&[f64], &mut Rng, &mut Vec<f64>) -> Result<(), TrainError>,
-    mut on_step: impl FnMut(u64, &dyn probrl_envs::Env) -> Result<(), TrainError>,
+    mut on_step: impl FnMut(u64, &mut dyn probrl_envs::Env) -> Result<(), TrainError>,
 ) -> Result<Vec<f64>, TrainError> {
     let mut returns = Vec::with_capacity(episodes as usize);
     for e in 0..episodes {

@@ -137,6 +137,7 @@ fn open_video(
     if skip == 0 {
         anyhow::bail!("--video-skip must be at least 1");
     }
+    env.set_rendering(true);
     env.reset(Some(0))?;
     let frame = env.render()?;
     let fps = env.render_fps().unwrap_or(30.0) / skip as f64;

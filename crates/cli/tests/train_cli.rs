@@ -593,24 +593,4 @@ fn video_every_films_evaluations_without_changing_the_run() {
     let gif = std::fs::read(filmed.join("videos").join("step-500.gif")).unwrap();
     assert!(gif.starts_with(b"GIF89a") && gif.len() > 1000);
     assert!(!plain.join("videos").exists());
-    // An environment that cannot render is refused before training.
-    let out = dir.path().join("lander");
-    let refused = probrl(&[
-        "train",
-        "td3",
-        "--env",
-        "LunarLanderContinuous-v3",
-        "--total-steps",
-        "100",
-        "--video-every",
-        "50",
-        "--out",
-        out.to_str().unwrap(),
-    ]);
-    assert!(!refused.status.success());
-    assert!(
-        stderr(&refused).contains("cannot render"),
-        "{}",
-        stderr(&refused)
-    );
 }

@@ -176,12 +176,19 @@ pub trait Env: Send {
     /// environment as reset.
     fn set_state(&mut self, state: &[f64]) -> Result<(), EnvError>;
     /// The current frame as Gymnasium's `render_mode="rgb_array"` draws it; an error
-    /// for an environment without a renderer, or before `reset`.
-    fn render(&self) -> Result<crate::render::Frame, EnvError> {
+    /// for an environment without a renderer, or before `reset`. Mutable because
+    /// drawing can advance what only the pictures show (LunarLander's exhaust fades
+    /// with every frame drawn, as in Gymnasium).
+    fn render(&mut self) -> Result<crate::render::Frame, EnvError> {
         Err(EnvError::Unavailable(
-            "this environment cannot render yet (classic control can)".into(),
+            "this environment cannot render (classic control and Box2D tasks can)".into(),
         ))
     }
+    /// Turns on what Gymnasium does only when a `render_mode` is set (LunarLander's
+    /// exhaust particles, which never touch the lander); call it before `reset` on an
+    /// environment whose frames you will draw. Observations, rewards and episodes stay
+    /// the same bit for bit. A no-op where rendering keeps no such state.
+    fn set_rendering(&mut self, _rendering: bool) {}
     /// Frames per second of its videos (Gymnasium's `metadata["render_fps"]`), where it
     /// renders.
     fn render_fps(&self) -> Option<f64> {

@@ -2,7 +2,8 @@
 //! with the primitives Gymnasium's pygame renderers call, in their pixel rules.
 //!
 //! Filled polygons, filled circles and horizontal and vertical lines follow SDL_gfx's
-//! integer algorithms (pygame's `gfxdraw` is SDL_gfx), so they cover the same pixels;
+//! integer algorithms (pygame's `gfxdraw` is SDL_gfx), and `polygon`, `circle`, `line`
+//! and `lines` pygame 2.5's own (`pygame.draw`), so they cover the same pixels;
 //! the anti-aliased outlines (`aapolygon`, `aacircle`, `aalines`) are Wu-style
 //! approximations of theirs and differ in the shade of edge pixels only. The tests in
 //! `tests/render.rs` compare whole frames against Gymnasium's at fixed states and state
@@ -18,6 +19,23 @@ pub struct Frame {
     pub height: usize,
     /// `height × width × 3` bytes.
     pub rgb: Vec<u8>,
+}
+
+impl Frame {
+    /// Columns `x0 .. x0 + width` (clipped to the frame), every row.
+    pub fn columns(&self, x0: usize, width: usize) -> Frame {
+        let x0 = x0.min(self.width);
+        let width = width.min(self.width - x0);
+        let mut rgb = Vec::with_capacity(width * self.height * 3);
+        for row in self.rgb.chunks_exact(self.width * 3) {
+            rgb.extend_from_slice(&row[x0 * 3..(x0 + width) * 3]);
+        }
+        Frame {
+            width,
+            height: self.height,
+            rgb,
+        }
+    }
 }
 
 /// An RGB colour.
@@ -110,27 +128,160 @@ impl Canvas {
         }
     }
 
-    /// A one-pixel line, both ends included (Bresenham: `pygame.draw.line`).
+    /// A one-pixel line, both ends included (`pygame.draw.line` at width 1: pygame's
+    /// Bresenham over the end points truncated to integers).
     pub fn line(&mut self, (x1, y1): (f64, f64), (x2, y2): (f64, f64), c: Rgb) {
         let (mut x, mut y, x2, y2) = (x1 as i32, y1 as i32, x2 as i32, y2 as i32);
-        let (dx, dy) = ((x2 - x).abs(), -(y2 - y).abs());
-        let (sx, sy) = (if x < x2 { 1 } else { -1 }, if y < y2 { 1 } else { -1 });
-        let mut err = dx + dy;
-        loop {
+        let (dx, sx) = ((x2 - x).abs(), if x < x2 { 1 } else { -1 });
+        let (dy, sy) = ((y2 - y).abs(), if y < y2 { 1 } else { -1 });
+        let mut err = if dx > dy { dx } else { -dy } / 2;
+        while x != x2 || y != y2 {
             self.pixel(x, y, c);
-            if x == x2 && y == y2 {
-                break;
-            }
-            let e2 = 2 * err;
-            if e2 >= dy {
-                err += dy;
+            let e2 = err;
+            if e2 > -dx {
+                err -= dy;
                 x += sx;
             }
-            if e2 <= dx {
+            if e2 < dy {
                 err += dx;
                 y += sy;
             }
         }
+        self.pixel(x2, y2, c);
+    }
+
+    /// One-pixel lines through `points`, and back to the first when `closed`
+    /// (`pygame.draw.lines` at width 1; `pygame.draw.polygon` with `width=1`).
+    pub fn lines(&mut self, points: &[(f64, f64)], closed: bool, c: Rgb) {
+        for pair in points.windows(2) {
+            self.line(pair[0], pair[1], c);
+        }
+        if closed && points.len() > 2 {
+            self.line(points[points.len() - 1], points[0], c);
+        }
+    }
+
+    /// A filled polygon as `pygame.draw.polygon` draws it (width 0): the vertices
+    /// truncated to integers, then pygame's triangle fill for three of them and its
+    /// scanline fill (floor and ceil of the crossings in turn, horizontal edges drawn
+    /// last) for more.
+    pub fn polygon(&mut self, points: &[(f64, f64)], c: Rgb) {
+        let vx: Vec<i32> = points.iter().map(|p| p.0 as i32).collect();
+        let vy: Vec<i32> = points.iter().map(|p| p.1 as i32).collect();
+        match points.len() {
+            0..=2 => {}
+            3 => self.fill_triangle([vx[0], vx[1], vx[2]], [vy[0], vy[1], vy[2]], c),
+            _ => self.fill_polygon(&vx, &vy, c),
+        }
+    }
+
+    /// pygame's `draw_filltri`.
+    fn fill_triangle(&mut self, x: [i32; 3], y: [i32; 3], c: Rgb) {
+        let (mut p0, mut p1, mut p2) = ((x[0], y[0]), (x[1], y[1]), (x[2], y[2]));
+        if p1.1 < p0.1 {
+            std::mem::swap(&mut p1, &mut p0);
+        }
+        if p2.1 < p1.1 {
+            std::mem::swap(&mut p1, &mut p2);
+            if p1.1 < p0.1 {
+                std::mem::swap(&mut p1, &mut p0);
+            }
+        }
+        if p0.1 == p1.1 && p1.1 == p2.1 && p0.0 == p1.0 && p1.0 != p2.0 {
+            std::mem::swap(&mut p1, &mut p2);
+        }
+        let slope = |a: (i32, i32), b: (i32, i32)| {
+            (f64::from(b.0 - a.0) / (f64::from(b.1 - a.1) + 1e-17)) as f32
+        };
+        let (d1, d2, d3) = (slope(p0, p2), slope(p0, p1), slope(p1, p2));
+        for y in p0.1..=p2.1 {
+            let x1 = p0.0 + ((y - p0.1) as f32 * d1) as i32;
+            let x2 = if y < p1.1 {
+                p0.0 + ((y - p0.1) as f32 * d2) as i32
+            } else {
+                p1.0 + ((y - p1.1) as f32 * d3) as i32
+            };
+            self.hline(x1, x2, y, c);
+        }
+    }
+
+    /// pygame's `draw_fillpoly`.
+    fn fill_polygon(&mut self, vx: &[i32], vy: &[i32], c: Rgb) {
+        let n = vx.len();
+        let (miny, maxy) = (
+            *vy.iter().min().unwrap_or(&0),
+            *vy.iter().max().unwrap_or(&0),
+        );
+        if miny == maxy {
+            let (minx, maxx) = (
+                *vx.iter().min().unwrap_or(&0),
+                *vx.iter().max().unwrap_or(&0),
+            );
+            return self.hline(minx, maxx, miny, c);
+        }
+        let mut crossings = Vec::with_capacity(n);
+        for y in miny..=maxy {
+            crossings.clear();
+            for i in 0..n {
+                let previous = if i == 0 { n - 1 } else { i - 1 };
+                let ((x1, y1), (x2, y2)) = match vy[previous].cmp(&vy[i]) {
+                    std::cmp::Ordering::Less => ((vx[previous], vy[previous]), (vx[i], vy[i])),
+                    std::cmp::Ordering::Greater => ((vx[i], vy[i]), (vx[previous], vy[previous])),
+                    std::cmp::Ordering::Equal => continue,
+                };
+                if (y >= y1 && y < y2) || (y == maxy && y2 == maxy) {
+                    let at = ((y - y1) * (x2 - x1)) as f32 / (y2 - y1) as f32;
+                    let at = if crossings.len() % 2 == 0 {
+                        at.floor()
+                    } else {
+                        at.ceil()
+                    };
+                    crossings.push(at as i32 + x1);
+                }
+            }
+            crossings.sort_unstable();
+            for pair in crossings.chunks_exact(2) {
+                self.hline(pair[0], pair[1], y, c);
+            }
+        }
+        for i in 0..n {
+            let previous = if i == 0 { n - 1 } else { i - 1 };
+            let y = vy[i];
+            if miny < y && vy[previous] == y && y < maxy {
+                self.hline(vx[i], vx[previous], y, c);
+            }
+        }
+    }
+
+    /// A filled circle as `pygame.draw.circle` draws it (width 0): centre and radius
+    /// truncated to integers, pygame's midpoint spans; nothing below radius 1.
+    pub fn circle(&mut self, (cx, cy): (f64, f64), radius: f64, c: Rgb) {
+        let (x0, y0, radius) = (cx as i32, cy as i32, radius as i32);
+        if radius < 1 {
+            return;
+        }
+        let (mut f, mut ddf_x, mut ddf_y, mut x, mut y) = (1 - radius, 0, -2 * radius, 0, radius);
+        while x < y {
+            if f >= 0 {
+                y -= 1;
+                ddf_y += 2;
+                f += ddf_y;
+            }
+            x += 1;
+            ddf_x += 2;
+            f += ddf_x + 1;
+            if f >= 0 {
+                self.hline(x0 - x, x0 + x - 1, y0 + y - 1, c);
+                self.hline(x0 - x, x0 + x - 1, y0 - y, c);
+            }
+            self.hline(x0 - y, x0 + y - 1, y0 + x - 1, c);
+            self.hline(x0 - y, x0 + y - 1, y0 - x, c);
+        }
+    }
+
+    /// One anti-aliased line (`pygame.draw.aaline`).
+    pub fn aaline(&mut self, a: (f64, f64), b: (f64, f64), c: Rgb) {
+        self.pg_aaline((a.0 as f32, a.1 as f32), (b.0 as f32, b.1 as f32), c);
     }
 
     /// A filled polygon (`gfxdraw.filled_polygon`): SDL_gfx's scanline fill over the
@@ -182,12 +333,12 @@ impl Canvas {
         let v: Vec<(i32, i32)> = points.iter().map(|p| (p.0 as i32, p.1 as i32)).collect();
         for i in 0..v.len() {
             let (a, b) = (v[i], v[(i + 1) % v.len()]);
-            self.aaline(a, b, c, false);
+            self.gfx_aaline(a, b, c, false);
         }
     }
 
     /// SDL_gfx's `_aalineColor`: Wu's line with 8-bit weights.
-    fn aaline(&mut self, (x1, y1): (i32, i32), (x2, y2): (i32, i32), c: Rgb, endpoint: bool) {
+    fn gfx_aaline(&mut self, (x1, y1): (i32, i32), (x2, y2): (i32, i32), c: Rgb, endpoint: bool) {
         let (mut xx0, mut yy0, mut xx1, mut yy1) = (x1, y1, x2, y2);
         if yy0 > yy1 {
             std::mem::swap(&mut xx0, &mut xx1);

@@ -73,8 +73,12 @@ impl Env for TimeLimit {
         self.inner.set_state(state)
     }
 
-    fn render(&self) -> Result<crate::render::Frame, EnvError> {
+    fn render(&mut self) -> Result<crate::render::Frame, EnvError> {
         self.inner.render()
+    }
+
+    fn set_rendering(&mut self, rendering: bool) {
+        self.inner.set_rendering(rendering)
     }
 
     fn render_fps(&self) -> Option<f64> {
@@ -211,8 +215,12 @@ impl Env for DiscretizeActions {
         self.inner.set_state(state)
     }
 
-    fn render(&self) -> Result<crate::render::Frame, EnvError> {
+    fn render(&mut self) -> Result<crate::render::Frame, EnvError> {
         self.inner.render()
+    }
+
+    fn set_rendering(&mut self, rendering: bool) {
+        self.inner.set_rendering(rendering)
     }
 
     fn render_fps(&self) -> Option<f64> {

@@ -91,8 +91,9 @@ class ProbrlEnv(gym.Env):
         if render_mode is not None:
             fps = self._env.render_fps()
             if fps is None:
-                raise ValueError(f"{env_id} cannot render yet (classic control can)")
+                raise ValueError(f"{env_id} cannot render (classic control and Box2D tasks can)")
             self.metadata = {**self.metadata, "render_fps": fps}
+            self._env.set_rendering(True)
         self.env_id = env_id
         observation, action = _native.spaces(env_id)
         self.observation_space = _space(observation)

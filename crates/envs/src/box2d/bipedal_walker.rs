@@ -13,8 +13,9 @@ use wrapped2d::b2;
 use wrapped2d::dynamics::world::callbacks::{ContactAccess, ContactListener};
 use wrapped2d::user_data::{UserData, UserDataTypes};
 
-use super::{EpisodeRecord, np_sign, vec2};
+use super::{EpisodeRecord, Outline, np_sign, outlines, vec2};
 use crate::env::{Env, EnvError, Info, Snapshot, Transition};
+use crate::render::{Canvas, Frame, Rgb};
 use crate::space::{Action, Dtype, Space};
 
 const FPS: f64 = 50.0;
@@ -43,8 +44,8 @@ const TERRAIN_HEIGHT: f64 = VIEWPORT_H / SCALE / 4.0;
 const TERRAIN_GRASS: i64 = 10;
 const TERRAIN_STARTPAD: i64 = 20;
 const FRICTION: f32 = 2.5;
-/// Clouds are only drawn, but drawing them consumes the RNG: 10 clouds × 11 draws.
-const CLOUD_DRAWS: usize = TERRAIN_LENGTH / 20 * 11;
+/// Clouds are only drawn, but making them draws from the RNG (11 numbers each).
+const CLOUDS: usize = TERRAIN_LENGTH / 20;
 
 /// Body tags stored as Box2D user data.
 struct Tags;
@@ -105,6 +106,106 @@ struct World {
     joints: [b2::JointHandle; 4],
     contacts: Arc<Contacts>,
     prev_shaping: Option<f64>,
+    /// What only the pictures show (Gymnasium's names).
+    scene: Scene,
+}
+
+/// A cloud's five points and its x extent (Gymnasium's `cloud_poly` entries).
+type Cloud = ([(f64, f64); 5], f64, f64);
+
+/// Gymnasium's drawing state: the bodies in `drawlist` order with their colours, the
+/// ground under the surface, the clouds, the lidar rays of the last step, the scroll.
+struct Scene {
+    drawlist: Vec<(b2::BodyHandle, (Rgb, Rgb))>,
+    terrain_poly: Vec<[(f64, f64); 4]>,
+    clouds: Vec<Cloud>,
+    /// Each ray's start and where it stopped.
+    lidar: [((f64, f64), (f64, f64)); LIDAR_RAYS],
+    scroll: f64,
+    /// Which ray the next frame shows (Gymnasium's `lidar_render`).
+    lidar_render: usize,
+}
+
+impl Scene {
+    /// Gymnasium's `render`: a surface as wide as the walked distance, drawn in world
+    /// pixels, flipped, its last `VIEWPORT_W` columns kept.
+    fn draw(&mut self, world: &b2::World<Tags>) -> Frame {
+        let (w, h) = (VIEWPORT_W, VIEWPORT_H);
+        let scroll = self.scroll;
+        let mut canvas = Canvas::new(
+            (w + scroll.max(0.0) * SCALE) as usize,
+            h as usize,
+            (0, 0, 0),
+        );
+        let sky = [
+            (scroll * SCALE, 0.0),
+            (scroll * SCALE + w, 0.0),
+            (scroll * SCALE + w, h),
+            (scroll * SCALE, h),
+        ];
+        canvas.polygon(&sky, (215, 215, 255));
+        for (poly, x1, x2) in &self.clouds {
+            if *x2 < scroll / 2.0 || *x1 > scroll / 2.0 + w / SCALE {
+                continue;
+            }
+            let points: Vec<(f64, f64)> = poly
+                .iter()
+                .map(|p| (p.0 * SCALE + scroll * SCALE / 2.0, p.1 * SCALE))
+                .collect();
+            canvas.polygon(&points, (255, 255, 255));
+            canvas.aapolygon(&points, (255, 255, 255));
+        }
+        for poly in &self.terrain_poly {
+            if poly[1].0 < scroll || poly[0].0 > scroll + w / SCALE {
+                continue;
+            }
+            let points: Vec<(f64, f64)> = poly.iter().map(|p| (p.0 * SCALE, p.1 * SCALE)).collect();
+            canvas.polygon(&points, (102, 153, 76));
+            canvas.aapolygon(&points, (102, 153, 76));
+        }
+        self.lidar_render = (self.lidar_render + 1) % 100;
+        let i = self.lidar_render;
+        if i < 2 * LIDAR_RAYS {
+            // Python's `lidar[len - i - 1]` for the second sweep: from the last ray back.
+            let (p1, p2) = self.lidar[if i < LIDAR_RAYS {
+                i
+            } else {
+                2 * LIDAR_RAYS - 1 - i
+            }];
+            canvas.line(
+                (p1.0 * SCALE, p1.1 * SCALE),
+                (p2.0 * SCALE, p2.1 * SCALE),
+                (255, 0, 0),
+            );
+        }
+        for &(body, (fill, edge)) in &self.drawlist {
+            for outline in outlines(world, body, SCALE as f32) {
+                match outline {
+                    Outline::Circle(..) => {}
+                    Outline::Polygon(mut path) => {
+                        canvas.polygon(&path, fill);
+                        canvas.aapolygon(&path, fill);
+                        path.push(path[0]);
+                        canvas.lines(&path, true, edge);
+                        canvas.aapolygon(&path, edge);
+                    }
+                    Outline::Edge(a, b) => canvas.aaline(a, b, fill),
+                }
+            }
+        }
+        let flagy1 = TERRAIN_HEIGHT * SCALE;
+        let flagy2 = flagy1 + 50.0;
+        let x = TERRAIN_STEP * 3.0 * SCALE;
+        canvas.aaline((x, flagy1), (x, flagy2), (0, 0, 0));
+        let flag = [(x, flagy2), (x, flagy2 - 10.0), (x + 25.0, flagy2 - 5.0)];
+        canvas.polygon(&flag, (230, 51, 0));
+        canvas.lines(&[flag[0], flag[1], flag[2], flag[0]], false, (0, 0, 0));
+        let frame = canvas.into_flipped();
+        frame.columns(
+            frame.width.saturating_sub(VIEWPORT_W as usize),
+            VIEWPORT_W as usize,
+        )
+    }
 }
 
 // SAFETY: as for LunarLander's world — owned by this value alone, never shared, and
@@ -164,7 +265,15 @@ impl BipedalWalker {
 
     /// Gymnasium's `_generate_terrain`: the surface heights (edges) and, when
     /// hardcore, the obstacle polygons, created in Gymnasium's order.
-    fn generate_terrain(&mut self, world: &mut b2::World<Tags>) {
+    /// Returns the terrain bodies in Gymnasium's `terrain` order with their colours,
+    /// and the ground polygons under the surface.
+    #[allow(clippy::type_complexity)]
+    fn generate_terrain(
+        &mut self,
+        world: &mut b2::World<Tags>,
+    ) -> (Vec<(b2::BodyHandle, (Rgb, Rgb))>, Vec<[(f64, f64); 4]>) {
+        let mut terrain = Vec::new();
+        let mut terrain_poly = Vec::with_capacity(TERRAIN_LENGTH - 1);
         let rng = &mut self.record.rng;
         let mut polygons: Vec<[(f64, f64); 4]> = Vec::new();
         let mut state = Terrain::Grass;
@@ -261,6 +370,7 @@ impl BipedalWalker {
                         ..b2::FixtureDef::new()
                     },
                 );
+                terrain.push((body, ((255, 255, 255), (153, 153, 153))));
             }
         }
         for i in 0..TERRAIN_LENGTH - 1 {
@@ -275,20 +385,48 @@ impl BipedalWalker {
             };
             def.filter.category_bits = 0x0001;
             world.body_mut(body).create_fixture(&edge, &mut def);
+            let color = (76, if i % 2 == 0 { 255 } else { 204 }, 76);
+            terrain.push((body, (color, color)));
+            terrain_poly.push([
+                (terrain_x[i], terrain_y[i]),
+                (terrain_x[i + 1], terrain_y[i + 1]),
+                (terrain_x[i + 1], 0.0),
+                (terrain_x[i], 0.0),
+            ]);
         }
+        terrain.reverse();
+        (terrain, terrain_poly)
     }
 
-    /// Gymnasium's `reset` up to its final zero-action step: terrain, clouds (RNG
-    /// only), hull with its random push, legs and joints.
+    /// Gymnasium's `reset` up to its final zero-action step: terrain, clouds, hull
+    /// with its random push, legs and joints.
     fn build_world(&mut self) {
         let mut world = b2::World::<Tags>::new(&vec2(0.0, -10.0));
         let contacts = Arc::new(Contacts::default());
         world.set_contact_listener(Box::new(Detector(contacts.clone())));
-        self.generate_terrain(&mut world);
+        let (mut drawlist, terrain_poly) = self.generate_terrain(&mut world);
         let rng = &mut self.record.rng;
-        for _ in 0..CLOUD_DRAWS {
-            rng.random();
-        }
+        // `_generate_clouds`, its draws in Python's evaluation order.
+        let clouds = (0..CLOUDS)
+            .map(|_| {
+                let x = rng.uniform(0.0, TERRAIN_LENGTH as f64) * TERRAIN_STEP;
+                let y = VIEWPORT_H / SCALE * 3.0 / 4.0;
+                let poly: [(f64, f64); 5] = std::array::from_fn(|a| {
+                    // Gymnasium's 3.14, not π.
+                    #[allow(clippy::approx_constant)]
+                    let angle = 3.14 * 2.0 * a as f64 / 5.0;
+                    let px = x
+                        + 15.0 * TERRAIN_STEP * angle.sin()
+                        + rng.uniform(0.0, 5.0 * TERRAIN_STEP);
+                    let py =
+                        y + 5.0 * TERRAIN_STEP * angle.cos() + rng.uniform(0.0, 5.0 * TERRAIN_STEP);
+                    (px, py)
+                });
+                let x1 = poly.iter().map(|p| p.0).fold(f64::INFINITY, f64::min);
+                let x2 = poly.iter().map(|p| p.0).fold(f64::NEG_INFINITY, f64::max);
+                (poly, x1, x2)
+            })
+            .collect();
         let init_x = TERRAIN_STEP * TERRAIN_STARTPAD as f64 / 2.0;
         let init_y = TERRAIN_HEIGHT + 2.0 * LEG_H;
         let dynamic = |x: f64, y: f64, angle: f64| b2::BodyDef {
@@ -322,6 +460,11 @@ impl BipedalWalker {
         let default_friction = b2::FixtureDef::new().friction;
         let mut joints = Vec::with_capacity(4);
         for (side, i) in [-1.0f64, 1.0].into_iter().enumerate() {
+            let shade = |c: f64| (c - i * 25.0) as u8;
+            let colors = (
+                (shade(153.0), shade(76.0), shade(127.0)),
+                (shade(102.0), shade(51.0), shade(76.0)),
+            );
             let upper = world.create_body_with(
                 &dynamic(init_x, init_y - LEG_H / 2.0 - LEG_DOWN, i * 0.05),
                 TAG_LEG0 + 2 * side as u8,
@@ -343,6 +486,7 @@ impl BipedalWalker {
             hip.lower_angle = -0.8;
             hip.upper_angle = 1.1;
             joints.push(world.create_joint(&hip));
+            drawlist.push((upper, colors));
 
             let lower = world.create_body_with(
                 &dynamic(init_x, init_y - LEG_H * 3.0 / 2.0 - LEG_DOWN, i * 0.05),
@@ -362,13 +506,23 @@ impl BipedalWalker {
             knee.lower_angle = -1.6;
             knee.upper_angle = -0.1;
             joints.push(world.create_joint(&knee));
+            drawlist.push((lower, colors));
         }
+        drawlist.push((hull, ((127, 51, 229), (76, 76, 127))));
         self.world = Some(World {
             world,
             hull,
             joints: [joints[0], joints[1], joints[2], joints[3]],
             contacts,
             prev_shaping: None,
+            scene: Scene {
+                drawlist,
+                terrain_poly,
+                clouds,
+                lidar: [((0.0, 0.0), (0.0, 0.0)); LIDAR_RAYS],
+                scroll: 0.0,
+                lidar_render: 0,
+            },
         });
     }
 
@@ -397,21 +551,26 @@ impl BipedalWalker {
         let mut lidar = [1.0f64; LIDAR_RAYS];
         for (i, fraction) in lidar.iter_mut().enumerate() {
             let ray = 1.5 * i as f64 / 10.0;
-            let p2 = vec2(
+            let end = (
                 pos.x as f64 + ray.sin() * LIDAR_RANGE,
                 pos.y as f64 - ray.cos() * LIDAR_RANGE,
             );
+            let p2 = vec2(end.0, end.1);
+            let mut stop = end;
             let mut closest =
-                |body: b2::BodyHandle, _: b2::FixtureHandle, _: &b2::Vec2, _: &b2::Vec2, f: f32| {
+                |body: b2::BodyHandle, _: b2::FixtureHandle, p: &b2::Vec2, _: &b2::Vec2, f: f32| {
                     // Only the ground (category bit 1) stops a ray.
                     if *w.world.body(body).user_data() != TAG_TERRAIN {
                         return -1.0;
                     }
                     *fraction = f as f64;
+                    stop = (p.x as f64, p.y as f64);
                     f
                 };
             w.world.ray_cast(&mut closest, &pos, &p2);
+            w.scene.lidar[i] = ((pos.x as f64, pos.y as f64), stop);
         }
+        w.scene.scroll = pos.x as f64 - VIEWPORT_W / SCALE / 5.0;
         let joint = |k: usize| {
             let joint = w.world.joint(w.joints[k]);
             match &**joint {
@@ -545,5 +704,14 @@ impl Env for BipedalWalker {
         Err(EnvError::InvalidState(
             "a Box2D world has no settable state vector; use snapshot/restore".into(),
         ))
+    }
+
+    fn render(&mut self) -> Result<Frame, EnvError> {
+        let w = self.world.as_mut().ok_or(EnvError::NotReset)?;
+        Ok(w.scene.draw(&w.world))
+    }
+
+    fn render_fps(&self) -> Option<f64> {
+        Some(FPS)
     }
 }

@@ -1,6 +1,7 @@
 //! LunarLander-v3 and LunarLanderContinuous-v3, as Gymnasium's `lunar_lander.py`
 //! (without wind, which is off by default).
 
+use std::collections::VecDeque;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
@@ -8,8 +9,9 @@ use wrapped2d::b2;
 use wrapped2d::dynamics::world::callbacks::{ContactAccess, ContactListener};
 use wrapped2d::user_data::{UserData, UserDataTypes};
 
-use super::{EpisodeRecord, vec2 as v};
+use super::{EpisodeRecord, Outline, outlines, vec2 as v};
 use crate::env::{Env, EnvError, Info, Snapshot, Transition};
+use crate::render::{Canvas, Frame, Rgb};
 use crate::space::{Action, Dtype, Space};
 
 const FPS: f64 = 50.0;
@@ -50,6 +52,10 @@ impl UserDataTypes for Tags {
 const TAG_MOON: u8 = 0;
 const TAG_LANDER: u8 = 1;
 const TAG_LEG: [u8; 2] = [2, 3];
+const TAG_PARTICLE: u8 = 4;
+
+/// The lander's and the legs' fill and outline colours (Gymnasium's `color1`, `color2`).
+const LANDER_COLORS: (Rgb, Rgb) = ((128, 102, 230), (77, 77, 128));
 
 /// Flags the contact listener sets (Gymnasium's `ContactDetector`).
 #[derive(Default)]
@@ -83,13 +89,123 @@ impl ContactListener<Tags> for Detector {
     }
 }
 
+/// One puff of exhaust, made only when rendering (Gymnasium's `_create_particle`): a
+/// small ball that collides with the ground alone and fades as frames are drawn.
+struct Particle {
+    body: b2::BodyHandle,
+    ttl: f64,
+}
+
 /// The Box2D world of one episode.
 struct World {
     world: b2::World<Tags>,
     lander: b2::BodyHandle,
+    legs: [b2::BodyHandle; 2],
     contacts: Arc<Contacts>,
     helipad_y: f64,
     prev_shaping: Option<f64>,
+    /// What only the pictures show: the sky above the terrain (quadrilaterals), the
+    /// flags' x, the exhaust (oldest first).
+    sky: Vec<[(f64, f64); 4]>,
+    helipad_x: [f64; 2],
+    particles: VecDeque<Particle>,
+}
+
+impl World {
+    /// Gymnasium's `_create_particle` followed by the impulse it gives the particle.
+    fn emit(&mut self, (x, y): (f64, f64), mass: f64, ttl: f64, impulse: (f64, f64)) {
+        let def = b2::BodyDef {
+            body_type: b2::BodyType::Dynamic,
+            position: v(x, y),
+            ..b2::BodyDef::new()
+        };
+        let body = self.world.create_body_with(&def, TAG_PARTICLE);
+        let mut fixture = b2::FixtureDef {
+            density: mass as f32,
+            friction: 0.1,
+            restitution: 0.3,
+            ..b2::FixtureDef::new()
+        };
+        fixture.filter.category_bits = 0x0100;
+        fixture.filter.mask_bits = 0x001;
+        let mut shape = b2::CircleShape::new();
+        shape.set_radius((2.0 / SCALE) as f32);
+        self.world
+            .body_mut(body)
+            .create_fixture(&shape, &mut fixture);
+        self.particles.push_back(Particle { body, ttl });
+        self.clean_particles();
+        self.world
+            .body_mut(body)
+            .apply_linear_impulse(&v(impulse.0, impulse.1), &v(x, y), true);
+    }
+
+    /// Destroys the faded particles at the front (Gymnasium's `_clean_particles(False)`).
+    fn clean_particles(&mut self) {
+        while self.particles.front().is_some_and(|p| p.ttl < 0.0) {
+            if let Some(p) = self.particles.pop_front() {
+                self.world.destroy_body(p.body);
+            }
+        }
+    }
+
+    /// Gymnasium's `render`: fade the exhaust, then draw sky, exhaust, lander, legs
+    /// and flags on the white moon.
+    fn draw(&mut self) -> Frame {
+        let channel = |x: f64| (x.max(0.2) * 255.0) as u8;
+        let mut colors = Vec::with_capacity(self.particles.len());
+        for p in &mut self.particles {
+            p.ttl -= 0.15;
+            let c = (
+                channel(0.15 + p.ttl),
+                channel(0.5 * p.ttl),
+                channel(0.5 * p.ttl),
+            );
+            colors.push((p.body, c));
+        }
+        let faded = self.particles.iter().take_while(|p| p.ttl < 0.0).count();
+        colors.drain(..faded);
+        self.clean_particles();
+        let mut canvas = Canvas::new(VIEWPORT_W as usize, VIEWPORT_H as usize, (255, 255, 255));
+        for quad in &self.sky {
+            let scaled: Vec<(f64, f64)> =
+                quad.iter().map(|&(x, y)| (x * SCALE, y * SCALE)).collect();
+            canvas.polygon(&scaled, (0, 0, 0));
+            canvas.aapolygon(&scaled, (0, 0, 0));
+        }
+        let bodies = colors
+            .into_iter()
+            .map(|(b, c)| (b, (c, c)))
+            .chain([self.lander, self.legs[0], self.legs[1]].map(|b| (b, LANDER_COLORS)));
+        for (body, (fill, edge)) in bodies.collect::<Vec<_>>() {
+            for outline in outlines(&self.world, body, SCALE as f32) {
+                match outline {
+                    Outline::Circle(centre, radius) => {
+                        canvas.circle(centre, radius, fill);
+                        canvas.circle(centre, radius, edge);
+                    }
+                    Outline::Polygon(mut path) => {
+                        canvas.polygon(&path, fill);
+                        canvas.aapolygon(&path, fill);
+                        path.push(path[0]);
+                        canvas.aalines(&path, edge);
+                    }
+                    Outline::Edge(..) => {}
+                }
+                // Gymnasium draws the flags once per fixture drawn.
+                for x in self.helipad_x {
+                    let x = x * SCALE;
+                    let flagy1 = self.helipad_y * SCALE;
+                    let flagy2 = flagy1 + 50.0;
+                    canvas.line((x, flagy1), (x, flagy2), (255, 255, 255));
+                    let flag = [(x, flagy2), (x, flagy2 - 10.0), (x + 25.0, flagy2 - 5.0)];
+                    canvas.polygon(&flag, (204, 204, 0));
+                    canvas.aapolygon(&flag, (204, 204, 0));
+                }
+            }
+        }
+        canvas.into_flipped()
+    }
 }
 
 // SAFETY: the world, its bodies, joints, fixtures and the listener are owned by this
@@ -110,6 +226,8 @@ enum Recorded {
 /// continuous, Box([−1, 1]²) (main throttle, lateral).
 pub struct LunarLander {
     continuous: bool,
+    /// Gymnasium's `render_mode is not None`: the engines then emit particles.
+    rendering: bool,
     /// The RNG, and the RNG at the start of the episode with the actions since.
     record: EpisodeRecord<Recorded>,
     world: Option<World>,
@@ -145,6 +263,7 @@ impl LunarLander {
         ];
         Self {
             continuous,
+            rendering: false,
             record: EpisodeRecord::new(),
             world: None,
             state: [0.0; 8],
@@ -182,6 +301,13 @@ impl LunarLander {
         let smooth_y: Vec<f64> = (0..CHUNKS)
             .map(|i| 0.33 * (height[(i + CHUNKS) % (CHUNKS + 1)] + height[i] + height[i + 1]))
             .collect();
+        let sky = (0..CHUNKS - 1)
+            .map(|i| {
+                let (p1, p2) = ((chunk_x[i], smooth_y[i]), (chunk_x[i + 1], smooth_y[i + 1]));
+                [p1, p2, (p2.0, h), (p1.0, h)]
+            })
+            .collect();
+        let helipad_x = [chunk_x[CHUNKS / 2 - 1], chunk_x[CHUNKS / 2 + 1]];
         let moon = world.create_body_with(&b2::BodyDef::new(), TAG_MOON);
         {
             let mut body = world.body_mut(moon);
@@ -234,6 +360,7 @@ impl LunarLander {
             );
             body.apply_force_to_center(&force, true);
         }
+        let mut legs = [lander; 2];
         for (k, i) in [-1.0f64, 1.0].into_iter().enumerate() {
             let leg = world.create_body_with(
                 &dynamic(initial_x - i * LEG_AWAY / SCALE, initial_y, i * 0.05),
@@ -269,13 +396,18 @@ impl LunarLander {
                 joint.upper_angle = (-0.9 + 0.5) as f32;
             }
             world.create_joint(&joint);
+            legs[k] = leg;
         }
         self.world = Some(World {
             world,
             lander,
+            legs,
             contacts,
             helipad_y,
             prev_shaping: None,
+            sky,
+            helipad_x,
+            particles: VecDeque::new(),
         });
     }
 
@@ -308,7 +440,16 @@ impl LunarLander {
                 + side.0 * dispersion[1];
             let oy = -tip.1 * (MAIN_ENGINE_Y_LOCATION / SCALE + 2.0 * dispersion[0])
                 - side.1 * dispersion[1];
-            let impulse_pos = v(px + ox, py + oy);
+            let (ix, iy) = (px + ox, py + oy);
+            if self.rendering {
+                let push = (
+                    ox * MAIN_ENGINE_POWER * m_power,
+                    oy * MAIN_ENGINE_POWER * m_power,
+                );
+                // 3.5: Gymnasium's particle mass for the main engine.
+                w.emit((ix, iy), 3.5, m_power, push);
+            }
+            let impulse_pos = v(ix, iy);
             let impulse = v(
                 -ox * MAIN_ENGINE_POWER * m_power,
                 -oy * MAIN_ENGINE_POWER * m_power,
@@ -337,10 +478,18 @@ impl LunarLander {
                 + side.0 * (3.0 * dispersion[1] + direction * SIDE_ENGINE_AWAY / SCALE);
             let oy = -tip.1 * dispersion[0]
                 - side.1 * (3.0 * dispersion[1] + direction * SIDE_ENGINE_AWAY / SCALE);
-            let impulse_pos = v(
+            let (ix, iy) = (
                 px + ox - tip.0 * 17.0 / SCALE,
                 py + oy + tip.1 * SIDE_ENGINE_HEIGHT / SCALE,
             );
+            if self.rendering {
+                let push = (
+                    ox * SIDE_ENGINE_POWER * s_power,
+                    oy * SIDE_ENGINE_POWER * s_power,
+                );
+                w.emit((ix, iy), 0.7, s_power, push);
+            }
+            let impulse_pos = v(ix, iy);
             let impulse = v(
                 -ox * SIDE_ENGINE_POWER * s_power,
                 -oy * SIDE_ENGINE_POWER * s_power,
@@ -490,5 +639,19 @@ impl Env for LunarLander {
         Err(EnvError::InvalidState(
             "a Box2D world has no settable state vector; use snapshot/restore".into(),
         ))
+    }
+
+    /// Restoring a snapshot replays the episode's physics, particles included, but not
+    /// the frames drawn since: the replayed exhaust starts unfaded.
+    fn render(&mut self) -> Result<Frame, EnvError> {
+        Ok(self.world.as_mut().ok_or(EnvError::NotReset)?.draw())
+    }
+
+    fn set_rendering(&mut self, rendering: bool) {
+        self.rendering = rendering;
+    }
+
+    fn render_fps(&self) -> Option<f64> {
+        Some(FPS)
     }
 }

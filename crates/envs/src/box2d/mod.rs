@@ -102,3 +102,41 @@ impl<A: Clone + Send + Sync + 'static> EpisodeRecord<A> {
 fn np_sign(x: f32) -> f32 {
     if x == 0.0 { 0.0 } else { x.signum() }
 }
+
+/// A fixture's shape in the pixels of Gymnasium's Box2D renderers: each point is
+/// pybox2d's `trans * v * SCALE`, the body's transform and the scale applied in
+/// `float32` as Box2D does; a circle's radius is `radius * SCALE` in `float64`.
+enum Outline {
+    Polygon(Vec<(f64, f64)>),
+    Circle((f64, f64), f64),
+    Edge((f64, f64), (f64, f64)),
+}
+
+/// The outlines of `body`'s fixtures.
+fn outlines<U: wrapped2d::user_data::UserDataTypes>(
+    world: &wrapped2d::b2::World<U>,
+    body: wrapped2d::b2::BodyHandle,
+    scale: f32,
+) -> Vec<Outline> {
+    use wrapped2d::b2::UnknownShape;
+    let body = world.body(body);
+    let t = body.transform().clone();
+    let point = |v: &wrapped2d::b2::Vec2| {
+        let x = (t.rot.cos * v.x - t.rot.sin * v.y) + t.pos.x;
+        let y = (t.rot.sin * v.x + t.rot.cos * v.y) + t.pos.y;
+        (f64::from(x * scale), f64::from(y * scale))
+    };
+    body.fixtures()
+        .filter_map(|(_, fixture)| match &*fixture.borrow().shape() {
+            UnknownShape::Polygon(p) => Some(Outline::Polygon(
+                (0..p.vertex_count()).map(|i| point(p.vertex(i))).collect(),
+            )),
+            UnknownShape::Circle(c) => Some(Outline::Circle(
+                point(&c.position()),
+                f64::from(c.radius()) * f64::from(scale),
+            )),
+            UnknownShape::Edge(e) => Some(Outline::Edge(point(&e.v1()), point(&e.v2()))),
+            _ => None,
+        })
+        .collect()
+}

@@ -147,7 +147,7 @@ impl<D: Dynamics> Env for Classic<D> {
         self.dynamics.state()
     }
 
-    fn render(&self) -> Result<Frame, EnvError> {
+    fn render(&mut self) -> Result<Frame, EnvError> {
         if !self.ready {
             return Err(EnvError::NotReset);
         }

@@ -201,6 +201,60 @@ pub struct Locomotion {
     info: Info,
     observation_space: Space,
     action_space: Space,
+    /// This environment's key in [`RENDERERS`].
+    renderer_key: u64,
+}
+
+/// Gymnasium's frame size for the MuJoCo tasks (`DEFAULT_SIZE`).
+const FRAME_SIZE: u32 = 480;
+
+thread_local! {
+    /// The offscreen renderers of the environments rendering on this thread, by key. An
+    /// OpenGL context is current on one thread only, so an environment that moves
+    /// between threads (it is `Send`) gets a new renderer on the new one.
+    static RENDERERS: std::cell::RefCell<std::collections::HashMap<u64, mujoco_rs::renderer::MjRenderer>> =
+        std::cell::RefCell::new(std::collections::HashMap::new());
+}
+
+/// Gymnasium's camera for `task`: `OffScreenViewer._init_camera` (a free camera looking
+/// at the median geom position from the model's extent, at the first frame), then the
+/// task's `DEFAULT_CAMERA_CONFIG`.
+fn camera(task: Task, version: Version, model: &MjModel, data: &MjData<Arc<MjModel>>) -> MjvCamera {
+    let mut cam = MjvCamera {
+        type_: MjtCamera::mjCAMERA_FREE as i32,
+        fixedcamid: -1,
+        ..MjvCamera::default()
+    };
+    let positions = data.geom_xpos();
+    for axis in 0..3 {
+        let mut v: Vec<f64> = positions.iter().map(|p| p[axis]).collect();
+        v.sort_by(f64::total_cmp);
+        let n = v.len();
+        // NumPy's median: the mean of the two middle values for an even count.
+        cam.lookat[axis] = if n == 0 {
+            0.0
+        } else if n % 2 == 1 {
+            v[n / 2]
+        } else {
+            (v[n / 2 - 1] + v[n / 2]) / 2.0
+        };
+    }
+    cam.distance = model.stat().extent;
+    let track = |cam: &mut MjvCamera, body: i32, distance: f64, z: f64| {
+        cam.trackbodyid = body;
+        cam.distance = distance;
+        cam.lookat = [0.0, 0.0, z];
+        cam.elevation = -20.0;
+    };
+    match (task, version) {
+        (Task::HalfCheetah | Task::Ant, _) => cam.distance = 4.0,
+        (Task::Hopper, _) => track(&mut cam, 2, 3.0, 1.15),
+        (Task::Walker2d, _) => track(&mut cam, 2, 4.0, 1.15),
+        (Task::Humanoid, _) => track(&mut cam, 1, 4.0, 2.0),
+        (Task::Reacher, Version::V4) => cam.trackbodyid = 0,
+        (Task::Reacher, Version::V5) | (Task::Swimmer, _) => {}
+    }
+    cam
 }
 
 /// Routes MuJoCo's messages through [`mujoco_message`] before the first model loads —
@@ -330,6 +384,10 @@ impl Locomotion {
                 low,
                 high,
                 dtype: Dtype::F32,
+            },
+            renderer_key: {
+                static NEXT: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+                NEXT.fetch_add(1, std::sync::atomic::Ordering::Relaxed)
             },
         })
     }
@@ -865,6 +923,56 @@ impl Env for Locomotion {
         self.write_state(&state[..nq], &state[nq..]);
         self.observe();
         Ok(())
+    }
+
+    /// MuJoCo's own offscreen renderer (EGL: a GPU driver, or Mesa's software one),
+    /// 480 × 480 from Gymnasium's default camera, set up at the first frame.
+    fn render(&mut self) -> Result<crate::render::Frame, EnvError> {
+        if !self.ready {
+            return Err(EnvError::NotReset);
+        }
+        let unavailable = |e: mujoco_rs::renderer::RendererError| {
+            EnvError::Unavailable(format!(
+                "MuJoCo cannot render here: {e:?}; it renders offscreen through EGL (a GPU \
+                 driver, or Mesa's software one: apt-get install libegl1 libgl1-mesa-dri)"
+            ))
+        };
+        RENDERERS.with(|renderers| {
+            let mut renderers = renderers.borrow_mut();
+            let renderer = match renderers.entry(self.renderer_key) {
+                std::collections::hash_map::Entry::Occupied(e) => e.into_mut(),
+                std::collections::hash_map::Entry::Vacant(e) => e.insert(
+                    mujoco_rs::renderer::MjRenderer::builder()
+                        .width(FRAME_SIZE)
+                        .height(FRAME_SIZE)
+                        .camera(camera(self.task, self.version, &self.model, &self.data))
+                        .build(&self.model)
+                        .map_err(unavailable)?,
+                ),
+            };
+            renderer.sync_data(&mut self.data).map_err(unavailable)?;
+            renderer.render().map_err(unavailable)?;
+            let rgb = renderer
+                .rgb_flat()
+                .ok_or_else(|| EnvError::Unavailable("MuJoCo's renderer gave no RGB".into()))?;
+            Ok(crate::render::Frame {
+                width: FRAME_SIZE as usize,
+                height: FRAME_SIZE as usize,
+                rgb: rgb.to_vec(),
+            })
+        })
+    }
+
+    /// Gymnasium's `metadata["render_fps"]`: `round(1 / dt)`.
+    fn render_fps(&self) -> Option<f64> {
+        Some((1.0 / self.dt()).round())
+    }
+}
+
+impl Drop for Locomotion {
+    fn drop(&mut self) {
+        // Its renderer, where it rendered on this thread (a thread ending drops its own).
+        let _ = RENDERERS.try_with(|r| r.borrow_mut().remove(&self.renderer_key));
     }
 }
 
