@@ -106,3 +106,21 @@ def test_ctrl_c_stops_training_gracefully_and_the_run_resumes_exactly(probrl_bin
     assert "KeyboardInterrupt" in err and "stopped at step" in err and "resume=True" in err, err
     probrl.train("sac", "Pendulum-v1", seed=2, total_steps=3000, out=out, overrides=sets, resume=True)
     assert (out / "metrics.csv").read_bytes() == (whole / "metrics.csv").read_bytes()
+
+
+def test_evaluation_videos_reach_tensorboard(tmp_path):
+    # TensorBoard's own reader finds the scalars and the filmed evaluations (animated
+    # GIFs as images, as Stable-Baselines3's video logging stores them).
+    event_accumulator = pytest.importorskip("tensorboard.backend.event_processing.event_accumulator")
+    run = probrl.train("sac", "Pendulum-v1", seed=0, total_steps=1000, out=tmp_path / "run",
+                       overrides={"learning_starts": 200, "eval_every": 500}, video_every=500)
+    acc = event_accumulator.EventAccumulator(str(run.run_dir), size_guidance={"images": 0})
+    acc.Reload()
+    assert "charts/eval_return" in acc.Tags()["scalars"]
+    images = acc.Images("videos/eval")
+    assert len(images) == 2, images
+    gif = (run.run_dir / "videos" / "step-500.gif").read_bytes()
+    assert images[0].encoded_image_string == gif
+    assert (images[0].width, images[0].height) == (500, 500)
+    returns = [e.value for e in acc.Scalars("charts/eval_return")]
+    assert len(returns) == 2 and all(math.isfinite(r) for r in returns)

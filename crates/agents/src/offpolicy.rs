@@ -342,8 +342,9 @@ pub fn train_off_policy(
                     scale.to_env(&action, env_action);
                     Ok(())
                 },
-                video,
+                video.clone(),
             )?;
+            lp.log_video(video.as_deref())?;
             let scalars = agent.take_scalars();
             let every = (settings.checkpoint_every, total);
             lp.evaluation_row(

@@ -551,8 +551,9 @@ pub fn train_on_policy_with(
                         bounds.to_env(&action, env_action);
                         Ok(())
                     },
-                    video,
+                    video.clone(),
                 )?;
+                lp.log_video(video.as_deref())?;
                 let scalars = agent.take_scalars();
                 let state = (&mut trackers, &mut solved_at);
                 let every = (settings.checkpoint_every, total);

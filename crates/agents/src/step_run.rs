@@ -346,6 +346,15 @@ impl<'r> RunLoop<'r> {
         )
     }
 
+    /// Adds this evaluation's video (where [`Self::evaluation_video`] filmed one) to the
+    /// TensorBoard events, at the step of the row the evaluation writes.
+    pub(crate) fn log_video(&mut self, video: Option<&std::path::Path>) -> Result<(), TrainError> {
+        if let Some(path) = video {
+            self.dir.log_video(self.c.rows, path)?;
+        }
+        Ok(())
+    }
+
     /// Reports progress at `position` (of the unit [`RunLoop::start`] counts).
     pub(crate) fn progress(&mut self, position: u64, message: impl FnOnce() -> String) {
         if let Some(reporter) = &mut self.reporter {

@@ -29,9 +29,9 @@ pub struct EvalArgs {
     /// action shapes).
     #[arg(long)]
     env: Option<String>,
-    /// Write the episodes as an animated GIF here (`.gif`; environments that render:
-    /// classic control).
-    #[arg(long, value_name = "PATH.gif")]
+    /// Write the episodes as a video here: an animated GIF (`.gif`) or H.264 MP4
+    /// (`.mp4`, through ffmpeg).
+    #[arg(long, value_name = "PATH.{gif,mp4}")]
     video: Option<PathBuf>,
     /// Keep every Nth frame in the video (shorter files; the frame rate follows).
     #[arg(long, default_value_t = 1, requires = "video")]
@@ -63,20 +63,20 @@ pub fn run(args: EvalArgs) -> Result<()> {
         args.episodes,
         deterministic,
         |env| {
-            if let Some(gif) = &mut video
+            if let Some(writer) = &mut video
                 && step.is_multiple_of(args.video_skip)
             {
                 let frame = env.render()?;
-                gif.push(&frame.rgb)?;
+                writer.push(&frame.rgb)?;
             }
             step += 1;
             Ok(())
         },
     )?;
     let video = match video {
-        Some(gif) => {
-            let frames = gif.frames();
-            Some((gif.finish()?, frames))
+        Some(writer) => {
+            let frames = writer.frames();
+            Some((writer.finish()?, frames))
         }
         None => None,
     };
@@ -125,14 +125,15 @@ fn open_video(
     path: &std::path::Path,
     env: &mut dyn probrl_envs::Env,
     skip: usize,
-) -> Result<probrl_run::video::GifWriter> {
-    match path.extension().and_then(|e| e.to_str()) {
-        Some("gif") => {}
-        Some("mp4") => anyhow::bail!(
-            "--video {}: MP4 is not written yet; name a .gif",
+) -> Result<probrl_run::video::VideoWriter> {
+    if !matches!(
+        path.extension().and_then(|e| e.to_str()),
+        Some("gif" | "mp4")
+    ) {
+        anyhow::bail!(
+            "--video {}: the file must end in .gif or .mp4",
             path.display()
-        ),
-        _ => anyhow::bail!("--video {}: the file must end in .gif", path.display()),
+        );
     }
     if skip == 0 {
         anyhow::bail!("--video-skip must be at least 1");
@@ -141,7 +142,7 @@ fn open_video(
     env.reset(Some(0))?;
     let frame = env.render()?;
     let fps = env.render_fps().unwrap_or(30.0) / skip as f64;
-    Ok(probrl_run::video::GifWriter::create(
+    Ok(probrl_run::video::VideoWriter::create(
         path,
         frame.width,
         frame.height,

@@ -534,10 +534,34 @@ fn eval_writes_a_gif_of_its_episodes_and_refuses_what_it_cannot_film() {
     // Its frames decode to 600×400 pictures.
     assert_eq!(u16::from_le_bytes([bytes[6], bytes[7]]), 600);
     assert_eq!(u16::from_le_bytes([bytes[8], bytes[9]]), 400);
+    // MP4 through ffmpeg where it is installed; a clear error naming it where not.
     let mp4 = dir.path().join("x.mp4");
+    let ffmpeg = std::process::Command::new("ffmpeg")
+        .arg("-version")
+        .output()
+        .is_ok_and(|o| o.status.success());
+    if ffmpeg {
+        let out = probrl(&[
+            "eval",
+            run_s,
+            "--episodes",
+            "1",
+            "--video",
+            mp4.to_str().unwrap(),
+        ]);
+        assert!(out.status.success(), "{}", stderr(&out));
+        assert_eq!(&std::fs::read(&mp4).unwrap()[4..8], b"ftyp", "an MP4 file");
+    } else {
+        eprintln!("no ffmpeg here: MP4 checked as refused");
+        refused(
+            &["eval", run_s, "--video", mp4.to_str().unwrap()],
+            "needs ffmpeg",
+        );
+    }
+    let avi = dir.path().join("x.avi");
     refused(
-        &["eval", run_s, "--video", mp4.to_str().unwrap()],
-        "name a .gif",
+        &["eval", run_s, "--video", avi.to_str().unwrap()],
+        ".gif or .mp4",
     );
     refused(
         &[

@@ -24,6 +24,7 @@ pub mod names;
 pub mod progress;
 pub mod run_dir;
 pub mod stop;
+pub mod tensorboard;
 pub mod video;
 
 pub use checkpoint::Checkpoint;

@@ -6,7 +6,7 @@ use std::fs::{File, OpenOptions};
 use std::io::{BufRead, BufReader, BufWriter, Write};
 use std::path::{Path, PathBuf};
 
-use syntaxdot_summary::SummaryWriter;
+use crate::tensorboard::EventWriter;
 
 use crate::error::RunError;
 
@@ -75,7 +75,7 @@ pub struct RunDir {
     path: PathBuf,
     metrics: BufWriter<File>,
     timing: BufWriter<File>,
-    events: SummaryWriter<BufWriter<File>>,
+    events: EventWriter<BufWriter<File>>,
 }
 
 /// Keeps the header and the first `rows` data rows of a CSV file (a resumed run
@@ -140,7 +140,7 @@ impl RunDir {
         // One event file per session; TensorBoard merges a directory's files.
         let events_path = path.join(format!("events.out.tfevents.{updates:09}.probrl"));
         let events_file = File::create(&events_path).map_err(|e| RunError::io(&events_path, e))?;
-        let events = SummaryWriter::new(BufWriter::new(events_file))
+        let events = EventWriter::new(BufWriter::new(events_file))
             .map_err(|e| RunError::io(&events_path, e))?;
         Ok(Self {
             path: path.to_path_buf(),
@@ -171,14 +171,31 @@ impl RunDir {
         for (tag, &v) in tags.iter().zip(values) {
             if v.is_finite() {
                 self.events
-                    .write_scalar(tag.as_str(), update as i64, v as f32)
+                    .scalar(tag.as_str(), update as i64, v as f32)
                     .map_err(io)?;
             }
         }
         self.events
-            .write_scalar("charts/SPS", update as i64, steps_per_sec as f32)
+            .scalar("charts/SPS", update as i64, steps_per_sec as f32)
             .map_err(io)?;
         Ok(())
+    }
+
+    /// Adds the animated GIF at `gif` (an evaluation video) to the TensorBoard events
+    /// as image `videos/eval` at `update`.
+    pub fn log_video(&mut self, update: u64, gif: &Path) -> Result<(), RunError> {
+        let bytes = std::fs::read(gif).map_err(|e| RunError::io(gif, e))?;
+        // The GIF header: "GIF89a", then the width and height (little-endian u16).
+        if bytes.len() < 10 || !bytes.starts_with(b"GIF8") {
+            return Err(RunError::corrupt(gif, "not a GIF"));
+        }
+        let size = (
+            usize::from(u16::from_le_bytes([bytes[6], bytes[7]])),
+            usize::from(u16::from_le_bytes([bytes[8], bytes[9]])),
+        );
+        self.events
+            .image("videos/eval", update as i64, size, &bytes)
+            .map_err(|e| RunError::io(&self.path, e))
     }
 
     /// Flushes every file (before a checkpoint, so the rows it covers are on disk).

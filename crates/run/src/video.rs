@@ -1,9 +1,15 @@
-//! Videos of episodes as animated GIFs, written frame by frame (pure Rust, the `gif`
-//! crate): what `probrl eval --video` writes.
+//! Videos of episodes, written frame by frame: animated GIFs in pure Rust (the `gif`
+//! crate), and MP4 (H.264) through `ffmpeg` — what `probrl eval --video` and training's
+//! `--video-every` write.
 //!
-//! Each frame after the first stores only the rectangle that changed (the rest is kept
-//! from the frame before), with its exact palette when it has at most 256 colours
+//! GIF: each frame after the first stores only the rectangle that changed (the rest is
+//! kept from the frame before), with its exact palette when it has at most 256 colours
 //! (every classic control frame), else quantised (NeuQuant) to 256.
+//!
+//! MP4: the frames go as raw RGB to an `ffmpeg` process (Debian's `ffmpeg` package:
+//! the encoder Gymnasium's `RecordVideo` uses too, through moviepy), encoded with
+//! libx264 in `yuv420p`, which every player reads. A codec linked into probrl would add
+//! a C codec build to every build for what only some runs write.
 
 use std::collections::HashMap;
 use std::fs::File;
@@ -139,6 +145,165 @@ impl GifWriter {
     }
 }
 
+/// An MP4 being written by an `ffmpeg` child process.
+pub struct Mp4Writer {
+    child: std::process::Child,
+    path: PathBuf,
+    frame_bytes: usize,
+    frames: usize,
+}
+
+impl std::fmt::Debug for Mp4Writer {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Mp4Writer")
+            .field("path", &self.path)
+            .field("frames", &self.frames)
+            .finish_non_exhaustive()
+    }
+}
+
+impl Mp4Writer {
+    /// An H.264 MP4 of `width × height` frames at `fps` at `path`; an error naming the
+    /// package where `ffmpeg` is not on `PATH`.
+    pub fn create(path: &Path, width: usize, height: usize, fps: f64) -> Result<Self, RunError> {
+        let bad = |m: String| RunError::corrupt(path, m);
+        if width == 0 || height == 0 {
+            return Err(bad("an empty frame".into()));
+        }
+        if !(fps.is_finite() && fps > 0.0) {
+            return Err(bad(format!(
+                "frames per second must be positive, not {fps}"
+            )));
+        }
+        if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
+            std::fs::create_dir_all(parent).map_err(|e| RunError::io(parent, e))?;
+        }
+        let child = std::process::Command::new("ffmpeg")
+            .args(["-hide_banner", "-loglevel", "error", "-y", "-f", "rawvideo"])
+            .args(["-pix_fmt", "rgb24", "-s", &format!("{width}x{height}")])
+            .args(["-r", &format!("{fps}"), "-i", "-", "-an", "-c:v", "libx264"])
+            // yuv420p needs even sides: pad an odd one by a pixel.
+            .args([
+                "-vf",
+                "pad=ceil(iw/2)*2:ceil(ih/2)*2",
+                "-pix_fmt",
+                "yuv420p",
+            ])
+            .args(["-movflags", "+faststart"])
+            .arg(path)
+            .stdin(std::process::Stdio::piped())
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .map_err(|e| {
+                bad(format!(
+                    "writing MP4 needs ffmpeg on PATH (Debian: apt-get install ffmpeg), or name \
+                     a .gif: {e}"
+                ))
+            })?;
+        Ok(Self {
+            child,
+            path: path.to_path_buf(),
+            frame_bytes: width * height * 3,
+            frames: 0,
+        })
+    }
+
+    /// Appends one frame (`height × width × 3` RGB bytes, row by row).
+    pub fn push(&mut self, rgb: &[u8]) -> Result<(), RunError> {
+        if rgb.len() != self.frame_bytes {
+            return Err(RunError::corrupt(
+                &self.path,
+                format!(
+                    "a frame of {} bytes where {} are needed",
+                    rgb.len(),
+                    self.frame_bytes
+                ),
+            ));
+        }
+        let stdin = self
+            .child
+            .stdin
+            .as_mut()
+            .ok_or_else(|| RunError::corrupt(&self.path, "ffmpeg's input is closed"))?;
+        std::io::Write::write_all(stdin, rgb)
+            .map_err(|e| RunError::corrupt(&self.path, format!("ffmpeg stopped reading: {e}")))?;
+        self.frames += 1;
+        Ok(())
+    }
+
+    /// Frames written so far.
+    pub fn frames(&self) -> usize {
+        self.frames
+    }
+
+    /// Closes ffmpeg's input and waits for it to write the file.
+    pub fn finish(mut self) -> Result<PathBuf, RunError> {
+        drop(self.child.stdin.take());
+        let out = self
+            .child
+            .wait_with_output()
+            .map_err(|e| RunError::io(&self.path, e))?;
+        if !out.status.success() {
+            return Err(RunError::corrupt(
+                &self.path,
+                format!(
+                    "ffmpeg failed: {}",
+                    String::from_utf8_lossy(&out.stderr).trim()
+                ),
+            ));
+        }
+        Ok(self.path)
+    }
+}
+
+/// A video being written, its format from the file name: `.gif` or `.mp4`.
+#[derive(Debug)]
+pub enum VideoWriter {
+    /// An animated GIF.
+    Gif(GifWriter),
+    /// An H.264 MP4 (through ffmpeg).
+    Mp4(Mp4Writer),
+}
+
+impl VideoWriter {
+    /// The writer `path`'s extension names; an error for any other.
+    pub fn create(path: &Path, width: usize, height: usize, fps: f64) -> Result<Self, RunError> {
+        match path.extension().and_then(|e| e.to_str()) {
+            Some("gif") => Ok(Self::Gif(GifWriter::create(path, width, height, fps)?)),
+            Some("mp4") => Ok(Self::Mp4(Mp4Writer::create(path, width, height, fps)?)),
+            _ => Err(RunError::corrupt(
+                path,
+                "a video file must end in .gif or .mp4",
+            )),
+        }
+    }
+
+    /// Appends one frame (`height × width × 3` RGB bytes, row by row).
+    pub fn push(&mut self, rgb: &[u8]) -> Result<(), RunError> {
+        match self {
+            Self::Gif(w) => w.push(rgb),
+            Self::Mp4(w) => w.push(rgb),
+        }
+    }
+
+    /// Frames written so far.
+    pub fn frames(&self) -> usize {
+        match self {
+            Self::Gif(w) => w.frames(),
+            Self::Mp4(w) => w.frames(),
+        }
+    }
+
+    /// Finishes the file.
+    pub fn finish(self) -> Result<PathBuf, RunError> {
+        match self {
+            Self::Gif(w) => w.finish(),
+            Self::Mp4(w) => w.finish(),
+        }
+    }
+}
+
 /// The frame with its exact palette, when it has at most 256 colours.
 fn exact_palette(width: u16, height: u16, rgb: &[u8]) -> Option<gif::Frame<'static>> {
     let mut index: HashMap<[u8; 3], u8> = HashMap::new();
@@ -165,6 +330,48 @@ fn exact_palette(width: u16, height: u16, rgb: &[u8]) -> Option<gif::Frame<'stat
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Whether `ffmpeg` runs here (the MP4 test says so and skips where it does not).
+    fn ffmpeg() -> bool {
+        std::process::Command::new("ffmpeg")
+            .arg("-version")
+            .output()
+            .is_ok_and(|o| o.status.success())
+    }
+
+    #[test]
+    fn an_mp4_holds_its_frames() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("clip.mp4");
+        if !ffmpeg() {
+            eprintln!("skipped: no ffmpeg on PATH");
+            assert!(VideoWriter::create(&path, 4, 2, 25.0).is_err());
+            return;
+        }
+        let mut video = VideoWriter::create(&path, 64, 48, 25.0).unwrap();
+        for i in 0..10u8 {
+            video.push(&vec![i * 20; 64 * 48 * 3]).unwrap();
+        }
+        assert!(video.push(&[0; 5]).is_err(), "a frame of the wrong size");
+        assert_eq!(video.frames(), 10);
+        video.finish().unwrap();
+        let bytes = std::fs::read(&path).unwrap();
+        assert_eq!(&bytes[4..8], b"ftyp", "an MP4 file");
+        // ffprobe counts the frames the file holds.
+        let probe = std::process::Command::new("ffprobe")
+            .args(["-v", "error", "-count_frames", "-select_streams", "v:0"])
+            .args([
+                "-show_entries",
+                "stream=nb_read_frames,width,height",
+                "-of",
+                "csv=p=0",
+            ])
+            .arg(&path)
+            .output()
+            .unwrap();
+        assert_eq!(String::from_utf8_lossy(&probe.stdout).trim(), "64,48,10");
+        assert!(VideoWriter::create(&dir.path().join("clip.avi"), 4, 2, 25.0).is_err());
+    }
 
     #[test]
     fn frames_come_back_from_the_file_with_their_colours() {
