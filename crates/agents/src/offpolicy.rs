@@ -184,6 +184,7 @@ pub fn load_request<C: AlgoConfig>(
     State::Load(&ckpt).part("", agent.as_mut())?;
     let extras = agent.extra_dims().iter().sum();
     Ok(Box::new(OffPolicyActing {
+        rows: ckpt.u64("run.rows")?,
         action: vec![0.0; scale.dims()],
         extras: vec![0.0; extras],
         agent,
@@ -218,9 +219,14 @@ struct OffPolicyActing {
     scale: ActionScale,
     action: Vec<f32>,
     extras: Vec<f32>,
+    rows: u64,
 }
 
 impl Acting for OffPolicyActing {
+    fn checkpoint_rows(&self) -> u64 {
+        self.rows
+    }
+
     fn act(
         &mut self,
         obs: &[f64],

@@ -323,6 +323,7 @@ pub fn load_agent(
     load.part("", agent.as_mut())?;
     load.part("normalize", &mut norm)?;
     Ok(Box::new(OnPolicyActing {
+        rows: ckpt.u64("run.rows")?,
         action: vec![0.0; bounds.dim()],
         record: vec![0.0; agent.record_width()],
         agent,
@@ -339,9 +340,14 @@ struct OnPolicyActing {
     bounds: ActionBounds,
     action: Vec<f64>,
     record: Vec<f64>,
+    rows: u64,
 }
 
 impl Acting for OnPolicyActing {
+    fn checkpoint_rows(&self) -> u64 {
+        self.rows
+    }
+
     fn act(
         &mut self,
         obs: &[f64],

@@ -107,8 +107,7 @@ impl Policy {
                 dir.display()
             ))
         })?;
-        let ckpt = crate::step_run::read_checkpoint(dir)?;
-        let rows = ckpt.u64("run.rows")?;
+        let rows = acting.checkpoint_rows();
         Ok(Self {
             dir: dir.to_path_buf(),
             algo,

@@ -50,6 +50,9 @@ pub trait Acting: Send {
         rng: &mut probrl_estimators::Rng,
         action: &mut Vec<f64>,
     ) -> Result<(), TrainError>;
+
+    /// The evaluation rows of `metrics.csv` that the loaded checkpoint covers.
+    fn checkpoint_rows(&self) -> u64;
 }
 
 impl AlgorithmEntry {
