@@ -7,7 +7,7 @@ use std::sync::Mutex;
 
 use numpy::ndarray::Array2;
 use numpy::{PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray1, PyUntypedArrayMethods};
-use pyo3::exceptions::{PyImportError, PyKeyError, PyRuntimeError, PyTypeError};
+use pyo3::exceptions::{PyImportError, PyKeyError, PyRuntimeError, PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyTuple};
 
@@ -205,6 +205,13 @@ impl NativeEnv {
     /// exhaust); observations and rewards stay the same.
     fn set_rendering(&self, rendering: bool) {
         self.env().set_rendering(rendering);
+    }
+
+    /// Renders from the model's camera `name` (Gymnasium's `camera_name`).
+    fn set_camera(&self, name: &str) -> PyResult<()> {
+        self.env()
+            .set_camera(name)
+            .map_err(|e| PyValueError::new_err(e.to_string()))
     }
 
     /// Frames per second of its videos, where it renders.

@@ -36,6 +36,16 @@ pub struct EvalArgs {
     /// Keep every Nth frame in the video (shorter files; the frame rate follows).
     #[arg(long, default_value_t = 1, requires = "video")]
     video_skip: usize,
+    /// Film from the model's camera of this name (the MuJoCo tasks' `track` follows
+    /// the body; Gymnasium's `camera_name`) instead of Gymnasium's default view.
+    #[arg(long, value_name = "NAME", requires = "video")]
+    camera: Option<String>,
+    /// Shrink the video's frames this many times in each direction (smaller files).
+    #[arg(long, default_value_t = 1, requires = "video")]
+    video_scale: usize,
+    /// Stop filming after this many frames (the episodes still run to their end).
+    #[arg(long, requires = "video")]
+    video_frames: Option<usize>,
     /// Print only the JSON line.
     #[arg(long)]
     quiet: bool,
@@ -53,7 +63,18 @@ pub fn run(args: EvalArgs) -> Result<()> {
     let index = policy.last_evaluation();
     let deterministic = !args.stochastic;
     let mut video = match &args.video {
-        Some(path) => Some(open_video(path, env.as_mut(), args.video_skip)?),
+        Some(path) => {
+            if let Some(name) = &args.camera {
+                env.set_camera(name)
+                    .map_err(|e| anyhow::anyhow!("--camera {name}: {e}"))?;
+            }
+            Some(open_video(
+                path,
+                env.as_mut(),
+                args.video_skip,
+                args.video_scale,
+            )?)
+        }
         None => None,
     };
     let mut step = 0usize;
@@ -65,8 +86,9 @@ pub fn run(args: EvalArgs) -> Result<()> {
         |env| {
             if let Some(writer) = &mut video
                 && step.is_multiple_of(args.video_skip)
+                && args.video_frames.is_none_or(|n| writer.frames() < n)
             {
-                let frame = env.render()?;
+                let frame = env.render()?.downscale(args.video_scale);
                 writer.push(&frame.rgb)?;
             }
             step += 1;
@@ -119,12 +141,13 @@ pub fn run(args: EvalArgs) -> Result<()> {
     Ok(())
 }
 
-/// A GIF for the frames of `env` (reset once here to learn its size), every `skip`th
-/// kept at the environment's frame rate divided by `skip`.
+/// A video for the frames of `env` (reset once here to learn its size) shrunk `scale`
+/// times, every `skip`th kept at the environment's frame rate divided by `skip`.
 fn open_video(
     path: &std::path::Path,
     env: &mut dyn probrl_envs::Env,
     skip: usize,
+    scale: usize,
 ) -> Result<probrl_run::video::VideoWriter> {
     if !matches!(
         path.extension().and_then(|e| e.to_str()),
@@ -138,9 +161,12 @@ fn open_video(
     if skip == 0 {
         anyhow::bail!("--video-skip must be at least 1");
     }
+    if scale == 0 {
+        anyhow::bail!("--video-scale must be at least 1");
+    }
     env.set_rendering(true);
     env.reset(Some(0))?;
-    let frame = env.render()?;
+    let frame = env.render()?.downscale(scale);
     let fps = env.render_fps().unwrap_or(30.0) / skip as f64;
     Ok(probrl_run::video::VideoWriter::create(
         path,

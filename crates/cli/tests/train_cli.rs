@@ -558,6 +558,38 @@ fn eval_writes_a_gif_of_its_episodes_and_refuses_what_it_cannot_film() {
             "needs ffmpeg",
         );
     }
+    // Shrunk and capped: 300×200 frames, 3 of them.
+    let small = dir.path().join("small.gif");
+    let out = probrl(&[
+        "eval",
+        run_s,
+        "--episodes",
+        "1",
+        "--video",
+        small.to_str().unwrap(),
+        "--video-scale",
+        "2",
+        "--video-frames",
+        "3",
+        "--quiet",
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert_eq!(last_json(&out)["video_frames"].as_u64(), Some(3));
+    let bytes = std::fs::read(&small).unwrap();
+    assert_eq!(u16::from_le_bytes([bytes[6], bytes[7]]), 300);
+    assert_eq!(u16::from_le_bytes([bytes[8], bytes[9]]), 200);
+    // CartPole has no named cameras (the MuJoCo tasks do).
+    refused(
+        &[
+            "eval",
+            run_s,
+            "--video",
+            small.to_str().unwrap(),
+            "--camera",
+            "track",
+        ],
+        "no camera `track`",
+    );
     let avi = dir.path().join("x.avi");
     refused(
         &["eval", run_s, "--video", avi.to_str().unwrap()],

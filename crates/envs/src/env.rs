@@ -189,6 +189,14 @@ pub trait Env: Send {
     /// environment whose frames you will draw. Observations, rewards and episodes stay
     /// the same bit for bit. A no-op where rendering keeps no such state.
     fn set_rendering(&mut self, _rendering: bool) {}
+    /// Renders from the model's camera `name` (Gymnasium's `camera_name`, e.g. the
+    /// MuJoCo tasks' `"track"`, which follows the body) instead of the default view; an
+    /// error where the environment has no camera of that name.
+    fn set_camera(&mut self, name: &str) -> Result<(), EnvError> {
+        Err(EnvError::Unavailable(format!(
+            "this environment has no camera `{name}` (the MuJoCo tasks name theirs)"
+        )))
+    }
     /// Frames per second of its videos (Gymnasium's `metadata["render_fps"]`), where it
     /// renders.
     fn render_fps(&self) -> Option<f64> {

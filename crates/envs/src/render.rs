@@ -22,6 +22,33 @@ pub struct Frame {
 }
 
 impl Frame {
+    /// The frame shrunk `factor` times in each direction, each pixel the mean of a
+    /// `factor × factor` block (rounded; a partial block at an edge is dropped).
+    pub fn downscale(&self, factor: usize) -> Frame {
+        if factor <= 1 {
+            return self.clone();
+        }
+        let (width, height) = (self.width / factor, self.height / factor);
+        let mut rgb = Vec::with_capacity(width * height * 3);
+        let n = (factor * factor) as u32;
+        for y in 0..height {
+            for x in 0..width {
+                let mut sum = [0u32; 3];
+                for dy in 0..factor {
+                    let row = (y * factor + dy) * self.width;
+                    for dx in 0..factor {
+                        let i = (row + x * factor + dx) * 3;
+                        for c in 0..3 {
+                            sum[c] += u32::from(self.rgb[i + c]);
+                        }
+                    }
+                }
+                rgb.extend(sum.map(|s| ((s + n / 2) / n) as u8));
+            }
+        }
+        Frame { width, height, rgb }
+    }
+
     /// Columns `x0 .. x0 + width` (clipped to the frame), every row.
     pub fn columns(&self, x0: usize, width: usize) -> Frame {
         let x0 = x0.min(self.width);

@@ -81,6 +81,10 @@ impl Env for TimeLimit {
         self.inner.set_rendering(rendering)
     }
 
+    fn set_camera(&mut self, name: &str) -> Result<(), EnvError> {
+        self.inner.set_camera(name)
+    }
+
     fn render_fps(&self) -> Option<f64> {
         self.inner.render_fps()
     }
@@ -221,6 +225,10 @@ impl Env for DiscretizeActions {
 
     fn set_rendering(&mut self, rendering: bool) {
         self.inner.set_rendering(rendering)
+    }
+
+    fn set_camera(&mut self, name: &str) -> Result<(), EnvError> {
+        self.inner.set_camera(name)
     }
 
     fn render_fps(&self) -> Option<f64> {

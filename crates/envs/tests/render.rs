@@ -198,3 +198,23 @@ fn a_frame_shows_the_state_and_rendering_needs_a_reset() {
     let (far, _) = difference(&centre.rgb, &right.rgb);
     assert!(far > 0.005, "{far}");
 }
+
+/// The model's `track` camera follows the body: after the cheetah has moved, its frame
+/// differs from the default view's; a camera the model lacks is an error.
+#[test]
+#[cfg(feature = "mujoco")]
+fn mujoco_renders_from_a_named_camera() {
+    let mut tracked = make("HalfCheetah-v5").unwrap();
+    let mut plain = make("HalfCheetah-v5").unwrap();
+    assert!(tracked.set_camera("no-such-camera").is_err());
+    tracked.set_camera("track").unwrap();
+    tracked.reset(Some(0)).unwrap();
+    plain.reset(Some(0)).unwrap();
+    let (a, b) = match (tracked.render(), plain.render()) {
+        (Ok(a), Ok(b)) => (a, b),
+        (Err(e), _) | (_, Err(e)) => return eprintln!("skipped: no renderer here: {e}"),
+    };
+    assert_eq!((a.width, a.height), (b.width, b.height));
+    let (far, _) = difference(&a.rgb, &b.rgb);
+    assert!(far > 0.05, "the track camera's view is another: {far}");
+}

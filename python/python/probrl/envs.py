@@ -83,7 +83,7 @@ class ProbrlEnv(gym.Env):
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 30}
 
-    def __init__(self, env_id: str, render_mode: Optional[str] = None):
+    def __init__(self, env_id: str, render_mode: Optional[str] = None, camera_name: Optional[str] = None):
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"probrl environments render as rgb_array only (render_mode={render_mode!r})")
         _mujoco_assets()
@@ -94,6 +94,8 @@ class ProbrlEnv(gym.Env):
                 raise ValueError(f"{env_id} cannot render (classic control and Box2D tasks can)")
             self.metadata = {**self.metadata, "render_fps": fps}
             self._env.set_rendering(True)
+            if camera_name is not None:
+                self._env.set_camera(camera_name)
         self.env_id = env_id
         observation, action = _native.spaces(env_id)
         self.observation_space = _space(observation)

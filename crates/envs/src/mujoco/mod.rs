@@ -203,6 +203,9 @@ pub struct Locomotion {
     action_space: Space,
     /// This environment's key in [`RENDERERS`].
     renderer_key: u64,
+    /// The model camera frames are drawn from ([`Env::set_camera`]); Gymnasium's
+    /// default free camera when `None`.
+    camera_id: Option<i32>,
 }
 
 /// Gymnasium's frame size for the MuJoCo tasks (`DEFAULT_SIZE`).
@@ -385,6 +388,7 @@ impl Locomotion {
                 high,
                 dtype: Dtype::F32,
             },
+            camera_id: None,
             renderer_key: {
                 static NEXT: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
                 NEXT.fetch_add(1, std::sync::atomic::Ordering::Relaxed)
@@ -950,6 +954,11 @@ impl Env for Locomotion {
                         .map_err(unavailable)?,
                 ),
             };
+            if let Some(id) = self.camera_id {
+                let cam = renderer.camera_mut();
+                cam.type_ = MjtCamera::mjCAMERA_FIXED as i32;
+                cam.fixedcamid = id;
+            }
             renderer.sync_data(&mut self.data).map_err(unavailable)?;
             renderer.render().map_err(unavailable)?;
             let rgb = renderer
@@ -961,6 +970,20 @@ impl Env for Locomotion {
                 rgb: rgb.to_vec(),
             })
         })
+    }
+
+    fn set_camera(&mut self, name: &str) -> Result<(), EnvError> {
+        let missing = || EnvError::Unavailable(format!("the model has no camera `{name}`"));
+        // (A NUL byte cannot be in a MuJoCo name; mujoco-rs would panic on it.)
+        if name.contains('\0') {
+            return Err(missing());
+        }
+        let id = self
+            .model
+            .name_to_id(MjtObjBase::mjOBJ_CAMERA, name)
+            .ok_or_else(missing)?;
+        self.camera_id = Some(id as i32);
+        Ok(())
     }
 
     /// Gymnasium's `metadata["render_fps"]`: `round(1 / dt)`.
