@@ -38,8 +38,8 @@ impl Frame {
                     let row = (y * factor + dy) * self.width;
                     for dx in 0..factor {
                         let i = (row + x * factor + dx) * 3;
-                        for c in 0..3 {
-                            sum[c] += u32::from(self.rgb[i + c]);
+                        for (total, &v) in sum.iter_mut().zip(&self.rgb[i..i + 3]) {
+                            *total += u32::from(v);
                         }
                     }
                 }
