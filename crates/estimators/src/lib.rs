@@ -23,6 +23,7 @@
 //! ```
 
 pub mod arsm;
+pub mod bernoulli;
 pub mod categorical;
 pub mod error;
 pub mod gumbel;
@@ -39,6 +40,7 @@ pub mod rng {
 pub mod univariate;
 
 pub use arsm::{ActionSet, ArSample, ArsSample, ArsmSample, Swap, arsm_estimate};
+pub use bernoulli::ArmSample;
 pub use categorical::{expected_reward, softmax, true_gradient, true_gradient_multivariate};
 pub use error::EstimatorError;
 pub use hierarchical::{HierarchicalGradient, StochasticNetwork, hierarchical_arsm};

@@ -428,3 +428,56 @@ fn ars_and_arsm_reduce_to_arm_for_two_categories() {
         }
     }
 }
+
+/// Bernoulli masks (§5.2.1's proposal masks; contextual dropout's): ARM, REINFORCE and
+/// RLOO against the gradient by enumeration of the 2^K masks, K = 4; and ARM with a
+/// wrong constant (its gradient × 1.2) is caught. (Moving ARM's ½ would not be: z¹ and
+/// z² have the same marginal, so E[f(z¹) − f(z²)] = 0.)
+#[test]
+fn bernoulli_mask_gradients_are_unbiased() {
+    use probrl_estimators::bernoulli::{
+        ArmSample, bernoulli_reinforce, bernoulli_rloo, bernoulli_true_gradient, sample_mask,
+    };
+    let mut rng = Rng::new(41);
+    let k = 4;
+    let logits: Vec<f64> = (0..k).map(|_| 2.0 * rng.normal()).collect();
+    let rewards: Vec<f64> = (0..1 << k).map(|_| 3.0 * rng.normal() + 1.0).collect();
+    let f = |mask: &[bool]| {
+        let m: usize = mask
+            .iter()
+            .enumerate()
+            .map(|(i, &z)| usize::from(z) << i)
+            .sum();
+        rewards[m]
+    };
+    let truth = bernoulli_true_gradient(&logits, &rewards).unwrap();
+    let n = 200_000;
+    let (mut arm, mut wrong, mut reinforce, mut rloo) = (
+        Moments::new(k),
+        Moments::new(k),
+        Moments::new(k),
+        Moments::new(k),
+    );
+    for _ in 0..n {
+        let s = ArmSample::draw(&logits, &mut rng).unwrap();
+        let (f1, f2) = (f(s.first()), f(s.second()));
+        let g = s.gradient(f1, f2).unwrap();
+        arm.push(&g);
+        let scaled: Vec<f64> = g.iter().map(|&x| 1.2 * x).collect();
+        wrong.push(&scaled);
+        let z = sample_mask(&logits, &mut rng).unwrap();
+        reinforce.push(&bernoulli_reinforce(&logits, &z, f(&z)).unwrap());
+        let (a, b) = (
+            sample_mask(&logits, &mut rng).unwrap(),
+            sample_mask(&logits, &mut rng).unwrap(),
+        );
+        let masks: Vec<bool> = a.iter().chain(&b).copied().collect();
+        rloo.push(&bernoulli_rloo(&logits, &masks, &[f(&a), f(&b)]).unwrap());
+    }
+    for (name, m) in [("ARM", &arm), ("REINFORCE", &reinforce), ("RLOO", &rloo)] {
+        let z = m.max_z(&truth);
+        assert!(z < Z, "{name}: {z:.1} standard errors off");
+    }
+    let caught = wrong.max_z(&truth);
+    assert!(caught > 2.0 * Z, "the wrong estimator passes ({caught:.1})");
+}
