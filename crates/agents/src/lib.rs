@@ -37,6 +37,7 @@ pub mod carsm_critic;
 pub mod checkpoint;
 pub mod distributional;
 pub mod distributions;
+pub mod dpq;
 pub mod ensemble;
 pub mod env_slots;
 pub mod episode;

@@ -527,6 +527,33 @@ pub fn policy_gradient_loss(
     )
 }
 
+/// The deterministic policy gradient (DDPG, TD3's step 4) from the actor's cached pass
+/// μ(s) over `batch.obs`: the gradient of −mean Q(s, tanh μ(s)) for the actor, and the
+/// loss. `x` is scratch.
+pub fn deterministic_policy_gradient(
+    actor: &mut Learner,
+    (critic, critic_cache): (&Net, &mut NetCache),
+    (d, a): (usize, usize),
+    batch: &crate::replay::Minibatch,
+    x: &mut Vec<f32>,
+) -> Result<(Vec<f32>, f64), TrainError> {
+    let b = batch.len;
+    let mu: Vec<f32> = actor.parts().1.output().iter().map(|o| o.tanh()).collect();
+    concat_rows(&batch.obs, d, &mu, a, x);
+    critic.forward(x, b, critic_cache);
+    let q = critic_cache.output();
+    let loss = -q.iter().map(|&v| f64::from(v)).sum::<f64>() / b as f64;
+    let g = critic.input_gradient(critic_cache, &vec![-1.0 / b as f32; b]);
+    let width = d + a;
+    let d_out: Vec<f32> = (0..b * a)
+        .map(|k| {
+            let (r, i) = (k / a, k % a);
+            g[r * width + d + i] * (1.0 - mu[k] * mu[k])
+        })
+        .collect();
+    Ok((actor.gradient(&d_out)?, loss))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

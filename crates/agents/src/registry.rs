@@ -24,6 +24,7 @@ pub const ALGORITHMS: &[AlgorithmEntry] = &[
     crate::td3::ENTRY,
     crate::idac::ENTRY,
     crate::idac::ENTRY_SDPG,
+    crate::dpq::ENTRY,
     crate::ppo::ENTRY,
 ];
 

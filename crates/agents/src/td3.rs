@@ -22,7 +22,9 @@ use crate::ensemble::{self, CriticStep};
 use crate::episode::{Stream, rng_for};
 use crate::error::TrainError;
 use crate::metrics::Scalars;
-use crate::networks::{Learner, NetSpec, concat_rows, polyak_update};
+use crate::networks::{
+    Learner, NetSpec, concat_rows, deterministic_policy_gradient, polyak_update,
+};
 use crate::offpolicy::{OffPolicyAgent, load_request, run_request};
 use crate::replay::Minibatch;
 use crate::run_types::{Acting, AlgorithmEntry, RunRequest, Summary};
@@ -246,7 +248,7 @@ impl Td3 {
         self.actor.forward_f32(&batch.obs, batch.len);
         let (net, cache) = self.critics[0].parts();
         let dims = (self.obs_dim, self.act_dim);
-        actor_gradient_from_pass(&mut self.actor, (net, cache), dims, batch, &mut self.x)
+        deterministic_policy_gradient(&mut self.actor, (net, cache), dims, batch, &mut self.x)
     }
 }
 
@@ -275,32 +277,6 @@ fn critic_targets(
     (0..b)
         .map(|r| batch.rewards[r] + gamma * (1.0 - batch.terminated[r]) * q[r])
         .collect()
-}
-
-/// Step 4 from the actor's cached pass μ(s) over `batch.obs`: the gradient of
-/// −mean Q_1(s, tanh μ(s)) for the actor, and the loss. `x` is scratch.
-fn actor_gradient_from_pass(
-    actor: &mut Learner,
-    (critic, critic_cache): (&Net, &mut NetCache),
-    (d, a): (usize, usize),
-    batch: &Minibatch,
-    x: &mut Vec<f32>,
-) -> Result<(Vec<f32>, f64), TrainError> {
-    let b = batch.len;
-    let mu: Vec<f32> = actor.parts().1.output().iter().map(|o| o.tanh()).collect();
-    concat_rows(&batch.obs, d, &mu, a, x);
-    critic.forward(x, b, critic_cache);
-    let q = critic_cache.output();
-    let loss = -q.iter().map(|&v| f64::from(v)).sum::<f64>() / b as f64;
-    let g = critic.input_gradient(critic_cache, &vec![-1.0 / b as f32; b]);
-    let width = d + a;
-    let d_out: Vec<f32> = (0..b * a)
-        .map(|k| {
-            let (r, i) = (k / a, k % a);
-            g[r * width + d + i] * (1.0 - mu[k] * mu[k])
-        })
-        .collect();
-    Ok((actor.gradient(&d_out)?, loss))
 }
 
 impl Td3 {
@@ -387,7 +363,7 @@ impl OffPolicyAgent for Td3 {
             let (step, ()) = rayon::join(
                 || -> Result<f64, TrainError> {
                     let (g, loss) =
-                        actor_gradient_from_pass(actor, (net0, cache0), dims, batch, x)?;
+                        deterministic_policy_gradient(actor, (net0, cache0), dims, batch, x)?;
                     actor.apply(g);
                     Ok(loss)
                 },
