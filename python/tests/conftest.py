@@ -6,6 +6,16 @@ from pathlib import Path
 
 import pytest
 
+# Import PyTorch (and Triton) before any test renders MuJoCo: Mesa's software OpenGL
+# driver (llvmpipe) brings its own LLVM into the process, and Triton's native module
+# loaded after it segfaults (Gymnasium's own MuJoCo rendering does the same); loaded
+# first, both work.
+try:
+    import torch  # noqa: F401
+    import triton.runtime  # noqa: F401
+except ImportError:  # pragma: no cover - the torch tests skip then
+    pass
+
 ROOT = Path(__file__).resolve().parents[2]
 
 

@@ -263,6 +263,16 @@ impl Dpq {
         }
     }
 
+    /// f_θ's actions tanh(f_θ(s)) at `b` states (`obs`, `b × d`), its pass kept for
+    /// the deterministic policy gradient.
+    fn deterministic_actions(&mut self, obs: &[f32], b: usize) -> Vec<f32> {
+        self.actor
+            .forward_f32(obs, b)
+            .iter()
+            .map(|o| o.tanh())
+            .collect()
+    }
+
     /// The mask of `noise` value `n` under mask-network output `o`: Gaussian
     /// 1 + softplus(o)·ξ, Bernoulli 1[u < σ(o)].
     fn mask_value(&self, o: f32, n: f32) -> f32 {
@@ -379,12 +389,7 @@ impl Dpq {
     /// λ·KL, and the mean KL. For the finite-difference tests (Gaussian).
     pub fn mask_objective(&mut self, batch: &Minibatch, noise: &MaskNoise) -> (f64, f64) {
         let (b, d, k) = (batch.len, self.obs_dim, self.act_dim);
-        let a0: Vec<f32> = self
-            .actor
-            .forward_f32(&batch.obs, b)
-            .iter()
-            .map(|o| o.tanh())
-            .collect();
+        let a0 = self.deterministic_actions(&batch.obs, b);
         let o = self.masks.forward_f32(&batch.obs, b).to_vec();
         let a: Vec<f32> = (0..b * k)
             .map(|t| Self::masked(a0[t], self.mask_value(o[t], noise.values[t])))
@@ -530,12 +535,7 @@ impl Dpq {
         batch: &Minibatch,
         noise: &MaskNoise,
     ) -> Result<Vec<f32>, TrainError> {
-        let a0: Vec<f32> = self
-            .actor
-            .forward_f32(&batch.obs, batch.len)
-            .iter()
-            .map(|o| o.tanh())
-            .collect();
+        let a0 = self.deterministic_actions(&batch.obs, batch.len);
         let mut rng = Rng::new(0);
         let (d_o, _, _) = self.mask_output_gradient(batch, &a0, &noise.values, &mut rng)?;
         self.masks.forward_f32(&batch.obs, batch.len);
@@ -545,12 +545,7 @@ impl Dpq {
     /// The action at one state: the argmax of Q_1 over N candidates drawn with `rng`.
     fn greedy(&mut self, obs: &[f32], rng: &mut Rng, action: &mut [f32]) -> Result<(), TrainError> {
         let (d, k, n) = (self.obs_dim, self.act_dim, self.config.candidates);
-        let a0: Vec<f32> = self
-            .actor
-            .forward_f32(obs, 1)
-            .iter()
-            .map(|o| o.tanh())
-            .collect();
+        let a0 = self.deterministic_actions(obs, 1);
         if let Some(i) = a0.iter().position(|v| !v.is_finite()) {
             return Err(TrainError::NonFinite(format!(
                 "actor output [{i}] = {}",
@@ -605,18 +600,13 @@ impl OffPolicyAgent for Dpq {
         if policy_step {
             // 3: φ on the updated critic at f_θ's current actions, then θ, then targets.
             let mask_noise = self.draw_noise(b, rng);
-            let a0: Vec<f32> = self
-                .actor
-                .forward_f32(&batch.obs, b)
-                .iter()
-                .map(|o| o.tanh())
-                .collect();
+            let a0 = self.deterministic_actions(&batch.obs, b);
             let (d_o, objective, kl) = self.mask_output_gradient(batch, &a0, &mask_noise, rng)?;
             self.masks.forward_f32(&batch.obs, b);
             let g = self.masks.gradient(&d_o)?;
             self.masks.apply(g);
             (self.mask_objective, self.mask_kl) = (objective, kl);
-            self.actor.forward_f32(&batch.obs, b);
+            // f_θ's pass over the states is still the one `a0` came from.
             let dims = (self.obs_dim, k);
             let (net, cache) = self.critics[0].parts();
             let (g, loss) = deterministic_policy_gradient(

@@ -52,17 +52,7 @@ impl GifWriter {
             u16::try_from(height)
                 .map_err(|_| bad(format!("a GIF is at most 65,535 high, not {height}")))?,
         );
-        if w == 0 || h == 0 {
-            return Err(bad("an empty frame".into()));
-        }
-        if !(fps.is_finite() && fps > 0.0) {
-            return Err(bad(format!(
-                "frames per second must be positive, not {fps}"
-            )));
-        }
-        if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
-            std::fs::create_dir_all(parent).map_err(|e| RunError::io(parent, e))?;
-        }
+        prepare(path, usize::from(w), usize::from(h), fps)?;
         let file = File::create(path).map_err(|e| RunError::io(path, e))?;
         let mut encoder =
             gif::Encoder::new(BufWriter::new(file), w, h, &[]).map_err(|e| bad(e.to_string()))?;
@@ -145,6 +135,23 @@ impl GifWriter {
     }
 }
 
+/// Checks a video's frame size and rate, and makes the directory it goes in.
+fn prepare(path: &Path, width: usize, height: usize, fps: f64) -> Result<(), RunError> {
+    if width == 0 || height == 0 {
+        return Err(RunError::corrupt(path, "an empty frame"));
+    }
+    if !(fps.is_finite() && fps > 0.0) {
+        return Err(RunError::corrupt(
+            path,
+            format!("frames per second must be positive, not {fps}"),
+        ));
+    }
+    if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
+        std::fs::create_dir_all(parent).map_err(|e| RunError::io(parent, e))?;
+    }
+    Ok(())
+}
+
 /// An MP4 being written by an `ffmpeg` child process.
 pub struct Mp4Writer {
     child: std::process::Child,
@@ -167,17 +174,7 @@ impl Mp4Writer {
     /// package where `ffmpeg` is not on `PATH`.
     pub fn create(path: &Path, width: usize, height: usize, fps: f64) -> Result<Self, RunError> {
         let bad = |m: String| RunError::corrupt(path, m);
-        if width == 0 || height == 0 {
-            return Err(bad("an empty frame".into()));
-        }
-        if !(fps.is_finite() && fps > 0.0) {
-            return Err(bad(format!(
-                "frames per second must be positive, not {fps}"
-            )));
-        }
-        if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
-            std::fs::create_dir_all(parent).map_err(|e| RunError::io(parent, e))?;
-        }
+        prepare(path, width, height, fps)?;
         let child = std::process::Command::new("ffmpeg")
             .args(["-hide_banner", "-loglevel", "error", "-y", "-f", "rawvideo"])
             .args(["-pix_fmt", "rgb24", "-s", &format!("{width}x{height}")])
