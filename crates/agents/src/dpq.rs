@@ -25,6 +25,7 @@ use probrl_estimators::bernoulli::{ArmSample, bernoulli_rloo};
 use probrl_nn::{Net, NetBackend, NetCache};
 
 use crate::algo_config;
+use crate::candidates::{best_of_each, mean_pairwise_distance, state_candidate_rows};
 use crate::checkpoint::{Checkpointable, State};
 use crate::ensemble;
 use crate::episode::{Stream, rng_for};
@@ -316,19 +317,6 @@ impl Dpq {
         out
     }
 
-    /// Each state's observation repeated `n` times (state-major), beside `actions`.
-    fn inputs(obs: &[f32], d: usize, actions: &[f32], k: usize, n: usize, x: &mut Vec<f32>) {
-        let b = obs.len() / d;
-        let repeated: Vec<f32> = (0..b)
-            .flat_map(|r| {
-                std::iter::repeat_n(&obs[r * d..(r + 1) * d], n)
-                    .flatten()
-                    .copied()
-            })
-            .collect();
-        concat_rows(&repeated, d, actions, k, x);
-    }
-
     /// Step 1: y = r + γ(1 − d)·max_j min_k Q̄_k(s′, a′_j), with `noise` for the
     /// masks at s′. Also returns the candidates' mean pairwise distance and how often
     /// the maximum is candidate 0 (f̄(s′) itself).
@@ -345,7 +333,7 @@ impl Dpq {
         let o = self.masks.forward_f32(&batch.next_obs, b).to_vec();
         let cands = self.candidates(&a0, &o, noise, b);
         let mut x = Vec::new();
-        Self::inputs(&batch.next_obs, d, &cands, k, n, &mut x);
+        state_candidate_rows(&batch.next_obs, d, &cands, k, n, &mut x);
         let mut caches: [NetCache; 2] = Default::default();
         let q = ensemble::min_of(
             &[&self.targets[0], &self.targets[1]],
@@ -354,34 +342,13 @@ impl Dpq {
             &mut caches,
         );
         let gamma = self.config.gamma as f32;
-        let (mut spread, mut deterministic) = (0.0f64, 0usize);
+        let best = best_of_each(&q, n);
+        let deterministic = best.iter().filter(|(j, _)| *j == 0).count();
         let y = (0..b)
-            .map(|r| {
-                let row = &q[r * n..(r + 1) * n];
-                let (best, max) =
-                    row.iter()
-                        .enumerate()
-                        .fold(
-                            (0, f32::NEG_INFINITY),
-                            |m, (j, &v)| if v > m.1 { (j, v) } else { m },
-                        );
-                deterministic += usize::from(best == 0);
-                let c = &cands[r * n * k..(r + 1) * n * k];
-                let mut sum = 0.0f64;
-                for i in 0..n {
-                    for j in i + 1..n {
-                        let dist: f32 = (0..k)
-                            .map(|t| (c[i * k + t] - c[j * k + t]).powi(2))
-                            .sum::<f32>()
-                            .sqrt();
-                        sum += f64::from(dist);
-                    }
-                }
-                spread += sum / (n * (n - 1) / 2) as f64;
-                batch.rewards[r] + gamma * (1.0 - batch.terminated[r]) * max
-            })
+            .map(|r| batch.rewards[r] + gamma * (1.0 - batch.terminated[r]) * best[r].1)
             .collect();
-        (y, spread / b as f64, deterministic as f64 / b as f64)
+        let spread = mean_pairwise_distance(&cands, n, k);
+        (y, spread, deterministic as f64 / b as f64)
     }
 
     /// J(φ) at the current parameters on the batch's states for one noise draw
@@ -503,7 +470,7 @@ impl Dpq {
                     pairs.push((z1, z2, sample));
                 }
                 let mut x = Vec::new();
-                Self::inputs(&batch.obs, d, &a, k, 2, &mut x);
+                state_candidate_rows(&batch.obs, d, &a, k, 2, &mut x);
                 let mut cache = NetCache::default();
                 self.critics[0].net.forward(&x, 2 * b, &mut cache);
                 let q = cache.output();
@@ -556,11 +523,10 @@ impl Dpq {
         let noise = self.draw_noise(n - 1, rng);
         let cands = self.candidates(&a0, &o, &noise, 1);
         let mut x = Vec::new();
-        Self::inputs(obs, d, &cands, k, n, &mut x);
+        state_candidate_rows(obs, d, &cands, k, n, &mut x);
         let mut cache = NetCache::default();
         self.critics[0].net.forward(&x, n, &mut cache);
-        let q = cache.output();
-        let best = (0..n).fold(0, |m, j| if q[j] > q[m] { j } else { m });
+        let (best, _) = best_of_each(cache.output(), n)[0];
         action.copy_from_slice(&cands[best * k..(best + 1) * k]);
         Ok(())
     }

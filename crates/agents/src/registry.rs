@@ -25,6 +25,7 @@ pub const ALGORITHMS: &[AlgorithmEntry] = &[
     crate::idac::ENTRY,
     crate::idac::ENTRY_SDPG,
     crate::dpq::ENTRY,
+    crate::qt_opt::ENTRY,
     crate::ppo::ENTRY,
 ];
 

@@ -95,6 +95,12 @@ const CASES: &[(&str, &str, Budget, &[&str])] = &[
     ("sac", "Pendulum-v1", Budget::Steps(600), SMALL_OFF_POLICY),
     ("td3", "Pendulum-v1", Budget::Steps(600), SMALL_OFF_POLICY),
     ("dpq", "Pendulum-v1", Budget::Steps(600), SMALL_OFF_POLICY),
+    (
+        "qt-opt",
+        "Pendulum-v1",
+        Budget::Steps(600),
+        SMALL_OFF_POLICY,
+    ),
     ("tqc", "Pendulum-v1", Budget::Steps(600), SMALL_OFF_POLICY),
     ("idac", "Pendulum-v1", Budget::Steps(600), SMALL_IDAC),
     ("sdpg", "Pendulum-v1", Budget::Steps(600), SMALL_IDAC),
