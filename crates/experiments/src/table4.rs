@@ -5,13 +5,13 @@
 //! evaluation return ± one standard deviation over seeds, as Table 4.1 does, beside the
 //! dissertation's numbers, and the learning curves.
 
-use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
-use crate::fig23::{Budget, RunMetrics, plot_labelled};
+use crate::comparison;
+use crate::fig23::{Budget, plot_labelled};
 use crate::grid::{Job, Schedule, finished, run_grid};
-use crate::{ExperimentError, mean_std, write_atomic};
+use crate::{ExperimentError, write_atomic};
 
 /// Which of Chapter 4's results.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -345,32 +345,7 @@ fn plan(target: Target, budget: Budget, seeds: Option<u64>) -> Plan {
     }
 }
 
-/// One row of the report.
-#[derive(Clone, Debug, serde::Serialize)]
-pub struct Outcome {
-    /// Environment.
-    pub env: String,
-    /// Algorithm or variant.
-    pub label: String,
-    /// Mean over seeds of each seed's best evaluation return.
-    pub average_maximal_return: f64,
-    /// Their standard deviation (population, as numpy's default).
-    pub std: f64,
-    /// Mean over seeds of the last evaluation return.
-    pub final_return: f64,
-    /// Environment steps of each run.
-    pub steps: u64,
-    /// Mean over seeds of the best evaluation return within the environment's equal-step
-    /// budget (the fewest steps any row of the environment runs).
-    pub at_equal_steps: f64,
-    /// Mean over seeds of the best evaluation return within the environment's equal wall
-    /// time (the shortest row's slowest seed); NaN where a run has no timing.
-    pub at_equal_wall: f64,
-    /// Seeds.
-    pub seeds: usize,
-    /// Wall seconds of the slowest seed.
-    pub wall_secs: f64,
-}
+pub use crate::comparison::Outcome;
 
 /// `target`'s jobs at `budget` (every environment × row × seed).
 pub fn jobs(target: Target, budget: Budget, seeds: Option<u64>) -> Vec<Job> {
@@ -412,84 +387,19 @@ pub fn reproduce(
     let rows = rows_of(target);
     // A campaign reports what has finished: rows with fewer seeds say so.
     let done = finished(&planned, run_grid(&planned, out, quiet, schedule)?);
-    let jobs: Vec<Job> = done.iter().map(|(_, j, _)| j.clone()).collect();
-    let walls: Vec<f64> = done.iter().map(|(_, _, s)| s.wall_secs).collect();
-    let total: f64 = walls.iter().sum();
-    // Group the runs by (environment, label), in the table's order.
-    let mut groups: BTreeMap<(usize, usize), (Vec<PathBuf>, Vec<f64>)> = BTreeMap::new();
-    for (j, wall) in jobs.iter().zip(&walls) {
-        let e = plan
-            .envs
-            .iter()
-            .position(|x| *x == j.env)
-            .expect("planned env");
-        let r = rows
-            .iter()
-            .position(|x| x.0 == j.label)
-            .expect("planned row");
-        let g = groups.entry((e, r)).or_default();
-        g.0.push(j.dir(out));
-        g.1.push(*wall);
-    }
-    // Each run's evaluations with their steps and wall seconds.
-    let mut evals: BTreeMap<(usize, usize), Vec<Vec<Evaluation>>> = BTreeMap::new();
-    for (&key, (dirs, _)) in &groups {
-        let runs = dirs
-            .iter()
-            .map(|d| evaluations(d))
-            .collect::<Result<Vec<_>, _>>()?;
-        evals.insert(key, runs);
-    }
-    // Per environment: the fewest steps of a row, and the shortest row's wall time.
-    let mut equal: BTreeMap<usize, (u64, f64)> = BTreeMap::new();
-    for (&(e, r), (_, walls)) in &groups {
-        let steps = run_steps(target, &plan, plan.envs[e], rows[r].1);
-        let wall = walls.iter().copied().fold(0.0, f64::max);
-        let entry = equal.entry(e).or_insert((u64::MAX, f64::INFINITY));
-        entry.0 = entry.0.min(steps);
-        entry.1 = entry.1.min(wall);
-    }
-    let mut outcomes = Vec::new();
-    let mut curves = Vec::new();
-    for (&(e, r), (dirs, walls)) in &groups {
-        let runs = &evals[&(e, r)];
-        let (equal_steps, equal_wall) = equal[&e];
-        let best_of = |keep: &dyn Fn(&Evaluation) -> bool| -> Vec<f64> {
-            runs.iter()
-                .map(|run| {
-                    run.iter()
-                        .filter(|v| keep(v))
-                        .map(|v| v.value)
-                        .fold(f64::NEG_INFINITY, f64::max)
-                })
-                .collect()
-        };
-        let best = best_of(&|_| true);
-        let last: Vec<f64> = runs
-            .iter()
-            .map(|run| run.last().map_or(f64::NAN, |v| v.value))
-            .collect();
-        let (average, std) = mean_std(&best);
-        let at_steps = best_of(&|v| v.steps <= equal_steps as f64);
-        let at_wall = best_of(&|v| v.wall <= equal_wall);
-        outcomes.push(Outcome {
-            env: plan.envs[e].into(),
-            label: rows[r].0.into(),
-            average_maximal_return: average,
-            std,
-            final_return: mean_std(&last).0,
-            steps: run_steps(target, &plan, plan.envs[e], rows[r].1),
-            at_equal_steps: mean_std(&at_steps).0,
-            at_equal_wall: mean_std(&at_wall).0,
-            seeds: dirs.len(),
-            wall_secs: walls.iter().copied().fold(0.0, f64::max),
-        });
-        curves.push((
-            plan.envs[e].to_string(),
-            rows[r].0.to_string(),
-            dirs.clone(),
-        ));
-    }
+    let finished: Vec<(Job, f64)> = done
+        .iter()
+        .map(|(_, j, s)| (j.clone(), s.wall_secs))
+        .collect();
+    let total: f64 = finished.iter().map(|(_, w)| w).sum();
+    let labels: Vec<&str> = rows.iter().map(|r| r.0).collect();
+    let steps = |j: &Job| run_steps(target, &plan, &j.env, &j.algo);
+    let arms = comparison::arms(&finished, &plan.envs, &labels, &steps, out);
+    let outcomes = comparison::outcomes(&arms)?;
+    let curves: Vec<(String, String, Vec<PathBuf>)> = arms
+        .iter()
+        .map(|a| (a.env.clone(), a.label.clone(), a.dirs.clone()))
+        .collect();
     let figure = match target {
         Target::Table41 => "fig4.1",
         Target::Table42 => "fig4.3",
@@ -497,13 +407,13 @@ pub fn reproduce(
     };
     plot_labelled(&curves, out, figure, plan.smooth)?;
     let mut report = report(target, &plan, &outcomes, figure, total);
-    if jobs.len() < planned.len() {
+    if finished.len() < planned.len() {
         report.insert_str(
             report.find("\n\n").map_or(0, |i| i + 2),
             &format!(
                 "**A campaign in progress: {} of {} runs have finished**; a row with fewer \
                  seeds than planned says \"k of n\", and rows with none are not shown.\n\n",
-                jobs.len(),
+                finished.len(),
                 planned.len()
             ),
         );
@@ -513,62 +423,12 @@ pub fn reproduce(
     Ok((path, outcomes))
 }
 
-/// How one ordering reads an outcome.
-type Reading = fn(&Outcome) -> f64;
-
 /// The environment steps of one run of `target`'s `algo` on `env`.
 fn run_steps(target: Target, plan: &Plan, env: &str, algo: &str) -> u64 {
     match target {
         Target::Samples => (plan.steps)(env),
         _ => (plan.steps)(algo),
     }
-}
-
-/// One evaluation of a run: its return, and the environment steps and wall seconds at
-/// which it was taken.
-struct Evaluation {
-    steps: f64,
-    wall: f64,
-    value: f64,
-}
-
-/// A run's evaluations, `metrics.csv` joined row by row with `timing.csv` (one timing
-/// row per metrics row; a resumed session's clock restarts, so its times continue from
-/// the last session's). Wall seconds are NaN where the run has no timing.
-fn evaluations(dir: &Path) -> Result<Vec<Evaluation>, ExperimentError> {
-    let m = RunMetrics::load(dir)?;
-    let returns = m.column("charts/eval_return").unwrap_or_default();
-    let steps = m.column("env_steps").unwrap_or_default();
-    let mut walls = Vec::new();
-    if let Ok(text) = std::fs::read_to_string(dir.join("timing.csv")) {
-        let (mut offset, mut previous) = (0.0, 0.0);
-        for line in text.lines().skip(1) {
-            let secs: f64 = line
-                .split(',')
-                .nth(1)
-                .and_then(|c| c.parse().ok())
-                .unwrap_or(f64::NAN);
-            if secs < previous {
-                offset += previous;
-            }
-            previous = secs;
-            walls.push(offset + secs);
-        }
-    }
-    if walls.len() != returns.len() {
-        walls = vec![f64::NAN; returns.len()];
-    }
-    Ok(returns
-        .iter()
-        .zip(&walls)
-        .enumerate()
-        .filter(|(_, (v, _))| v.is_finite())
-        .map(|(i, (&value, &wall))| Evaluation {
-            steps: steps.get(i).copied().unwrap_or(f64::NAN),
-            wall,
-            value,
-        })
-        .collect())
 }
 
 fn report(target: Target, plan: &Plan, outcomes: &[Outcome], figure: &str, total: f64) -> String {
@@ -651,28 +511,7 @@ fn report(target: Target, plan: &Plan, outcomes: &[Outcome], figure: &str, total
             o.steps as f64 / o.wall_secs
         );
     }
-    let mut envs: Vec<&str> = outcomes.iter().map(|o| o.env.as_str()).collect();
-    envs.dedup();
-    let readings: [(&str, Reading); 3] = [
-        ("average maximal return", |o| o.average_maximal_return),
-        ("best evaluation at equal steps", |o| o.at_equal_steps),
-        ("best evaluation at equal wall time", |o| o.at_equal_wall),
-    ];
-    for (reading, value) in readings {
-        let _ = writeln!(s, "\nOrdering by {reading}:\n");
-        for env in &envs {
-            let mut rows: Vec<&Outcome> = outcomes
-                .iter()
-                .filter(|o| o.env == *env && value(o).is_finite())
-                .collect();
-            rows.sort_by(|a, b| value(b).total_cmp(&value(a)));
-            let order: Vec<String> = rows
-                .iter()
-                .map(|o| format!("{} ({:.1})", o.label, value(o)))
-                .collect();
-            let _ = writeln!(s, "- {env}: {}", order.join(" ≻ "));
-        }
-    }
+    s.push_str(&comparison::orderings(outcomes));
     s
 }
 
@@ -749,34 +588,5 @@ mod tests {
                 .iter()
                 .all(|j| j.total_steps == Some(100_000))
         );
-    }
-
-    #[test]
-    fn evaluations_join_timing_and_continue_the_clock_after_a_resume() {
-        let dir = std::env::temp_dir().join(format!("probrl-table4-evals-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        std::fs::write(
-            dir.join("run.json"),
-            r#"{"algo":"sac","env":"Hopper-v5","seed":0}"#,
-        )
-        .unwrap();
-        std::fs::write(
-            dir.join("metrics.csv"),
-            "env_steps,charts/eval_return\n1000,1\n2000,\n3000,5\n",
-        )
-        .unwrap();
-        // The second session's clock starts again at 0.
-        std::fs::write(
-            dir.join("timing.csv"),
-            "update,wall_secs,steps_per_sec\n1,10,0\n2,20,0\n3,4,0\n",
-        )
-        .unwrap();
-        let got: Vec<(f64, f64, f64)> = evaluations(&dir)
-            .unwrap()
-            .iter()
-            .map(|e| (e.steps, e.wall, e.value))
-            .collect();
-        assert_eq!(got, vec![(1000.0, 10.0, 1.0), (3000.0, 24.0, 5.0)]);
-        std::fs::remove_dir_all(&dir).unwrap();
     }
 }
