@@ -239,14 +239,36 @@ pub fn plot_labelled(
     name: &str,
     smooth: usize,
 ) -> Result<Vec<PathBuf>, ExperimentError> {
+    plot_labelled_column(
+        groups,
+        out,
+        name,
+        smooth,
+        ("charts/eval_return", "evaluation return"),
+    )
+}
+
+/// [`plot_labelled`] for any metrics column (`column`, with its axis label): groups
+/// whose runs do not log it are left out.
+pub fn plot_labelled_column(
+    groups: &[(String, String, Vec<PathBuf>)],
+    out: &Path,
+    name: &str,
+    smooth: usize,
+    (column, y_label): (&str, &str),
+) -> Result<Vec<PathBuf>, ExperimentError> {
     let mut by_env: BTreeMap<&str, Vec<Series>> = BTreeMap::new();
     for (env, label, dirs) in groups {
         let mut runs: Vec<RunMetrics> = dirs
             .iter()
             .map(|d| RunMetrics::load(d))
             .collect::<Result<_, _>>()?;
+        runs.retain(|r| r.columns.iter().any(|c| c == column));
+        if runs.is_empty() {
+            continue;
+        }
         for r in &mut runs {
-            let Some(i) = r.columns.iter().position(|c| c == "charts/eval_return") else {
+            let Some(i) = r.columns.iter().position(|c| c == column) else {
                 continue;
             };
             let raw: Vec<f64> = r.rows.iter().map(|row| row[i]).collect();
@@ -258,14 +280,14 @@ pub fn plot_labelled(
         let refs: Vec<&RunMetrics> = runs.iter().collect();
         by_env.entry(env).or_default().push(Series {
             label: format!("{label} ({} seeds)", runs.len()),
-            ..step_band(&refs, "charts/eval_return")
+            ..step_band(&refs, column)
         });
     }
     let panels: Vec<Panel> = by_env
         .into_iter()
         .map(|(env, series)| Panel {
             title: env.to_string(),
-            y_label: "evaluation return".into(),
+            y_label: y_label.into(),
             x_label: "environment steps".into(),
             series,
             ..Default::default()

@@ -11,6 +11,7 @@ pub mod bench;
 pub mod bench_carsm;
 pub mod campaign;
 pub mod ch3;
+pub mod ch521;
 pub mod comparison;
 pub mod estimator;
 pub mod fig23;

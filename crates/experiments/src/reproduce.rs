@@ -234,6 +234,14 @@ pub const TARGETS: &[Target] = &[
         takes: Takes::MEDIUM,
         reproduce: run_samples,
     },
+    Target {
+        name: "ch5.2.1",
+        about: "Q-learning over a diverse proposal policy (DPQ) vs QT-Opt's CEM, uniform candidates, TD3, SAC; a λ sweep, candidate diversity, cost per update (§5.2.1)",
+        runs_of: None,
+        plan: Some(plan_ch521),
+        takes: Takes::GRID,
+        reproduce: run_ch521,
+    },
 ];
 
 /// How to reproduce a target (the options of `probrl reproduce`).
@@ -631,6 +639,21 @@ fn run_table42(o: &ReproduceOptions, out: &Path) -> Result<Outcome, ExperimentEr
     run_table4(crate::table4::Target::Table42, o, out)
 }
 
+fn plan_ch521(o: &ReproduceOptions) -> Vec<Job> {
+    crate::ch521::jobs(o.budget, o.seeds)
+}
+
+fn run_ch521(o: &ReproduceOptions, out: &Path) -> Result<Outcome, ExperimentError> {
+    let (report, rows, diversity) =
+        crate::ch521::reproduce(o.budget, o.seeds, out, o.quiet, o.schedule)?;
+    let headline = serde_json::json!({
+        "report": report.display().to_string(),
+        "results": rows,
+        "diversity": diversity,
+    });
+    Ok(Outcome { report, headline })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -700,7 +723,7 @@ mod tests {
         options.schedule = Schedule::Campaign { time_budget: None };
         let err = plan("fig3.5", &options).unwrap_err().to_string();
         assert!(
-            err.contains("fig2.3, fig3.2, fig3.3, fig3.4, carsm-ablation, table4.1, table4.2 and idac-samples"),
+            err.contains("fig2.3, fig3.2, fig3.3, fig3.4, carsm-ablation, table4.1, table4.2, idac-samples and ch5.2.1"),
             "{err}"
         );
         assert!(
