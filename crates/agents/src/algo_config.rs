@@ -277,33 +277,107 @@ pub fn to_toml<C: AlgoConfig>(config: &C) -> String {
     toml::to_string(config).expect("a config serialises")
 }
 
-/// Every key of `C` with its default and its documentation, one TOML line each (the
-/// text `probrl train ALGO --show-config` prints); the defaults are those after the
-/// registry entry's `preset` overrides (`key=value`; `sdpg` is IDAC's config with
+/// One config key as `probrl train ALGO --show-config` and the book's parameter tables
+/// show it.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Parameter {
+    /// The key.
+    pub key: &'static str,
+    /// Its default as TOML (after the registry entry's preset), `(none)` where unset.
+    pub default: String,
+    /// Its documentation, ending with the source tag.
+    pub doc: String,
+    /// Other names the key is read under.
+    pub aliases: Vec<String>,
+    /// The mode under which alone it is read (`gradient = "carsm"`), if any.
+    pub read_only_with: Option<String>,
+}
+
+impl Parameter {
+    /// The documentation split at its source tag — (`"Discount factor γ."`,
+    /// `"[P: TD3] 0.99"`); the tag is empty where the documentation has none.
+    pub fn description_and_source(&self) -> (&str, &str) {
+        let doc = self.doc.trim();
+        let at = ["[D]", "[C]", "[P]", "[D:", "[C:", "[P:"]
+            .iter()
+            .filter_map(|tag| doc.find(tag))
+            .min();
+        match at {
+            Some(i) => (doc[..i].trim_end(), &doc[i..]),
+            None => (doc, ""),
+        }
+    }
+}
+
+/// Every key of `C` with its default and documentation; the defaults are those after
+/// the registry entry's `preset` overrides (`key=value`; `sdpg` is IDAC's config with
 /// `variant = "sdpg"`).
-pub fn describe<C: AlgoConfig>(preset: &[&str]) -> String {
+pub fn describe<C: AlgoConfig>(preset: &[&str]) -> Vec<Parameter> {
     let overrides: Vec<String> = preset.iter().map(|o| o.to_string()).collect();
     let defaults = match with_overrides(&C::default(), &overrides) {
         Ok(config) => to_table(&config),
         Err(e) => panic!("a registry entry's preset {overrides:?} is invalid: {e}"),
     };
+    C::FIELDS
+        .iter()
+        .map(|(key, doc)| Parameter {
+            key,
+            default: defaults
+                .get(*key)
+                .map_or_else(|| "(none)".to_string(), |v| v.to_string()),
+            doc: doc.trim().to_string(),
+            aliases: ALIASES
+                .iter()
+                .filter(|(_, name)| name == key)
+                .map(|(alias, _)| alias.to_string())
+                .collect(),
+            read_only_with: C::MODE_KEYS
+                .iter()
+                .find(|m| m.key == *key)
+                .map(mode_condition),
+        })
+        .collect()
+}
+
+/// The parameters as `--show-config` prints them: one TOML line each, its
+/// documentation indented below.
+pub fn describe_text(parameters: &[Parameter]) -> String {
     let mut out = String::new();
-    for (key, doc) in C::FIELDS {
-        let value = defaults
-            .get(*key)
-            .map_or_else(|| "(none)".to_string(), |v| v.to_string());
-        out.push_str(&format!("{key} = {value}\n    {}\n", doc.trim()));
-        let aliases: Vec<String> = ALIASES
-            .iter()
-            .filter(|(_, name)| name == key)
-            .map(|(alias, _)| format!("`{alias}`"))
-            .collect();
-        if !aliases.is_empty() {
+    for p in parameters {
+        out.push_str(&format!("{} = {}\n    {}\n", p.key, p.default, p.doc));
+        if !p.aliases.is_empty() {
+            let aliases: Vec<String> = p.aliases.iter().map(|a| format!("`{a}`")).collect();
             out.push_str(&format!("    Also read as {}.\n", aliases.join(", ")));
         }
-        if let Some(m) = C::MODE_KEYS.iter().find(|m| m.key == *key) {
-            out.push_str(&format!("    Read only with {}.\n", mode_condition(m)));
+        if let Some(mode) = &p.read_only_with {
+            out.push_str(&format!("    Read only with {mode}.\n"));
         }
+    }
+    out
+}
+
+/// The parameters as a Markdown table (key, default, source, description), the book's
+/// parameter tables.
+pub fn parameter_table(parameters: &[Parameter]) -> String {
+    let escape = |s: &str| s.replace('|', "\\|");
+    let mut out = String::from("| key | default | source | description |\n|---|---|---|---|\n");
+    for p in parameters {
+        let (description, source) = p.description_and_source();
+        let mut text = escape(description);
+        if !p.aliases.is_empty() {
+            let aliases: Vec<String> = p.aliases.iter().map(|a| format!("`{a}`")).collect();
+            text.push_str(&format!(" Also read as {}.", aliases.join(", ")));
+        }
+        if let Some(mode) = &p.read_only_with {
+            text.push_str(&format!(" Read only with `{}`.", escape(mode)));
+        }
+        out.push_str(&format!(
+            "| `{}` | `{}` | {} | {} |\n",
+            p.key,
+            escape(&p.default),
+            escape(source),
+            text
+        ));
     }
     out
 }
@@ -510,7 +584,46 @@ mod tests {
         assert!(e.to_string().contains("leave `categories` out"), "{e}");
         // The mode's own default does not count as given.
         assert!(with_overrides(&Toy::default(), &["n_steps=3".into()]).is_ok());
-        assert!(describe::<Toy>(&[]).contains("Read only with policy = \"discrete\"."));
+        assert!(
+            describe_text(&describe::<Toy>(&[])).contains("Read only with policy = \"discrete\".")
+        );
+    }
+
+    #[test]
+    fn the_parameter_table_splits_each_doc_at_its_source_tag() {
+        let table = parameter_table(&describe::<Toy>(&[]));
+        let mut lines = table.lines();
+        assert_eq!(
+            lines.next(),
+            Some("| key | default | source | description |")
+        );
+        let rows: Vec<&str> = lines.skip(1).collect();
+        assert_eq!(rows.len(), Toy::FIELDS.len());
+        let entropy = rows
+            .iter()
+            .find(|r| r.starts_with("| `entropy_coef`"))
+            .unwrap();
+        assert_eq!(
+            *entropy,
+            "| `entropy_coef` | `0.0` | [P] 0 | Entropy bonus. Also read as `ent_coef`. |"
+        );
+        let categories = rows
+            .iter()
+            .find(|r| r.starts_with("| `categories`"))
+            .unwrap();
+        assert!(
+            categories.ends_with("Read only with `policy = \"discrete\"`. |"),
+            "{categories}"
+        );
+        let p = Parameter {
+            key: "k",
+            default: "1".into(),
+            doc: "A | B, no tag".into(),
+            aliases: vec![],
+            read_only_with: None,
+        };
+        assert_eq!(p.description_and_source(), ("A | B, no tag", ""));
+        assert!(parameter_table(&[p]).contains("| `k` | `1` |  | A \\| B, no tag |"));
     }
 
     #[test]
@@ -520,7 +633,7 @@ mod tests {
         assert!(to_toml(&toy).contains("entropy_coef = 0.5"));
         let toy: Toy = parse("entropy_coef = 0.5", &["ent_coef=0.25".into()]).unwrap();
         assert_eq!(toy.entropy_coef, 0.25, "an override under the alias wins");
-        assert!(describe::<Toy>(&[]).contains("Also read as `ent_coef`"));
+        assert!(describe_text(&describe::<Toy>(&[])).contains("Also read as `ent_coef`"));
     }
 
     #[test]

@@ -21,7 +21,7 @@ pub struct AlgorithmEntry {
     /// One line for `--help`.
     pub about: &'static str,
     /// Every config key with its default (after `preset`) and documentation.
-    pub describe: fn(&[&str]) -> String,
+    pub describe: fn(&[&str]) -> Vec<crate::algo_config::Parameter>,
     /// `key=value` overrides this entry applies before the user's: an entry that runs
     /// another's config in one mode (`carsm-trpo` is TRPO with `gradient = "carsm"`).
     pub preset: &'static [&'static str],
@@ -58,6 +58,12 @@ pub trait Acting: Send {
 impl AlgorithmEntry {
     /// Every config key with its default and documentation.
     pub fn describe_config(&self) -> String {
+        crate::algo_config::describe_text(&self.parameters())
+    }
+
+    /// Every config key with its default, source and documentation, structured (the
+    /// book's parameter tables, [`crate::algo_config::parameter_table`]).
+    pub fn parameters(&self) -> Vec<crate::algo_config::Parameter> {
         (self.describe)(self.preset)
     }
 

@@ -11,6 +11,7 @@ use probrl_estimators::{EstimatorKind, EstimatorOptions};
 use probrl_experiments::{bench, grad, toy};
 use serde_json::json;
 
+mod docs_cmd;
 mod env_cmd;
 mod eval_cmd;
 mod pg_cmd;
@@ -67,6 +68,9 @@ enum Command {
     Data(vae_cmd::DataCommand),
     /// Run a dissertation result end to end (`probrl reproduce --help` lists the targets).
     Reproduce(train_cmd::ReproduceArgs),
+    /// The book's generated pages (the algorithms' parameter tables).
+    #[command(subcommand)]
+    Docs(docs_cmd::DocsCommand),
 }
 
 /// Estimator settings shared by `grad` and `toy`.
@@ -459,6 +463,7 @@ fn main() -> ExitCode {
         Command::Eval(args) => eval_cmd::run(args),
         Command::Plot(args) => train_cmd::plot(args),
         Command::Reproduce(args) => train_cmd::reproduce(args),
+        Command::Docs(command) => docs_cmd::run(command),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
