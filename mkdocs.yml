@@ -83,6 +83,24 @@ nav:
   - Reproduced results:
       - book/reproduce/index.md
       - MNIST tables: book/reproduce/mnist.md
+      - "fig2.3": book/reproduce/targets/fig2.3.md
+      - "table2.1": book/reproduce/targets/table2.1.md
+      - "table2.2": book/reproduce/targets/table2.2.md
+      - "fig3.1": book/reproduce/targets/fig3.1.md
+      - "fig3.2": book/reproduce/targets/fig3.2.md
+      - "figB.2": book/reproduce/targets/figB.2.md
+      - "fig3.3": book/reproduce/targets/fig3.3.md
+      - "fig3.4": book/reproduce/targets/fig3.4.md
+      - "carsm-ablation": book/reproduce/targets/carsm-ablation.md
+      - "pg-gradient": book/reproduce/targets/pg-gradient.md
+      - "fig3.5": book/reproduce/targets/fig3.5.md
+      - "table4.1": book/reproduce/targets/table4.1.md
+      - "table4.2": book/reproduce/targets/table4.2.md
+      - "fig4.1": book/reproduce/targets/fig4.1.md
+      - "fig4.2": book/reproduce/targets/fig4.2.md
+      - "fig4.3": book/reproduce/targets/fig4.3.md
+      - "idac-samples": book/reproduce/targets/idac-samples.md
+      - "ch5.2.1": book/reproduce/targets/ch5.2.1.md
   - Python:
       - book/python.md
       - API reference: book/python-api.md

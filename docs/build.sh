@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Builds the book into site/ (open site/book/index.html): the generated parameter tables
-# are checked against the code first, then MkDocs builds strictly, so a stale table, a
+# and target pages are checked against the code first, then MkDocs builds strictly, so a stale table, a
 # broken link or a missing anchor fails. Installs the pinned toolchain into .venv-docs
 # (or $PROBRL_DOCS_VENV); $PROBRL names a built `probrl` binary to check the tables with.
 set -euo pipefail
@@ -16,6 +16,7 @@ if [ -z "$PROBRL" ]; then
   PROBRL="${CARGO_TARGET_DIR:-target}/debug/probrl"
 fi
 "$PROBRL" docs parameters --check
+"$PROBRL" docs targets --check
 # (Not --quiet: MkDocs then stops counting warnings, and strict mode passes them.)
 log=$(mktemp)
 if ! NO_MKDOCS_2_WARNING=1 "$venv/bin/mkdocs" build --strict "$@" >"$log" 2>&1; then
