@@ -33,39 +33,39 @@ use crate::step_run::Trainable;
 
 crate::episodic_config! {
     /// A2C's hyperparameters (categorical or diagonal-Gaussian policy). Defaults: the
-    /// dissertation's [D] (§2.4.4, App. B.2.2) or probrl's [P].
+    /// dissertation's \[D\] (§2.4.4, App. B.2.2) or probrl's \[P\].
     pub struct A2cConfig {
-        /// Discount factor γ. [D] 0.99
+        /// Discount factor γ. \[D\] 0.99
         pub gamma: f64 = 0.99,
-        /// Hidden layer widths of the policy and of the critic. [D] 2×10 (Ch. 2)
+        /// Hidden layer widths of the policy and of the critic. \[D\] 2×10 (Ch. 2)
         pub hidden: Vec<usize> = vec![10, 10],
-        /// Hidden activation: "relu" or "tanh". [D] relu
+        /// Hidden activation: "relu" or "tanh". \[D\] relu
         pub activation: HiddenActivation = HiddenActivation::Relu,
-        /// Initialisation: "pytorch" (uniform ±1/√fan_in) or "authors" (N(0, 0.3²), biases 0.1). [P] pytorch
+        /// Initialisation: "pytorch" (uniform ±1/√fan_in) or "authors" (N(0, 0.3²), biases 0.1). \[P\] pytorch
         pub init: Init = Init::Pytorch,
-        /// Optimiser: "adam" or "rmsprop". [D] grid {Adam, RMSProp}
+        /// Optimiser: "adam" or "rmsprop". \[D\] grid {Adam, RMSProp}
         pub optimizer: Optimizer = Optimizer::Adam,
-        /// Policy learning rate. [D] grid {1, 3, 10, 30}e-3
+        /// Policy learning rate. \[D\] grid {1, 3, 10, 30}e-3
         pub learning_rate: f64 = 0.01,
-        /// Critic learning rate. [D] one optimiser for L = L_policy + 0.5 L_value
+        /// Critic learning rate. \[D\] one optimiser for L = L_policy + 0.5 L_value
         pub critic_learning_rate: f64 = 0.01,
-        /// Entropy bonus coefficient α (0 disables). [P] 0; Fig 2.3's files: [D] 0.01
+        /// Entropy bonus coefficient α (0 disables). \[P\] 0; Fig 2.3's files: \[D\] 0.01
         pub entropy_coef: f64 = 0.0,
-        /// Value-loss weight c in L = L_policy + c·L_value. [D] App. B.2.2: 0.5
+        /// Value-loss weight c in L = L_policy + c·L_value. \[D\] App. B.2.2: 0.5
         pub value_coef: f64 = 0.5,
-        /// GAE λ. [P] 0.95 (App. B.2.2 uses normalised GAE without stating λ)
+        /// GAE λ. \[P\] 0.95 (App. B.2.2 uses normalised GAE without stating λ)
         pub gae_lambda: f64 = 0.95,
-        /// Gradient steps per batch, v_iter. [P] 1 as Fig 2.3's A2C; App. B.2.2 (Ch. 3) uses 10
+        /// Gradient steps per batch, v_iter. \[P\] 1 as Fig 2.3's A2C; App. B.2.2 (Ch. 3) uses 10
         pub update_iterations: usize = 1,
-        /// Minimum steps per batch of whole episodes (0: one episode per update). [P] 0
+        /// Minimum steps per batch of whole episodes (0: one episode per update). \[P\] 0
         pub batch_steps: usize = 0,
-        /// Steps per batch from a persistent environment instead of whole episodes (0: whole episodes). [D] Ch. 3: T = 2048
+        /// Steps per batch from a persistent environment instead of whole episodes (0: whole episodes). \[D\] Ch. 3: T = 2048
         pub n_steps: usize = 0,
-        /// Global gradient-norm clipping (0 = none). [P] 0
+        /// Global gradient-norm clipping (0 = none). \[P\] 0
         pub max_grad_norm: f64 = 0.0,
-        /// Policy on a Box action space: "gaussian" or "discrete" (Ch. 3's discrete A2C). [P] gaussian
+        /// Policy on a Box action space: "gaussian" or "discrete" (Ch. 3's discrete A2C). \[P\] gaussian
         pub policy: PolicyKind = PolicyKind::Gaussian,
-        /// Bins per dimension C of a discretised Box space (policy = "discrete"). [D] 11
+        /// Bins per dimension C of a discretised Box space (policy = "discrete"). \[D\] 11
         pub categories: usize = 11,
     }
 

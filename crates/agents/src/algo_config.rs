@@ -1,5 +1,5 @@
 //! Per-algorithm configuration: one struct per algorithm, declared with
-//! [`algo_config!`] so that every field's doc comment is also its `--help` and TOML
+//! [`algo_config!`](macro@crate::algo_config) so that every field's doc comment is also its `--help` and TOML
 //! documentation; TOML files and `--set key=value` overrides over the defaults;
 //! unknown keys rejected with the closest known one; validation by the algorithm.
 //!
@@ -25,15 +25,15 @@
 //! - A key that only one mode reads is declared so (`modes { categories: policy in
 //!   ["discrete"] }`, [`AlgoConfig::MODE_KEYS`]): `--show-config` says when it is read,
 //!   and a `--set` of it while its mode is off is refused.
-//! - A source tag ends every key's documentation: [D]issertation, [C] the authors'
-//!   code, [P]robrl (with the library it follows, `[P: SB3]`).
+//! - A source tag ends every key's documentation: \[D\]issertation, \[C\] the authors'
+//!   code, \[P\]robrl (with the library it follows, `[P: SB3]`).
 
 use serde::Serialize;
 use serde::de::DeserializeOwned;
 
 use crate::error::TrainError;
 
-/// A configuration struct declared with [`algo_config!`].
+/// A configuration struct declared with [`algo_config!`](macro@crate::algo_config).
 pub trait AlgoConfig:
     Serialize + DeserializeOwned + Default + PartialEq + Clone + Send + Sync
 {
@@ -325,7 +325,7 @@ pub fn describe<C: AlgoConfig>(preset: &[&str]) -> Vec<Parameter> {
             default: defaults
                 .get(*key)
                 .map_or_else(|| "(none)".to_string(), |v| v.to_string()),
-            doc: doc.trim().to_string(),
+            doc: unescape(doc.trim()),
             aliases: ALIASES
                 .iter()
                 .filter(|(_, name)| name == key)
@@ -337,6 +337,12 @@ pub fn describe<C: AlgoConfig>(preset: &[&str]) -> Vec<Parameter> {
                 .map(mode_condition),
         })
         .collect()
+}
+
+/// A doc comment as text: its Markdown escapes of the source tags (`\[D\]`, written so
+/// that rustdoc does not read `[D]` as a link) undone.
+fn unescape(doc: &str) -> String {
+    doc.replace("\\[", "[").replace("\\]", "]")
 }
 
 /// The parameters as `--show-config` prints them: one TOML line each, its
@@ -553,13 +559,13 @@ mod tests {
     crate::algo_config! {
         /// A config with one aliased key.
         pub struct Toy {
-            /// Entropy bonus. [P] 0
+            /// Entropy bonus. \[P\] 0
             pub entropy_coef: f64 = 0.0,
-            /// Steps. [P] 10
+            /// Steps. \[P\] 10
             pub n_steps: u64 = 10,
-            /// Policy family. [P] gaussian
+            /// Policy family. \[P\] gaussian
             pub policy: String = "gaussian".into(),
-            /// Bins (policy = "discrete"). [P] 11
+            /// Bins (policy = "discrete"). \[P\] 11
             pub categories: usize = 11,
         }
         modes {

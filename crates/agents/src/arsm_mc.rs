@@ -31,28 +31,28 @@ use crate::step_run::Trainable;
 use probrl_estimators::categorical::log_softmax_into;
 
 crate::episodic_config! {
-    /// ARSM-MC's and ARS-MC's hyperparameters. Defaults: the dissertation's [D]
-    /// (§2.4.4) or the authors' code [C] (github.com/ARM-gradient/ARSM, rl/RL_ARSM.py).
+    /// ARSM-MC's and ARS-MC's hyperparameters. Defaults: the dissertation's \[D\]
+    /// (§2.4.4) or the authors' code \[C\] (github.com/ARM-gradient/ARSM, rl/RL_ARSM.py).
     pub struct ArsmMcConfig {
-        /// Discount factor γ of the rollouts' returns. [D] 0.99
+        /// Discount factor γ of the rollouts' returns. \[D\] 0.99
         pub gamma: f64 = 0.99,
-        /// Hidden layer widths of the policy. [D] 2×10
+        /// Hidden layer widths of the policy. \[D\] 2×10
         pub hidden: Vec<usize> = vec![10, 10],
-        /// Hidden activation: "relu" or "tanh". [D] relu
+        /// Hidden activation: "relu" or "tanh". \[D\] relu
         pub activation: HiddenActivation = HiddenActivation::Relu,
-        /// Initialisation: "pytorch" (uniform ±1/√fan_in) or "authors" (N(0, 0.3²), biases 0.1). [C] authors
+        /// Initialisation: "pytorch" (uniform ±1/√fan_in) or "authors" (N(0, 0.3²), biases 0.1). \[C\] authors
         pub init: Init = Init::Authors,
-        /// Optimiser: "adam" or "rmsprop". [D] grid {Adam, RMSProp}; [C] Adam
+        /// Optimiser: "adam" or "rmsprop". \[D\] grid {Adam, RMSProp}; \[C\] Adam
         pub optimizer: Optimizer = Optimizer::Adam,
-        /// Policy learning rate. [D] grid {1, 3, 10, 30}e-3; [C] 0.03
+        /// Policy learning rate. \[D\] grid {1, 3, 10, 30}e-3; \[C\] 0.03
         pub learning_rate: f64 = 0.03,
-        /// Entropy bonus coefficient (0 disables). [C] 0
+        /// Entropy bonus coefficient (0 disables). \[C\] 0
         pub entropy_coef: f64 = 0.0,
-        /// Global gradient-norm clipping (0 = none). [P] 0
+        /// Global gradient-norm clipping (0 = none). \[P\] 0
         pub max_grad_norm: f64 = 0.0,
-        /// Maximum state–pseudo-action rollouts per update, S_max. [D] 16 / 64 / 1024 for CartPole / Acrobot / LunarLander
+        /// Maximum state–pseudo-action rollouts per update, S_max. \[D\] 16 / 64 / 1024 for CartPole / Acrobot / LunarLander
         pub max_rollouts: usize = 16,
-        /// Re-draw the policy while an update's gradient is exactly zero during the first this many episodes (a bad initialisation learns nothing). [C] 25
+        /// Re-draw the policy while an update's gradient is exactly zero during the first this many episodes (a bad initialisation learns nothing). \[C\] 25
         pub reinit_zero_gradient_episodes: u64 = 25,
     }
 

@@ -49,52 +49,52 @@ pub enum EntropySchedule {
 }
 
 crate::episodic_config! {
-    /// CARSM's hyperparameters. Defaults: the dissertation's [D] (§3.3, App. B.2.2),
-    /// the authors' code [C], or probrl's [P].
+    /// CARSM's hyperparameters. Defaults: the dissertation's \[D\] (§3.3, App. B.2.2),
+    /// the authors' code \[C\], or probrl's \[P\].
     pub struct CarsmConfig {
-        /// Discount factor γ. [D] 0.99
+        /// Discount factor γ. \[D\] 0.99
         pub gamma: f64 = 0.99,
-        /// Hidden layer widths of the policy and of the critic. [D] 2×64
+        /// Hidden layer widths of the policy and of the critic. \[D\] 2×64
         pub hidden: Vec<usize> = vec![64, 64],
-        /// Hidden activation: "relu" or "tanh". [D] tanh
+        /// Hidden activation: "relu" or "tanh". \[D\] tanh
         pub activation: HiddenActivation = HiddenActivation::Tanh,
-        /// Initialisation: "pytorch" (uniform ±1/√fan_in) or "authors" (N(0, 0.3²), biases 0.1). [P] pytorch
+        /// Initialisation: "pytorch" (uniform ±1/√fan_in) or "authors" (N(0, 0.3²), biases 0.1). \[P\] pytorch
         pub init: Init = Init::Pytorch,
-        /// Optimiser: "adam" or "rmsprop". [C] adam
+        /// Optimiser: "adam" or "rmsprop". \[C\] adam
         pub optimizer: Optimizer = Optimizer::Adam,
-        /// Policy learning rate β_policy. [D] grid {1, 3}e-2
+        /// Policy learning rate β_policy. \[D\] grid {1, 3}e-2
         pub learning_rate: f64 = 0.01,
-        /// Critic learning rate β_critic. [D] grid {1, 3}e-2
+        /// Critic learning rate β_critic. \[D\] grid {1, 3}e-2
         pub critic_learning_rate: f64 = 0.01,
-        /// Decay both learning rates linearly to 0 over total_steps. [C] true; [P] false
+        /// Decay both learning rates linearly to 0 over total_steps. \[C\] true; \[P\] false
         pub linear_lr_decay: bool = false,
-        /// Re-create both optimisers (Adam state to zero) every update. [C] true; [P] false
+        /// Re-create both optimisers (Adam state to zero) every update. \[C\] true; \[P\] false
         pub reset_optimizers: bool = false,
-        /// Critic steps per policy step, n_critic (full batch of L + T rows). [D] grid {50, 150}
+        /// Critic steps per policy step, n_critic (full batch of L + T rows). \[D\] grid {50, 150}
         pub critic_steps: usize = 50,
-        /// Initial entropy coefficient λ_0. [D] 0.01
+        /// Initial entropy coefficient λ_0. \[D\] 0.01
         pub entropy_coef: f64 = 0.01,
-        /// How λ anneals: "exponential" or "authors". [D] exponential
+        /// How λ anneals: "exponential" or "authors". \[D\] exponential
         pub entropy_schedule: EntropySchedule = EntropySchedule::Exponential,
-        /// λ's factor per update under the exponential schedule. [P] 0.99 (the rate is not stated)
+        /// λ's factor per update under the exponential schedule. \[P\] 0.99 (the rate is not stated)
         pub entropy_decay: f64 = 0.99,
-        /// Soft target-update coefficient τ. [D] 0.01
+        /// Soft target-update coefficient τ. \[D\] 0.01
         pub tau: f64 = 0.01,
-        /// Target-update convention: "authors" ((1 − τ)·online + τ·target) or "dissertation" (τ·online + (1 − τ)·target). [C] authors, chosen by `reproduce carsm-ablation` (the text's lags ~100 updates behind)
+        /// Target-update convention: "authors" ((1 − τ)·online + τ·target) or "dissertation" (τ·online + (1 − τ)·target). \[C\] authors, chosen by `reproduce carsm-ablation` (the text's lags ~100 updates behind)
         pub target_update: TargetUpdate = TargetUpdate::Authors,
-        /// Steps per update T (from one persistent environment). [D] 2048
+        /// Steps per update T (from one persistent environment). \[D\] 2048
         pub n_steps: usize = 2048,
-        /// Off-policy targets per update L (0: L = T). [D] L = T
+        /// Off-policy targets per update L (0: L = T). \[D\] L = T
         pub off_policy_samples: usize = 0,
-        /// Replay buffer capacity. [C] 1e5
+        /// Replay buffer capacity. \[C\] 1e5
         pub replay_size: usize = 100_000,
-        /// Samples of ã ~ π′ for E Q′(s′, ã) (exact enumeration when C^K is not larger). [C] 100
+        /// Samples of ã ~ π′ for E Q′(s′, ã) (exact enumeration when C^K is not larger). \[C\] 100
         pub target_samples: usize = 100,
-        /// Value of the swaps that keep the true action: "return" (y_t, Alg. 6) or "critic". [D] return
+        /// Value of the swaps that keep the true action: "return" (y_t, Alg. 6) or "critic". \[D\] return
         pub true_action_value: TrueActionValue = TrueActionValue::Return,
-        /// Bins per dimension C of a Box action space (§3.4; ignored for Discrete). [D] 11
+        /// Bins per dimension C of a Box action space (§3.4; ignored for Discrete). \[D\] 11
         pub categories: usize = 11,
-        /// Global gradient-norm clipping of both networks (0 = none). [C] 0
+        /// Global gradient-norm clipping of both networks (0 = none). \[C\] 0
         pub max_grad_norm: f64 = 0.0,
     }
 

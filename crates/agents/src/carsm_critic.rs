@@ -426,7 +426,7 @@ impl CriticArsm {
         })
     }
 
-    /// CARSM's gradient of E[Q] with respect to the `T × K × C` logits φ (Alg. 6):
+    /// CARSM's gradient of E\[Q\] with respect to the `T × K × C` logits φ (Alg. 6):
     /// per state the sparse ARSM draw from the recorded noise, the critic's values of
     /// its unique pseudo actions (one batch over all states), and g_tkc (zero for a
     /// shut-down dimension); F of the unchanged swaps is `true_values[t]`, or the

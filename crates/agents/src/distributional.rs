@@ -15,7 +15,7 @@ fn huber(u: f32, kappa: f32) -> (f32, f32) {
 
 /// L_QR(x, y) = (1/(K·K′)) Σ_k Σ_k′ ρ^κ_{τ_k}(y_k′ − x_(k)) of eq. 4.5 for one (s, a):
 /// the generator's samples `samples` = x_{1:K} (in any order) are sorted and the k-th
-/// smallest is mapped to the quantile τ_k = (k − 0.5)/K; ρ^κ_τ(u) = |τ − 1[u < 0]|·L_κ(u)/κ
+/// smallest is mapped to the quantile τ_k = (k − 0.5)/K; ρ^κ_τ(u) = |τ − 1\[u < 0\]|·L_κ(u)/κ
 /// (eq. 4.6). Writes ∂L/∂x into `d_samples` (at each sample's own position; the sort
 /// is locally constant) and returns L. The dissertation has K′ = K and κ = 1. This is
 /// [`quantile_huber_loss_at`] with each sample's τ given by its rank — right for

@@ -61,7 +61,7 @@ pub enum MaskEstimator {
 
 crate::offpolicy_config! {
     /// DPQ's hyperparameters. §5.2.1 fixes none: the critic side is TD3's
-    /// (Stable-Baselines3's values) [P: TD3], the proposal's are probrl's [P].
+    /// (Stable-Baselines3's values) [P: TD3], the proposal's are probrl's \[P\].
     pub struct DpqConfig {
         /// Discount factor γ. [P: TD3] 0.99
         pub gamma: f64 = 0.99,
@@ -75,15 +75,15 @@ crate::offpolicy_config! {
         pub policy_delay: u64 = 2,
         /// Standard deviation σ of the exploration noise added to the chosen action. [P: TD3] 0.1
         pub exploration_noise: f64 = 0.1,
-        /// N: candidate actions per state, f_θ(s) itself among them. [P] 10
+        /// N: candidate actions per state, f_θ(s) itself among them. \[P\] 10
         pub candidates: usize = 10,
-        /// The masks' family: "gaussian" or "bernoulli". [P] gaussian
+        /// The masks' family: "gaussian" or "bernoulli". \[P\] gaussian
         pub mask: MaskFamily = MaskFamily::Gaussian,
-        /// The prior p(ε): σ₀ of N(1, σ₀²) (Gaussian), the keep probability p₀ of Bern(p₀) (Bernoulli). [P] 0.3
+        /// The prior p(ε): σ₀ of N(1, σ₀²) (Gaussian), the keep probability p₀ of Bern(p₀) (Bernoulli). \[P\] 0.3
         pub mask_prior: f64 = 0.3,
-        /// λ: the weight of KL(p_φ(ε|s) ‖ p(ε)) in J(φ). [P] 0.1
+        /// λ: the weight of KL(p_φ(ε|s) ‖ p(ε)) in J(φ). \[P\] 0.1
         pub kl_weight: f64 = 0.1,
-        /// The Bernoulli masks' gradient: "arm" or "rloo". [P] arm
+        /// The Bernoulli masks' gradient: "arm" or "rloo". \[P\] arm
         pub mask_estimator: MaskEstimator = MaskEstimator::Arm,
     }
 
@@ -93,8 +93,8 @@ crate::offpolicy_config! {
 
     loop(
         learning_starts: 10_000 => "Uniformly random actions and no training for this many steps. [P: rl-zoo] 10,000 as TD3",
-        eval_every: 5_000 => "Evaluate every this many environment steps. [P] 5,000",
-        eval_episodes: 10 => "Episodes per evaluation (argmax over fresh candidates, no exploration noise). [P] 10",
+        eval_every: 5_000 => "Evaluate every this many environment steps. \\[P\\] 5,000",
+        eval_episodes: 10 => "Episodes per evaluation (argmax over fresh candidates, no exploration noise). \\[P\\] 10",
     )
 
     check(self) {

@@ -138,7 +138,7 @@ pub trait EpisodicConfig: AlgoConfig {
     fn protocol(&self) -> Protocol;
 }
 
-/// Declares a Ch. 2 algorithm's config with [`algo_config!`](crate::algo_config): its
+/// Declares a Ch. 2 algorithm's config with [`algo_config!`](macro@crate::algo_config): its
 /// own fields, then the protocol fields every Ch. 2 algorithm shares (`episodes`,
 /// `total_steps`, `eval_every`, `eval_episodes`, `checkpoint_every`, `stop_when_solved`), and its
 /// [`EpisodicConfig`] with the given batch expressions (`0` or a field of `self`);
@@ -156,17 +156,17 @@ macro_rules! episodic_config {
             $(#[$meta])*
             pub struct $name {
                 $($fields)*
-                /// Training episodes of the run (0: no limit). [P] 1500
+                /// Training episodes of the run (0: no limit). \[P\] 1500
                 pub episodes: u64 = 1500,
-                /// Environment steps of the run (0: no limit; the run ends at the first limit reached). [P] 0
+                /// Environment steps of the run (0: no limit; the run ends at the first limit reached). \[P\] 0
                 pub total_steps: u64 = 0,
-                /// Evaluate every this many steps with deterministic episodes (0: one sampled episode after every update, Fig 2.3). [D] 0
+                /// Evaluate every this many steps with deterministic episodes (0: one sampled episode after every update, Fig 2.3). \[D\] 0
                 pub eval_every: u64 = 0,
-                /// Deterministic episodes per evaluation when eval_every > 0. [P] 10
+                /// Deterministic episodes per evaluation when eval_every > 0. \[P\] 10
                 pub eval_episodes: u64 = 10,
-                /// Checkpoint every this many updates (steps when eval_every > 0). [P] 100
+                /// Checkpoint every this many updates (steps when eval_every > 0). \[P\] 100
                 pub checkpoint_every: u64 = 100,
-                /// Stop once the environment's solved criterion is met. [P] false
+                /// Stop once the environment's solved criterion is met. \[P\] false
                 pub stop_when_solved: bool = false,
             }
             modes { $($($modes)*)? }

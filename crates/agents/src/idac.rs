@@ -112,37 +112,37 @@ impl Variant {
 }
 
 crate::offpolicy_config! {
-    /// IDAC's hyperparameters. Defaults: Table C.1 and §4.3 of the dissertation [D];
+    /// IDAC's hyperparameters. Defaults: Table C.1 and §4.3 of the dissertation \[D\];
     /// where the authors' TensorFlow code (zhougroup/IDAC) differs, its value is said
-    /// as [C].
+    /// as \[C\].
     pub struct IdacConfig {
-        /// Which update (Table 4.2): "idac", "idac-gaussian", "idac-single", "idac-implicit", "sac-j", "sdpg" or "sdpg-twin". [D] idac
+        /// Which update (Table 4.2): "idac", "idac-gaussian", "idac-single", "idac-implicit", "sac-j", "sdpg" or "sdpg-twin". \[D\] idac
         pub variant: Variant = Variant::Idac,
-        /// Discount factor γ. [D] Table C.1
+        /// Discount factor γ. \[D\] Table C.1
         pub gamma: f64 = 0.99,
-        /// Soft target update rate τ. [D] Table C.1
+        /// Soft target update rate τ. \[D\] Table C.1
         pub tau: f64 = 0.005,
-        /// Adam learning rate of the actor, the critics and η. [D] Table C.1
+        /// Adam learning rate of the actor, the critics and η. \[D\] Table C.1
         pub learning_rate: f64 = 3e-4,
-        /// Hidden layer widths (ReLU) of the actor and of each critic. [D] 2×256
+        /// Hidden layer widths (ReLU) of the actor and of each critic. \[D\] 2×256
         pub hidden: Vec<usize> = vec![256, 256],
-        /// Dimension of the actor's ξ and of the critics' ε, both N(0, I). [D] 5
+        /// Dimension of the actor's ξ and of the critics' ε, both N(0, I). \[D\] 5
         pub noise_dim: usize = 5,
-        /// K: generator samples per (s, a), the quantiles of the loss. [D] 51; [C] 1 (the runner never passes noise_num)
+        /// K: generator samples per (s, a), the quantiles of the loss. \[D\] 51; \[C\] 1 (the runner never passes noise_num)
         pub critic_samples: usize = 51,
-        /// J: actions per state in the policy loss. [D] 51
+        /// J: actions per state in the policy loss. \[D\] 51
         pub policy_actions: usize = 51,
-        /// L: extra ξ per state in the entropy bound of Lemma 6. [D] 21
+        /// L: extra ξ per state in the entropy bound of Lemma 6. \[D\] 21
         pub entropy_samples: usize = 21,
-        /// Huber threshold κ of the quantile loss. [D] 1
+        /// Huber threshold κ of the quantile loss. \[D\] 1
         pub kappa: f64 = 1.0,
         /// Standard deviation of the Gaussian exploration noise of the deterministic actor (sdpg variants). [P: TD3] 0.1
         pub exploration_noise: f64 = 0.1,
-        /// Initial temperature α = e^η. [P] 1 as SAC
+        /// Initial temperature α = e^η. \[P\] 1 as SAC
         pub alpha: f64 = 1.0,
-        /// Learn η by eq. 4.17 (else keep α fixed). [D]
+        /// Learn η by eq. 4.17 (else keep α fixed). \[D\]
         pub learn_alpha: bool = true,
-        /// Target entropy H̄ = −scale·dim(A). [D] scale 1
+        /// Target entropy H̄ = −scale·dim(A). \[D\] scale 1
         pub target_entropy_scale: f64 = 1.0,
     }
 
@@ -152,9 +152,9 @@ crate::offpolicy_config! {
     }
 
     loop(
-        learning_starts: 10_000 => "Uniformly random actions and no training for this many steps. [P] 10,000 as SAC",
-        eval_every: 2_000 => "Evaluate every this many environment steps. [D] §4.3.1: 2,000",
-        eval_episodes: 5 => "Episodes per evaluation, action tanh(μ(s, ξ)) with a fresh ξ. [D] 5; [C] 6",
+        learning_starts: 10_000 => "Uniformly random actions and no training for this many steps. \\[P\\] 10,000 as SAC",
+        eval_every: 2_000 => "Evaluate every this many environment steps. \\[D\\] §4.3.1: 2,000",
+        eval_episodes: 5 => "Episodes per evaluation, action tanh(μ(s, ξ)) with a fresh ξ. \\[D\\] 5; \\[C\\] 6",
     )
 
     check(self) {

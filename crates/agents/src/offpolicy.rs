@@ -80,15 +80,15 @@ macro_rules! offpolicy_config {
             $(#[$meta])*
             pub struct $name {
                 $($fields)*
-                /// Replay buffer capacity. [D] 10⁶
+                /// Replay buffer capacity. \[D\] 10⁶
                 pub buffer_size: usize = 1_000_000,
-                /// Minibatch size. [D] 256
+                /// Minibatch size. \[D\] 256
                 pub batch_size: usize = 256,
                 #[doc = $starts_doc]
                 pub learning_starts: u64 = $starts,
-                /// Train every this many steps of each environment copy. [D] 1
+                /// Train every this many steps of each environment copy. \[D\] 1
                 pub train_freq: u64 = 1,
-                /// Gradient steps each time it trains. [D] 1
+                /// Gradient steps each time it trains. \[D\] 1
                 pub gradient_steps: u64 = 1,
             }
             modes { $($($modes)*)? }

@@ -4,7 +4,7 @@
 //! [`crate::onpolicy`]), for `n_epochs` epochs over shuffled minibatches:
 //!
 //! r = π(a|s)/π_old(a|s), Â the minibatch-normalised GAE advantage,
-//! L = −mean min(r·Â, clip(r, 1 − ε, 1 + ε)·Â) + c_v·mean (V(s) − R)² − c_H·H[π],
+//! L = −mean min(r·Â, clip(r, 1 − ε, 1 + ε)·Â) + c_v·mean (V(s) − R)² − c_H·H\[π\],
 //!
 //! one Adam step on the policy mean network, log σ and the value network together,
 //! their joint gradient clipped to `max_grad_norm`. Networks: separate 2×64 tanh MLPs
@@ -70,8 +70,8 @@ crate::step_config! {
         pub normalize_reward: bool = false,
     }
     budget(
-        eval_every: 10_000 => "Evaluate at the first rollout boundary after every this many steps. [P]",
-        eval_episodes: 10 => "Deterministic episodes per evaluation. [P] 10",
+        eval_every: 10_000 => "Evaluate at the first rollout boundary after every this many steps. \\[P\\]",
+        eval_episodes: 10 => "Deterministic episodes per evaluation. \\[P\\] 10",
     )
 
     check(self) {

@@ -35,30 +35,30 @@ use crate::run_types::{Acting, AlgorithmEntry, RunRequest, Summary};
 use crate::step_run::Trainable;
 
 crate::episodic_config! {
-    /// RELAX's hyperparameters: the dissertation's A2C baseline's [D] (§2.4.4, App.
-    /// B.2.2) where they apply, probrl's [P] otherwise.
+    /// RELAX's hyperparameters: the dissertation's A2C baseline's \[D\] (§2.4.4, App.
+    /// B.2.2) where they apply, probrl's \[P\] otherwise.
     pub struct RelaxPgConfig {
-        /// Discount factor γ. [D] 0.99
+        /// Discount factor γ. \[D\] 0.99
         pub gamma: f64 = 0.99,
-        /// Hidden layer widths of the policy and of the control variate. [D] 2×10
+        /// Hidden layer widths of the policy and of the control variate. \[D\] 2×10
         pub hidden: Vec<usize> = vec![10, 10],
-        /// Hidden activation: "relu" or "tanh". [D] relu
+        /// Hidden activation: "relu" or "tanh". \[D\] relu
         pub activation: HiddenActivation = HiddenActivation::Relu,
-        /// Initialisation: "pytorch" (uniform ±1/√fan_in) or "authors" (N(0, 0.3²), biases 0.1). [P] pytorch
+        /// Initialisation: "pytorch" (uniform ±1/√fan_in) or "authors" (N(0, 0.3²), biases 0.1). \[P\] pytorch
         pub init: Init = Init::Pytorch,
-        /// Optimiser: "adam" or "rmsprop". [D] grid {Adam, RMSProp}
+        /// Optimiser: "adam" or "rmsprop". \[D\] grid {Adam, RMSProp}
         pub optimizer: Optimizer = Optimizer::Adam,
-        /// Policy learning rate. [D] grid {1, 3, 10, 30}e-3
+        /// Policy learning rate. \[D\] grid {1, 3, 10, 30}e-3
         pub learning_rate: f64 = 0.01,
-        /// Control-variate learning rate. [P] 0.01
+        /// Control-variate learning rate. \[P\] 0.01
         pub critic_learning_rate: f64 = 0.01,
-        /// Entropy bonus coefficient α (0 disables). [P] 0; Fig 2.3's files: [D] 0.01
+        /// Entropy bonus coefficient α (0 disables). \[P\] 0; Fig 2.3's files: \[D\] 0.01
         pub entropy_coef: f64 = 0.0,
-        /// Standardise each episode's returns-to-go (off: exactly unbiased). [D] App. B.2.2's "normalised advantage"
+        /// Standardise each episode's returns-to-go (off: exactly unbiased). \[D\] App. B.2.2's "normalised advantage"
         pub normalize_advantage: bool = true,
-        /// Global gradient-norm clipping (0 = none). [P] 0
+        /// Global gradient-norm clipping (0 = none). \[P\] 0
         pub max_grad_norm: f64 = 0.0,
-        /// Bins per dimension C of a discretised Box action space. [D] 11
+        /// Bins per dimension C of a discretised Box action space. \[D\] 11
         pub categories: usize = 11,
     }
 

@@ -34,24 +34,24 @@ use crate::run_types::{Acting, AlgorithmEntry, RunRequest};
 use crate::step_run::Trainable;
 
 crate::offpolicy_config! {
-    /// SAC's hyperparameters. Defaults: Table C.1 of the dissertation [D] where it
+    /// SAC's hyperparameters. Defaults: Table C.1 of the dissertation \[D\] where it
     /// fixes them, else Stable-Baselines3 / rl-zoo's [P: SB3] choices for MuJoCo.
     pub struct SacConfig {
-        /// Discount factor γ. [D] Table C.1
+        /// Discount factor γ. \[D\] Table C.1
         pub gamma: f64 = 0.99,
-        /// Soft target update rate τ. [D] Table C.1
+        /// Soft target update rate τ. \[D\] Table C.1
         pub tau: f64 = 0.005,
-        /// Adam learning rate of the actor, the critics and α. [D] Table C.1
+        /// Adam learning rate of the actor, the critics and α. \[D\] Table C.1
         pub learning_rate: f64 = 3e-4,
-        /// Hidden layer widths (ReLU) of the actor and of each critic. [D] 2×256
+        /// Hidden layer widths (ReLU) of the actor and of each critic. \[D\] 2×256
         pub hidden: Vec<usize> = vec![256, 256],
         /// Update the target critics every this many gradient steps. [P: SB3] 1
         pub target_update_interval: u64 = 1,
         /// Initial entropy coefficient α. [P: SB3] "auto" starts at 1
         pub alpha: f64 = 1.0,
-        /// Learn α by eq. 18 (else keep it fixed). [D]
+        /// Learn α by eq. 18 (else keep it fixed). \[D\]
         pub learn_alpha: bool = true,
-        /// Target entropy H̄ = −scale·dim(A). [D] scale 1
+        /// Target entropy H̄ = −scale·dim(A). \[D\] scale 1
         pub target_entropy_scale: f64 = 1.0,
         /// log π's tanh term: "sb3" (−log(1 − a² + 1e-6)) or "exact" (−log(1 − tanh² u)). [P: SB3] sb3
         pub squash_correction: SquashCorrection = SquashCorrection::Sb3,
@@ -63,8 +63,8 @@ crate::offpolicy_config! {
 
     loop(
         learning_starts: 10_000 => "Uniformly random actions and no training for this many steps. [P: rl-zoo] 10,000",
-        eval_every: 5_000 => "Evaluate every this many environment steps. [P] 5,000",
-        eval_episodes: 10 => "Deterministic episodes per evaluation. [P] 10",
+        eval_every: 5_000 => "Evaluate every this many environment steps. \\[P\\] 5,000",
+        eval_episodes: 10 => "Deterministic episodes per evaluation. \\[P\\] 10",
     )
 
     check(self) {

@@ -1,6 +1,6 @@
 //! The run loop's core that the two protocols ([`crate::offpolicy`]: act, store,
 //! train every step; [`crate::onpolicy`]: collect a rollout, train on it) drive:
-//! [`RunLoop`] owns the run directory with its resume checks, the counters saved in
+//! `RunLoop` owns the run directory with its resume checks, the counters saved in
 //! every checkpoint, wall time, evaluation rows, checkpoints, progress output and the
 //! end of a run (finished, out of time, or stopped by a signal); deterministic
 //! evaluation on a separate copy ([`evaluate_policy`]) and the summary.
@@ -19,7 +19,7 @@ pub trait Trainable: Send + Checkpointable {
     fn take_scalars(&mut self) -> Vec<f64>;
 }
 
-/// Declares a step-based algorithm's config with [`algo_config!`](crate::algo_config)
+/// Declares a step-based algorithm's config with [`algo_config!`](macro@crate::algo_config)
 /// (PPO's directly, every off-policy one through
 /// [`offpolicy_config!`](crate::offpolicy_config)): its own fields, then the budget
 /// block every step-based run shares — `total_steps`, `n_envs`, `eval_every`,
@@ -42,7 +42,7 @@ macro_rules! step_config {
             $(#[$meta])*
             pub struct $name {
                 $($fields)*
-                /// Environment steps of the run (all copies together). [D] 10⁶ for MuJoCo
+                /// Environment steps of the run (all copies together). \[D\] 10⁶ for MuJoCo
                 pub total_steps: u64 = 1_000_000,
                 /// Training copies of the environment, stepped together. [P: SB3] 1
                 pub n_envs: usize = 1,
@@ -50,7 +50,7 @@ macro_rules! step_config {
                 pub eval_every: u64 = $every,
                 #[doc = $episodes_doc]
                 pub eval_episodes: u64 = $episodes,
-                /// Checkpoint at the first evaluation this many steps after the last one. [P]
+                /// Checkpoint at the first evaluation this many steps after the last one. \[P\]
                 pub checkpoint_every: u64 = 50_000,
             }
             modes { $($($modes)*)? }

@@ -31,16 +31,16 @@ use crate::run_types::{Acting, AlgorithmEntry, RunRequest, Summary};
 use crate::step_run::Trainable;
 
 crate::offpolicy_config! {
-    /// TD3's hyperparameters. Defaults: the dissertation's Table C.1 [D] where it
+    /// TD3's hyperparameters. Defaults: the dissertation's Table C.1 \[D\] where it
     /// fixes them, else Fujimoto et al.'s / Stable-Baselines3's [P: SB3].
     pub struct Td3Config {
-        /// Discount factor γ. [D] Table C.1
+        /// Discount factor γ. \[D\] Table C.1
         pub gamma: f64 = 0.99,
-        /// Soft target update rate τ. [D] Table C.1
+        /// Soft target update rate τ. \[D\] Table C.1
         pub tau: f64 = 0.005,
         /// Adam learning rate of the actor and the critics. [P: SB3] 1e-3
         pub learning_rate: f64 = 1e-3,
-        /// Hidden layer widths (ReLU) of the actor and of each critic. [D] 2×256
+        /// Hidden layer widths (ReLU) of the actor and of each critic. \[D\] 2×256
         pub hidden: Vec<usize> = vec![256, 256],
         /// Update the actor and the targets every this many gradient steps. [P: SB3] 2
         pub policy_delay: u64 = 2,
@@ -54,8 +54,8 @@ crate::offpolicy_config! {
 
     loop(
         learning_starts: 10_000 => "Uniformly random actions and no training for this many steps. [P: rl-zoo] 10,000",
-        eval_every: 5_000 => "Evaluate every this many environment steps. [P] 5,000",
-        eval_episodes: 10 => "Deterministic episodes per evaluation. [P] 10",
+        eval_every: 5_000 => "Evaluate every this many environment steps. \\[P\\] 5,000",
+        eval_episodes: 10 => "Deterministic episodes per evaluation. \\[P\\] 10",
     )
 
     check(self) {

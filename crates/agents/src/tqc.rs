@@ -73,8 +73,8 @@ crate::offpolicy_config! {
 
     loop(
         learning_starts: 10_000 => "Uniformly random actions and no training for this many steps. [P: rl-zoo] 10,000",
-        eval_every: 5_000 => "Evaluate every this many environment steps. [P] 5,000",
-        eval_episodes: 10 => "Deterministic episodes per evaluation. [P] 10",
+        eval_every: 5_000 => "Evaluate every this many environment steps. \\[P\\] 5,000",
+        eval_episodes: 10 => "Deterministic episodes per evaluation. \\[P\\] 10",
     )
 
     check(self) {

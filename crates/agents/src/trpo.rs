@@ -50,62 +50,62 @@ pub enum GradientKind {
 }
 
 crate::episodic_config! {
-    /// TRPO's and CARSM-TRPO's hyperparameters. Defaults: the dissertation's [D]
-    /// (§3.2.1, App. B.2.2), OpenAI Baselines' TRPO [B], or probrl's [P].
+    /// TRPO's and CARSM-TRPO's hyperparameters. Defaults: the dissertation's \[D\]
+    /// (§3.2.1, App. B.2.2), OpenAI Baselines' TRPO \[B\], or probrl's \[P\].
     pub struct TrpoConfig {
-        /// Policy-gradient estimate: "a2c" (TRPO) or "carsm" (CARSM-TRPO). [D] a2c
+        /// Policy-gradient estimate: "a2c" (TRPO) or "carsm" (CARSM-TRPO). \[D\] a2c
         pub gradient: GradientKind = GradientKind::A2c,
-        /// Policy on a Box action space: "gaussian" or "discrete". [D] both in Fig 3.4; [P] gaussian
+        /// Policy on a Box action space: "gaussian" or "discrete". \[D\] both in Fig 3.4; \[P\] gaussian
         pub policy: PolicyKind = PolicyKind::Gaussian,
-        /// Bins per dimension C of a discretised Box space. [D] 11
+        /// Bins per dimension C of a discretised Box space. \[D\] 11
         pub categories: usize = 11,
-        /// Discount factor γ. [D] 0.99
+        /// Discount factor γ. \[D\] 0.99
         pub gamma: f64 = 0.99,
-        /// GAE λ (gradient = a2c). [B] 0.98
+        /// GAE λ (gradient = a2c). \[B\] 0.98
         pub gae_lambda: f64 = 0.98,
-        /// Hidden layer widths of every network. [D] 2×64
+        /// Hidden layer widths of every network. \[D\] 2×64
         pub hidden: Vec<usize> = vec![64, 64],
-        /// Hidden activation: "relu" or "tanh". [D] tanh
+        /// Hidden activation: "relu" or "tanh". \[D\] tanh
         pub activation: HiddenActivation = HiddenActivation::Tanh,
-        /// Initialisation: "pytorch" or "authors". [P] pytorch
+        /// Initialisation: "pytorch" or "authors". \[P\] pytorch
         pub init: Init = Init::Pytorch,
-        /// Optimiser of the value function and the critic: "adam" or "rmsprop". [B] adam
+        /// Optimiser of the value function and the critic: "adam" or "rmsprop". \[B\] adam
         pub optimizer: Optimizer = Optimizer::Adam,
-        /// Maximum mean KL(π_old ‖ π_new) per step, δ. [D] 0.01
+        /// Maximum mean KL(π_old ‖ π_new) per step, δ. \[D\] 0.01
         pub max_kl: f64 = 0.01,
-        /// Conjugate-gradient iterations. [B] 10
+        /// Conjugate-gradient iterations. \[B\] 10
         pub cg_iterations: usize = 10,
-        /// Damping added to the Fisher matrix. [B] 0.01
+        /// Damping added to the Fisher matrix. \[B\] 0.01
         pub cg_damping: f64 = 0.01,
-        /// Halvings of the step the line search tries. [B] 10
+        /// Halvings of the step the line search tries. \[B\] 10
         pub line_search_steps: usize = 10,
-        /// Initial entropy coefficient λ (decayed by entropy_decay per update). [D] 0.01
+        /// Initial entropy coefficient λ (decayed by entropy_decay per update). \[D\] 0.01
         pub entropy_coef: f64 = 0.01,
-        /// λ's factor per update. [P] 0.99
+        /// λ's factor per update. \[P\] 0.99
         pub entropy_decay: f64 = 0.99,
-        /// Initial log σ of the Gaussian policy. [B] 0
+        /// Initial log σ of the Gaussian policy. \[B\] 0
         pub log_std_init: f64 = 0.0,
-        /// Value-function learning rate (gradient = a2c). [B] 3e-4 → [P] 1e-3
+        /// Value-function learning rate (gradient = a2c). \[B\] 3e-4 → \[P\] 1e-3
         pub value_learning_rate: f64 = 1e-3,
-        /// Full-batch value-function steps per update (gradient = a2c). [D] v_iter = 10
+        /// Full-batch value-function steps per update (gradient = a2c). \[D\] v_iter = 10
         pub value_steps: usize = 10,
-        /// Steps per update T. [D] 2048
+        /// Steps per update T. \[D\] 2048
         pub n_steps: usize = 2048,
-        /// Critic learning rate (gradient = carsm). [D] grid {1, 3}e-2
+        /// Critic learning rate (gradient = carsm). \[D\] grid {1, 3}e-2
         pub critic_learning_rate: f64 = 0.01,
-        /// Critic steps per update (gradient = carsm). [D] grid {50, 150}
+        /// Critic steps per update (gradient = carsm). \[D\] grid {50, 150}
         pub critic_steps: usize = 50,
-        /// Soft target-update coefficient τ (gradient = carsm). [D] 0.01
+        /// Soft target-update coefficient τ (gradient = carsm). \[D\] 0.01
         pub tau: f64 = 0.01,
-        /// Target-update convention, as CARSM's (gradient = carsm): "authors" or "dissertation". [C] authors, as CARSM's default (the authors' `carsm_trpo.py` updates its targets so)
+        /// Target-update convention, as CARSM's (gradient = carsm): "authors" or "dissertation". \[C\] authors, as CARSM's default (the authors' `carsm_trpo.py` updates its targets so)
         pub target_update: TargetUpdate = TargetUpdate::Authors,
-        /// Off-policy critic rows per update, L (0: L = T; gradient = carsm). [D] L = T
+        /// Off-policy critic rows per update, L (0: L = T; gradient = carsm). \[D\] L = T
         pub off_policy_samples: usize = 0,
-        /// Replay buffer capacity (gradient = carsm). [C] 1e5
+        /// Replay buffer capacity (gradient = carsm). \[C\] 1e5
         pub replay_size: usize = 100_000,
-        /// Draws of ã ~ π′ for E Q′ (gradient = carsm). [C] 100
+        /// Draws of ã ~ π′ for E Q′ (gradient = carsm). \[C\] 100
         pub target_samples: usize = 100,
-        /// Value of the swaps that keep the true action: "return" (y_t, Alg. 6) or "critic" (gradient = carsm). [D] return
+        /// Value of the swaps that keep the true action: "return" (y_t, Alg. 6) or "critic" (gradient = carsm). \[D\] return
         pub true_action_value: TrueActionValue = TrueActionValue::Return,
     }
 

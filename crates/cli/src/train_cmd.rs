@@ -29,7 +29,7 @@ pub struct TrainArgs {
     /// Seed of everything random in the run.
     #[arg(long, default_value_t = 0)]
     seed: u64,
-    /// Run directory (default: runs/<algo>-<env>-seed<seed>).
+    /// Run directory (default: runs/ALGO-ENV-seedSEED).
     #[arg(long)]
     out: Option<PathBuf>,
     /// Where the networks run: cpu (hand-written dense passes, the fastest on CPU),

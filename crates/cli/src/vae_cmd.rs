@@ -18,8 +18,8 @@ pub struct RunArgs {
     /// Directory with the four MNIST idx(.gz) files (default: $PROBRL_DATA_DIR).
     #[arg(long)]
     data_dir: Option<PathBuf>,
-    /// Run directory (default: runs/vae-<estimator>-l<layers>-seed<seed> or
-    /// runs/scn-<estimator>-seed<seed>).
+    /// Run directory (default: runs/vae-ESTIMATOR-lLAYERS-seedSEED or
+    /// runs/scn-ESTIMATOR-seedSEED).
     #[arg(long)]
     out: Option<PathBuf>,
     /// Continue the run in --out from its checkpoint (--epochs may be raised).

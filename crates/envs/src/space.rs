@@ -30,7 +30,7 @@ pub enum Space {
         /// Element type.
         dtype: Dtype,
     },
-    /// A vector of discrete choices, {0..nvec[i]} each.
+    /// A vector of discrete choices, {0..nvec\[i\]} each.
     MultiDiscrete {
         /// Choices per dimension.
         nvec: Vec<usize>,

@@ -121,7 +121,7 @@ pub fn score_function(probs: &[f64], categories: usize, actions: &[usize]) -> Ve
 }
 
 /// The exact gradient of E[f(z)], z ~ Cat(σ(φ)), by eq. (2.3):
-/// ∇_{φ_c} = σ(φ)_c (f(c) − E[f]).
+/// ∇_{φ_c} = σ(φ)_c (f(c) − E\[f\]).
 pub fn true_gradient(logits: &[f64], rewards: &[f64]) -> Result<Vec<f64>, EstimatorError> {
     check_logits(logits, logits.len())?;
     if rewards.len() != logits.len() {

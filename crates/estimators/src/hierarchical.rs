@@ -36,7 +36,7 @@ pub struct HierarchicalGradient {
     pub actions: Vec<Vec<usize>>,
     /// The logits Φ_t each layer was sampled with.
     pub logits: Vec<Vec<f64>>,
-    /// ∇_{Φ_t} E[f] estimates (eq. A.16), `K_t × C` per layer. Back-propagate
+    /// ∇_{Φ_t} E\[f\] estimates (eq. A.16), `K_t × C` per layer. Back-propagate
     /// Σ_t Σ_kc g_tkc φ_tkc through the networks that produced the logits.
     pub gradients: Vec<Vec<f64>>,
     /// Number of unique pseudo action vectors per layer (reward evaluations spent).

@@ -64,7 +64,7 @@ impl EstimatorKind {
         }
     }
 
-    /// Whether E[estimate] equals the true gradient.
+    /// Whether E\[estimate\] equals the true gradient.
     pub fn is_unbiased(self) -> bool {
         !matches!(
             self,

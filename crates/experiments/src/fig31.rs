@@ -141,15 +141,15 @@ pub enum DiscreteEstimator {
 pub struct Fig31Config {
     /// Trials per policy and bandit.
     pub trials: usize,
-    /// Actions per iteration. [D] 100
+    /// Actions per iteration. \[D\] 100
     pub batch: usize,
-    /// Step size. [C] 0.01
+    /// Step size. \[C\] 0.01
     pub learning_rate: f64,
-    /// λ at the start, decayed as (1 − n/N)². [C] 1
+    /// λ at the start, decayed as (1 − n/N)². \[C\] 1
     pub entropy_start: f64,
-    /// Actions of the discrete policy. [D] 21
+    /// Actions of the discrete policy. \[D\] 21
     pub categories: usize,
-    /// The discrete policy's estimator. [D] ARSM
+    /// The discrete policy's estimator. \[D\] ARSM
     pub estimator: DiscreteEstimator,
     /// Columns of the heatmaps (iterations are averaged in blocks).
     pub heat_columns: usize,

@@ -30,7 +30,7 @@ pub struct GradReport {
     pub mean_evaluations: f64,
 }
 
-/// Draws `samples` estimates of ∇_φ E[f] with `kind` and summarises them.
+/// Draws `samples` estimates of ∇_φ E\[f\] with `kind` and summarises them.
 pub fn monte_carlo(
     kind: EstimatorKind,
     logits: &[f64],

@@ -2,7 +2,7 @@
 //!
 //! The dissertation's experiments, each a function that writes its CSV files and plots:
 //! the toy problem of Fig 2.1 / A.1 / A.2 ([`toy`]), the Monte Carlo study of a single
-//! gradient ([`grad`]), the swap-step benchmark ([`bench`]), Fig 2.3 ([`fig23`]), the
+//! gradient ([`grad`]), the swap-step benchmark ([`bench`](mod@bench)), Fig 2.3 ([`fig23`]), the
 //! MNIST tables 2.1 and 2.2 ([`table21`], [`table22`]), and Chapter 4's Tables 4.1 / 4.2
 //! with Fig 4.1 / 4.3 ([`table4`]) and Fig 4.2 ([`fig42`]). [`plot`] is the shared
 //! figure code.

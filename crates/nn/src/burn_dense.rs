@@ -1,4 +1,4 @@
-//! [`BurnMlp`]: the network of [`DenseMlp`](crate::DenseMlp) — the same flat parameter
+//! [`BurnMlp`]: the network of [`DenseMlp`] — the same flat parameter
 //! layout, the same activations — evaluated by Burn on any of its devices (the `flex`
 //! CPU backend always; `cuda` and `wgpu` with the cargo features of those names).
 //!

@@ -5,7 +5,7 @@
 //! pass is ~200 multiply-adds, far less than the per-call overhead of any tensor
 //! framework, and ARSM-MC runs hundreds of thousands of them in its pseudo-action
 //! rollouts. These networks are exact (checked against finite differences and against
-//! Burn's [`Mlp`](crate::Mlp)), allocation-free in the hot path, deterministic for any
+//! Burn's `Mlp`), allocation-free in the hot path, deterministic for any
 //! thread count, and their whole training state is a few flat vectors, which makes
 //! checkpoints trivial. Layers with many multiply-adds per batch (the VAEs of §2.4.2)
 //! switch to blocked SIMD products ([`crate::gemm`]), which keeps the same code exact
@@ -642,7 +642,7 @@ impl DenseMlp {
 }
 
 impl DenseMlp {
-    /// ∂(Σ_o d_output[r, o]·y[r, o])/∂x[r] for every row r of the last forward pass:
+    /// ∂(Σ_o d_output\[r, o\]·y\[r, o\])/∂x\[r\] for every row r of the last forward pass:
     /// the gradient with respect to the inputs (`batch × inputs`).
     pub fn input_gradient(&self, cache: &DenseCache, d_output: &[f32]) -> Vec<f32> {
         let batch = cache.batch;

@@ -116,7 +116,7 @@ const EXP2_32NDS: [u64; 32] = [
 
 /// e^x in `f32` by the algorithm of glibc's `expf` (2.27 and later, as its FMA build
 /// runs it): in `f64`, x·32/ln 2 = k + r with |r| ≤ 1/2, e^x = 2^(k/32)·2^(r/32) with
-/// 2^(k/32) from [`EXP2_32NDS`] and 2^(r/32) from a cubic, rounded once to `f32`.
+/// 2^(k/32) from `EXP2_32NDS` and 2^(r/32) from a cubic, rounded once to `f32`.
 /// Within 1 ulp of e^x (test; glibc documents 0.502). The same bits as `f32::exp` on
 /// x86-64 Linux with FMA (test), and the same bits on every machine: the fused
 /// multiply-adds are `mul_add` (hardware where the caller is built for it, else the

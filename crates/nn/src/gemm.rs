@@ -17,7 +17,7 @@
 //! products are computed here ([`Route::Dot`], [`Route::BlockedDot`]) with gemm's
 //! AVX-512 order (16 lanes, the same partial sums and reduction tree) at every level,
 //! which keeps the results that AVX-512 machines produced; the code is the same at
-//! every level ([`crate::simd_levels`]), only the instructions differ. [`reference`]
+//! every level ([`crate::simd_levels`]), only the instructions differ. [`reference`](fn@reference)
 //! writes every route's order out one output at a time: the tests hold the products
 //! to it bit for bit, and under a capped [`crate::simd::level`] it stands in for
 //! gemm's kernels, which cannot be capped.

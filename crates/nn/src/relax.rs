@@ -56,7 +56,7 @@ pub struct RelaxEstimate {
     pub action: Vec<usize>,
     /// f(b).
     pub reward: f64,
-    /// ĝ ≈ ∇_φ E[f], `K × C`.
+    /// ĝ ≈ ∇_φ E\[f\], `K × C`.
     pub gradient: Vec<f64>,
 }
 

@@ -17,7 +17,7 @@
 
 use std::path::{Path, PathBuf};
 
-/// The environment variable that makes [`check`] write the files instead of
+/// The environment variable that makes [`Golden::check`] write the files instead of
 /// comparing.
 pub const BLESS: &str = "PROBRL_BLESS";
 

@@ -2,10 +2,10 @@
 //! Table 2.1, Table A.1) trained with every categorical gradient estimator.
 //!
 //! **Model (Table A.1, as the ARSM authors' code builds it).** K = 20 categorical
-//! variables of C = 10 categories. Encoder 784 → [512] → [256] → K(C−1) with
+//! variables of C = 10 categories. Encoder 784 → \[512\] → \[256\] → K(C−1) with
 //! LeakyReLU(0.2); each variable's first logit is pinned at 0, so the 200 logits of
 //! Table A.1 have 180 free ones (softmax is shift-invariant: the same model class).
-//! Decoder one-hot(z) (200) → [256] → [512] → 784 Bernoulli logits; uniform prior.
+//! Decoder one-hot(z) (200) → \[256\] → \[512\] → 784 Bernoulli logits; uniform prior.
 //! The two-layer model adds z₂ with q(z₂ | z₁) and p(z₁ | z₂) both linear (200 → 180
 //! free logits) and a uniform p(z₂). Weights start Glorot-uniform, biases at zero
 //! (TensorFlow's defaults, which the authors used).
