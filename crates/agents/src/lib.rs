@@ -26,6 +26,28 @@
 //!   [`episode`] (seeded streams, episodes, snapshot rollouts), [`metrics`] (named
 //!   scalars, the per-update trackers). Run directories, checkpoints, metrics files
 //!   and progress output are [`probrl_run`]'s.
+//!
+//! Train an agent, then load it back and act with it (`probrl train` and `probrl eval`
+//! do the same):
+//!
+//! ```
+//! use probrl_agents::policy::Policy;
+//! use probrl_agents::registry::{RunRequest, run};
+//! use probrl_estimators::Rng;
+//!
+//! let dir = tempfile::tempdir()?;
+//! let mut request = RunRequest::new("td3", "Pendulum-v1", dir.path().join("td3"));
+//! request.total_steps = Some(300);
+//! request.overrides = ["hidden=[16, 16]", "learning_starts=100", "batch_size=16",
+//!     "eval_every=300", "eval_episodes=1"].map(String::from).to_vec();
+//! let summary = run(&request)?;
+//! assert_eq!(summary.env_steps, 300);
+//!
+//! let mut policy = Policy::load(&request.out)?;
+//! let action = policy.act(&[1.0, 0.0, 0.0], true, &mut Rng::new(0))?;
+//! assert!(action[0].abs() <= 2.0); // Pendulum's torque bound
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
 
 pub mod a2c;
 pub mod actions;

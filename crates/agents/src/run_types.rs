@@ -131,6 +131,29 @@ pub struct RunRequest {
 }
 
 impl RunRequest {
+    /// A run of `algo` on `env_id` into `out` as `probrl train ALGO --env ENV --out OUT`
+    /// with nothing else given: seed 0, the built-in config file, the config's own
+    /// budget, no output while training, the CPU networks. Set the fields to change
+    /// any of it.
+    pub fn new(algo: &str, env_id: &str, out: impl Into<PathBuf>) -> Self {
+        Self {
+            algo: algo.into(),
+            env_id: env_id.into(),
+            config_text: None,
+            overrides: Vec::new(),
+            seed: 0,
+            out: out.into(),
+            max_wall_secs: None,
+            total_steps: None,
+            episodes: None,
+            stop_when_solved: false,
+            resume: false,
+            progress: Progress::Quiet,
+            device: "cpu".into(),
+            video_every: None,
+        }
+    }
+
     /// The network backend `device` names.
     pub fn backend(&self) -> Result<NetBackend, TrainError> {
         NetBackend::from_name(&self.device).map_err(|e| TrainError::Config(e.to_string()))

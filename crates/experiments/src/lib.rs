@@ -6,6 +6,17 @@
 //! MNIST tables 2.1 and 2.2 ([`table21`], [`table22`]), and Chapter 4's Tables 4.1 / 4.2
 //! with Fig 4.1 / 4.3 ([`table4`]) and Fig 4.2 ([`fig42`]). [`plot`] is the shared
 //! figure code.
+//!
+//! ```
+//! use probrl_estimators::EstimatorKind;
+//! use probrl_experiments::toy::{ToyConfig, run_one};
+//!
+//! // Fig 2.1's toy problem, C = R = 30, for 200 steps of ARSM.
+//! let config = ToyConfig { iters: 200, ..ToyConfig::default() };
+//! let run = run_one(&config, EstimatorKind::Arsm)?;
+//! assert_eq!(run.expected_reward.len(), 200);
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
 
 pub mod bench;
 pub mod bench_carsm;

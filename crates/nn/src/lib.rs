@@ -7,6 +7,17 @@
 //! same parameters on Burn's `flex` CPU backend, or on `cuda` / `wgpu` with the cargo
 //! features of those names, see [`device`]); and the RELAX estimator with its learned
 //! control variate.
+//!
+//! ```
+//! use probrl_nn::{DenseActivation, DenseCache, DenseMlp};
+//! use probrl_estimators::Rng;
+//!
+//! // A 3 → 16 → 16 → 1 ReLU network, initialised from a seed; two inputs at once.
+//! let net = DenseMlp::new(&[3, 16, 16, 1], DenseActivation::Relu, &mut Rng::new(0));
+//! let mut cache = DenseCache::default();
+//! net.forward(&[0.1, 0.2, 0.3, -1.0, 0.0, 1.0], 2, &mut cache);
+//! assert_eq!(cache.output().len(), 2);
+//! ```
 
 mod adam;
 pub mod burn_dense;

@@ -6,6 +6,17 @@
 //! every platform and thread count. The generator is xoshiro256++ (Blackman & Vigna),
 //! seeded through SplitMix64; [`Rng::stream`] derives independent streams from one
 //! seed, e.g. one per parallel rollout.
+//!
+//! ```
+//! use probrl_rng::Rng;
+//!
+//! let (mut a, mut b) = (Rng::new(7), Rng::new(7));
+//! assert_eq!(a.uniform(), b.uniform()); // a seed fixes every draw
+//! // Stream 3 of seed 7 is the same wherever and whenever it is made: a parallel job
+//! // draws the same numbers on any thread.
+//! assert_eq!(Rng::stream(7, 3).normal(), Rng::stream(7, 3).normal());
+//! assert_ne!(Rng::stream(7, 3).uniform(), Rng::stream(7, 4).uniform());
+//! ```
 
 pub mod numpy;
 mod ziggurat_tables;

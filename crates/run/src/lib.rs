@@ -13,6 +13,21 @@
 //! * [`names`]: "did you mean …?" for mistyped names;
 //! * [`golden`]: golden runs — short seeded runs whose metrics are committed and
 //!   compared exactly, so that any change of a result is seen and deliberate.
+//!
+//! ```
+//! use probrl_run::checkpoint::Checkpoint;
+//!
+//! let dir = tempfile::tempdir()?;
+//! let path = dir.path().join("checkpoint.safetensors");
+//! let mut state = Checkpoint::default();
+//! state.put_tensor("actor", &[0.5, -0.25]);
+//! state.put_u64("updates", 42);
+//! state.save_atomic(&path)?; // the previous file stays until the new one is whole
+//! let (back, _) = Checkpoint::load_latest(&path)?;
+//! assert_eq!(back.tensor("actor")?, &[0.5, -0.25]);
+//! assert_eq!(back.u64("updates")?, 42);
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
 
 pub mod atomic;
 pub mod checkpoint;
