@@ -3,7 +3,7 @@
 //! a run without a config file writes.
 
 use probrl_agents::registry::ALGORITHMS;
-use probrl_agents::{Progress, RunRequest, TrainError};
+use probrl_agents::{RunRequest, TrainError};
 
 /// `key = value` lines of a `--show-config` text (documentation lines are indented).
 fn described_values(text: &str) -> toml::Table {
@@ -20,20 +20,9 @@ fn run_config(algo: &str, env: &str) -> Result<toml::Table, TrainError> {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("run");
     let request = RunRequest {
-        algo: algo.to_string(),
-        env_id: env.to_string(),
         config_text: Some(String::new()),
-        overrides: Vec::new(),
-        seed: 0,
-        out: out.clone(),
         max_wall_secs: Some(0.0),
-        total_steps: None,
-        episodes: None,
-        stop_when_solved: false,
-        resume: false,
-        progress: Progress::Quiet,
-        device: "cpu".into(),
-        video_every: None,
+        ..RunRequest::new(algo, env, out.clone())
     };
     probrl_agents::registry::run(&request)?;
     let text = std::fs::read_to_string(out.join("config.toml")).unwrap();

@@ -216,17 +216,7 @@ pub fn reproduce(
     )?;
     let planned_seeds = |env: &str| seeds.unwrap_or((plan.seeds)(env));
     let mut text = report(budget, &plan, &outcomes, &diversity, total, &planned_seeds);
-    if runs.len() < planned.len() {
-        text.insert_str(
-            text.find("\n\n").map_or(0, |i| i + 2),
-            &format!(
-                "**A campaign in progress: {} of {} runs have finished**; a row with fewer \
-                 seeds than planned says \"k of n\", and rows with none are not shown.\n\n",
-                runs.len(),
-                planned.len()
-            ),
-        );
-    }
+    comparison::mark_in_progress(&mut text, runs.len(), planned.len());
     let path = out.join("report.md");
     write_atomic(&path, text.as_bytes())?;
     Ok((path, outcomes, diversity))

@@ -133,6 +133,21 @@ pub fn outcomes(arms: &[Arm]) -> Result<Vec<Outcome>, ExperimentError> {
         .collect()
 }
 
+/// Marks `report` as a campaign's partial report when `finished` < `planned` runs: a
+/// line after its title paragraph.
+pub fn mark_in_progress(report: &mut String, finished: usize, planned: usize) {
+    if finished < planned {
+        report.insert_str(
+            report.find("\n\n").map_or(0, |i| i + 2),
+            &format!(
+                "**A campaign in progress: {finished} of {planned} runs have finished**; a row \
+                 with fewer seeds than planned says \"k of n\", and rows with none are not \
+                 shown.\n\n"
+            ),
+        );
+    }
+}
+
 /// How one ordering reads an outcome.
 type Reading = fn(&Outcome) -> f64;
 

@@ -12,7 +12,6 @@ use std::path::{Path, PathBuf};
 
 use rayon::prelude::*;
 
-use probrl_agents::Progress;
 use probrl_agents::idac::{Idac, IdacConfig};
 use probrl_agents::offpolicy::OffPolicyAgent;
 use probrl_agents::registry::{RunRequest, run};
@@ -191,20 +190,9 @@ pub fn reproduce(
             let dir = out.join("runs").join(name);
             remove_run_dir(&dir)?;
             run(&RunRequest {
-                algo: "idac".into(),
-                env_id: env.into(),
-                config_text: None,
                 overrides: overrides(budget, variant),
-                seed: 0,
-                out: dir.clone(),
-                max_wall_secs: None,
                 total_steps: Some(steps),
-                episodes: None,
-                stop_when_solved: false,
-                resume: false,
-                progress: Progress::Quiet,
-                device: "cpu".into(),
-                video_every: None,
+                ..RunRequest::new("idac", env, dir.clone())
             })?;
             if !quiet {
                 eprintln!("fig4.2 {name}: {steps} steps on {env}");

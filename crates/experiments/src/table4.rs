@@ -407,17 +407,7 @@ pub fn reproduce(
     };
     plot_labelled(&curves, out, figure, plan.smooth)?;
     let mut report = report(target, &plan, &outcomes, figure, total);
-    if finished.len() < planned.len() {
-        report.insert_str(
-            report.find("\n\n").map_or(0, |i| i + 2),
-            &format!(
-                "**A campaign in progress: {} of {} runs have finished**; a row with fewer \
-                 seeds than planned says \"k of n\", and rows with none are not shown.\n\n",
-                finished.len(),
-                planned.len()
-            ),
-        );
-    }
+    comparison::mark_in_progress(&mut report, finished.len(), planned.len());
     let path = out.join("report.md");
     write_atomic(&path, report.as_bytes())?;
     Ok((path, outcomes))

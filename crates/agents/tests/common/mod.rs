@@ -5,7 +5,6 @@ use std::path::Path;
 
 use std::sync::Arc;
 
-use probrl_agents::Progress;
 use probrl_agents::episode::EnvMaker;
 use probrl_agents::onpolicy::{OnPolicyAgent, UpdateContext, episode_rollout};
 use probrl_agents::registry::RunRequest;
@@ -53,20 +52,11 @@ pub fn step_request(
     resume: bool,
 ) -> RunRequest {
     RunRequest {
-        algo: algo.into(),
-        env_id: env.into(),
-        config_text: None,
         overrides: overrides.iter().map(|s| s.to_string()).collect(),
         seed,
-        out: out.to_path_buf(),
-        max_wall_secs: None,
         total_steps: Some(total_steps),
-        episodes: None,
-        stop_when_solved: false,
         resume,
-        progress: Progress::Quiet,
-        device: "cpu".into(),
-        video_every: None,
+        ..RunRequest::new(algo, env, out)
     }
 }
 
