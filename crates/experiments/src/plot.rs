@@ -444,9 +444,8 @@ mod tests {
     use super::*;
 
     fn svg_of(panel: Panel) -> String {
-        let dir = std::env::temp_dir().join(format!("probrl-plot-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        let path = dir.join(format!("{}.svg", panel.title));
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join(format!("{}.svg", panel.title));
         draw_grid(&path, 1, 1, &[panel]).unwrap();
         std::fs::read_to_string(&path).unwrap()
     }
