@@ -56,6 +56,7 @@ nav:
       - Reproducibility: book/concepts/reproducibility.md
   - Environments:
       - book/environments/index.md
+      - Classic control: book/environments/classic-control.md
       - Box2D: book/environments/box2d.md
       - MuJoCo: book/environments/mujoco.md
   - Algorithms:
