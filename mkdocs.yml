@@ -9,6 +9,7 @@ use_directory_urls: false
 strict: true
 exclude_docs: |
   requirements.txt
+  hooks.py
   build.sh
   results/**/runs/
   book/algorithms/parameters/
@@ -37,6 +38,8 @@ markdown_extensions:
   - pymdownx.snippets:
       base_path: [docs/book]
       check_paths: true
+hooks:
+  - docs/hooks.py
 plugins:
   - search
   - mkdocstrings:
