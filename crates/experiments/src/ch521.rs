@@ -494,6 +494,54 @@ mod tests {
         }
     }
 
+    fn outcome(label: &str, average: f64, std: f64, wall: f64) -> Outcome {
+        Outcome {
+            env: "Pendulum-v1".into(),
+            label: label.into(),
+            average_maximal_return: average,
+            std,
+            final_return: average,
+            steps: 20_000,
+            at_equal_steps: average,
+            at_equal_wall: wall,
+            seeds: 3,
+            wall_secs: 1.0,
+        }
+    }
+
+    #[test]
+    fn the_reading_names_the_leaders_and_whether_dpq_is_within_the_seed_spread() {
+        let outcomes = [
+            outcome("DPQ (Gaussian masks)", -67.6, 10.5, -500.0),
+            outcome("uniform candidates (N = 10)", -83.3, 1.0, -460.0),
+            outcome("TD3", -67.0, 8.4, -67.0),
+            outcome("QT-Opt (CEM, 2 × 64, top 6)", -66.2, 10.5, -1371.8),
+        ];
+        let diversity = [Diversity {
+            env: "Pendulum-v1".into(),
+            label: "DPQ (Gaussian masks)".into(),
+            spread: [0.1, 0.09, 0.098],
+            deterministic_share: [0.02, 0.38, 0.26],
+            ms_per_step: 4.8,
+        }];
+        let text = reading(&outcomes, &diversity);
+        assert!(
+            text.contains("at equal steps QT-Opt (CEM, 2 × 64, top 6) leads (-66.2"),
+            "{text}"
+        );
+        assert!(text.contains("at equal wall time TD3 (-67.0)"), "{text}");
+        // 15.7 apart against spreads of 10.5 + 1.0: beyond; TD3 within.
+        assert!(
+            text.contains("uniform candidates (N = 10) -15.7,"),
+            "{text}"
+        );
+        assert!(text.contains("TD3 +0.6 (within the seed spread)"), "{text}");
+        assert!(
+            text.contains("DPQ (Gaussian masks) 0.100 → 0.098"),
+            "{text}"
+        );
+    }
+
     #[test]
     fn diversity_reads_the_logged_spread_at_fractions_of_the_steps() {
         let tmp = tempfile::tempdir().unwrap();
