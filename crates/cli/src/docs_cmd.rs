@@ -210,23 +210,18 @@ fn target_page(target: &Target, results: &Path) -> Result<String> {
             .file_name()
             .map(|f| f.to_string_lossy().to_string())
             .unwrap_or_default();
-        let mut found = results.join(&folder);
-        if !found.join("report.md").exists() && budget == Budget::Quick {
-            // One-budget targets keep their report under their own name (fig3.1).
-            found = results.join(target.name);
-            if !found.join("report.md").exists() {
-                found = results.join(&folder);
-            }
+        // One-budget targets keep their report under their own name (fig3.1).
+        let mut folders = vec![folder];
+        if budget == Budget::Quick {
+            folders.push(target.name.to_string());
         }
-        let name = found
-            .file_name()
-            .map(|f| f.to_string_lossy().to_string())
-            .unwrap_or_default();
-        let report = if found.join("report.md").exists() {
-            format!("[{name}](../../../results/{name}/report.md)")
-        } else {
-            "none committed".to_string()
-        };
+        let report = folders
+            .iter()
+            .find(|f| results.join(f).join("report.md").exists())
+            .map_or_else(
+                || "none committed".to_string(),
+                |f| format!("[{f}](../../../results/{f}/report.md)"),
+            );
         text.push_str(&format!("| {} | {runs} | {report} |\n", budget.name()));
     }
     text.push_str(&format!(

@@ -95,7 +95,7 @@ fn plan(budget: Budget) -> Plan {
             envs: &["Pendulum-v1", "HalfCheetah-v5", "Hopper-v5"],
             seeds: |env| if env == SWEEP_ENV { 3 } else { 2 },
             steps: |env| pendulum_or(env, 100_000),
-            common: |env| quick_overrides(env),
+            common: quick_overrides,
             smooth: 3,
             description: "quick: Pendulum-v1 at 2·10⁴ steps (3 seeds, with the λ sweep), \
                           HalfCheetah-v5 and Hopper-v5 at 10⁵ (2 seeds); every network 2×64; \
@@ -107,7 +107,7 @@ fn plan(budget: Budget) -> Plan {
             envs: &["Pendulum-v1", "HalfCheetah-v5", "Hopper-v5"],
             seeds: |env| if env == SWEEP_ENV { 3 } else { 4 },
             steps: |env| pendulum_or(env, 1_000_000),
-            common: |env| paper_overrides(env),
+            common: paper_overrides,
             smooth: 10,
             description: "paper: Pendulum-v1 at 2·10⁴ steps (3 seeds, with the λ sweep), \
                           HalfCheetah-v5 and Hopper-v5 at 10⁶ (4 seeds); 2×256 networks; each \
