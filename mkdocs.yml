@@ -77,15 +77,17 @@ nav:
       - IDAC and SDPG: book/algorithms/idac.md
       - DPQ: book/algorithms/dpq.md
       - QT-Opt: book/algorithms/qt-opt.md
-      - "Guide: discrete actions (Ch. 2)": book/guide/discrete.md
-      - "Guide: the training core": book/guide/training-core.md
-      - "Guide: Chapter 3": book/guide/ch3.md
-      - "Guide: Chapter 4": book/guide/ch4.md
-      - "Guide: §5.2.1": book/guide/dpq.md
+  - How it is built:
+      - The training core: book/design/training-core.md
+      - "Ch. 2: ARSM-MC, A2C, RELAX": book/design/ch2.md
+      - "Ch. 3: CARSM, TRPO": book/design/ch3.md
+      - "Ch. 4: IDAC": book/design/ch4.md
+      - "§5.2.1: DPQ, QT-Opt": book/design/ch5.md
   - Using a trained agent: book/using-agents.md
   - Estimators: book/estimators.md
   - Reproduced results:
       - book/reproduce/index.md
+      - What reproduces: book/reproduce/findings.md
       - MNIST tables: book/reproduce/mnist.md
       - "fig2.3": book/reproduce/targets/fig2.3.md
       - "table2.1": book/reproduce/targets/table2.1.md
