@@ -62,8 +62,11 @@ fn cell(job: &Job) -> String {
 }
 
 /// The state of every job of `jobs` under `out`, with estimates: a cell's finished
-/// seeds give its mean wall time; else the algorithm's measured seconds per
-/// environment step on the same environment, else on any, times the job's steps.
+/// seeds give its mean wall time; else measured seconds per environment step times the
+/// job's steps — of the same row (label) on the same environment, then on any, then of
+/// the same algorithm on the same environment, then on any. The row comes first because
+/// one algorithm's rows can differ in cost by an order of magnitude (QT-Opt's CEM
+/// scores 128 candidates a state, its uniform row 10).
 pub fn status(jobs: &[Job], out: &Path) -> Vec<JobStatus> {
     let states: Vec<State> = jobs
         .iter()
@@ -85,20 +88,24 @@ pub fn status(jobs: &[Job], out: &Path) -> Vec<JobStatus> {
         })
         .collect();
     let mut by_cell: BTreeMap<String, Vec<f64>> = BTreeMap::new();
+    // Seconds per step by (row or algorithm, environment or any): the fallbacks, in order.
+    let keys = |job: &Job| {
+        [
+            (format!("row {}", job.label), Some(job.env.clone())),
+            (format!("row {}", job.label), None),
+            (format!("algo {}", job.algo), Some(job.env.clone())),
+            (format!("algo {}", job.algo), None),
+        ]
+    };
     let mut per_step: BTreeMap<(String, Option<String>), Vec<f64>> = BTreeMap::new();
     for (job, state) in jobs.iter().zip(&states) {
         if let State::Done(s) = state {
             by_cell.entry(cell(job)).or_default().push(s.wall_secs);
             if s.env_steps > 0 {
                 let rate = s.wall_secs / s.env_steps as f64;
-                per_step
-                    .entry((job.algo.clone(), Some(job.env.clone())))
-                    .or_default()
-                    .push(rate);
-                per_step
-                    .entry((job.algo.clone(), None))
-                    .or_default()
-                    .push(rate);
+                for key in keys(job) {
+                    per_step.entry(key).or_default().push(rate);
+                }
             }
         }
     }
@@ -110,9 +117,9 @@ pub fn status(jobs: &[Job], out: &Path) -> Vec<JobStatus> {
                 State::Done(s) => Some(s.wall_secs),
                 _ => by_cell.get(&cell(job)).map(mean).or_else(|| {
                     let steps = job.total_steps? as f64;
-                    per_step
-                        .get(&(job.algo.clone(), Some(job.env.clone())))
-                        .or_else(|| per_step.get(&(job.algo.clone(), None)))
+                    keys(job)
+                        .iter()
+                        .find_map(|key| per_step.get(key))
                         .map(|rates| mean(rates) * steps)
                 }),
             };
@@ -399,6 +406,46 @@ mod tests {
             .collect();
         left.sort();
         assert_eq!(left, vec![JOB, SUMMARY]);
+    }
+
+    #[test]
+    fn an_estimate_follows_its_row_before_its_algorithm() {
+        // Two rows of one algorithm that cost 10× apart: a row with no finished run on
+        // this environment takes its own rate from another environment, not the cheap
+        // row's from this one; a row never run anywhere takes the algorithm's.
+        let at = |label: &str, env: &str, seed: u64| Job {
+            label: label.into(),
+            algo: "qt-opt".into(),
+            env: env.into(),
+            seed,
+            overrides: vec![],
+            total_steps: Some(1000),
+            episodes: None,
+        };
+        let dir = tempfile::tempdir().unwrap();
+        let finished = [
+            (at("cem", "Pendulum-v1", 0), 50.0),
+            (at("uniform", "Hopper-v5", 0), 5.0),
+        ];
+        for (j, wall) in &finished {
+            let d = j.dir(dir.path());
+            std::fs::create_dir_all(&d).unwrap();
+            std::fs::write(d.join(JOB), serde_json::to_vec(j).unwrap()).unwrap();
+            std::fs::write(
+                d.join(SUMMARY),
+                serde_json::to_vec(&summary(*wall, 1000)).unwrap(),
+            )
+            .unwrap();
+        }
+        let jobs = [
+            finished[0].0.clone(),
+            finished[1].0.clone(),
+            at("cem", "Hopper-v5", 0),
+            at("other", "Hopper-v5", 0),
+        ];
+        let st = status(&jobs, dir.path());
+        assert_eq!(st[2].seconds, Some(50.0)); // CEM's own rate, from Pendulum
+        assert_eq!(st[3].seconds, Some(5.0)); // the algorithm's on Hopper
     }
 
     #[test]
