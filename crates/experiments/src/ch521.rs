@@ -166,8 +166,9 @@ pub struct Diversity {
     pub env: String,
     /// Row.
     pub label: String,
-    /// Mean pairwise distance of the candidates at 10 %, 50 % and 100 % of the steps
-    /// (mean over seeds; NaN for rows without candidates).
+    /// Mean pairwise distance of the candidates at 10 %, 50 % and 100 % of the steps —
+    /// the last value logged by then, or the first one after if none was (on MuJoCo,
+    /// 10 % is where learning starts) — mean over seeds; NaN for rows without candidates.
     pub spread: [f64; 3],
     /// How often the argmax is f_θ(s) itself, at the same points (DPQ only).
     pub deterministic_share: [f64; 3],
@@ -234,14 +235,15 @@ fn diversity_of(arm: &Arm) -> Result<Diversity, ExperimentError> {
             let Some(values) = m.column(column) else {
                 return f64::NAN;
             };
-            // The last logged value at or before the fraction of the steps.
+            // The last logged value at or before the fraction of the steps, else the
+            // first one after it (no update has logged one yet at that point).
             let limit = fraction * arm.steps as f64;
-            steps
-                .iter()
-                .zip(&values)
-                .filter(|(s, v)| **s <= limit && v.is_finite())
+            let logged = || steps.iter().zip(&values).filter(|(_, v)| v.is_finite());
+            logged()
+                .filter(|(s, _)| **s <= limit)
                 .map(|(_, v)| *v)
                 .next_back()
+                .or_else(|| logged().map(|(_, v)| *v).next())
                 .unwrap_or(f64::NAN)
         };
         for (i, f) in [0.1, 0.5, 1.0].into_iter().enumerate() {
@@ -365,7 +367,8 @@ fn report(
         "\nCandidate diversity: the candidates' mean pairwise distance in [−1, 1] action \
          units (the target's candidate sets, averaged over the minibatch and the logging \
          interval) and, for DPQ, how often the argmax is f_θ(s) itself, at 10 %, 50 % and \
-         100 % of the steps (mean over seeds).\n"
+         100 % of the steps (the last value logged by then, or the first one after where \
+         learning starts later; mean over seeds).\n"
     );
     let _ = writeln!(
         s,
@@ -400,12 +403,6 @@ fn reading(outcomes: &[Outcome], diversity: &[Diversity]) -> String {
     envs.dedup();
     for env in envs {
         let rows: Vec<&Outcome> = outcomes.iter().filter(|o| o.env == env).collect();
-        let lead = |value: fn(&Outcome) -> f64| {
-            rows.iter()
-                .filter(|o| value(o).is_finite())
-                .max_by(|a, b| value(a).total_cmp(&value(b)))
-                .copied()
-        };
         let best_dpq = rows
             .iter()
             .filter(|o| o.label.starts_with("DPQ") && !o.label.contains('λ'))
@@ -413,39 +410,12 @@ fn reading(outcomes: &[Outcome], diversity: &[Diversity]) -> String {
                 a.average_maximal_return
                     .total_cmp(&b.average_maximal_return)
             });
-        let _ = write!(s, "- **{env}**: ");
-        if let Some(o) = lead(|o| o.at_equal_steps) {
-            let _ = write!(
-                s,
-                "at equal steps {} leads ({:.1}; average maximal return {:.1} ± {:.1} over {} seeds)",
-                o.label, o.at_equal_steps, o.average_maximal_return, o.std, o.seeds
-            );
-        }
-        if let Some(o) = lead(|o| o.at_equal_wall) {
-            let _ = write!(
-                s,
-                "; at equal wall time {} ({:.1})",
-                o.label, o.at_equal_wall
-            );
-        }
+        let _ = write!(s, "- **{env}**: {}", comparison::leaders(&rows));
         if let Some(d) = best_dpq {
-            let others: Vec<String> = rows
+            let others: Vec<&Outcome> = rows
                 .iter()
                 .filter(|o| !o.label.starts_with("DPQ"))
-                .map(|o| {
-                    let overlap = (o.average_maximal_return - d.average_maximal_return).abs()
-                        <= o.std + d.std;
-                    format!(
-                        "{} {:+.1}{}",
-                        o.label,
-                        o.average_maximal_return - d.average_maximal_return,
-                        if overlap {
-                            " (within the seed spread)"
-                        } else {
-                            ""
-                        }
-                    )
-                })
+                .copied()
                 .collect();
             let _ = write!(
                 s,
@@ -454,7 +424,7 @@ fn reading(outcomes: &[Outcome], diversity: &[Diversity]) -> String {
                 d.label,
                 d.average_maximal_return,
                 d.std,
-                others.join(", ")
+                comparison::against(d, &others)
             );
         }
         let spreads: Vec<String> = diversity
@@ -465,7 +435,8 @@ fn reading(outcomes: &[Outcome], diversity: &[Diversity]) -> String {
         if !spreads.is_empty() {
             let _ = write!(
                 s,
-                ". DPQ's candidate spread from 10 % to the end of training: {}",
+                ". DPQ's candidate spread from 10 % of training (or its first update) to the \
+                 end: {}",
                 spreads.join(", ")
             );
         }
@@ -516,6 +487,10 @@ mod tests {
             outcome("uniform candidates (N = 10)", -83.3, 1.0, -460.0),
             outcome("TD3", -67.0, 8.4, -67.0),
             outcome("QT-Opt (CEM, 2 × 64, top 6)", -66.2, 10.5, -1371.8),
+            Outcome {
+                seeds: 1,
+                ..outcome("SAC", -68.0, 0.0, -70.0)
+            },
         ];
         let diversity = [Diversity {
             env: "Pendulum-v1".into(),
@@ -530,12 +505,17 @@ mod tests {
             "{text}"
         );
         assert!(text.contains("at equal wall time TD3 (-67.0)"), "{text}");
-        // 15.7 apart against spreads of 10.5 + 1.0: beyond; TD3 within.
+        // 15.7 apart against spreads of 10.5 + 1.0: beyond; TD3 within; a row of one seed
+        // has no spread to be within.
         assert!(
-            text.contains("uniform candidates (N = 10) -15.7,"),
+            text.contains("uniform candidates (N = 10) -15.7 (beyond the seed spread),"),
             "{text}"
         );
         assert!(text.contains("TD3 +0.6 (within the seed spread)"), "{text}");
+        assert!(
+            text.contains("SAC -0.4 (one seed: no spread yet)"),
+            "{text}"
+        );
         assert!(
             text.contains("DPQ (Gaussian masks) 0.100 → 0.098"),
             "{text}"
@@ -567,8 +547,9 @@ mod tests {
             walls: vec![10.0],
         };
         let d = diversity_of(&arm).unwrap();
-        // 10 % = step 100: nothing logged yet; 50 %: the row at 500; 100 %: the last.
-        assert!(d.spread[0].is_nan());
+        // 10 % = step 100: nothing logged yet, so the first value after it (step 200);
+        // 50 %: the row at 500; 100 %: the last.
+        assert_eq!(d.spread[0], 0.5);
         assert_eq!((d.spread[1], d.spread[2]), (0.4, 0.1));
         assert_eq!(d.deterministic_share[2], 0.9);
         // From the first row at ≥ 20 % (step 200, 2 s) to the last (1000, 10 s).

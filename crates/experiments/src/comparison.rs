@@ -149,7 +149,7 @@ pub fn mark_in_progress(report: &mut String, finished: usize, planned: usize) {
 }
 
 /// How one ordering reads an outcome.
-type Reading = fn(&Outcome) -> f64;
+pub type Reading = fn(&Outcome) -> f64;
 
 /// The report's closing orderings: per environment, the rows by average maximal
 /// return, by best evaluation at equal steps and at equal wall time.
@@ -178,6 +178,64 @@ pub fn orderings(outcomes: &[Outcome]) -> String {
         }
     }
     s
+}
+
+/// The leaders of one environment's rows: "at equal steps R leads (v; average maximal
+/// return m ± s over n seeds); at equal wall time R′ (v′)" — empty without rows.
+pub fn leaders(rows: &[&Outcome]) -> String {
+    let lead = |value: Reading| {
+        rows.iter()
+            .filter(|o| value(o).is_finite())
+            .max_by(|a, b| value(a).total_cmp(&value(b)))
+            .copied()
+    };
+    let mut s = String::new();
+    if let Some(o) = lead(|o| o.at_equal_steps) {
+        let _ = write!(
+            s,
+            "at equal steps {} leads ({:.1}; average maximal return {:.1} ± {:.1} over {} seeds)",
+            o.label, o.at_equal_steps, o.average_maximal_return, o.std, o.seeds
+        );
+    }
+    if let Some(o) = lead(|o| o.at_equal_wall) {
+        let _ = write!(
+            s,
+            "; at equal wall time {} ({:.1})",
+            o.label, o.at_equal_wall
+        );
+    }
+    s
+}
+
+/// How each of `others` stands against `focus`: its average maximal return minus the
+/// focus row's, and whether that is within the two rows' seed spread (the sum of their
+/// standard deviations), beyond it, or not yet readable (a row of one seed).
+pub fn against(focus: &Outcome, others: &[&Outcome]) -> String {
+    others
+        .iter()
+        .map(|o| {
+            let gap = o.average_maximal_return - focus.average_maximal_return;
+            let spread = if o.seeds < 2 || focus.seeds < 2 {
+                " (one seed: no spread yet)"
+            } else if gap.abs() <= o.std + focus.std {
+                " (within the seed spread)"
+            } else {
+                " (beyond the seed spread)"
+            };
+            format!("{} {gap:+.1}{spread}", o.label)
+        })
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+/// Where `focus` ranks among `rows` (1 = first) by `value`, and how many rows have one.
+pub fn rank(focus: &Outcome, rows: &[&Outcome], value: Reading) -> Option<(usize, usize)> {
+    if !value(focus).is_finite() {
+        return None;
+    }
+    let ranked: Vec<&&Outcome> = rows.iter().filter(|o| value(o).is_finite()).collect();
+    let ahead = ranked.iter().filter(|o| value(o) > value(focus)).count();
+    Some((ahead + 1, ranked.len()))
 }
 
 /// One evaluation of a run: its return, and the environment steps and wall seconds at

@@ -502,12 +502,164 @@ fn report(target: Target, plan: &Plan, outcomes: &[Outcome], figure: &str, total
         );
     }
     s.push_str(&comparison::orderings(outcomes));
+    s.push_str(&reading(target, outcomes));
+    s
+}
+
+/// The row every other is read against: IDAC, or in the J, K, L study the setting the
+/// medium budget runs.
+fn focus_label(target: Target) -> &'static str {
+    match target {
+        Target::Samples => "J, K, L = 8, 8, 4 (medium)",
+        Target::Table41 | Target::Table42 => "IDAC",
+    }
+}
+
+/// The report's closing reading, generated from the numbers: per environment the
+/// leaders at equal steps and at equal wall time; the focus row against each other row,
+/// within or beyond the seed spread, and its rank by each reading; a warning where the
+/// rows ran different step budgets; and for Table 4.1 the dissertation's ordering and
+/// TQC's published return beside it.
+fn reading(target: Target, outcomes: &[Outcome]) -> String {
+    let mut s = String::from("\n## Reading\n\n");
+    let mut envs: Vec<&str> = outcomes.iter().map(|o| o.env.as_str()).collect();
+    envs.dedup();
+    for env in envs {
+        let rows: Vec<&Outcome> = outcomes.iter().filter(|o| o.env == env).collect();
+        let _ = write!(s, "- **{env}**: {}", comparison::leaders(&rows));
+        if let Some(focus) = rows.iter().find(|o| o.label == focus_label(target)) {
+            let others: Vec<&Outcome> = rows
+                .iter()
+                .filter(|o| o.label != focus.label)
+                .copied()
+                .collect();
+            let _ = write!(
+                s,
+                ". {} ({:.1} ± {:.1}, {} steps) against the others (their average maximal \
+                 return minus its): {}",
+                focus.label,
+                focus.average_maximal_return,
+                focus.std,
+                focus.steps,
+                comparison::against(focus, &others)
+            );
+            let ranks: Vec<String> = [
+                (
+                    "by average maximal return",
+                    (|o| o.average_maximal_return) as comparison::Reading,
+                ),
+                ("at equal steps", |o| o.at_equal_steps),
+                ("at equal wall time", |o| o.at_equal_wall),
+            ]
+            .into_iter()
+            .filter_map(|(name, value)| {
+                comparison::rank(focus, &rows, value).map(|(r, n)| format!("{r} of {n} {name}"))
+            })
+            .collect();
+            if !ranks.is_empty() {
+                let _ = write!(s, "; it ranks {}", ranks.join(", "));
+            }
+        }
+        let (fewest, most) = rows.iter().fold((u64::MAX, 0), |(lo, hi), o| {
+            (lo.min(o.steps), hi.max(o.steps))
+        });
+        if fewest < most {
+            let _ = write!(
+                s,
+                ". The rows ran {fewest} to {most} steps, so the average maximal return \
+                 favours the longer runs; the equal-steps and equal-wall-time columns \
+                 compare like with like"
+            );
+        }
+        if target == Target::Table41
+            && let Some((_, published)) = TABLE_41.iter().find(|(e, _)| *e == env)
+        {
+            let mut order: Vec<(&str, f64)> = ["PPO", "TD3", "SAC", "IDAC"]
+                .into_iter()
+                .zip(published.iter().map(|(m, _)| *m))
+                .collect();
+            order.sort_by(|a, b| b.1.total_cmp(&a.1));
+            let order: Vec<String> = order.iter().map(|(l, m)| format!("{l} {m:.1}")).collect();
+            let _ = write!(
+                s,
+                ". The dissertation's Table 4.1 (10⁶ steps, the -v2 task): {}",
+                order.join(" ≻ ")
+            );
+            if let Some((_, tqc)) = TQC_PUBLISHED.iter().find(|(e, _)| *e == env) {
+                let _ = write!(s, "; rl-baselines3-zoo's TQC: {tqc:.1}");
+            }
+        }
+        let _ = writeln!(s, ".");
+    }
     s
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn outcome(label: &str, average: f64, std: f64, steps: u64, seeds: usize) -> Outcome {
+        Outcome {
+            env: "HalfCheetah-v5".into(),
+            label: label.into(),
+            average_maximal_return: average,
+            std,
+            final_return: average,
+            steps,
+            at_equal_steps: average - 100.0,
+            at_equal_wall: average - 200.0,
+            seeds,
+            wall_secs: 1.0,
+        }
+    }
+
+    #[test]
+    fn the_reading_sets_idac_against_each_row_and_beside_the_dissertation() {
+        let outcomes = [
+            outcome("TD3", 7415.1, 373.4, 200_000, 2),
+            outcome("SAC", 7120.9, 348.6, 200_000, 2),
+            outcome("PPO", 5502.6, 684.2, 1_000_000, 2),
+            outcome("IDAC", 5047.6, 100.0, 100_000, 2),
+            outcome("TQC", 5200.0, 0.0, 200_000, 1),
+        ];
+        let text = reading(Target::Table41, &outcomes);
+        assert!(text.contains("at equal steps TD3 leads (7315.1"), "{text}");
+        // 2,367.5 apart against 373.4 + 100.0: beyond; PPO's 455.0 within 684.2 + 100.0.
+        assert!(
+            text.contains("TD3 +2367.5 (beyond the seed spread)"),
+            "{text}"
+        );
+        assert!(
+            text.contains("PPO +455.0 (within the seed spread)"),
+            "{text}"
+        );
+        assert!(
+            text.contains("TQC +152.4 (one seed: no spread yet)"),
+            "{text}"
+        );
+        assert!(
+            text.contains("it ranks 5 of 5 by average maximal return"),
+            "{text}"
+        );
+        assert!(text.contains("ran 100000 to 1000000 steps"), "{text}");
+        assert!(
+            text.contains("IDAC 12222.8 ≻ SAC 10626.3 ≻ TD3 10209.6 ≻ PPO 1350.4")
+                && text.contains("rl-baselines3-zoo's TQC: 12090.0"),
+            "{text}"
+        );
+        // The ablations have no published row; the study reads against its medium setting.
+        assert!(!reading(Target::Table42, &outcomes).contains("dissertation's Table 4.1"));
+        let study = [
+            outcome("J, K, L = 8, 8, 4 (medium)", -60.0, 5.0, 20_000, 2),
+            outcome("J, K, L = 16, 16, 8", -58.0, 5.0, 20_000, 2),
+        ];
+        let text = reading(Target::Samples, &study);
+        assert!(
+            text.contains("J, K, L = 16, 16, 8 +2.0 (within the seed spread)"),
+            "{text}"
+        );
+        assert!(!text.contains("favours the longer runs"), "{text}");
+    }
 
     #[test]
     fn plans_name_registered_algorithms_and_environments() {
