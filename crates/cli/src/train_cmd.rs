@@ -184,7 +184,7 @@ pub struct ReproduceArgs {
     columns: Option<String>,
     /// Train nothing; write the report from what --out holds. table2.1/2.2: its runs
     /// (unfinished ones with the epochs they have, marked); pg-gradient: its
-    /// pg-gradient.json; grid targets (with --campaign, the campaign folder): the
+    /// pg-gradient.json; fig4.2: its three runs and their checkpoints; grid targets (with --campaign, the campaign folder): the
     /// finished runs, while a campaign may still run elsewhere.
     #[arg(long)]
     report_only: bool,

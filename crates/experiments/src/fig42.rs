@@ -166,12 +166,69 @@ fn matching(agent: &Idac, t: &Transition, n: usize) -> (Vec<f64>, Vec<f64>) {
     (x, y)
 }
 
-/// Trains the three runs of Fig 4.2 into `out/runs`, draws `fig4.2.png/.svg` and
-/// writes `report.md`; returns the report's path and its headline numbers.
+/// How far the semi-implicit actor's |corr(a₁, a₄)| must exceed the Gaussian's for the
+/// report to call the dimensions correlated.
+const CORRELATED_BY: f64 = 0.1;
+
+/// The report's reading of the dissertation's two observations: the semi-implicit
+/// actor's dimensions correlate where the Gaussian's cannot, and the generator's
+/// samples approach their Bellman targets as training goes on (in units of the targets'
+/// standard deviation, since the returns' scale grows with the policy).
+fn reading(corr_gaussian: f64, corr_semi_implicit: f64, relative_w1: (f64, f64)) -> String {
+    let correlated = corr_semi_implicit.abs() > corr_gaussian.abs() + CORRELATED_BY;
+    let approaches = relative_w1.1 < relative_w1.0;
+    format!(
+        "\n## Reading\n\n\
+         - Actions (panels a, b): the semi-implicit actor's |corr(a₁, a₄)| is {:.3} against \
+         the Gaussian's {:.3} — {}.\n\
+         - Generator (panel c): its distance to the Bellman targets {} from {:.2} to {:.2} \
+         target standard deviations between {EARLY} and {LATE} steps — {}.\n",
+        corr_semi_implicit.abs(),
+        corr_gaussian.abs(),
+        if correlated {
+            "correlated, as the dissertation's panel (b) shows and a diagonal Gaussian cannot be"
+        } else {
+            "no more correlated than the Gaussian's (by the report's margin of 0.1), so \
+             the dissertation's observation does not show at this budget"
+        },
+        if approaches { "falls" } else { "grows" },
+        relative_w1.0,
+        relative_w1.1,
+        if approaches {
+            "the generator approaches its targets, as panel (c) of the dissertation shows"
+        } else {
+            "it does not approach them at this budget"
+        }
+    )
+}
+
+/// A run of `report_only`'s: its directory, if it holds a run of `steps` environment
+/// steps with its checkpoint.
+fn finished_run(dir: PathBuf, steps: u64) -> Result<PathBuf, ExperimentError> {
+    let reached = crate::fig23::RunMetrics::load(&dir)
+        .ok()
+        .and_then(|m| m.column("env_steps"))
+        .and_then(|s| s.last().copied());
+    let checkpoint = dir.join(probrl_run::run_dir::CHECKPOINT);
+    if reached == Some(steps as f64) && probrl_run::Checkpoint::exists(&checkpoint) {
+        Ok(dir)
+    } else {
+        Err(ExperimentError::Config(format!(
+            "fig4.2 --report-only: {} holds no finished {steps}-step run with its \
+             checkpoint; run fig4.2 without --report-only first",
+            dir.display()
+        )))
+    }
+}
+
+/// Trains the three runs of Fig 4.2 into `out/runs` (with `report_only`, reads the
+/// runs a previous call left there instead), draws `fig4.2.png/.svg` and writes
+/// `report.md`; returns the report's path and its headline numbers.
 pub fn reproduce(
     budget: Budget,
     out: &Path,
     quiet: bool,
+    report_only: bool,
 ) -> Result<(PathBuf, serde_json::Value), ExperimentError> {
     let env = match budget {
         // BipedalWalker has the 4 action dimensions the figure needs and is cheap.
@@ -183,11 +240,13 @@ pub fn reproduce(
         ("idac-gaussian", LATE, "gaussian-late"),
         ("idac", EARLY, "idac-early"),
     ];
-    let started = std::time::Instant::now();
     let results: Vec<Result<PathBuf, ExperimentError>> = jobs
         .par_iter()
         .map(|&(variant, steps, name)| {
             let dir = out.join("runs").join(name);
+            if report_only {
+                return finished_run(dir, steps);
+            }
             remove_run_dir(&dir)?;
             run(&RunRequest {
                 overrides: overrides(budget, variant),
@@ -201,6 +260,17 @@ pub fn reproduce(
         })
         .collect();
     let dirs: Vec<PathBuf> = results.into_iter().collect::<Result<_, _>>()?;
+    // The runs' own wall time (the same with --report-only).
+    let run_secs: f64 = dirs
+        .iter()
+        .map(|d| {
+            crate::comparison::wall_clock(d)
+                .last()
+                .copied()
+                .filter(|w| w.is_finite())
+                .unwrap_or(0.0)
+        })
+        .sum();
     let load = |d: &Path| Idac::load_run(d).map(|(a, _)| a);
     let (sia, gaussian, early) = (load(&dirs[0])?, load(&dirs[1])?, load(&dirs[2])?);
     // The state of the action plots: the late IDAC run's replayed transition.
@@ -282,21 +352,17 @@ pub fn reproduce(
     );
     let _ = writeln!(
         r,
-        "Produced by `probrl reproduce fig4.2 --budget {}` in {:.0} s: IDAC and IDAC-Gaussian \
-         on {env}, seed 0, {LATE} steps (training from step 1,000{}), and IDAC stopped at \
-         {EARLY} steps; the state s (and the transition (s, a, r, s′) of panel c) is drawn \
-         with a fixed seed from each run's saved replay buffer. Plot: `fig4.2.png` / \
-         `.svg`.\n",
-        if budget == Budget::Quick {
-            "quick"
-        } else {
-            "paper"
-        },
-        started.elapsed().as_secs_f64(),
-        if budget == Budget::Quick {
-            "; 2×64 networks, J = K = 16, L = 8"
-        } else {
-            "; Table C.1"
+        "Produced by `probrl reproduce fig4.2 --budget {}` ({:.0} s of run time): IDAC and \
+         IDAC-Gaussian on {env}, seed 0, {LATE} steps (training from step 1,000; {}), and \
+         IDAC stopped at {EARLY} steps; the state s (and the transition (s, a, r, s′) of \
+         panel c) is drawn with a fixed seed from each run's saved replay buffer. Plot: \
+         `fig4.2.png` / `.svg`.\n",
+        budget.name(),
+        run_secs,
+        match budget {
+            Budget::Quick => "2×64 networks, J = K = 16, L = 8",
+            Budget::Medium => "Table C.1's networks, J = K = 8, L = 4 as Table 4.1 medium",
+            Budget::Paper => "Table C.1",
         }
     );
     let _ = writeln!(
@@ -325,6 +391,11 @@ pub fn reproduce(
          W₁(G, r + γG′) = {w_early:.4} ({r_early:.2} target standard deviations) at {EARLY} \
          steps and {w_late:.4} ({r_late:.2}) at {LATE} steps."
     );
+    r.push_str(&reading(
+        stats(&g1, &g4).6,
+        stats(&s1, &s4).6,
+        (r_early, r_late),
+    ));
     let path = out.join("report.md");
     write_atomic(&path, r.as_bytes())?;
     let headline = serde_json::json!({
@@ -342,6 +413,31 @@ pub fn reproduce(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_reading_says_whether_each_observation_shows() {
+        let shows = reading(0.01, -0.35, (3.5, 1.8));
+        assert!(
+            shows.contains("0.350 against the Gaussian's 0.010 — correlated"),
+            "{shows}"
+        );
+        assert!(shows.contains("falls from 3.50 to 1.80"), "{shows}");
+        assert!(shows.contains("approaches its targets"), "{shows}");
+        let not = reading(0.016, -0.006, (1.6, 2.5));
+        assert!(not.contains("does not show at this budget"), "{not}");
+        assert!(not.contains("grows from 1.60 to 2.50"), "{not}");
+    }
+
+    #[test]
+    fn report_only_refuses_a_folder_without_the_runs() {
+        let tmp = tempfile::tempdir().unwrap();
+        let err = reproduce(Budget::Quick, tmp.path(), true, true).unwrap_err();
+        assert!(
+            err.to_string()
+                .contains("run fig4.2 without --report-only first"),
+            "{err}"
+        );
+    }
 
     #[test]
     fn statistics_on_known_samples() {

@@ -218,7 +218,10 @@ pub const TARGETS: &[Target] = &[
         about: "semi-implicit vs Gaussian actions and generator matching (§4.3.1)",
         runs_of: None,
         plan: None,
-        takes: Takes::MEDIUM_ONLY,
+        takes: Takes {
+            report_only: true,
+            ..Takes::MEDIUM_ONLY
+        },
         reproduce: run_fig42,
     },
     figure_of(
@@ -599,7 +602,7 @@ fn run_fig35(o: &ReproduceOptions, out: &Path) -> Result<Outcome, ExperimentErro
 }
 
 fn run_fig42(o: &ReproduceOptions, out: &Path) -> Result<Outcome, ExperimentError> {
-    let (report, headline) = crate::fig42::reproduce(o.budget, out, o.quiet)?;
+    let (report, headline) = crate::fig42::reproduce(o.budget, out, o.quiet, o.report_only)?;
     Ok(Outcome { report, headline })
 }
 
