@@ -451,10 +451,14 @@ fn report(target: Target, plan: &Plan, outcomes: &[Outcome], figure: &str, total
         s,
         "Equal steps: the best evaluation within the fewest steps any row of the task runs; \
          equal wall time: the best evaluation within the shortest row's wall time (its \
-         slowest seed), from `timing.csv` — runs that shared the machine measure slower. \
-         Published: the dissertation's Table 4.1 (10⁶ steps, -v2 tasks, 4 seeds) and, for \
-         TQC, rl-baselines3-zoo's benchmark (10⁶ steps, -v3 tasks, the final model's mean \
-         evaluation return: not the same statistic).\n"
+         slowest seed), from `timing.csv` — runs that shared the machine measure slower.{}\n",
+        if target == Target::Table41 {
+            " Published: the dissertation's Table 4.1 (10⁶ steps, -v2 tasks, 4 seeds) and, \
+             for TQC, rl-baselines3-zoo's benchmark (10⁶ steps, -v3 tasks, the final model's \
+             mean evaluation return: not the same statistic)."
+        } else {
+            ""
+        }
     );
     let _ = writeln!(
         s,
