@@ -151,18 +151,20 @@ pub fn mark_in_progress(report: &mut String, finished: usize, planned: usize) {
 /// How one ordering reads an outcome.
 pub type Reading = fn(&Outcome) -> f64;
 
+/// The three readings every comparison orders its rows by, with their names.
+pub const READINGS: [(&str, Reading); 3] = [
+    ("average maximal return", |o| o.average_maximal_return),
+    ("best evaluation at equal steps", |o| o.at_equal_steps),
+    ("best evaluation at equal wall time", |o| o.at_equal_wall),
+];
+
 /// The report's closing orderings: per environment, the rows by average maximal
 /// return, by best evaluation at equal steps and at equal wall time.
 pub fn orderings(outcomes: &[Outcome]) -> String {
     let mut s = String::new();
     let mut envs: Vec<&str> = outcomes.iter().map(|o| o.env.as_str()).collect();
     envs.dedup();
-    let readings: [(&str, Reading); 3] = [
-        ("average maximal return", |o| o.average_maximal_return),
-        ("best evaluation at equal steps", |o| o.at_equal_steps),
-        ("best evaluation at equal wall time", |o| o.at_equal_wall),
-    ];
-    for (reading, value) in readings {
+    for (reading, value) in READINGS {
         let _ = writeln!(s, "\nOrdering by {reading}:\n");
         for env in &envs {
             let mut rows: Vec<&Outcome> = outcomes

@@ -547,19 +547,13 @@ fn reading(target: Target, outcomes: &[Outcome]) -> String {
                 focus.steps,
                 comparison::against(focus, &others)
             );
-            let ranks: Vec<String> = [
-                (
-                    "by average maximal return",
-                    (|o| o.average_maximal_return) as comparison::Reading,
-                ),
-                ("at equal steps", |o| o.at_equal_steps),
-                ("at equal wall time", |o| o.at_equal_wall),
-            ]
-            .into_iter()
-            .filter_map(|(name, value)| {
-                comparison::rank(focus, &rows, value).map(|(r, n)| format!("{r} of {n} {name}"))
-            })
-            .collect();
+            let ranks: Vec<String> = comparison::READINGS
+                .into_iter()
+                .filter_map(|(name, value)| {
+                    comparison::rank(focus, &rows, value)
+                        .map(|(r, n)| format!("{r} of {n} by {name}"))
+                })
+                .collect();
             if !ranks.is_empty() {
                 let _ = write!(s, "; it ranks {}", ranks.join(", "));
             }
