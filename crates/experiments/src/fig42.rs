@@ -187,9 +187,13 @@ fn reading(corr_gaussian: f64, corr_semi_implicit: f64, relative_w1: (f64, f64))
         corr_gaussian.abs(),
         if correlated {
             "correlated, as the dissertation's panel (b) shows and a diagonal Gaussian cannot be"
+                .to_string()
         } else {
-            "no more correlated than the Gaussian's (by the report's margin of 0.1), so \
-             the dissertation's observation does not show at this budget"
+            format!(
+                "no more correlated than the Gaussian's (by the report's margin of \
+                 {CORRELATED_BY}), so the dissertation's observation does not show at this \
+                 budget"
+            )
         },
         if approaches { "falls" } else { "grows" },
         relative_w1.0,
@@ -370,9 +374,10 @@ pub fn reproduce(
         "| actor | mean a₁ | sd a₁ | skewness a₁ | mean a₄ | sd a₄ | skewness a₄ | corr(a₁, a₄) |"
     );
     let _ = writeln!(r, "|---|---:|---:|---:|---:|---:|---:|---:|");
+    let (gaussian_stats, semi_implicit_stats) = (stats(&g1, &g4), stats(&s1, &s4));
     for (name, (m1, sd1, k1, m4, sd4, k4, c)) in [
-        ("Gaussian (IDAC-Gaussian)", stats(&g1, &g4)),
-        ("semi-implicit (IDAC)", stats(&s1, &s4)),
+        ("Gaussian (IDAC-Gaussian)", gaussian_stats),
+        ("semi-implicit (IDAC)", semi_implicit_stats),
     ] {
         let _ = writeln!(
             r,
@@ -392,8 +397,8 @@ pub fn reproduce(
          steps and {w_late:.4} ({r_late:.2}) at {LATE} steps."
     );
     r.push_str(&reading(
-        stats(&g1, &g4).6,
-        stats(&s1, &s4).6,
+        gaussian_stats.6,
+        semi_implicit_stats.6,
         (r_early, r_late),
     ));
     let path = out.join("report.md");
@@ -404,8 +409,8 @@ pub fn reproduce(
         "wasserstein_late": w_late,
         "relative_wasserstein_early": r_early,
         "relative_wasserstein_late": r_late,
-        "corr_gaussian": correlation(&g1, &g4),
-        "corr_semi_implicit": correlation(&s1, &s4),
+        "corr_gaussian": gaussian_stats.6,
+        "corr_semi_implicit": semi_implicit_stats.6,
     });
     Ok((path, headline))
 }
