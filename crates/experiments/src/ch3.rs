@@ -502,7 +502,11 @@ fn fair_reading(curves: &[Curve]) -> String {
                     first.label,
                     first.final_return,
                     first.final_std,
-                    if apart {
+                    // One seed has no spread: a standard deviation of 0 would read as a
+                    // certain lead.
+                    if first.seeds < 2 || second.seeds < 2 {
+                        "ahead (one seed: no spread yet) of"
+                    } else if apart {
                         "beyond the seed spread of"
                     } else {
                         "within the seed spread of"
@@ -1153,5 +1157,35 @@ mod tests {
         // Common axis 0..10; at 5: (5 + 2)/2.
         assert_eq!(s.points.len(), 3);
         assert!((s.points[1].0 - 5.0).abs() < 1e-12 && (s.points[1].1 - 3.5).abs() < 1e-12);
+    }
+
+    #[test]
+    fn the_fair_reading_calls_a_spread_only_where_there_are_seeds() {
+        let curve = |label: &str, seeds: usize, final_return: f64, final_std: f64| Curve {
+            panel: "Hopper-v5".into(),
+            env: "Hopper-v5".into(),
+            label: label.into(),
+            seeds,
+            final_return,
+            final_std,
+            best_return: final_return,
+            episodes: 1.0,
+            env_steps: 1.0,
+            wall_secs: 1.0,
+            diagnostics: Vec::new(),
+            by_wall: Vec::new(),
+        };
+        let one = fair_reading(&[
+            curve("CARSM-TRPO", 1, 2052.8, 0.0),
+            curve("TRPO", 1, 769.9, 0.0),
+        ]);
+        assert!(
+            one.contains("CARSM-TRPO leads (2052.8 ± 0.0) ahead (one seed: no spread yet) of TRPO"),
+            "{one}"
+        );
+        let apart = fair_reading(&[curve("A", 3, 10.0, 1.0), curve("B", 3, 5.0, 1.0)]);
+        assert!(apart.contains("beyond the seed spread of B"), "{apart}");
+        let close = fair_reading(&[curve("A", 3, 10.0, 3.0), curve("B", 3, 5.0, 3.0)]);
+        assert!(close.contains("within the seed spread of B"), "{close}");
     }
 }
