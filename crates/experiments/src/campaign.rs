@@ -66,7 +66,8 @@ fn cell(job: &Job) -> String {
 /// job's steps — of the same row (label) on the same environment, then on any, then of
 /// the same algorithm on the same environment, then on any. The row comes first because
 /// one algorithm's rows can differ in cost by an order of magnitude (QT-Opt's CEM
-/// scores 128 candidates a state, its uniform row 10).
+/// scores 128 candidates a state, its uniform row 10). A started job's estimate is what
+/// is left of it: the share of its steps its `metrics.csv` has not reached yet.
 pub fn status(jobs: &[Job], out: &Path) -> Vec<JobStatus> {
     let states: Vec<State> = jobs
         .iter()
@@ -113,15 +114,17 @@ pub fn status(jobs: &[Job], out: &Path) -> Vec<JobStatus> {
     jobs.iter()
         .zip(states)
         .map(|(job, state)| {
+            let whole = by_cell.get(&cell(job)).map(mean).or_else(|| {
+                let steps = job.total_steps? as f64;
+                keys(job)
+                    .iter()
+                    .find_map(|key| per_step.get(key))
+                    .map(|rates| mean(rates) * steps)
+            });
             let seconds = match &state {
                 State::Done(s) => Some(s.wall_secs),
-                _ => by_cell.get(&cell(job)).map(mean).or_else(|| {
-                    let steps = job.total_steps? as f64;
-                    keys(job)
-                        .iter()
-                        .find_map(|key| per_step.get(key))
-                        .map(|rates| mean(rates) * steps)
-                }),
+                State::Started => whole.map(|w| w * (1.0 - done_share(&job.dir(out), job))),
+                State::Left => whole,
             };
             JobStatus {
                 job: job.clone(),
@@ -130,6 +133,22 @@ pub fn status(jobs: &[Job], out: &Path) -> Vec<JobStatus> {
             }
         })
         .collect()
+}
+
+/// The share of a started job's environment steps its run directory has logged (the
+/// last `env_steps` of `metrics.csv` over the job's steps; 0 where either is unknown).
+/// The checkpoint may lag the last row by one checkpoint interval, so this is an
+/// estimate, as the time it scales is.
+fn done_share(dir: &Path, job: &Job) -> f64 {
+    let Some(total) = job.total_steps.filter(|&t| t > 0) else {
+        return 0.0;
+    };
+    let Ok(run) = crate::fig23::RunMetrics::load(dir) else {
+        return 0.0;
+    };
+    run.column("env_steps")
+        .and_then(|steps| steps.into_iter().rfind(|s| s.is_finite()))
+        .map_or(0.0, |steps| (steps / total as f64).clamp(0.0, 1.0))
 }
 
 /// The jobs to start within `budget` seconds of wall time on `threads` threads (all
@@ -446,6 +465,38 @@ mod tests {
         let st = status(&jobs, dir.path());
         assert_eq!(st[2].seconds, Some(50.0)); // CEM's own rate, from Pendulum
         assert_eq!(st[3].seconds, Some(5.0)); // the algorithm's on Hopper
+    }
+
+    #[test]
+    fn a_started_job_is_estimated_by_what_is_left_of_it() {
+        let dir = tempfile::tempdir().unwrap();
+        let jobs = [job("A", 0, 1000), job("A", 1, 1000)];
+        let done = jobs[0].dir(dir.path());
+        std::fs::create_dir_all(&done).unwrap();
+        std::fs::write(done.join(JOB), serde_json::to_vec(&jobs[0]).unwrap()).unwrap();
+        std::fs::write(
+            done.join(SUMMARY),
+            serde_json::to_vec(&summary(100.0, 1000)).unwrap(),
+        )
+        .unwrap();
+        let started = jobs[1].dir(dir.path());
+        std::fs::create_dir_all(&started).unwrap();
+        std::fs::write(started.join(JOB), serde_json::to_vec(&jobs[1]).unwrap()).unwrap();
+        std::fs::write(
+            started.join("run.json"),
+            br#"{"algo":"carsm","env":"CartPole-v1","seed":1}"#,
+        )
+        .unwrap();
+        std::fs::write(
+            started.join("metrics.csv"),
+            "env_steps,episodes\n250,3\n750,9\n",
+        )
+        .unwrap();
+        std::fs::write(started.join(probrl_run::run_dir::CHECKPOINT), b"checkpoint").unwrap();
+        let st = status(&jobs, dir.path());
+        assert!(matches!(st[1].state, State::Started), "{:?}", st[1].state);
+        // A quarter of the cell's 100 s is left.
+        assert_eq!(st[1].seconds, Some(25.0));
     }
 
     #[test]
