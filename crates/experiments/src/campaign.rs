@@ -358,6 +358,18 @@ mod tests {
         .unwrap()
     }
 
+    /// Writes a finished job's `job.json` and `summary.json` under `out`.
+    fn finish(out: &Path, job: &Job, wall: f64, steps: u64) {
+        let d = job.dir(out);
+        std::fs::create_dir_all(&d).unwrap();
+        std::fs::write(d.join(JOB), serde_json::to_vec(job).unwrap()).unwrap();
+        std::fs::write(
+            d.join(SUMMARY),
+            serde_json::to_vec(&summary(wall, steps)).unwrap(),
+        )
+        .unwrap();
+    }
+
     fn statuses() -> Vec<JobStatus> {
         let st = |job, state, seconds| JobStatus {
             job,
@@ -398,14 +410,8 @@ mod tests {
             job("B", 0, 4000),
             job("E", 0, 10),
         ];
+        finish(dir.path(), &jobs[0], 100.0, 1000);
         let done = jobs[0].dir(dir.path());
-        std::fs::create_dir_all(&done).unwrap();
-        std::fs::write(done.join(JOB), serde_json::to_vec(&jobs[0]).unwrap()).unwrap();
-        std::fs::write(
-            done.join(SUMMARY),
-            serde_json::to_vec(&summary(100.0, 1000)).unwrap(),
-        )
-        .unwrap();
         let st = status(&jobs, dir.path());
         assert!(matches!(st[0].state, State::Done(_)) && matches!(st[1].state, State::Left));
         assert_eq!(st[1].seconds, Some(100.0)); // the same cell
@@ -447,14 +453,7 @@ mod tests {
             (at("uniform", "Hopper-v5", 0), 5.0),
         ];
         for (j, wall) in &finished {
-            let d = j.dir(dir.path());
-            std::fs::create_dir_all(&d).unwrap();
-            std::fs::write(d.join(JOB), serde_json::to_vec(j).unwrap()).unwrap();
-            std::fs::write(
-                d.join(SUMMARY),
-                serde_json::to_vec(&summary(*wall, 1000)).unwrap(),
-            )
-            .unwrap();
+            finish(dir.path(), j, *wall, 1000);
         }
         let jobs = [
             finished[0].0.clone(),
@@ -471,14 +470,7 @@ mod tests {
     fn a_started_job_is_estimated_by_what_is_left_of_it() {
         let dir = tempfile::tempdir().unwrap();
         let jobs = [job("A", 0, 1000), job("A", 1, 1000)];
-        let done = jobs[0].dir(dir.path());
-        std::fs::create_dir_all(&done).unwrap();
-        std::fs::write(done.join(JOB), serde_json::to_vec(&jobs[0]).unwrap()).unwrap();
-        std::fs::write(
-            done.join(SUMMARY),
-            serde_json::to_vec(&summary(100.0, 1000)).unwrap(),
-        )
-        .unwrap();
+        finish(dir.path(), &jobs[0], 100.0, 1000);
         let started = jobs[1].dir(dir.path());
         std::fs::create_dir_all(&started).unwrap();
         std::fs::write(started.join(JOB), serde_json::to_vec(&jobs[1]).unwrap()).unwrap();
