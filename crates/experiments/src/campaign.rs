@@ -10,7 +10,8 @@
 //! holds the replay buffer and is not committed), so budgets are sized for a job to
 //! fit in about two hours of one core and `--time-budget` starts only the jobs whose
 //! measured estimate fits. The report is written from the finished jobs, each cell
-//! marked "k of n seeds" until it is complete.
+//! marked "k of n seeds" until it is complete. A job another campaign beside it has
+//! finished as the same job is copied, not rerun ([`adopt_identical`]).
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -21,14 +22,19 @@ use crate::ExperimentError;
 use crate::grid::{JOB, Job, SUMMARY, holds, summary_in};
 
 /// The files of a finished job that a campaign keeps.
-pub const KEPT: [&str; 6] = [
+pub const KEPT: [&str; 7] = [
     JOB,
     SUMMARY,
     "config.toml",
     "run.json",
     "metrics.csv",
     "timing.csv",
+    COPIED_FROM,
 ];
+
+/// In a job copied from another campaign ([`adopt_identical`]): that campaign's folder
+/// name.
+pub const COPIED_FROM: &str = "copied_from.txt";
 
 /// Where a job of a campaign stands.
 #[derive(Clone, Debug)]
@@ -133,6 +139,99 @@ pub fn status(jobs: &[Job], out: &Path) -> Vec<JobStatus> {
             }
         })
         .collect()
+}
+
+/// Copies into `out` every job of `jobs` that has not started there but has finished,
+/// as the same job, in another campaign folder beside it (a folder of `out`'s parent):
+/// the same row, algorithm, environment, seed, overrides and budget give the same run
+/// bit for bit, so Table 4.2's IDAC row need not rerun Table 4.1's. The copy keeps the
+/// small files ([`KEPT`]), its summary's `out` is rewritten, and [`COPIED_FROM`] names
+/// the folder it came from (the first one's, for a copy of a copy). Returns how many
+/// jobs were copied.
+pub fn adopt_identical(jobs: &[Job], out: &Path) -> Result<usize, ExperimentError> {
+    let Some(parent) = out.parent().filter(|p| p.is_dir()) else {
+        return Ok(0);
+    };
+    let io = |path: &Path, source| ExperimentError::Io {
+        path: path.display().to_string(),
+        source,
+    };
+    let own = std::fs::canonicalize(out).ok();
+    let mut siblings: Vec<std::path::PathBuf> = std::fs::read_dir(parent)
+        .map_err(|e| io(parent, e))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.join("runs").is_dir() && std::fs::canonicalize(p).ok() != own)
+        .collect();
+    siblings.sort();
+    let mut copied = 0;
+    for job in jobs {
+        let dir = job.dir(out);
+        if dir.exists() {
+            continue; // finished or started here, or another job's: left as it is
+        }
+        let Some((source, mut summary)) = siblings.iter().find_map(|s| {
+            let d = job.dir(s);
+            (holds(&d, job)).then(|| summary_in(&d).map(|sum| (d, sum)))?
+        }) else {
+            continue;
+        };
+        let origin = match std::fs::read_to_string(source.join(COPIED_FROM)) {
+            Ok(text) => text.trim().to_string(),
+            Err(_) => source
+                .parent()
+                .and_then(Path::parent)
+                .and_then(Path::file_name)
+                .map_or_else(String::new, |n| n.to_string_lossy().to_string()),
+        };
+        // Into a temporary folder first: a copy cut short is never a finished job.
+        let mut staging = dir.clone().into_os_string();
+        staging.push(".copying");
+        let staging = std::path::PathBuf::from(staging);
+        crate::remove_run_dir(&staging)?;
+        std::fs::create_dir_all(&staging).map_err(|e| io(&staging, e))?;
+        for name in KEPT.iter().filter(|n| **n != SUMMARY && **n != COPIED_FROM) {
+            let from = source.join(name);
+            if from.exists() {
+                std::fs::copy(&from, staging.join(name)).map_err(|e| io(&from, e))?;
+            }
+        }
+        summary.out = dir.display().to_string();
+        let text = serde_json::to_vec_pretty(&summary)
+            .map_err(|e| ExperimentError::Config(format!("{}: {e}", dir.display())))?;
+        crate::write_atomic(&staging.join(SUMMARY), &text)?;
+        crate::write_atomic(&staging.join(COPIED_FROM), format!("{origin}\n").as_bytes())?;
+        std::fs::rename(&staging, &dir).map_err(|e| io(&dir, e))?;
+        copied += 1;
+    }
+    Ok(copied)
+}
+
+/// A report's line on the finished jobs of `jobs` in `out` that were copied from
+/// another campaign ([`adopt_identical`]), or `None` when none were.
+pub fn copies_note(jobs: &[Job], out: &Path) -> Option<String> {
+    let mut from: BTreeMap<String, usize> = BTreeMap::new();
+    for job in jobs {
+        let dir = job.dir(out);
+        if let (Ok(origin), Some(_)) = (
+            std::fs::read_to_string(dir.join(COPIED_FROM)),
+            summary_in(&dir),
+        ) {
+            *from.entry(origin.trim().to_string()).or_default() += 1;
+        }
+    }
+    if from.is_empty() {
+        return None;
+    }
+    let list: Vec<String> = from
+        .iter()
+        .map(|(origin, n)| format!("{n} from `{origin}`"))
+        .collect();
+    Some(format!(
+        "Runs copied, not rerun: {} — the same job there (row, algorithm, environment, \
+         seed, overrides and steps), which gives the same run bit for bit; its wall times \
+         are the machine's that ran it.",
+        list.join(", ")
+    ))
 }
 
 /// The share of a started job's environment steps its run directory has logged (the
@@ -464,6 +563,53 @@ mod tests {
         let st = status(&jobs, dir.path());
         assert_eq!(st[2].seconds, Some(50.0)); // CEM's own rate, from Pendulum
         assert_eq!(st[3].seconds, Some(5.0)); // the algorithm's on Hopper
+    }
+
+    #[test]
+    fn an_identical_finished_job_of_another_campaign_is_copied_not_rerun() {
+        let root = tempfile::tempdir().unwrap();
+        let (first, second) = (
+            root.path().join("table4.1-medium"),
+            root.path().join("table4.2-medium"),
+        );
+        let same = job("IDAC", 0, 1000);
+        let longer = job("IDAC", 1, 2000); // another budget: not the same run
+        finish(&first, &same, 100.0, 1000);
+        finish(&first, &job("IDAC", 1, 1000), 100.0, 1000);
+        std::fs::write(same.dir(&first).join("metrics.csv"), "env_steps\n1000\n").unwrap();
+        std::fs::write(same.dir(&first).join("checkpoint.safetensors"), b"x").unwrap();
+        std::fs::create_dir_all(&second).unwrap();
+        let jobs = [same.clone(), longer.clone()];
+        assert_eq!(adopt_identical(&jobs, &second).unwrap(), 1);
+        let copy = same.dir(&second);
+        let mut files: Vec<_> = std::fs::read_dir(&copy)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().to_string())
+            .collect();
+        files.sort();
+        // The small files only, and where they came from.
+        assert_eq!(files, vec![COPIED_FROM, JOB, "metrics.csv", SUMMARY]);
+        assert_eq!(summary_in(&copy).unwrap().out, copy.display().to_string());
+        assert!(!longer.dir(&second).exists());
+        let st = status(&jobs, &second);
+        assert!(matches!(st[0].state, State::Done(_)) && matches!(st[1].state, State::Left));
+        let note = copies_note(&jobs, &second).unwrap();
+        assert!(note.contains("1 from `table4.1-medium`"), "{note}");
+        // Nothing twice, and a copy of a copy names the first campaign.
+        assert_eq!(adopt_identical(&jobs, &second).unwrap(), 0);
+        let third = root.path().join("table4.3-medium");
+        std::fs::create_dir_all(third.join("runs")).unwrap();
+        std::fs::remove_dir_all(same.dir(&first)).unwrap();
+        assert_eq!(adopt_identical(&jobs, &third).unwrap(), 1);
+        assert_eq!(
+            std::fs::read_to_string(same.dir(&third).join(COPIED_FROM)).unwrap(),
+            "table4.1-medium\n"
+        );
+        // A job begun here is left to finish as it is.
+        let fourth = root.path().join("fig0-medium");
+        std::fs::create_dir_all(same.dir(&fourth)).unwrap();
+        assert_eq!(adopt_identical(&jobs, &fourth).unwrap(), 0);
+        assert!(copies_note(&jobs, &fourth).is_none());
     }
 
     #[test]

@@ -845,7 +845,7 @@ pub fn reproduce(
         plot::draw_grid(&out.join(format!("{name}.svg")), rows, cols, &by_step)?;
         figures.push(format!("{name}.png"));
     }
-    let report = if figure == Figure::CarsmAblation {
+    let mut report = if figure == Figure::CarsmAblation {
         ablation_report(budget, &budget_text, seeds, &curves, &figures, total)
     } else {
         report(
@@ -858,6 +858,7 @@ pub fn reproduce(
             total,
         )
     };
+    crate::comparison::mark_copies(&mut report, &jobs, out);
     let path = out.join("report.md");
     write_atomic(&path, report.as_bytes())?;
     Ok((path, curves))

@@ -137,15 +137,31 @@ pub fn outcomes(arms: &[Arm]) -> Result<Vec<Outcome>, ExperimentError> {
 /// line after its title paragraph.
 pub fn mark_in_progress(report: &mut String, finished: usize, planned: usize) {
     if finished < planned {
-        report.insert_str(
-            report.find("\n\n").map_or(0, |i| i + 2),
+        insert_after_title(
+            report,
             &format!(
                 "**A campaign in progress: {finished} of {planned} runs have finished**; a row \
                  with fewer seeds than planned says \"k of n\", and rows with none are not \
-                 shown.\n\n"
+                 shown."
             ),
         );
     }
+}
+
+/// Says in `report` which of `jobs`' runs in `out` were copied from another campaign
+/// ([`crate::campaign::copies_note`]): a line after its title paragraph.
+pub fn mark_copies(report: &mut String, jobs: &[Job], out: &Path) {
+    if let Some(note) = crate::campaign::copies_note(jobs, out) {
+        insert_after_title(report, &note);
+    }
+}
+
+/// Inserts the paragraph `text` after `report`'s first paragraph (its title).
+fn insert_after_title(report: &mut String, text: &str) {
+    report.insert_str(
+        report.find("\n\n").map_or(0, |i| i + 2),
+        &format!("{text}\n\n"),
+    );
 }
 
 /// How one ordering reads an outcome.

@@ -115,6 +115,12 @@ pub fn run_grid(
         Schedule::ReportOnly => None,
     };
     check_jobs(jobs)?;
+    if time_budget.is_some() {
+        let copied = crate::campaign::adopt_identical(jobs, out)?;
+        if copied > 0 && !quiet {
+            eprintln!("{copied} finished jobs copied from identical ones of another campaign");
+        }
+    }
     let statuses = crate::campaign::status(jobs, out);
     let chosen = match time_budget {
         Some(budget) => crate::campaign::select(&statuses, budget, rayon::current_num_threads()),

@@ -407,6 +407,7 @@ pub fn reproduce(
     };
     plot_labelled(&curves, out, figure, plan.smooth)?;
     let mut report = report(target, &plan, &outcomes, figure, total);
+    comparison::mark_copies(&mut report, &planned, out);
     comparison::mark_in_progress(&mut report, finished.len(), planned.len());
     let path = out.join("report.md");
     write_atomic(&path, report.as_bytes())?;
@@ -723,10 +724,12 @@ mod tests {
                 .all(|o| j.overrides.iter().any(|x| x == o));
             assert_eq!(has_samples, j.algo == "idac", "{}", j.label);
         }
-        assert!(
-            jobs(Target::Table42, Budget::Medium, None)
-                .iter()
-                .all(|j| j.total_steps == Some(100_000))
-        );
+        let jobs42 = jobs(Target::Table42, Budget::Medium, None);
+        assert!(jobs42.iter().all(|j| j.total_steps == Some(100_000)));
+        // Table 4.2's IDAC row is Table 4.1's job for job, so a campaign copies those
+        // four runs instead of rerunning them (`campaign::adopt_identical`).
+        let shared: Vec<&Job> = jobs42.iter().filter(|j| jobs41.contains(j)).collect();
+        assert_eq!(shared.len(), 4, "{shared:?}");
+        assert!(shared.iter().all(|j| j.label == "IDAC"));
     }
 }
