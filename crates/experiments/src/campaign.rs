@@ -57,6 +57,9 @@ pub struct JobStatus {
     /// Seconds it takes (measured for a finished job; estimated from the finished
     /// ones for the rest, `None` without a measurement to go by).
     pub seconds: Option<f64>,
+    /// Not started here, but finished as the same job in a campaign beside this one:
+    /// the campaign copies it ([`adopt_identical`]) instead of running it.
+    pub copyable: bool,
 }
 
 /// A job without its seed: the jobs of one cell cost about the same.
@@ -72,8 +75,11 @@ fn cell(job: &Job) -> String {
 /// job's steps — of the same row (label) on the same environment, then on any, then of
 /// the same algorithm on the same environment, then on any. The row comes first because
 /// one algorithm's rows can differ in cost by an order of magnitude (QT-Opt's CEM
-/// scores 128 candidates a state, its uniform row 10). A started job's estimate is what
-/// is left of it: the share of its steps its `metrics.csv` has not reached yet.
+/// scores 128 candidates a state, its uniform row 10). Where this campaign has measured
+/// neither the row on the job's environment, the same configuration (algorithm,
+/// environment, overrides) finished in a campaign beside it comes next. A job finished
+/// as the same job beside it costs nothing (it is copied). A started job's estimate is
+/// what is left of it: the share of its steps its `metrics.csv` has not reached yet.
 pub fn status(jobs: &[Job], out: &Path) -> Vec<JobStatus> {
     let states: Vec<State> = jobs
         .iter()
@@ -116,26 +122,44 @@ pub fn status(jobs: &[Job], out: &Path) -> Vec<JobStatus> {
             }
         }
     }
+    let nearby = finished_beside(out);
+    let same_config = |job: &Job, other: &Job| {
+        other.algo == job.algo && other.env == job.env && other.overrides == job.overrides
+    };
     let mean = |v: &Vec<f64>| v.iter().sum::<f64>() / v.len() as f64;
     jobs.iter()
         .zip(states)
         .map(|(job, state)| {
+            let copyable = matches!(state, State::Left) && nearby.iter().any(|(j, _)| j == job);
+            let beside_rate = || {
+                let rates: Vec<f64> = nearby
+                    .iter()
+                    .filter(|(j, s)| same_config(job, j) && s.env_steps > 0)
+                    .map(|(_, s)| s.wall_secs / s.env_steps as f64)
+                    .collect();
+                (!rates.is_empty()).then(|| mean(&rates))
+            };
             let whole = by_cell.get(&cell(job)).map(mean).or_else(|| {
                 let steps = job.total_steps? as f64;
-                keys(job)
-                    .iter()
-                    .find_map(|key| per_step.get(key))
-                    .map(|rates| mean(rates) * steps)
+                let [row_here, rest @ ..] = keys(job);
+                per_step
+                    .get(&row_here)
+                    .map(mean)
+                    .or_else(beside_rate)
+                    .or_else(|| rest.iter().find_map(|key| per_step.get(key)).map(mean))
+                    .map(|rate| rate * steps)
             });
             let seconds = match &state {
                 State::Done(s) => Some(s.wall_secs),
                 State::Started => whole.map(|w| w * (1.0 - done_share(&job.dir(out), job))),
+                State::Left if copyable => Some(0.0),
                 State::Left => whole,
             };
             JobStatus {
                 job: job.clone(),
                 state,
                 seconds,
+                copyable,
             }
         })
         .collect()
@@ -149,20 +173,11 @@ pub fn status(jobs: &[Job], out: &Path) -> Vec<JobStatus> {
 /// the folder it came from (the first one's, for a copy of a copy). Returns how many
 /// jobs were copied.
 pub fn adopt_identical(jobs: &[Job], out: &Path) -> Result<usize, ExperimentError> {
-    let Some(parent) = out.parent().filter(|p| p.is_dir()) else {
-        return Ok(0);
-    };
     let io = |path: &Path, source| ExperimentError::Io {
         path: path.display().to_string(),
         source,
     };
-    let own = std::fs::canonicalize(out).ok();
-    let mut siblings: Vec<std::path::PathBuf> = std::fs::read_dir(parent)
-        .map_err(|e| io(parent, e))?
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| p.join("runs").is_dir() && std::fs::canonicalize(p).ok() != own)
-        .collect();
-    siblings.sort();
+    let siblings = beside(out);
     let mut copied = 0;
     for job in jobs {
         let dir = job.dir(out);
@@ -204,6 +219,43 @@ pub fn adopt_identical(jobs: &[Job], out: &Path) -> Result<usize, ExperimentErro
         copied += 1;
     }
     Ok(copied)
+}
+
+/// The campaign folders beside `out` (the folders of its parent that have a `runs/`
+/// folder, `out` itself left out), sorted.
+fn beside(out: &Path) -> Vec<std::path::PathBuf> {
+    let Some(Ok(entries)) = out.parent().map(std::fs::read_dir) else {
+        return Vec::new();
+    };
+    let own = std::fs::canonicalize(out).ok();
+    let mut siblings: Vec<std::path::PathBuf> = entries
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.join("runs").is_dir() && std::fs::canonicalize(p).ok() != own)
+        .collect();
+    siblings.sort();
+    siblings
+}
+
+/// The finished jobs of the campaign folders beside `out`, with their summaries.
+fn finished_beside(out: &Path) -> Vec<(Job, Summary)> {
+    let mut found = Vec::new();
+    for sibling in beside(out) {
+        let Ok(runs) = std::fs::read_dir(sibling.join("runs")) else {
+            continue;
+        };
+        let mut dirs: Vec<std::path::PathBuf> =
+            runs.filter_map(|e| e.ok().map(|e| e.path())).collect();
+        dirs.sort();
+        for dir in dirs {
+            let job = std::fs::read(dir.join(JOB))
+                .ok()
+                .and_then(|b| serde_json::from_slice::<Job>(&b).ok());
+            if let (Some(job), Some(summary)) = (job, summary_in(&dir)) {
+                found.push((job, summary));
+            }
+        }
+    }
+    found
 }
 
 /// A report's line on the finished jobs of `jobs` in `out` that were copied from
@@ -393,13 +445,21 @@ pub fn status_text(target: &str, statuses: &[JobStatus]) -> String {
         .iter()
         .filter(|s| !matches!(s.state, State::Done(_)) && s.seconds.is_none())
         .count();
+    let copyable = statuses.iter().filter(|s| s.copyable).count();
     s.push_str(&format!(
-        "done {done} of {}, left {} (estimated {} of wall time{}, measured on the machines that ran the finished jobs)\n",
+        "done {done} of {}, left {} (estimated {} of wall time{}, measured on the machines that ran the finished jobs){}\n",
         statuses.len(),
         statuses.len() - done,
         hours(Some(left_secs)),
         if unknown > 0 {
             format!(", plus {unknown} jobs without an estimate")
+        } else {
+            String::new()
+        },
+        if copyable > 0 {
+            format!(
+                "; {copyable} of them finished as the same job in a campaign beside this one and will be copied, not run"
+            )
         } else {
             String::new()
         }
@@ -408,7 +468,7 @@ pub fn status_text(target: &str, statuses: &[JobStatus]) -> String {
         &serde_json::json!({
             "target": target, "jobs": statuses.len(), "done": done,
             "left": statuses.len() - done, "left_hours": left_secs / 3600.0,
-            "without_estimate": unknown,
+            "without_estimate": unknown, "copyable": copyable,
         })
         .to_string(),
     );
@@ -474,6 +534,7 @@ mod tests {
             job,
             state,
             seconds,
+            copyable: false,
         };
         vec![
             st(
@@ -580,6 +641,16 @@ mod tests {
         std::fs::write(same.dir(&first).join("checkpoint.safetensors"), b"x").unwrap();
         std::fs::create_dir_all(&second).unwrap();
         let jobs = [same.clone(), longer.clone()];
+        // Before: the status says it will be copied, and costs nothing; the longer job
+        // is estimated from the same configuration's rate beside it (0.1 s a step).
+        let before = status(&jobs, &second);
+        assert!(before[0].copyable && !before[1].copyable);
+        assert_eq!(before[0].seconds, Some(0.0));
+        assert_eq!(before[1].seconds, Some(200.0));
+        assert!(
+            status_text("table4.2", &before)
+                .contains("1 of them finished as the same job in a campaign beside")
+        );
         assert_eq!(adopt_identical(&jobs, &second).unwrap(), 1);
         let copy = same.dir(&second);
         let mut files: Vec<_> = std::fs::read_dir(&copy)
