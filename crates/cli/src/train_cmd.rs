@@ -190,7 +190,8 @@ pub struct ReproduceArgs {
     report_only: bool,
     /// Grid targets: accumulate the grid as a campaign in --out (default
     /// docs/results/TARGET-BUDGET): finished jobs keep only their small files, to be
-    /// committed; the report shows what has finished ("k of n seeds").
+    /// committed; a job a campaign folder beside it has finished as the same job is
+    /// copied from there, not rerun; the report shows what has finished ("k of n seeds").
     #[arg(long)]
     campaign: bool,
     /// With --campaign: start only the jobs whose estimated wall time fits this budget
