@@ -130,12 +130,12 @@ pub fn status(jobs: &[Job], out: &Path) -> Vec<JobStatus> {
     jobs.iter()
         .zip(states)
         .map(|(job, state)| {
-            let copyable = matches!(state, State::Left) && nearby.iter().any(|(j, _)| j == job);
+            let copyable = matches!(state, State::Left) && nearby.iter().any(|(_, j, _)| j == job);
             let beside_rate = || {
                 let rates: Vec<f64> = nearby
                     .iter()
-                    .filter(|(j, s)| same_config(job, j) && s.env_steps > 0)
-                    .map(|(_, s)| s.wall_secs / s.env_steps as f64)
+                    .filter(|(_, j, s)| same_config(job, j) && s.env_steps > 0)
+                    .map(|(_, _, s)| s.wall_secs / s.env_steps as f64)
                     .collect();
                 (!rates.is_empty()).then(|| mean(&rates))
             };
@@ -177,19 +177,17 @@ pub fn adopt_identical(jobs: &[Job], out: &Path) -> Result<usize, ExperimentErro
         path: path.display().to_string(),
         source,
     };
-    let siblings = beside(out);
+    let nearby = finished_beside(out);
     let mut copied = 0;
     for job in jobs {
         let dir = job.dir(out);
         if dir.exists() {
             continue; // finished or started here, or another job's: left as it is
         }
-        let Some((source, mut summary)) = siblings.iter().find_map(|s| {
-            let d = job.dir(s);
-            (holds(&d, job)).then(|| summary_in(&d).map(|sum| (d, sum)))?
-        }) else {
+        let Some((source, _, summary)) = nearby.iter().find(|(_, j, _)| j == job) else {
             continue;
         };
+        let mut summary = summary.clone();
         let origin = match std::fs::read_to_string(source.join(COPIED_FROM)) {
             Ok(text) => text.trim().to_string(),
             Err(_) => source
@@ -236,8 +234,9 @@ fn beside(out: &Path) -> Vec<std::path::PathBuf> {
     siblings
 }
 
-/// The finished jobs of the campaign folders beside `out`, with their summaries.
-fn finished_beside(out: &Path) -> Vec<(Job, Summary)> {
+/// The finished jobs of the campaign folders beside `out`: each one's run directory,
+/// job and summary, in the folders' order.
+fn finished_beside(out: &Path) -> Vec<(std::path::PathBuf, Job, Summary)> {
     let mut found = Vec::new();
     for sibling in beside(out) {
         let Ok(runs) = std::fs::read_dir(sibling.join("runs")) else {
@@ -251,7 +250,7 @@ fn finished_beside(out: &Path) -> Vec<(Job, Summary)> {
                 .ok()
                 .and_then(|b| serde_json::from_slice::<Job>(&b).ok());
             if let (Some(job), Some(summary)) = (job, summary_in(&dir)) {
-                found.push((job, summary));
+                found.push((dir, job, summary));
             }
         }
     }
