@@ -789,7 +789,7 @@ pub fn reproduce(
                     })
                     .collect(),
             });
-            let label = format!("{} ({} seeds)", arm.label, runs.len());
+            let label = plot::seed_count_label(&arm.label, runs.len());
             episode_series.push(Series {
                 label: label.clone(),
                 ..interpolated_band(&runs, "episodes", RETURN_100, 100)

@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 use probrl_agents::Summary;
 
 use crate::grid::{Job, Schedule, finished, run_grid};
-use crate::plot::{Panel, Series, draw_grid};
+use crate::plot::{Panel, Series, draw_grid, seed_count_label};
 use crate::{ExperimentError, write_atomic};
 
 /// One run directory's metrics.
@@ -218,7 +218,7 @@ fn plot_step_runs(runs: &[&RunMetrics], out: &Path) -> Result<Vec<PathBuf>, Expe
             series: algos
                 .iter()
                 .map(|(a, rs)| Series {
-                    label: format!("{} ({} seeds)", a.to_uppercase(), rs.len()),
+                    label: seed_count_label(&a.to_uppercase(), rs.len()),
                     ..step_band(rs, "charts/eval_return")
                 })
                 .collect(),
@@ -279,7 +279,7 @@ pub fn plot_labelled_column(
         }
         let refs: Vec<&RunMetrics> = runs.iter().collect();
         by_env.entry(env).or_default().push(Series {
-            label: format!("{label} ({} seeds)", runs.len()),
+            label: seed_count_label(label, runs.len()),
             ..step_band(&refs, column)
         });
     }
@@ -293,7 +293,39 @@ pub fn plot_labelled_column(
             ..Default::default()
         })
         .collect();
+    // Rows whose runs end at very different steps (PPO's 10⁶ beside 2·10⁵) squeeze the
+    // shorter curves into a corner: a second row shows the panels up to the shorter ends.
+    let zooms: Vec<Panel> = panels
+        .iter()
+        .filter_map(zoomed_to_the_shorter_runs)
+        .collect();
+    if !panels.is_empty() && zooms.len() == panels.len() {
+        let cols = panels.len();
+        let both: Vec<Panel> = panels.into_iter().chain(zooms).collect();
+        return write_figure(out, name, 2, cols, &both);
+    }
     write_figure(out, name, 1, panels.len(), &panels)
+}
+
+/// `panel` cut at the last step of its longest series that ends before half of the
+/// longest one's (titled "…, first N steps"); `None` when every series ends past half.
+fn zoomed_to_the_shorter_runs(panel: &Panel) -> Option<Panel> {
+    let ends: Vec<f64> = panel
+        .series
+        .iter()
+        .filter_map(|s| s.points.last().map(|&(x, _)| x))
+        .collect();
+    let longest = ends.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    let shorter = ends
+        .iter()
+        .copied()
+        .filter(|&end| end < longest / 2.0)
+        .fold(f64::NEG_INFINITY, f64::max);
+    shorter.is_finite().then(|| Panel {
+        title: format!("{}, first {shorter:.0} steps", panel.title),
+        x_max: Some(shorter),
+        ..panel.clone()
+    })
 }
 
 /// Draws the runs' curves: episodic runs (the Ch. 2 agents) as Fig 2.3
@@ -334,7 +366,7 @@ fn plot_episodic_runs(runs: &[&RunMetrics], out: &Path) -> Result<Vec<PathBuf>, 
         let threshold = probrl_envs::registry::spec(env)
             .ok()
             .and_then(|s| s.reward_threshold);
-        let label = |algo: &str, n: usize| format!("{} ({n} seeds)", algo.to_uppercase());
+        let label = |algo: &str, n: usize| seed_count_label(&algo.to_uppercase(), n);
         returns.push(Panel {
             title: env.to_string(),
             y_label: "return, mean of last 100".into(),
@@ -602,4 +634,37 @@ fn report(
          than their levels."
     );
     md
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn panel_with_ends(ends: &[f64]) -> Panel {
+        Panel {
+            title: "HalfCheetah-v5".into(),
+            series: ends
+                .iter()
+                .map(|&end| Series {
+                    label: format!("ends at {end}"),
+                    points: vec![(0.0, 0.0), (end, 1.0)],
+                    ..Default::default()
+                })
+                .collect(),
+            ..Default::default()
+        }
+    }
+
+    #[test]
+    fn a_panel_whose_runs_end_far_apart_gets_a_companion_cut_at_the_shorter_ends() {
+        // PPO at 10⁶ beside the off-policy rows at 2·10⁵ and IDAC at 10⁵.
+        let zoom = zoomed_to_the_shorter_runs(&panel_with_ends(&[1e6, 2e5, 1e5])).unwrap();
+        assert_eq!(zoom.x_max, Some(2e5));
+        assert_eq!(zoom.title, "HalfCheetah-v5, first 200000 steps");
+        assert_eq!(zoom.series.len(), 3);
+        // Ends within a factor of two of each other need no companion.
+        assert!(zoomed_to_the_shorter_runs(&panel_with_ends(&[1e5, 6e4])).is_none());
+        assert!(zoomed_to_the_shorter_runs(&panel_with_ends(&[1e5])).is_none());
+        assert!(zoomed_to_the_shorter_runs(&panel_with_ends(&[])).is_none());
+    }
 }

@@ -8,6 +8,7 @@ use std::sync::Once;
 
 use plotters::coord::Shift;
 use plotters::prelude::*;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
 
 use crate::ExperimentError;
 
@@ -56,21 +57,26 @@ pub struct Panel {
     pub scatter: bool,
     /// Mark every point of a line with a dot (for lines through a few points).
     pub markers: bool,
-    /// Where the legend goes.
-    pub legend: LegendCorner,
+    /// Draw only x ≤ this (in data units, before any log): a zoomed companion of a
+    /// panel whose series end at very different steps.
+    pub x_max: Option<f64>,
 }
 
-/// The legend's place in a panel.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
-pub enum LegendCorner {
-    /// Middle of the right edge.
-    #[default]
-    MiddleRight,
-    /// Upper right corner.
-    UpperRight,
-    /// Lower right corner.
-    LowerRight,
+/// A legend label with its seed count: "SAC (1 seed)", "SAC (3 seeds)".
+pub fn seed_count_label(label: &str, seeds: usize) -> String {
+    let noun = if seeds == 1 { "seed" } else { "seeds" };
+    format!("{label} ({seeds} {noun})")
 }
+
+/// Pixels of a line chart, without its legend.
+const CHART_SIZE: (u32, u32) = (420, 300);
+/// The legend's text size, and pixels per legend entry.
+const LEGEND_FONT: u32 = 12;
+const LEGEND_ROW: u32 = 17;
+/// Where the first legend entry sits below the panel's top edge (under the caption).
+const LEGEND_TOP: u32 = 38;
+/// Pixels of a legend entry's colour swatch plus the gaps around it.
+const LEGEND_SWATCH: u32 = 32;
 
 const PALETTE: [RGBColor; 10] = [
     RGBColor(31, 119, 180),
@@ -87,60 +93,191 @@ const PALETTE: [RGBColor; 10] = [
 
 /// One chart of a grid: a line-chart [`Panel`] or a [`Heatmap`].
 trait Cell {
-    /// Pixels per chart.
-    const SIZE: (u32, u32);
+    /// Pixels this chart needs (the grid gives every cell the largest), with its own
+    /// legend or without one (when the figure draws one legend for all its charts).
+    fn size(&self, own_legend: bool) -> (u32, u32);
     /// Draws the chart onto its area of the figure.
     fn draw<DB: DrawingBackend>(
         &self,
         area: &DrawingArea<DB, Shift>,
+        own_legend: bool,
     ) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>>;
 }
 
-impl Cell for Panel {
-    const SIZE: (u32, u32) = (360, 260);
+/// A legend: colour index and label of each entry, drawn as a strip beside the charts.
+#[derive(Clone, Debug, PartialEq)]
+struct Legend {
+    entries: Vec<(usize, String)>,
+    /// Dots instead of line swatches (a scatter plot's legend).
+    scatter: bool,
+}
+
+impl Legend {
+    /// Pixels of the strip: the widest label plus its swatch; 0 without entries.
+    fn width(&self) -> u32 {
+        let font = ("sans-serif", LEGEND_FONT).into_font();
+        self.entries
+            .iter()
+            .map(|(_, label)| {
+                // The bundled font is registered before any size is asked for; should
+                // it fail, an estimate of the label's width keeps the text inside.
+                let width = font
+                    .box_size(label)
+                    .map_or(label.chars().count() as u32 * 7, |(w, _)| w);
+                width + LEGEND_SWATCH + 8
+            })
+            .max()
+            .unwrap_or(0)
+    }
+
+    /// Pixels from the strip's top to below its last entry.
+    fn height(&self) -> u32 {
+        LEGEND_TOP + self.entries.len() as u32 * LEGEND_ROW + 8
+    }
+
     fn draw<DB: DrawingBackend>(
         &self,
         area: &DrawingArea<DB, Shift>,
     ) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
-        draw_panel(area, self)
+        for (row, (i, label)) in self.entries.iter().enumerate() {
+            let color = PALETTE[i % PALETTE.len()];
+            let y = (LEGEND_TOP + row as u32 * LEGEND_ROW) as i32;
+            if self.scatter {
+                area.draw(&Circle::new((14, y), 3, color.filled()))?;
+            } else {
+                area.draw(&PathElement::new(
+                    vec![(6, y), (26, y)],
+                    color.stroke_width(2),
+                ))?;
+            }
+            let style = ("sans-serif", LEGEND_FONT)
+                .into_font()
+                .color(&BLACK)
+                .pos(Pos::new(HPos::Left, VPos::Center));
+            area.draw(&Text::new(label.clone(), (LEGEND_SWATCH as i32, y), style))?;
+        }
+        Ok(())
+    }
+}
+
+/// `v` on a log10 axis or as it is; `None` where it cannot be drawn.
+fn on_axis(log: bool, v: f64) -> Option<f64> {
+    let v = if log {
+        if v > 0.0 { v.log10() } else { f64::NAN }
+    } else {
+        v
+    };
+    v.is_finite().then_some(v)
+}
+
+impl Panel {
+    /// `x` in the chart's coordinates, `None` where it is not drawn (a non-positive
+    /// value on a log axis, or beyond `x_max`).
+    fn view_x(&self, x: f64) -> Option<f64> {
+        on_axis(self.log_x, x).filter(|_| self.x_max.is_none_or(|max| x <= max))
+    }
+
+    /// `y` in the chart's coordinates, `None` where it cannot be drawn.
+    fn view_y(&self, y: f64) -> Option<f64> {
+        on_axis(self.log_y, y)
+    }
+
+    /// The series that draw something, by colour index and label: the legend's
+    /// entries (none for a single line, whose title says what it is).
+    fn legend(&self) -> Legend {
+        let mut entries: Vec<(usize, String)> = self
+            .series
+            .iter()
+            .enumerate()
+            .filter(|(_, s)| {
+                s.points
+                    .iter()
+                    .any(|&(x, y)| self.view_x(x).is_some() && self.view_y(y).is_some())
+            })
+            .map(|(i, s)| (i, s.label.clone()))
+            .collect();
+        if entries.len() < 2 {
+            entries.clear();
+        }
+        Legend {
+            entries,
+            scatter: self.scatter,
+        }
+    }
+}
+
+impl Cell for Panel {
+    fn size(&self, own_legend: bool) -> (u32, u32) {
+        // Legends sit beside the chart, never over its lines.
+        if !own_legend {
+            return CHART_SIZE;
+        }
+        let legend = self.legend();
+        (
+            CHART_SIZE.0 + legend.width(),
+            CHART_SIZE.1.max(legend.height()),
+        )
+    }
+    fn draw<DB: DrawingBackend>(
+        &self,
+        area: &DrawingArea<DB, Shift>,
+        own_legend: bool,
+    ) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+        draw_panel(area, self, own_legend)
     }
 }
 
 /// Writes `cells` row-major in a `rows × cols` grid to `path`, PNG or SVG by its
-/// extension.
+/// extension; with `shared`, one legend right of the grid instead of one per cell.
 fn render<C: Cell>(
     path: &Path,
     rows: usize,
     cols: usize,
     cells: &[C],
+    shared: Option<&Legend>,
 ) -> Result<(), ExperimentError> {
     register_font();
     let err = |e: String| ExperimentError::Plot {
         path: path.display().to_string(),
         message: e,
     };
-    let size = (cols as u32 * C::SIZE.0, rows as u32 * C::SIZE.1);
+    let own_legend = shared.is_none();
+    let cell = cells
+        .iter()
+        .map(|c| c.size(own_legend))
+        .fold((1, 1), |(w, h), (cw, ch)| (w.max(cw), h.max(ch)));
+    let grid = (cols as u32 * cell.0, rows as u32 * cell.1);
+    let size = match shared {
+        Some(legend) => (grid.0 + legend.width(), grid.1.max(legend.height())),
+        None => grid,
+    };
     fn draw_all<DB: DrawingBackend, C: Cell>(
         root: &DrawingArea<DB, Shift>,
-        rows: usize,
-        cols: usize,
+        (rows, cols, grid_width): (usize, usize, u32),
         cells: &[C],
+        shared: Option<&Legend>,
     ) -> Result<(), String> {
         root.fill(&WHITE).map_err(|e| e.to_string())?;
-        for (area, cell) in root.split_evenly((rows, cols)).iter().zip(cells) {
-            cell.draw(area).map_err(|e| e.to_string())?;
+        let (grid_area, legend_area) = root.split_horizontally(grid_width);
+        for (area, cell) in grid_area.split_evenly((rows, cols)).iter().zip(cells) {
+            cell.draw(area, shared.is_none())
+                .map_err(|e| e.to_string())?;
+        }
+        if let Some(legend) = shared {
+            legend.draw(&legend_area).map_err(|e| e.to_string())?;
         }
         Ok(())
     }
+    let layout = (rows, cols, grid.0);
     match path.extension().and_then(|e| e.to_str()) {
         Some("png") => {
             let root = BitMapBackend::new(path, size).into_drawing_area();
-            draw_all(&root, rows, cols, cells).map_err(err)?;
+            draw_all(&root, layout, cells, shared).map_err(err)?;
             root.present().map_err(|e| err(e.to_string()))
         }
         Some("svg") => {
             let root = SVGBackend::new(path, size).into_drawing_area();
-            draw_all(&root, rows, cols, cells).map_err(err)?;
+            draw_all(&root, layout, cells, shared).map_err(err)?;
             root.present().map_err(|e| err(e.to_string()))
         }
         _ => Err(err("plot files must end in .png or .svg".into())),
@@ -148,13 +285,21 @@ fn render<C: Cell>(
 }
 
 /// Draws `panels` row-major in a `rows × cols` grid to `path` (PNG or SVG by extension).
+/// Each panel's legend sits beside it; when every panel's legend is the same, the
+/// figure draws it once, right of the grid.
 pub fn draw_grid(
     path: &Path,
     rows: usize,
     cols: usize,
     panels: &[Panel],
 ) -> Result<(), ExperimentError> {
-    render(path, rows, cols, panels)
+    let first = panels.first().map(Panel::legend);
+    let shared = first.filter(|legend| {
+        panels.len() > 1
+            && !legend.entries.is_empty()
+            && panels[1..].iter().all(|p| p.legend() == *legend)
+    });
+    render(path, rows, cols, panels, shared.as_ref())
 }
 
 /// Short tick labels: integers without decimals, small/large values in e-notation.
@@ -175,27 +320,18 @@ fn format_tick(v: f64) -> String {
 fn draw_panel<DB: DrawingBackend>(
     area: &DrawingArea<DB, Shift>,
     panel: &Panel,
+    own_legend: bool,
 ) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
-    let log_or_not = |log: bool, v: f64| {
-        let v = if log {
-            if v > 0.0 { v.log10() } else { f64::NAN }
-        } else {
-            v
-        };
-        v.is_finite().then_some(v)
-    };
-    let transform = |y: f64| log_or_not(panel.log_y, y);
-    let transform_x = |x: f64| log_or_not(panel.log_x, x);
-    let lines: Vec<(String, Vec<(f64, f64)>)> = panel
+    let transform = |y: f64| panel.view_y(y);
+    let transform_x = |x: f64| panel.view_x(x);
+    let lines: Vec<Vec<(f64, f64)>> = panel
         .series
         .iter()
         .map(|s| {
-            let pts = s
-                .points
+            s.points
                 .iter()
                 .filter_map(|&(x, y)| Some((transform_x(x)?, transform(y)?)))
-                .collect();
-            (s.label.clone(), pts)
+                .collect()
         })
         .collect();
     let bands: Vec<Vec<(f64, f64, f64)>> = panel
@@ -213,10 +349,7 @@ fn draw_panel<DB: DrawingBackend>(
         .flatten()
         .flat_map(|&(x, lo, hi)| [(x, lo), (x, hi)])
         .collect();
-    let all = lines
-        .iter()
-        .flat_map(|(_, p)| p.iter())
-        .chain(band_points.iter());
+    let all = lines.iter().flatten().chain(band_points.iter());
     let (mut x0, mut x1, mut y0, mut y1) = (
         f64::INFINITY,
         f64::NEG_INFINITY,
@@ -254,13 +387,16 @@ fn draw_panel<DB: DrawingBackend>(
     };
     let y_label = log_label(panel.log_y, &panel.y_label);
     let x_label = log_label(panel.log_x, &panel.x_label);
-    let mut chart = ChartBuilder::on(area)
-        .caption(&panel.title, ("sans-serif", 15))
+    let legend = own_legend.then(|| panel.legend());
+    let legend_width = legend.as_ref().map_or(0, Legend::width);
+    let (plot_area, legend_area) = area.split_horizontally(area.dim_in_pixel().0 - legend_width);
+    let mut chart = ChartBuilder::on(&plot_area)
+        .caption(&panel.title, ("sans-serif", 16))
         .margin(8)
         // Room for half of the last x tick's label (six digits at 200,000 steps).
         .margin_right(24)
-        .x_label_area_size(30)
-        .y_label_area_size(52)
+        .x_label_area_size(34)
+        .y_label_area_size(58)
         .build_cartesian_2d(x0..x1, y0..y1)?;
     chart
         .configure_mesh()
@@ -270,7 +406,7 @@ fn draw_panel<DB: DrawingBackend>(
         .y_labels(5)
         .x_label_formatter(&|x| format_tick(*x))
         .y_label_formatter(&|y| format_tick(*y))
-        .label_style(("sans-serif", 11))
+        .label_style(("sans-serif", 12))
         .draw()?;
     if let Some(r) = panel.reference.and_then(transform) {
         chart.draw_series(DashedLineSeries::new(
@@ -294,8 +430,7 @@ fn draw_panel<DB: DrawingBackend>(
             )))?;
         }
     }
-    let shown = lines.iter().filter(|(_, pts)| !pts.is_empty()).count();
-    for (i, (label, pts)) in lines.into_iter().enumerate() {
+    for (i, pts) in lines.into_iter().enumerate() {
         let color = PALETTE[i % PALETTE.len()];
         if pts.is_empty() {
             continue;
@@ -304,35 +439,16 @@ fn draw_panel<DB: DrawingBackend>(
             chart.draw_series(pts.iter().map(|&p| Circle::new(p, 2, color.filled())))?;
         }
         if panel.scatter {
-            chart
-                .draw_series(
-                    pts.into_iter()
-                        .map(|p| Circle::new(p, 1, color.mix(0.5).filled())),
-                )?
-                .label(label)
-                .legend(move |(x, y)| Circle::new((x + 7, y), 3, color.filled()));
+            chart.draw_series(
+                pts.into_iter()
+                    .map(|p| Circle::new(p, 1, color.mix(0.5).filled())),
+            )?;
             continue;
         }
-        chart
-            .draw_series(LineSeries::new(pts, color.stroke_width(1)))?
-            .label(label)
-            .legend(move |(x, y)| {
-                PathElement::new(vec![(x, y), (x + 14, y)], color.stroke_width(2))
-            });
+        chart.draw_series(LineSeries::new(pts, color.stroke_width(1)))?;
     }
-    if shown > 1 {
-        let position = match panel.legend {
-            LegendCorner::MiddleRight => SeriesLabelPosition::MiddleRight,
-            LegendCorner::UpperRight => SeriesLabelPosition::UpperRight,
-            LegendCorner::LowerRight => SeriesLabelPosition::LowerRight,
-        };
-        chart
-            .configure_series_labels()
-            .position(position)
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK.mix(0.3))
-            .label_font(("sans-serif", 11))
-            .draw()?;
+    if let Some(legend) = legend {
+        legend.draw(&legend_area)?;
     }
     Ok(())
 }
@@ -356,10 +472,13 @@ pub struct Heatmap {
 }
 
 impl Cell for Heatmap {
-    const SIZE: (u32, u32) = (400, 280);
+    fn size(&self, _own_legend: bool) -> (u32, u32) {
+        (400, 280)
+    }
     fn draw<DB: DrawingBackend>(
         &self,
         area: &DrawingArea<DB, Shift>,
+        _own_legend: bool,
     ) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
         draw_heatmap(area, self)
     }
@@ -372,7 +491,7 @@ pub fn draw_heatmaps(
     cols: usize,
     maps: &[Heatmap],
 ) -> Result<(), ExperimentError> {
-    render(path, rows, cols, maps)
+    render(path, rows, cols, maps, None)
 }
 
 fn draw_heatmap<DB: DrawingBackend>(
@@ -491,5 +610,131 @@ mod tests {
         assert!(svg.contains("log10 evaluations"));
         // The first series has no point left: no legend (one series shown).
         assert!(!svg.contains("only-nonpositive") && !svg.contains(">a<"));
+    }
+
+    /// The largest x of the series' lines the SVG draws (coloured, one pixel wide: not
+    /// the black axes, not the legend's two-pixel swatches), and the x where `label`'s
+    /// text starts.
+    fn line_right_edge_and_label_x(svg: &str, label: &str) -> (f64, f64) {
+        let attribute = |element: &str, name: &str| -> String {
+            let after = element.split(&format!("{name}=\"")).nth(1).unwrap();
+            after.split('"').next().unwrap().to_string()
+        };
+        let mut right = f64::NEG_INFINITY;
+        for line in svg.split("<polyline").skip(1) {
+            if attribute(line, "stroke") == "#000000" || attribute(line, "stroke-width") != "1" {
+                continue;
+            }
+            for point in attribute(line, "points").split_whitespace() {
+                right = right.max(point.split(',').next().unwrap().parse::<f64>().unwrap());
+            }
+        }
+        let text = svg
+            .split("<text")
+            .find(|t| {
+                t.split('>')
+                    .nth(1)
+                    .is_some_and(|c| c.split('<').next().unwrap().trim() == label)
+            })
+            .unwrap_or_else(|| panic!("no legend text {label}"));
+        (right, attribute(text, "x").parse().unwrap())
+    }
+
+    #[test]
+    fn the_legend_sits_beside_the_chart_not_over_its_lines() {
+        let svg = svg_of(Panel {
+            title: "outside".into(),
+            series: vec![
+                series("rising", vec![(0.0, 0.0), (1.0, 1.0)]),
+                series(
+                    "a much longer label that would cover lines",
+                    vec![(0.0, 1.0), (1.0, 0.0)],
+                ),
+            ],
+            ..Default::default()
+        });
+        for label in ["rising", "a much longer label that would cover lines"] {
+            let (right, x) = line_right_edge_and_label_x(&svg, label);
+            assert!(
+                x > right,
+                "{label} starts at x = {x}, inside the lines (up to {right})"
+            );
+        }
+        // The figure is widened by the legend, not the chart narrowed.
+        let width: f64 = svg
+            .split("width=\"")
+            .nth(1)
+            .unwrap()
+            .split('"')
+            .next()
+            .unwrap()
+            .parse()
+            .unwrap();
+        assert!(width > CHART_SIZE.0 as f64, "width {width}");
+    }
+
+    #[test]
+    fn x_max_cuts_the_lines_and_a_series_beyond_it_has_no_legend_entry() {
+        let panel = Panel {
+            title: "zoom".into(),
+            x_max: Some(10.0),
+            series: vec![
+                series("short", vec![(0.0, 0.0), (10.0, 1.0)]),
+                series("long", vec![(0.0, 1.0), (5.0, 0.5), (100.0, 0.0)]),
+                series("late", vec![(50.0, 0.0), (100.0, 1.0)]),
+            ],
+            ..Default::default()
+        };
+        let legend = panel.legend();
+        let entries: Vec<&str> = legend.entries.iter().map(|(_, l)| l.as_str()).collect();
+        assert_eq!(entries, ["short", "long"]);
+        let svg = svg_of(panel);
+        assert!(!svg.contains(">late<"));
+        // The long series ends at the cut: its last point is drawn at the short one's.
+        let (right_cut, _) = line_right_edge_and_label_x(&svg, "short");
+        let uncut = svg_of(Panel {
+            title: "zoom".into(),
+            series: vec![
+                series("short", vec![(0.0, 0.0), (10.0, 1.0)]),
+                series("long", vec![(0.0, 1.0), (5.0, 0.5), (100.0, 0.0)]),
+            ],
+            ..Default::default()
+        });
+        let (right_uncut, _) = line_right_edge_and_label_x(&uncut, "short");
+        assert!(
+            (right_cut - right_uncut).abs() < 2.0,
+            "{right_cut} vs {right_uncut}"
+        );
+    }
+
+    #[test]
+    fn panels_with_the_same_legend_share_one_and_others_keep_their_own() {
+        let panel = |title: &str, labels: &[&str]| Panel {
+            title: title.into(),
+            series: labels
+                .iter()
+                .map(|l| series(l, vec![(0.0, 0.0), (1.0, 1.0)]))
+                .collect(),
+            ..Default::default()
+        };
+        let dir = tempfile::tempdir().unwrap();
+        let count = |panels: &[Panel], label: &str| {
+            let path = dir.path().join("grid.svg");
+            draw_grid(&path, 1, panels.len(), panels).unwrap();
+            let svg = std::fs::read_to_string(&path).unwrap();
+            svg.split("<text")
+                .filter(|t| t.contains(&format!("\n{label}\n")))
+                .count()
+        };
+        let same = [panel("a", &["SAC", "TD3"]), panel("b", &["SAC", "TD3"])];
+        assert_eq!(count(&same, "SAC"), 1);
+        let different = [panel("a", &["SAC", "TD3"]), panel("b", &["SAC", "TQC"])];
+        assert_eq!(count(&different, "SAC"), 2);
+    }
+
+    #[test]
+    fn a_single_seed_is_one_seed() {
+        assert_eq!(seed_count_label("IDAC", 1), "IDAC (1 seed)");
+        assert_eq!(seed_count_label("SAC", 2), "SAC (2 seeds)");
     }
 }

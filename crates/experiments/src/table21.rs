@@ -5,7 +5,7 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use crate::fig23::{Budget, RunMetrics};
-use crate::plot::{LegendCorner, Panel, Series, draw_grid};
+use crate::plot::{Panel, Series, draw_grid};
 use crate::vae::variance::{VarianceRow, fixed_parameter_variance};
 use crate::vae::{
     Stored, VaeConfig, VaeEstimator, VaeSummary, resume_or_replace, stored, train_vae,
@@ -723,7 +723,6 @@ fn plot(
             // ARSM decodes tens of rows per image where ST-GS decodes one.
             log_x: x_label == "decoder evaluations per image",
             series,
-            legend: LegendCorner::UpperRight,
             ..Default::default()
         });
     }
@@ -750,7 +749,6 @@ fn plot(
             log_x: true,
             series,
             markers: true,
-            legend: LegendCorner::LowerRight,
             ..Default::default()
         });
     }
