@@ -391,6 +391,7 @@ fn report(
         );
     }
     s.push_str(&comparison::orderings(outcomes));
+    s.push_str("\n![ch5.2.1](ch5.2.1.png)\n\n![ch5.2.1-spread](ch5.2.1-spread.png)\n");
     s.push_str(&reading(outcomes, diversity));
     s
 }

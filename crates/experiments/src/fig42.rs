@@ -360,7 +360,7 @@ pub fn reproduce(
          IDAC-Gaussian on {env}, seed 0, {LATE} steps (training from step 1,000; {}), and \
          IDAC stopped at {EARLY} steps; the state s (and the transition (s, a, r, s′) of \
          panel c) is drawn with a fixed seed from each run's saved replay buffer. Plot: \
-         `fig4.2.png` / `.svg`.\n",
+         `fig4.2.png` / `.svg`.\n\n![Fig 4.2](fig4.2.png)\n",
         budget.name(),
         run_secs,
         match budget {

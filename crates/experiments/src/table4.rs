@@ -445,7 +445,8 @@ fn report(target: Target, plan: &Plan, outcomes: &[Outcome], figure: &str, total
         "Average maximal return: each seed's best evaluation return (mean over its \
          evaluation episodes), averaged over seeds, ± their standard deviation — Table 4.1's \
          statistic. Curves: `{figure}.png` / `.svg` (mean ± 1 std over seeds, smoothing \
-         window {}).\n",
+         window {}; where a task's rows end far apart, a second row cuts them at the \
+         shorter rows' end).\n",
         plan.smooth
     );
     let _ = writeln!(
@@ -507,6 +508,7 @@ fn report(target: Target, plan: &Plan, outcomes: &[Outcome], figure: &str, total
         );
     }
     s.push_str(&comparison::orderings(outcomes));
+    let _ = writeln!(s, "\n![{figure}]({figure}.png)");
     s.push_str(&reading(target, outcomes));
     s
 }
@@ -646,6 +648,13 @@ mod tests {
                 && text.contains("rl-baselines3-zoo's TQC: 12090.0"),
             "{text}"
         );
+        // The report shows its figure above the reading.
+        let plan = plan(Target::Table41, Budget::Medium, None);
+        let full = report(Target::Table41, &plan, &outcomes, "fig4.1", 1.0);
+        let figure = full
+            .find("![fig4.1](fig4.1.png)")
+            .expect("the figure is embedded");
+        assert!(figure < full.find("## Reading").unwrap());
         // The ablations have no published row; the study reads against its medium setting.
         assert!(!reading(Target::Table42, &outcomes).contains("dissertation's Table 4.1"));
         let study = [
