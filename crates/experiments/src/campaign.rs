@@ -79,7 +79,9 @@ fn cell(job: &Job) -> String {
 /// neither the row on the job's environment, the same configuration (algorithm,
 /// environment, overrides) finished in a campaign beside it comes next. A job finished
 /// as the same job beside it costs nothing (it is copied). A started job's estimate is
-/// what is left of it: the share of its steps its `metrics.csv` has not reached yet.
+/// what is left of it: the steps its `metrics.csv` has not reached yet, at the rate its
+/// own last rows ran (this machine's, under its load; a job of one cell beside another
+/// can run at half the speed its finished seed did), else at the estimate's rate.
 pub fn status(jobs: &[Job], out: &Path) -> Vec<JobStatus> {
     let states: Vec<State> = jobs
         .iter()
@@ -151,7 +153,14 @@ pub fn status(jobs: &[Job], out: &Path) -> Vec<JobStatus> {
             });
             let seconds = match &state {
                 State::Done(s) => Some(s.wall_secs),
-                State::Started => whole.map(|w| w * (1.0 - done_share(&job.dir(out), job))),
+                State::Started => {
+                    let dir = job.dir(out);
+                    let left = 1.0 - done_share(&dir, job);
+                    job.total_steps
+                        .zip(recent_steps_per_sec(&dir))
+                        .map(|(steps, rate)| left * steps as f64 / rate)
+                        .or_else(|| whole.map(|w| w * left))
+                }
                 State::Left if copyable => Some(0.0),
                 State::Left => whole,
             };
@@ -301,6 +310,25 @@ fn done_share(dir: &Path, job: &Job) -> f64 {
         .map_or(0.0, |steps| (steps / total as f64).clamp(0.0, 1.0))
 }
 
+/// How many environment steps per second a run made lately: the mean `steps_per_sec`
+/// of the last three rows of its `timing.csv` (each row's rate over its own stretch);
+/// `None` where it has logged no positive rate.
+fn recent_steps_per_sec(dir: &Path) -> Option<f64> {
+    const ROWS: usize = 3;
+    let text = std::fs::read_to_string(dir.join(probrl_run::run_dir::TIMING)).ok()?;
+    let mut lines = text.lines();
+    let column = lines
+        .next()?
+        .split(',')
+        .position(|c| c == "steps_per_sec")?;
+    let rates: Vec<f64> = lines
+        .filter_map(|line| line.split(',').nth(column)?.parse::<f64>().ok())
+        .filter(|r| r.is_finite() && *r > 0.0)
+        .collect();
+    let recent = &rates[rates.len().saturating_sub(ROWS)..];
+    (!recent.is_empty()).then(|| recent.iter().sum::<f64>() / recent.len() as f64)
+}
+
 /// The jobs to start within `budget` seconds of wall time on `threads` threads (all
 /// that are not finished, without a budget): the unfinished jobs whose estimate is at
 /// most `budget`, longest first, while their estimates add up to at most `budget` ×
@@ -446,7 +474,7 @@ pub fn status_text(target: &str, statuses: &[JobStatus]) -> String {
         .count();
     let copyable = statuses.iter().filter(|s| s.copyable).count();
     s.push_str(&format!(
-        "done {done} of {}, left {} (estimated {} of wall time{}, measured on the machines that ran the finished jobs){}\n",
+        "done {done} of {}, left {} (estimated {} of run time, the jobs' wall times summed: jobs side by side finish sooner{}; measured on the machines that ran the finished jobs, and for a started job its own latest rate){}\n",
         statuses.len(),
         statuses.len() - done,
         hours(Some(left_secs)),
@@ -705,6 +733,15 @@ mod tests {
         assert!(matches!(st[1].state, State::Started), "{:?}", st[1].state);
         // A quarter of the cell's 100 s is left.
         assert_eq!(st[1].seconds, Some(25.0));
+        // Once it logs its own rate, that decides: 250 steps left at the last three
+        // rows' 5 steps/s (the first, 100 steps/s, was before learning started).
+        std::fs::write(
+            started.join(probrl_run::run_dir::TIMING),
+            "update,wall_secs,steps_per_sec\n1,2.5,100.0\n2,40.0,4.0\n3,90.0,5.0\n4,140.0,6.0\n",
+        )
+        .unwrap();
+        let st = status(&jobs, dir.path());
+        assert_eq!(st[1].seconds, Some(50.0));
     }
 
     #[test]
