@@ -93,19 +93,19 @@ const PALETTE: [RGBColor; 10] = [
 
 /// One chart of a grid: a line-chart [`Panel`] or a [`Heatmap`].
 trait Cell {
-    /// Pixels this chart needs (the grid gives every cell the largest), with its own
-    /// legend or without one (when the figure draws one legend for all its charts).
-    fn size(&self, own_legend: bool) -> (u32, u32);
-    /// Draws the chart onto its area of the figure.
+    /// Pixels of the chart, without its legend.
+    fn chart_size(&self) -> (u32, u32);
+    /// Its legend (no entries for none).
+    fn legend(&self) -> Legend;
+    /// Draws the chart onto `area`.
     fn draw<DB: DrawingBackend>(
         &self,
         area: &DrawingArea<DB, Shift>,
-        own_legend: bool,
     ) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>>;
 }
 
 /// A legend: colour index and label of each entry, drawn as a strip beside the charts.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, Default, PartialEq)]
 struct Legend {
     entries: Vec<(usize, String)>,
     /// Dots instead of line swatches (a scatter plot's legend).
@@ -181,9 +181,14 @@ impl Panel {
     fn view_y(&self, y: f64) -> Option<f64> {
         on_axis(self.log_y, y)
     }
+}
 
-    /// The series that draw something, by colour index and label: the legend's
-    /// entries (none for a single line, whose title says what it is).
+impl Cell for Panel {
+    fn chart_size(&self) -> (u32, u32) {
+        CHART_SIZE
+    }
+    /// The series that draw something, by colour index and label (none for a single
+    /// line, whose title says what it is).
     fn legend(&self) -> Legend {
         let mut entries: Vec<(usize, String)> = self
             .series
@@ -204,26 +209,11 @@ impl Panel {
             scatter: self.scatter,
         }
     }
-}
-
-impl Cell for Panel {
-    fn size(&self, own_legend: bool) -> (u32, u32) {
-        // Legends sit beside the chart, never over its lines.
-        if !own_legend {
-            return CHART_SIZE;
-        }
-        let legend = self.legend();
-        (
-            CHART_SIZE.0 + legend.width(),
-            CHART_SIZE.1.max(legend.height()),
-        )
-    }
     fn draw<DB: DrawingBackend>(
         &self,
         area: &DrawingArea<DB, Shift>,
-        own_legend: bool,
     ) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
-        draw_panel(area, self, own_legend)
+        draw_panel(area, self)
     }
 }
 
@@ -241,10 +231,24 @@ fn render<C: Cell>(
         path: path.display().to_string(),
         message: e,
     };
-    let own_legend = shared.is_none();
+    // Legends sit beside the charts, never over their lines: one strip right of the
+    // grid when shared, else a strip right of every chart, as wide as the widest
+    // legend's so that every chart of the grid has the same size.
+    let own_strip = match shared {
+        Some(_) => 0,
+        None => cells.iter().map(|c| c.legend().width()).max().unwrap_or(0),
+    };
     let cell = cells
         .iter()
-        .map(|c| c.size(own_legend))
+        .map(|c| {
+            let (w, h) = c.chart_size();
+            let legend_height = if shared.is_none() {
+                c.legend().height()
+            } else {
+                0
+            };
+            (w + own_strip, h.max(legend_height))
+        })
         .fold((1, 1), |(w, h), (cw, ch)| (w.max(cw), h.max(ch)));
     let grid = (cols as u32 * cell.0, rows as u32 * cell.1);
     let size = match shared {
@@ -253,22 +257,26 @@ fn render<C: Cell>(
     };
     fn draw_all<DB: DrawingBackend, C: Cell>(
         root: &DrawingArea<DB, Shift>,
-        (rows, cols, grid_width): (usize, usize, u32),
+        (rows, cols, grid_width, own_strip): (usize, usize, u32, u32),
         cells: &[C],
         shared: Option<&Legend>,
     ) -> Result<(), String> {
-        root.fill(&WHITE).map_err(|e| e.to_string())?;
+        let text = |e: DrawingAreaErrorKind<DB::ErrorType>| e.to_string();
+        root.fill(&WHITE).map_err(text)?;
         let (grid_area, legend_area) = root.split_horizontally(grid_width);
         for (area, cell) in grid_area.split_evenly((rows, cols)).iter().zip(cells) {
-            cell.draw(area, shared.is_none())
-                .map_err(|e| e.to_string())?;
+            let (chart, strip) = area.split_horizontally(area.dim_in_pixel().0 - own_strip);
+            cell.draw(&chart).map_err(text)?;
+            if shared.is_none() {
+                cell.legend().draw(&strip).map_err(text)?;
+            }
         }
         if let Some(legend) = shared {
-            legend.draw(&legend_area).map_err(|e| e.to_string())?;
+            legend.draw(&legend_area).map_err(text)?;
         }
         Ok(())
     }
-    let layout = (rows, cols, grid.0);
+    let layout = (rows, cols, grid.0, own_strip);
     match path.extension().and_then(|e| e.to_str()) {
         Some("png") => {
             let root = BitMapBackend::new(path, size).into_drawing_area();
@@ -320,7 +328,6 @@ fn format_tick(v: f64) -> String {
 fn draw_panel<DB: DrawingBackend>(
     area: &DrawingArea<DB, Shift>,
     panel: &Panel,
-    own_legend: bool,
 ) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
     let transform = |y: f64| panel.view_y(y);
     let transform_x = |x: f64| panel.view_x(x);
@@ -387,10 +394,7 @@ fn draw_panel<DB: DrawingBackend>(
     };
     let y_label = log_label(panel.log_y, &panel.y_label);
     let x_label = log_label(panel.log_x, &panel.x_label);
-    let legend = own_legend.then(|| panel.legend());
-    let legend_width = legend.as_ref().map_or(0, Legend::width);
-    let (plot_area, legend_area) = area.split_horizontally(area.dim_in_pixel().0 - legend_width);
-    let mut chart = ChartBuilder::on(&plot_area)
+    let mut chart = ChartBuilder::on(area)
         .caption(&panel.title, ("sans-serif", 16))
         .margin(8)
         // Room for half of the last x tick's label (six digits at 200,000 steps).
@@ -447,9 +451,6 @@ fn draw_panel<DB: DrawingBackend>(
         }
         chart.draw_series(LineSeries::new(pts, color.stroke_width(1)))?;
     }
-    if let Some(legend) = legend {
-        legend.draw(&legend_area)?;
-    }
     Ok(())
 }
 
@@ -472,13 +473,15 @@ pub struct Heatmap {
 }
 
 impl Cell for Heatmap {
-    fn size(&self, _own_legend: bool) -> (u32, u32) {
+    fn chart_size(&self) -> (u32, u32) {
         (400, 280)
+    }
+    fn legend(&self) -> Legend {
+        Legend::default()
     }
     fn draw<DB: DrawingBackend>(
         &self,
         area: &DrawingArea<DB, Shift>,
-        _own_legend: bool,
     ) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
         draw_heatmap(area, self)
     }
