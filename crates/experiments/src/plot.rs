@@ -218,35 +218,34 @@ impl Cell for Panel {
 }
 
 /// Writes `cells` row-major in a `rows × cols` grid to `path`, PNG or SVG by its
-/// extension; with `shared`, one legend right of the grid instead of one per cell.
+/// extension. Legends sit beside the charts, never over their lines: when every cell
+/// has the same legend, one strip right of the grid; else a strip right of every
+/// chart, as wide as the widest legend, so that every chart of the grid has one size.
 fn render<C: Cell>(
     path: &Path,
     rows: usize,
     cols: usize,
     cells: &[C],
-    shared: Option<&Legend>,
 ) -> Result<(), ExperimentError> {
     register_font();
     let err = |e: String| ExperimentError::Plot {
         path: path.display().to_string(),
         message: e,
     };
-    // Legends sit beside the charts, never over their lines: one strip right of the
-    // grid when shared, else a strip right of every chart, as wide as the widest
-    // legend's so that every chart of the grid has the same size.
+    let legends: Vec<Legend> = cells.iter().map(Cell::legend).collect();
+    let shared = legends.first().filter(|first| {
+        legends.len() > 1 && !first.entries.is_empty() && legends[1..].iter().all(|l| l == *first)
+    });
     let own_strip = match shared {
         Some(_) => 0,
-        None => cells.iter().map(|c| c.legend().width()).max().unwrap_or(0),
+        None => legends.iter().map(Legend::width).max().unwrap_or(0),
     };
     let cell = cells
         .iter()
-        .map(|c| {
+        .zip(&legends)
+        .map(|(c, legend)| {
             let (w, h) = c.chart_size();
-            let legend_height = if shared.is_none() {
-                c.legend().height()
-            } else {
-                0
-            };
+            let legend_height = if shared.is_none() { legend.height() } else { 0 };
             (w + own_strip, h.max(legend_height))
         })
         .fold((1, 1), |(w, h), (cw, ch)| (w.max(cw), h.max(ch)));
@@ -259,16 +258,17 @@ fn render<C: Cell>(
         root: &DrawingArea<DB, Shift>,
         (rows, cols, grid_width, own_strip): (usize, usize, u32, u32),
         cells: &[C],
-        shared: Option<&Legend>,
+        (legends, shared): (&[Legend], Option<&Legend>),
     ) -> Result<(), String> {
         let text = |e: DrawingAreaErrorKind<DB::ErrorType>| e.to_string();
         root.fill(&WHITE).map_err(text)?;
         let (grid_area, legend_area) = root.split_horizontally(grid_width);
-        for (area, cell) in grid_area.split_evenly((rows, cols)).iter().zip(cells) {
+        let areas = grid_area.split_evenly((rows, cols));
+        for (area, (cell, legend)) in areas.iter().zip(cells.iter().zip(legends)) {
             let (chart, strip) = area.split_horizontally(area.dim_in_pixel().0 - own_strip);
             cell.draw(&chart).map_err(text)?;
             if shared.is_none() {
-                cell.legend().draw(&strip).map_err(text)?;
+                legend.draw(&strip).map_err(text)?;
             }
         }
         if let Some(legend) = shared {
@@ -277,37 +277,31 @@ fn render<C: Cell>(
         Ok(())
     }
     let layout = (rows, cols, grid.0, own_strip);
+    let legends = (legends.as_slice(), shared);
     match path.extension().and_then(|e| e.to_str()) {
         Some("png") => {
             let root = BitMapBackend::new(path, size).into_drawing_area();
-            draw_all(&root, layout, cells, shared).map_err(err)?;
+            draw_all(&root, layout, cells, legends).map_err(err)?;
             root.present().map_err(|e| err(e.to_string()))
         }
         Some("svg") => {
             let root = SVGBackend::new(path, size).into_drawing_area();
-            draw_all(&root, layout, cells, shared).map_err(err)?;
+            draw_all(&root, layout, cells, legends).map_err(err)?;
             root.present().map_err(|e| err(e.to_string()))
         }
         _ => Err(err("plot files must end in .png or .svg".into())),
     }
 }
 
-/// Draws `panels` row-major in a `rows × cols` grid to `path` (PNG or SVG by extension).
-/// Each panel's legend sits beside it; when every panel's legend is the same, the
-/// figure draws it once, right of the grid.
+/// Draws `panels` row-major in a `rows × cols` grid to `path` (PNG or SVG by extension),
+/// each panel's legend beside it, or one legend for the figure where all are the same.
 pub fn draw_grid(
     path: &Path,
     rows: usize,
     cols: usize,
     panels: &[Panel],
 ) -> Result<(), ExperimentError> {
-    let first = panels.first().map(Panel::legend);
-    let shared = first.filter(|legend| {
-        panels.len() > 1
-            && !legend.entries.is_empty()
-            && panels[1..].iter().all(|p| p.legend() == *legend)
-    });
-    render(path, rows, cols, panels, shared.as_ref())
+    render(path, rows, cols, panels)
 }
 
 /// Short tick labels: integers without decimals, small/large values in e-notation.
@@ -494,7 +488,7 @@ pub fn draw_heatmaps(
     cols: usize,
     maps: &[Heatmap],
 ) -> Result<(), ExperimentError> {
-    render(path, rows, cols, maps, None)
+    render(path, rows, cols, maps)
 }
 
 fn draw_heatmap<DB: DrawingBackend>(
