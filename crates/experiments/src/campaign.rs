@@ -77,7 +77,9 @@ fn cell(job: &Job) -> String {
 /// one algorithm's rows can differ in cost by an order of magnitude (QT-Opt's CEM
 /// scores 128 candidates a state, its uniform row 10). Where this campaign has measured
 /// neither the row on the job's environment, the same configuration (algorithm,
-/// environment, overrides) finished in a campaign beside it comes next. A job finished
+/// environment, overrides) finished in a campaign beside it comes next; where nothing
+/// of this campaign gives a rate, the same algorithm on the same environment beside it
+/// (other overrides: Table 4.2's IDAC variants priced by Table 4.1's IDAC). A job finished
 /// as the same job beside it costs nothing (it is copied). A started job's estimate is
 /// what is left of it: the steps its `metrics.csv` has not reached yet, at the rate its
 /// own last rows ran (this machine's, under its load; a job of one cell beside another
@@ -133,10 +135,10 @@ pub fn status(jobs: &[Job], out: &Path) -> Vec<JobStatus> {
         .zip(states)
         .map(|(job, state)| {
             let copyable = matches!(state, State::Left) && nearby.iter().any(|(_, j, _)| j == job);
-            let beside_rate = || {
+            let beside_rate = |alike: &dyn Fn(&Job) -> bool| {
                 let rates: Vec<f64> = nearby
                     .iter()
-                    .filter(|(_, j, s)| same_config(job, j) && s.env_steps > 0)
+                    .filter(|(_, j, s)| alike(j) && s.env_steps > 0)
                     .map(|(_, _, s)| s.wall_secs / s.env_steps as f64)
                     .collect();
                 (!rates.is_empty()).then(|| mean(&rates))
@@ -147,8 +149,11 @@ pub fn status(jobs: &[Job], out: &Path) -> Vec<JobStatus> {
                 per_step
                     .get(&row_here)
                     .map(mean)
-                    .or_else(beside_rate)
+                    .or_else(|| beside_rate(&|other| same_config(job, other)))
                     .or_else(|| rest.iter().find_map(|key| per_step.get(key)).map(mean))
+                    .or_else(|| {
+                        beside_rate(&|other| other.algo == job.algo && other.env == job.env)
+                    })
                     .map(|rate| rate * steps)
             });
             let seconds = match &state {
@@ -315,14 +320,9 @@ fn done_share(dir: &Path, job: &Job) -> f64 {
 /// `None` where it has logged no positive rate.
 fn recent_steps_per_sec(dir: &Path) -> Option<f64> {
     const ROWS: usize = 3;
-    let text = std::fs::read_to_string(dir.join(probrl_run::run_dir::TIMING)).ok()?;
-    let mut lines = text.lines();
-    let column = lines
-        .next()?
-        .split(',')
-        .position(|c| c == "steps_per_sec")?;
-    let rates: Vec<f64> = lines
-        .filter_map(|line| line.split(',').nth(column)?.parse::<f64>().ok())
+    let rates: Vec<f64> = probrl_run::run_dir::read_timing(dir)
+        .into_iter()
+        .map(|row| row.steps_per_sec)
         .filter(|r| r.is_finite() && *r > 0.0)
         .collect();
     let recent = &rates[rates.len().saturating_sub(ROWS)..];
@@ -667,13 +667,24 @@ mod tests {
         std::fs::write(same.dir(&first).join("metrics.csv"), "env_steps\n1000\n").unwrap();
         std::fs::write(same.dir(&first).join("checkpoint.safetensors"), b"x").unwrap();
         std::fs::create_dir_all(&second).unwrap();
-        let jobs = [same.clone(), longer.clone()];
+        let mut variant = job("IDAC-single", 0, 3000);
+        variant.overrides = vec!["critics=1".into()];
+        let jobs = [same.clone(), longer.clone(), variant.clone()];
         // Before: the status says it will be copied, and costs nothing; the longer job
-        // is estimated from the same configuration's rate beside it (0.1 s a step).
+        // is estimated from the same configuration's rate beside it (0.1 s a step), and
+        // a row of other overrides, unmeasured here, from the same algorithm's there.
         let before = status(&jobs, &second);
-        assert!(before[0].copyable && !before[1].copyable);
+        assert!(before[0].copyable && !before[1].copyable && !before[2].copyable);
         assert_eq!(before[0].seconds, Some(0.0));
         assert_eq!(before[1].seconds, Some(200.0));
+        assert_eq!(before[2].seconds, Some(300.0));
+        let mut elsewhere = variant.clone();
+        elsewhere.env = "Acrobot-v1".into();
+        assert_eq!(
+            status(&[elsewhere], &second)[0].seconds,
+            None,
+            "another task: no price"
+        );
         assert!(
             status_text("table4.2", &before)
                 .contains("1 of them finished as the same job in a campaign beside")

@@ -439,27 +439,10 @@ impl Curve {
 /// A run's (wall seconds, return of the last 100 episodes) per metrics row, its
 /// `timing.csv` joined on the update count; empty where the run has no timing.
 fn wall_curve(dir: &Path, run: &RunMetrics) -> Result<Vec<(f64, f64)>, ExperimentError> {
-    let Ok(text) = std::fs::read_to_string(dir.join("timing.csv")) else {
-        return Ok(Vec::new());
-    };
-    let mut lines = text.lines();
-    let header: Vec<&str> = lines.next().unwrap_or_default().split(',').collect();
-    let (Some(u), Some(w)) = (
-        header.iter().position(|c| *c == "update"),
-        header.iter().position(|c| *c == "wall_secs"),
-    ) else {
-        return Ok(Vec::new());
-    };
-    let mut wall = std::collections::BTreeMap::new();
-    for line in lines {
-        let cells: Vec<&str> = line.split(',').collect();
-        if let (Some(Ok(update)), Some(Ok(secs))) = (
-            cells.get(u).map(|c| c.parse::<u64>()),
-            cells.get(w).map(|c| c.parse::<f64>()),
-        ) {
-            wall.insert(update, secs);
-        }
-    }
+    let wall: std::collections::BTreeMap<u64, f64> = probrl_run::run_dir::read_timing(dir)
+        .into_iter()
+        .filter_map(|row| Some((row.update?, row.wall_secs)).filter(|(_, s)| s.is_finite()))
+        .collect();
     let (Some(updates), Some(returns)) = (run.column("updates"), run.column(RETURN_100)) else {
         return Ok(Vec::new());
     };

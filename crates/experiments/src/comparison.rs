@@ -292,25 +292,12 @@ pub fn evaluations(dir: &Path) -> Result<Vec<Evaluation>, ExperimentError> {
 }
 
 /// The wall seconds of each row of a run's `timing.csv`, continued across resumed
-/// sessions (empty where the run has none).
+/// sessions (empty where the run has none; see [`probrl_run::run_dir::read_timing`]).
 pub fn wall_clock(dir: &Path) -> Vec<f64> {
-    let mut walls = Vec::new();
-    if let Ok(text) = std::fs::read_to_string(dir.join("timing.csv")) {
-        let (mut offset, mut previous) = (0.0, 0.0);
-        for line in text.lines().skip(1) {
-            let secs: f64 = line
-                .split(',')
-                .nth(1)
-                .and_then(|c| c.parse().ok())
-                .unwrap_or(f64::NAN);
-            if secs < previous {
-                offset += previous;
-            }
-            previous = secs;
-            walls.push(offset + secs);
-        }
-    }
-    walls
+    probrl_run::run_dir::read_timing(dir)
+        .iter()
+        .map(|row| row.wall_secs)
+        .collect()
 }
 
 #[cfg(test)]

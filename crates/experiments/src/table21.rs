@@ -476,22 +476,9 @@ pub(crate) fn total_wall_secs(dir: &Path) -> f64 {
 /// Cumulative wall seconds at each epoch's end from `timing.csv`, summed over sessions
 /// (each session's clock restarts at zero).
 fn wall_times(dir: &Path) -> Vec<f64> {
-    let session_times: Vec<f64> = std::fs::read_to_string(dir.join("timing.csv"))
-        .map(|text| {
-            text.lines()
-                .skip(1)
-                .filter_map(|l| l.split(',').nth(1)?.parse().ok())
-                .collect()
-        })
-        .unwrap_or_default();
-    let (mut total, mut last) = (0.0, 0.0);
-    session_times
+    crate::comparison::wall_clock(dir)
         .into_iter()
-        .map(|t| {
-            total += if t >= last { t - last } else { t };
-            last = t;
-            total
-        })
+        .filter(|t| t.is_finite())
         .collect()
 }
 

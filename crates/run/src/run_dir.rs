@@ -208,6 +208,65 @@ impl RunDir {
     }
 }
 
+/// One row of a run's `timing.csv`, as [`read_timing`] reads it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TimingRow {
+    /// The update (metrics row) the time was taken at; `None` where the cell is not a count.
+    pub update: Option<u64>,
+    /// Wall seconds since the run began, summed over its sessions; NaN where unreadable.
+    pub wall_secs: f64,
+    /// Environment steps (or items) per second over the row's own stretch; NaN where
+    /// unreadable.
+    pub steps_per_sec: f64,
+}
+
+/// The rows of the run directory `dir`'s `timing.csv`, one per line, with columns found
+/// by their header names. A session whose clock restarted at zero (a trainer that does
+/// not carry its wall time through a checkpoint) continues from the last session's
+/// time, so `wall_secs` never runs backwards; a row earlier than the one before it marks
+/// such a restart. Empty where the run has no timing file or its header lacks
+/// `wall_secs`; a cell that does not parse reads as NaN (`None`) and keeps its row, so
+/// the rows stay aligned with `metrics.csv`'s.
+pub fn read_timing(dir: &Path) -> Vec<TimingRow> {
+    let Ok(text) = std::fs::read_to_string(dir.join(TIMING)) else {
+        return Vec::new();
+    };
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap_or_default().split(',').collect();
+    let column = |name: &str| header.iter().position(|c| c.trim() == name);
+    let (update, wall, rate) = (
+        column("update"),
+        column("wall_secs"),
+        column("steps_per_sec"),
+    );
+    let Some(wall) = wall else {
+        return Vec::new();
+    };
+    let (mut offset, mut previous) = (0.0, 0.0);
+    lines
+        .filter(|line| !line.trim().is_empty())
+        .map(|line| {
+            let cells: Vec<&str> = line.split(',').collect();
+            let number = |at: Option<usize>| {
+                at.and_then(|i| cells.get(i)?.trim().parse::<f64>().ok())
+                    .unwrap_or(f64::NAN)
+            };
+            let secs = number(Some(wall));
+            if secs < previous {
+                offset += previous;
+            }
+            if secs.is_finite() {
+                previous = secs;
+            }
+            TimingRow {
+                update: update.and_then(|i| cells.get(i)?.trim().parse().ok()),
+                wall_secs: offset + secs,
+                steps_per_sec: number(rate),
+            }
+        })
+        .collect()
+}
+
 /// A CSV cell: integers without a decimal point, floats in shortest round-trip form,
 /// NaN as an empty cell.
 fn format_value(v: f64) -> String {
@@ -248,6 +307,41 @@ mod tests {
         assert_eq!(
             std::fs::read(snapshot_path(tmp.path(), 5)).unwrap(),
             b"params"
+        );
+    }
+
+    #[test]
+    fn timing_continues_the_clock_of_a_restarted_session_and_keeps_bad_rows() {
+        let tmp = tempfile::tempdir().unwrap();
+        assert!(read_timing(tmp.path()).is_empty(), "no file, no rows");
+        std::fs::write(
+            tmp.path().join(TIMING),
+            "update,wall_secs,steps_per_sec\n1,10.0,5.0\n2,20.0,4.0\n3,x,\n4,3.0,6.0\n5,8.0,7.5\n",
+        )
+        .unwrap();
+        let rows = read_timing(tmp.path());
+        let walls: Vec<f64> = rows.iter().map(|r| r.wall_secs).collect();
+        assert_eq!(walls[..2], [10.0, 20.0]);
+        assert!(walls[2].is_nan(), "an unreadable row stays, as NaN");
+        // The fourth row's clock restarted: it continues from the second row's 20 s.
+        assert_eq!(walls[3..], [23.0, 28.0]);
+        let updates: Vec<Option<u64>> = rows.iter().map(|r| r.update).collect();
+        assert_eq!(updates, [Some(1), Some(2), Some(3), Some(4), Some(5)]);
+        assert_eq!(rows[4].steps_per_sec, 7.5);
+        assert!(rows[2].steps_per_sec.is_nan());
+        // Columns are found by name, not by place.
+        std::fs::write(
+            tmp.path().join(TIMING),
+            "steps_per_sec,update,wall_secs\n2.5,7,1.5\n",
+        )
+        .unwrap();
+        assert_eq!(
+            read_timing(tmp.path()),
+            [TimingRow {
+                update: Some(7),
+                wall_secs: 1.5,
+                steps_per_sec: 2.5
+            }]
         );
     }
 }
