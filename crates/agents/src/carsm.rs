@@ -34,7 +34,7 @@ use crate::grid_policy::{ActionGrid, GridPolicy};
 use crate::metrics::Scalars;
 use crate::networks::{HiddenActivation, Learner, NetSpec, chunked_outputs};
 use crate::onpolicy::{OnPolicyAgent, Rollout, UpdateContext, UpdateReport};
-use crate::run_types::{Acting, AlgorithmEntry, RunRequest, Summary};
+use crate::run_types::AlgorithmEntry;
 use crate::step_run::Trainable;
 
 /// How the entropy coefficient λ anneals.
@@ -171,17 +171,9 @@ pub const ENTRY: AlgorithmEntry = AlgorithmEntry {
     preset: &[],
     built_in: BUILT_IN,
     validate: algo_config::validate::<CarsmConfig>,
-    run,
-    load,
+    run: |request| episodic::run_request(request, make),
+    load: |request| episodic::load_request(request, make),
 };
-
-fn run(request: &RunRequest) -> Result<Summary, TrainError> {
-    episodic::run_request(request, make)
-}
-
-fn load(request: &RunRequest) -> Result<Box<dyn Acting>, TrainError> {
-    episodic::load_request(request, make)
-}
 
 /// The agent of a run, for training and for loading alike.
 fn make(

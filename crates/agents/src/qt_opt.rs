@@ -30,7 +30,7 @@ use crate::metrics::Scalars;
 use crate::networks::{Learner, NetSpec, concat_rows, polyak_update};
 use crate::offpolicy::{OffPolicyAgent, load_request, run_request};
 use crate::replay::Minibatch;
-use crate::run_types::{Acting, AlgorithmEntry, RunRequest, Summary};
+use crate::run_types::AlgorithmEntry;
 use crate::step_run::Trainable;
 
 /// How the argmax over actions is searched.
@@ -114,17 +114,9 @@ pub const ENTRY: AlgorithmEntry = AlgorithmEntry {
     preset: &[],
     built_in: BUILT_IN,
     validate: algo_config::validate::<QtOptConfig>,
-    run,
-    load,
+    run: |request| run_request(request, QtOptConfig::loop_settings, make),
+    load: |request| load_request(request, make),
 };
-
-fn run(request: &RunRequest) -> Result<Summary, TrainError> {
-    run_request(request, QtOptConfig::loop_settings, make)
-}
-
-fn load(request: &RunRequest) -> Result<Box<dyn Acting>, TrainError> {
-    load_request(request, make)
-}
 
 /// The agent of a run, for training and for loading alike.
 fn make(

@@ -31,7 +31,7 @@ use crate::grid_policy::ActionGrid;
 use crate::metrics::Scalars;
 use crate::networks::{Actor, HiddenActivation, Learner, entropy_and_gradient};
 use crate::onpolicy::{OnPolicyAgent, Rollout, UpdateContext, UpdateReport};
-use crate::run_types::{Acting, AlgorithmEntry, RunRequest, Summary};
+use crate::run_types::AlgorithmEntry;
 use crate::step_run::Trainable;
 
 crate::episodic_config! {
@@ -88,17 +88,9 @@ pub const ENTRY: AlgorithmEntry = AlgorithmEntry {
     preset: &[],
     built_in: BUILT_IN,
     validate: algo_config::validate::<RelaxPgConfig>,
-    run,
-    load,
+    run: |request| episodic::run_request(request, make),
+    load: |request| episodic::load_request(request, make),
 };
-
-fn run(request: &RunRequest) -> Result<Summary, TrainError> {
-    episodic::run_request(request, make)
-}
-
-fn load(request: &RunRequest) -> Result<Box<dyn Acting>, TrainError> {
-    episodic::load_request(request, make)
-}
 
 /// The agent of a run, for training and for loading alike.
 fn make(

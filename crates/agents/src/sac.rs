@@ -29,8 +29,7 @@ use crate::metrics::Scalars;
 use crate::networks::{Learner, NetSpec, Temperature, concat_rows, polyak_update};
 use crate::offpolicy::{OffPolicyAgent, load_request, run_request};
 use crate::replay::Minibatch;
-use crate::run_types::Summary;
-use crate::run_types::{Acting, AlgorithmEntry, RunRequest};
+use crate::run_types::AlgorithmEntry;
 use crate::step_run::Trainable;
 
 crate::offpolicy_config! {
@@ -93,17 +92,9 @@ pub const ENTRY: AlgorithmEntry = AlgorithmEntry {
     preset: &[],
     built_in: BUILT_IN,
     validate: algo_config::validate::<SacConfig>,
-    run,
-    load,
+    run: |request| run_request(request, SacConfig::loop_settings, make),
+    load: |request| load_request(request, make),
 };
-
-fn run(request: &RunRequest) -> Result<Summary, TrainError> {
-    run_request(request, SacConfig::loop_settings, make)
-}
-
-fn load(request: &RunRequest) -> Result<Box<dyn Acting>, TrainError> {
-    load_request(request, make)
-}
 
 /// The agent of a run, for training and for loading alike.
 fn make(
