@@ -171,7 +171,9 @@ pub struct ReproduceArgs {
     /// fig3.1: trials per policy and setting (both budgets run the dissertation's N).
     #[arg(long, default_value_t = 100)]
     trials: usize,
-    /// fig2.3: only these environments (comma-separated IDs).
+    /// fig2.3: only these environments (comma-separated IDs); with --campaign, any grid
+    /// target: run only these environments' jobs now (the report covers every finished
+    /// job), so that one task's rows complete before the next's begin.
     #[arg(long)]
     envs: Option<String>,
     /// Rerun every run of a grid target instead of keeping the finished ones in --out
@@ -226,6 +228,9 @@ pub fn reproduce(args: ReproduceArgs) -> Result<()> {
         _ => args.out.clone(),
     };
     probrl_envs::set_quiet(args.quiet);
+    let envs: Option<Vec<String>> = args
+        .envs
+        .map(|e| e.split(',').map(|s| s.trim().to_string()).collect());
     let options = ReproduceOptions {
         seeds: args.seeds,
         out,
@@ -233,9 +238,7 @@ pub fn reproduce(args: ReproduceArgs) -> Result<()> {
         epochs: args.epochs,
         data_dir: args.data_dir,
         trials: args.trials,
-        envs: args
-            .envs
-            .map(|e| e.split(',').map(|s| s.trim().to_string()).collect()),
+        envs: envs.clone(),
         columns: args
             .columns
             .map(|e| e.split(',').map(|s| s.trim().to_string()).collect()),
@@ -243,6 +246,7 @@ pub fn reproduce(args: ReproduceArgs) -> Result<()> {
         schedule: if args.campaign {
             Schedule::Campaign {
                 time_budget: args.time_budget,
+                envs,
             }
         } else {
             Schedule::All

@@ -11,7 +11,10 @@
 //! fit in about two hours of one core and `--time-budget` starts only the jobs whose
 //! measured estimate fits. The report is written from the finished jobs, each cell
 //! marked "k of n seeds" until it is complete. A job another campaign beside it has
-//! finished as the same job is copied, not rerun ([`adopt_identical`]).
+//! finished as the same job is copied, not rerun ([`adopt_identical`]). Each thread is
+//! a lane that takes the next job of [`run_order`] when it is free (started jobs, then
+//! unmeasured cells, then longest first); `--envs` keeps a session to some tasks, so
+//! that a table's rows complete one task at a time.
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -371,6 +374,29 @@ pub fn select(statuses: &[JobStatus], budget: Option<f64>, threads: usize) -> Ve
     chosen
 }
 
+/// The order in which a campaign's lanes take the `chosen` jobs: the started ones first
+/// (they hold checkpoints and are nearest their end), then the ones no estimate prices
+/// (the first run of a cell measures it), then the rest longest first — a free lane
+/// takes the longest job left, which keeps the lanes' last jobs short and the session's
+/// end near the sum of the estimates over the lanes. Ties keep the grid's order.
+pub fn run_order(statuses: &[JobStatus], chosen: &[usize]) -> Vec<usize> {
+    let mut order = chosen.to_vec();
+    let rank = |i: usize| {
+        let s = &statuses[i];
+        let started = matches!(s.state, State::Started);
+        // Sorting ascending: started (0) before the rest (1), unpriced (−∞) first.
+        (
+            !started as u8,
+            s.seconds.map_or(f64::NEG_INFINITY, |secs| -secs),
+        )
+    };
+    order.sort_by(|&a, &b| {
+        let (ra, rb) = (rank(a), rank(b));
+        ra.0.cmp(&rb.0).then(ra.1.total_cmp(&rb.1))
+    });
+    order
+}
+
 /// Deletes what a campaign does not keep from a finished job's directory
 /// (checkpoints, snapshots, event files).
 pub fn prune(dir: &Path) -> Result<(), ExperimentError> {
@@ -586,6 +612,16 @@ mod tests {
         // 1 h on 1 thread: A alone (longest first), then D's probe.
         assert_eq!(select(&s, Some(3600.0), 1), vec![1, 4]);
         assert_eq!(select(&s, None, 2), vec![1, 2, 3, 4, 5]);
+    }
+
+    #[test]
+    fn lanes_take_started_jobs_then_unpriced_then_the_longest() {
+        let s = statuses();
+        // C is started; D's two seeds have no estimate (grid order kept between them);
+        // then B (4 h) before A (1 h).
+        assert_eq!(run_order(&s, &[1, 2, 3, 4, 5]), vec![3, 4, 5, 2, 1]);
+        assert_eq!(run_order(&s, &[1, 2]), vec![2, 1]);
+        assert!(run_order(&s, &[]).is_empty());
     }
 
     #[test]

@@ -85,16 +85,21 @@ pub fn check_jobs(jobs: &[Job]) -> Result<(), ExperimentError> {
 }
 
 /// Which jobs of a grid run now.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[derive(Clone, Debug, Default, PartialEq)]
 pub enum Schedule {
     /// Every job that has not finished (the default).
     #[default]
     All,
     /// A campaign ([`crate::campaign`]): the jobs that fit `time_budget` seconds
-    /// (all without one); finished jobs keep only their small files.
+    /// (all without one), of the environments `envs` (all without it), taken one at a
+    /// time by each thread in [`crate::campaign::run_order`]; finished jobs keep only
+    /// their small files.
     Campaign {
         /// Wall-time budget of this session, seconds.
         time_budget: Option<f64>,
+        /// Only these environments' jobs run now (the report still covers every
+        /// finished job): a campaign completes one task's rows before the next.
+        envs: Option<Vec<String>>,
     },
     /// Nothing runs: the jobs that have finished (`--report-only`, to write a report
     /// while a campaign runs elsewhere).
@@ -109,12 +114,15 @@ pub fn run_grid(
     quiet: bool,
     schedule: Schedule,
 ) -> Result<Vec<Option<Summary>>, ExperimentError> {
-    let time_budget = match schedule {
+    let (time_budget, envs) = match schedule {
         Schedule::All => return Ok(run_jobs(jobs, out, quiet)?.into_iter().map(Some).collect()),
-        Schedule::Campaign { time_budget } => Some(time_budget),
-        Schedule::ReportOnly => None,
+        Schedule::Campaign { time_budget, envs } => (Some(time_budget), envs),
+        Schedule::ReportOnly => (None, None),
     };
     check_jobs(jobs)?;
+    if let Some(envs) = &envs {
+        check_envs(jobs, envs)?;
+    }
     if time_budget.is_some() {
         let copied = crate::campaign::adopt_identical(jobs, out)?;
         if copied > 0 && !quiet {
@@ -122,18 +130,16 @@ pub fn run_grid(
         }
     }
     let statuses = crate::campaign::status(jobs, out);
-    let chosen = match time_budget {
-        Some(budget) => crate::campaign::select(&statuses, budget, rayon::current_num_threads()),
+    let threads = rayon::current_num_threads();
+    let chosen: Vec<usize> = match time_budget {
+        Some(budget) => crate::campaign::select(&statuses, budget, threads),
         None => Vec::new(),
-    };
-    let ran: Vec<(usize, Summary)> = chosen
-        .par_iter()
-        .map(|&i| {
-            let summary = run_job(&jobs[i], out, quiet)?;
-            crate::campaign::prune(&jobs[i].dir(out))?;
-            Ok((i, summary))
-        })
-        .collect::<Result<_, ExperimentError>>()?;
+    }
+    .into_iter()
+    .filter(|&i| envs.as_ref().is_none_or(|e| e.contains(&jobs[i].env)))
+    .collect();
+    let order = crate::campaign::run_order(&statuses, &chosen);
+    let ran = run_in_order(jobs, &order, out, quiet, threads)?;
     let mut summaries: Vec<Option<Summary>> = statuses
         .into_iter()
         .map(|s| match s.state {
@@ -145,6 +151,70 @@ pub fn run_grid(
         summaries[i] = Some(summary);
     }
     Ok(summaries)
+}
+
+/// Runs `jobs[i]` for each `i` of `order` on `threads` lanes, each lane taking the next
+/// job of `order` when it is free (so the order is kept, unlike a parallel iterator's
+/// halving, which would start the second half of the list at once); a failed or
+/// stopped job lets the running ones end and starts no more, and its error is returned.
+/// Each finished job is pruned to its small files. Returns (index, summary) of each.
+fn run_in_order(
+    jobs: &[Job],
+    order: &[usize],
+    out: &Path,
+    quiet: bool,
+    threads: usize,
+) -> Result<Vec<(usize, Summary)>, ExperimentError> {
+    use std::sync::Mutex;
+    use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+    let next = AtomicUsize::new(0);
+    let failed = AtomicBool::new(false);
+    let done = Mutex::new(Vec::new());
+    let first_error = Mutex::new(None);
+    rayon::scope(|scope| {
+        for _ in 0..threads.clamp(1, order.len().max(1)) {
+            scope.spawn(|_| {
+                while !failed.load(Ordering::SeqCst) {
+                    let Some(&i) = order.get(next.fetch_add(1, Ordering::SeqCst)) else {
+                        break;
+                    };
+                    let ran = run_job(&jobs[i], out, quiet).and_then(|summary| {
+                        crate::campaign::prune(&jobs[i].dir(out))?;
+                        Ok(summary)
+                    });
+                    match ran {
+                        Ok(summary) => done.lock().expect("no lane panics").push((i, summary)),
+                        Err(e) => {
+                            failed.store(true, Ordering::SeqCst);
+                            first_error.lock().expect("no lane panics").get_or_insert(e);
+                        }
+                    }
+                }
+            });
+        }
+    });
+    match first_error.into_inner().expect("no lane panics") {
+        Some(e) => Err(e),
+        None => Ok(done.into_inner().expect("no lane panics")),
+    }
+}
+
+/// Rejects an environment a campaign is told to run that none of its jobs uses.
+fn check_envs(jobs: &[Job], envs: &[String]) -> Result<(), ExperimentError> {
+    let mut known: Vec<&str> = Vec::new();
+    for job in jobs {
+        if !known.contains(&job.env.as_str()) {
+            known.push(&job.env);
+        }
+    }
+    match envs.iter().find(|e| !known.contains(&e.as_str())) {
+        Some(unknown) => Err(ExperimentError::Config(format!(
+            "--envs: no job of this grid runs on `{unknown}` (its environments: {}){}",
+            known.join(", "),
+            probrl_run::names::did_you_mean(unknown, known.iter().copied(), 0.8)
+        ))),
+        None => Ok(()),
+    }
 }
 
 /// The finished jobs of a [`run_grid`] result with their summaries (and each one's
@@ -226,4 +296,59 @@ pub fn run_job(job: &Job, out: &Path, quiet: bool) -> Result<Summary, Experiment
         );
     }
     Ok(summary)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn reinforce(env: &str, seed: u64) -> Job {
+        Job {
+            label: "REINFORCE".into(),
+            algo: "reinforce".into(),
+            env: env.into(),
+            seed,
+            overrides: vec![],
+            total_steps: None,
+            episodes: Some(2),
+        }
+    }
+
+    #[test]
+    fn a_campaign_told_its_environments_runs_only_their_jobs() {
+        let tmp = tempfile::tempdir().unwrap();
+        let out = tmp.path();
+        let jobs = [
+            reinforce("CartPole-v1", 0),
+            reinforce("Acrobot-v1", 0),
+            reinforce("CartPole-v1", 1),
+        ];
+        let only = |envs: &[&str]| Schedule::Campaign {
+            time_budget: None,
+            envs: Some(envs.iter().map(|e| e.to_string()).collect()),
+        };
+        let ran = run_grid(&jobs, out, true, only(&["CartPole-v1"])).unwrap();
+        let done: Vec<bool> = ran.iter().map(Option::is_some).collect();
+        assert_eq!(done, [true, false, true]);
+        assert!(!jobs[1].dir(out).exists(), "Acrobot's job is not started");
+        assert!(
+            !jobs[0].dir(out).join(CHECKPOINT).exists(),
+            "a finished campaign job keeps only its small files"
+        );
+        let err = run_grid(&jobs, out, true, only(&["CartPol-v1"]))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("no job of this grid runs on `CartPol-v1`")
+                && err.contains("did you mean `CartPole-v1`?"),
+            "{err}"
+        );
+        // Without a filter the rest runs, and the finished ones are kept, not rerun.
+        let all = Schedule::Campaign {
+            time_budget: None,
+            envs: None,
+        };
+        let ran = run_grid(&jobs, out, true, all).unwrap();
+        assert!(ran.iter().all(Option::is_some));
+    }
 }

@@ -383,9 +383,11 @@ fn check_options(target: &Target, options: &ReproduceOptions) -> Result<(), Expe
     let takers = |takes: fn(&Takes) -> bool| {
         listing(TARGETS.iter().filter(|t| takes(&t.takes)).map(|t| t.name))
     };
-    if options.envs.is_some() && !target.takes.envs {
+    let campaign = matches!(options.schedule, Schedule::Campaign { .. });
+    if options.envs.is_some() && !target.takes.envs && !(campaign && target.plan.is_some()) {
         return bad(format!(
-            "choosing environments is for {} only, not {name}",
+            "choosing environments is for {} and for the campaigns of grid targets \
+             (--campaign --envs: run only those environments' jobs now), not {name}",
             takers(|t| t.envs)
         ));
     }
@@ -467,7 +469,7 @@ fn plan_fig23(o: &ReproduceOptions) -> Vec<Job> {
 
 fn run_fig23(o: &ReproduceOptions, out: &Path) -> Result<Outcome, ExperimentError> {
     let (budget, seeds, envs) = (o.budget, o.seeds, o.envs.as_deref());
-    let report = crate::fig23::reproduce(budget, seeds, envs, out, o.quiet, o.schedule)?;
+    let report = crate::fig23::reproduce(budget, seeds, envs, out, o.quiet, o.schedule.clone())?;
     Ok(report_headline(report))
 }
 
@@ -540,7 +542,7 @@ fn run_ch3(
     out: &Path,
 ) -> Result<Outcome, ExperimentError> {
     let (report, curves) =
-        crate::ch3::reproduce(figure, o.budget, o.seeds, out, o.quiet, o.schedule)?;
+        crate::ch3::reproduce(figure, o.budget, o.seeds, out, o.quiet, o.schedule.clone())?;
     Ok(Outcome {
         report,
         headline: crate::ch3::headline(figure, &curves),
@@ -621,7 +623,7 @@ fn run_table4(
     out: &Path,
 ) -> Result<Outcome, ExperimentError> {
     let (report, rows) =
-        crate::table4::reproduce(which, o.budget, o.seeds, out, o.quiet, o.schedule)?;
+        crate::table4::reproduce(which, o.budget, o.seeds, out, o.quiet, o.schedule.clone())?;
     let headline = serde_json::json!({ "report": report.display().to_string(), "results": rows });
     Ok(Outcome { report, headline })
 }
@@ -648,7 +650,7 @@ fn plan_ch521(o: &ReproduceOptions) -> Vec<Job> {
 
 fn run_ch521(o: &ReproduceOptions, out: &Path) -> Result<Outcome, ExperimentError> {
     let (report, rows, diversity) =
-        crate::ch521::reproduce(o.budget, o.seeds, out, o.quiet, o.schedule)?;
+        crate::ch521::reproduce(o.budget, o.seeds, out, o.quiet, o.schedule.clone())?;
     let headline = serde_json::json!({
         "report": report.display().to_string(),
         "results": rows,
@@ -723,7 +725,10 @@ mod tests {
             "{err}"
         );
         let mut options = ReproduceOptions::new(Budget::Quick);
-        options.schedule = Schedule::Campaign { time_budget: None };
+        options.schedule = Schedule::Campaign {
+            time_budget: None,
+            envs: None,
+        };
         let err = plan("fig3.5", &options).unwrap_err().to_string();
         assert!(
             err.contains("fig2.3, fig3.2, fig3.3, fig3.4, carsm-ablation, table4.1, table4.2, idac-samples and ch5.2.1"),
