@@ -242,3 +242,51 @@ fn arsm_tracks_the_true_gradient_at_a_thousand_categories() {
     );
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn a_campaign_runs_only_in_an_optimised_build_and_its_envs_are_checked() {
+    let dir = temp_dir("campaign");
+    let out = dir.to_str().unwrap();
+    let campaign = probrl(&[
+        "reproduce",
+        "fig2.3",
+        "--campaign",
+        "--out",
+        out,
+        "--seeds",
+        "1",
+    ]);
+    let stderr = String::from_utf8_lossy(&campaign.stderr);
+    if cfg!(debug_assertions) {
+        // The tests' binary is the debug one: a campaign's wall times would be wrong.
+        assert!(!campaign.status.success());
+        assert!(stderr.contains("unoptimised (debug) build"), "{stderr}");
+        assert!(!dir.join("runs").exists(), "nothing ran");
+    }
+    // What a campaign stands at works in any build.
+    let status = probrl(&[
+        "reproduce",
+        "fig2.3",
+        "--campaign",
+        "--out",
+        out,
+        "--seeds",
+        "1",
+        "--status",
+    ]);
+    assert!(
+        status.status.success(),
+        "{}",
+        String::from_utf8_lossy(&status.stderr)
+    );
+    assert!(String::from_utf8_lossy(&status.stdout).contains("left"));
+    // Choosing tasks is for fig2.3 and for campaigns.
+    let plain = probrl(&["reproduce", "table4.1", "--envs", "Hopper-v5", "--out", out]);
+    let stderr = String::from_utf8_lossy(&plain.stderr);
+    assert!(!plain.status.success());
+    assert!(
+        stderr.contains("for the campaigns of grid targets"),
+        "{stderr}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
