@@ -35,6 +35,19 @@ pub const KEPT: [&str; 7] = [
     COPIED_FROM,
 ];
 
+/// A campaign folder's notes on its runs, in its own words: what the runs' files cannot
+/// say (a run resumed on an unoptimised build, say), quoted in the report after its
+/// title. Written by hand and committed with the runs.
+pub const NOTES: &str = "notes.md";
+
+/// The text of `out`'s [`NOTES`], its lines joined into one paragraph; `None` where
+/// there is none or it is blank.
+pub fn notes(out: &Path) -> Option<String> {
+    let text = std::fs::read_to_string(out.join(NOTES)).ok()?;
+    let joined = text.split_whitespace().collect::<Vec<_>>().join(" ");
+    (!joined.is_empty()).then_some(joined)
+}
+
 /// In a job copied from another campaign ([`adopt_identical`]): that campaign's folder
 /// name.
 pub const COPIED_FROM: &str = "copied_from.txt";

@@ -217,7 +217,7 @@ pub fn reproduce(
     )?;
     let planned_seeds = |env: &str| seeds.unwrap_or((plan.seeds)(env));
     let mut text = report(budget, &plan, &outcomes, &diversity, total, &planned_seeds);
-    comparison::mark_copies(&mut text, &planned, out);
+    comparison::mark_campaign(&mut text, &planned, out);
     comparison::mark_in_progress(&mut text, runs.len(), planned.len());
     let path = out.join("report.md");
     write_atomic(&path, text.as_bytes())?;

@@ -148,9 +148,19 @@ pub fn mark_in_progress(report: &mut String, finished: usize, planned: usize) {
     }
 }
 
-/// Says in `report` which of `jobs`' runs in `out` were copied from another campaign
-/// ([`crate::campaign::copies_note`]): a line after its title paragraph.
-pub fn mark_copies(report: &mut String, jobs: &[Job], out: &Path) {
+/// Says in `report`, after its title paragraph, which of `jobs`' runs in `out` were
+/// copied from another campaign ([`crate::campaign::copies_note`]), and quotes the
+/// campaign folder's own notes on its runs ([`crate::campaign::NOTES`]), if any.
+pub fn mark_campaign(report: &mut String, jobs: &[Job], out: &Path) {
+    if let Some(notes) = crate::campaign::notes(out) {
+        insert_after_title(
+            report,
+            &format!(
+                "Notes kept with these runs (`{}`): {notes}",
+                crate::campaign::NOTES
+            ),
+        );
+    }
     if let Some(note) = crate::campaign::copies_note(jobs, out) {
         insert_after_title(report, &note);
     }
@@ -303,6 +313,25 @@ pub fn wall_clock(dir: &Path) -> Vec<f64> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_campaign_report_quotes_the_folders_notes_after_its_title() {
+        let tmp = tempfile::tempdir().unwrap();
+        let mut report = String::from("# Table\n\nBody.\n");
+        mark_campaign(&mut report, &[], tmp.path());
+        assert_eq!(report, "# Table\n\nBody.\n", "no notes, nothing added");
+        std::fs::write(
+            tmp.path().join(crate::campaign::NOTES),
+            "Seed 1 ran its first\n10,000 steps\nin a debug build.\n",
+        )
+        .unwrap();
+        mark_campaign(&mut report, &[], tmp.path());
+        assert_eq!(
+            report,
+            "# Table\n\nNotes kept with these runs (`notes.md`): Seed 1 ran its first 10,000 \
+             steps in a debug build.\n\nBody.\n"
+        );
+    }
 
     #[test]
     fn evaluations_join_timing_and_continue_the_clock_after_a_resume() {

@@ -547,7 +547,7 @@ pub fn reproduce(
             jobs.len()
         ));
     }
-    crate::comparison::mark_copies(&mut report, &jobs, out);
+    crate::comparison::mark_campaign(&mut report, &jobs, out);
     let path = out.join("report.md");
     write_atomic(&path, report.as_bytes())?;
     Ok(path)

@@ -407,7 +407,7 @@ pub fn reproduce(
     };
     plot_labelled(&curves, out, figure, plan.smooth)?;
     let mut report = report(target, &plan, &outcomes, figure, total);
-    comparison::mark_copies(&mut report, &planned, out);
+    comparison::mark_campaign(&mut report, &planned, out);
     comparison::mark_in_progress(&mut report, finished.len(), planned.len());
     let path = out.join("report.md");
     write_atomic(&path, report.as_bytes())?;
