@@ -247,7 +247,7 @@ fn arsm_tracks_the_true_gradient_at_a_thousand_categories() {
 fn a_campaign_runs_only_in_an_optimised_build_and_its_envs_are_checked() {
     let dir = temp_dir("campaign");
     let out = dir.to_str().unwrap();
-    let campaign = probrl(&[
+    let args = [
         "reproduce",
         "fig2.3",
         "--campaign",
@@ -255,7 +255,8 @@ fn a_campaign_runs_only_in_an_optimised_build_and_its_envs_are_checked() {
         out,
         "--seeds",
         "1",
-    ]);
+    ];
+    let campaign = probrl(&args);
     let stderr = String::from_utf8_lossy(&campaign.stderr);
     if cfg!(debug_assertions) {
         // The tests' binary is the debug one: a campaign's wall times would be wrong.
@@ -264,16 +265,7 @@ fn a_campaign_runs_only_in_an_optimised_build_and_its_envs_are_checked() {
         assert!(!dir.join("runs").exists(), "nothing ran");
     }
     // What a campaign stands at works in any build.
-    let status = probrl(&[
-        "reproduce",
-        "fig2.3",
-        "--campaign",
-        "--out",
-        out,
-        "--seeds",
-        "1",
-        "--status",
-    ]);
+    let status = probrl(&[&args[..], &["--status"][..]].concat());
     assert!(
         status.status.success(),
         "{}",
