@@ -421,13 +421,19 @@ fn reading(outcomes: &[Outcome], diversity: &[Diversity]) -> String {
                 .collect();
             let _ = write!(
                 s,
-                ". The best DPQ row, {} ({:.1} ± {:.1}), against the others (their average \
-                 maximal return minus DPQ's): {}",
-                d.label,
-                d.average_maximal_return,
-                d.std,
-                comparison::against(d, &others)
+                ". The best DPQ row, {} ({:.1} ± {:.1}), ",
+                d.label, d.average_maximal_return, d.std,
             );
+            let _ = match comparison::against(d, &others) {
+                Some(list) => write!(
+                    s,
+                    "against the others (their average maximal return minus DPQ's): {list}"
+                ),
+                None => write!(
+                    s,
+                    "has no other row with a finished run to stand against yet"
+                ),
+            };
         }
         let spreads: Vec<String> = diversity
             .iter()

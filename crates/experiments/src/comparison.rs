@@ -221,8 +221,12 @@ pub fn leaders(rows: &[&Outcome]) -> String {
     if let Some(o) = lead(|o| o.at_equal_steps) {
         let _ = write!(
             s,
-            "at equal steps {} leads ({:.1}; average maximal return {:.1} ± {:.1} over {} seeds)",
-            o.label, o.at_equal_steps, o.average_maximal_return, o.std, o.seeds
+            "at equal steps {} leads ({:.1}; average maximal return {:.1} ± {:.1} over {})",
+            o.label,
+            o.at_equal_steps,
+            o.average_maximal_return,
+            o.std,
+            crate::plot::seeds_phrase(o.seeds)
         );
     }
     if let Some(o) = lead(|o| o.at_equal_wall) {
@@ -237,9 +241,13 @@ pub fn leaders(rows: &[&Outcome]) -> String {
 
 /// How each of `others` stands against `focus`: its average maximal return minus the
 /// focus row's, and whether that is within the two rows' seed spread (the sum of their
-/// standard deviations), beyond it, or not yet readable (a row of one seed).
-pub fn against(focus: &Outcome, others: &[&Outcome]) -> String {
-    others
+/// standard deviations), beyond it, or not yet readable (a row of one seed); `None`
+/// without others (a campaign whose other rows have no finished run yet).
+pub fn against(focus: &Outcome, others: &[&Outcome]) -> Option<String> {
+    if others.is_empty() {
+        return None;
+    }
+    let list = others
         .iter()
         .map(|o| {
             let gap = o.average_maximal_return - focus.average_maximal_return;
@@ -253,7 +261,8 @@ pub fn against(focus: &Outcome, others: &[&Outcome]) -> String {
             format!("{} {gap:+.1}{spread}", o.label)
         })
         .collect::<Vec<_>>()
-        .join(", ")
+        .join(", ");
+    Some(list)
 }
 
 /// Where `focus` ranks among `rows` (1 = first) by `value`, and how many rows have one.

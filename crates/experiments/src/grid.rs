@@ -150,6 +150,13 @@ pub fn run_grid(
     for (i, summary) in ran {
         summaries[i] = Some(summary);
     }
+    if summaries.iter().all(Option::is_none) {
+        return Err(ExperimentError::Config(format!(
+            "no job of this grid has finished in {} yet, so there is no report to write \
+             (`--status` lists what is left)",
+            out.display()
+        )));
+    }
     Ok(summaries)
 }
 
@@ -327,6 +334,10 @@ mod tests {
             time_budget: None,
             envs: Some(envs.iter().map(|e| e.to_string()).collect()),
         };
+        let err = run_grid(&jobs, out, true, Schedule::ReportOnly)
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("no job of this grid has finished"), "{err}");
         let ran = run_grid(&jobs, out, true, only(&["CartPole-v1"])).unwrap();
         let done: Vec<bool> = ran.iter().map(Option::is_some).collect();
         assert_eq!(done, [true, false, true]);

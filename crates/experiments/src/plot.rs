@@ -64,8 +64,13 @@ pub struct Panel {
 
 /// A legend label with its seed count: "SAC (1 seed)", "SAC (3 seeds)".
 pub fn seed_count_label(label: &str, seeds: usize) -> String {
+    format!("{label} ({})", seeds_phrase(seeds))
+}
+
+/// "1 seed", "2 seeds".
+pub fn seeds_phrase(seeds: usize) -> String {
     let noun = if seeds == 1 { "seed" } else { "seeds" };
-    format!("{label} ({seeds} {noun})")
+    format!("{seeds} {noun}")
 }
 
 /// Pixels of a line chart, without its legend.

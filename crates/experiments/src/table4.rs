@@ -542,23 +542,32 @@ fn reading(target: Target, outcomes: &[Outcome]) -> String {
                 .collect();
             let _ = write!(
                 s,
-                ". {} ({:.1} ± {:.1}, {} steps) against the others (their average maximal \
-                 return minus its): {}",
-                focus.label,
-                focus.average_maximal_return,
-                focus.std,
-                focus.steps,
-                comparison::against(focus, &others)
+                ". {} ({:.1} ± {:.1}, {} steps) ",
+                focus.label, focus.average_maximal_return, focus.std, focus.steps,
             );
-            let ranks: Vec<String> = comparison::READINGS
-                .into_iter()
-                .filter_map(|(name, value)| {
-                    comparison::rank(focus, &rows, value)
-                        .map(|(r, n)| format!("{r} of {n} by {name}"))
-                })
-                .collect();
-            if !ranks.is_empty() {
-                let _ = write!(s, "; it ranks {}", ranks.join(", "));
+            match comparison::against(focus, &others) {
+                Some(list) => {
+                    let _ = write!(
+                        s,
+                        "against the others (their average maximal return minus its): {list}"
+                    );
+                    let ranks: Vec<String> = comparison::READINGS
+                        .into_iter()
+                        .filter_map(|(name, value)| {
+                            comparison::rank(focus, &rows, value)
+                                .map(|(r, n)| format!("{r} of {n} by {name}"))
+                        })
+                        .collect();
+                    if !ranks.is_empty() {
+                        let _ = write!(s, "; it ranks {}", ranks.join(", "));
+                    }
+                }
+                None => {
+                    let _ = write!(
+                        s,
+                        "has no other row with a finished run to stand against yet"
+                    );
+                }
             }
         }
         let (fewest, most) = rows.iter().fold((u64::MAX, 0), |(lo, hi), o| {
@@ -667,6 +676,15 @@ mod tests {
             "{text}"
         );
         assert!(!text.contains("favours the longer runs"), "{text}");
+        // A task where only IDAC has finished: no empty list, no "1 of 1" ranks.
+        let alone = reading(Target::Table41, &[outcome("IDAC", 3092.6, 0.0, 100_000, 1)]);
+        assert!(
+            alone.contains("over 1 seed)")
+                && alone.contains("has no other row with a finished run to stand against yet")
+                && !alone.contains("against the others")
+                && !alone.contains("1 of 1"),
+            "{alone}"
+        );
     }
 
     #[test]
