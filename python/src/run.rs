@@ -186,6 +186,22 @@ fn plan(
     Ok((targets::out_dir(target, &options), jobs))
 }
 
+/// Refuses campaign jobs in an unoptimised build of this module
+/// ([`probrl_experiments::campaign::refuse_debug_build`]): `ValueError`.
+#[pyfunction]
+fn check_campaign_build() -> PyResult<()> {
+    probrl_experiments::campaign::refuse_debug_build(
+        "install a wheel built with `maturin build --release` (as ./setup.sh does)",
+    )
+    .map_err(value_error)
+}
+
+/// Whether this module is an unoptimised (debug) build.
+#[pyfunction]
+fn debug_build() -> bool {
+    probrl_experiments::campaign::DEBUG_BUILD
+}
+
 /// Runs one job of [`plan`] into `out` (nothing if it finished before); returns its
 /// summary as JSON. In a `campaign` folder the finished job keeps only its small files
 /// (`probrl_experiments::campaign`).
@@ -193,6 +209,9 @@ fn plan(
 #[pyo3(signature = (job, out, campaign = false))]
 fn run_job(py: Python<'_>, job: &str, out: PathBuf, campaign: bool) -> PyResult<String> {
     let job: Job = serde_json::from_str(job).map_err(|e| value_error(format!("not a job: {e}")))?;
+    if campaign {
+        check_campaign_build()?;
+    }
     let summary = py
         .detach(|| {
             let summary = grid::run_job(&job, &out, true)?;
@@ -214,5 +233,7 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(reproduce, m)?)?;
     m.add_function(wrap_pyfunction!(plan, m)?)?;
     m.add_function(wrap_pyfunction!(run_job, m)?)?;
+    m.add_function(wrap_pyfunction!(check_campaign_build, m)?)?;
+    m.add_function(wrap_pyfunction!(debug_build, m)?)?;
     Ok(())
 }

@@ -80,3 +80,13 @@ def test_a_user_grid_selects_the_best_overrides(cluster, tmp_path):
                           out=tmp_path / "direct")
     (run,) = [r for r in result["runs"] if r["seed"] == 1 and r["config/learning_rate"] == 0.01]
     assert (Path(run["out"]) / "metrics.csv").read_bytes() == (direct.run_dir / "metrics.csv").read_bytes()
+
+
+def test_a_campaign_sweep_refuses_an_unoptimised_build(tmp_path):
+    # A campaign commits its jobs' wall times: a debug build's would be wrong. The
+    # check comes before Ray starts or any folder is made.
+    if not probrl.sweep._native.debug_build():
+        pytest.skip("an optimised build runs campaigns")
+    with pytest.raises(ValueError, match="maturin build --release"):
+        probrl.sweep.sweep("fig2.3", "quick", envs=ENVS, out=tmp_path / "campaign", campaign=True)
+    assert not (tmp_path / "campaign").exists()

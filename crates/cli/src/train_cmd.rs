@@ -260,14 +260,10 @@ pub fn reproduce(args: ReproduceArgs) -> Result<()> {
         );
         return Ok(());
     }
-    if args.campaign && !args.report_only && cfg!(debug_assertions) {
-        anyhow::bail!(
-            "this probrl is an unoptimised (debug) build, and a campaign commits each job's \
-             wall time beside its results: IDAC on HalfCheetah-v5 runs 4.3 steps/s a lane \
-             here against 13 in a release build, so its equal-time readings would be wrong; \
-             build with `cargo build --release -p probrl-cli` and run target/release/probrl \
-             (--status and --report-only work in any build)"
-        );
+    if args.campaign && !args.report_only {
+        probrl_experiments::campaign::refuse_debug_build(
+            "build with `cargo build --release -p probrl-cli` and run target/release/probrl",
+        )?;
     }
     let outcome = reproduce(&args.what, &options)?;
     eprintln!("wrote {}", outcome.report.display());

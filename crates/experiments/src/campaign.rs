@@ -40,6 +40,30 @@ pub const KEPT: [&str; 7] = [
 /// title. Written by hand and committed with the runs.
 pub const NOTES: &str = "notes.md";
 
+/// Whether this build of probrl is unoptimised (built with debug assertions).
+pub const DEBUG_BUILD: bool = cfg!(debug_assertions);
+
+/// Refuses to run campaign jobs in an unoptimised build: a campaign commits each job's
+/// wall time beside its results, and a debug build's would overstate every method's
+/// cost (IDAC on HalfCheetah-v5 ran 4.3 steps/s a lane in one against 13 in a release
+/// build on the same host), so its equal-time readings would be wrong. `how_to_build`
+/// names the command that builds an optimised one for the caller (CLI or wheel).
+pub fn refuse_debug_build(how_to_build: &str) -> Result<(), ExperimentError> {
+    refuse_unoptimised(DEBUG_BUILD, how_to_build)
+}
+
+fn refuse_unoptimised(debug: bool, how_to_build: &str) -> Result<(), ExperimentError> {
+    if !debug {
+        return Ok(());
+    }
+    Err(ExperimentError::Config(format!(
+        "this probrl is an unoptimised (debug) build, and a campaign commits each job's \
+         wall time beside its results: IDAC on HalfCheetah-v5 runs 4.3 steps/s a lane in \
+         one against 13 in a release build, so its equal-time readings would be wrong; \
+         {how_to_build} (a campaign's --status and its report work in any build)"
+    )))
+}
+
 /// The text of `out`'s [`NOTES`], its lines joined into one paragraph; `None` where
 /// there is none or it is blank.
 pub fn notes(out: &Path) -> Option<String> {
@@ -560,6 +584,19 @@ pub fn parse_duration(text: &str) -> Result<f64, String> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn an_unoptimised_build_refuses_campaign_jobs_and_says_how_to_build() {
+        assert!(refuse_unoptimised(false, "build it").is_ok());
+        let error = refuse_unoptimised(true, "run `cargo build --release`")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            error.contains("debug") && error.contains("`cargo build --release`"),
+            "{error}"
+        );
+        assert_eq!(refuse_debug_build("x").is_err(), cfg!(debug_assertions));
+    }
 
     fn job(label: &str, seed: u64, steps: u64) -> Job {
         Job {

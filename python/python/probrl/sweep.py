@@ -105,8 +105,12 @@ def sweep(
     CPUs unless ``address`` names a cluster), then writes its report; returns what
     :func:`probrl.reproduce` returns. With ``campaign``, ``out`` defaults to the
     campaign folder ``docs/results/<target>-<budget>`` that ``probrl reproduce
-    --campaign`` uses, and finished jobs keep only their small files there."""
+    --campaign`` uses, and finished jobs keep only their small files there; an
+    unoptimised (debug) build of the module refuses ``campaign`` with ``ValueError``, as
+    the command-line tool does, since the jobs' committed wall times would be wrong."""
     envs = list(envs) if envs is not None else None
+    if campaign:
+        _native.check_campaign_build()  # before Ray starts: a debug build's wall times are wrong
     if campaign and out is None:
         out = Path("docs/results") / f"{target}-{budget}"
     out_dir, jobs = _native.plan(target, budget, seeds, os.fspath(out) if out is not None else None, envs)
