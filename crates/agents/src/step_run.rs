@@ -149,15 +149,36 @@ pub fn read_checkpoint(dir: &std::path::Path) -> Result<Checkpoint, TrainError> 
     Ok(ckpt)
 }
 
+/// This machine as the session starting at update `from_update` runs it: the CPU, the
+/// level probrl's kernels run at, the thread pool's size and the build.
+pub fn this_host(from_update: u64) -> probrl_run::run_dir::HostRow {
+    probrl_run::run_dir::HostRow::here(
+        from_update,
+        probrl_nn::simd::level().name(),
+        rayon::current_num_threads(),
+    )
+}
+
 /// Opens the run directory: a new one, or (with `resume`) the existing one checked
-/// against this run, reopened at its checkpoint, which is returned.
+/// against this run, reopened at its checkpoint, which is returned. Either way the
+/// session's machine is recorded ([`this_host`]).
 pub fn open_run_dir(
     run: &StepRun,
     columns: &[String],
 ) -> Result<(RunDir, Option<Checkpoint>), TrainError> {
+    let (dir, ckpt, rows) = reopen_run_dir(run, columns)?;
+    dir.record_host(&this_host(rows))?;
+    Ok((dir, ckpt))
+}
+
+/// [`open_run_dir`] before the machine is recorded, with the rows the session starts from.
+fn reopen_run_dir(
+    run: &StepRun,
+    columns: &[String],
+) -> Result<(RunDir, Option<Checkpoint>, u64), TrainError> {
     if !run.resume {
         let dir = RunDir::create(&run.out, &run.run_json(), &run.config_toml, columns)?;
-        return Ok((dir, None));
+        return Ok((dir, None, 0));
     }
     let read = |name: &str| {
         let path = run.out.join(name);
@@ -186,11 +207,11 @@ pub fn open_run_dir(
         )?;
     }
     if !Checkpoint::exists(&run.out.join(run_dir::CHECKPOINT)) {
-        return Ok((RunDir::resume(&run.out, 0)?, None));
+        return Ok((RunDir::resume(&run.out, 0)?, None, 0));
     }
     let ckpt = read_checkpoint(&run.out)?;
     let rows = ckpt.u64("run.rows")?;
-    Ok((RunDir::resume(&run.out, rows)?, Some(ckpt)))
+    Ok((RunDir::resume(&run.out, rows)?, Some(ckpt), rows))
 }
 
 /// The part of a training run that does not depend on how it collects and trains:

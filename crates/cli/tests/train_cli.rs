@@ -64,6 +64,7 @@ fn train_writes_a_run_directory_and_a_summary_line() {
         "run.json",
         "metrics.csv",
         "timing.csv",
+        "hosts.csv",
         "checkpoint.safetensors",
     ] {
         assert!(out_dir.join(file).exists(), "{file} missing");

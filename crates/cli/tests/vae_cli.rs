@@ -71,6 +71,7 @@ fn vae_prints_its_summary_and_resumes() {
         "run.json",
         "metrics.csv",
         "timing.csv",
+        "hosts.csv",
         "checkpoint.safetensors",
     ] {
         assert!(run.join(file).exists(), "{file}");
@@ -82,6 +83,14 @@ fn vae_prints_its_summary_and_resumes() {
         String::from_utf8_lossy(&out.stderr)
     );
     assert_eq!(last_json(&out)["epochs"], 2);
+    // One machine row per session: from epoch 0, then from the resume at epoch 1.
+    let hosts = std::fs::read_to_string(run.join("hosts.csv")).unwrap();
+    let from: Vec<&str> = hosts
+        .lines()
+        .skip(1)
+        .map(|l| &l[..l.find(',').unwrap()])
+        .collect();
+    assert_eq!(from, ["0", "1"], "{hosts}");
 }
 
 #[test]

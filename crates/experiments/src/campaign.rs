@@ -25,13 +25,14 @@ use crate::ExperimentError;
 use crate::grid::{JOB, Job, SUMMARY, holds, summary_in};
 
 /// The files of a finished job that a campaign keeps.
-pub const KEPT: [&str; 7] = [
+pub const KEPT: [&str; 8] = [
     JOB,
     SUMMARY,
     "config.toml",
     "run.json",
     "metrics.csv",
     "timing.csv",
+    probrl_run::run_dir::HOSTS,
     COPIED_FROM,
 ];
 
@@ -339,6 +340,63 @@ pub fn copies_note(jobs: &[Job], out: &Path) -> Option<String> {
     ))
 }
 
+/// A report's line on the machines that ran the finished jobs of `jobs` in `out`
+/// (their [`probrl_run::run_dir::HOSTS`]): each machine with the number of jobs it ran
+/// a session of, and how many jobs ran before machines were recorded — so that a
+/// reader weighs the wall times by who measured them. `None` when no finished job
+/// recorded one.
+pub fn machines_note(jobs: &[Job], out: &Path) -> Option<String> {
+    let mut by_machine: BTreeMap<String, usize> = BTreeMap::new();
+    let mut unrecorded = 0;
+    for job in jobs {
+        let dir = job.dir(out);
+        if summary_in(&dir).is_none() {
+            continue;
+        }
+        let mut machines: Vec<String> = probrl_run::run_dir::read_hosts(&dir)
+            .iter()
+            .map(|host| host.machine())
+            .collect();
+        machines.sort();
+        machines.dedup();
+        if machines.is_empty() {
+            unrecorded += 1;
+        }
+        for machine in machines {
+            *by_machine.entry(machine).or_default() += 1;
+        }
+    }
+    if by_machine.is_empty() {
+        return None;
+    }
+    let list: Vec<String> = by_machine
+        .iter()
+        .map(|(machine, n)| format!("{machine} ({n} {})", plural(*n, "job")))
+        .collect();
+    let before = match unrecorded {
+        0 => String::new(),
+        n => format!(
+            "; {n} {} ran before machines were recorded",
+            plural(n, "job")
+        ),
+    };
+    Some(format!(
+        "Machines that ran these jobs (`{}`; CPU, the kernels' instruction-set level, \
+         threads of the pool, build): {}{before}. Wall times, and readings at equal wall \
+         time, are those machines'; the metrics are the same on each.",
+        probrl_run::run_dir::HOSTS,
+        list.join("; ")
+    ))
+}
+
+fn plural(n: usize, word: &str) -> String {
+    if n == 1 {
+        word.to_string()
+    } else {
+        format!("{word}s")
+    }
+}
+
 /// The share of a started job's environment steps its run directory has logged (the
 /// last `env_steps` of `metrics.csv` over the job's steps; 0 where either is unknown).
 /// The checkpoint may lag the last row by one checkpoint interval, so this is an
@@ -630,6 +688,54 @@ mod tests {
             serde_json::to_vec(&summary(wall, steps)).unwrap(),
         )
         .unwrap();
+    }
+
+    #[test]
+    fn the_machines_note_counts_the_finished_jobs_each_machine_ran() {
+        let tmp = tempfile::tempdir().unwrap();
+        let out = tmp.path();
+        let jobs = [
+            job("A", 0, 10),
+            job("A", 1, 10),
+            job("B", 0, 10),
+            job("B", 1, 10),
+        ];
+        for j in &jobs[..3] {
+            finish(out, j, 5.0, 10);
+        }
+        assert!(
+            machines_note(&jobs, out).is_none(),
+            "no job recorded a machine"
+        );
+        let host = |from, simd: &str| probrl_run::run_dir::HostRow {
+            cpu: "AMD EPYC".into(),
+            threads: 2,
+            build: "release".into(),
+            ..probrl_run::run_dir::HostRow::here(from, simd, 2)
+        };
+        let record = |j: &Job, rows: &[probrl_run::run_dir::HostRow]| {
+            let mut text = String::from("from_update,cpu,simd,threads,build\n");
+            for r in rows {
+                text += &format!(
+                    "{},{},{},{},{}\n",
+                    r.from_update, r.cpu, r.simd, r.threads, r.build
+                );
+            }
+            std::fs::write(j.dir(out).join(probrl_run::run_dir::HOSTS), text).unwrap();
+        };
+        // A: one session on AVX2, then a resume on AVX-512; B seed 0: one on AVX-512
+        // over two sessions; B seed 1 is only started (not counted).
+        record(&jobs[0], &[host(0, "avx2"), host(40, "avx512")]);
+        record(&jobs[2], &[host(0, "avx512"), host(30, "avx512")]);
+        std::fs::create_dir_all(jobs[3].dir(out)).unwrap();
+        record(&jobs[3], &[host(0, "avx2")]);
+        let note = machines_note(&jobs, out).unwrap();
+        assert!(
+            note.contains("AMD EPYC, avx2, 2 threads, release (1 job)")
+                && note.contains("AMD EPYC, avx512, 2 threads, release (2 jobs)")
+                && note.contains("1 job ran before machines were recorded"),
+            "{note}"
+        );
     }
 
     fn statuses() -> Vec<JobStatus> {

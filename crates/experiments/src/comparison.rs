@@ -164,6 +164,9 @@ pub fn mark_campaign(report: &mut String, jobs: &[Job], out: &Path) {
     if let Some(note) = crate::campaign::copies_note(jobs, out) {
         insert_after_title(report, &note);
     }
+    if let Some(note) = crate::campaign::machines_note(jobs, out) {
+        insert_after_title(report, &note);
+    }
 }
 
 /// Inserts the paragraph `text` after `report`'s first paragraph (its title).

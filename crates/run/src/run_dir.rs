@@ -18,6 +18,9 @@ pub const RUN: &str = "run.json";
 pub const METRICS: &str = "metrics.csv";
 /// Wall-clock time per update (not deterministic, so kept apart from the metrics).
 pub const TIMING: &str = "timing.csv";
+/// The machine of each session of the run (wall time depends on it, the metrics do
+/// not): a row per session from the update it started at ([`RunDir::record_host`]).
+pub const HOSTS: &str = "hosts.csv";
 /// The latest checkpoint.
 pub const CHECKPOINT: &str = "checkpoint.safetensors";
 /// Folder of the checkpoints kept along training (see [`snapshot_epoch`]).
@@ -150,6 +153,29 @@ impl RunDir {
         })
     }
 
+    /// Records `host` as the machine of the session that starts at its update: rows of
+    /// sessions from that update on (a session whose steps are being redone) are
+    /// dropped first. Written atomically.
+    pub fn record_host(&self, host: &HostRow) -> Result<(), RunError> {
+        let mut rows: Vec<HostRow> = read_hosts(&self.path)
+            .into_iter()
+            .filter(|row| row.from_update < host.from_update)
+            .collect();
+        rows.push(host.clone());
+        let mut text = format!("{HOSTS_HEADER}\n");
+        for row in &rows {
+            text.push_str(&format!(
+                "{},{},{},{},{}\n",
+                row.from_update,
+                row.cpu.replace(',', " "),
+                row.simd,
+                row.threads,
+                row.build
+            ));
+        }
+        crate::atomic::write_atomic(&self.path.join(HOSTS), text.as_bytes())
+    }
+
     /// The directory.
     pub fn path(&self) -> &Path {
         &self.path
@@ -206,6 +232,93 @@ impl RunDir {
         self.timing.flush().map_err(io)?;
         Ok(())
     }
+}
+
+/// [`HOSTS`]' header.
+const HOSTS_HEADER: &str = "from_update,cpu,simd,threads,build";
+
+/// One session's machine: a row of a run's [`HOSTS`].
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct HostRow {
+    /// The update the session started from (0 for the first).
+    pub from_update: u64,
+    /// The CPU's model name (`/proc/cpuinfo`; the architecture where it cannot be read).
+    pub cpu: String,
+    /// The instruction-set level probrl's kernels ran at (`probrl_nn::simd::level`).
+    pub simd: String,
+    /// Threads of the session's thread pool.
+    pub threads: usize,
+    /// `release` or `debug` (an unoptimised build runs several times slower).
+    pub build: String,
+}
+
+impl HostRow {
+    /// This machine and build, for a session starting at `from_update` with kernels
+    /// at level `simd` on `threads` threads.
+    pub fn here(from_update: u64, simd: &str, threads: usize) -> Self {
+        Self {
+            from_update,
+            cpu: cpu_model(),
+            simd: simd.to_string(),
+            threads,
+            build: if cfg!(debug_assertions) {
+                "debug"
+            } else {
+                "release"
+            }
+            .to_string(),
+        }
+    }
+
+    /// The machine in words: "AMD EPYC, avx512, 2 threads, release".
+    pub fn machine(&self) -> String {
+        format!(
+            "{}, {}, {} thread{}, {}",
+            self.cpu,
+            self.simd,
+            self.threads,
+            if self.threads == 1 { "" } else { "s" },
+            self.build
+        )
+    }
+}
+
+/// The CPU's model name as `/proc/cpuinfo` gives it (commas dropped, for CSV), or the
+/// architecture's name where there is none.
+pub fn cpu_model() -> String {
+    std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|info| {
+            info.lines()
+                .find_map(|l| l.strip_prefix("model name")?.split_once(':'))
+                .map(|(_, name)| name.replace(',', " ").trim().to_string())
+        })
+        .filter(|name| !name.is_empty())
+        .unwrap_or_else(|| std::env::consts::ARCH.to_string())
+}
+
+/// The rows of `dir`'s [`HOSTS`] (empty where a run has none: runs made before it
+/// existed); a row that does not parse is skipped.
+pub fn read_hosts(dir: &Path) -> Vec<HostRow> {
+    let Ok(text) = std::fs::read_to_string(dir.join(HOSTS)) else {
+        return Vec::new();
+    };
+    text.lines()
+        .skip(1)
+        .filter_map(|line| {
+            let cells: Vec<&str> = line.split(',').collect();
+            let [from, cpu, simd, threads, build] = cells[..] else {
+                return None;
+            };
+            Some(HostRow {
+                from_update: from.trim().parse().ok()?,
+                cpu: cpu.to_string(),
+                simd: simd.to_string(),
+                threads: threads.trim().parse().ok()?,
+                build: build.to_string(),
+            })
+        })
+        .collect()
 }
 
 /// One row of a run's `timing.csv`, as [`read_timing`] reads it.
@@ -282,6 +395,40 @@ fn format_value(v: f64) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn hosts_keep_one_row_per_session_and_a_resume_replaces_the_redone_ones() {
+        let tmp = tempfile::tempdir().unwrap();
+        let path = tmp.path().join("run");
+        let dir = RunDir::create(&path, "{}", "", &["a".to_string()]).unwrap();
+        assert!(
+            read_hosts(&path).is_empty(),
+            "none before a session records one"
+        );
+        let first = HostRow {
+            cpu: "Some, CPU".into(),
+            ..HostRow::here(0, "avx2", 2)
+        };
+        dir.record_host(&first).unwrap();
+        dir.record_host(&HostRow::here(40, "avx512", 1)).unwrap();
+        // A session killed before its checkpoint: the next resumes from update 40 again.
+        dir.record_host(&HostRow::here(40, "avx2", 2)).unwrap();
+        let rows = read_hosts(&path);
+        assert_eq!(rows.len(), 2, "{rows:?}");
+        assert_eq!(rows[0].cpu, "Some  CPU", "a comma would split the cell");
+        assert_eq!((rows[1].from_update, rows[1].simd.as_str()), (40, "avx2"));
+        assert_eq!(
+            rows[1].build,
+            if cfg!(debug_assertions) {
+                "debug"
+            } else {
+                "release"
+            }
+        );
+        assert_eq!(rows[1].threads, 2);
+        assert!(rows[1].machine().ends_with(", avx2, 2 threads, debug") || !cfg!(debug_assertions));
+        assert!(!cpu_model().is_empty() && !cpu_model().contains(','));
+    }
 
     #[test]
     fn snapshots_at_one_two_five_per_decade() {

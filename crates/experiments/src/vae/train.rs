@@ -531,6 +531,7 @@ pub fn train_epochs<C: EpochExperiment>(
         state.save(&config, &checkpoint_path)?;
         (state, run)
     };
+    run.record_host(&probrl_agents::step_run::this_host(state.epoch))?;
 
     let mut reporter = Reporter::new(
         if opts.quiet {
