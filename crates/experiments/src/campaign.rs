@@ -23,6 +23,7 @@ use probrl_agents::registry::Summary;
 
 use crate::ExperimentError;
 use crate::grid::{JOB, Job, SUMMARY, holds, summary_in};
+use crate::plot::count_phrase;
 
 /// The files of a finished job that a campaign keeps.
 pub const KEPT: [&str; 8] = [
@@ -371,13 +372,13 @@ pub fn machines_note(jobs: &[Job], out: &Path) -> Option<String> {
     }
     let list: Vec<String> = by_machine
         .iter()
-        .map(|(machine, n)| format!("{machine} ({n} {})", plural(*n, "job")))
+        .map(|(machine, n)| format!("{machine} ({})", count_phrase(*n, "job")))
         .collect();
     let before = match unrecorded {
         0 => String::new(),
         n => format!(
-            "; {n} {} ran before machines were recorded",
-            plural(n, "job")
+            "; {} ran before machines were recorded",
+            count_phrase(n, "job")
         ),
     };
     Some(format!(
@@ -387,14 +388,6 @@ pub fn machines_note(jobs: &[Job], out: &Path) -> Option<String> {
         probrl_run::run_dir::HOSTS,
         list.join("; ")
     ))
-}
-
-fn plural(n: usize, word: &str) -> String {
-    if n == 1 {
-        word.to_string()
-    } else {
-        format!("{word}s")
-    }
 }
 
 /// The share of a started job's environment steps its run directory has logged (the

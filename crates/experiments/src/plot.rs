@@ -69,8 +69,13 @@ pub fn seed_count_label(label: &str, seeds: usize) -> String {
 
 /// "1 seed", "2 seeds".
 pub fn seeds_phrase(seeds: usize) -> String {
-    let noun = if seeds == 1 { "seed" } else { "seeds" };
-    format!("{seeds} {noun}")
+    count_phrase(seeds, "seed")
+}
+
+/// "1 job", "3 jobs": `n` and `noun`, with an "s" unless `n` is 1.
+pub fn count_phrase(n: usize, noun: &str) -> String {
+    let s = if n == 1 { "" } else { "s" };
+    format!("{n} {noun}{s}")
 }
 
 /// Pixels of a line chart, without its legend.
