@@ -707,14 +707,7 @@ mod tests {
             ..probrl_run::run_dir::HostRow::here(from, simd, 2)
         };
         let record = |j: &Job, rows: &[probrl_run::run_dir::HostRow]| {
-            let mut text = String::from("from_update,cpu,simd,threads,build\n");
-            for r in rows {
-                text += &format!(
-                    "{},{},{},{},{}\n",
-                    r.from_update, r.cpu, r.simd, r.threads, r.build
-                );
-            }
-            std::fs::write(j.dir(out).join(probrl_run::run_dir::HOSTS), text).unwrap();
+            probrl_run::run_dir::write_hosts(&j.dir(out), rows).unwrap();
         };
         // A: one session on AVX2, then a resume on AVX-512; B seed 0: one on AVX-512
         // over two sessions; B seed 1 is only started (not counted).

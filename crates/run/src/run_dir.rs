@@ -162,18 +162,7 @@ impl RunDir {
             .filter(|row| row.from_update < host.from_update)
             .collect();
         rows.push(host.clone());
-        let mut text = format!("{HOSTS_HEADER}\n");
-        for row in &rows {
-            text.push_str(&format!(
-                "{},{},{},{},{}\n",
-                row.from_update,
-                row.cpu.replace(',', " "),
-                row.simd,
-                row.threads,
-                row.build
-            ));
-        }
-        crate::atomic::write_atomic(&self.path.join(HOSTS), text.as_bytes())
+        write_hosts(&self.path, &rows)
     }
 
     /// The directory.
@@ -295,6 +284,23 @@ pub fn cpu_model() -> String {
         })
         .filter(|name| !name.is_empty())
         .unwrap_or_else(|| std::env::consts::ARCH.to_string())
+}
+
+/// Writes `rows` as `dir`'s [`HOSTS`], atomically (commas in a CPU name become spaces,
+/// so that [`read_hosts`] reads back what was written).
+pub fn write_hosts(dir: &Path, rows: &[HostRow]) -> Result<(), RunError> {
+    let mut text = format!("{HOSTS_HEADER}\n");
+    for row in rows {
+        text.push_str(&format!(
+            "{},{},{},{},{}\n",
+            row.from_update,
+            row.cpu.replace(',', " "),
+            row.simd,
+            row.threads,
+            row.build
+        ));
+    }
+    crate::atomic::write_atomic(&dir.join(HOSTS), text.as_bytes())
 }
 
 /// The rows of `dir`'s [`HOSTS`] (empty where a run has none: runs made before it
