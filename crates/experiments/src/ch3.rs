@@ -700,6 +700,11 @@ pub fn reproduce(
                 .filter(|&i| owners[i] == (p, a) && summaries[i].is_some())
                 .collect();
             if members.is_empty() {
+                // An arm with no finished run keeps its slot, so that it has one colour
+                // in every panel (`Panel::series`).
+                for series in [&mut episode_series, &mut step_series, &mut gap_series] {
+                    series.push(Series::default());
+                }
                 continue;
             }
             let runs: Vec<RunMetrics> = members

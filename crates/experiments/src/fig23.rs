@@ -3,7 +3,7 @@
 //! the moving-average evaluation return) and log gradient variance, from run
 //! directories written by `probrl train`, and the whole grid as one command.
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
@@ -206,26 +206,51 @@ fn write_figure(
 /// `.svg`.
 fn plot_step_runs(runs: &[&RunMetrics], out: &Path) -> Result<Vec<PathBuf>, ExperimentError> {
     let by_env = by_env_and_algo(runs);
+    let algos: BTreeSet<&str> = by_env.values().flat_map(|a| a.keys().copied()).collect();
+    let algos: Vec<&str> = algos.into_iter().collect();
     let panels: Vec<Panel> = by_env
         .iter()
-        .map(|(env, algos)| Panel {
+        .map(|(env, runs_of)| Panel {
             title: env.to_string(),
             y_label: "evaluation return".into(),
             x_label: "environment steps".into(),
             reference: probrl_envs::registry::spec(env)
                 .ok()
                 .and_then(|s| s.reward_threshold),
-            series: algos
-                .iter()
-                .map(|(a, rs)| Series {
-                    label: seed_count_label(&a.to_uppercase(), rs.len()),
-                    ..step_band(rs, "charts/eval_return")
-                })
-                .collect(),
+            series: in_label_slots(
+                &algos,
+                runs_of.iter().map(|(a, rs)| {
+                    let series = Series {
+                        label: seed_count_label(&a.to_uppercase(), rs.len()),
+                        ..step_band(rs, "charts/eval_return")
+                    };
+                    (*a, series)
+                }),
+            ),
             ..Default::default()
         })
         .collect();
     write_figure(out, "learning_curves", 1, panels.len(), &panels)
+}
+
+/// A panel's series placed at their labels' positions in `labels` (the labels of every
+/// panel of a figure), with empty series where the panel has none: a method keeps one
+/// colour across the panels even where a panel lacks another method (a campaign's
+/// unfinished cells).
+fn in_label_slots<'a>(
+    labels: &[&str],
+    series: impl IntoIterator<Item = (&'a str, Series)>,
+) -> Vec<Series> {
+    let mut slots = vec![Series::default(); labels.len()];
+    for (label, s) in series {
+        if let Some(i) = labels.iter().position(|l| *l == label) {
+            slots[i] = s;
+        }
+    }
+    while slots.last().is_some_and(|s| s.points.is_empty()) {
+        slots.pop();
+    }
+    slots
 }
 
 /// Learning curves of labelled groups of step-based runs (Fig 4.1, Fig 4.3): one panel
@@ -257,7 +282,35 @@ pub fn plot_labelled_column(
     smooth: usize,
     (column, y_label): (&str, &str),
 ) -> Result<Vec<PathBuf>, ExperimentError> {
-    let mut by_env: BTreeMap<&str, Vec<Series>> = BTreeMap::new();
+    let panels = labelled_panels(groups, smooth, (column, y_label))?;
+    // Rows whose runs end at very different steps (PPO's 10⁶ beside 2·10⁵) squeeze the
+    // shorter curves into a corner: a second row shows the panels up to the shorter ends.
+    let zooms: Vec<Panel> = panels
+        .iter()
+        .filter_map(zoomed_to_the_shorter_runs)
+        .collect();
+    if !panels.is_empty() && zooms.len() == panels.len() {
+        let cols = panels.len();
+        let both: Vec<Panel> = panels.into_iter().chain(zooms).collect();
+        return write_figure(out, name, 2, cols, &both);
+    }
+    write_figure(out, name, 1, panels.len(), &panels)
+}
+
+/// The panels of [`plot_labelled_column`]: one per environment, a label's series in
+/// the same slot (colour) in every panel.
+fn labelled_panels(
+    groups: &[(String, String, Vec<PathBuf>)],
+    smooth: usize,
+    (column, y_label): (&str, &str),
+) -> Result<Vec<Panel>, ExperimentError> {
+    let mut labels: Vec<&str> = Vec::new();
+    for (_, label, _) in groups {
+        if !labels.contains(&label.as_str()) {
+            labels.push(label);
+        }
+    }
+    let mut by_env: BTreeMap<&str, Vec<(&str, Series)>> = BTreeMap::new();
     for (env, label, dirs) in groups {
         let mut runs: Vec<RunMetrics> = dirs
             .iter()
@@ -278,33 +331,22 @@ pub fn plot_labelled_column(
             }
         }
         let refs: Vec<&RunMetrics> = runs.iter().collect();
-        by_env.entry(env).or_default().push(Series {
+        let series = Series {
             label: seed_count_label(label, runs.len()),
             ..step_band(&refs, column)
-        });
+        };
+        by_env.entry(env).or_default().push((label, series));
     }
-    let panels: Vec<Panel> = by_env
+    Ok(by_env
         .into_iter()
         .map(|(env, series)| Panel {
             title: env.to_string(),
             y_label: y_label.into(),
             x_label: "environment steps".into(),
-            series,
+            series: in_label_slots(&labels, series),
             ..Default::default()
         })
-        .collect();
-    // Rows whose runs end at very different steps (PPO's 10⁶ beside 2·10⁵) squeeze the
-    // shorter curves into a corner: a second row shows the panels up to the shorter ends.
-    let zooms: Vec<Panel> = panels
-        .iter()
-        .filter_map(zoomed_to_the_shorter_runs)
-        .collect();
-    if !panels.is_empty() && zooms.len() == panels.len() {
-        let cols = panels.len();
-        let both: Vec<Panel> = panels.into_iter().chain(zooms).collect();
-        return write_figure(out, name, 2, cols, &both);
-    }
-    write_figure(out, name, 1, panels.len(), &panels)
+        .collect())
 }
 
 /// `panel` cut at the last step of its longest series that ends before half of the
@@ -653,6 +695,74 @@ mod tests {
                 .collect(),
             ..Default::default()
         }
+    }
+
+    /// A run directory with `run.json` and an evaluation curve of `evals` rows.
+    fn write_run(dir: &Path, algo: &str, env: &str, evals: usize) {
+        std::fs::create_dir_all(dir).unwrap();
+        let run = format!(r#"{{"algo":"{algo}","env":"{env}","seed":0}}"#);
+        std::fs::write(dir.join("run.json"), run).unwrap();
+        let mut csv = String::from("env_steps,charts/eval_return\n");
+        for i in 1..=evals {
+            csv += &format!("{},{}\n", i * 1000, i);
+        }
+        std::fs::write(dir.join("metrics.csv"), csv).unwrap();
+    }
+
+    #[test]
+    fn a_method_keeps_its_colour_in_a_panel_that_lacks_another() {
+        let tmp = tempfile::tempdir().unwrap();
+        let run = |name: &str, algo: &str, env: &str| {
+            let dir = tmp.path().join(name);
+            write_run(&dir, algo, env, 3);
+            dir
+        };
+        // A campaign part-way: env B has no SAC run yet, and its TD3 group is empty.
+        let groups = vec![
+            (
+                "A".to_string(),
+                "SAC".to_string(),
+                vec![run("sa", "sac", "A")],
+            ),
+            (
+                "A".to_string(),
+                "TD3".to_string(),
+                vec![run("ta", "td3", "A")],
+            ),
+            (
+                "A".to_string(),
+                "IDAC".to_string(),
+                vec![run("ia", "idac", "A")],
+            ),
+            ("B".to_string(), "TD3".to_string(), vec![]),
+            (
+                "B".to_string(),
+                "IDAC".to_string(),
+                vec![run("ib", "idac", "B")],
+            ),
+        ];
+        let panels = labelled_panels(&groups, 1, ("charts/eval_return", "return")).unwrap();
+        let labels =
+            |p: &Panel| -> Vec<String> { p.series.iter().map(|s| s.label.clone()).collect() };
+        assert_eq!(
+            labels(&panels[0]),
+            ["SAC (1 seed)", "TD3 (1 seed)", "IDAC (1 seed)"]
+        );
+        assert_eq!(
+            labels(&panels[1]),
+            ["", "", "IDAC (1 seed)"],
+            "IDAC in its third slot"
+        );
+        assert!(panels[1].series[0].points.is_empty());
+        // Trailing empty slots are dropped; a label no panel knows is ignored.
+        let s = |l: &str| Series {
+            label: l.into(),
+            points: vec![(0.0, 0.0)],
+            ..Default::default()
+        };
+        let slots = in_label_slots(&["x", "y", "z"], [("x", s("x")), ("w", s("w"))]);
+        assert_eq!(slots.len(), 1);
+        assert_eq!(slots[0].label, "x");
     }
 
     #[test]
